@@ -1,0 +1,111 @@
+"""The agents' discrete actions, as ``IntEnum`` s and as highway-env action types."""
+
+from __future__ import annotations
+
+from enum import IntEnum
+from typing import TYPE_CHECKING
+
+import numpy as np
+from gymnasium import spaces
+from highway_env.envs.common.action import ActionType
+
+if TYPE_CHECKING:
+    from highway_crosswalk.env import CrosswalkEnv
+
+
+class AVAction(IntEnum):
+    """The AV's six longitudinal accelerations (the paper's U^AV)."""
+
+    BRAKE_HARD = 0  # -9.8 m/s^2
+    BRAKE = 1  # -5.8 m/s^2
+    BRAKE_SOFT = 2  # -3.8 m/s^2
+    COAST = 3  # 0 m/s^2
+    ACCELERATE_SOFT = 4  # +1 m/s^2
+    ACCELERATE = 5  # +3 m/s^2
+
+    @property
+    def acceleration(self) -> float:
+        """The acceleration this action commands [m/s^2]."""
+        return float(AV_ACCELERATIONS[self])
+
+
+#: Acceleration of each :class:`AVAction`, by index [m/s^2].
+AV_ACCELERATIONS = np.array([-9.8, -5.8, -3.8, 0.0, 1.0, 3.0])
+
+
+class PedestrianAction(IntEnum):
+    """The pedestrian's two actions (the paper's U^ped)."""
+
+    WAIT = 0
+    WALK = 1
+
+
+class AVAccelerationAction(ActionType):
+    """highway-env action type of the AV: ``Discrete(6)``, one acceleration per index."""
+
+    def __init__(self, env: CrosswalkEnv) -> None:
+        super().__init__(env)
+        self._space = spaces.Discrete(len(AVAction))
+
+    def space(self) -> spaces.Discrete:
+        return self._space
+
+    @property
+    def vehicle_class(self) -> type:
+        from highway_crosswalk.road_users import AutonomousVehicle
+
+        return AutonomousVehicle
+
+    def act(self, action: int | np.integer) -> None:
+        self.env.av.set_acceleration(AV_ACCELERATIONS[int(action)])
+
+    def get_available_actions(self) -> list[int]:
+        return list(range(len(AVAction)))
+
+
+class PedestrianWalkAction(ActionType):
+    """highway-env action type of the pedestrian: ``Discrete(2)``, wait or walk."""
+
+    def __init__(self, env: CrosswalkEnv) -> None:
+        super().__init__(env)
+        self._space = spaces.Discrete(len(PedestrianAction))
+
+    def space(self) -> spaces.Discrete:
+        return self._space
+
+    @property
+    def vehicle_class(self) -> type:
+        from highway_crosswalk.road_users import Pedestrian
+
+        return Pedestrian
+
+    def act(self, action: int | np.integer) -> None:
+        self.env.pedestrian.set_walking(int(action) == PedestrianAction.WALK)
+
+    def get_available_actions(self) -> list[int]:
+        return list(range(len(PedestrianAction)))
+
+
+class CrosswalkMultiAgentAction(ActionType):
+    """Tuple action (AV action, pedestrian action), in highway-env's multi-agent convention."""
+
+    def __init__(self, env: CrosswalkEnv) -> None:
+        super().__init__(env)
+        self._space = spaces.Tuple((spaces.Discrete(len(AVAction)), spaces.Discrete(len(PedestrianAction))))
+
+    def space(self) -> spaces.Tuple:
+        return self._space
+
+    @property
+    def vehicle_class(self) -> type:
+        from highway_crosswalk.road_users import AutonomousVehicle
+
+        return AutonomousVehicle
+
+    def act(self, action: tuple[int, int]) -> None:
+        av_action, pedestrian_action = action
+        self.env.av.set_acceleration(AV_ACCELERATIONS[int(av_action)])
+        self.env.pedestrian.set_walking(int(pedestrian_action) == PedestrianAction.WALK)
+
+    def get_available_actions(self) -> list[tuple[int, int]]:
+        return [(a, p) for a in range(len(AVAction)) for p in range(len(PedestrianAction))]

@@ -1,0 +1,494 @@
+"""The crosswalk environment: one highway-env scenario class behind every registered variant."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from highway_env.envs.common.abstract import AbstractEnv
+
+from highway_crosswalk.actions import (
+    AVAccelerationAction,
+    CrosswalkMultiAgentAction,
+    PedestrianWalkAction,
+)
+from highway_crosswalk.config import check_keys, validate_config
+from highway_crosswalk.config import default_config as crosswalk_default_config
+from highway_crosswalk.geometry import StreetGeometry
+from highway_crosswalk.observations import (
+    CrosswalkMultiAgentObservation,
+    CrosswalkObservation,
+    add_noise,
+    time_to_collision,
+)
+from highway_crosswalk.policies import make_rule
+from highway_crosswalk.road_users import AutonomousVehicle, Pedestrian, is_collision
+
+AGENTS = ("av", "pedestrian")
+
+# Keys of AbstractEnv.default_config() that this scenario does not use: its spaces come from
+# its own keys, and it has no other traffic and no keyboard control.
+_UNUSED_PARENT_KEYS = (
+    "observation",
+    "action",
+    "other_vehicles_type",
+    "manual_control",
+    "show_trajectories",
+    "neighbour_vehicles_connected_lanes",
+)
+
+
+class CrosswalkEnv(AbstractEnv):
+    """An AV and a pedestrian meet at an unmarked crosswalk (Trumpp, Bayerlein, Gesbert, IV 2022).
+
+    ## Description
+    A straight two-lane street of width b in {6.0, 7.5} m, with no marked crossing and no
+    priority. The AV drives along +x in the middle of its right-hand lane toward the crossing
+    line; the pedestrian waits on the left or right sidewalk at the line and crosses straight
+    over. Each decides every 0.1 s. One class serves the three registered variants, which differ
+    by the ``controlled`` key only: ``crosswalk-v0`` (the AV acts, the pedestrian follows
+    ``pedestrian_policy``), ``crosswalk-pedestrian-v0`` (the pedestrian acts, the AV follows
+    ``av_policy``) and ``crosswalk-multi-agent-v0`` (both act, highway-env's multi-agent
+    convention).
+
+    ## Action space
+    | variant | space | meaning |
+    | --- | --- | --- |
+    | AV | ``Discrete(6)`` | :class:`~highway_crosswalk.actions.AVAction`: -9.8, -5.8, -3.8, 0, 1, 3 m/s^2 |
+    | pedestrian | ``Discrete(2)`` | :class:`~highway_crosswalk.actions.PedestrianAction`: wait, walk |
+    | multi-agent | ``Tuple(Discrete(6), Discrete(2))`` | (AV action, pedestrian action) |
+
+    ## Observation space
+    ``Box(-inf, inf, (10,), float32)`` per agent (a ``Tuple`` of two in the multi-agent variant),
+    indexed by :class:`~highway_crosswalk.observations.Obs`:
+
+    | index | component | unit | default scale |
+    | --- | --- | --- | --- |
+    | 0 | TTC: signed time for the AV's centre to reach the crossing line, clipped to +-10 s | s | 10 |
+    | 1 | abs(v_ped): the pedestrian's current speed | m/s | 2 |
+    | 2 | abs(v_walk): its walking speed | m/s | 2 |
+    | 3 | abs(v_AV): the AV's speed | m/s | 20 |
+    | 4 | abs(a_AV): the AV's realised acceleration over the last step | m/s^2 | 10 |
+    | 5, 6 | dx, dy: the pedestrian's position relative to the AV's centre | m | 80, 10 |
+    | 7 | PDTC: the pedestrian's remaining crossing distance | m | 10 |
+    | 8 | b: street width | m | 10 |
+    | 9 | side: 0 = started left, 1 = started right | - | 1 |
+
+    Each agent sees z = (1 + n) s with n ~ N(0, alpha^2) per component and step (``av_noise``,
+    ``pedestrian_noise``; the side flag is exact), divided by ``observation_scale`` when
+    ``normalize_observation`` is set.
+
+    ## Rewards
+    Per step, until the agent's own goal: AV ``-0.01 - 10 [collision] - 0.05 [v_AV > v_limit]``
+    (speed at the start of the step, as the paper's v_t); pedestrian ``-0.01 - 10 [collision]``.
+    The multi-agent variant returns the mean of the two (highway-env's convention) and the
+    per-agent rewards in ``info["agents_rewards"]``.
+
+    ## Starting state
+    b, the starting side and v_walk are drawn uniformly from their configured sets;
+    v_AV ~ U(30, 50) km/h and TTC_init ~ U(1, 5) s, and the AV starts TTC_init * v_AV before the
+    line. The pedestrian stands 0.5 m from its curb, at the line, at rest.
+
+    ## Episode end
+    A collision (the pedestrian's point inside the AV's footprint grown by ``collision_margin``
+    on every side, while the pedestrian is on the carriageway) terminates the episode. An agent
+    arrives when the AV's centre is 10 m past the line, or when the pedestrian is 0.5 m beyond
+    the far curb; an arrived agent is done, stays where it arrived and reports standstill, while
+    the other goes on. ``crosswalk-v0`` terminates when the AV arrives, the pedestrian variant
+    when the pedestrian arrives, the multi-agent variant when both have. The episode is
+    truncated (not terminated) at the 15 s timeout.
+
+    ## Info
+    ``collision``, ``av_arrived``, ``pedestrian_arrived``, ``ttc`` (true TTC, s), ``time`` (s),
+    ``av_time_to_goal`` and ``pedestrian_time_to_goal`` (s, ``None`` until known), ``av_speed``
+    (m/s), ``av_acceleration`` (m/s^2), ``av_action``, ``pedestrian_action``, ``agents_rewards``,
+    ``agents_terminated``, and highway-env's ``speed``, ``crashed``, ``action``.
+
+    ## Arguments
+    ``gymnasium.make("crosswalk-v0", config={...}, render_mode=None | "rgb_array" | "human")``.
+    Every configuration key, with unit and default, is in :mod:`highway_crosswalk.config`; an
+    unknown key or a bad value raises ``ValueError``. ``reset(options={"config": {...}})``
+    reconfigures, like highway-env.
+
+    ## Version history
+    * v0: initial release.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        config: Mapping[str, Any] | None = None,
+        render_mode: str | None = None,
+        defaults: Mapping[str, Any] | None = None,
+    ) -> None:
+        """
+        :param config: configuration overrides (see :mod:`highway_crosswalk.config`).
+        :param render_mode: None, 'rgb_array' (offscreen) or 'human' (a window).
+        :param defaults: the registered variant's own defaults (its ``controlled``), applied
+            before ``config`` so that ``gymnasium.make(id, config=...)`` keeps the variant.
+        """
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode {render_mode!r} is not supported; allowed: "
+                f"{[None, *self.metadata['render_modes']]}."
+            )
+        merged = {**(defaults or {}), **(config or {})}
+        check_keys(merged)
+        self._spaces_for: str | None = None
+        self.av: AutonomousVehicle
+        self.pedestrian: Pedestrian
+        self.street: StreetGeometry
+        super().__init__(merged, render_mode)
+
+    # ----------------------------------------------------------------- configuration
+
+    @classmethod
+    def default_config(cls) -> dict[str, Any]:
+        config = super().default_config()
+        for key in _UNUSED_PARENT_KEYS:
+            config.pop(key, None)
+        config.update(crosswalk_default_config())
+        return config
+
+    def configure(self, config: Mapping[str, Any] | None) -> None:
+        """Update the configuration, validating it first; takes effect at the next reset."""
+        if config:
+            validate_config(config)
+            candidate = {**self.config, **config}
+            validate_config(candidate)
+            self.config = candidate
+        if self.config["offscreen_rendering"] is None:
+            self.config["offscreen_rendering"] = self.render_mode != "human"
+
+    def update_metadata(self, video_real_time_ratio: int = 1) -> None:
+        # Real time by default: one rendered frame per 0.1 s step.
+        self.metadata = {
+            **self.metadata,
+            "render_fps": video_real_time_ratio * self.config["policy_frequency"],
+        }
+
+    def define_spaces(self) -> None:
+        """Set the action and observation types of the controlled agent(s).
+
+        The spaces are rebuilt only when ``controlled`` changes, so a seeded
+        ``action_space`` keeps its generator across resets.
+        """
+        controlled = self.config["controlled"]
+        if controlled == self._spaces_for:
+            return
+        # Both agents' action types exist whoever is controlled: step() applies the rule
+        # policies' actions through them too.
+        self._action_types = (AVAccelerationAction(self), PedestrianWalkAction(self))
+        if controlled == "av":
+            self.action_type = AVAccelerationAction(self)
+            self.observation_type = CrosswalkObservation(self, "av")
+        elif controlled == "pedestrian":
+            self.action_type = PedestrianWalkAction(self)
+            self.observation_type = CrosswalkObservation(self, "pedestrian")
+        else:
+            self.action_type = CrosswalkMultiAgentAction(self)
+            self.observation_type = CrosswalkMultiAgentObservation(self)
+        self.action_space = self.action_type.space()
+        self.observation_space = self.observation_type.space()
+        self._spaces_for = controlled
+
+    # ----------------------------------------------------------------- episode
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        """Start a new episode; ``options={"config": {...}}`` reconfigures first."""
+        gym.Env.reset(self, seed=seed)
+        if options:
+            unknown = set(options) - {"config"}
+            if unknown:
+                raise ValueError(f"Unknown reset option(s) {sorted(unknown)}; allowed: ['config'].")
+            self.configure(options.get("config"))
+        self.update_metadata()
+        self.define_spaces()
+        self.time = 0.0
+        self.steps = 0
+        self.done = False
+        self._reset()
+        obs = self.observation_type.observe()
+        info = self._info(obs, None)
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
+
+    def _reset(self) -> None:
+        config = self.config
+        rng = self.np_random
+        # The draw order is part of the seeding contract: the same seed gives the same scene.
+        width = float(config["street_widths"][rng.integers(len(config["street_widths"]))])
+        side = str(config["sides"][rng.integers(len(config["sides"]))])
+        walking_speed = float(config["walking_speeds"][rng.integers(len(config["walking_speeds"]))])
+        speed = float(rng.uniform(*config["initial_speed_range"])) / 3.6
+        ttc_init = float(rng.uniform(*config["initial_ttc_range"]))
+
+        self.street = StreetGeometry(
+            width=width,
+            curb_distance=config["pedestrian_curb_distance"],
+            av_goal_distance=config["av_goal_distance"],
+        )
+        self.road = self.street.make_road(np_random=rng)
+        self.side = side
+        self.av = AutonomousVehicle(
+            self.road, [self.street.crossing_x - ttc_init * speed, self.street.av_lane_y], speed
+        )
+        self.pedestrian = Pedestrian(
+            self.road,
+            [self.street.crossing_x, self.street.pedestrian_start_y(side)],
+            walking_speed=walking_speed,
+            direction=1 if side == "left" else -1,
+            goal_y=self.street.pedestrian_goal_y(side),
+            collision_margin=config["collision_margin"],
+        )
+        self.road.vehicles = [self.av, self.pedestrian]
+        self.controlled_vehicles = {
+            "av": [self.av],
+            "pedestrian": [self.pedestrian],
+            "both": [self.av, self.pedestrian],
+        }[config["controlled"]]
+
+        self._dt = 1.0 / config["policy_frequency"]
+        self._timeout_steps = int(round(config["timeout"] * config["policy_frequency"]))
+        self._speed_limit = config["speed_limit"] / 3.6
+        self._scale = np.asarray(config["observation_scale"], dtype=np.float64)
+        self._normalize = config["normalize_observation"]
+        self._noise = {"av": config["av_noise"], "pedestrian": config["pedestrian_noise"]}
+        self._policies = {
+            "av": self._resolve_policy("av", config["av_policy"]),
+            "pedestrian": self._resolve_policy("pedestrian", config["pedestrian_policy"]),
+        }
+        self.collision = False
+        self.av_time_to_goal: float | None = None
+        self.pedestrian_time_to_goal: float | None = None
+        self.last_actions: dict[str, int | None] = {"av": None, "pedestrian": None}
+        self._last_rewards = (0.0, 0.0)
+        self._observe_all()
+
+    def _resolve_policy(self, agent: str, policy: Any) -> Any:
+        if agent in self._controlled_agents():
+            return None
+        return make_rule(agent, policy, self.config) if isinstance(policy, str) else policy
+
+    def _controlled_agents(self) -> tuple[str, ...]:
+        controlled = self.config["controlled"]
+        return AGENTS if controlled == "both" else (controlled,)
+
+    # ----------------------------------------------------------------- observations
+
+    def true_state(self) -> np.ndarray:
+        """The noise-free, unscaled state vector s (see :class:`~highway_crosswalk.observations.Obs`)."""
+        av, ped, street = self.av, self.pedestrian, self.street
+        return np.array(
+            [
+                time_to_collision(street.crossing_x, av.position[0], av.speed, self.config["ttc_max"]),
+                ped.speed,
+                ped.walking_speed,
+                av.speed,
+                abs(av.acceleration),
+                ped.position[0] - av.position[0],
+                ped.position[1] - av.position[1],
+                ped.remaining_distance,
+                street.width,
+                0.0 if self.side == "left" else 1.0,
+            ]
+        )
+
+    def _observe_all(self) -> None:
+        """Draw both agents' observations of the current state, always AV first (seeding)."""
+        state = self.true_state()
+        observations = {}
+        for agent in AGENTS:
+            z = add_noise(state, self._noise[agent], self.np_random)
+            if self._normalize:
+                z /= self._scale
+            observations[agent] = z.astype(np.float32)
+        self._observations = observations
+
+    def observe_agent(self, agent: str) -> np.ndarray:
+        """The observation of ``agent`` ('av' or 'pedestrian') of the current state."""
+        return self._observations[agent]
+
+    # ----------------------------------------------------------------- dynamics
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """Advance 0.1 s: both agents act, highway-env's road integrates, then the checks."""
+        if self.road is None:
+            raise RuntimeError("Call reset() before step().")
+        if self.done:
+            raise RuntimeError("This episode is over; call reset() before step().")
+        av_action, ped_action = self._joint_action(action)
+        av, ped = self.av, self.pedestrian
+        av_active, ped_active = not av.arrived, not ped.arrived
+        self.last_actions = {"av": av_action, "pedestrian": ped_action}
+        if av_active:
+            self._av_action_type.act(av_action)
+        if ped_active:
+            self._ped_action_type.act(ped_action)
+        speeding = av_active and av.speed > self._speed_limit
+
+        self.road.step(self._dt)
+        self.steps += 1
+        self.time = self.steps * self._dt
+
+        self.collision = self.street.on_carriageway(ped.position[1]) and is_collision(
+            av.position, ped.position, self.config["collision_margin"], av.LENGTH, av.WIDTH
+        )
+        if self.collision:
+            av.crashed = ped.crashed = True
+        else:
+            if av_active and av.position[0] >= self.street.av_goal_x:
+                av.arrived = True
+                av.speed = 0.0
+                self.av_time_to_goal = self.time
+            if ped_active and ped.crossing_direction * (ped.position[1] - ped.goal_y) >= 0.0:
+                ped.arrived = True
+                ped.set_walking(False)
+                self.pedestrian_time_to_goal = self.time
+
+        config = self.config
+        av_reward = ped_reward = 0.0
+        if av_active:
+            av_reward = (
+                -config["av_step_penalty"]
+                - config["av_collision_penalty"] * self.collision
+                - config["av_speeding_penalty"] * speeding
+            )
+        if ped_active:
+            ped_reward = (
+                -config["pedestrian_step_penalty"]
+                - config["pedestrian_collision_penalty"] * self.collision
+            )
+        self._last_rewards = (av_reward, ped_reward)
+
+        self._observe_all()
+        obs = self.observation_type.observe()
+        terminated = self._is_terminated()
+        truncated = not terminated and self._is_truncated()
+        self.done = terminated or truncated
+        info = self._info(obs, action)
+        if self.render_mode == "human":
+            self.render()
+        return obs, self._reward(action), terminated, truncated, info
+
+    @property
+    def _av_action_type(self) -> AVAccelerationAction:
+        return self._action_types[0]
+
+    @property
+    def _ped_action_type(self) -> PedestrianWalkAction:
+        return self._action_types[1]
+
+    def _joint_action(self, action: Any) -> tuple[int | None, int | None]:
+        """(AV action, pedestrian action): the controlled agents' from ``action``, the others'
+        from their policies, which act on their own observation of the current state."""
+        controlled = self.config["controlled"]
+        if controlled == "both":
+            if not isinstance(action, (tuple, list, np.ndarray)) or len(action) != 2:
+                raise ValueError(
+                    f"crosswalk-multi-agent takes an action pair (av, pedestrian); got {action!r}."
+                )
+            av_action, ped_action = action
+        elif controlled == "av":
+            av_action = action
+            ped_action = self._policy_action("pedestrian")
+        else:
+            ped_action = action
+            av_action = self._policy_action("av")
+        return (
+            self._checked_action(av_action, 6, "AV") if not self.av.arrived else None,
+            self._checked_action(ped_action, 2, "pedestrian") if not self.pedestrian.arrived else None,
+        )
+
+    def _policy_action(self, agent: str) -> int | None:
+        arrived = self.av.arrived if agent == "av" else self.pedestrian.arrived
+        if arrived:
+            return None
+        action, _ = self._policies[agent].predict(self._observations[agent], deterministic=True)
+        return int(np.asarray(action).reshape(-1)[0])
+
+    @staticmethod
+    def _checked_action(action: Any, n: int, who: str) -> int:
+        try:
+            index = int(np.asarray(action).reshape(-1)[0]) if not isinstance(action, int) else action
+        except (TypeError, ValueError, IndexError):
+            raise ValueError(f"Invalid {who} action {action!r}; expected an integer in [0, {n}).") from None
+        if not 0 <= index < n:
+            raise ValueError(f"Invalid {who} action {action!r}; expected an integer in [0, {n}).")
+        return index
+
+    # ----------------------------------------------------------------- rewards and ends
+
+    def _reward(self, action: Any) -> float:
+        controlled = self.config["controlled"]
+        av_reward, ped_reward = self._last_rewards
+        if controlled == "av":
+            return av_reward
+        if controlled == "pedestrian":
+            return ped_reward
+        return (av_reward + ped_reward) / 2
+
+    def _agents_terminated(self) -> tuple[bool, bool]:
+        return (self.collision or self.av.arrived, self.collision or self.pedestrian.arrived)
+
+    def _is_terminated(self) -> bool:
+        av_done, ped_done = self._agents_terminated()
+        controlled = self.config["controlled"]
+        if controlled == "av":
+            return av_done
+        if controlled == "pedestrian":
+            return ped_done
+        return av_done and ped_done
+
+    def _is_truncated(self) -> bool:
+        return self.steps >= self._timeout_steps
+
+    def _info(self, obs: Any, action: Any = None) -> dict[str, Any]:
+        av = self.av
+        return {
+            "collision": self.collision,
+            "av_arrived": av.arrived,
+            "pedestrian_arrived": self.pedestrian.arrived,
+            "ttc": time_to_collision(
+                self.street.crossing_x, av.position[0], av.speed, self.config["ttc_max"]
+            ),
+            "time": self.time,
+            "av_time_to_goal": self.av_time_to_goal,
+            "pedestrian_time_to_goal": self.pedestrian_time_to_goal,
+            "av_speed": av.speed,
+            "av_acceleration": av.acceleration,
+            "av_action": self.last_actions["av"],
+            "pedestrian_action": self.last_actions["pedestrian"],
+            "agents_rewards": self._last_rewards,
+            "agents_terminated": self._agents_terminated(),
+            "speed": av.speed,
+            "crashed": self.collision,
+            "action": action,
+        }
+
+    # ----------------------------------------------------------------- rendering
+
+    def render(self) -> np.ndarray | None:
+        """Render the scene: an RGB array (``rgb_array``, offscreen) or a window (``human``)."""
+        if self.render_mode is None:
+            gym.logger.warn(
+                "render() called without a render_mode; pass render_mode='rgb_array' or 'human' "
+                "to the environment."
+            )
+            return None
+        if self.viewer is None:
+            from highway_crosswalk.rendering import CrosswalkViewer
+
+            self.viewer = CrosswalkViewer(self)
+        self.viewer.display()
+        if not self.viewer.offscreen:
+            self.viewer.handle_events()
+        if self.render_mode == "rgb_array":
+            return self.viewer.get_image()
+        return None

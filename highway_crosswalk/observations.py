@@ -1,0 +1,103 @@
+"""What the agents observe: the paper's 9-component state (10 numbers), noised and scaled.
+
+Both agents observe the same state vector
+
+    [TTC, |v_ped|, |v_walk|, |v_AV|, |a_AV|, dx, dy, PDTC, b, side]
+
+with (dx, dy) the pedestrian's position relative to the AV's centre, PDTC the pedestrian's
+remaining crossing distance, b the street width and side 0 (left) or 1 (right). Each agent sees
+z = (1 + n) * s with n ~ N(0, alpha^2) drawn per component and per step (the side flag is not
+noised); learners get z divided by fixed constants (``observation_scale`` in the config).
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+from typing import TYPE_CHECKING
+
+import numpy as np
+from gymnasium import spaces
+from highway_env.envs.common.observation import ObservationType
+
+if TYPE_CHECKING:
+    from highway_crosswalk.env import CrosswalkEnv
+
+
+class Obs(IntEnum):
+    """Index of each component in an observation vector."""
+
+    TTC = 0
+    PEDESTRIAN_SPEED = 1
+    WALKING_SPEED = 2
+    AV_SPEED = 3
+    AV_ACCELERATION = 4
+    DX = 5
+    DY = 6
+    PDTC = 7
+    STREET_WIDTH = 8
+    SIDE = 9
+
+
+OBSERVATION_SIZE = len(Obs)
+#: Components that the noise model disturbs: all but the side flag.
+NOISY_COMPONENTS = OBSERVATION_SIZE - 1
+
+
+def time_to_collision(crossing_x: float, av_x: float, av_speed: float, ttc_max: float) -> float:
+    """Signed TTC from the AV's centre to the crossing line, clipped to [-ttc_max, ttc_max] [s].
+
+    Positive while the AV approaches, negative once its centre has passed the line; an AV at
+    standstill gives +ttc_max before the line and -ttc_max after it. Never inf or NaN.
+    """
+    distance = crossing_x - av_x
+    if av_speed > 0.0:
+        return min(max(distance / av_speed, -ttc_max), ttc_max)
+    if distance > 0.0:
+        return ttc_max
+    return -ttc_max if distance < 0.0 else 0.0
+
+
+def observation_space() -> spaces.Box:
+    """The space of one agent's observation: 10 float32 numbers, unbounded (noise is Gaussian)."""
+    return spaces.Box(-np.inf, np.inf, shape=(OBSERVATION_SIZE,), dtype=np.float32)
+
+
+def add_noise(state: np.ndarray, alpha: float, rng: np.random.Generator) -> np.ndarray:
+    """z = (1 + n) * s with n ~ N(0, alpha^2) per component; the side flag stays exact.
+
+    ``state`` has the components along its last axis (one state or a batch).
+    """
+    observed = np.array(state, dtype=np.float64, copy=True)
+    if alpha > 0.0:
+        noise = rng.normal(0.0, alpha, size=observed[..., :NOISY_COMPONENTS].shape)
+        observed[..., :NOISY_COMPONENTS] *= 1.0 + noise
+    return observed
+
+
+class CrosswalkObservation(ObservationType):
+    """highway-env observation type of one agent of the crosswalk scenario."""
+
+    def __init__(self, env: CrosswalkEnv, agent: str) -> None:
+        super().__init__(env)
+        self.agent = agent
+        self._space = observation_space()
+
+    def space(self) -> spaces.Box:
+        return self._space
+
+    def observe(self) -> np.ndarray:
+        return self.env.observe_agent(self.agent)
+
+
+class CrosswalkMultiAgentObservation(ObservationType):
+    """Tuple observation (av, pedestrian), in highway-env's multi-agent convention."""
+
+    def __init__(self, env: CrosswalkEnv) -> None:
+        super().__init__(env)
+        self._space = spaces.Tuple((observation_space(), observation_space()))
+
+    def space(self) -> spaces.Tuple:
+        return self._space
+
+    def observe(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.env.observe_agent("av"), self.env.observe_agent("pedestrian")

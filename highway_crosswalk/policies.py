@@ -1,0 +1,166 @@
+"""The level-1 (rule) policies, with stable-baselines3's ``predict`` signature.
+
+A rule acts on its agent's (noisy, scaled) observation exactly as a learner does, so a rule and
+a trained model plug into the same places: the environment's ``av_policy`` /
+``pedestrian_policy`` keys, evaluation, videos. ``predict`` takes one observation or a batch.
+
+Both rules are stateless: "once walking, the rule pedestrian keeps walking" is read off the
+observation, since a walking pedestrian's observed speed (1 + n) * v_walk is never exactly 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from highway_crosswalk.actions import AV_ACCELERATIONS, PedestrianAction
+from highway_crosswalk.config import DEFAULT_OBSERVATION_SCALE, default_config
+from highway_crosswalk.observations import Obs
+from highway_crosswalk.road_users import AutonomousVehicle
+
+_DEFAULTS = default_config()
+
+
+class RulePolicy:
+    """Shared plumbing of the rules: un-scaling observations and SB3's ``predict`` shape rules.
+
+    :param observation_scale: the constants the environment divides observations by
+        (``observation_scale`` in the env config; default: the env's default).
+    :param normalized: whether observations arrive scaled (``normalize_observation``, default True).
+    """
+
+    def __init__(
+        self,
+        observation_scale: Sequence[float] = DEFAULT_OBSERVATION_SCALE,
+        normalized: bool = True,
+    ) -> None:
+        self.scale = np.asarray(observation_scale, dtype=np.float64) if normalized else np.ones(10)
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        """Actions for one observation (shape (10,)) or a batch (shape (n, 10)).
+
+        Same signature and return as SB3's ``BaseAlgorithm.predict``; rules are deterministic,
+        so ``deterministic`` is ignored and ``state`` is passed through.
+        """
+        obs = np.asarray(observation, dtype=np.float64)
+        if obs.shape[-1] != len(Obs) or obs.ndim not in (1, 2):
+            raise ValueError(
+                f"{type(self).__name__}.predict expects an observation of shape (10,) or (n, 10); "
+                f"got shape {obs.shape}."
+            )
+        physical = np.atleast_2d(obs) * self.scale
+        actions = self._act(physical)
+        return (actions[0] if obs.ndim == 1 else actions), state
+
+    def _act(self, physical: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    @classmethod
+    def from_config(cls, config: Mapping[str, Any]) -> RulePolicy:
+        """The rule matched to an environment configuration (scale, limits, time step)."""
+        raise NotImplementedError
+
+
+class PedestrianTTCRule(RulePolicy):
+    """The level-1 pedestrian: walk once the observed TTC >= 3 s or once the AV has passed the
+    crossing by 4 m; wait otherwise. Once walking it keeps walking to its goal.
+
+    :param ttc_threshold: walk at an observed TTC at or above this [s] (paper: 3 s).
+    :param passed_distance: walk once the AV's centre is this far past the crossing [m] (paper: 4 m).
+    """
+
+    def __init__(
+        self,
+        observation_scale: Sequence[float] = DEFAULT_OBSERVATION_SCALE,
+        normalized: bool = True,
+        ttc_threshold: float = 3.0,
+        passed_distance: float = 4.0,
+    ) -> None:
+        super().__init__(observation_scale, normalized)
+        self.ttc_threshold = float(ttc_threshold)
+        self.passed_distance = float(passed_distance)
+
+    def _act(self, physical: np.ndarray) -> np.ndarray:
+        already_walking = physical[:, Obs.PEDESTRIAN_SPEED] != 0.0
+        safe_gap = physical[:, Obs.TTC] >= self.ttc_threshold
+        # dx = x_ped - x_AV and the pedestrian stands on the crossing line, so the AV's centre
+        # is -dx past the crossing.
+        av_passed = -physical[:, Obs.DX] >= self.passed_distance
+        walk = already_walking | safe_gap | av_passed
+        return np.where(walk, PedestrianAction.WALK, PedestrianAction.WAIT).astype(np.int64)
+
+    @classmethod
+    def from_config(cls, config: Mapping[str, Any]) -> PedestrianTTCRule:
+        return cls(config["observation_scale"], config["normalize_observation"])
+
+
+class AVBestResponse(RulePolicy):
+    """The level-1 AV: the best response to a crossing pedestrian.
+
+    While the pedestrian walks and is still ahead of the AV's front, the best speed is
+    v_best = d_low / dt_ped, with d_low the longitudinal distance from the AV's front to the
+    pedestrian and dt_ped = PDTC / v_walk the pedestrian's remaining crossing time; otherwise
+    v_best = v_limit. The AV takes the action whose speed after one step, v + a * dt, is
+    closest to v_best (the first such action on a tie).
+
+    :param speed_limit: v_limit [km/h] (env config ``speed_limit``, paper: 50 km/h).
+    :param dt: the decision interval [s] (1 / env config ``policy_frequency``, paper: 0.1 s).
+    :param av_length: the AV's length [m], to measure from its front (highway-env's 5 m).
+    """
+
+    def __init__(
+        self,
+        observation_scale: Sequence[float] = DEFAULT_OBSERVATION_SCALE,
+        normalized: bool = True,
+        speed_limit: float = _DEFAULTS["speed_limit"],
+        dt: float = 1.0 / _DEFAULTS["policy_frequency"],
+        av_length: float = AutonomousVehicle.LENGTH,
+    ) -> None:
+        super().__init__(observation_scale, normalized)
+        self.speed_limit = float(speed_limit) / 3.6  # [m/s]
+        self.dt = float(dt)
+        self.av_length = float(av_length)
+
+    def best_speed(self, physical: np.ndarray) -> np.ndarray:
+        """v_best [m/s] for a batch of un-scaled observations."""
+        walking = physical[:, Obs.PEDESTRIAN_SPEED] != 0.0
+        d_low = physical[:, Obs.DX] - self.av_length / 2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            crossing_time = physical[:, Obs.PDTC] / physical[:, Obs.WALKING_SPEED]
+            yielding = walking & (d_low > 0.0) & (crossing_time > 0.0)
+            return np.where(yielding, d_low / np.where(yielding, crossing_time, 1.0), self.speed_limit)
+
+    def _act(self, physical: np.ndarray) -> np.ndarray:
+        v_best = self.best_speed(physical)
+        next_speeds = physical[:, Obs.AV_SPEED, None] + AV_ACCELERATIONS[None, :] * self.dt
+        return np.argmin(np.abs(next_speeds - v_best[:, None]), axis=1).astype(np.int64)
+
+    @classmethod
+    def from_config(cls, config: Mapping[str, Any]) -> AVBestResponse:
+        return cls(
+            config["observation_scale"],
+            config["normalize_observation"],
+            speed_limit=config["speed_limit"],
+            dt=1.0 / config["policy_frequency"],
+        )
+
+
+#: Rule classes by the names the env config's ``av_policy`` / ``pedestrian_policy`` accept.
+AV_RULE_CLASSES: dict[str, type[RulePolicy]] = {"best_response": AVBestResponse}
+PEDESTRIAN_RULE_CLASSES: dict[str, type[RulePolicy]] = {"ttc_rule": PedestrianTTCRule}
+
+
+def make_rule(agent: str, name: str, config: Mapping[str, Any]) -> RulePolicy:
+    """The rule called ``name`` for ``agent`` ('av' or 'pedestrian'), matched to ``config``."""
+    classes = AV_RULE_CLASSES if agent == "av" else PEDESTRIAN_RULE_CLASSES
+    if name not in classes:
+        raise ValueError(f"Unknown {agent} rule {name!r}; allowed: {sorted(classes)}.")
+    return classes[name].from_config(config)

@@ -1,0 +1,122 @@
+"""The two road users: the AV (highway-env's kinematic vehicle) and a point-like pedestrian.
+
+Both live in ``road.vehicles`` so that highway-env's ``Road.step`` integrates them. Collisions
+follow the paper's footprint test (:func:`is_collision`) on the state after each step, so
+highway-env's own look-ahead impact test, which can flag a crash one step early, is switched
+off for both (``check_collisions = False``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from highway_env.road.road import Road
+from highway_env.vehicle.kinematics import Vehicle
+from highway_env.vehicle.objects import RoadObject
+
+
+class AutonomousVehicle(Vehicle):
+    """The AV: highway-env's kinematic bicycle model driven straight along +x.
+
+    It never steers and never reverses: its speed is clamped at 0 after every step, since
+    highway-env's ``MIN_SPEED`` (-40 m/s) would let hard braking drive it backwards.
+    """
+
+    LENGTH = 5.0  # [m] highway-env's default car length
+    WIDTH = 2.0  # [m] highway-env's default car width
+
+    def __init__(self, road: Road, position: Sequence[float], speed: float) -> None:
+        super().__init__(road, position, heading=0.0, speed=speed)
+        self.check_collisions = False
+        self.action = {"steering": 0.0, "acceleration": 0.0}
+        self.acceleration = 0.0
+        """Realised acceleration of the last step, (v_new - v_old) / dt [m/s^2]."""
+        self.arrived = False
+        """Whether the AV has reached its goal; an arrived AV is parked and no longer moves."""
+
+    def set_acceleration(self, acceleration: float) -> None:
+        """Command the longitudinal acceleration [m/s^2] for the next step (never steering)."""
+        self.action = {"steering": 0.0, "acceleration": float(acceleration)}
+
+    def step(self, dt: float) -> None:
+        if self.arrived:
+            self.acceleration = 0.0
+            return
+        speed_before = self.speed
+        super().step(dt)
+        if self.speed < 0.0:
+            self.speed = 0.0
+        self.acceleration = (self.speed - speed_before) / dt
+
+    def on_state_update(self) -> None:
+        # The street is straight and the AV never steers: it stays in its lane, so
+        # highway-env's closest-lane search (3/4 of the step's cost) is skipped.
+        pass
+
+
+class Pedestrian(RoadObject):
+    """A point-like pedestrian crossing the street along y, at the crossing line.
+
+    For highway-env's rectangle tests and drawing it is a square of side 2 eta (the collision
+    margin) centred on the point, so that "the point lies in the AV's footprint grown by eta"
+    is exactly "the two rectangles overlap".
+    """
+
+    def __init__(
+        self,
+        road: Road,
+        position: Sequence[float],
+        walking_speed: float,
+        direction: int,
+        goal_y: float,
+        collision_margin: float,
+    ) -> None:
+        # Instance attributes, not class attributes: the margin differs between environments.
+        self.LENGTH = self.WIDTH = 2.0 * collision_margin  # [m]
+        super().__init__(road, position, heading=direction * np.pi / 2, speed=0.0)
+        self.check_collisions = False
+        self.walking_speed = float(walking_speed)
+        """v_walk: the speed of ``walk`` [m/s]."""
+        self.crossing_direction = int(direction)
+        """+1 when crossing towards +y (from the left sidewalk), -1 otherwise."""
+        self.goal_y = float(goal_y)
+        """y at which the pedestrian arrives [m]."""
+        self.walking = False
+        """Whether the last action was ``walk``."""
+        self.arrived = False
+        """Whether the pedestrian has reached the far sidewalk; it then stands still."""
+
+    def set_walking(self, walking: bool) -> None:
+        """``walk`` sets the speed to v_walk for the next step, ``wait`` sets it to 0."""
+        self.walking = bool(walking) and not self.arrived
+        self.speed = self.walking_speed if self.walking else 0.0
+
+    def act(self, action: object = None) -> None:
+        # Its action is set by the environment through set_walking (Road.act calls this).
+        pass
+
+    def step(self, dt: float) -> None:
+        if self.arrived:
+            return
+        self.position[1] += self.crossing_direction * self.speed * dt
+
+    @property
+    def remaining_distance(self) -> float:
+        """PDTC: the distance still to walk to the goal [m], never negative."""
+        return max(0.0, self.crossing_direction * (self.goal_y - self.position[1]))
+
+
+def is_collision(
+    av_position: np.ndarray,
+    pedestrian_position: np.ndarray,
+    margin: float,
+    av_length: float = AutonomousVehicle.LENGTH,
+    av_width: float = AutonomousVehicle.WIDTH,
+) -> bool:
+    """The paper's collision test: the pedestrian's point lies strictly inside the AV's
+    (axis-aligned) footprint grown by ``margin`` [m] on all sides."""
+    return bool(
+        abs(pedestrian_position[0] - av_position[0]) < av_length / 2 + margin
+        and abs(pedestrian_position[1] - av_position[1]) < av_width / 2 + margin
+    )
