@@ -205,7 +205,8 @@ class CrosswalkEnv(AbstractEnv):
         if options:
             unknown = set(options) - {"config"}
             if unknown:
-                raise ValueError(f"Unknown reset option(s) {sorted(unknown)}; allowed: ['config'].")
+                # Warn rather than raise: generic tools (PettingZoo's API test) pass their own.
+                gym.logger.warn(f"Ignoring unknown reset option(s) {sorted(unknown)}; known: ['config'].")
             self.configure(options.get("config"))
         self.update_metadata()
         self.define_spaces()
@@ -415,10 +416,15 @@ class CrosswalkEnv(AbstractEnv):
 
     @staticmethod
     def _checked_action(action: Any, n: int, who: str) -> int:
-        try:
-            index = int(np.asarray(action).reshape(-1)[0]) if not isinstance(action, int) else action
-        except (TypeError, ValueError, IndexError):
-            raise ValueError(f"Invalid {who} action {action!r}; expected an integer in [0, {n}).") from None
+        """The action as an int in [0, n); also takes numpy integers and one-element integer
+        arrays (what SB3's ``predict`` returns). Anything else raises ``ValueError``."""
+        if isinstance(action, (int, np.integer)) and not isinstance(action, bool):
+            index = int(action)
+        else:
+            array = np.asarray(action) if action is not None else np.asarray([])
+            if array.size != 1 or not np.issubdtype(array.dtype, np.integer):
+                raise ValueError(f"Invalid {who} action {action!r}; expected an integer in [0, {n}).")
+            index = int(array.reshape(-1)[0])
         if not 0 <= index < n:
             raise ValueError(f"Invalid {who} action {action!r}; expected an integer in [0, {n}).")
         return index

@@ -1,0 +1,109 @@
+"""The crosswalk scenario as a PettingZoo ``ParallelEnv`` (agents ``"av"`` and ``"pedestrian"``)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from highway_crosswalk.actions import AVAction, PedestrianAction
+from highway_crosswalk.env import AGENTS, CrosswalkEnv
+from highway_crosswalk.observations import observation_space
+
+
+class CrosswalkParallelEnv(ParallelEnv):
+    """Both road users act at every step, over the same :class:`CrosswalkEnv`.
+
+    Observations, rewards, terminations, truncations and infos are dicts keyed by agent. An
+    agent that reached its goal is terminated and leaves ``agents`` while the other goes on; a
+    collision terminates both; the 15 s timeout truncates those still active. Each agent's
+    ``infos`` entry is the environment's info dict of that step.
+
+    :param config: configuration keys of :mod:`highway_crosswalk.config`; ``controlled`` is
+        always ``"both"`` here.
+    :param render_mode: None, 'rgb_array' or 'human', as for the gymnasium env.
+    """
+
+    metadata = {
+        "name": "crosswalk_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 10,
+        "is_parallelizable": True,
+    }
+    possible_agents = list(AGENTS)
+
+    def __init__(self, config: Mapping[str, Any] | None = None, render_mode: str | None = None) -> None:
+        config = dict(config or {})
+        if config.setdefault("controlled", "both") != "both":
+            raise ValueError(
+                f"Configuration key 'controlled' must be 'both' in the PettingZoo env; got "
+                f"{config['controlled']!r}."
+            )
+        self.env = CrosswalkEnv(config=config, render_mode=render_mode)
+        self.render_mode = render_mode
+        self.agents: list[str] = []
+        # PettingZoo requires the same space object on every call.
+        self._observation_spaces = {agent: observation_space() for agent in AGENTS}
+        self._action_spaces = {
+            "av": spaces.Discrete(len(AVAction)),
+            "pedestrian": spaces.Discrete(len(PedestrianAction)),
+        }
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Discrete:
+        return self._action_spaces[agent]
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+        observations, info = self.env.reset(seed=seed, options=options)
+        self.agents = list(self.possible_agents)
+        return (
+            dict(zip(self.possible_agents, observations, strict=True)),
+            {agent: dict(info) for agent in self.agents},
+        )
+
+    def step(self, actions: Mapping[str, int]) -> tuple[
+        dict[str, np.ndarray],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, Any]],
+    ]:
+        if not self.agents:
+            raise RuntimeError("All agents are done; call reset() before step().")
+        missing = [agent for agent in self.agents if agent not in actions]
+        if missing:
+            raise ValueError(f"Missing action(s) for active agent(s) {missing}.")
+        # An agent that already arrived sends no action; the env ignores its slot.
+        joint = tuple(actions.get(agent, 0) for agent in self.possible_agents)
+        observations, _, _, truncated, info = self.env.step(joint)
+        agents_rewards = dict(zip(self.possible_agents, info["agents_rewards"], strict=True))
+        agents_done = dict(zip(self.possible_agents, info["agents_terminated"], strict=True))
+        active = self.agents
+        result = (
+            {agent: observations[AGENTS.index(agent)] for agent in active},
+            {agent: float(agents_rewards[agent]) for agent in active},
+            {agent: bool(agents_done[agent]) for agent in active},
+            {agent: bool(truncated and not agents_done[agent]) for agent in active},
+            {agent: dict(info) for agent in active},
+        )
+        self.agents = [
+            agent for agent in active if not (result[2][agent] or result[3][agent])
+        ]
+        return result
+
+    def render(self) -> np.ndarray | None:
+        return self.env.render()
+
+    def close(self) -> None:
+        self.env.close()
+
+    def state(self) -> np.ndarray:
+        """The noise-free, unscaled state vector (see :class:`~highway_crosswalk.observations.Obs`)."""
+        return self.env.true_state()

@@ -1,0 +1,88 @@
+"""The configuration surface: defaults documented, bad keys and values rejected clearly."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import pytest
+
+from highway_crosswalk import CrosswalkEnv
+from highway_crosswalk.config import CONFIG_BY_NAME, CONFIG_KEYS, default_config
+
+
+def test_every_default_key_is_documented():
+    env_defaults = CrosswalkEnv.default_config()
+    assert set(env_defaults) == set(CONFIG_BY_NAME)
+    for key in CONFIG_KEYS:
+        assert key.doc and key.unit
+        assert key.check(key.default) is None, key.name
+
+
+def test_defaults_are_the_papers():
+    config = default_config()
+    assert config["av_noise"] == 0.05 and config["pedestrian_noise"] == 0.0
+    assert config["collision_margin"] == 0.5
+    assert config["initial_speed_range"] == (30.0, 50.0)
+    assert config["initial_ttc_range"] == (1.0, 5.0)
+    assert config["street_widths"] == (6.0, 7.5)
+    assert config["walking_speeds"] == (1.16, 1.38, 1.47, 1.53, 1.55)
+    assert config["speed_limit"] == 50.0 and config["timeout"] == 15.0
+    assert config["policy_frequency"] == config["simulation_frequency"] == 10
+
+
+def test_unknown_key_names_key_and_suggests():
+    with pytest.raises(ValueError, match=r"'av_nosie'.*'av_noise'"):
+        gym.make("crosswalk-v0", config={"av_nosie": 0.1})
+
+
+def test_unknown_key_in_configure():
+    env = gym.make("crosswalk-v0").unwrapped
+    with pytest.raises(ValueError, match="duration"):
+        env.configure({"duration": 20})
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "message"),
+    [
+        ("controlled", "car", "one of"),
+        ("av_noise", -0.1, "finite number"),
+        ("pedestrian_noise", float("nan"), "finite number"),
+        ("collision_margin", "big", "finite number"),
+        ("initial_speed_range", (50.0, 30.0), "low <= high"),
+        ("initial_ttc_range", (1.0,), "pair"),
+        ("street_widths", (), "non-empty"),
+        ("walking_speeds", (1.0, -1.0), "positive"),
+        ("sides", ("up",), "left"),
+        ("observation_scale", (1.0,) * 9, "10 positive"),
+        ("timeout", 0, "finite number"),
+        ("av_policy", "greedy", "best_response"),
+        ("pedestrian_policy", 42, "predict"),
+        ("policy_frequency", 0, "positive integer"),
+        ("normalize_observation", 1, "True or False"),
+    ],
+)
+def test_bad_values_raise(key, value, message):
+    with pytest.raises(ValueError, match=message) as error:
+        CrosswalkEnv(config={key: value})
+    assert repr(key) in str(error.value)
+
+
+def test_frequencies_must_match():
+    with pytest.raises(ValueError, match="simulation_frequency"):
+        CrosswalkEnv(config={"simulation_frequency": 15})
+    CrosswalkEnv(config={"simulation_frequency": 20, "policy_frequency": 20})
+
+
+def test_bad_render_mode():
+    with pytest.raises(ValueError, match="render_mode"):
+        CrosswalkEnv(render_mode="ascii")
+
+
+def test_policy_object_accepted():
+    class Walker:
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return 1, state
+
+    env = CrosswalkEnv(config={"pedestrian_policy": Walker()})
+    env.reset(seed=0)
+    env.step(3)
+    assert env.pedestrian.walking
