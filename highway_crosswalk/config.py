@@ -263,3 +263,15 @@ def validate_config(config: Mapping[str, Any]) -> None:
                 "(the scenario takes one integration step per decision); got "
                 f"{config['simulation_frequency']} and {config['policy_frequency']}."
             )
+
+
+def config_table_markdown() -> str:
+    """The configuration keys as a Markdown table (key, default, unit, meaning), for the docs."""
+
+    def show(value: Any) -> str:
+        return f"`{value!r}`".replace("|", "\\|")
+
+    rows = ["| key | default | unit | meaning |", "| --- | --- | --- | --- |"]
+    for key in CONFIG_KEYS:
+        rows.append(f"| `{key.name}` | {show(key.default)} | {key.unit} | {key.doc.replace('|', '/')} |")
+    return "\n".join(rows)

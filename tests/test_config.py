@@ -86,3 +86,15 @@ def test_policy_object_accepted():
     env.reset(seed=0)
     env.step(3)
     assert env.pedestrian.walking
+
+
+def test_docs_config_table_is_current():
+    import pathlib
+    import subprocess
+    import sys
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    result = subprocess.run(
+        [sys.executable, str(root / "docs" / "gen_config_table.py"), "--check"], capture_output=True, text=True
+    )
+    assert result.returncode == 0, result.stderr
