@@ -116,7 +116,10 @@ class CrosswalkEnv(AbstractEnv):
     * v0: initial release.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
+    metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
+    config: dict[str, Any]
+    road: Any
+    viewer: Any
 
     def __init__(
         self,
@@ -328,9 +331,9 @@ class CrosswalkEnv(AbstractEnv):
         av, ped = self.av, self.pedestrian
         av_active, ped_active = not av.arrived, not ped.arrived
         self.last_actions = {"av": av_action, "pedestrian": ped_action}
-        if av_active:
+        if av_action is not None:
             self._av_action_type.act(av_action)
-        if ped_active:
+        if ped_action is not None:
             self._ped_action_type.act(ped_action)
         speeding = av_active and av.speed > self._speed_limit
 

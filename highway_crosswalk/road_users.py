@@ -25,6 +25,7 @@ class AutonomousVehicle(Vehicle):
 
     LENGTH = 5.0  # [m] highway-env's default car length
     WIDTH = 2.0  # [m] highway-env's default car width
+    speed: float  # [m/s]
 
     def __init__(self, road: Road, position: Sequence[float], speed: float) -> None:
         super().__init__(road, position, heading=0.0, speed=speed)
