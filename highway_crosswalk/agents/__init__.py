@@ -1,0 +1,97 @@
+"""Level-2 agents: the paper's DQN on stable-baselines3, loading trained models, training.
+
+``load_agent(path, agent="av")`` is what evaluation, videos and the environment's
+``av_policy`` / ``pedestrian_policy`` use to turn a saved model into a policy.
+
+torch and stable-baselines3 are imported on first use (``CrosswalkDQN``, ``load_agent``,
+``train``), so that importing this package, e.g. to build the command line, stays fast.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import zipfile
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from highway_crosswalk.agents.exploration import (
+    AV_RANDOM_ACTION_PROBABILITIES,
+    PEDESTRIAN_RANDOM_ACTION_PROBABILITIES,
+    EpisodeEpsilonSchedule,
+)
+
+if TYPE_CHECKING:
+    from highway_crosswalk.agents.dqn import CrosswalkDQN
+
+#: Number of actions of each agent's action space.
+ACTIONS_BY_AGENT = {"av": 6, "pedestrian": 2}
+
+#: Names served lazily, by the module that defines them.
+_LAZY = {
+    "CrosswalkDQN": "highway_crosswalk.agents.dqn",
+    "CombinedNStepReplayBuffer": "highway_crosswalk.agents.dqn",
+    "DuelingDQNPolicy": "highway_crosswalk.agents.dqn",
+    "DuelingQNetwork": "highway_crosswalk.agents.dqn",
+    "train": "highway_crosswalk.agents.training",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def load_agent(path: str | os.PathLike[str], agent: str = "av") -> CrosswalkDQN:
+    """Load a saved :class:`~highway_crosswalk.agents.dqn.CrosswalkDQN` zip as ``agent`` 's
+    policy (on CPU; call ``predict(obs, deterministic=True)`` for its greedy actions).
+
+    :param path: the model file (``av.zip`` / ``pedestrian.zip`` of a training run; the
+        ``.zip`` suffix may be left out, as in SB3).
+    :param agent: 'av' (the model must have 6 actions) or 'pedestrian' (2 actions).
+    :raises ValueError: naming the file and what was expected when it is missing, not an SB3
+        model zip, or a model of the other agent.
+    """
+    if agent not in ACTIONS_BY_AGENT:
+        raise ValueError(f"load_agent: agent must be one of {sorted(ACTIONS_BY_AGENT)}; got {agent!r}.")
+    file = Path(path)
+    if not file.is_file() and file.with_name(file.name + ".zip").is_file():
+        file = file.with_name(file.name + ".zip")
+    expected = f"a {agent} model saved by `highway-crosswalk train` (a CrosswalkDQN zip such as {agent}.zip)"
+    if not file.is_file():
+        raise ValueError(f"Model file {str(file)!r} does not exist; expected {expected}.")
+    if not zipfile.is_zipfile(file):
+        raise ValueError(f"Model file {str(file)!r} is not a zip archive; expected {expected}.")
+    from highway_crosswalk.agents.dqn import CrosswalkDQN
+
+    try:
+        model = CrosswalkDQN.load(file, device="cpu")
+    except Exception as error:  # SB3 / torch / pickle errors of a damaged or foreign file
+        raise ValueError(
+            f"Model file {str(file)!r} could not be loaded as a CrosswalkDQN "
+            f"({type(error).__name__}: {error}); expected {expected}."
+        ) from None
+    n_actions = getattr(model.action_space, "n", None)
+    saved_agent = getattr(model, "agent", None)
+    if n_actions != ACTIONS_BY_AGENT[agent] or (saved_agent is not None and saved_agent != agent):
+        other = saved_agent or {6: "av", 2: "pedestrian"}.get(int(n_actions or 0), "unknown agent")
+        raise ValueError(
+            f"Model file {str(file)!r} holds a model of the {other} ({n_actions} actions); "
+            f"expected {expected} with {ACTIONS_BY_AGENT[agent]} actions."
+        )
+    return model
+
+
+__all__ = [
+    "ACTIONS_BY_AGENT",
+    "AV_RANDOM_ACTION_PROBABILITIES",
+    "CombinedNStepReplayBuffer",
+    "CrosswalkDQN",
+    "DuelingDQNPolicy",
+    "DuelingQNetwork",
+    "EpisodeEpsilonSchedule",
+    "PEDESTRIAN_RANDOM_ACTION_PROBABILITIES",
+    "load_agent",
+    "train",
+]

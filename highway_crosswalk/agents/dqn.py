@@ -1,0 +1,485 @@
+"""The paper's DQN as stable-baselines3 components: subclasses of SB3's DQN, policy and buffer.
+
+SB3 2.9.2 already has Huber loss, gradient clipping (``max_grad_norm``), n-step returns
+(:class:`~stable_baselines3.common.buffers.NStepReplayBuffer`) and the update frequency. This
+module adds what it lacks, each switchable by one constructor argument of :class:`CrosswalkDQN`
+whose default is the paper's:
+
+=====================  ==========================  ===================================
+extension              argument                    where
+=====================  ==========================  ===================================
+double-DQN target      ``double_q=True``           :meth:`CrosswalkDQN.td_target`
+dueling head           ``dueling=True``            :class:`DuelingQNetwork`
+n-step returns         ``n_steps=3``               SB3's ``NStepReplayBuffer``
+combined replay        ``combined_replay=True``    :class:`CombinedNStepReplayBuffer`
+Huber loss (delta 1)   ``huber_delta=1.0``         :meth:`CrosswalkDQN.loss`
+gradient clipping 10   ``max_grad_norm=10``        SB3
+update every step      ``train_freq=1``,           SB3
+                       ``gradient_steps=1``
+50,000 transitions     ``buffer_size=50_000``      SB3
+episode-counted eps    ``random_episodes=250``,    :class:`~highway_crosswalk.agents.exploration.EpisodeEpsilonSchedule`
+                       ``epsilon_decay_end=800``
+biased random actions  ``random_action_probabilities``  :meth:`CrosswalkDQN.random_actions`
+=====================  ==========================  ===================================
+
+All randomness of exploration (the epsilon coin flip, the random actions) and of replay
+sampling comes from generators owned by the model and its buffer, seeded from ``seed``, never
+from the global ``np.random`` (which every SB3 constructor reseeds).
+
+A saved model is an ordinary SB3 zip: ``CrosswalkDQN.load(path)`` restores it without
+``custom_objects`` (the policy is registered in :attr:`CrosswalkDQN.policy_aliases`).
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import DQN
+from stable_baselines3.common.buffers import NStepReplayBuffer
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
+from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs, ReplayBufferSamples, Schedule
+from stable_baselines3.common.vec_env import VecNormalize
+from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
+from torch import nn
+from torch.nn import functional as F
+
+from highway_crosswalk.agents import hyperparams as hp
+from highway_crosswalk.agents.exploration import (
+    RANDOM_ACTION_PROBABILITIES,
+    EpisodeEpsilonSchedule,
+    check_probabilities,
+)
+
+#: The agent a model acts for, by the size of its action space.
+AGENT_BY_ACTIONS = {6: "av", 2: "pedestrian"}
+
+
+class DuelingQNetwork(QNetwork):
+    """SB3's Q-network with an optional dueling head: Q = V + A - mean(A).
+
+    With ``dueling=True`` the MLP ``net_arch`` is a shared trunk, followed by a value head
+    (one output) and an advantage head (one output per action). With ``dueling=False`` it is
+    SB3's plain :class:`~stable_baselines3.dqn.policies.QNetwork`.
+
+    :param observation_space: observation space (from the policy).
+    :param action_space: a ``Discrete`` action space (from the policy).
+    :param features_extractor: SB3 features extractor (from the policy).
+    :param features_dim: its output size (from the policy).
+    :param net_arch: hidden layer sizes (from the policy; SB3's default [64, 64]).
+    :param activation_fn: activation after each hidden layer (default ReLU).
+    :param normalize_images: SB3's switch, unused for vector observations.
+    :param dueling: use the dueling head (default True, the paper's).
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Discrete,
+        features_extractor: BaseFeaturesExtractor,
+        features_dim: int,
+        net_arch: list[int] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        normalize_images: bool = True,
+        dueling: bool = True,
+    ) -> None:
+        super().__init__(
+            observation_space,
+            action_space,
+            features_extractor,
+            features_dim,
+            net_arch,
+            activation_fn,
+            normalize_images,
+        )
+        self.dueling = bool(dueling)
+        if self.dueling:
+            del self.q_net
+            trunk = create_mlp(self.features_dim, -1, self.net_arch, self.activation_fn)
+            self.trunk = nn.Sequential(*trunk)
+            last = self.net_arch[-1] if self.net_arch else self.features_dim
+            self.value_head = nn.Linear(last, 1)
+            self.advantage_head = nn.Linear(last, int(self.action_space.n))
+
+    def forward(self, obs: PyTorchObs) -> th.Tensor:
+        """Q-values, shape (batch, n_actions)."""
+        features = self.extract_features(obs, self.features_extractor)
+        if not self.dueling:
+            return self.q_net(features)
+        hidden = self.trunk(features)
+        return self.combine(self.value_head(hidden), self.advantage_head(hidden))
+
+    @staticmethod
+    def combine(value: th.Tensor, advantage: th.Tensor) -> th.Tensor:
+        """The dueling aggregation Q = V + A - mean_a(A) (Wang et al. 2016, eq. 9).
+
+        :param value: V, shape (batch, 1).
+        :param advantage: A, shape (batch, n_actions).
+        """
+        return value + advantage - advantage.mean(dim=1, keepdim=True)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data["dueling"] = self.dueling
+        return data
+
+
+class DuelingDQNPolicy(DQNPolicy):
+    """SB3's DQN policy building :class:`DuelingQNetwork` s (online and target).
+
+    Takes SB3's ``DQNPolicy`` arguments (``net_arch``, ``activation_fn``, ...) plus
+    ``dueling`` (default True): whether both Q-networks use the dueling head.
+    """
+
+    def __init__(self, *args: Any, dueling: bool = True, **kwargs: Any) -> None:
+        self.dueling = bool(dueling)  # read by make_q_net() during the parent's _build()
+        super().__init__(*args, **kwargs)
+
+    def make_q_net(self) -> DuelingQNetwork:
+        net_args = self._update_features_extractor(self.net_args, features_extractor=None)
+        return DuelingQNetwork(**net_args, dueling=self.dueling).to(self.device)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data["dueling"] = self.dueling
+        return data
+
+
+class CombinedNStepReplayBuffer(NStepReplayBuffer):
+    """SB3's n-step replay buffer with combined experience replay (Zhang & Sutton 2017).
+
+    With ``combined=True`` every sampled batch holds the newest transition (the last one
+    added), the other ``batch_size - 1`` are drawn uniformly. Indices are drawn from the
+    buffer's own generator ``rng``, seeded by ``seed``. ``n_steps=1`` gives 1-step returns.
+    Time-outs (``info["TimeLimit.truncated"]``) bootstrap, as in SB3.
+
+    :param n_steps: n of the n-step return (from :class:`CrosswalkDQN`).
+    :param gamma: discount for the n-step return (from :class:`CrosswalkDQN`).
+    :param combined: put the newest transition in every batch (default True, the paper's).
+    :param seed: seed of the sampling generator (from :class:`CrosswalkDQN`; None: fresh entropy).
+    """
+
+    def __init__(
+        self,
+        *args: Any,
+        n_steps: int = 3,
+        gamma: float = 0.99,
+        combined: bool = True,
+        seed: int | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(*args, n_steps=n_steps, gamma=gamma, **kwargs)
+        if self.n_envs != 1:
+            raise ValueError(f"CombinedNStepReplayBuffer supports n_envs=1 only; got {self.n_envs}.")
+        self.combined = bool(combined)
+        self.rng = np.random.default_rng(None if seed is None else [int(seed), 1])
+
+    @property
+    def newest_index(self) -> int:
+        """Index of the last transition added."""
+        return (self.pos - 1) % self.buffer_size
+
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
+        """A batch of ``batch_size`` n-step transitions (the newest one last when combined).
+
+        As in SB3, the slot at ``pos`` (about to be overwritten) is never sampled.
+        """
+        if self.size() == 0:
+            raise ValueError("Cannot sample from an empty replay buffer.")
+        n_random = batch_size - 1 if self.combined else batch_size
+        if self.full:
+            batch_inds = (self.rng.integers(1, self.buffer_size, size=n_random) + self.pos) % self.buffer_size
+        else:
+            batch_inds = self.rng.integers(0, self.pos, size=n_random)
+        if self.combined:
+            batch_inds = np.append(batch_inds, self.newest_index)
+        return self._get_samples(batch_inds, env=env)
+
+
+class CrosswalkDQN(DQN):
+    """The paper's level-2 agent: SB3's DQN with the double-DQN target, a dueling head, n-step
+    returns, combined replay, an episode-counted epsilon and biased random actions.
+
+    Every argument of SB3's :class:`~stable_baselines3.DQN` is accepted (same meaning); the
+    defaults (from :mod:`highway_crosswalk.agents.hyperparams`) are the paper's where it gives
+    them (marked *paper*) and the project's otherwise (see docs/agents.md).
+
+    :param policy: the policy, default ``"MlpPolicy"`` (here :class:`DuelingDQNPolicy`).
+    :param env: the environment, or None with ``observation_space`` and ``action_space`` for a
+        model driven by hand (the two-learner trainer).
+    :param learning_rate: Adam step size (project: 5e-4).
+    :param buffer_size: replay capacity in transitions (*paper*: 50,000).
+    :param learning_starts: transitions collected before the first update (project: 1,000).
+    :param batch_size: minibatch size (project: 64).
+    :param tau: target soft-update coefficient (1: hard copy, project).
+    :param gamma: discount (project: 0.99).
+    :param train_freq: env steps between updates (*paper*: 1).
+    :param gradient_steps: updates per update round (*paper*: 1).
+    :param target_update_interval: env steps between target copies (project: 1,000).
+    :param max_grad_norm: gradient-norm clip (*paper*: 10).
+    :param n_steps: n of the n-step return (project: 3; 1 disables it).
+    :param double_q: double-DQN target (*paper*: True; False: SB3's max over the target net).
+    :param dueling: dueling head (*paper*: True).
+    :param combined_replay: newest transition in every batch (*paper*: True).
+    :param huber_delta: delta of the Huber loss (*paper*: 1.0); None uses the squared error.
+    :param net_arch: hidden layer sizes of the MLP (project: (128, 128)); overridden by
+        ``policy_kwargs["net_arch"]``.
+    :param random_episodes: episodes acting fully at random (*paper*: 250).
+    :param epsilon_decay_end: episode where epsilon reaches its floor (*paper*: 800).
+    :param exploration_final_eps: the epsilon floor (project: 0.01).
+    :param random_action_probabilities: distribution of random actions, one probability per
+        action; None takes the agent's (see :mod:`highway_crosswalk.agents.exploration`).
+    :param agent: 'av' or 'pedestrian', saved with the model; None infers it from the action
+        space size (6: AV, 2: pedestrian).
+    :param observation_space: observation space when ``env`` is None.
+    :param action_space: action space when ``env`` is None.
+    :param seed: seeds SB3 (global numpy/torch, reseeded by every constructor) and the
+        model's own exploration and replay generators.
+    :param device: torch device (default "cpu": small MLPs are faster there).
+    :param kwargs: other SB3 DQN arguments (``tensorboard_log``, ``policy_kwargs``, ``verbose``...).
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        **DQN.policy_aliases,
+        "MlpPolicy": DuelingDQNPolicy,
+        "DuelingMlpPolicy": DuelingDQNPolicy,
+    }
+    policy: DuelingDQNPolicy
+
+    def __init__(
+        self,
+        policy: str | type[DQNPolicy] = "MlpPolicy",
+        env: GymEnv | str | None = None,
+        learning_rate: float | Schedule = hp.LEARNING_RATE,
+        buffer_size: int = hp.BUFFER_SIZE,
+        learning_starts: int = hp.LEARNING_STARTS,
+        batch_size: int = hp.BATCH_SIZE,
+        tau: float = hp.TAU,
+        gamma: float = hp.GAMMA,
+        train_freq: int | tuple[int, str] = hp.TRAIN_FREQ,
+        gradient_steps: int = hp.GRADIENT_STEPS,
+        target_update_interval: int = hp.TARGET_UPDATE_INTERVAL,
+        max_grad_norm: float = hp.MAX_GRAD_NORM,
+        n_steps: int = hp.N_STEPS,
+        double_q: bool = hp.DOUBLE_Q,
+        dueling: bool = hp.DUELING,
+        combined_replay: bool = hp.COMBINED_REPLAY,
+        huber_delta: float | None = hp.HUBER_DELTA,
+        net_arch: Sequence[int] = hp.NET_ARCH,
+        random_episodes: int = hp.RANDOM_EPISODES,
+        epsilon_decay_end: int = hp.EPSILON_DECAY_END,
+        exploration_final_eps: float = hp.EXPLORATION_FINAL_EPS,
+        random_action_probabilities: Sequence[float] | None = None,
+        agent: str | None = None,
+        observation_space: spaces.Space | None = None,
+        action_space: spaces.Space | None = None,
+        seed: int | None = None,
+        device: th.device | str = "cpu",
+        _init_setup_model: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        if int(n_steps) < 1:
+            raise ValueError(f"n_steps must be a positive integer; got {n_steps!r}.")
+        if huber_delta is not None and not huber_delta > 0:
+            raise ValueError(f"huber_delta must be positive or None (squared error); got {huber_delta!r}.")
+        if agent is not None and agent not in AGENT_BY_ACTIONS.values():
+            raise ValueError(f"agent must be 'av', 'pedestrian' or None; got {agent!r}.")
+        policy_kwargs = dict(kwargs.pop("policy_kwargs", None) or {})
+        policy_kwargs.setdefault("net_arch", list(net_arch))
+        policy_class = self.policy_aliases.get(policy, policy) if isinstance(policy, str) else policy
+        if isinstance(policy_class, type) and issubclass(policy_class, DuelingDQNPolicy):
+            policy_kwargs.setdefault("dueling", bool(dueling))
+        elif dueling and _init_setup_model:
+            raise ValueError(
+                f"dueling=True needs a DuelingDQNPolicy; got policy {policy!r}. "
+                "Pass dueling=False to use another policy class."
+            )
+        replay_buffer_kwargs = {
+            "n_steps": int(n_steps),
+            "gamma": float(gamma),
+            "combined": bool(combined_replay),
+            "seed": seed,
+            **(kwargs.pop("replay_buffer_kwargs", None) or {}),
+        }
+        super().__init__(
+            policy,
+            env,  # type: ignore[arg-type]
+            learning_rate=learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            replay_buffer_class=kwargs.pop("replay_buffer_class", CombinedNStepReplayBuffer),
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            n_steps=int(n_steps),
+            target_update_interval=target_update_interval,
+            exploration_initial_eps=1.0,
+            exploration_final_eps=exploration_final_eps,
+            max_grad_norm=max_grad_norm,
+            policy_kwargs=policy_kwargs,
+            seed=seed,
+            device=device,
+            _init_setup_model=False,
+            **kwargs,
+        )
+        if env is None and observation_space is not None and action_space is not None:
+            self.observation_space = observation_space
+            self.action_space = action_space
+            self.n_envs = 1
+        self.double_q = bool(double_q)
+        self.huber_delta = None if huber_delta is None else float(huber_delta)
+        self.epsilon_schedule = EpisodeEpsilonSchedule(
+            int(random_episodes), int(epsilon_decay_end), float(exploration_final_eps)
+        )
+        self.agent = agent
+        self._random_action_probabilities = (
+            None if random_action_probabilities is None else tuple(random_action_probabilities)
+        )
+        self.recent_losses: list[float] = []
+        if _init_setup_model:
+            if self.observation_space is None or self.action_space is None:
+                raise ValueError(
+                    "CrosswalkDQN needs an env, or both observation_space and action_space."
+                )
+            self._setup_model()
+
+    # ------------------------------------------------------------------ setup
+
+    def _setup_model(self) -> None:
+        with warnings.catch_warnings():
+            # The n-step return is configured through replay_buffer_kwargs, as SB3 asks.
+            warnings.filterwarnings("ignore", message=r".*is ignored because a custom `replay_buffer_class`")
+            super()._setup_model()
+        n_actions = int(self.action_space.n)  # type: ignore[union-attr]
+        if self.agent is None:
+            self.agent = AGENT_BY_ACTIONS.get(n_actions)
+        if self._random_action_probabilities is None and self.agent is not None:
+            self._random_action_probabilities = RANDOM_ACTION_PROBABILITIES[self.agent]
+        self.random_action_p = check_probabilities(self._random_action_probabilities, n_actions)
+        # Restored by load() (set in __dict__ before _setup_model runs): keep its state.
+        if getattr(self, "exploration_rng", None) is None:
+            self.exploration_rng = np.random.default_rng(None if self.seed is None else [int(self.seed), 0])
+
+    # ------------------------------------------------------------------ exploration
+
+    def current_epsilon(self) -> float:
+        """epsilon for the current episode (``_episode_num`` finished episodes so far)."""
+        return self.epsilon_schedule(self._episode_num)
+
+    def random_actions(self, n: int) -> np.ndarray:
+        """``n`` random actions drawn from ``random_action_p`` with the model's own generator."""
+        return self.exploration_rng.choice(len(self.random_action_p), size=n, p=self.random_action_p)
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """SB3's ``predict``; unless ``deterministic``, epsilon-greedy with this episode's
+        epsilon, one coin flip per observation, random actions from ``random_action_p``.
+
+        :param observation: one observation or a batch.
+        :param state: passed through (no recurrent state).
+        :param episode_start: unused (SB3's signature).
+        :param deterministic: greedy actions only (default False, SB3's).
+        """
+        if deterministic:
+            return self.policy.predict(observation, state, episode_start, True)
+        epsilon = self.current_epsilon()
+        vectorized = self.policy.is_vectorized_observation(observation)
+        n = np.asarray(observation).shape[0] if vectorized else 1
+        explore = self.exploration_rng.random(n) < epsilon
+        if explore.all():
+            actions = self.random_actions(n)
+        else:
+            actions, state = self.policy.predict(observation, state, episode_start, True)
+            actions = np.array(actions).reshape(n)
+            if explore.any():
+                actions[explore] = self.random_actions(int(explore.sum()))
+        return (actions if vectorized else np.array(actions[0])), state
+
+    def _sample_action(
+        self, learning_starts: int, action_noise: Any = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        # SB3's warm-up draws uniform actions from the global generator: use ours instead.
+        if self.num_timesteps < learning_starts:
+            action = self.random_actions(n_envs)
+        else:
+            action, _ = self.predict(self._last_obs, deterministic=False)  # type: ignore[arg-type]
+        return action, action
+
+    def _on_step(self) -> None:
+        super()._on_step()  # target-network update every target_update_interval steps
+        self.exploration_rate = self.current_epsilon()
+        self.logger.record("rollout/exploration_rate", self.exploration_rate)
+
+    # ------------------------------------------------------------------ learning
+
+    def td_target(
+        self,
+        rewards: th.Tensor,
+        dones: th.Tensor,
+        discounts: th.Tensor | float,
+        next_observations: th.Tensor,
+    ) -> th.Tensor:
+        """The (n-step) TD target, shape (batch, 1).
+
+        Double DQN: y = r + (1 - done) * discount * Q_target(s', argmax_a Q_online(s', a));
+        without it: y = r + (1 - done) * discount * max_a Q_target(s', a).
+
+        :param rewards: (n-step discounted) rewards, shape (batch, 1).
+        :param dones: 1 for a terminal end of the n steps (not a time-out), shape (batch, 1).
+        :param discounts: gamma ** (steps bootstrapped over), shape (batch, 1), or a float.
+        :param next_observations: the observation to bootstrap from.
+        """
+        with th.no_grad():
+            next_q_target = self.q_net_target(next_observations)
+            if self.double_q:
+                best = self.q_net(next_observations).argmax(dim=1, keepdim=True)
+                next_q = th.gather(next_q_target, dim=1, index=best)
+            else:
+                next_q = next_q_target.max(dim=1, keepdim=True).values
+            return rewards + (1 - dones) * discounts * next_q
+
+    def loss(self, current_q: th.Tensor, target_q: th.Tensor) -> th.Tensor:
+        """Huber loss with ``huber_delta`` (squared error when None), averaged over the batch."""
+        if self.huber_delta is None:
+            return F.mse_loss(current_q, target_q)
+        return F.huber_loss(current_q, target_q, delta=self.huber_delta)
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        """SB3's DQN update with :meth:`td_target` and :meth:`loss`; losses go to
+        ``recent_losses`` (drained by the trainer for its per-episode log) and SB3's logger."""
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        losses = []
+        for _ in range(gradient_steps):
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
+            target_q = self.td_target(
+                replay_data.rewards, replay_data.dones, discounts, replay_data.next_observations
+            )
+            current_q = th.gather(self.q_net(replay_data.observations), dim=1, index=replay_data.actions.long())
+            loss = self.loss(current_q, target_q)
+            losses.append(loss.item())
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+            th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+            self.policy.optimizer.step()
+        self._n_updates += gradient_steps
+        self.recent_losses.extend(losses)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/loss", float(np.mean(losses)))
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "recent_losses"]
