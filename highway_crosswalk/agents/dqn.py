@@ -41,6 +41,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3 import DQN
 from stable_baselines3.common.buffers import NStepReplayBuffer
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
 from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs, ReplayBufferSamples, Schedule
@@ -364,6 +365,9 @@ class CrosswalkDQN(DQN):
         if self._random_action_probabilities is None and self.agent is not None:
             self._random_action_probabilities = RANDOM_ACTION_PROBABILITIES[self.agent]
         self.random_action_p = check_probabilities(self._random_action_probabilities, n_actions)
+        if getattr(self, "_logger", None) is None:
+            # A silent logger for a model driven by hand; learn() and set_logger() replace it.
+            self._logger = Logger(folder=None, output_formats=[])
         # Restored by load() (set in __dict__ before _setup_model runs): keep its state.
         if getattr(self, "exploration_rng", None) is None:
             self.exploration_rng = np.random.default_rng(None if self.seed is None else [int(self.seed), 0])

@@ -1,0 +1,158 @@
+"""The ``highway-crosswalk train`` subcommand: its parser and the function that runs it.
+
+:mod:`highway_crosswalk.cli` registers it with :func:`add_train_parser`; torch and
+stable-baselines3 are imported only when the command runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from typing import Any
+
+from highway_crosswalk.agents import hyperparams as hp
+
+#: Hyperparameter flags: (flag, CrosswalkDQN argument, type, help).
+_HYPERPARAMETER_FLAGS: tuple[tuple[str, str, Any, str], ...] = (
+    ("--learning-rate", "learning_rate", float, "Adam step size"),
+    ("--gamma", "gamma", float, "discount per 0.1 s step"),
+    ("--batch-size", "batch_size", int, "minibatch size"),
+    ("--buffer-size", "buffer_size", int, "replay capacity in transitions (paper: 50,000)"),
+    ("--learning-starts", "learning_starts", int, "transitions before the first update"),
+    ("--target-update-interval", "target_update_interval", int,
+     "env steps between target-network copies"),
+    ("--tau", "tau", float, "target update coefficient (1: hard copy)"),
+    ("--n-steps", "n_steps", int, "n of the n-step return (1 disables it)"),
+    ("--net-arch", "net_arch", None, "hidden layer sizes, comma-separated"),
+    ("--exploration-final-eps", "exploration_final_eps", float, "epsilon floor"),
+    ("--random-episodes", "random_episodes", int, "fully random episodes at the start (paper: 250)"),
+    ("--epsilon-decay-end", "epsilon_decay_end", int, "episode where epsilon reaches its floor (paper: 800)"),
+    ("--max-grad-norm", "max_grad_norm", float, "gradient-norm clip (paper: 10)"),
+    ("--huber-delta", "huber_delta", float, "Huber loss delta (paper: 1)"),
+)
+#: Switches that turn one of the paper's extensions off (ablations).
+_ABLATION_FLAGS = (
+    ("--no-double-q", "double_q", "plain DQN target (max over the target net)"),
+    ("--no-dueling", "dueling", "plain Q-network head"),
+    ("--no-combined-replay", "combined_replay", "uniform replay (the newest transition is not forced)"),
+)
+
+
+def _layer_sizes(text: str) -> list[int]:
+    """argparse type: comma-separated positive layer sizes, e.g. '128,128'."""
+    try:
+        sizes = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if not sizes or any(size < 1 for size in sizes):
+        raise argparse.ArgumentTypeError(f"expected comma-separated positive integers, got {text!r}")
+    return sizes
+
+
+def _non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return value
+
+
+def _int_at_least(low: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}")
+        return value
+
+    return parse
+
+
+def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add the ``train`` parser to ``subparsers`` and return it (the caller sets ``func``).
+
+    :param subparsers: the ``add_subparsers()`` object of the ``highway-crosswalk`` parser.
+    """
+    parser = subparsers.add_parser(
+        "train",
+        help="train the level-2 (DQN) agents of setting 1 or 2",
+        description=(
+            "Train the DQN agent(s) of setting 1 (the AV learns against the rule pedestrian) or "
+            "2 (the AV and the pedestrian learn together) with the training margin eta = 1.5 m, "
+            "then evaluate with eta = 0.5 m. Writes into OUT: av.zip (and pedestrian.zip), "
+            "config.json, a CSV log per agent, TensorBoard logs, checkpoints, eval.json."
+        ),
+    )
+    parser.add_argument("--setting", required=True, choices=["1", "2"],
+                        help="1: DQN AV vs rule pedestrian; 2: DQN AV and DQN pedestrian")
+    parser.add_argument("--ped-noise", required=True, type=_non_negative_float, metavar="ALPHA",
+                        help="alpha_ped: the pedestrian's observation noise, in training and evaluation")
+    parser.add_argument("--av-noise", type=_non_negative_float, default=0.05, metavar="ALPHA",
+                        help="alpha_AV (default: %(default)s)")
+    parser.add_argument("--seed", required=True, type=_int_at_least(0), help="seed of the run")
+    parser.add_argument("--episodes", type=_int_at_least(1), default=8000,
+                        help="training episodes (default: %(default)s, the paper's)")
+    parser.add_argument("--out", required=True, metavar="RUN", help="the run directory")
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--resume", action="store_true",
+                       help="continue the run in OUT from its last checkpoint")
+    group.add_argument("--overwrite", action="store_true", help="replace a run in OUT")
+    parser.add_argument("--checkpoint-every", type=_int_at_least(1), default=250, metavar="EPISODES",
+                        help="episodes between checkpoints (default: %(default)s)")
+    parser.add_argument("--eval-episodes", type=_int_at_least(0), default=10_000,
+                        help="episodes of the final evaluation, 0 skips it (default: %(default)s)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard logs")
+
+    hyper = parser.add_argument_group(
+        "hyperparameters", "CrosswalkDQN arguments for every learner (see docs/agents.md)"
+    )
+    for flag, name, kind, text in _HYPERPARAMETER_FLAGS:
+        default = hp.DEFAULTS[name]
+        shown = ",".join(str(v) for v in default) if isinstance(default, tuple) else default
+        hyper.add_argument(flag, dest=name, type=_layer_sizes if kind is None else kind,
+                           default=argparse.SUPPRESS, help=f"{text} (default: {shown})")
+    for flag, name, text in _ABLATION_FLAGS:
+        hyper.add_argument(flag, dest=name, action="store_false", default=argparse.SUPPRESS, help=text)
+    return parser
+
+
+def hyperparameters_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """The hyperparameter overrides the command line gave (flags left out are absent)."""
+    names = [name for _, name, _, _ in _HYPERPARAMETER_FLAGS] + [name for _, name, _ in _ABLATION_FLAGS]
+    return {name: getattr(args, name) for name in names if hasattr(args, name)}
+
+
+def run_train(args: argparse.Namespace) -> int:
+    """Run ``train`` for parsed arguments; prints where the run went and its evaluation.
+
+    :param args: the namespace of :func:`add_train_parser`'s parser.
+    :raises ValueError: for bad input (the command line turns it into a one-line error).
+    """
+    from highway_crosswalk.agents.training import train
+
+    result = train(
+        args.setting,
+        ped_noise=args.ped_noise,
+        av_noise=args.av_noise,
+        seed=args.seed,
+        episodes=args.episodes,
+        out=args.out,
+        resume=args.resume,
+        overwrite=args.overwrite,
+        progress=not args.no_progress,
+        checkpoint_every=args.checkpoint_every,
+        eval_episodes=args.eval_episodes,
+        tensorboard=not args.no_tensorboard,
+        **hyperparameters_from_args(args),
+    )
+    models = ", ".join(str(path) for path in result.models.values())
+    print(f"Trained setting {args.setting} for {result.episodes} episodes: {models}")
+    if result.evaluation is not None:
+        print(json.dumps(result.evaluation, allow_nan=False))
+    return 0
