@@ -1,0 +1,462 @@
+"""The paper's noise sweep: settings x alpha_ped x seeds, each a run, executed in parallel.
+
+A run is one (setting, alpha_ped, seed): trained (settings 1, 2) with
+:func:`highway_crosswalk.agents.training.train`, then evaluated, or only evaluated (setting X).
+:func:`execute_run` is the whole run and is the same code whichever backend executes it: a local
+process pool (:mod:`concurrent.futures`) or Ray. A sweep directory holds::
+
+    sweep.json                 the sweep's parameters (settings, noise levels, seeds, episodes)
+    runs/<run id>/             one directory per run: its training files (settings 1, 2),
+                               run.log (everything the run printed) and result.json
+    results.csv                one row per run: parameters, metrics, wall time, versions, status
+    summary.csv                per (setting, alpha_ped): median, 10 % and 90 % quantiles
+
+Every file is written atomically (a temporary file, then :func:`os.replace`). Running the same
+sweep again skips runs whose result.json says ``ok`` and runs (or resumes) the others; a run
+that raises is recorded with status ``failed`` and its error, and the others go on.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+import logging
+import math
+import os
+import time
+import traceback
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from highway_crosswalk.settings import get_setting
+
+logger = logging.getLogger(__name__)
+
+#: The paper's alpha_ped grid.
+PAPER_PED_NOISES = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
+#: The metrics summarised across seeds, and their columns in results.csv.
+METRICS = ("collision_rate", "timeout_rate", "av_duration_mean", "ped_duration_mean")
+#: Quantiles of the band (the paper's 80 % interval) and the median.
+QUANTILES = {"median": 0.5, "q10": 0.1, "q90": 0.9}
+BACKENDS = ("local", "ray")
+
+RESULT_COLUMNS = (
+    "run_id", "setting", "av_noise", "ped_noise", "seed", "episodes", "eval_episodes", "trainer",
+    "status", *METRICS, "collisions", "eval_episodes_run", "wall_time", "error", "versions",
+)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a sweep.
+
+    :param setting: '1', '2' or 'X'.
+    :param ped_noise: alpha_ped, in training and evaluation (the paper trains at the level it evaluates).
+    :param av_noise: alpha_AV (the paper's 0.05).
+    :param seed: the run's seed (training and evaluation seeds derive from it).
+    :param episodes: training episodes (settings 1, 2; the paper's 8,000).
+    :param eval_episodes: evaluation episodes (the paper's 10,000).
+    :param trainer: which trainer trains settings 1 and 2 (see :data:`TRAINERS`).
+    :param train_options: extra keyword arguments of the trainer (hyperparameters, ...).
+    """
+
+    setting: str
+    ped_noise: float
+    av_noise: float = 0.05
+    seed: int = 0
+    episodes: int = 8000
+    eval_episodes: int = 10_000
+    trainer: str = "sb3"
+    train_options: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def run_id(self) -> str:
+        """The run's directory name, e.g. ``setting-1_ped-0.30_av-0.05_seed-3``."""
+        return f"setting-{self.setting}_ped-{self.ped_noise:.2f}_av-{self.av_noise:.2f}_seed-{self.seed}"
+
+
+def _versions() -> dict[str, str]:
+    names = ("highway-crosswalk", "highway-env", "gymnasium", "stable-baselines3", "torch", "numpy")
+    found = {}
+    for name in names:
+        try:
+            found[name] = version(name)
+        except PackageNotFoundError:
+            found[name] = "not installed"
+    return found
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` so that readers see the old or the new file, never a part."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def read_result(run_dir: Path) -> dict[str, Any] | None:
+    """The run's result.json, or None when it has none (or an unreadable one)."""
+    try:
+        return json.loads((run_dir / "result.json").read_text(encoding="utf-8"))
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+
+
+# ----------------------------------------------------------------- one run
+
+
+def _train_sb3(spec: RunSpec, run_dir: Path) -> dict[str, Any]:
+    """Train with the agents issue's SB3 trainer (resuming a checkpointed run), return eval.json."""
+    from highway_crosswalk.agents.training import train
+
+    status_path = run_dir / "status.json"
+    status = json.loads(status_path.read_text(encoding="utf-8")) if status_path.is_file() else None
+    finished = bool(status and status.get("finished")) and (run_dir / "eval.json").is_file()
+    if not finished:
+        has_checkpoint = (run_dir / "checkpoints" / "state.json").is_file()
+        has_anything = status is not None or (run_dir / "config.json").exists()
+        train(
+            spec.setting,
+            ped_noise=spec.ped_noise,
+            av_noise=spec.av_noise,
+            seed=spec.seed,
+            episodes=spec.episodes,
+            out=run_dir,
+            resume=has_checkpoint,
+            overwrite=has_anything and not has_checkpoint,
+            progress=False,
+            eval_episodes=spec.eval_episodes,
+            **dict(spec.train_options),
+        )
+    return json.loads((run_dir / "eval.json").read_text(encoding="utf-8"))
+
+
+#: Trainers by name: each trains the run's learners into ``run_dir`` and returns the metrics of
+#: its final evaluation (the schema of ``evaluate --json``).
+TRAINERS: dict[str, Callable[[RunSpec, Path], dict[str, Any]]] = {"sb3": _train_sb3}
+
+
+def _evaluate_rules(spec: RunSpec) -> dict[str, Any]:
+    from highway_crosswalk.evaluation import evaluate
+
+    return evaluate(
+        spec.setting,
+        ped_noise=spec.ped_noise,
+        av_noise=spec.av_noise,
+        episodes=spec.eval_episodes,
+        seed=spec.seed,
+        progress=False,
+    ).to_dict()
+
+
+def execute_run(spec: RunSpec, run_dir: str | os.PathLike[str]) -> dict[str, Any]:
+    """Run ``spec`` in ``run_dir`` and record it there as result.json; returns that record.
+
+    Everything the run prints goes to ``run_dir/run.log``. An exception is caught and recorded
+    (status ``failed``, the error and its traceback in the log), so one bad run never stops a
+    sweep. The same function runs in a local worker process or a Ray task.
+    """
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    record: dict[str, Any] = {**asdict(spec), "run_id": spec.run_id, "train_options": dict(spec.train_options)}
+    with open(run_dir / "run.log", "a", encoding="utf-8") as log, contextlib.redirect_stdout(
+        log
+    ), contextlib.redirect_stderr(log):
+        print(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} run {spec.run_id}", flush=True)
+        try:
+            setting = get_setting(spec.setting)
+            if setting.trains:
+                if spec.trainer not in TRAINERS:
+                    raise ValueError(f"Unknown trainer {spec.trainer!r}; allowed: {sorted(TRAINERS)}.")
+                metrics = TRAINERS[spec.trainer](spec, run_dir)
+            else:
+                metrics = _evaluate_rules(spec)
+            record.update(status="ok", metrics=metrics, error="")
+        except Exception as error:  # noqa: BLE001 - a sweep records every failure and goes on
+            traceback.print_exc(file=log)
+            record.update(status="failed", metrics={}, error=f"{type(error).__name__}: {error}")
+        record.update(wall_time=time.perf_counter() - start, versions=_versions())
+        print(f"--- status {record['status']} after {record['wall_time']:.1f} s", flush=True)
+    write_atomic(run_dir / "result.json", json.dumps(record, indent=2, allow_nan=False))
+    return record
+
+
+def _execute_run_from_dict(spec: dict[str, Any], run_dir: str) -> dict[str, Any]:
+    """Picklable entry point for workers: ``RunSpec`` from plain data."""
+    spec = dict(spec)
+    spec["train_options"] = tuple(tuple(item) for item in spec.get("train_options", ()))
+    return execute_run(RunSpec(**spec), run_dir)
+
+
+# ----------------------------------------------------------------- a sweep
+
+
+def make_specs(
+    settings: Sequence[str],
+    ped_noises: Sequence[float],
+    seeds: int | Sequence[int],
+    av_noise: float = 0.05,
+    episodes: int = 8000,
+    eval_episodes: int = 10_000,
+    trainer: str = "sb3",
+    train_options: Mapping[str, Any] | None = None,
+) -> list[RunSpec]:
+    """The runs of a sweep: every setting x alpha_ped x seed (``seeds``: a count or a list)."""
+    seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
+    if not seed_list:
+        raise ValueError("A sweep needs at least one seed.")
+    if any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seed_list):
+        raise ValueError(f"Seeds must be non-negative integers; got {seed_list}.")
+    for noise in (*ped_noises, av_noise):
+        if not (isinstance(noise, (int, float)) and math.isfinite(noise) and noise >= 0):
+            raise ValueError(f"Noise levels must be finite numbers >= 0; got {noise!r}.")
+    for count, name in ((episodes, "episodes"), (eval_episodes, "eval_episodes")):
+        if not isinstance(count, int) or count <= 0:
+            raise ValueError(f"{name} must be a positive integer; got {count!r}.")
+    names = [get_setting(s).name for s in settings]
+    if trainer not in TRAINERS:
+        raise ValueError(f"Unknown trainer {trainer!r}; allowed: {sorted(TRAINERS)}.")
+    options = tuple(sorted((train_options or {}).items()))
+    return [
+        RunSpec(name, float(noise), float(av_noise), seed, episodes, eval_episodes, trainer, options)
+        for name in dict.fromkeys(names)
+        for noise in dict.fromkeys(ped_noises)
+        for seed in seed_list
+    ]
+
+
+def _row(record: Mapping[str, Any]) -> dict[str, Any]:
+    metrics = record.get("metrics") or {}
+    row = {column: record.get(column, "") for column in RESULT_COLUMNS}
+    for metric in METRICS:
+        value = metrics.get(metric)
+        row[metric] = "" if value is None else value
+    row["collisions"] = metrics.get("collisions", "")
+    row["eval_episodes_run"] = metrics.get("episodes", "")
+    row["versions"] = json.dumps(record.get("versions", {}), sort_keys=True)
+    return row
+
+
+def write_results(out: Path, records: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Write results.csv (one row per run, sorted by setting, alpha_ped, seed); returns the rows."""
+    rows = sorted(
+        (_row(r) for r in records), key=lambda r: (str(r["setting"]), float(r["ped_noise"]), int(r["seed"]))
+    )
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=RESULT_COLUMNS)
+    writer.writeheader()
+    writer.writerows(rows)
+    write_atomic(out / "results.csv", buffer.getvalue())
+    return rows
+
+
+def summarise(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Per (setting, alpha_AV, alpha_ped): the median and 10 % / 90 % quantiles of each metric
+    over the runs with status ``ok`` (numpy's default linear interpolation; durations that a run
+    could not measure are left out)."""
+    groups: dict[tuple[str, float, float], list[Mapping[str, Any]]] = {}
+    for row in rows:
+        if row["status"] != "ok":
+            continue
+        key = (str(row["setting"]), float(row["av_noise"]), float(row["ped_noise"]))
+        groups.setdefault(key, []).append(row)
+    summary = []
+    for (setting, av_noise, ped_noise), members in sorted(groups.items()):
+        entry: dict[str, Any] = {
+            "setting": setting, "av_noise": av_noise, "ped_noise": ped_noise, "runs": len(members),
+        }
+        for metric in METRICS:
+            values = np.array([float(m[metric]) for m in members if m[metric] not in ("", None)])
+            for suffix, q in QUANTILES.items():
+                entry[f"{metric}_{suffix}"] = float(np.quantile(values, q)) if values.size else ""
+        summary.append(entry)
+    return summary
+
+
+def write_summary(out: Path, summary: Sequence[Mapping[str, Any]]) -> None:
+    """Write summary.csv from :func:`summarise`'s rows."""
+    columns = ["setting", "av_noise", "ped_noise", "runs"] + [
+        f"{metric}_{suffix}" for metric in METRICS for suffix in QUANTILES
+    ]
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=columns)
+    writer.writeheader()
+    writer.writerows(summary)
+    write_atomic(out / "summary.csv", buffer.getvalue())
+
+
+@dataclass
+class SweepOutcome:
+    """What a call of :func:`run_sweep` did."""
+
+    records: list[dict[str, Any]]
+    """result.json of every run of the sweep."""
+    executed: list[str]
+    """Run ids executed by this call."""
+    skipped: list[str]
+    """Run ids that were already finished and were skipped."""
+
+    @property
+    def failed(self) -> list[str]:
+        """Run ids whose status is ``failed``."""
+        return [r["run_id"] for r in self.records if r.get("status") != "ok"]
+
+
+def run_sweep(
+    specs: Sequence[RunSpec],
+    out: str | os.PathLike[str],
+    workers: int | None = None,
+    backend: str = "local",
+    ray_address: str | None = None,
+    progress: bool = True,
+    run: Callable[[dict[str, Any], str], dict[str, Any]] = _execute_run_from_dict,
+) -> SweepOutcome:
+    """Execute the runs of ``specs`` that are not finished in ``out``, in parallel, and write
+    results.csv and summary.csv (after every finished run, so a killed sweep keeps its rows).
+
+    :param specs: the runs (see :func:`make_specs`).
+    :param out: the sweep directory.
+    :param workers: parallel runs (default: the machine's cores, ``os.cpu_count()``).
+    :param backend: 'local' (a process pool) or 'ray' (Ray tasks, one CPU each).
+    :param ray_address: the Ray cluster to join (``ray.init(address=...)``); None starts a
+        local Ray with ``workers`` CPUs.
+    :param progress: an overall tqdm bar (runs done of total, ETA) on stderr.
+    :param run: the function executing one run (default :func:`execute_run`); a picklable
+        module-level function of (spec as dict, run dir).
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"Unknown backend {backend!r}; allowed: {list(BACKENDS)}.")
+    workers = workers or os.cpu_count() or 1
+    if workers < 1:
+        raise ValueError(f"workers must be a positive integer; got {workers!r}.")
+    out = Path(out)
+    runs_dir = out / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    write_atomic(
+        out / "sweep.json",
+        json.dumps({"runs": [asdict(s) | {"run_id": s.run_id} for s in specs], "versions": _versions()}, indent=2),
+    )
+    records: dict[str, dict[str, Any]] = {}
+    todo: list[RunSpec] = []
+    for spec in specs:
+        previous = read_result(runs_dir / spec.run_id)
+        if previous is not None and previous.get("status") == "ok":
+            records[spec.run_id] = previous
+        else:
+            todo.append(spec)
+    skipped = list(records)
+    bar = tqdm(total=len(specs), initial=len(skipped), desc="sweep runs", unit="run", disable=not progress)
+
+    def finished(record: dict[str, Any]) -> None:
+        records[record["run_id"]] = record
+        rows = write_results(out, records.values())
+        write_summary(out, summarise(rows))
+        bar.update(1)
+        failed = sum(r.get("status") != "ok" for r in records.values())
+        bar.set_postfix(failed=failed)
+
+    jobs = [(asdict(spec), str(runs_dir / spec.run_id)) for spec in todo]
+    try:
+        if not jobs:
+            pass
+        elif backend == "ray":
+            _run_on_ray(jobs, workers, ray_address, run, finished)
+        elif workers == 1:
+            for job in jobs:
+                finished(run(*job))
+        else:
+            _run_on_pool(jobs, workers, run, finished)
+    finally:
+        bar.close()
+    rows = write_results(out, records.values())
+    write_summary(out, summarise(rows))
+    return SweepOutcome(
+        records=[records[s.run_id] for s in specs if s.run_id in records],
+        executed=[s.run_id for s in todo],
+        skipped=skipped,
+    )
+
+
+def _run_on_pool(
+    jobs: list[tuple[dict[str, Any], str]],
+    workers: int,
+    run: Callable[[dict[str, Any], str], dict[str, Any]],
+    finished: Callable[[dict[str, Any]], None],
+) -> None:
+    import multiprocessing
+
+    # "spawn": workers start clean, without the parent's torch threads or open files.
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        pending: dict[Future, tuple[dict[str, Any], str]] = {pool.submit(run, *job): job for job in jobs}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                spec, run_dir = pending.pop(future)
+                finished(_outcome(future.result if future.exception() is None else None, future, spec))
+
+
+def _outcome(get: Callable[[], dict[str, Any]] | None, future: Future, spec: dict[str, Any]) -> dict[str, Any]:
+    """A worker's record, or a failed record when the worker process itself died."""
+    if get is not None:
+        return get()
+    error = future.exception()
+    return {
+        **spec,
+        "run_id": RunSpec(**{**spec, "train_options": tuple(map(tuple, spec.get("train_options", ())))}).run_id,
+        "status": "failed",
+        "metrics": {},
+        "error": f"worker died: {type(error).__name__}: {error}",
+        "wall_time": 0.0,
+        "versions": _versions(),
+    }
+
+
+def _run_on_ray(
+    jobs: list[tuple[dict[str, Any], str]],
+    workers: int,
+    ray_address: str | None,
+    run: Callable[[dict[str, Any], str], dict[str, Any]],
+    finished: Callable[[dict[str, Any]], None],
+) -> None:
+    try:
+        import ray
+    except ImportError as error:
+        raise RuntimeError(
+            "The Ray backend needs Ray: pip install 'highway-crosswalk[ray]'."
+        ) from error
+    started_here = not ray.is_initialized()
+    if started_here:
+        if ray_address:
+            ray.init(address=ray_address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+    try:
+        task = ray.remote(num_cpus=1, max_retries=0)(run)
+        pending = {task.remote(*job): job for job in jobs}
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                spec, _ = pending.pop(ref)
+                try:
+                    record = ray.get(ref)
+                except Exception as error:  # noqa: BLE001 - a lost worker fails its run only
+                    record = {
+                        **spec,
+                        "run_id": RunSpec(**{**spec, "train_options": tuple(map(tuple, spec.get("train_options", ())))}).run_id,
+                        "status": "failed", "metrics": {}, "wall_time": 0.0, "versions": _versions(),
+                        "error": f"ray task failed: {type(error).__name__}: {error}",
+                    }
+                finished(record)
+    finally:
+        if started_here:
+            ray.shutdown()

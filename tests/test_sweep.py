@@ -1,0 +1,134 @@
+"""The noise sweep: parallel runs, results and summary files, skipping, failures, figures."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from highway_crosswalk.plotting import plot_sweep
+from highway_crosswalk.sweep import METRICS, RunSpec, make_specs, run_sweep, summarise
+
+
+def _read_csv(path):
+    with open(path, newline="") as file:
+        return list(csv.DictReader(file))
+
+
+def _png_not_blank(path):
+    import matplotlib.image
+
+    image = matplotlib.image.imread(path)
+    return image.std() > 0.01 and len(np.unique(image.reshape(-1, image.shape[-1]), axis=0)) > 10
+
+
+def test_summary_quantiles_by_hand():
+    rows = [
+        {"setting": "X", "av_noise": 0.05, "ped_noise": 0.1, "status": "ok", "collision_rate": c,
+         "timeout_rate": 0.0, "av_duration_mean": d, "ped_duration_mean": ""}
+        for c, d in [(0.0, 5.0), (0.1, 6.0), (0.3, 9.0)]
+    ] + [{"setting": "X", "av_noise": 0.05, "ped_noise": 0.1, "status": "failed", "collision_rate": "",
+          "timeout_rate": "", "av_duration_mean": "", "ped_duration_mean": ""}]
+    (entry,) = summarise(rows)
+    assert entry["runs"] == 3
+    # numpy's linear quantiles of [0, 0.1, 0.3]: position q * (n - 1).
+    assert entry["collision_rate_median"] == pytest.approx(0.1)
+    assert entry["collision_rate_q10"] == pytest.approx(0.0 + 0.2 * 0.1)
+    assert entry["collision_rate_q90"] == pytest.approx(0.1 + 0.8 * 0.2)
+    assert entry["av_duration_mean_q90"] == pytest.approx(6.0 + 0.8 * 3.0)
+    assert entry["ped_duration_mean_median"] == ""  # no run measured it
+
+
+def test_make_specs_validates():
+    assert len(make_specs(["1", "x"], [0.0, 0.1, 0.1], 3)) == 2 * 2 * 3
+    with pytest.raises(ValueError, match="setting"):
+        make_specs(["3"], [0.0], 1)
+    with pytest.raises(ValueError, match="Noise"):
+        make_specs(["X"], [-0.1], 1)
+    with pytest.raises(ValueError, match="seed"):
+        make_specs(["X"], [0.0], 0)
+
+
+def test_tiny_sweep(tmp_path):
+    specs = make_specs(["X", "1"], [0.0, 0.3], 2, episodes=4, eval_episodes=24)
+    broken = RunSpec("1", 0.3, seed=9, episodes=4, eval_episodes=24, train_options=(("no_such_option", 1),))
+    outcome = run_sweep([*specs, broken], tmp_path, workers=2, progress=False)
+    assert outcome.failed == [broken.run_id]
+    assert len(outcome.executed) == 9 and not outcome.skipped
+
+    rows = _read_csv(tmp_path / "results.csv")
+    assert len(rows) == 9
+    failed = [r for r in rows if r["status"] == "failed"]
+    assert len(failed) == 1 and "no_such_option" in failed[0]["error"]
+    assert (tmp_path / "runs" / broken.run_id / "run.log").read_text().count("Traceback") >= 1
+    for row in rows:
+        if row["status"] == "ok":
+            assert 0.0 <= float(row["collision_rate"]) <= 1.0
+            assert int(row["eval_episodes_run"]) == 24
+            assert json.loads(row["versions"])["highway-env"].startswith("1.12")
+    assert (tmp_path / "runs" / specs[-1].run_id / "av.zip").is_file()
+
+    summary = _read_csv(tmp_path / "summary.csv")
+    assert {(s["setting"], float(s["ped_noise"])) for s in summary} == {
+        (s, n) for s in ("1", "X") for n in (0.0, 0.3)
+    }
+    for entry in summary:
+        members = [
+            r for r in rows
+            if r["status"] == "ok" and r["setting"] == entry["setting"] and float(r["ped_noise"]) == float(entry["ped_noise"])
+        ]
+        assert int(entry["runs"]) == len(members) == 2
+        for metric in METRICS:
+            values = sorted(float(m[metric]) for m in members if m[metric] != "")
+            if not values:
+                assert entry[f"{metric}_median"] == ""
+                continue
+            a, b = values[0], values[-1]
+            assert float(entry[f"{metric}_median"]) == pytest.approx((a + b) / 2)
+            assert float(entry[f"{metric}_q10"]) == pytest.approx(a + 0.1 * (b - a))
+            assert float(entry[f"{metric}_q90"]) == pytest.approx(a + 0.9 * (b - a))
+
+    # Running the same sweep again skips every finished run.
+    again = run_sweep(specs, tmp_path, workers=2, progress=False)
+    assert again.executed == [] and sorted(again.skipped) == sorted(s.run_id for s in specs)
+
+    figures = plot_sweep(tmp_path)
+    names = {p.name for p in figures}
+    for stem in ("collision_rate_setting-1", "durations_setting-1", "collision_rate_setting-X",
+                 "durations_setting-X", "collision_rate_settings"):
+        assert {f"{stem}.png", f"{stem}.svg"} <= names
+    for path in figures:
+        assert path.stat().st_size > 1000
+        if path.suffix == ".png":
+            assert _png_not_blank(path)
+
+
+def test_unfinished_run_is_finished_on_rerun(tmp_path):
+    specs = make_specs(["X"], [0.1], 1, eval_episodes=10)
+    run_sweep(specs, tmp_path, workers=1, progress=False)
+    result = tmp_path / "runs" / specs[0].run_id / "result.json"
+    first = json.loads(result.read_text())
+    result.unlink()  # as if the sweep had been killed during this run
+    again = run_sweep(specs, tmp_path, workers=1, progress=False)
+    assert again.executed == [specs[0].run_id]
+    rerun = json.loads(result.read_text())["metrics"]
+    rerun.pop("wall_time"), first["metrics"].pop("wall_time")
+    assert rerun == first["metrics"]
+
+
+@pytest.mark.slow
+def test_ray_backend(tmp_path):
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        specs = make_specs(["X"], [0.0, 0.2], 2, eval_episodes=20)
+        outcome = run_sweep(specs, tmp_path, workers=2, backend="ray", progress=False)
+        assert outcome.failed == [] and len(outcome.records) == 4
+        local = run_sweep(specs, tmp_path / "local", workers=1, progress=False)
+        assert [r["metrics"]["collision_rate"] for r in outcome.records] == [
+            r["metrics"]["collision_rate"] for r in local.records
+        ]
+    finally:
+        ray.shutdown()
