@@ -1,0 +1,375 @@
+"""The ``highway-crosswalk`` command line.
+
+Each subcommand is registered by one small function ``_add_<name>(subparsers)`` listed in
+:data:`SUBCOMMANDS`; it builds its parser and sets ``func``, the function that runs it and
+returns the exit code. A new subcommand is a new ``_add_...`` function and one entry in the list.
+
+Bad input (a negative noise, an unknown setting, a missing model) ends with a one-line error on
+stderr and exit code 2, argparse's convention, never with a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from highway_crosswalk import __version__
+from highway_crosswalk.evaluation import (
+    DEFAULT_AV_NOISE,
+    DEFAULT_EPISODES,
+    EvaluationResult,
+    episode_seed,
+    evaluate,
+)
+from highway_crosswalk.settings import SETTINGS
+
+#: alpha_ped values of the paper's evaluation (and of the demo's table).
+PAPER_PED_NOISES = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
+
+#: The rows of the readable evaluation table: (result key, label, unit).
+_TABLE_ROWS = (
+    ("episodes", "episodes", ""),
+    ("collisions", "collisions", ""),
+    ("collision_rate", "collision_rate", ""),
+    ("timeout_rate", "timeout_rate", ""),
+    ("av_duration_mean", "av_duration_mean", "s"),
+    ("ped_duration_mean", "ped_duration_mean", "s"),
+)
+
+
+class UsageError(Exception):
+    """Bad command-line input found after parsing; reported as ``<prog>: error: ...``, exit 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line on stderr (with a pointer to ``--help``)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        """Print ``<prog>: error: <message>`` and exit with code 2 (argparse's convention)."""
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+# ----------------------------------------------------------------- argument types
+
+
+def _non_negative_float(text: str) -> float:
+    """argparse type: a finite number >= 0 (noise levels)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (episode counts, batch sizes)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    """argparse type: an integer >= 0 (seeds)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return value
+
+
+def _setting_name(text: str) -> str:
+    """argparse type: a setting name, case-insensitive ('x' is 'X')."""
+    return text.upper()
+
+
+# ----------------------------------------------------------------- output
+
+
+def _format_value(value: Any, unit: str = "") -> str:
+    if value is None:
+        return "n/a (no agent arrived)"
+    if isinstance(value, float):
+        text = f"{value:.4f}"
+    else:
+        text = str(value)
+    return f"{text} {unit}".rstrip()
+
+
+def format_result_table(result: EvaluationResult) -> str:
+    """A readable table of one evaluation: the run's parameters, then the paper's metrics.
+
+    :param result: what :func:`~highway_crosswalk.evaluation.evaluate` returned.
+    """
+    data = result.to_dict()
+    header = (
+        f"setting {result.setting}  alpha_ped={result.ped_noise:g}  alpha_AV={result.av_noise:g}  "
+        f"eta={result.collision_margin:g} m  seed={result.seed}"
+    )
+    width = max(len(label) for _, label, _ in _TABLE_ROWS)
+    lines = [header, "-" * len(header)]
+    for key, label, unit in _TABLE_ROWS:
+        lines.append(f"{label:<{width}}  {_format_value(data[key], unit)}")
+    lines.append(f"{'episodes/s':<{width}}  {result.episodes_per_second:.0f}")
+    return "\n".join(lines)
+
+
+def format_sweep_table(results: Sequence[EvaluationResult]) -> str:
+    """One row per evaluation (e.g. per alpha_ped): collision and timeout rates, durations.
+
+    :param results: evaluations to list, in the order given.
+    """
+    columns = ("alpha_ped", "episodes", "collisions", "collision_rate", "timeout_rate",
+               "av_duration_mean [s]", "ped_duration_mean [s]")
+    rows = []
+    for r in results:
+        rows.append((
+            f"{r.ped_noise:g}",
+            str(r.episodes),
+            str(r.collisions),
+            f"{r.collision_rate:.4f}",
+            f"{r.timeout_rate:.4f}",
+            "n/a" if r.av_duration_mean is None else f"{r.av_duration_mean:.3f}",
+            "n/a" if r.ped_duration_mean is None else f"{r.ped_duration_mean:.3f}",
+        ))
+    widths = [max(len(c), *(len(row[i]) for row in rows)) for i, c in enumerate(columns)]
+    lines = ["  ".join(c.rjust(w) for c, w in zip(columns, widths, strict=True))]
+    lines.append("  ".join("-" * w for w in widths))
+    lines += ["  ".join(v.rjust(w) for v, w in zip(row, widths, strict=True)) for row in rows]
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------- evaluate
+
+
+def _add_evaluate(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``highway-crosswalk evaluate``."""
+    parser = subparsers.add_parser(
+        "evaluate",
+        help="evaluate a setting (1, 2 or X): collision rate, timeout rate, times to goal",
+        description=(
+            "Simulate episodes of the crosswalk scenario until both agents are done (or a "
+            "collision, or the timeout) with the evaluation margin eta = 0.5 m, and report "
+            "episodes, collisions, collision_rate, timeout_rate, av_duration_mean and "
+            "ped_duration_mean (seconds, over the episodes where that agent arrived)."
+        ),
+    )
+    parser.add_argument("--setting", required=True, type=_setting_name, choices=list(SETTINGS),
+                        help="1: DQN AV vs rule pedestrian; 2: DQN AV vs DQN pedestrian; X: both rules")
+    parser.add_argument("--ped-noise", required=True, type=_non_negative_float, metavar="ALPHA",
+                        help="alpha_ped: the pedestrian's observation noise (>= 0)")
+    parser.add_argument("--av-noise", type=_non_negative_float, default=DEFAULT_AV_NOISE,
+                        metavar="ALPHA", help="alpha_AV: the AV's observation noise (default: %(default)s)")
+    parser.add_argument("--episodes", type=_positive_int, default=DEFAULT_EPISODES,
+                        help="number of episodes (default: %(default)s)")
+    parser.add_argument("--seed", type=_non_negative_int, default=0,
+                        help="seed of the run; episode i gets its own seed from (seed, i) (default: 0)")
+    parser.add_argument("--av-model", metavar="PATH",
+                        help="trained AV model (required for settings 1 and 2)")
+    parser.add_argument("--ped-model", metavar="PATH",
+                        help="trained pedestrian model (required for setting 2)")
+    parser.add_argument("--json", action="store_true",
+                        help="print the metrics as one JSON object on the last line of stdout")
+    parser.set_defaults(func=_run_evaluate)
+
+
+def _run_evaluate(args: argparse.Namespace) -> int:
+    try:
+        result = evaluate(
+            args.setting,
+            ped_noise=args.ped_noise,
+            av_noise=args.av_noise,
+            episodes=args.episodes,
+            seed=args.seed,
+            av_model=args.av_model,
+            ped_model=args.ped_model,
+            progress=True,
+        )
+    except (ValueError, FileNotFoundError, RuntimeError) as err:
+        raise UsageError(str(err)) from err
+    if args.json:
+        print(json.dumps(result.to_dict(), allow_nan=False))
+    else:
+        print(format_result_table(result))
+    return 0
+
+
+# ----------------------------------------------------------------- demo
+
+
+def _add_demo(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``highway-crosswalk demo``."""
+    parser = subparsers.add_parser(
+        "demo",
+        help="setting-X evaluation at the paper's six noise levels, plus one rendered episode",
+        description=(
+            "Evaluate setting X (both rule policies) at alpha_ped in "
+            f"{{{', '.join(f'{a:g}' for a in PAPER_PED_NOISES)}}}, print the table, save it "
+            "as JSON and save one rendered episode as a GIF, all in the output directory."
+        ),
+    )
+    parser.add_argument("--episodes", type=_positive_int, default=2000,
+                        help="episodes per noise level (default: %(default)s)")
+    parser.add_argument("--seed", type=_non_negative_int, default=0,
+                        help="seed of every run; the GIF shows episode 0 (default: 0)")
+    parser.add_argument("--out", default="demo-output",
+                        help="output directory, created if needed (default: %(default)s)")
+    parser.add_argument("--gif-noise", type=_non_negative_float, default=0.3, metavar="ALPHA",
+                        help="alpha_ped of the rendered episode (default: %(default)s)")
+    parser.set_defaults(func=_run_demo)
+
+
+def render_episode_gif(
+    path: str | os.PathLike,
+    ped_noise: float,
+    seed: int = 0,
+    av_noise: float = DEFAULT_AV_NOISE,
+) -> int:
+    """Render episode 0 of a setting-X run seeded ``seed`` and save every step's frame as a GIF.
+
+    The episode is the one :func:`~highway_crosswalk.evaluation.evaluate` runs first for the
+    same seed and noises (reset with ``episode_seed(seed, 0)``).
+
+    :param path: the GIF file to write.
+    :param ped_noise: alpha_ped of the episode.
+    :param seed: the run seed (default 0).
+    :param av_noise: alpha_AV (default 0.05, the paper's).
+    :returns: the number of frames written.
+    """
+    import imageio.v3 as iio
+    import numpy as np
+
+    from highway_crosswalk.env import CrosswalkEnv
+    from highway_crosswalk.policies import make_rule
+    from highway_crosswalk.settings import get_setting
+
+    setting = get_setting("X")
+    env = CrosswalkEnv(
+        config={
+            "controlled": "both",
+            "av_noise": av_noise,
+            "pedestrian_noise": ped_noise,
+            "collision_margin": setting.eval_collision_margin,
+        },
+        render_mode="rgb_array",
+    )
+    try:
+        assert setting.av_rule is not None and setting.pedestrian_rule is not None
+        av_rule = make_rule("av", setting.av_rule, env.config)
+        ped_rule = make_rule("pedestrian", setting.pedestrian_rule, env.config)
+        env.reset(seed=episode_seed(seed, 0))
+        frames = [_frame(env)]
+        done = False
+        while not done:
+            av_action, _ = av_rule.predict(env.observe_agent("av"))
+            ped_action, _ = ped_rule.predict(env.observe_agent("pedestrian"))
+            _, _, terminated, truncated, _ = env.step((int(av_action), int(ped_action)))
+            frames.append(_frame(env))
+            done = terminated or truncated
+    finally:
+        env.close()
+    fps = env.metadata["render_fps"]  # one frame per step: real time
+    iio.imwrite(os.fspath(path), np.stack(frames), extension=".gif", duration=1000.0 / fps, loop=0)
+    return len(frames)
+
+
+def _frame(env: Any) -> Any:
+    """The env's current RGB frame (render_mode='rgb_array')."""
+    frame = env.render()
+    if frame is None:
+        raise RuntimeError("render() returned no frame; the env needs render_mode='rgb_array'.")
+    return frame
+
+
+def _run_demo(args: argparse.Namespace) -> int:
+    os.makedirs(args.out, exist_ok=True)
+    results = [
+        evaluate("X", ped_noise=alpha, episodes=args.episodes, seed=args.seed, progress=True)
+        for alpha in PAPER_PED_NOISES
+    ]
+    print(f"Setting X (rule AV vs rule pedestrian), alpha_AV={DEFAULT_AV_NOISE:g}, "
+          f"{args.episodes} episodes per noise level, seed {args.seed}:")
+    print(format_sweep_table(results))
+    table_path = os.path.join(args.out, "evaluation.json")
+    with open(table_path, "w", encoding="utf-8") as handle:
+        json.dump([r.to_dict() for r in results], handle, indent=2, allow_nan=False)
+    gif_path = os.path.join(args.out, "episode.gif")
+    n_frames = render_episode_gif(gif_path, ped_noise=args.gif_noise, seed=args.seed)
+    print(f"Wrote {table_path} (the table as JSON)")
+    print(f"Wrote {gif_path} ({n_frames} frames, setting X, alpha_ped={args.gif_noise:g}, episode 0)")
+    return 0
+
+
+# ----------------------------------------------------------------- train
+
+
+def _add_train(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``highway-crosswalk train`` (its parser: :mod:`highway_crosswalk.agents.cli_train`)."""
+    from highway_crosswalk.agents.cli_train import add_train_parser
+
+    add_train_parser(subparsers).set_defaults(func=_run_train)
+
+
+def _run_train(args: argparse.Namespace) -> int:
+    from highway_crosswalk.agents.cli_train import run_train
+
+    try:
+        return run_train(args)
+    except (ValueError, FileNotFoundError) as err:
+        raise UsageError(str(err)) from err
+
+
+# ----------------------------------------------------------------- entry point
+
+#: Functions that register one subcommand each, in the order ``--help`` lists them.
+SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
+    _add_evaluate, _add_demo, _add_train,
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``highway-crosswalk`` parser with every subcommand of :data:`SUBCOMMANDS`."""
+    parser = _Parser(
+        prog="highway-crosswalk",
+        description="An AV and a pedestrian at an unmarked crosswalk (Trumpp, Bayerlein, "
+        "Gesbert, IEEE IV 2022): evaluation and demos.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for add in SUBCOMMANDS:
+        add(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit code (0 on success, 2 on bad input).
+
+    :param argv: the arguments without the program name (default: ``sys.argv[1:]``).
+    """
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exit_:  # --help, --version, or argparse's usage error (code 2)
+        return exit_.code if isinstance(exit_.code, int) else 0 if exit_.code is None else 2
+    try:
+        return int(args.func(args))
+    except UsageError as err:
+        message = " ".join(str(err).split())  # one line, whatever the message held
+        print(f"{parser.prog} {args.command}: error: {message}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,420 @@
+"""Evaluation of the paper's settings 1, 2 and X: collision rate, timeouts, times to goal.
+
+:func:`evaluate` runs many episodes of the multi-agent crosswalk environment at once: it keeps a
+batch of :class:`~highway_crosswalk.env.CrosswalkEnv` instances, and at every step it gathers
+each running episode's AV and pedestrian observations and asks each agent's policy for the
+actions of the whole batch in one ``predict`` call (one forward pass per step for a trained
+model). Each episode ``i`` is reset with its own seed derived from ``(seed, i)``
+(:func:`episode_seed`), so the numbers depend on ``seed`` and the policies only, never on the
+batch size or the order in which episodes finish.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from highway_crosswalk.env import CrosswalkEnv
+from highway_crosswalk.observations import OBSERVATION_SIZE
+from highway_crosswalk.policies import make_rule
+from highway_crosswalk.settings import Setting, get_setting
+
+#: The paper's alpha_AV in every evaluation.
+DEFAULT_AV_NOISE = 0.05
+#: The paper's number of evaluation episodes per run.
+DEFAULT_EPISODES = 10_000
+#: How many environments step together by default: large enough that a model's forward pass
+#: per step is amortised, small enough to stay cheap in memory (about 250 kB per environment).
+DEFAULT_BATCH_SIZE = 256
+#: Environment keys that :func:`evaluate` sets itself and ``env_config`` must not override.
+_RESERVED_ENV_KEYS = ("controlled", "av_noise", "pedestrian_noise", "av_policy", "pedestrian_policy")
+
+
+class Policy(Protocol):
+    """Anything with stable-baselines3's ``predict``: a trained model or a rule."""
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, Any]: ...
+
+
+PolicyLike = Policy | str | os.PathLike
+
+
+@dataclass(frozen=True)
+class EvaluationResult:
+    """The metrics of one evaluation run, plus what it was run with.
+
+    Durations are means over the episodes where that agent reached its goal, ``None`` when it
+    never did (so that :meth:`to_dict` gives valid JSON: ``null``, never NaN).
+    """
+
+    setting: str
+    """'1', '2' or 'X'."""
+    av_noise: float
+    """alpha_AV of the run."""
+    ped_noise: float
+    """alpha_ped of the run."""
+    seed: int
+    """The run's seed; episode i was reset with ``episode_seed(seed, i)``."""
+    collision_margin: float
+    """eta [m] of the run (the setting's evaluation margin unless ``env_config`` overrode it)."""
+    episodes: int
+    """Number of episodes run."""
+    collisions: int
+    """Episodes that ended in a collision."""
+    timeouts: int
+    """Episodes truncated at the timeout before both agents arrived (and without collision)."""
+    av_arrivals: int
+    """Episodes in which the AV reached its goal."""
+    ped_arrivals: int
+    """Episodes in which the pedestrian reached its goal."""
+    av_duration_mean: float | None
+    """Mean AV time to goal over the episodes where it arrived [s], or None."""
+    ped_duration_mean: float | None
+    """Mean pedestrian time to goal over the episodes where it arrived [s], or None."""
+    av_durations: np.ndarray = field(repr=False, compare=False)
+    """Per-episode AV time to goal [s], NaN where it did not arrive (index = episode)."""
+    ped_durations: np.ndarray = field(repr=False, compare=False)
+    """Per-episode pedestrian time to goal [s], NaN where it did not arrive."""
+    collided: np.ndarray = field(repr=False, compare=False)
+    """Per-episode collision flags."""
+    timed_out: np.ndarray = field(repr=False, compare=False)
+    """Per-episode timeout flags."""
+    env_steps: int = 0
+    """Joint environment steps over all episodes (each 0.1 s)."""
+    wall_time: float = field(default=0.0, compare=False)
+    """Seconds the run took (not part of equality: it varies between identical runs)."""
+
+    @property
+    def collision_rate(self) -> float:
+        """collisions / episodes, a fraction in [0, 1]."""
+        return self.collisions / self.episodes
+
+    @property
+    def timeout_rate(self) -> float:
+        """timeouts / episodes, a fraction in [0, 1]."""
+        return self.timeouts / self.episodes
+
+    @property
+    def episodes_per_second(self) -> float:
+        """Throughput of the run [episodes/s]."""
+        return self.episodes / self.wall_time if self.wall_time > 0 else math.inf
+
+    def to_dict(self) -> dict[str, Any]:
+        """The metrics and run parameters as JSON-ready builtins (per-episode arrays left out).
+
+        The paper's metrics come first: ``episodes``, ``collisions``, ``collision_rate``,
+        ``timeout_rate``, ``av_duration_mean``, ``ped_duration_mean``.
+        """
+        return {
+            "episodes": self.episodes,
+            "collisions": self.collisions,
+            "collision_rate": self.collision_rate,
+            "timeout_rate": self.timeout_rate,
+            "av_duration_mean": self.av_duration_mean,
+            "ped_duration_mean": self.ped_duration_mean,
+            "timeouts": self.timeouts,
+            "av_arrivals": self.av_arrivals,
+            "ped_arrivals": self.ped_arrivals,
+            "setting": self.setting,
+            "av_noise": self.av_noise,
+            "ped_noise": self.ped_noise,
+            "seed": self.seed,
+            "collision_margin": self.collision_margin,
+            "env_steps": self.env_steps,
+            "wall_time": self.wall_time,
+        }
+
+
+def episode_seed(seed: int, episode: int) -> int:
+    """The reset seed of episode ``episode`` of a run seeded with ``seed``.
+
+    Derived with numpy's ``SeedSequence(seed, spawn_key=(episode,))``, the same stream that
+    ``SeedSequence(seed).spawn(...)`` gives its ``episode``-th child: independent across
+    episodes and across run seeds.
+
+    :param seed: the run's seed (a non-negative integer).
+    :param episode: the episode's index in the run (0-based).
+    """
+    state = np.random.SeedSequence(seed, spawn_key=(episode,)).generate_state(2, np.uint32)
+    return int(state[0]) << 32 | int(state[1])
+
+
+def load_policy(path: str | os.PathLike, agent: str) -> Policy:
+    """Load a trained model of ``agent`` ('av' or 'pedestrian') from ``path``.
+
+    Delegates to :func:`highway_crosswalk.agents.load_agent`.
+
+    :param path: the saved model (as written by the training command).
+    :param agent: which agent the model drives: 'av' or 'pedestrian'.
+    :raises ValueError: for an unknown agent.
+    :raises FileNotFoundError: when ``path`` (or ``path`` + '.zip') does not exist.
+    :raises RuntimeError: when this installation has no ``highway_crosswalk.agents`` module.
+    """
+    if agent not in ("av", "pedestrian"):
+        raise ValueError(f"Unknown agent {agent!r}; allowed: ['av', 'pedestrian'].")
+    path_str = os.fspath(path)
+    if not (os.path.exists(path_str) or os.path.exists(path_str + ".zip")):
+        raise FileNotFoundError(f"No {agent} model at {path_str!r} (nor {path_str + '.zip'!r}).")
+    try:
+        from highway_crosswalk import agents
+    except ModuleNotFoundError as err:
+        if err.name != "highway_crosswalk.agents":
+            raise
+        raise RuntimeError(
+            f"Loading the {agent} model {path_str!r} needs the module highway_crosswalk.agents "
+            "(load_agent), which this installation does not have yet."
+        ) from err
+    return agents.load_agent(path, agent=agent)
+
+
+def _resolve_policies(
+    setting: Setting, av_model: PolicyLike | None, ped_model: PolicyLike | None, config: Mapping[str, Any]
+) -> tuple[Policy, Policy]:
+    """(AV policy, pedestrian policy) of ``setting``: its rules, or the given models."""
+    models = {"av": av_model, "pedestrian": ped_model}
+    flags = {"av": "av_model (--av-model)", "pedestrian": "ped_model (--ped-model)"}
+    resolved: dict[str, Policy] = {}
+    for agent in ("av", "pedestrian"):
+        model = models[agent]
+        if agent in setting.learners:
+            if model is None:
+                raise ValueError(
+                    f"Setting {setting.name} needs a trained {agent} model ({flags[agent]}): "
+                    f"its {agent} is a level-2 learner ({setting.description})."
+                )
+            if isinstance(model, (str, os.PathLike)):
+                resolved[agent] = load_policy(model, agent)
+            elif callable(getattr(model, "predict", None)):
+                resolved[agent] = model
+            else:
+                raise ValueError(
+                    f"{flags[agent]} must be a model path or an object with predict(obs, deterministic=...); "
+                    f"got {type(model).__name__}."
+                )
+        else:
+            if model is not None:
+                raise ValueError(
+                    f"Setting {setting.name}'s {agent} follows the rule {setting.rule(agent)!r}; "
+                    f"{flags[agent]} must not be given (it is used by settings where the {agent} learns)."
+                )
+            rule = setting.rule(agent)
+            assert rule is not None  # every non-learner of a setting has a rule
+            resolved[agent] = make_rule(agent, rule, config)
+    return resolved["av"], resolved["pedestrian"]
+
+
+def _check_noise(name: str, value: Any) -> float:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float, np.floating, np.integer))
+        or not math.isfinite(value)
+        or value < 0
+    ):
+        raise ValueError(f"{name} must be a finite number >= 0; got {value!r}.")
+    return float(value)
+
+
+def _check_positive_int(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a positive integer; got {value!r}.")
+    return int(value)
+
+
+def evaluate(
+    setting: str | int | Setting,
+    ped_noise: float,
+    av_noise: float = DEFAULT_AV_NOISE,
+    episodes: int = DEFAULT_EPISODES,
+    seed: int = 0,
+    av_model: PolicyLike | None = None,
+    ped_model: PolicyLike | None = None,
+    batch_size: int = DEFAULT_BATCH_SIZE,
+    progress: bool = True,
+    env_config: Mapping[str, Any] | None = None,
+    torch_threads: int | None = 1,
+) -> EvaluationResult:
+    """Run ``episodes`` episodes of ``setting`` and measure collisions, timeouts and durations.
+
+    Each episode runs until both agents have arrived, a collision, or the timeout, with the
+    setting's evaluation margin eta (0.5 m). Learners act greedily (``deterministic=True``).
+
+    :param setting: '1', '2' or 'X' (or a :class:`~highway_crosswalk.settings.Setting`).
+    :param ped_noise: alpha_ped, the pedestrian's observation noise (>= 0).
+    :param av_noise: alpha_AV, the AV's observation noise (default 0.05, the paper's value).
+    :param episodes: number of episodes (default 10,000, the paper's).
+    :param seed: the run's seed (a non-negative integer); episode i is reset with
+        :func:`episode_seed` (seed, i).
+    :param av_model: the AV's policy in settings 1 and 2 (required there, not allowed in X):
+        a model path (loaded by :func:`load_policy`) or any object with SB3's ``predict``.
+    :param ped_model: the pedestrian's policy in setting 2 (required there, not allowed in 1, X).
+    :param batch_size: environments stepped together (default :data:`DEFAULT_BATCH_SIZE`);
+        the results do not depend on it.
+    :param progress: show a tqdm progress bar on stderr (default True).
+    :param env_config: further environment configuration (e.g. the scenario distributions,
+        or ``collision_margin`` to override eta); the keys that this function sets
+        (controlled, noises, policies) are not allowed.
+    :param torch_threads: torch's intra-op threads during the run, restored afterwards
+        (default 1: a small MLP's forward pass on one batch is fastest on one thread, and
+        several threads slow it down by an order of magnitude on a busy machine); None leaves
+        torch's setting. Only applies when torch is already imported (by a model).
+    :raises ValueError: for a bad argument, naming it and what is allowed.
+    """
+    setting = setting if isinstance(setting, Setting) else get_setting(setting)
+    ped_noise = _check_noise("ped_noise", ped_noise)
+    av_noise = _check_noise("av_noise", av_noise)
+    episodes = _check_positive_int("episodes", episodes)
+    batch_size = _check_positive_int("batch_size", batch_size)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer; got {seed!r}.")
+    seed = int(seed)
+    if torch_threads is not None:
+        torch_threads = _check_positive_int("torch_threads", torch_threads)
+    extra = dict(env_config or {})
+    reserved = sorted(set(extra) & set(_RESERVED_ENV_KEYS))
+    if reserved:
+        raise ValueError(
+            f"env_config must not set {reserved}: evaluate() sets {list(_RESERVED_ENV_KEYS)} itself."
+        )
+    config = {
+        "collision_margin": setting.eval_collision_margin,
+        **extra,
+        "controlled": "both",
+        "av_noise": av_noise,
+        "pedestrian_noise": ped_noise,
+    }
+
+    # The first env validates the configuration and gives the rules their constants.
+    envs = [CrosswalkEnv(config=config)]
+    env_config_resolved = envs[0].config
+    av_policy, ped_policy = _resolve_policies(setting, av_model, ped_model, env_config_resolved)
+    envs += [CrosswalkEnv(config=config) for _ in range(min(batch_size, episodes) - 1)]
+
+    torch = sys.modules.get("torch") if torch_threads is not None else None
+    previous_threads = torch.get_num_threads() if torch is not None else None
+    if torch is not None:
+        torch.set_num_threads(torch_threads)
+    try:
+        outcome = _run_batched(
+            envs, av_policy, ped_policy, episodes, seed,
+            progress=progress, description=f"setting {setting.name}, alpha_ped={ped_noise:g}",
+        )
+    finally:
+        if torch is not None:
+            torch.set_num_threads(previous_threads)
+        for env in envs:
+            env.close()
+    av_durations, ped_durations, collided, timed_out, env_steps, wall_time = outcome
+
+    av_arrived = ~np.isnan(av_durations)
+    ped_arrived = ~np.isnan(ped_durations)
+    return EvaluationResult(
+        setting=setting.name,
+        av_noise=av_noise,
+        ped_noise=ped_noise,
+        seed=seed,
+        collision_margin=float(env_config_resolved["collision_margin"]),
+        episodes=episodes,
+        collisions=int(collided.sum()),
+        timeouts=int(timed_out.sum()),
+        av_arrivals=int(av_arrived.sum()),
+        ped_arrivals=int(ped_arrived.sum()),
+        av_duration_mean=float(av_durations[av_arrived].mean()) if av_arrived.any() else None,
+        ped_duration_mean=float(ped_durations[ped_arrived].mean()) if ped_arrived.any() else None,
+        av_durations=av_durations,
+        ped_durations=ped_durations,
+        collided=collided,
+        timed_out=timed_out,
+        env_steps=env_steps,
+        wall_time=wall_time,
+    )
+
+
+def _run_batched(
+    envs: list[CrosswalkEnv],
+    av_policy: Policy,
+    ped_policy: Policy,
+    episodes: int,
+    seed: int,
+    progress: bool,
+    description: str,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, float]:
+    """Run episodes 0 .. episodes-1 on the slots ``envs``, one predict per agent and step.
+
+    Returns the per-episode AV and pedestrian times to goal (NaN: not arrived), collision and
+    timeout flags, the number of env steps and the wall time [s].
+    """
+    n_envs = len(envs)
+    av_durations = np.full(episodes, np.nan)
+    ped_durations = np.full(episodes, np.nan)
+    collided = np.zeros(episodes, dtype=bool)
+    timed_out = np.zeros(episodes, dtype=bool)
+
+    start = time.perf_counter()
+    obs_size = OBSERVATION_SIZE
+    av_obs = np.empty((n_envs, obs_size), dtype=np.float32)
+    ped_obs = np.empty((n_envs, obs_size), dtype=np.float32)
+    slot_episode = list(range(n_envs))  # the episode each slot runs
+    for slot, env in enumerate(envs):
+        env.reset(seed=episode_seed(seed, slot))
+        av_obs[slot] = env.observe_agent("av")
+        ped_obs[slot] = env.observe_agent("pedestrian")
+    next_episode = n_envs
+    active = list(range(n_envs))  # slots with a running episode, in increasing order
+    env_steps = 0
+
+    with tqdm(total=episodes, disable=not progress, file=sys.stderr, desc=description,
+              unit="ep", mininterval=0.5) as bar:
+        while active:
+            all_active = len(active) == n_envs
+            batch_av = av_obs if all_active else av_obs[active]
+            batch_ped = ped_obs if all_active else ped_obs[active]
+            av_actions, _ = av_policy.predict(batch_av, deterministic=True)
+            ped_actions, _ = ped_policy.predict(batch_ped, deterministic=True)
+            env_steps += len(active)
+            av_list = np.asarray(av_actions).reshape(-1).tolist()
+            ped_list = np.asarray(ped_actions).reshape(-1).tolist()
+            still_active = []
+            finished = 0
+            for slot, av_action, ped_action in zip(active, av_list, ped_list, strict=True):
+                env = envs[slot]
+                # An arrived agent's action is ignored by the env.
+                _, _, terminated, truncated, _ = env.step((av_action, ped_action))
+                if not (terminated or truncated):
+                    av_obs[slot] = env.observe_agent("av")
+                    ped_obs[slot] = env.observe_agent("pedestrian")
+                    still_active.append(slot)
+                    continue
+                episode = slot_episode[slot]
+                collided[episode] = env.collision
+                timed_out[episode] = truncated and not env.collision
+                if env.av_time_to_goal is not None:
+                    av_durations[episode] = env.av_time_to_goal
+                if env.pedestrian_time_to_goal is not None:
+                    ped_durations[episode] = env.pedestrian_time_to_goal
+                finished += 1
+                if next_episode < episodes:
+                    slot_episode[slot] = next_episode
+                    env.reset(seed=episode_seed(seed, next_episode))
+                    next_episode += 1
+                    av_obs[slot] = env.observe_agent("av")
+                    ped_obs[slot] = env.observe_agent("pedestrian")
+                    still_active.append(slot)
+            active = still_active
+            if finished:
+                bar.update(finished)
+    wall_time = time.perf_counter() - start
+    return av_durations, ped_durations, collided, timed_out, env_steps, wall_time

@@ -1,0 +1,139 @@
+"""The ``highway-crosswalk`` command line: evaluate (JSON and table), errors, version, demo."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from highway_crosswalk import __version__
+from highway_crosswalk.cli import build_parser, main
+
+REQUIRED_KEYS = {
+    "episodes", "collisions", "collision_rate", "timeout_rate", "av_duration_mean",
+    "ped_duration_mean",
+}
+
+
+def _run_cli(*args: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "SDL_VIDEODRIVER": os.environ.get("SDL_VIDEODRIVER", "offscreen")}
+    return subprocess.run(
+        [sys.executable, "-m", "highway_crosswalk.cli", *args],
+        capture_output=True, text=True, timeout=120, env=env,
+    )
+
+
+def test_evaluate_json_subprocess() -> None:
+    proc = _run_cli("evaluate", "--setting", "X", "--ped-noise", "0.1", "--episodes", "50", "--json")
+    assert proc.returncode == 0, proc.stderr
+    last = proc.stdout.strip().splitlines()[-1]
+    data = json.loads(last)
+    assert REQUIRED_KEYS <= set(data)
+    assert data["episodes"] == 50
+    assert 0.0 <= data["collision_rate"] <= 1.0 and 0.0 <= data["timeout_rate"] <= 1.0
+    assert data["collision_rate"] == data["collisions"] / 50
+    assert data["ped_noise"] == 0.1 and data["av_noise"] == 0.05 and data["setting"] == "X"
+    assert "50/50" in proc.stderr  # the progress bar goes to stderr, not stdout
+
+
+def test_evaluate_error_subprocess_is_one_line_without_traceback() -> None:
+    proc = _run_cli("evaluate", "--setting", "1", "--ped-noise", "0.1", "--episodes", "5")
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "error" in lines[0] and "av" in lines[0]
+    assert "Traceback" not in proc.stderr and proc.stdout == ""
+
+
+def test_evaluate_json_matches_function(capsys) -> None:
+    from highway_crosswalk.evaluation import evaluate
+
+    assert main(["evaluate", "--setting", "x", "--ped-noise", "0.3", "--episodes", "40",
+                 "--seed", "2", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    direct = evaluate("X", ped_noise=0.3, episodes=40, seed=2, progress=False).to_dict()
+    for key in REQUIRED_KEYS | {"seed", "setting"}:
+        assert data[key] == direct[key]
+
+
+def test_evaluate_table_prints_every_metric(capsys) -> None:
+    assert main(["evaluate", "--setting", "X", "--ped-noise", "0.2", "--episodes", "30"]) == 0
+    out = capsys.readouterr().out
+    for key in REQUIRED_KEYS:
+        assert key in out
+    assert "setting X" in out and "alpha_ped=0.2" in out
+    with pytest.raises(json.JSONDecodeError):
+        json.loads(out.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize(
+    "argv, fragment",
+    [
+        (["evaluate", "--setting", "X", "--ped-noise", "-0.1"], "--ped-noise"),
+        (["evaluate", "--setting", "X", "--ped-noise", "0.1", "--av-noise", "-1"], "--av-noise"),
+        (["evaluate", "--setting", "X", "--ped-noise", "abc"], "--ped-noise"),
+        (["evaluate", "--setting", "3", "--ped-noise", "0.1"], "--setting"),
+        (["evaluate", "--ped-noise", "0.1"], "--setting"),
+        (["evaluate", "--setting", "X", "--ped-noise", "0.1", "--episodes", "0"], "--episodes"),
+        (["evaluate", "--setting", "1", "--ped-noise", "0.1"], "--av-model"),
+        (["evaluate", "--setting", "2", "--ped-noise", "0.1", "--av-model", "nowhere.zip"],
+         "nowhere.zip"),
+        (["evaluate", "--setting", "X", "--ped-noise", "0.1", "--av-model", "m.zip"], "must not"),
+        (["no-such-command"], "invalid choice"),
+        ([], "required"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line(capsys, argv: list[str], fragment: str) -> None:
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1, captured.err
+    assert "error" in lines[0] and fragment in lines[0]
+    assert captured.out == ""
+
+
+def test_unloadable_model_file_exits_2(tmp_path, capsys) -> None:
+    bad = tmp_path / "av.zip"
+    bad.write_bytes(b"not a model")
+    assert main(["evaluate", "--setting", "1", "--ped-noise", "0.1", "--av-model", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "error" in err[0] and "av.zip" in err[0]
+
+
+def test_version(capsys) -> None:
+    assert main(["--version"]) == 0
+    assert __version__ in capsys.readouterr().out
+
+
+def test_subcommands_are_registered() -> None:
+    parser = build_parser()
+    choices = parser._subparsers._group_actions[0].choices  # type: ignore[union-attr]
+    assert {"evaluate", "demo"} <= set(choices)
+
+
+def test_demo_writes_table_and_gif(tmp_path, capsys) -> None:
+    pytest.importorskip("highway_crosswalk.rendering", reason="rendering module not built yet")
+    import imageio.v2 as imageio
+
+    out = tmp_path / "demo"
+    assert main(["demo", "--episodes", "20", "--out", str(out)]) == 0
+    stdout = capsys.readouterr().out
+    for alpha in ("0", "0.1", "0.2", "0.3", "0.4", "0.5"):
+        assert any(line.split()[:1] == [alpha] for line in stdout.splitlines())
+    table = json.loads((out / "evaluation.json").read_text())
+    assert [row["ped_noise"] for row in table] == [0.0, 0.1, 0.2, 0.3, 0.4, 0.5]
+    assert all(row["episodes"] == 20 for row in table)
+    gif = out / "episode.gif"
+    assert str(gif) in stdout
+    frames = imageio.mimread(gif)
+    assert len(frames) > 10
+    first, last = np.asarray(frames[0]), np.asarray(frames[-1])
+    assert first.std() > 0  # not blank
+    assert not np.array_equal(first, last)  # the scene moves
+    from PIL import Image
+
+    with Image.open(gif) as image:
+        assert image.info["duration"] == 100  # [ms] one frame per 0.1 s step: real time
