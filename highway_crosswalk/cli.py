@@ -407,8 +407,135 @@ def _run_video(args: argparse.Namespace) -> int:
 # ----------------------------------------------------------------- entry point
 
 #: Functions that register one subcommand each, in the order ``--help`` lists them.
+# ----------------------------------------------------------------- sweep, plot, analyse
+
+
+def _add_sweep(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``highway-crosswalk sweep``."""
+    from highway_crosswalk.sweep import BACKENDS, TRAINERS
+
+    parser = subparsers.add_parser(
+        "sweep",
+        help="the paper's noise sweep: settings x alpha_ped x seeds, trained and evaluated in parallel",
+        description=(
+            "Run every (setting, alpha_ped, seed): settings 1 and 2 are trained, then evaluated "
+            "with eta = 0.5 m; setting X is evaluated. Writes OUT/results.csv (one row per run), "
+            "OUT/summary.csv (median and 10/90 %% quantiles per setting and alpha_ped) and each "
+            "run's files and log under OUT/runs/. Running it again skips finished runs and "
+            "finishes the others; a failed run is recorded and does not stop the rest."
+        ),
+    )
+    parser.add_argument("--settings", nargs="+", type=_setting_name, choices=list(SETTINGS),
+                        default=["1", "2", "X"], help="settings to run (default: 1 2 X)")
+    parser.add_argument("--ped-noise", nargs="+", type=_non_negative_float, metavar="ALPHA",
+                        default=list(PAPER_PED_NOISES),
+                        help="alpha_ped levels (default: the paper's 0 0.1 0.2 0.3 0.4 0.5)")
+    parser.add_argument("--av-noise", type=_non_negative_float, default=DEFAULT_AV_NOISE,
+                        metavar="ALPHA", help="alpha_AV (default: %(default)s)")
+    parser.add_argument("--seeds", type=_positive_int, default=8,
+                        help="seeds per (setting, alpha_ped): 0 .. SEEDS-1 (default: %(default)s, the paper's)")
+    parser.add_argument("--episodes", type=_positive_int, default=8000,
+                        help="training episodes of settings 1 and 2 (default: %(default)s, the paper's)")
+    parser.add_argument("--eval-episodes", type=_positive_int, default=DEFAULT_EPISODES,
+                        help="evaluation episodes per run (default: %(default)s)")
+    parser.add_argument("--out", required=True, help="sweep directory, created if needed")
+    parser.add_argument("--workers", type=_positive_int, default=None,
+                        help="parallel runs (default: the number of cores)")
+    parser.add_argument("--backend", choices=list(BACKENDS), default="local",
+                        help="local process pool or Ray (default: %(default)s)")
+    parser.add_argument("--ray-address", default=None, metavar="ADDR",
+                        help="Ray cluster to join (default: start a local Ray)")
+    parser.add_argument("--trainer", choices=sorted(TRAINERS), default="sb3",
+                        help="trainer of settings 1 and 2 (default: %(default)s)")
+    parser.set_defaults(func=_run_sweep)
+
+
+def _run_sweep(args: argparse.Namespace) -> int:
+    from highway_crosswalk.sweep import make_specs, run_sweep
+
+    try:
+        specs = make_specs(args.settings, args.ped_noise, args.seeds, av_noise=args.av_noise,
+                           episodes=args.episodes, eval_episodes=args.eval_episodes, trainer=args.trainer)
+        outcome = run_sweep(specs, args.out, workers=args.workers, backend=args.backend,
+                            ray_address=args.ray_address)
+    except (ValueError, RuntimeError) as err:
+        raise UsageError(str(err)) from err
+    print(f"{len(outcome.executed)} run(s) executed, {len(outcome.skipped)} skipped as finished, "
+          f"{len(outcome.failed)} failed")
+    for run_id in outcome.failed:
+        print(f"  failed: {run_id} (see {os.path.join(args.out, 'runs', run_id, 'run.log')})")
+    print(f"results: {os.path.join(args.out, 'results.csv')}; summary: {os.path.join(args.out, 'summary.csv')}")
+    return 1 if outcome.failed else 0
+
+
+def _add_plot(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``highway-crosswalk plot``."""
+    parser = subparsers.add_parser(
+        "plot",
+        help="the paper's figures (PNG and SVG) from a sweep directory",
+        description=(
+            "Per setting: the collision rate against alpha_ped (median, 10-90 %% band) and the AV "
+            "and pedestrian times to goal; and the settings' collision rates side by side."
+        ),
+    )
+    parser.add_argument("sweep", metavar="SWEEP", help="a directory written by `highway-crosswalk sweep`")
+    parser.add_argument("--out", default=None, help="where to write the figures (default: SWEEP)")
+    parser.set_defaults(func=_run_plot)
+
+
+def _run_plot(args: argparse.Namespace) -> int:
+    from highway_crosswalk.plotting import plot_sweep
+
+    try:
+        paths = plot_sweep(args.sweep, args.out)
+    except ValueError as err:
+        raise UsageError(str(err)) from err
+    for path in paths:
+        print(path)
+    return 0
+
+
+def _add_analyse(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``highway-crosswalk analyse``."""
+    parser = subparsers.add_parser(
+        "analyse",
+        help="behaviour of one run: an episode over time, TTC when pedestrians start to walk",
+        description=(
+            "For a training run (or a setting-X sweep run): plot one evaluation episode over time "
+            "(AV speed, its acceleration action, TTC, the pedestrian's action), and over many "
+            "evaluation episodes the distribution of the TTC at which the pedestrian starts to "
+            "walk and the share of crossings started below 3 s, by starting side. Writes "
+            "RUN/analysis/."
+        ),
+    )
+    parser.add_argument("run", metavar="RUN", help="a run directory (train --out, or SWEEP/runs/<id>)")
+    parser.add_argument("--episodes", type=_positive_int, default=1000,
+                        help="evaluation episodes for the statistics (default: %(default)s)")
+    parser.add_argument("--seed", type=_non_negative_int, default=None,
+                        help="evaluation seed (default: the run's seed + 2,000,000)")
+    parser.add_argument("--out", default=None, help="output directory (default: RUN/analysis)")
+    parser.set_defaults(func=_run_analyse)
+
+
+def _run_analyse(args: argparse.Namespace) -> int:
+    from highway_crosswalk.analysis import analyse_run
+
+    try:
+        summary = analyse_run(args.run, episodes=args.episodes, seed=args.seed, out=args.out)
+    except (ValueError, RuntimeError) as err:
+        raise UsageError(str(err)) from err
+    for side in ("all", "left", "right"):
+        entry = summary["crossings"][side]
+        index = entry["chicken_index"]
+        shown = "n/a" if index is None else f"{100 * index:.1f} %"
+        print(f"{side:>5}: {entry['crossings']} crossings, started in front of the AV at 0 <= TTC < 3 s: {shown}")
+    for path in summary["files"]:
+        print(path)
+    return 0
+
+
 SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
-    _add_evaluate, _add_demo, _add_train, _add_video,
+    _add_evaluate, _add_demo, _add_train, _add_video, _add_sweep, _add_plot, _add_analyse,
 ]
 
 

@@ -20,6 +20,7 @@ from highway_crosswalk.geometry import StreetGeometry
 from highway_crosswalk.observations import (
     CrosswalkMultiAgentObservation,
     CrosswalkObservation,
+    Obs,
     add_noise,
     time_to_collision,
 )
@@ -263,7 +264,7 @@ class CrosswalkEnv(AbstractEnv):
         self._speed_limit = config["speed_limit"] / 3.6
         self._scale = np.asarray(config["observation_scale"], dtype=np.float64)
         self._normalize = config["normalize_observation"]
-        self._noise = {"av": config["av_noise"], "pedestrian": config["pedestrian_noise"]}
+        self._alphas = np.array([config["av_noise"], config["pedestrian_noise"]])
         self._policies = {
             "av": self._resolve_policy("av", config["av_policy"]),
             "pedestrian": self._resolve_policy("pedestrian", config["pedestrian_policy"]),
@@ -305,15 +306,14 @@ class CrosswalkEnv(AbstractEnv):
         )
 
     def _observe_all(self) -> None:
-        """Draw both agents' observations of the current state, always AV first (seeding)."""
-        state = self.true_state()
-        observations = {}
-        for agent in AGENTS:
-            z = add_noise(state, self._noise[agent], self.np_random)
-            if self._normalize:
-                z /= self._scale
-            observations[agent] = z.astype(np.float32)
-        self._observations = observations
+        """Draw both agents' observations of the current state in one go (row 0: the AV,
+        row 1: the pedestrian), so the random stream is the same whoever is controlled."""
+        self._state = state = self.true_state()
+        observed = add_noise(np.broadcast_to(state, (2, state.size)), self._alphas, self.np_random)
+        if self._normalize:
+            observed /= self._scale
+        observed = observed.astype(np.float32)
+        self._observations = {"av": observed[0], "pedestrian": observed[1]}
 
     def observe_agent(self, agent: str) -> np.ndarray:
         """The observation of ``agent`` ('av' or 'pedestrian') of the current state."""
@@ -464,9 +464,7 @@ class CrosswalkEnv(AbstractEnv):
             "collision": self.collision,
             "av_arrived": av.arrived,
             "pedestrian_arrived": self.pedestrian.arrived,
-            "ttc": time_to_collision(
-                self.street.crossing_x, av.position[0], av.speed, self.config["ttc_max"]
-            ),
+            "ttc": float(self._state[Obs.TTC]),
             "time": self.time,
             "av_time_to_goal": self.av_time_to_goal,
             "pedestrian_time_to_goal": self.pedestrian_time_to_goal,

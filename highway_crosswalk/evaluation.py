@@ -22,8 +22,9 @@ from typing import Any, Protocol
 import numpy as np
 from tqdm.auto import tqdm
 
+from highway_crosswalk.actions import PedestrianAction
 from highway_crosswalk.env import CrosswalkEnv
-from highway_crosswalk.observations import OBSERVATION_SIZE
+from highway_crosswalk.observations import OBSERVATION_SIZE, Obs
 from highway_crosswalk.policies import make_rule
 from highway_crosswalk.settings import Setting, get_setting
 
@@ -93,6 +94,10 @@ class EvaluationResult:
     """Per-episode collision flags."""
     timed_out: np.ndarray = field(repr=False, compare=False)
     """Per-episode timeout flags."""
+    walk_ttc: np.ndarray = field(repr=False, compare=False)
+    """Per-episode true TTC [s] at the step the pedestrian first chose to walk, NaN if it never did."""
+    sides: np.ndarray = field(repr=False, compare=False)
+    """Per-episode starting side of the pedestrian ('left' or 'right')."""
     env_steps: int = 0
     """Joint environment steps over all episodes (each 0.1 s)."""
     wall_time: float = field(default=0.0, compare=False)
@@ -317,7 +322,8 @@ def evaluate(
             torch.set_num_threads(previous_threads)
         for env in envs:
             env.close()
-    av_durations, ped_durations, collided, timed_out, env_steps, wall_time = outcome
+    av_durations, ped_durations = outcome.av_durations, outcome.ped_durations
+    collided, timed_out = outcome.collided, outcome.timed_out
 
     av_arrived = ~np.isnan(av_durations)
     ped_arrived = ~np.isnan(ped_durations)
@@ -338,9 +344,25 @@ def evaluate(
         ped_durations=ped_durations,
         collided=collided,
         timed_out=timed_out,
-        env_steps=env_steps,
-        wall_time=wall_time,
+        walk_ttc=outcome.walk_ttc,
+        sides=outcome.sides,
+        env_steps=outcome.env_steps,
+        wall_time=outcome.wall_time,
     )
+
+
+@dataclass
+class _Outcome:
+    """Per-episode arrays of a batched run (index = episode)."""
+
+    av_durations: np.ndarray  # AV time to goal [s], NaN: not arrived
+    ped_durations: np.ndarray  # pedestrian time to goal [s], NaN: not arrived
+    collided: np.ndarray
+    timed_out: np.ndarray
+    walk_ttc: np.ndarray  # true TTC [s] when the pedestrian first chose to walk, NaN: never
+    sides: np.ndarray  # the pedestrian's starting side
+    env_steps: int = 0
+    wall_time: float = 0.0
 
 
 def _run_batched(
@@ -351,30 +373,38 @@ def _run_batched(
     seed: int,
     progress: bool,
     description: str,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, float]:
-    """Run episodes 0 .. episodes-1 on the slots ``envs``, one predict per agent and step.
-
-    Returns the per-episode AV and pedestrian times to goal (NaN: not arrived), collision and
-    timeout flags, the number of env steps and the wall time [s].
-    """
+) -> _Outcome:
+    """Run episodes 0 .. episodes-1 on the slots ``envs``, one predict per agent and step."""
     n_envs = len(envs)
-    av_durations = np.full(episodes, np.nan)
-    ped_durations = np.full(episodes, np.nan)
-    collided = np.zeros(episodes, dtype=bool)
-    timed_out = np.zeros(episodes, dtype=bool)
+    out = _Outcome(
+        av_durations=np.full(episodes, np.nan),
+        ped_durations=np.full(episodes, np.nan),
+        collided=np.zeros(episodes, dtype=bool),
+        timed_out=np.zeros(episodes, dtype=bool),
+        walk_ttc=np.full(episodes, np.nan),
+        sides=np.empty(episodes, dtype="<U5"),
+    )
 
     start = time.perf_counter()
     obs_size = OBSERVATION_SIZE
     av_obs = np.empty((n_envs, obs_size), dtype=np.float32)
     ped_obs = np.empty((n_envs, obs_size), dtype=np.float32)
     slot_episode = list(range(n_envs))  # the episode each slot runs
-    for slot, env in enumerate(envs):
-        env.reset(seed=episode_seed(seed, slot))
+    slot_started = [False] * n_envs  # whether the slot's pedestrian has chosen to walk yet
+
+    def start_episode(slot: int, episode: int) -> None:
+        env = envs[slot]
+        env.reset(seed=episode_seed(seed, episode))
+        slot_episode[slot] = episode
+        slot_started[slot] = False
+        out.sides[episode] = env.side
         av_obs[slot] = env.observe_agent("av")
         ped_obs[slot] = env.observe_agent("pedestrian")
+
+    for slot in range(n_envs):
+        start_episode(slot, slot)
     next_episode = n_envs
     active = list(range(n_envs))  # slots with a running episode, in increasing order
-    env_steps = 0
 
     with tqdm(total=episodes, disable=not progress, file=sys.stderr, desc=description,
               unit="ep", mininterval=0.5) as bar:
@@ -384,13 +414,16 @@ def _run_batched(
             batch_ped = ped_obs if all_active else ped_obs[active]
             av_actions, _ = av_policy.predict(batch_av, deterministic=True)
             ped_actions, _ = ped_policy.predict(batch_ped, deterministic=True)
-            env_steps += len(active)
+            out.env_steps += len(active)
             av_list = np.asarray(av_actions).reshape(-1).tolist()
             ped_list = np.asarray(ped_actions).reshape(-1).tolist()
             still_active = []
             finished = 0
             for slot, av_action, ped_action in zip(active, av_list, ped_list, strict=True):
                 env = envs[slot]
+                if ped_action == PedestrianAction.WALK and not slot_started[slot]:
+                    slot_started[slot] = True
+                    out.walk_ttc[slot_episode[slot]] = env.true_state()[Obs.TTC]
                 # An arrived agent's action is ignored by the env.
                 _, _, terminated, truncated, _ = env.step((av_action, ped_action))
                 if not (terminated or truncated):
@@ -399,22 +432,19 @@ def _run_batched(
                     still_active.append(slot)
                     continue
                 episode = slot_episode[slot]
-                collided[episode] = env.collision
-                timed_out[episode] = truncated and not env.collision
+                out.collided[episode] = env.collision
+                out.timed_out[episode] = truncated and not env.collision
                 if env.av_time_to_goal is not None:
-                    av_durations[episode] = env.av_time_to_goal
+                    out.av_durations[episode] = env.av_time_to_goal
                 if env.pedestrian_time_to_goal is not None:
-                    ped_durations[episode] = env.pedestrian_time_to_goal
+                    out.ped_durations[episode] = env.pedestrian_time_to_goal
                 finished += 1
                 if next_episode < episodes:
-                    slot_episode[slot] = next_episode
-                    env.reset(seed=episode_seed(seed, next_episode))
+                    start_episode(slot, next_episode)
                     next_episode += 1
-                    av_obs[slot] = env.observe_agent("av")
-                    ped_obs[slot] = env.observe_agent("pedestrian")
                     still_active.append(slot)
             active = still_active
             if finished:
                 bar.update(finished)
-    wall_time = time.perf_counter() - start
-    return av_durations, ped_durations, collided, timed_out, env_steps, wall_time
+    out.wall_time = time.perf_counter() - start
+    return out

@@ -62,15 +62,16 @@ def observation_space() -> spaces.Box:
     return spaces.Box(-np.inf, np.inf, shape=(OBSERVATION_SIZE,), dtype=np.float32)
 
 
-def add_noise(state: np.ndarray, alpha: float, rng: np.random.Generator) -> np.ndarray:
+def add_noise(state: np.ndarray, alpha: float | np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """z = (1 + n) * s with n ~ N(0, alpha^2) per component; the side flag stays exact.
 
-    ``state`` has the components along its last axis (one state or a batch).
+    ``state`` has the components along its last axis (one state or a batch); ``alpha`` is a
+    scalar or one value per state of the batch. Standard normals are drawn whatever alpha is
+    (even 0), so the random stream, and with it every other draw, does not depend on alpha.
     """
     observed = np.array(state, dtype=np.float64, copy=True)
-    if alpha > 0.0:
-        noise = rng.normal(0.0, alpha, size=observed[..., :NOISY_COMPONENTS].shape)
-        observed[..., :NOISY_COMPONENTS] *= 1.0 + noise
+    noise = rng.standard_normal(observed[..., :NOISY_COMPONENTS].shape)
+    observed[..., :NOISY_COMPONENTS] *= 1.0 + noise * np.asarray(alpha, dtype=np.float64)[..., None]
     return observed
 
 

@@ -267,3 +267,12 @@ def test_env_steps_count_every_step() -> None:
     r = evaluate("X", ped_noise=0.0, episodes=20, progress=False)
     # At alpha_ped = 0 both agents arrive in every episode; it lasts until the later one.
     assert r.env_steps == int(np.round(np.fmax(r.av_durations, r.ped_durations) * 10).sum())
+
+
+def test_walk_ttc_and_sides_recorded():
+    result = evaluate("X", ped_noise=0.0, episodes=60, seed=3, progress=False)
+    assert set(result.sides) <= {"left", "right"} and len(result.sides) == 60
+    started = ~np.isnan(result.walk_ttc)
+    assert started.sum() >= result.ped_arrivals
+    # The rule pedestrian starts at a true TTC >= 3 s, or once the AV is 4 m past (TTC < 0).
+    assert np.all((result.walk_ttc[started] >= 3.0 - 1e-9) | (result.walk_ttc[started] < 0.0))

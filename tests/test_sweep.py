@@ -132,3 +132,23 @@ def test_ray_backend(tmp_path):
         ]
     finally:
         ray.shutdown()
+
+
+def test_sweep_and_plot_cli(tmp_path):
+    import subprocess
+    import sys
+
+    cli = [sys.executable, "-m", "highway_crosswalk.cli"]
+    out = subprocess.run(
+        [*cli, "sweep", "--settings", "X", "--ped-noise", "0", "0.2", "--seeds", "2",
+         "--eval-episodes", "10", "--out", str(tmp_path), "--workers", "2"],
+        capture_output=True, text=True,
+    )
+    assert out.returncode == 0, out.stderr
+    assert "4 run(s) executed" in out.stdout and "sweep runs" in out.stderr  # the progress bar
+    assert len(_read_csv(tmp_path / "results.csv")) == 4
+    plotted = subprocess.run([*cli, "plot", str(tmp_path)], capture_output=True, text=True)
+    assert plotted.returncode == 0, plotted.stderr
+    assert (tmp_path / "collision_rate_setting-X.svg").is_file()
+    missing = subprocess.run([*cli, "plot", str(tmp_path / "nothing")], capture_output=True, text=True)
+    assert missing.returncode == 2 and "summary.csv" in missing.stderr

@@ -1,0 +1,225 @@
+"""Behaviour analysis of one run: an episode over time, and when pedestrians dare to cross.
+
+``highway-crosswalk analyse RUN`` reads a training run (RUN/config.json, av.zip,
+pedestrian.zip) or a sweep run of setting X (RUN/result.json) and writes into RUN/analysis/:
+
+- ``episode.png``/``.svg``: one evaluation episode over time: the AV's speed, its acceleration
+  action, the TTC, and the pedestrian's action;
+- ``ttc_at_walk.png``/``.svg``: over many evaluation episodes, the distribution of the true TTC at
+  the moment the pedestrian starts to walk, by starting side;
+- ``analysis.json``: those numbers, and the share of crossings started while the AV still
+  approaches at a TTC below 3 s, 0 <= TTC < 3 s (the "crosswalk chicken" index: a gap the
+  level-1 rule would refuse), by side and overall. Crossings started once the AV's centre has
+  passed the line (TTC < 0) are not counted as chicken.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from highway_crosswalk.actions import AV_ACCELERATIONS, PedestrianAction  # noqa: E402
+from highway_crosswalk.env import CrosswalkEnv  # noqa: E402
+from highway_crosswalk.evaluation import episode_seed, evaluate, load_policy  # noqa: E402
+from highway_crosswalk.policies import make_rule  # noqa: E402
+from highway_crosswalk.settings import Setting, get_setting  # noqa: E402
+
+#: The pedestrian rule's threshold: crossings started below it are "chicken" crossings [s].
+CHICKEN_TTC = 3.0
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """What a run directory says about itself."""
+
+    path: Path
+    setting: Setting
+    ped_noise: float
+    av_noise: float
+    seed: int
+    av_model: Path | None
+    ped_model: Path | None
+
+
+def read_run(run_dir: str | os.PathLike[str]) -> RunInfo:
+    """The setting, noise levels, seed and model files of a run directory.
+
+    Accepts a training run (config.json written by ``train``) or a sweep run (result.json).
+    """
+    path = Path(run_dir)
+    if not path.is_dir():
+        raise ValueError(f"Run directory {str(path)!r} does not exist.")
+    source = path / "config.json"
+    if not source.is_file():
+        source = path / "result.json"
+    if not source.is_file():
+        raise ValueError(f"{str(path)!r} is not a run directory: it has no config.json or result.json.")
+    data = json.loads(source.read_text(encoding="utf-8"))
+    try:
+        setting = get_setting(data["setting"])
+        ped_noise, av_noise, seed = float(data["ped_noise"]), float(data["av_noise"]), int(data["seed"])
+    except KeyError as error:
+        raise ValueError(f"{str(source)!r} lacks the key {error.args[0]!r}.") from None
+    models = {agent: path / f"{agent}.zip" for agent in ("av", "pedestrian")}
+    for agent in setting.learners:
+        if not models[agent].is_file():
+            raise ValueError(f"{str(path)!r} is a setting-{setting.name} run without {models[agent].name}.")
+    return RunInfo(
+        path, setting, ped_noise, av_noise, seed,
+        av_model=models["av"] if "av" in setting.learners else None,
+        ped_model=models["pedestrian"] if "pedestrian" in setting.learners else None,
+    )
+
+
+def trace_episode(run: RunInfo, seed: int) -> dict[str, np.ndarray | str | bool]:
+    """One evaluation episode of ``run`` (eta = 0.5 m), step by step: time [s], AV speed
+    [m/s], AV acceleration action [m/s^2], true TTC [s], pedestrian action (0 wait, 1 walk)."""
+    env = CrosswalkEnv(config={
+        "controlled": "both", "collision_margin": run.setting.eval_collision_margin,
+        "av_noise": run.av_noise, "pedestrian_noise": run.ped_noise,
+    })
+    policies = {
+        agent: load_policy(model, agent) if model is not None else make_rule(agent, run.setting.rule(agent), env.config)
+        for agent, model in (("av", run.av_model), ("pedestrian", run.ped_model))
+    }
+    env.reset(seed=seed)
+    rows = [(0.0, env.av.speed, np.nan, env.true_state()[0], np.nan)]
+    done = False
+    while not done:
+        actions = [
+            int(np.asarray(policies[a].predict(env.observe_agent(a), deterministic=True)[0]).reshape(-1)[0])
+            for a in ("av", "pedestrian")
+        ]
+        av_active, ped_active = not env.av.arrived, not env.pedestrian.arrived
+        _, _, terminated, truncated, info = env.step(tuple(actions))
+        # An arrived AV is parked and reports standstill: leave it out of the curves.
+        rows.append((
+            env.time,
+            env.av.speed if not env.av.arrived else np.nan,
+            AV_ACCELERATIONS[actions[0]] if av_active else np.nan,
+            info["ttc"] if not env.av.arrived else np.nan,
+            actions[1] if ped_active else np.nan,
+        ))
+        done = terminated or truncated
+    columns = np.array(rows, dtype=float).T
+    return {
+        "time": columns[0], "av_speed": columns[1], "av_acceleration": columns[2], "ttc": columns[3],
+        "pedestrian_action": columns[4], "side": env.side, "collision": bool(env.collision),
+    }
+
+
+def chicken_statistics(walk_ttc: np.ndarray, sides: np.ndarray) -> dict[str, Any]:
+    """Share of crossings started in front of the approaching AV at 0 <= TTC < 3 s, overall and
+    by side, over the episodes in which the pedestrian started to walk (``walk_ttc`` NaN: it
+    never did)."""
+    started = ~np.isnan(walk_ttc)
+    result: dict[str, Any] = {}
+    for name, mask in (("all", np.ones_like(started)), ("left", sides == "left"), ("right", sides == "right")):
+        chosen = walk_ttc[started & mask]
+        result[name] = {
+            "crossings": int(chosen.size),
+            "chicken_index": float(np.mean((chosen >= 0.0) & (chosen < CHICKEN_TTC))) if chosen.size else None,
+            "ttc_at_walk_median": float(np.median(chosen)) if chosen.size else None,
+        }
+    return result
+
+
+def _plot_episode(trace: dict[str, Any], title: str, out: Path) -> list[Path]:
+    fig, axes = plt.subplots(4, 1, figsize=(6.5, 6.5), sharex=True)
+    t = trace["time"]
+    axes[0].plot(t, trace["av_speed"] * 3.6, color="#1f77b4")
+    axes[0].axhline(50, color="grey", ls=":", lw=1, label="speed limit")
+    axes[0].set_ylabel("AV speed\n[km/h]")
+    axes[0].legend(fontsize=7, loc="lower left")
+    axes[1].step(t, trace["av_acceleration"], where="pre", color="#ff7f0e")
+    axes[1].set_ylabel("AV action\n[m/s²]")
+    axes[1].set_yticks(AV_ACCELERATIONS)
+    axes[1].tick_params(axis="y", labelsize=7)
+    axes[2].plot(t, trace["ttc"], color="#2ca02c")
+    axes[2].axhline(CHICKEN_TTC, color="grey", ls=":", lw=1, label="3 s")
+    axes[2].axhline(0, color="black", lw=0.5)
+    axes[2].set_ylabel("TTC [s]")
+    axes[2].legend(fontsize=7, loc="upper right")
+    axes[3].step(t, trace["pedestrian_action"], where="pre", color="#9467bd")
+    axes[3].set_yticks([PedestrianAction.WAIT, PedestrianAction.WALK], ["wait", "walk"])
+    axes[3].set_ylabel("pedestrian")
+    axes[3].set_xlabel("time [s]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    paths = [out / "episode.png", out / "episode.svg"]
+    for path in paths:
+        fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return paths
+
+
+def _plot_walk_ttc(walk_ttc: np.ndarray, sides: np.ndarray, stats: dict[str, Any], title: str, out: Path) -> list[Path]:
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    finite = walk_ttc[~np.isnan(walk_ttc)]
+    bins = np.linspace(min(-10.0, finite.min()) if finite.size else -10, 10, 41)
+    for side, colour in (("left", "#1f77b4"), ("right", "#d62728")):
+        chosen = walk_ttc[(sides == side) & ~np.isnan(walk_ttc)]
+        index = stats[side]["chicken_index"]
+        label = f"started {side} (n={chosen.size}" + (f", 0 <= TTC < 3 s: {100 * index:.1f} %)" if index is not None else ")")
+        ax.hist(chosen, bins=bins, alpha=0.55, color=colour, label=label)
+    ax.axvline(CHICKEN_TTC, color="black", ls=":", lw=1)
+    ax.set(xlabel="true TTC when the pedestrian starts to walk [s]", ylabel="episodes", title=title)
+    ax.title.set_fontsize(9)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    paths = [out / "ttc_at_walk.png", out / "ttc_at_walk.svg"]
+    for path in paths:
+        fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return paths
+
+
+def analyse_run(
+    run_dir: str | os.PathLike[str],
+    episodes: int = 1000,
+    seed: int | None = None,
+    out: str | os.PathLike[str] | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Write the analysis of ``run_dir`` (see the module docstring) and return analysis.json.
+
+    :param run_dir: a training run or a setting-X sweep run.
+    :param episodes: evaluation episodes for the TTC-at-walk statistics (default 1,000).
+    :param seed: evaluation seed (default: the run's seed + 2,000,000, away from the seeds of
+        training and of the run's own evaluation); the traced episode is its episode 0.
+    :param out: output directory (default RUN/analysis).
+    :param progress: a progress bar over the evaluation episodes.
+    """
+    run = read_run(run_dir)
+    seed = run.seed + 2_000_000 if seed is None else seed
+    out_dir = Path(out) if out is not None else run.path / "analysis"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    title = (f"setting {run.setting.name}, alpha_ped = {run.ped_noise:g}, alpha_AV = {run.av_noise:g}, "
+             f"run seed {run.seed}")
+    trace = trace_episode(run, episode_seed(seed, 0))
+    files = _plot_episode(trace, f"{title}: one evaluation episode (started {trace['side']})", out_dir)
+    result = evaluate(
+        run.setting, ped_noise=run.ped_noise, av_noise=run.av_noise, episodes=episodes, seed=seed,
+        av_model=run.av_model, ped_model=run.ped_model, progress=progress,
+    )
+    stats = chicken_statistics(result.walk_ttc, result.sides)
+    files += _plot_walk_ttc(result.walk_ttc, result.sides, stats, f"{title}: {episodes:,} episodes", out_dir)
+    summary = {
+        "run": str(run.path), "setting": run.setting.name, "ped_noise": run.ped_noise, "av_noise": run.av_noise,
+        "episodes": episodes, "seed": seed, "chicken_ttc": CHICKEN_TTC, "crossings": stats,
+        "evaluation": result.to_dict(), "files": [str(f) for f in files],
+    }
+    (out_dir / "analysis.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    return summary
