@@ -534,8 +534,37 @@ def _run_analyse(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_report(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``highway-crosswalk report``."""
+    parser = subparsers.add_parser(
+        "report",
+        help="write the reproduction page (figures and a table of numbers) from sweep directories",
+        description=(
+            "Read the sweeps' sweep.json, results.csv and summary.csv, draw the paper's figures "
+            "from all of them together and write a Markdown page with the commands that were run "
+            "and a table of the numbers."
+        ),
+    )
+    parser.add_argument("sweeps", nargs="+", metavar="SWEEP", help="sweep directories")
+    parser.add_argument("--out", default="docs/reproduction.md", help="the page to write (default: %(default)s)")
+    parser.add_argument("--figures", default=None,
+                        help="where the figures go (default: assets/reproduction beside the page)")
+    parser.set_defaults(func=_run_report)
+
+
+def _run_report(args: argparse.Namespace) -> int:
+    from highway_crosswalk.report import write_report
+
+    try:
+        path = write_report(args.sweeps, args.out, args.figures)
+    except (ValueError, FileNotFoundError) as err:
+        raise UsageError(str(err)) from err
+    print(path)
+    return 0
+
+
 SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
-    _add_evaluate, _add_demo, _add_train, _add_video, _add_sweep, _add_plot, _add_analyse,
+    _add_evaluate, _add_demo, _add_train, _add_video, _add_sweep, _add_plot, _add_analyse, _add_report,
 ]
 
 

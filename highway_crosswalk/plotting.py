@@ -88,10 +88,13 @@ def _save(fig: plt.Figure, out: Path, name: str, note: str) -> list[Path]:
 def plot_sweep(sweep_dir: str | os.PathLike[str], out: str | os.PathLike[str] | None = None) -> list[Path]:
     """Write the sweep's figures (PNG and SVG) into ``out`` (default: the sweep directory)
     and return their paths."""
-    rows = read_summary(sweep_dir)
-    out_dir = Path(out) if out is not None else Path(sweep_dir)
+    return plot_summary(read_summary(sweep_dir), Path(out) if out is not None else Path(sweep_dir), caption(sweep_dir))
+
+
+def plot_summary(rows: Sequence[Mapping[str, Any]], out_dir: Path, note: str = "") -> list[Path]:
+    """Write the figures of summary rows (as :func:`read_summary` gives them) into ``out_dir``,
+    with ``note`` as the caption line; returns the paths."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    note = caption(sweep_dir)
     settings = [s for s in ("1", "2", "X") if any(r["setting"] == s for r in rows)]
     written: list[Path] = []
     for setting in settings:

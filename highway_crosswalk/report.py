@@ -1,0 +1,148 @@
+"""The reproduction report: docs/reproduction.md written from one or more sweep directories.
+
+``highway-crosswalk report SWEEP [SWEEP ...] --out docs/reproduction.md`` reads each sweep's
+sweep.json, results.csv and summary.csv, draws the paper's figures from all of them together
+(into a folder beside the report) and writes a Markdown page with exactly what was run (the
+command that reruns each sweep, seeds, episodes, wall time, versions) and a table of the numbers.
+Nothing in the page is typed by hand.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from highway_crosswalk.plotting import caption, plot_summary, read_summary
+from highway_crosswalk.sweep import write_atomic
+
+#: The paragraph under the heading: what the page is, and what it is not.
+DEFAULT_INTRO = (
+    "Our runs of the paper's experiments: settings 1, 2 and X at alpha_AV = 0.05 and the "
+    "alpha_ped levels listed, evaluated with the margin eta = 0.5 m, summarised as the median "
+    "over seeds with the 10-90 % band, as in the paper. Each section below gives the command "
+    "that reruns its sweep; `highway-crosswalk report` then rewrites this page. The paper's own "
+    "result figures are not part of the excerpt this project works from, so the page reports our "
+    "numbers without a side-by-side comparison."
+)
+
+
+def _sweep_command(runs: Sequence[dict[str, Any]], out: str) -> str:
+    settings = list(dict.fromkeys(r["setting"] for r in runs))
+    noises = list(dict.fromkeys(r["ped_noise"] for r in runs))
+    seeds = sorted({r["seed"] for r in runs})
+    parts = ["highway-crosswalk sweep", "--settings", *settings, "--ped-noise", *(f"{n:g}" for n in noises)]
+    parts += ["--seeds", str(len(seeds))]
+    if seeds != list(range(len(seeds))):
+        parts.append(f"# seeds {seeds}")
+    trained = sorted({r["episodes"] for r in runs if r["setting"] != "X"})
+    if trained:
+        parts += ["--episodes", str(trained[0])]
+    parts += ["--eval-episodes", str(sorted({r["eval_episodes"] for r in runs})[0])]
+    av = sorted({r["av_noise"] for r in runs})
+    if av != [0.05]:
+        parts += ["--av-noise", f"{av[0]:g}"]
+    parts += ["--out", out]
+    return " ".join(parts)
+
+
+def _percent(row: dict[str, Any], metric: str) -> str:
+    values = [row[f"{metric}_{s}"] for s in ("median", "q10", "q90")]
+    if any(v != v for v in values):  # NaN: no run measured it
+        return "n/a"
+    median, low, high = (100 * v for v in values)
+    return f"{median:.2f} [{low:.2f}, {high:.2f}]"
+
+
+def _seconds(row: dict[str, Any], metric: str) -> str:
+    values = [row[f"{metric}_{s}"] for s in ("median", "q10", "q90")]
+    if any(v != v for v in values):
+        return "n/a"
+    return f"{values[0]:.2f} [{values[1]:.2f}, {values[2]:.2f}]"
+
+
+def write_report(
+    sweeps: Sequence[str | os.PathLike[str]],
+    out: str | os.PathLike[str] = "docs/reproduction.md",
+    figures: str | os.PathLike[str] | None = None,
+    title: str = "Reproduction",
+    intro: str = DEFAULT_INTRO,
+) -> Path:
+    """Write the report page ``out`` and its figures (PNG, default: ``<out dir>/assets/reproduction``).
+
+    :param sweeps: sweep directories; a (setting, alpha_AV, alpha_ped) may appear in one only.
+    :param out: the Markdown file to write.
+    :param figures: where the figures go (linked relative to ``out``).
+    :param title: the page's heading.
+    :param intro: a paragraph placed under the heading.
+    """
+    out = Path(out)
+    figures_dir = Path(figures) if figures is not None else out.parent / "assets" / "reproduction"
+    rows: list[dict[str, Any]] = []
+    seen: dict[tuple, str] = {}
+    sections = []
+    for sweep in sweeps:
+        sweep = Path(sweep)
+        summary = read_summary(sweep)
+        for row in summary:
+            key = (row["setting"], row["av_noise"], row["ped_noise"])
+            if key in seen:
+                raise ValueError(f"Setting {key[0]} at alpha_ped={key[2]:g} is in both {seen[key]} and {sweep}.")
+            seen[key] = str(sweep)
+        rows += summary
+        runs = json.loads((sweep / "sweep.json").read_text(encoding="utf-8"))["runs"]
+        with open(sweep / "results.csv", newline="", encoding="utf-8") as file:
+            results = list(csv.DictReader(file))
+        ok = [r for r in results if r["status"] == "ok"]
+        wall = sum(float(r["wall_time"] or 0) for r in results)
+        versions = json.loads(ok[0]["versions"]) if ok else {}
+        sections.append(
+            f"### `{sweep.name}`\n\n"
+            f"- command: `{_sweep_command(runs, sweep.name)}`\n"
+            f"- runs: {len(results)} ({len(ok)} finished, {len(results) - len(ok)} failed), "
+            f"{caption(sweep)}\n"
+            f"- total run time: {wall / 3600:.2f} CPU-hours (sum of the runs' wall times)\n"
+            f"- versions: {', '.join(f'{k} {v}' for k, v in versions.items())}\n"
+        )
+    rows.sort(key=lambda r: ({"1": 0, "2": 1, "X": 2}[r["setting"]], r["ped_noise"]))
+    note = " | ".join(f"{Path(s).name}: {caption(s)}" for s in sweeps)
+    paths = [p for p in plot_summary(rows, figures_dir, note) if p.suffix == ".png"]
+
+    table = [
+        "| setting | alpha_ped | runs | collision rate [%] | timeout rate [%] | AV time to goal [s] | pedestrian time to goal [s] |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for row in rows:
+        table.append(
+            f"| {row['setting']} | {row['ped_noise']:g} | {int(row['runs'])} | {_percent(row, 'collision_rate')} | "
+            f"{_percent(row, 'timeout_rate')} | {_seconds(row, 'av_duration_mean')} | "
+            f"{_seconds(row, 'ped_duration_mean')} |"
+        )
+    figure_lines = [f"![{p.stem}]({os.path.relpath(p, out.parent)})\n" for p in paths]
+    text = "\n".join([
+        f"# {title}",
+        "",
+        "<!-- Written by `highway-crosswalk report`; do not edit by hand. -->",
+        "",
+        intro,
+        "",
+        "## What was run",
+        "",
+        *sections,
+        "## Numbers",
+        "",
+        "Median over seeds, with the 10 % and 90 % quantiles in brackets (the paper's band). "
+        "Durations are means over the episodes where that agent reached its goal.",
+        "",
+        *table,
+        "",
+        "## Figures",
+        "",
+        *figure_lines,
+        "",
+    ])
+    write_atomic(out, text)
+    return out

@@ -1,0 +1,46 @@
+"""`report`: the reproduction page from sweep directories."""
+
+from __future__ import annotations
+
+import pytest
+
+from highway_crosswalk.report import write_report
+from highway_crosswalk.sweep import make_specs, run_sweep, summarise
+
+
+@pytest.fixture(scope="module")
+def two_sweeps(tmp_path_factory):
+    first, second = tmp_path_factory.mktemp("x-low"), tmp_path_factory.mktemp("x-high")
+    run_sweep(make_specs(["X"], [0.0, 0.1], 2, eval_episodes=12), first, workers=1, progress=False)
+    run_sweep(make_specs(["X"], [0.4], 2, eval_episodes=12), second, workers=1, progress=False)
+    return first, second
+
+
+def test_report_tables_figures_and_commands(two_sweeps, tmp_path):
+    page = write_report(two_sweeps, tmp_path / "reproduction.md")
+    text = page.read_text()
+    assert f"highway-crosswalk sweep --settings X --ped-noise 0 0.1 --seeds 2 --eval-episodes 12 --out {two_sweeps[0].name}" in text
+    assert "--ped-noise 0.4 --seeds 2" in text
+    rows = [line for line in text.splitlines() if line.startswith("| X |")]
+    assert [row.split("|")[2].strip() for row in rows] == ["0", "0.1", "0.4"]
+    for name in ("collision_rate_setting-X.png", "durations_setting-X.png", "collision_rate_settings.png"):
+        assert (tmp_path / "assets" / "reproduction" / name).is_file()
+        assert f"(assets/reproduction/{name})" in text
+
+
+def test_report_numbers_match_summary(two_sweeps, tmp_path):
+    import csv
+
+    with open(two_sweeps[0] / "results.csv", newline="") as file:
+        rows = list(csv.DictReader(file))
+    expected = {s["ped_noise"]: s for s in summarise(rows)}
+    text = write_report([two_sweeps[0]], tmp_path / "page.md").read_text()
+    for noise, entry in expected.items():
+        line = next(li for li in text.splitlines() if li.startswith(f"| X | {noise:g} |"))
+        av_cell = line.split("|")[6].strip()
+        assert av_cell.startswith(f"{entry['av_duration_mean_median']:.2f} [")
+
+
+def test_report_rejects_overlapping_sweeps(two_sweeps, tmp_path):
+    with pytest.raises(ValueError, match="in both"):
+        write_report([two_sweeps[0], two_sweeps[0]], tmp_path / "page.md")
