@@ -217,7 +217,7 @@ def test_resume_needs_a_run(tmp_path):
 
 @pytest.mark.slow
 def test_setting_1_learns_to_avoid_the_rule_pedestrian(tmp_path):
-    """A short setting-1 run at alpha_ped = 0 (about 2-4 minutes on one core): far fewer
+    """A short setting-1 run at alpha_ped = 0 (4-12 minutes, by machine load): far fewer
     collisions than a random AV, in an evaluation with eta = 0.5 m."""
     result = train("1", 0.0, seed=0, episodes=1200, out=tmp_path / "run", eval_episodes=2000,
                    progress=False, tensorboard=False, random_episodes=100, epsilon_decay_end=400)
