@@ -1,0 +1,78 @@
+site_name: highway-crosswalk
+site_description: >-
+  An AV and a pedestrian at an unmarked crosswalk: a highway-env scenario with
+  stable-baselines3 agents (Trumpp, Bayerlein, Gesbert, IEEE IV 2022).
+docs_dir: docs
+strict: true
+# docs/gen_config_table.py is a helper script of the environment page, not a page.
+exclude_docs: |
+  *.py
+
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - navigation.top
+    - content.code.copy
+    - search.highlight
+  palette:
+    - scheme: default
+      toggle:
+        icon: material/brightness-7
+        name: Dark mode
+    - scheme: slate
+      toggle:
+        icon: material/brightness-4
+        name: Light mode
+
+nav:
+  - Overview: index.md
+  - Environment: environment.md
+  - Modelling choices: modelling-choices.md
+  - Agents: agents.md
+  - Tutorials:
+      - Train setting 1: tutorials/train-setting-1.md
+      - Train setting 2: tutorials/train-setting-2.md
+      - Record a video: tutorials/record-a-video.md
+      - Run a sweep (local and Ray): tutorials/sweep.md
+      - The PettingZoo API: tutorials/pettingzoo.md
+      - Your own pedestrian policy: tutorials/custom-pedestrian.md
+  - Reproduction: reproduction.md
+  - Performance: performance.md
+  - API reference: api.md
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - md_in_html
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.details
+  - pymdownx.highlight
+  - pymdownx.superfences
+
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: sphinx
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: false
+            members_order: source
+            heading_level: 3
+            merge_init_into_class: true
+            show_signature_annotations: true
+            separate_signature: true
+            filters: ["!^_"]
+
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn

@@ -1,0 +1,41 @@
+"""Each script of examples/ runs with a tiny budget (as a subprocess) and prints its key line."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+#: (script, tiny-budget arguments, a line fragment its output must contain)
+CASES = [
+    ("sb3_dqn_crosswalk.py", ["--timesteps", "200", "--eval-episodes", "10"], "collision_rate"),
+    ("pedestrian_view.py", ["--episodes", "2", "--ped-noise", "0.3"], "episode 1: "),
+    ("pettingzoo_two_learners.py", ["--episodes", "10", "--eval-episodes", "5"],
+     "two independent learners: greedy collision rate"),
+    ("custom_pedestrian_policy.py", ["--episodes", "50"], "CautiousPedestrian (gap 4.5 s)"),
+    ("record_video.py", ["--episodes", "1", "--out", "{tmp}/example.gif"], "Wrote "),
+]
+
+
+def test_every_example_is_tested() -> None:
+    assert sorted(p.name for p in EXAMPLES.glob("*.py")) == sorted(c[0] for c in CASES)
+
+
+@pytest.mark.parametrize("script, args, fragment", CASES, ids=[c[0] for c in CASES])
+def test_example_runs(tmp_path, script, args, fragment) -> None:
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    proc = subprocess.run(
+        [sys.executable, str(EXAMPLES / script), *argv],
+        capture_output=True, text=True, timeout=180, cwd=tmp_path,
+        env={**os.environ, "SDL_VIDEODRIVER": "offscreen"},
+    )
+    assert proc.returncode == 0, f"{script} failed:\n{proc.stdout}\n{proc.stderr}"
+    assert fragment in proc.stdout, proc.stdout
+    assert "Traceback" not in proc.stderr
+    if script == "record_video.py":
+        assert (tmp_path / "example.gif").stat().st_size > 10_000
