@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -31,53 +30,10 @@ from highway_crosswalk.actions import AV_ACCELERATIONS, PedestrianAction  # noqa
 from highway_crosswalk.env import CrosswalkEnv  # noqa: E402
 from highway_crosswalk.evaluation import episode_seed, evaluate, load_policy  # noqa: E402
 from highway_crosswalk.policies import make_rule  # noqa: E402
-from highway_crosswalk.settings import Setting, get_setting  # noqa: E402
+from highway_crosswalk.runs import RunInfo, read_run  # noqa: E402
 
 #: The pedestrian rule's threshold: crossings started below it are "chicken" crossings [s].
 CHICKEN_TTC = 3.0
-
-
-@dataclass(frozen=True)
-class RunInfo:
-    """What a run directory says about itself."""
-
-    path: Path
-    setting: Setting
-    ped_noise: float
-    av_noise: float
-    seed: int
-    av_model: Path | None
-    ped_model: Path | None
-
-
-def read_run(run_dir: str | os.PathLike[str]) -> RunInfo:
-    """The setting, noise levels, seed and model files of a run directory.
-
-    Accepts a training run (config.json written by ``train``) or a sweep run (result.json).
-    """
-    path = Path(run_dir)
-    if not path.is_dir():
-        raise ValueError(f"Run directory {str(path)!r} does not exist.")
-    source = path / "config.json"
-    if not source.is_file():
-        source = path / "result.json"
-    if not source.is_file():
-        raise ValueError(f"{str(path)!r} is not a run directory: it has no config.json or result.json.")
-    data = json.loads(source.read_text(encoding="utf-8"))
-    try:
-        setting = get_setting(data["setting"])
-        ped_noise, av_noise, seed = float(data["ped_noise"]), float(data["av_noise"]), int(data["seed"])
-    except KeyError as error:
-        raise ValueError(f"{str(source)!r} lacks the key {error.args[0]!r}.") from None
-    models = {agent: path / f"{agent}.zip" for agent in ("av", "pedestrian")}
-    for agent in setting.learners:
-        if not models[agent].is_file():
-            raise ValueError(f"{str(path)!r} is a setting-{setting.name} run without {models[agent].name}.")
-    return RunInfo(
-        path, setting, ped_noise, av_noise, seed,
-        av_model=models["av"] if "av" in setting.learners else None,
-        ped_model=models["pedestrian"] if "pedestrian" in setting.learners else None,
-    )
 
 
 def trace_episode(run: RunInfo, seed: int) -> dict[str, np.ndarray | str | bool]:

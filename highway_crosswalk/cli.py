@@ -23,7 +23,6 @@ from highway_crosswalk.evaluation import (
     DEFAULT_AV_NOISE,
     DEFAULT_EPISODES,
     EvaluationResult,
-    episode_seed,
     evaluate,
 )
 from highway_crosswalk.settings import SETTINGS
@@ -126,31 +125,6 @@ def format_result_table(result: EvaluationResult) -> str:
     return "\n".join(lines)
 
 
-def format_sweep_table(results: Sequence[EvaluationResult]) -> str:
-    """One row per evaluation (e.g. per alpha_ped): collision and timeout rates, durations.
-
-    :param results: evaluations to list, in the order given.
-    """
-    columns = ("alpha_ped", "episodes", "collisions", "collision_rate", "timeout_rate",
-               "av_duration_mean [s]", "ped_duration_mean [s]")
-    rows = []
-    for r in results:
-        rows.append((
-            f"{r.ped_noise:g}",
-            str(r.episodes),
-            str(r.collisions),
-            f"{r.collision_rate:.4f}",
-            f"{r.timeout_rate:.4f}",
-            "n/a" if r.av_duration_mean is None else f"{r.av_duration_mean:.3f}",
-            "n/a" if r.ped_duration_mean is None else f"{r.ped_duration_mean:.3f}",
-        ))
-    widths = [max(len(c), *(len(row[i]) for row in rows)) for i, c in enumerate(columns)]
-    lines = ["  ".join(c.rjust(w) for c, w in zip(columns, widths, strict=True))]
-    lines.append("  ".join("-" * w for w in widths))
-    lines += ["  ".join(v.rjust(w) for v, w in zip(row, widths, strict=True)) for row in rows]
-    return "\n".join(lines)
-
-
 # ----------------------------------------------------------------- evaluate
 
 
@@ -166,10 +140,15 @@ def _add_evaluate(subparsers: argparse._SubParsersAction) -> None:
             "ped_duration_mean (seconds, over the episodes where that agent arrived)."
         ),
     )
-    parser.add_argument("--setting", required=True, type=_setting_name, choices=list(SETTINGS),
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--setting", type=_setting_name, choices=list(SETTINGS),
                         help="1: DQN AV vs rule pedestrian; 2: DQN AV vs DQN pedestrian; X: both rules")
-    parser.add_argument("--ped-noise", required=True, type=_non_negative_float, metavar="ALPHA",
-                        help="alpha_ped: the pedestrian's observation noise (>= 0)")
+    source.add_argument("--pretrained", metavar="NAME",
+                        help="a pretrained agent shipped with the package (its setting and models), "
+                        "e.g. setting-1_ped-0.0; see highway_crosswalk.pretrained.list_pretrained()")
+    parser.add_argument("--ped-noise", type=_non_negative_float, metavar="ALPHA",
+                        help="alpha_ped: the pedestrian's observation noise (>= 0; required with "
+                        "--setting; default with --pretrained: the noise it was trained at)")
     parser.add_argument("--av-noise", type=_non_negative_float, default=DEFAULT_AV_NOISE,
                         metavar="ALPHA", help="alpha_AV: the AV's observation noise (default: %(default)s)")
     parser.add_argument("--episodes", type=_positive_int, default=DEFAULT_EPISODES,
@@ -187,14 +166,26 @@ def _add_evaluate(subparsers: argparse._SubParsersAction) -> None:
 
 def _run_evaluate(args: argparse.Namespace) -> int:
     try:
+        setting, av_model, ped_model, ped_noise = args.setting, args.av_model, args.ped_model, args.ped_noise
+        if args.pretrained is not None:
+            if av_model is not None or ped_model is not None:
+                raise UsageError("--av-model and --ped-model go with --setting; --pretrained brings its own models")
+            from highway_crosswalk.pretrained import pretrained_path
+            from highway_crosswalk.runs import read_run
+
+            run = read_run(pretrained_path(args.pretrained))
+            setting, av_model, ped_model = run.setting, run.av_model, run.ped_model
+            ped_noise = run.ped_noise if ped_noise is None else ped_noise
+        elif ped_noise is None:
+            raise UsageError("--ped-noise is required with --setting")
         result = evaluate(
-            args.setting,
-            ped_noise=args.ped_noise,
+            setting,
+            ped_noise=ped_noise,
             av_noise=args.av_noise,
             episodes=args.episodes,
             seed=args.seed,
-            av_model=args.av_model,
-            ped_model=args.ped_model,
+            av_model=av_model,
+            ped_model=ped_model,
             progress=True,
         )
     except (ValueError, FileNotFoundError, RuntimeError) as err:
@@ -213,102 +204,36 @@ def _add_demo(subparsers: argparse._SubParsersAction) -> None:
     """Register ``highway-crosswalk demo``."""
     parser = subparsers.add_parser(
         "demo",
-        help="setting-X evaluation at the paper's six noise levels, plus one rendered episode",
+        help="pretrained agents against the rule policies at alpha_ped 0 and 0.3: table, figure, video",
         description=(
-            "Evaluate setting X (both rule policies) at alpha_ped in "
-            f"{{{', '.join(f'{a:g}' for a in PAPER_PED_NOISES)}}}, print the table, save it "
-            "as JSON and save one rendered episode as a GIF, all in the output directory."
+            "Evaluate the rules (setting X), the pretrained setting-1 AV and the pretrained "
+            "setting-2 AV and pedestrian at alpha_ped 0.0 and 0.3, print a comparison table and "
+            "write comparison.json, comparison.png and episode.mp4 into the output folder."
         ),
     )
     parser.add_argument("--episodes", type=_positive_int, default=2000,
-                        help="episodes per noise level (default: %(default)s)")
+                        help="evaluation episodes per policy pair and noise level (default: %(default)s)")
     parser.add_argument("--seed", type=_non_negative_int, default=0,
-                        help="seed of every run; the GIF shows episode 0 (default: 0)")
+                        help="seed of the evaluations and of the video (default: 0)")
+    parser.add_argument("--video-episodes", type=_positive_int, default=2,
+                        help="episodes in the video (default: %(default)s)")
     parser.add_argument("--out", default="demo-output",
-                        help="output directory, created if needed (default: %(default)s)")
-    parser.add_argument("--gif-noise", type=_non_negative_float, default=0.3, metavar="ALPHA",
-                        help="alpha_ped of the rendered episode (default: %(default)s)")
+                        help="output folder, created if needed (default: %(default)s)")
     parser.set_defaults(func=_run_demo)
 
 
-def render_episode_gif(
-    path: str | os.PathLike,
-    ped_noise: float,
-    seed: int = 0,
-    av_noise: float = DEFAULT_AV_NOISE,
-) -> int:
-    """Render episode 0 of a setting-X run seeded ``seed`` and save every step's frame as a GIF.
-
-    The episode is the one :func:`~highway_crosswalk.evaluation.evaluate` runs first for the
-    same seed and noises (reset with ``episode_seed(seed, 0)``).
-
-    :param path: the GIF file to write.
-    :param ped_noise: alpha_ped of the episode.
-    :param seed: the run seed (default 0).
-    :param av_noise: alpha_AV (default 0.05, the paper's).
-    :returns: the number of frames written.
-    """
-    import imageio.v3 as iio
-    import numpy as np
-
-    from highway_crosswalk.env import CrosswalkEnv
-    from highway_crosswalk.policies import make_rule
-    from highway_crosswalk.settings import get_setting
-
-    setting = get_setting("X")
-    env = CrosswalkEnv(
-        config={
-            "controlled": "both",
-            "av_noise": av_noise,
-            "pedestrian_noise": ped_noise,
-            "collision_margin": setting.eval_collision_margin,
-        },
-        render_mode="rgb_array",
-    )
-    try:
-        assert setting.av_rule is not None and setting.pedestrian_rule is not None
-        av_rule = make_rule("av", setting.av_rule, env.config)
-        ped_rule = make_rule("pedestrian", setting.pedestrian_rule, env.config)
-        env.reset(seed=episode_seed(seed, 0))
-        frames = [_frame(env)]
-        done = False
-        while not done:
-            av_action, _ = av_rule.predict(env.observe_agent("av"))
-            ped_action, _ = ped_rule.predict(env.observe_agent("pedestrian"))
-            _, _, terminated, truncated, _ = env.step((int(av_action), int(ped_action)))
-            frames.append(_frame(env))
-            done = terminated or truncated
-    finally:
-        env.close()
-    fps = env.metadata["render_fps"]  # one frame per step: real time
-    iio.imwrite(os.fspath(path), np.stack(frames), extension=".gif", duration=1000.0 / fps, loop=0)
-    return len(frames)
-
-
-def _frame(env: Any) -> Any:
-    """The env's current RGB frame (render_mode='rgb_array')."""
-    frame = env.render()
-    if frame is None:
-        raise RuntimeError("render() returned no frame; the env needs render_mode='rgb_array'.")
-    return frame
-
-
 def _run_demo(args: argparse.Namespace) -> int:
-    os.makedirs(args.out, exist_ok=True)
-    results = [
-        evaluate("X", ped_noise=alpha, episodes=args.episodes, seed=args.seed, progress=True)
-        for alpha in PAPER_PED_NOISES
-    ]
-    print(f"Setting X (rule AV vs rule pedestrian), alpha_AV={DEFAULT_AV_NOISE:g}, "
-          f"{args.episodes} episodes per noise level, seed {args.seed}:")
-    print(format_sweep_table(results))
-    table_path = os.path.join(args.out, "evaluation.json")
-    with open(table_path, "w", encoding="utf-8") as handle:
-        json.dump([r.to_dict() for r in results], handle, indent=2, allow_nan=False)
-    gif_path = os.path.join(args.out, "episode.gif")
-    n_frames = render_episode_gif(gif_path, ped_noise=args.gif_noise, seed=args.seed)
-    print(f"Wrote {table_path} (the table as JSON)")
-    print(f"Wrote {gif_path} ({n_frames} frames, setting X, alpha_ped={args.gif_noise:g}, episode 0)")
+    from highway_crosswalk.demo import run_demo
+
+    outcome = run_demo(args.out, episodes=args.episodes, seed=args.seed, video_episodes=args.video_episodes)
+    print(f"alpha_AV = {DEFAULT_AV_NOISE:g}, eta = 0.5 m, {args.episodes} episodes per row, seed {args.seed}:")
+    print(outcome["table"])
+    for name in outcome["skipped"]:
+        print(f"(pretrained agent {name} is not installed: its rows are left out)")
+    print(f"table:  {outcome['json']}")
+    print(f"figure: {outcome['figure']}")
+    if outcome["video"] is not None:
+        print(f"video:  {outcome['video']}")
     return 0
 
 

@@ -10,7 +10,8 @@ import matplotlib.image
 import numpy as np
 import pytest
 
-from highway_crosswalk.analysis import analyse_run, chicken_statistics, read_run
+from highway_crosswalk.analysis import analyse_run, chicken_statistics
+from highway_crosswalk.runs import read_run
 
 
 def test_chicken_statistics_by_hand():

@@ -7,7 +7,6 @@ import os
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
 from highway_crosswalk import __version__
@@ -112,28 +111,3 @@ def test_subcommands_are_registered() -> None:
     parser = build_parser()
     choices = parser._subparsers._group_actions[0].choices  # type: ignore[union-attr]
     assert {"evaluate", "demo"} <= set(choices)
-
-
-def test_demo_writes_table_and_gif(tmp_path, capsys) -> None:
-    pytest.importorskip("highway_crosswalk.rendering", reason="rendering module not built yet")
-    import imageio.v2 as imageio
-
-    out = tmp_path / "demo"
-    assert main(["demo", "--episodes", "20", "--out", str(out)]) == 0
-    stdout = capsys.readouterr().out
-    for alpha in ("0", "0.1", "0.2", "0.3", "0.4", "0.5"):
-        assert any(line.split()[:1] == [alpha] for line in stdout.splitlines())
-    table = json.loads((out / "evaluation.json").read_text())
-    assert [row["ped_noise"] for row in table] == [0.0, 0.1, 0.2, 0.3, 0.4, 0.5]
-    assert all(row["episodes"] == 20 for row in table)
-    gif = out / "episode.gif"
-    assert str(gif) in stdout
-    frames = imageio.mimread(gif)
-    assert len(frames) > 10
-    first, last = np.asarray(frames[0]), np.asarray(frames[-1])
-    assert first.std() > 0  # not blank
-    assert not np.array_equal(first, last)  # the scene moves
-    from PIL import Image
-
-    with Image.open(gif) as image:
-        assert image.info["duration"] == 100  # [ms] one frame per 0.1 s step: real time
