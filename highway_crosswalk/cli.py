@@ -279,6 +279,8 @@ def _add_video(subparsers: argparse._SubParsersAction) -> None:
                         "noises, RUN/av.zip (and RUN/pedestrian.zip in setting 2) the agents")
     source.add_argument("--setting", type=_setting_name, choices=list(SETTINGS),
                         help="1: DQN AV vs rule pedestrian; 2: DQN AV vs DQN pedestrian; X: both rules")
+    source.add_argument("--pretrained", metavar="NAME",
+                        help="a pretrained agent shipped with the package, e.g. setting-2_ped-0.3")
     parser.add_argument("--av-model", metavar="PATH",
                         help="trained AV model (with --setting 1 or 2)")
     parser.add_argument("--ped-model", metavar="PATH",
@@ -302,14 +304,20 @@ def _add_video(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run_video(args: argparse.Namespace) -> int:
-    from highway_crosswalk.video import read_run, record_video
+    from highway_crosswalk.runs import read_run
+    from highway_crosswalk.video import record_video
 
     try:
-        if args.run is not None:
+        if args.run is not None or args.pretrained is not None:
             if args.av_model is not None or args.ped_model is not None:
-                raise UsageError("--av-model and --ped-model go with --setting; --run takes the "
-                                 "run's own models")
-            run = read_run(args.run)
+                raise UsageError("--av-model and --ped-model go with --setting; --run and "
+                                 "--pretrained take the run's own models")
+            if args.pretrained is not None:
+                from highway_crosswalk.pretrained import pretrained_path
+
+                run = read_run(pretrained_path(args.pretrained))
+            else:
+                run = read_run(args.run)
             setting, av_model, ped_model = run.setting, run.av_model, run.ped_model
             ped_noise = run.ped_noise if args.ped_noise is None else args.ped_noise
             av_noise = run.av_noise if args.av_noise is None else args.av_noise
@@ -345,7 +353,7 @@ def _add_sweep(subparsers: argparse._SubParsersAction) -> None:
         description=(
             "Run every (setting, alpha_ped, seed): settings 1 and 2 are trained, then evaluated "
             "with eta = 0.5 m; setting X is evaluated. Writes OUT/results.csv (one row per run), "
-            "OUT/summary.csv (median and 10/90 %% quantiles per setting and alpha_ped) and each "
+            "OUT/summary.csv (median and 10/90 % quantiles per setting and alpha_ped) and each "
             "run's files and log under OUT/runs/. Running it again skips finished runs and "
             "finishes the others; a failed run is recorded and does not stop the rest."
         ),
@@ -399,7 +407,7 @@ def _add_plot(subparsers: argparse._SubParsersAction) -> None:
         "plot",
         help="the paper's figures (PNG and SVG) from a sweep directory",
         description=(
-            "Per setting: the collision rate against alpha_ped (median, 10-90 %% band) and the AV "
+            "Per setting: the collision rate against alpha_ped (median, 10-90 % band) and the AV "
             "and pedestrian times to goal; and the settings' collision rates side by side."
         ),
     )

@@ -186,7 +186,7 @@ def load_policy(path: str | os.PathLike, agent: str) -> Policy:
     return agents.load_agent(path, agent=agent)
 
 
-def _resolve_policies(
+def resolve_policies(
     setting: Setting, av_model: PolicyLike | None, ped_model: PolicyLike | None, config: Mapping[str, Any]
 ) -> tuple[Policy, Policy]:
     """(AV policy, pedestrian policy) of ``setting``: its rules, or the given models."""
@@ -222,7 +222,7 @@ def _resolve_policies(
     return resolved["av"], resolved["pedestrian"]
 
 
-def _check_noise(name: str, value: Any) -> float:
+def check_noise(name: str, value: Any) -> float:
     if (
         isinstance(value, bool)
         or not isinstance(value, (int, float, np.floating, np.integer))
@@ -233,10 +233,32 @@ def _check_noise(name: str, value: Any) -> float:
     return float(value)
 
 
-def _check_positive_int(name: str, value: Any) -> int:
+def check_positive_int(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
         raise ValueError(f"{name} must be a positive integer; got {value!r}.")
     return int(value)
+
+
+def evaluation_config(
+    setting: Setting, ped_noise: float, av_noise: float, env_config: Mapping[str, Any] | None, caller: str
+) -> dict[str, Any]:
+    """The multi-agent env configuration of an evaluation episode of ``setting``: both agents
+    controlled from outside, the given noises, the setting's evaluation margin eta (0.5 m)
+    unless ``env_config`` overrides it.
+
+    :param caller: named in the error when ``env_config`` sets a key reserved for the caller.
+    """
+    extra = dict(env_config or {})
+    reserved = sorted(set(extra) & set(_RESERVED_ENV_KEYS))
+    if reserved:
+        raise ValueError(f"env_config must not set {reserved}: {caller} sets {list(_RESERVED_ENV_KEYS)} itself.")
+    return {
+        "collision_margin": setting.eval_collision_margin,
+        **extra,
+        "controlled": "both",
+        "av_noise": av_noise,
+        "pedestrian_noise": ped_noise,
+    }
 
 
 def evaluate(
@@ -279,33 +301,21 @@ def evaluate(
     :raises ValueError: for a bad argument, naming it and what is allowed.
     """
     setting = setting if isinstance(setting, Setting) else get_setting(setting)
-    ped_noise = _check_noise("ped_noise", ped_noise)
-    av_noise = _check_noise("av_noise", av_noise)
-    episodes = _check_positive_int("episodes", episodes)
-    batch_size = _check_positive_int("batch_size", batch_size)
+    ped_noise = check_noise("ped_noise", ped_noise)
+    av_noise = check_noise("av_noise", av_noise)
+    episodes = check_positive_int("episodes", episodes)
+    batch_size = check_positive_int("batch_size", batch_size)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer; got {seed!r}.")
     seed = int(seed)
     if torch_threads is not None:
-        torch_threads = _check_positive_int("torch_threads", torch_threads)
-    extra = dict(env_config or {})
-    reserved = sorted(set(extra) & set(_RESERVED_ENV_KEYS))
-    if reserved:
-        raise ValueError(
-            f"env_config must not set {reserved}: evaluate() sets {list(_RESERVED_ENV_KEYS)} itself."
-        )
-    config = {
-        "collision_margin": setting.eval_collision_margin,
-        **extra,
-        "controlled": "both",
-        "av_noise": av_noise,
-        "pedestrian_noise": ped_noise,
-    }
+        torch_threads = check_positive_int("torch_threads", torch_threads)
+    config = evaluation_config(setting, ped_noise, av_noise, env_config, "evaluate()")
 
     # The first env validates the configuration and gives the rules their constants.
     envs = [CrosswalkEnv(config=config)]
     env_config_resolved = envs[0].config
-    av_policy, ped_policy = _resolve_policies(setting, av_model, ped_model, env_config_resolved)
+    av_policy, ped_policy = resolve_policies(setting, av_model, ped_model, env_config_resolved)
     envs += [CrosswalkEnv(config=config) for _ in range(min(batch_size, episodes) - 1)]
 
     torch = sys.modules.get("torch") if torch_threads is not None else None

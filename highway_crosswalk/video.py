@@ -18,7 +18,6 @@ video shows the first episodes of ``evaluate(...)`` run with the same seed, poli
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 from collections.abc import Mapping
@@ -33,10 +32,11 @@ from highway_crosswalk.env import CrosswalkEnv
 from highway_crosswalk.evaluation import (
     DEFAULT_AV_NOISE,
     PolicyLike,
-    _check_noise,
-    _check_positive_int,
-    _resolve_policies,
+    check_noise,
+    check_positive_int,
     episode_seed,
+    evaluation_config,
+    resolve_policies,
 )
 from highway_crosswalk.settings import Setting, get_setting
 
@@ -45,7 +45,6 @@ VIDEO_FORMATS = {".mp4": "MP4 (H.264, yuv420p)", ".gif": "animated GIF"}
 #: Frames per second of a video by default: one frame per simulation step of 0.1 s, real time.
 DEFAULT_FPS = 10
 #: Environment keys that :func:`record_video` sets itself (``env_config`` must not set them).
-_RESERVED_ENV_KEYS = ("controlled", "av_noise", "pedestrian_noise", "av_policy", "pedestrian_policy")
 
 
 @dataclass(frozen=True)
@@ -259,9 +258,9 @@ def record_video(
     path = Path(out)
     suffix = video_format(path)
     setting = setting if isinstance(setting, Setting) else get_setting(setting)
-    ped_noise = _check_noise("ped_noise", ped_noise)
-    av_noise = _check_noise("av_noise", av_noise)
-    episodes = _check_positive_int("episodes", episodes)
+    ped_noise = check_noise("ped_noise", ped_noise)
+    av_noise = check_noise("av_noise", av_noise)
+    episodes = check_positive_int("episodes", episodes)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer; got {seed!r}.")
     if (
@@ -270,24 +269,12 @@ def record_video(
         or not 0 < fps <= 1000
     ):
         raise ValueError(f"fps must be a number in (0, 1000]; got {fps!r}.")
-    extra = dict(env_config or {})
-    reserved = sorted(set(extra) & set(_RESERVED_ENV_KEYS))
-    if reserved:
-        raise ValueError(
-            f"env_config must not set {reserved}: record_video() sets {list(_RESERVED_ENV_KEYS)} itself."
-        )
-    config = {
-        "collision_margin": setting.eval_collision_margin,
-        **extra,
-        "controlled": "both",
-        "av_noise": av_noise,
-        "pedestrian_noise": ped_noise,
-    }
+    config = evaluation_config(setting, ped_noise, av_noise, env_config, "record_video()")
     env = CrosswalkEnv(config=config, render_mode="rgb_array")
     writer: _Writer | None = None
     outcomes: list[EpisodeOutcome] = []
     try:
-        av_policy, ped_policy = _resolve_policies(setting, av_model, ped_model, env.config)
+        av_policy, ped_policy = resolve_policies(setting, av_model, ped_model, env.config)
         path.parent.mkdir(parents=True, exist_ok=True)
         writer = _Writer(path, suffix, float(fps))
         bar = tqdm(range(episodes), disable=not progress, file=sys.stderr, unit="ep",
@@ -335,72 +322,11 @@ def record_video(
     )
 
 
-@dataclass(frozen=True)
-class RunModels:
-    """What a training run directory holds for a video (see :func:`read_run`).
-
-    :param setting: the run's setting ('1' or '2').
-    :param ped_noise: the alpha_ped it was trained at.
-    :param av_noise: the alpha_AV it was trained at.
-    :param av_model: path of its AV model (``RUN/av.zip``).
-    :param ped_model: path of its pedestrian model (``RUN/pedestrian.zip``), None in setting 1.
-    """
-
-    setting: str
-    ped_noise: float
-    av_noise: float
-    av_model: Path
-    ped_model: Path | None
-
-
-def read_run(run: str | os.PathLike) -> RunModels:
-    """Read a run directory written by ``highway-crosswalk train``: its ``config.json``
-    (keys ``setting``, ``ped_noise``, ``av_noise``, ``learners``) and its model files.
-
-    :param run: the run directory.
-    :raises FileNotFoundError: when the directory, its config.json or a model is missing
-        (a model is written when the run finishes).
-    :raises ValueError: when config.json lacks a key this needs.
-    """
-    run_dir = Path(run)
-    config_path = run_dir / "config.json"
-    if not config_path.is_file():
-        raise FileNotFoundError(
-            f"No training run at {os.fspath(run)!r}: {os.fspath(config_path)!r} does not exist."
-        )
-    config = json.loads(config_path.read_text(encoding="utf-8"))
-    missing = [k for k in ("setting", "ped_noise", "av_noise", "learners") if k not in config]
-    if missing:
-        raise ValueError(f"{os.fspath(config_path)!r} lacks the keys {missing}.")
-    models: dict[str, Path | None] = {"av": None, "pedestrian": None}
-    for agent in config["learners"]:
-        if agent not in models:
-            raise ValueError(f"{os.fspath(config_path)!r} names an unknown learner {agent!r}.")
-        model = run_dir / f"{agent}.zip"
-        if not model.is_file():
-            raise FileNotFoundError(
-                f"The run {os.fspath(run)!r} has no {agent} model {os.fspath(model)!r} "
-                "(it is written when the training finishes)."
-            )
-        models[agent] = model
-    if models["av"] is None:
-        raise ValueError(f"{os.fspath(config_path)!r}: the run has no AV learner.")
-    return RunModels(
-        setting=str(config["setting"]),
-        ped_noise=float(config["ped_noise"]),
-        av_noise=float(config["av_noise"]),
-        av_model=models["av"],
-        ped_model=models["pedestrian"],
-    )
-
-
 __all__ = [
     "DEFAULT_FPS",
     "EpisodeOutcome",
-    "RunModels",
     "VIDEO_FORMATS",
     "VideoResult",
-    "read_run",
     "record_video",
     "video_format",
 ]

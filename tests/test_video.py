@@ -16,7 +16,8 @@ from highway_crosswalk import AVAction, PedestrianAction
 from highway_crosswalk.cli import main
 from highway_crosswalk.evaluation import evaluate
 from highway_crosswalk.rendering import BANNER_COLOR, PEDESTRIAN_COLOR
-from highway_crosswalk.video import read_run, record_video, video_format
+from highway_crosswalk.runs import read_run
+from highway_crosswalk.video import record_video, video_format
 
 
 class Constant:
@@ -226,7 +227,7 @@ def setting2_run(tmp_path_factory):
 
 def test_cli_video_of_a_training_run(setting2_run, tmp_path, capsys) -> None:
     models = read_run(setting2_run)
-    assert (models.setting, models.ped_noise, models.av_noise) == ("2", 0.2, 0.1)
+    assert (models.setting.name, models.ped_noise, models.av_noise) == ("2", 0.2, 0.1)
     assert models.ped_model is not None and models.ped_model.name == "pedestrian.zip"
     out = tmp_path / "run.mp4"
     code = main(["video", "--run", str(setting2_run), "--episodes", "1", "--out", str(out),
@@ -248,5 +249,5 @@ def test_run_without_models_is_a_clear_error(setting2_run, tmp_path) -> None:
     run.mkdir()
     (run / "config.json").write_text((setting2_run / "config.json").read_text())
     (run / "av.zip").write_bytes((setting2_run / "av.zip").read_bytes())
-    with pytest.raises(FileNotFoundError, match="no pedestrian model"):
+    with pytest.raises(ValueError, match="without pedestrian.zip"):
         read_run(run)

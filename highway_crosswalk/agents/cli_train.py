@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from typing import Any
 
 from highway_crosswalk.agents import hyperparams as hp
+from highway_crosswalk.cli import _non_negative_float
 
 #: Hyperparameter flags: (flag, CrosswalkDQN argument, type, help).
 _HYPERPARAMETER_FLAGS: tuple[tuple[str, str, Any, str], ...] = (
@@ -48,16 +48,6 @@ def _layer_sizes(text: str) -> list[int]:
     if not sizes or any(size < 1 for size in sizes):
         raise argparse.ArgumentTypeError(f"expected comma-separated positive integers, got {text!r}")
     return sizes
-
-
-def _non_negative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
-    if not math.isfinite(value) or value < 0:
-        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
-    return value
 
 
 def _int_at_least(low: int):
