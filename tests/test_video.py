@@ -203,10 +203,10 @@ def test_cli_bad_suffix_subprocess_is_one_line(tmp_path) -> None:
 @pytest.mark.parametrize(
     "argv, fragment",
     [
-        (["video", "--out", "x.gif"], "one of the arguments --run --setting is required"),
+        (["video", "--out", "x.gif"], "one of the arguments --run --setting --pretrained is required"),
         (["video", "--run", "r", "--setting", "X", "--out", "x.gif"], "not allowed with"),
         (["video", "--setting", "X"], "--out"),
-        (["video", "--run", "/nonexistent/run", "--out", "x.gif"], "No training run"),
+        (["video", "--run", "/nonexistent/run", "--out", "x.gif"], "does not exist"),
     ],
 )
 def test_cli_usage_errors(capsys, argv, fragment) -> None:
