@@ -28,8 +28,7 @@ import numpy as np  # noqa: E402
 
 from highway_crosswalk.actions import AV_ACCELERATIONS, PedestrianAction  # noqa: E402
 from highway_crosswalk.env import CrosswalkEnv  # noqa: E402
-from highway_crosswalk.evaluation import episode_seed, evaluate, load_policy  # noqa: E402
-from highway_crosswalk.policies import make_rule  # noqa: E402
+from highway_crosswalk.evaluation import episode_seed, evaluate, evaluation_config, resolve_policies  # noqa: E402
 from highway_crosswalk.runs import RunInfo, read_run  # noqa: E402
 
 #: The pedestrian rule's threshold: crossings started below it are "chicken" crossings [s].
@@ -39,14 +38,9 @@ CHICKEN_TTC = 3.0
 def trace_episode(run: RunInfo, seed: int) -> dict[str, np.ndarray | str | bool]:
     """One evaluation episode of ``run`` (eta = 0.5 m), step by step: time [s], AV speed
     [m/s], AV acceleration action [m/s^2], true TTC [s], pedestrian action (0 wait, 1 walk)."""
-    env = CrosswalkEnv(config={
-        "controlled": "both", "collision_margin": run.setting.eval_collision_margin,
-        "av_noise": run.av_noise, "pedestrian_noise": run.ped_noise,
-    })
-    policies = {
-        agent: load_policy(model, agent) if model is not None else make_rule(agent, run.setting.rule(agent), env.config)
-        for agent, model in (("av", run.av_model), ("pedestrian", run.ped_model))
-    }
+    env = CrosswalkEnv(config=evaluation_config(run.setting, run.ped_noise, run.av_noise, None, "trace_episode()"))
+    av_policy, ped_policy = resolve_policies(run.setting, run.av_model, run.ped_model, env.config)
+    policies = {"av": av_policy, "pedestrian": ped_policy}
     env.reset(seed=seed)
     rows = [(0.0, env.av.speed, np.nan, env.true_state()[0], np.nan)]
     done = False
@@ -128,7 +122,7 @@ def _plot_walk_ttc(walk_ttc: np.ndarray, sides: np.ndarray, stats: dict[str, Any
         chosen = walk_ttc[(sides == side) & ~np.isnan(walk_ttc)]
         index = stats[side]["chicken_index"]
         label = f"started {side} (n={chosen.size}" + (f", 0 <= TTC < 3 s: {100 * index:.1f} %)" if index is not None else ")")
-        ax.hist(chosen, bins=bins, alpha=0.55, color=colour, label=label)
+        ax.hist(chosen, bins=list(bins), alpha=0.55, color=colour, label=label)
     ax.axvline(CHICKEN_TTC, color="black", ls=":", lw=1)
     ax.set(xlabel="true TTC when the pedestrian starts to walk [s]", ylabel="episodes", title=title)
     ax.title.set_fontsize(9)

@@ -359,7 +359,7 @@ class CrosswalkDQN(DQN):
             # The n-step return is configured through replay_buffer_kwargs, as SB3 asks.
             warnings.filterwarnings("ignore", message=r".*is ignored because a custom `replay_buffer_class`")
             super()._setup_model()
-        n_actions = int(self.action_space.n)  # type: ignore[union-attr]
+        n_actions = int(self.action_space.n)  # type: ignore[attr-defined]
         if self.agent is None:
             self.agent = AGENT_BY_ACTIONS.get(n_actions)
         if self._random_action_probabilities is None and self.agent is not None:

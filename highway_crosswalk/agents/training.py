@@ -359,7 +359,7 @@ def run_episode(
         records[a] = EpisodeRecord(
             episode=episode,
             ret=stats[a]["ret"],
-            length=stats[a]["length"],
+            length=int(stats[a]["length"]),
             collision=bool(env.collision),
             arrived=bool(env.av.arrived if a == "av" else env.pedestrian.arrived),
             timeout=bool(truncated),
@@ -473,9 +473,11 @@ def train(
     else:
         models = {
             agent: CrosswalkDQN(
-                observation_space=env.observation_space[AGENT_INDEX[agent]] if len(agents) > 1
+                observation_space=env.observation_space[AGENT_INDEX[agent]]  # type: ignore[index]
+                if len(agents) > 1
                 else env.observation_space,
-                action_space=env.action_space[AGENT_INDEX[agent]] if len(agents) > 1
+                action_space=env.action_space[AGENT_INDEX[agent]]  # type: ignore[index]
+                if len(agents) > 1
                 else env.action_space,
                 agent=agent,
                 seed=seeds[agent],
