@@ -401,21 +401,23 @@ def _run_on_pool(
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
-                spec, run_dir = pending.pop(future)
-                finished(_outcome(future.result if future.exception() is None else None, future, spec))
+                spec, _ = pending.pop(future)
+                error = future.exception()
+                if error is None:
+                    finished(future.result())
+                else:
+                    finished(_failed_record(spec, f"worker died: {type(error).__name__}: {error}"))
 
 
-def _outcome(get: Callable[[], dict[str, Any]] | None, future: Future, spec: dict[str, Any]) -> dict[str, Any]:
-    """A worker's record, or a failed record when the worker process itself died."""
-    if get is not None:
-        return get()
-    error = future.exception()
+def _failed_record(spec: dict[str, Any], error: str) -> dict[str, Any]:
+    """The record of a run whose worker died before it could write its own."""
+    options = tuple(tuple(item) for item in spec.get("train_options", ()))
     return {
         **spec,
-        "run_id": RunSpec(**{**spec, "train_options": tuple(map(tuple, spec.get("train_options", ())))}).run_id,
+        "run_id": RunSpec(**{**spec, "train_options": options}).run_id,
         "status": "failed",
         "metrics": {},
-        "error": f"worker died: {type(error).__name__}: {error}",
+        "error": error,
         "wall_time": 0.0,
         "versions": _versions(),
     }
@@ -450,12 +452,7 @@ def _run_on_ray(
                 try:
                     record = ray.get(ref)
                 except Exception as error:  # noqa: BLE001 - a lost worker fails its run only
-                    record = {
-                        **spec,
-                        "run_id": RunSpec(**{**spec, "train_options": tuple(map(tuple, spec.get("train_options", ())))}).run_id,
-                        "status": "failed", "metrics": {}, "wall_time": 0.0, "versions": _versions(),
-                        "error": f"ray task failed: {type(error).__name__}: {error}",
-                    }
+                    record = _failed_record(spec, f"ray task failed: {type(error).__name__}: {error}")
                 finished(record)
     finally:
         if started_here:

@@ -152,3 +152,21 @@ def test_sweep_and_plot_cli(tmp_path):
     assert (tmp_path / "collision_rate_setting-X.svg").is_file()
     missing = subprocess.run([*cli, "plot", str(tmp_path / "nothing")], capture_output=True, text=True)
     assert missing.returncode == 2 and "summary.csv" in missing.stderr
+
+
+def _die_in_worker(spec, run_dir):
+    """A run whose worker process dies (as on an out-of-memory kill)."""
+    import os
+
+    os._exit(3)
+
+
+def test_dead_worker_fails_its_runs_only(tmp_path):
+    specs = make_specs(["X"], [0.0], 2, eval_episodes=5)
+    outcome = run_sweep(specs, tmp_path, workers=2, progress=False, run=_die_in_worker)
+    assert sorted(outcome.failed) == sorted(s.run_id for s in specs)
+    rows = _read_csv(tmp_path / "results.csv")
+    assert all(r["status"] == "failed" and "worker died" in r["error"] for r in rows)
+    # The next sweep runs them for real.
+    again = run_sweep(specs, tmp_path, workers=1, progress=False)
+    assert again.failed == [] and sorted(again.executed) == sorted(s.run_id for s in specs)
