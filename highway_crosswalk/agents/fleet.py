@@ -1,0 +1,777 @@
+"""Fleet training: K independent level-2 learners in lock-step in one process.
+
+A *fleet* trains many runs of :func:`highway_crosswalk.agents.training.train` at once. Each run
+(a :class:`FleetRun`: setting, noise levels, seed, run directory) keeps its own environment;
+every joint step all unfinished runs step together, and all learners of one agent kind are
+evaluated and updated as one batched computation:
+
+* :class:`StackedDQN` holds the K Q-networks of one agent kind (the AV fleet: 6 actions; the
+  pedestrian fleet: 2 actions) as stacked weights ``[K, in, out]`` (online and target copies)
+  evaluated with ``torch.baddbmm``; one update step computes each member's double-DQN (or plain
+  max) n-step target, its Huber(delta) loss averaged over its batch, clips the member's own
+  global gradient norm exactly as ``torch.nn.utils.clip_grad_norm_`` (coefficient
+  ``max_norm / (norm + 1e-6)`` clamped to 1) and applies Adam (SB3's default: betas
+  (0.9, 0.999), eps 1e-8, no weight decay) with the member's own step count. Only the members
+  that learn this step are touched; the others stay bit-identical.
+* :class:`~highway_crosswalk.agents.fleet_buffer.FleetReplayBuffer` holds the K replay buffers
+  as preallocated arrays with SB3's n-step returns and combined replay.
+* Exploration is per member: the episode-counted epsilon
+  (:class:`~highway_crosswalk.agents.exploration.EpisodeEpsilonSchedule`) and the agent's
+  random-action distribution, drawn from each member's own generator with the same calls as
+  :meth:`CrosswalkDQN.predict`.
+
+Nothing is shared between members. A member's arithmetic is that of the hand-driven
+:func:`~highway_crosswalk.agents.training.run_episode` loop with a
+:class:`~highway_crosswalk.agents.dqn.CrosswalkDQN`: same initial weights (each member's network
+is initialised by a ``CrosswalkDQN`` built with the member's seed), same generators and draws,
+same order of operations per step (store, count, target update, gradient step); only the
+float rounding of batched matrix products differs (about 1e-7).
+
+In setting 2 the AV of a run is a member of the AV fleet and its pedestrian a member of the
+pedestrian fleet; both step the run's one multi-agent environment.
+
+Each run is saved into the run layout of :func:`~highway_crosswalk.agents.training.train`
+(``config.json`` with ``"trainer": "fleet"``, ``<agent>_log.csv``, ``av.zip`` /
+``pedestrian.zip`` as ordinary ``CrosswalkDQN`` zips, ``status.json``, ``eval.json``), so
+evaluate, analyse, plot and video read it unchanged. A fleet writes no checkpoints and no
+TensorBoard logs and cannot be resumed: an interrupted fleet is started again.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from torch import nn
+from torch.nn import functional as F
+from tqdm.auto import tqdm
+
+from highway_crosswalk.agents.dqn import CrosswalkDQN
+from highway_crosswalk.agents.exploration import (
+    RANDOM_ACTION_PROBABILITIES,
+    EpisodeEpsilonSchedule,
+    check_probabilities,
+)
+from highway_crosswalk.agents.fleet_buffer import FleetReplayBuffer, FleetSamples
+from highway_crosswalk.agents.training import (
+    AGENT_INDEX,
+    EVAL_SEED_OFFSET,
+    LOG_COLUMNS,
+    PEDESTRIAN_SEED_OFFSET,
+    EpisodeRecord,
+    TrainingResult,
+    _json_safe,
+    _prepare_run_dir,
+    _versions,
+    _write_json,
+    make_training_env,
+    resolve_hyperparams,
+)
+from highway_crosswalk.env import CrosswalkEnv
+from highway_crosswalk.settings import Setting, get_setting
+
+#: Adam's constants as SB3 builds DQN's optimizer (torch defaults; SB3 passes only lr).
+ADAM_BETAS = (0.9, 0.999)
+ADAM_EPS = 1e-8
+#: torch.nn.utils.clip_grad_norm_'s guard in clip_coef = max_norm / (norm + 1e-6).
+CLIP_EPS = 1e-6
+#: Devices the fleet runs on.
+DEVICES = ("cpu", "cuda")
+#: Hyperparameters the fleet needs to be the same for all members (they shape the batched
+#: computation); all hyperparameters are fleet-wide in this version.
+_FIXED_ONE = {"train_freq": 1, "gradient_steps": 1}
+
+
+def _linears(q_net: nn.Module, dueling: bool) -> list[nn.Linear]:
+    """The Linear layers of a :class:`DuelingQNetwork` in the fleet's order: the trunk (or
+    the plain MLP), then for a dueling head the value head and the advantage head."""
+    if dueling:
+        trunk = [m for m in q_net.trunk if isinstance(m, nn.Linear)]  # type: ignore[union-attr]
+        return [*trunk, q_net.value_head, q_net.advantage_head]  # type: ignore[list-item]
+    return [m for m in q_net.q_net if isinstance(m, nn.Linear)]  # type: ignore[union-attr]
+
+
+class StackedDQN:
+    """The Q-networks, target networks and Adam states of K members of one agent kind.
+
+    Parameters are lists of tensors with the member axis first: per Linear layer a weight
+    ``[K, in, out]`` (the transpose of ``nn.Linear.weight``) and a bias ``[K, 1, out]``.
+
+    :param members: K.
+    :param obs_dim: observation length (10).
+    :param n_actions: actions of the agent (AV 6, pedestrian 2).
+    :param hyper: resolved hyperparameters (:func:`training.resolve_hyperparams`), fleet-wide.
+    :param device: torch device ('cpu' or 'cuda').
+    """
+
+    def __init__(
+        self, members: int, obs_dim: int, n_actions: int, hyper: Mapping[str, Any], device: str | th.device = "cpu"
+    ) -> None:
+        self.members = int(members)
+        self.obs_dim = int(obs_dim)
+        self.n_actions = int(n_actions)
+        self.device = th.device(device)
+        self.net_arch = [int(h) for h in hyper["net_arch"]]
+        self.dueling = bool(hyper["dueling"])
+        self.double_q = bool(hyper["double_q"])
+        self.huber_delta = None if hyper["huber_delta"] is None else float(hyper["huber_delta"])
+        self.learning_rate = float(hyper["learning_rate"])
+        self.max_grad_norm = float(hyper["max_grad_norm"])
+        self.tau = float(hyper["tau"])
+        sizes = [self.obs_dim, *self.net_arch]
+        shapes = [(sizes[i], sizes[i + 1]) for i in range(len(self.net_arch))]
+        last = sizes[-1]
+        shapes += [(last, 1), (last, self.n_actions)] if self.dueling else [(last, self.n_actions)]
+        self.layer_shapes = shapes
+        k = self.members
+        self.online: list[th.Tensor] = []
+        for fan_in, fan_out in shapes:
+            self.online.append(th.zeros(k, fan_in, fan_out, device=self.device))
+            self.online.append(th.zeros(k, 1, fan_out, device=self.device))
+        self.target = [p.clone() for p in self.online]
+        self.exp_avg = [th.zeros_like(p) for p in self.online]
+        self.exp_avg_sq = [th.zeros_like(p) for p in self.online]
+        self.adam_steps = np.zeros(k, dtype=np.int64)  # per member, as torch's Adam "step"
+
+    # ------------------------------------------------------------ weights in and out
+
+    def load_member(self, k: int, model: CrosswalkDQN) -> None:
+        """Copy ``model`` 's online and target weights into member ``k``."""
+        for params, net in ((self.online, model.policy.q_net), (self.target, model.policy.q_net_target)):
+            for i, linear in enumerate(_linears(net, self.dueling)):
+                params[2 * i][k] = linear.weight.detach().T.to(self.device)
+                params[2 * i + 1][k, 0] = linear.bias.detach().to(self.device)
+
+    def export_member(self, k: int, model: CrosswalkDQN) -> None:
+        """Write member ``k`` 's weights and Adam state into ``model`` (built with the same
+        spaces and hyperparameters)."""
+        with th.no_grad():
+            for params, net in ((self.online, model.policy.q_net), (self.target, model.policy.q_net_target)):
+                for i, linear in enumerate(_linears(net, self.dueling)):
+                    linear.weight.copy_(params[2 * i][k].T.cpu())
+                    linear.bias.copy_(params[2 * i + 1][k, 0].cpu())
+        if self.adam_steps[k] > 0:
+            optimizer = model.policy.optimizer
+            linears = _linears(model.policy.q_net, self.dueling)
+            tensors = [t for lin in linears for t in (lin.weight, lin.bias)]
+            for i, tensor in enumerate(tensors):
+                is_weight = i % 2 == 0
+                m, v = self.exp_avg[i][k], self.exp_avg_sq[i][k]
+                optimizer.state[tensor] = {
+                    "step": th.tensor(float(self.adam_steps[k])),
+                    "exp_avg": (m.T if is_weight else m[0]).cpu().clone(),
+                    "exp_avg_sq": (v.T if is_weight else v[0]).cpu().clone(),
+                }
+
+    # ------------------------------------------------------------ forward
+
+    def q_values(self, params: Sequence[th.Tensor], obs: th.Tensor) -> th.Tensor:
+        """Q-values [M, N, n_actions] of the M members whose parameters are ``params``
+        (tensors [M, ...]) for observations ``obs`` [M, N, obs_dim]."""
+        h = obs
+        hidden = len(self.net_arch)
+        for i in range(hidden):
+            h = th.relu(th.baddbmm(params[2 * i + 1], h, params[2 * i]))
+        if not self.dueling:
+            return th.baddbmm(params[2 * hidden + 1], h, params[2 * hidden])
+        value = th.baddbmm(params[2 * hidden + 1], h, params[2 * hidden])
+        advantage = th.baddbmm(params[2 * hidden + 3], h, params[2 * hidden + 2])
+        return value + advantage - advantage.mean(dim=2, keepdim=True)
+
+    def greedy(self, obs: np.ndarray) -> np.ndarray:
+        """Greedy actions [K] of all members for one observation each, ``obs`` [K, obs_dim]."""
+        with th.no_grad():
+            x = th.as_tensor(obs, dtype=th.float32, device=self.device)[:, None, :]
+            return self.q_values(self.online, x)[:, 0, :].argmax(dim=1).cpu().numpy()
+
+    # ------------------------------------------------------------ learning
+
+    def update(self, members: np.ndarray, batch: FleetSamples) -> np.ndarray:
+        """One gradient step of each member in ``members`` on its own batch; returns the
+        losses [M] (before the step), as :meth:`CrosswalkDQN.train` logs them.
+
+        :param members: distinct member indices [M] (sorted or not).
+        :param batch: their batches, member axis first (from :class:`FleetReplayBuffer`).
+        """
+        members = np.asarray(members, dtype=np.int64)
+        everyone = len(members) == self.members and bool(np.all(members == np.arange(self.members)))
+        idx = th.as_tensor(members, device=self.device)
+        dev = self.device
+        obs = th.as_tensor(batch.observations, device=dev)
+        next_obs = th.as_tensor(batch.next_observations, device=dev)
+        actions = th.as_tensor(batch.actions, device=dev)[:, :, None]
+        rewards = th.as_tensor(batch.rewards, device=dev)[:, :, None]
+        dones = th.as_tensor(batch.dones, device=dev)[:, :, None]
+        discounts = th.as_tensor(batch.discounts, device=dev)[:, :, None]
+        online = self.online if everyone else [p[idx] for p in self.online]
+        target = self.target if everyone else [p[idx] for p in self.target]
+        with th.no_grad():
+            next_q_target = self.q_values(target, next_obs)
+            if self.double_q:
+                best = self.q_values(online, next_obs).argmax(dim=2, keepdim=True)
+                next_q = th.gather(next_q_target, dim=2, index=best)
+            else:
+                next_q = next_q_target.max(dim=2, keepdim=True).values
+            target_q = rewards + (1 - dones) * discounts * next_q
+        leaves = [p.detach().requires_grad_(True) for p in online]
+        current_q = th.gather(self.q_values(leaves, obs), dim=2, index=actions)
+        if self.huber_delta is None:
+            elementwise = F.mse_loss(current_q, target_q, reduction="none")
+        else:
+            elementwise = F.huber_loss(current_q, target_q, reduction="none", delta=self.huber_delta)
+        losses = elementwise.mean(dim=(1, 2))  # [M]: the batch mean of each member
+        grads = list(th.autograd.grad(losses.sum(), leaves))
+        self._clip(grads)
+        self._adam(members, idx, everyone, grads)
+        return losses.detach().cpu().numpy()
+
+    def _clip(self, grads: list[th.Tensor]) -> None:
+        """Scale each member's gradients as clip_grad_norm_ does with its own global norm."""
+        m = grads[0].shape[0]
+        norms = th.stack([th.linalg.vector_norm(g.reshape(m, -1), 2, dim=1) for g in grads], dim=1)
+        total = th.linalg.vector_norm(norms, 2, dim=1)  # [M]
+        coef = th.clamp(self.max_grad_norm / (total + CLIP_EPS), max=1.0)
+        for g in grads:
+            g.mul_(coef.view(m, 1, 1))
+
+    def _adam(self, members: np.ndarray, idx: th.Tensor, everyone: bool, grads: list[th.Tensor]) -> None:
+        """torch.optim.Adam's single-tensor step for each member with its own step count."""
+        beta1, beta2 = ADAM_BETAS
+        self.adam_steps[members] += 1
+        steps = self.adam_steps[members].astype(np.float64)
+        bias_correction1 = 1 - beta1**steps
+        bias_correction2 = 1 - beta2**steps
+        step_size = th.as_tensor(self.learning_rate / bias_correction1, dtype=th.float32, device=self.device)
+        bc2_sqrt = th.as_tensor(np.sqrt(bias_correction2), dtype=th.float32, device=self.device)
+        m = len(members)
+        step_size = step_size.view(m, 1, 1)
+        bc2_sqrt = bc2_sqrt.view(m, 1, 1)
+        with th.no_grad():
+            for i, g in enumerate(grads):
+                if everyone:
+                    exp_avg, exp_avg_sq, param = self.exp_avg[i], self.exp_avg_sq[i], self.online[i]
+                else:
+                    exp_avg, exp_avg_sq, param = self.exp_avg[i][idx], self.exp_avg_sq[i][idx], self.online[i][idx]
+                exp_avg.lerp_(g, 1 - beta1)
+                exp_avg_sq.mul_(beta2).addcmul_(g, g, value=1 - beta2)
+                denom = (exp_avg_sq.sqrt() / bc2_sqrt).add_(ADAM_EPS)
+                param.sub_(step_size * (exp_avg / denom))
+                if not everyone:
+                    self.exp_avg[i][idx] = exp_avg
+                    self.exp_avg_sq[i][idx] = exp_avg_sq
+                    self.online[i][idx] = param
+
+    def update_target(self, members: np.ndarray) -> None:
+        """SB3's polyak update of the target nets of ``members``: target = (1 - tau) target
+        + tau online (tau = 1: a hard copy)."""
+        if len(members) == 0:
+            return
+        idx = th.as_tensor(np.asarray(members, dtype=np.int64), device=self.device)
+        with th.no_grad():
+            for online, target in zip(self.online, self.target, strict=True):
+                if self.tau == 1.0:
+                    target[idx] = online[idx]
+                else:
+                    target[idx] = target[idx] * (1 - self.tau) + self.tau * online[idx]
+
+
+@dataclass
+class _Learners:
+    """One agent kind's fleet: networks, buffers and per-member counters and generators."""
+
+    agent: str
+    net: StackedDQN
+    buffer: FleetReplayBuffer
+    seeds: list[int]
+    schedule: EpisodeEpsilonSchedule
+    random_p: np.ndarray
+    learning_starts: int
+    target_update_interval: int
+    batch_size: int
+    rngs: list[np.random.Generator] = field(default_factory=list)
+    num_timesteps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    episode_num: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    n_updates: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    losses: list[list[float]] = field(default_factory=list)
+
+    def act(self, members: list[int], obs: np.ndarray) -> np.ndarray:
+        """Epsilon-greedy actions of ``members`` for their observations ``obs`` [M, obs_dim],
+        each drawn as :meth:`CrosswalkDQN.predict` draws them (coin flip, then a random
+        action from ``random_p`` or the greedy one)."""
+        out = np.zeros(len(members), dtype=np.int64)
+        greedy_rows = []
+        n = len(self.random_p)
+        for row, k in enumerate(members):
+            rng = self.rngs[k]
+            if rng.random(1)[0] < self.schedule(int(self.episode_num[k])):
+                out[row] = rng.choice(n, size=1, p=self.random_p)[0]
+            else:
+                greedy_rows.append(row)
+        if greedy_rows:
+            full = np.zeros((self.net.members, obs.shape[1]), dtype=np.float32)
+            chosen = [members[r] for r in greedy_rows]
+            full[chosen] = obs[greedy_rows]
+            out[greedy_rows] = self.net.greedy(full)[chosen]
+        return out
+
+    def step(self, members: list[int], obs: np.ndarray, next_obs: np.ndarray, actions: np.ndarray,
+             rewards: np.ndarray, dones: np.ndarray, timeouts: np.ndarray) -> None:
+        """Store one transition per member, count it, update targets that are due and take
+        one gradient step for each member past ``learning_starts`` (run_episode's order)."""
+        if not members:
+            return
+        index = np.asarray(members, dtype=np.int64)
+        self.buffer.add(index, obs, next_obs, actions, rewards, dones, timeouts)
+        self.num_timesteps[index] += 1
+        due = index[self.num_timesteps[index] % max(self.target_update_interval, 1) == 0]
+        self.net.update_target(due)
+        learning = np.sort(index[self.num_timesteps[index] > self.learning_starts])
+        if len(learning):
+            _, batch = self.buffer.sample(learning, self.batch_size)
+            losses = self.net.update(learning, batch)
+            self.n_updates[learning] += 1
+            for k, loss in zip(learning, losses, strict=True):
+                self.losses[k].append(float(loss))
+
+
+@dataclass(frozen=True)
+class FleetRun:
+    """One run of a fleet: what :func:`training.train` would get as arguments.
+
+    :param setting: '1' (the AV learns against the rule pedestrian) or '2' (both learn).
+    :param ped_noise: alpha_ped (training and evaluation).
+    :param av_noise: alpha_AV (default 0.05, the paper's).
+    :param seed: the run's seed, used as :func:`training.train` uses it (env, AV model seed,
+        pedestrian seed + 10,000, evaluation seed + 1,000,000).
+    :param out: the run directory.
+    :param episodes: training episodes of this run (None: the fleet's ``episodes``).
+    """
+
+    setting: str
+    ped_noise: float
+    av_noise: float = 0.05
+    seed: int = 0
+    out: str | os.PathLike[str] = "run"
+    episodes: int | None = None
+
+
+@dataclass
+class _RunState:
+    run: FleetRun
+    setting: Setting
+    env: CrosswalkEnv
+    agents: tuple[str, ...]
+    members: dict[str, int]
+    episodes: int
+    run_dir: Path
+    done: int = 0
+    obs: dict[str, np.ndarray] = field(default_factory=dict)
+    active: dict[str, bool] = field(default_factory=dict)
+    stats: dict[str, dict[str, float]] = field(default_factory=dict)
+    writers: dict[str, Any] = field(default_factory=dict)
+    handles: dict[str, Any] = field(default_factory=dict)
+    start_episode: bool = True
+
+    @property
+    def seeds(self) -> dict[str, int]:
+        s = int(self.run.seed)
+        return {"env": s, "av": s, "pedestrian": s + PEDESTRIAN_SEED_OFFSET, "evaluation": s + EVAL_SEED_OFFSET}
+
+
+def _check_run(run: FleetRun) -> None:
+    for name, value in (("ped_noise", run.ped_noise), ("av_noise", run.av_noise)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            raise ValueError(f"FleetRun {name} must be a finite number >= 0; got {value!r}.")
+    if isinstance(run.seed, bool) or not isinstance(run.seed, int) or run.seed < 0:
+        raise ValueError(f"FleetRun seed must be an integer >= 0; got {run.seed!r}.")
+    if run.episodes is not None and (isinstance(run.episodes, bool) or not isinstance(run.episodes, int)
+                                     or run.episodes < 1):
+        raise ValueError(f"FleetRun episodes must be an integer >= 1 or None; got {run.episodes!r}.")
+
+
+class FleetTrainer:
+    """Train the learners of many runs in lock-step (see the module docstring).
+
+    :param runs: the runs (:class:`FleetRun` or mappings of its fields); settings 1 and 2 only.
+    :param episodes: episodes per run where a run does not set its own (default 8,000).
+    :param eval_episodes: episodes of each run's final evaluation with eta = 0.5 m (default
+        10,000, as :func:`training.train`; 0 skips it and writes no eval.json).
+    :param device: torch device, 'cpu' (default) or 'cuda'.
+    :param progress: show one tqdm bar over the whole fleet (default True).
+    :param overwrite: replace runs already in the run directories (only a run's own files).
+    :param torch_threads: ``torch.set_num_threads`` (default 1); None leaves it.
+    :param hyperparams: :class:`CrosswalkDQN` arguments for every learner (fleet-wide).
+    :raises ValueError: for a bad run, setting, device or hyperparameter, or a run directory
+        that already holds a run (without ``overwrite``).
+    """
+
+    def __init__(
+        self,
+        runs: Sequence[FleetRun | Mapping[str, Any]],
+        episodes: int = 8_000,
+        eval_episodes: int = 10_000,
+        device: str = "cpu",
+        progress: bool = True,
+        overwrite: bool = False,
+        torch_threads: int | None = 1,
+        **hyperparams: Any,
+    ) -> None:
+        if not runs:
+            raise ValueError("A fleet needs at least one run.")
+        if device not in DEVICES and not str(device).startswith("cuda:"):
+            raise ValueError(f"device must be one of {list(DEVICES)}; got {device!r}.")
+        if str(device).startswith("cuda") and not th.cuda.is_available():
+            raise ValueError(f"device {device!r} asked for but torch sees no CUDA device; use 'cpu'.")
+        for name, value, low in (("episodes", episodes, 1), ("eval_episodes", eval_episodes, 0)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ValueError(f"{name} must be an integer >= {low}; got {value!r}.")
+        hyper = resolve_hyperparams(hyperparams)
+        for key, wanted in _FIXED_ONE.items():
+            if hyper[key] != wanted:
+                raise ValueError(f"The fleet takes one gradient step per env step: {key} must be "
+                                 f"{wanted}; got {hyper[key]!r}.")
+        if isinstance(hyper["learning_rate"], bool) or not isinstance(hyper["learning_rate"], (int, float)):
+            raise ValueError(f"The fleet needs a constant learning_rate (a number); got {hyper['learning_rate']!r}.")
+        self.hyper = hyper
+        self.episodes = episodes
+        self.eval_episodes = eval_episodes
+        self.device = str(device)
+        self.progress = progress
+        self.overwrite = overwrite
+        if torch_threads is not None:
+            th.set_num_threads(int(torch_threads))
+        self.torch_threads = torch_threads
+        self.runs: list[_RunState] = []
+        members: dict[str, list[tuple[int, int, Any]]] = {"av": [], "pedestrian": []}
+        seen_dirs: set[Path] = set()
+        for i, spec in enumerate(runs):
+            run = spec if isinstance(spec, FleetRun) else FleetRun(**dict(spec))
+            _check_run(run)
+            setting = get_setting(str(run.setting))
+            if not setting.learners:
+                raise ValueError(f"FleetRun {i}: setting {setting.name} has no learner; the fleet "
+                                 "trains settings 1 and 2.")
+            run_dir = Path(run.out).resolve()
+            if run_dir in seen_dirs:
+                raise ValueError(f"Two fleet runs write to the same directory {str(run.out)!r}.")
+            seen_dirs.add(run_dir)
+            env = make_training_env(setting, float(run.ped_noise), float(run.av_noise))
+            state = _RunState(run=run, setting=setting, env=env, agents=tuple(setting.learners), members={},
+                              episodes=run.episodes or episodes, run_dir=Path(run.out))
+            for agent in state.agents:
+                state.members[agent] = len(members[agent])
+                space_obs = env.observation_space[AGENT_INDEX[agent]] if len(state.agents) > 1 else env.observation_space  # type: ignore[index]
+                space_act = env.action_space[AGENT_INDEX[agent]] if len(state.agents) > 1 else env.action_space  # type: ignore[index]
+                members[agent].append((i, state.seeds[agent], (space_obs, space_act)))
+            self.runs.append(state)
+        self.fleets: dict[str, _Learners] = {}
+        for agent, entries in members.items():
+            if entries:
+                self.fleets[agent] = self._build(agent, entries)
+
+    def _model(self, agent: str, seed: int, spaces: tuple[Any, Any]) -> CrosswalkDQN:
+        return CrosswalkDQN(observation_space=spaces[0], action_space=spaces[1], agent=agent, seed=seed,
+                            **self.hyper)
+
+    def _build(self, agent: str, entries: list[tuple[int, int, Any]]) -> _Learners:
+        h = self.hyper
+        k = len(entries)
+        obs_space, act_space = entries[0][2]
+        n_actions = int(act_space.n)
+        net = StackedDQN(k, int(np.prod(obs_space.shape)), n_actions, h, self.device)
+        seeds = [seed for _, seed, _ in entries]
+        for member, (_, seed, spaces) in enumerate(entries):
+            model = self._model(agent, seed, spaces)  # the initial weights train() would get
+            net.load_member(member, model)
+            del model
+        buffer = FleetReplayBuffer(k, int(h["buffer_size"]), net.obs_dim, int(h["n_steps"]),
+                                   [float(h["gamma"])] * k, seeds, bool(h["combined_replay"]))
+        probabilities = h["random_action_probabilities"]
+        random_p = check_probabilities(
+            RANDOM_ACTION_PROBABILITIES[agent] if probabilities is None else tuple(probabilities), n_actions
+        )
+        return _Learners(
+            agent=agent, net=net, buffer=buffer, seeds=seeds,
+            schedule=EpisodeEpsilonSchedule(int(h["random_episodes"]), int(h["epsilon_decay_end"]),
+                                            float(h["exploration_final_eps"])),
+            random_p=random_p, learning_starts=int(h["learning_starts"]),
+            target_update_interval=int(h["target_update_interval"]), batch_size=int(h["batch_size"]),
+            rngs=[np.random.default_rng([int(s), 0]) for s in seeds],
+            num_timesteps=np.zeros(k, dtype=np.int64), episode_num=np.zeros(k, dtype=np.int64),
+            n_updates=np.zeros(k, dtype=np.int64), losses=[[] for _ in range(k)],
+        )
+
+    # ------------------------------------------------------------ run directories
+
+    def _config(self, state: _RunState) -> dict[str, Any]:
+        run, agents = state.run, state.agents
+        return {
+            "setting": state.setting.name,
+            "description": state.setting.description,
+            "ped_noise": float(run.ped_noise),
+            "av_noise": float(run.av_noise),
+            "seed": int(run.seed),
+            "seeds": {k: v for k, v in state.seeds.items() if k in ("env", "evaluation", *agents)},
+            "episodes": state.episodes,
+            "learners": list(agents),
+            "hyperparameters": _json_safe(self.hyper),
+            "env_config": _json_safe(dict(state.env.config)),
+            "checkpoint_every": None,
+            "eval_episodes": self.eval_episodes,
+            "eval_collision_margin": state.setting.eval_collision_margin,
+            "torch_threads": self.torch_threads,
+            "trainer": "fleet",
+            "fleet": {"runs": len(self.runs), "device": self.device,
+                      "members": {a: f.net.members for a, f in self.fleets.items()}},
+            "versions": _versions(),
+            "command": sys.argv,
+        }
+
+    def _open_runs(self) -> None:
+        for state in self.runs:
+            state.run_dir.mkdir(parents=True, exist_ok=True)
+            _prepare_run_dir(state.run_dir, resume=False, overwrite=self.overwrite)
+        for state in self.runs:
+            _write_json(state.run_dir / "config.json", self._config(state))
+            _write_json(state.run_dir / "status.json",
+                        {"episodes_done": 0, "episodes": state.episodes, "finished": False})
+            for agent in state.agents:
+                handle = (state.run_dir / f"{agent}_log.csv").open("w", newline="", encoding="utf-8")
+                state.handles[agent] = handle
+                state.writers[agent] = csv.writer(handle)
+                state.writers[agent].writerow(LOG_COLUMNS)
+
+    # ------------------------------------------------------------ the loop
+
+    def _start_episode(self, state: _RunState) -> None:
+        env = state.env
+        env.reset(seed=state.seeds["env"] if state.done == 0 else None)
+        for agent in state.agents:
+            fleet, k = self.fleets[agent], state.members[agent]
+            state.obs[agent] = env.observe_agent(agent)
+            state.active[agent] = True
+            state.stats[agent] = {"ret": 0.0, "length": 0,
+                                  "epsilon": fleet.schedule(int(fleet.episode_num[k]))}
+            fleet.losses[k] = []
+        state.start_episode = False
+
+    def _end_episode(self, state: _RunState, truncated: bool) -> None:
+        env = state.env
+        for agent in state.agents:
+            fleet, k = self.fleets[agent], state.members[agent]
+            fleet.episode_num[k] += 1
+            losses = fleet.losses[k]
+            record = EpisodeRecord(
+                episode=state.done, ret=state.stats[agent]["ret"], length=int(state.stats[agent]["length"]),
+                collision=bool(env.collision),
+                arrived=bool(env.av.arrived if agent == "av" else env.pedestrian.arrived),
+                timeout=bool(truncated), epsilon=state.stats[agent]["epsilon"],
+                mean_loss=float(np.mean(losses)) if losses else None,
+                timesteps=int(fleet.num_timesteps[k]),
+            )
+            state.writers[agent].writerow(record.row())
+        state.done += 1
+        state.start_episode = True
+
+    def step(self) -> int:
+        """One joint step of every unfinished run; returns how many episodes ended."""
+        live = [s for s in self.runs if s.done < s.episodes]
+        for state in live:
+            if state.start_episode:
+                self._start_episode(state)
+        actions: dict[tuple[int, str], int] = {}
+        for agent, fleet in self.fleets.items():
+            acting = [(i, s) for i, s in enumerate(live) if agent in s.agents and s.active[agent]]
+            if not acting:
+                continue
+            members = [s.members[agent] for _, s in acting]
+            obs = np.stack([s.obs[agent] for _, s in acting]).astype(np.float32)
+            chosen = fleet.act(members, obs)
+            for (i, _), a in zip(acting, chosen, strict=True):
+                actions[(i, agent)] = int(a)
+        transitions: dict[str, list[tuple[Any, ...]]] = {agent: [] for agent in self.fleets}
+        ended = []
+        for i, state in enumerate(live):
+            both = state.env.config["controlled"] == "both"
+            if both:
+                joint: Any = (actions.get((i, "av"), 0), actions.get((i, "pedestrian"), 0))
+            else:
+                joint = actions.get((i, state.agents[0]), 0)
+            _, _, terminated, truncated, info = state.env.step(joint)
+            for agent in state.agents:
+                if not state.active[agent]:
+                    continue
+                index = AGENT_INDEX[agent]
+                reward = float(info["agents_rewards"][index])
+                agent_terminal = bool(info["agents_terminated"][index])
+                agent_truncated = bool(truncated) and not agent_terminal
+                next_obs = state.env.observe_agent(agent)
+                transitions[agent].append((state.members[agent], state.obs[agent], next_obs, actions[(i, agent)],
+                                           reward, agent_terminal or agent_truncated, agent_truncated))
+                state.stats[agent]["ret"] += reward
+                state.stats[agent]["length"] += 1
+                state.obs[agent] = next_obs
+                if agent_terminal:
+                    state.active[agent] = False
+            if terminated or truncated:
+                ended.append((state, bool(truncated)))
+        for agent, rows in transitions.items():
+            if not rows:
+                continue
+            members, obs, next_obs, acts, rewards, dones, timeouts = zip(*rows, strict=True)
+            self.fleets[agent].step(
+                list(members), np.stack(obs).astype(np.float32), np.stack(next_obs).astype(np.float32),
+                np.asarray(acts, dtype=np.int64), np.asarray(rewards, dtype=np.float32),
+                np.asarray(dones, dtype=np.float32), np.asarray(timeouts, dtype=np.float32),
+            )
+        for state, truncated in ended:
+            self._end_episode(state, truncated)
+        return len(ended)
+
+    def train(self) -> list[TrainingResult]:
+        """Train every run to its episodes, save its models and evaluation; one result per run."""
+        self._open_runs()
+        total = sum(s.episodes for s in self.runs)
+        bar = tqdm(total=total, disable=not self.progress, unit="ep", dynamic_ncols=True,
+                   desc=f"fleet of {sum(f.net.members for f in self.fleets.values())} learners")
+        start = time.perf_counter()
+        try:
+            while any(s.done < s.episodes for s in self.runs):
+                ended = self.step()
+                if ended:
+                    bar.update(ended)
+                    bar.set_postfix(slowest=min(s.done for s in self.runs), refresh=False)
+        finally:
+            bar.close()
+            for state in self.runs:
+                for handle in state.handles.values():
+                    handle.close()
+        elapsed = time.perf_counter() - start
+        return [self._finish(state, elapsed) for state in self.runs]
+
+    def member_model(self, agent: str, member: int, spaces: tuple[Any, Any] | None = None) -> CrosswalkDQN:
+        """Member ``member`` of the ``agent`` fleet as a :class:`CrosswalkDQN` (weights, Adam
+        state, counters and generator states copied in; the replay buffer is not)."""
+        fleet = self.fleets[agent]
+        state = next(s for s in self.runs if s.members.get(agent) == member)
+        if spaces is None:
+            env = state.env
+            both = len(state.agents) > 1
+            spaces = (env.observation_space[AGENT_INDEX[agent]] if both else env.observation_space,  # type: ignore[index]
+                      env.action_space[AGENT_INDEX[agent]] if both else env.action_space)  # type: ignore[index]
+        model = self._model(agent, fleet.seeds[member], spaces)
+        fleet.net.export_member(member, model)
+        model.num_timesteps = int(fleet.num_timesteps[member])
+        model._n_calls = int(fleet.num_timesteps[member])
+        model._episode_num = int(fleet.episode_num[member])
+        model._n_updates = int(fleet.n_updates[member])
+        model.exploration_rate = model.current_epsilon()
+        model.exploration_rng.bit_generator.state = fleet.rngs[member].bit_generator.state
+        model.replay_buffer.rng.bit_generator.state = fleet.buffer.rngs[member].bit_generator.state  # type: ignore[union-attr]
+        return model
+
+    def _finish(self, state: _RunState, elapsed: float) -> TrainingResult:
+        run_dir = state.run_dir
+        paths = {}
+        for agent in state.agents:
+            model = self.member_model(agent, state.members[agent])
+            paths[agent] = run_dir / f"{agent}.zip"
+            model.save(paths[agent])
+        evaluation = None
+        if self.eval_episodes > 0:
+            from highway_crosswalk.evaluation import evaluate
+
+            result = evaluate(
+                state.setting.name, ped_noise=float(state.run.ped_noise), av_noise=float(state.run.av_noise),
+                episodes=self.eval_episodes, seed=state.seeds["evaluation"], av_model=str(paths["av"]),
+                ped_model=str(paths["pedestrian"]) if "pedestrian" in paths else None, progress=False,
+            )
+            evaluation = result.to_dict()
+            _write_json(run_dir / "eval.json", evaluation)
+        _write_json(run_dir / "status.json", {
+            "episodes_done": state.done, "episodes": state.episodes, "finished": True,
+            "timesteps": {a: int(self.fleets[a].num_timesteps[state.members[a]]) for a in state.agents},
+            "last_session_seconds": round(elapsed, 1), "trainer": "fleet",
+        })
+        return TrainingResult(run_dir, state.done, paths, evaluation, finished=True)
+
+
+def train_fleet(
+    runs: Sequence[FleetRun | Mapping[str, Any]],
+    episodes: int = 8_000,
+    eval_episodes: int = 10_000,
+    device: str = "cpu",
+    progress: bool = True,
+    overwrite: bool = False,
+    torch_threads: int | None = 1,
+    **hyperparams: Any,
+) -> list[TrainingResult]:
+    """Train ``runs`` as one fleet and write each run directory; see :class:`FleetTrainer`
+    for the arguments (same names, same defaults). Returns one
+    :class:`~highway_crosswalk.agents.training.TrainingResult` per run, in order."""
+    trainer = FleetTrainer(runs, episodes=episodes, eval_episodes=eval_episodes, device=device,
+                           progress=progress, overwrite=overwrite, torch_threads=torch_threads, **hyperparams)
+    return trainer.train()
+
+
+def _parse_floats(text: str) -> list[float]:
+    try:
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers; got {text!r}") from None
+
+
+def _parse_ints(text: str) -> list[int]:
+    try:
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers; got {text!r}") from None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m highway_crosswalk.agents.fleet``: train settings x alpha_ped x seeds as one
+    fleet into OUT/s<setting>_ped<alpha>_seed<seed> (hyperparameters: the defaults).
+
+    :param argv: command-line arguments (default: ``sys.argv[1:]``).
+    """
+    parser = argparse.ArgumentParser(prog="python -m highway_crosswalk.agents.fleet", description=main.__doc__)
+    parser.add_argument("--settings", default="1", help="comma-separated settings among 1,2 (default 1)")
+    parser.add_argument("--ped-noise", type=_parse_floats, default=[0.0], help="alpha_ped values (default 0.0)")
+    parser.add_argument("--av-noise", type=float, default=0.05, help="alpha_AV (default 0.05)")
+    parser.add_argument("--seeds", type=_parse_ints, default=[0], help="seeds (default 0)")
+    parser.add_argument("--episodes", type=int, default=8_000, help="episodes per run (default 8000)")
+    parser.add_argument("--eval-episodes", type=int, default=10_000, help="evaluation episodes (default 10000)")
+    parser.add_argument("--device", choices=DEVICES, default="cpu", help="torch device (default cpu)")
+    parser.add_argument("--out", default="fleet", help="parent directory of the runs (default fleet)")
+    parser.add_argument("--overwrite", action="store_true", help="replace existing runs")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    runs = [
+        FleetRun(setting=s.strip(), ped_noise=p, av_noise=args.av_noise, seed=seed,
+                 out=Path(args.out) / f"s{s.strip()}_ped{p:g}_seed{seed}")
+        for s in args.settings.split(",") for p in args.ped_noise for seed in args.seeds
+    ]
+    try:
+        results = train_fleet(runs, episodes=args.episodes, eval_episodes=args.eval_episodes, device=args.device,
+                              progress=not args.no_progress, overwrite=args.overwrite)
+    except ValueError as error:
+        parser.error(str(error))
+    for result in results:
+        print(result.run_dir)
+    return 0
+
+
+__all__ = ["ADAM_BETAS", "ADAM_EPS", "DEVICES", "FleetRun", "FleetTrainer", "StackedDQN", "train_fleet"]
+
+if __name__ == "__main__":
+    raise SystemExit(main())
