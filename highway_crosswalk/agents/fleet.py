@@ -147,6 +147,10 @@ class StackedDQN:
 
     def load_member(self, k: int, model: CrosswalkDQN) -> None:
         """Copy ``model`` 's online and target weights into member ``k``."""
+        shapes = [tuple(lin.weight.shape[::-1]) for lin in _linears(model.policy.q_net, self.dueling)]
+        if shapes != self.layer_shapes:
+            raise ValueError(f"Model layers {shapes} do not match the fleet's {self.layer_shapes} "
+                             "(net_arch, dueling and the action count must be the same).")
         for params, net in ((self.online, model.policy.q_net), (self.target, model.policy.q_net_target)):
             for i, linear in enumerate(_linears(net, self.dueling)):
                 params[2 * i][k] = linear.weight.detach().T.to(self.device)

@@ -1,0 +1,310 @@
+"""Tests of the fleet trainer: exactness against CrosswalkDQN, determinism, the run layout."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.utils import polyak_update
+
+from highway_crosswalk.agents import load_agent
+from highway_crosswalk.agents.dqn import CrosswalkDQN
+from highway_crosswalk.agents.fleet import FleetRun, FleetTrainer, StackedDQN, main, train_fleet
+from highway_crosswalk.agents.fleet_buffer import FleetReplayBuffer
+from highway_crosswalk.agents.training import LOG_COLUMNS, resolve_hyperparams, train
+
+OBS_SPACE = spaces.Box(-np.inf, np.inf, (10,), np.float32)
+CAPACITY = 40
+BATCH = 8
+#: Small, fast hyperparameters for the end-to-end runs (the same for fleet and train()).
+TINY = {"learning_starts": 40, "buffer_size": 400, "batch_size": 16, "random_episodes": 2,
+        "epsilon_decay_end": 4, "target_update_interval": 60, "net_arch": [32, 32]}
+
+
+def _model(seed: int, n_actions: int = 6, **hyper: object) -> CrosswalkDQN:
+    return CrosswalkDQN(observation_space=OBS_SPACE, action_space=spaces.Discrete(n_actions), seed=seed,
+                        buffer_size=CAPACITY, batch_size=BATCH, learning_starts=0, **hyper)  # type: ignore[arg-type]
+
+
+def _fill(model: CrosswalkDQN, transitions: int, rng: np.random.Generator) -> None:
+    """Add random transitions with episode ends (terminals and time-outs) to model's buffer."""
+    n_actions = int(model.action_space.n)  # type: ignore[attr-defined]
+    for _ in range(transitions):
+        end = rng.random()
+        done, timeout = end < 0.15, 0.15 <= end < 0.25
+        model.replay_buffer.add(  # type: ignore[union-attr]
+            rng.normal(size=(1, 10)).astype(np.float32), rng.normal(size=(1, 10)).astype(np.float32),
+            np.array([rng.integers(n_actions)]), np.array([rng.normal()], dtype=np.float32),
+            np.array([done or timeout]), [{"TimeLimit.truncated": timeout}],
+        )
+
+
+def _copy_buffer(model: CrosswalkDQN, fleet: FleetReplayBuffer, k: int) -> None:
+    rb = model.replay_buffer
+    fleet.observations[k] = rb.observations[:, 0]  # type: ignore[union-attr]
+    fleet.next_observations[k] = rb.next_observations[:, 0]  # type: ignore[union-attr]
+    fleet.actions[k] = rb.actions[:, 0, 0]  # type: ignore[union-attr]
+    fleet.rewards[k] = rb.rewards[:, 0]  # type: ignore[union-attr]
+    fleet.dones[k] = rb.dones[:, 0]  # type: ignore[union-attr]
+    fleet.timeouts[k] = rb.timeouts[:, 0]  # type: ignore[union-attr]
+    fleet.pos[k] = rb.pos  # type: ignore[union-attr]
+    fleet.full[k] = rb.full  # type: ignore[union-attr]
+
+
+def _member_params(net: StackedDQN, k: int) -> list[np.ndarray]:
+    return [p[k].detach().cpu().numpy().copy() for p in (*net.online, *net.target)]
+
+
+def _model_params(model: CrosswalkDQN, like: StackedDQN) -> list[np.ndarray]:
+    probe = StackedDQN(1, 10, like.n_actions, _hyper_of(like))
+    probe.load_member(0, model)
+    return _member_params(probe, 0)
+
+
+def _hyper_of(net: StackedDQN) -> dict[str, object]:
+    return resolve_hyperparams({"net_arch": net.net_arch, "dueling": net.dueling, "double_q": net.double_q,
+                                "huber_delta": net.huber_delta, "learning_rate": net.learning_rate,
+                                "max_grad_norm": net.max_grad_norm, "tau": net.tau})
+
+
+@pytest.mark.parametrize("transitions", [25, 57])  # buffer filling, and wrapped around (full)
+@pytest.mark.parametrize("n_steps", [1, 3])
+def test_buffer_samples_equal_sb3(transitions: int, n_steps: int) -> None:
+    model = _model(3, n_steps=n_steps)
+    _fill(model, transitions, np.random.default_rng(0))
+    fleet = FleetReplayBuffer(2, CAPACITY, 10, n_steps, [0.99, 0.99], [7, 3], combined=True)
+    _copy_buffer(model, fleet, 1)
+    # the same generator and calls: the same indices as CombinedNStepReplayBuffer.sample
+    captured = []
+    original = model.replay_buffer._get_samples  # type: ignore[union-attr]
+
+    def spy(inds: np.ndarray, env: object = None) -> object:
+        captured.append(inds.copy())
+        return original(inds, env=env)
+
+    model.replay_buffer._get_samples = spy  # type: ignore[union-attr,method-assign]
+    for _ in range(3):
+        reference = model.replay_buffer.sample(BATCH)  # type: ignore[union-attr]
+        inds, ours = fleet.sample(np.array([1]), BATCH)
+        np.testing.assert_array_equal(inds[0], captured[-1])
+        assert inds[0, -1] == (model.replay_buffer.pos - 1) % CAPACITY  # type: ignore[union-attr]
+        np.testing.assert_array_equal(ours.observations[0], reference.observations.numpy())
+        np.testing.assert_array_equal(ours.next_observations[0], reference.next_observations.numpy())
+        np.testing.assert_array_equal(ours.actions[0], reference.actions.numpy()[:, 0])
+        np.testing.assert_array_equal(ours.rewards[0], reference.rewards.numpy()[:, 0])
+        np.testing.assert_array_equal(ours.dones[0], reference.dones.numpy()[:, 0])
+        np.testing.assert_array_equal(ours.discounts[0], reference.discounts.numpy()[:, 0])
+    # every index, including the newest slot and the one at pos
+    every = np.arange(CAPACITY if transitions > CAPACITY else transitions)[None]
+    reference = original(every[0])
+    ours = fleet.get_samples(np.array([1]), every)
+    np.testing.assert_array_equal(ours.rewards[0], reference.rewards.numpy()[:, 0])
+    np.testing.assert_array_equal(ours.dones[0], reference.dones.numpy()[:, 0])
+    np.testing.assert_array_equal(ours.discounts[0], reference.discounts.numpy()[:, 0])
+    np.testing.assert_array_equal(ours.next_observations[0], reference.next_observations.numpy())
+
+
+def test_buffer_add_wraps_like_sb3() -> None:
+    fleet = FleetReplayBuffer(2, 3, 10, 1, [0.9, 0.9], [0, 1])
+    for t in range(4):
+        fleet.add(np.array([0]), np.full((1, 10), t), np.zeros((1, 10)), np.array([t]), np.array([t]),
+                  np.array([0.0]), np.array([0.0]))
+    assert fleet.pos.tolist() == [1, 0] and fleet.full.tolist() == [True, False]
+    assert fleet.actions[0].tolist() == [3, 1, 2]
+    with pytest.raises(ValueError, match="empty replay buffer of member 1"):
+        fleet.sample_indices(np.array([1]), 4)
+
+
+@pytest.mark.parametrize("double_q", [True, False])
+@pytest.mark.parametrize("dueling", [True, False])
+@pytest.mark.parametrize("n_steps", [1, 3])
+@pytest.mark.parametrize("combined_replay", [True, False])
+@pytest.mark.parametrize("huber_delta", [1.0, None])
+def test_update_equals_crosswalk_dqn_train(
+    double_q: bool, dueling: bool, n_steps: int, combined_replay: bool, huber_delta: float | None
+) -> None:
+    hyper = {"double_q": double_q, "dueling": dueling, "n_steps": n_steps, "combined_replay": combined_replay,
+             "huber_delta": huber_delta, "net_arch": [16, 16], "max_grad_norm": 0.5, "learning_rate": 1e-2}
+    models = [_model(seed, **hyper) for seed in (11, 12, 13)]  # type: ignore[arg-type]
+    reference = models[1]
+    _fill(reference, 57, np.random.default_rng(1))
+    # perturb the target net so that target and online differ (as after some learning)
+    with th.no_grad():
+        for p in reference.q_net_target.parameters():
+            p.add_(0.1 * th.randn_like(p))
+    net = StackedDQN(3, 10, 6, resolve_hyperparams(hyper))
+    for k, model in enumerate(models):
+        net.load_member(k, model)
+    buffer = FleetReplayBuffer(3, CAPACITY, 10, n_steps, [0.99] * 3, [11, 12, 13], combined=combined_replay)
+    _copy_buffer(reference, buffer, 1)
+    before = [_member_params(net, k) for k in (0, 2)]
+    rng = np.random.default_rng(5)
+    for _ in range(3):  # Adam's step count and moments beyond the first step
+        inds = rng.integers(0, CAPACITY, size=BATCH)
+        reference.replay_buffer.sample = (  # type: ignore[union-attr,method-assign]
+            lambda batch_size, env=None, inds=inds: reference.replay_buffer._get_samples(inds)  # type: ignore[union-attr]
+        )
+        reference.train(gradient_steps=1, batch_size=BATCH)
+        loss = net.update(np.array([1]), buffer.get_samples(np.array([1]), inds[None]))
+        assert loss[0] == pytest.approx(reference.recent_losses[-1], rel=1e-5, abs=1e-7)
+    for ours, theirs in zip(_member_params(net, 1), _model_params(reference, net), strict=True):
+        np.testing.assert_allclose(ours, theirs, rtol=1e-5, atol=1e-6)
+    assert net.adam_steps.tolist() == [0, 3, 0]
+    # the members that did not learn are bit-identical (Adam with a zero gradient would move them)
+    for k, params in zip((0, 2), before, strict=True):
+        for ours, theirs in zip(_member_params(net, k), params, strict=True):
+            np.testing.assert_array_equal(ours, theirs)
+
+
+def test_update_of_all_members_at_once_equals_one_by_one() -> None:
+    hyper = resolve_hyperparams({"net_arch": [16, 16]})
+    models = [_model(seed, net_arch=[16, 16]) for seed in (1, 2)]  # type: ignore[arg-type]
+    nets = [StackedDQN(2, 10, 6, hyper) for _ in range(2)]
+    for net in nets:
+        for k, model in enumerate(models):
+            net.load_member(k, model)
+    rng = np.random.default_rng(0)
+    buffer = FleetReplayBuffer(2, CAPACITY, 10, 3, [0.99, 0.99], [1, 2])
+    for _ in range(30):
+        buffer.add(np.array([0, 1]), rng.normal(size=(2, 10)), rng.normal(size=(2, 10)), rng.integers(6, size=2),
+                   rng.normal(size=2), (rng.random(2) < 0.1).astype(np.float32), np.zeros(2))
+    inds = rng.integers(0, 30, size=(2, BATCH))
+    nets[0].update(np.array([0, 1]), buffer.get_samples(np.array([0, 1]), inds))
+    for k in (1, 0):
+        nets[1].update(np.array([k]), buffer.get_samples(np.array([k]), inds[k : k + 1]))
+    for k in (0, 1):
+        for a, b in zip(_member_params(nets[0], k), _member_params(nets[1], k), strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+
+
+@pytest.mark.parametrize("tau", [1.0, 0.3])
+def test_target_update_equals_polyak(tau: float) -> None:
+    hyper = resolve_hyperparams({"net_arch": [8], "tau": tau})
+    models = [_model(seed, net_arch=[8], tau=tau) for seed in (1, 2)]  # type: ignore[arg-type]
+    with th.no_grad():
+        for p in models[0].q_net.parameters():
+            p.add_(1.0)
+    net = StackedDQN(2, 10, 6, hyper)
+    for k, model in enumerate(models):
+        net.load_member(k, model)
+    untouched = _member_params(net, 1)
+    net.update_target(np.array([0]))
+    polyak_update(models[0].q_net.parameters(), models[0].q_net_target.parameters(), tau)
+    for ours, theirs in zip(_member_params(net, 0), _model_params(models[0], net), strict=True):
+        np.testing.assert_allclose(ours, theirs, rtol=1e-6, atol=1e-7)
+    for ours, theirs in zip(_member_params(net, 1), untouched, strict=True):
+        np.testing.assert_array_equal(ours, theirs)
+
+
+def _log(path: object) -> list[list[str]]:
+    with open(path, newline="", encoding="utf-8") as handle:  # type: ignore[call-overload]
+        return list(csv.reader(handle))
+
+
+def _assert_logs_match(fleet_log: list[list[str]], train_log: list[list[str]]) -> None:
+    assert fleet_log[0] == train_log[0] == list(LOG_COLUMNS)
+    assert len(fleet_log) == len(train_log)
+    loss = LOG_COLUMNS.index("mean_loss")
+    for ours, theirs in zip(fleet_log[1:], train_log[1:], strict=True):
+        assert ours[:loss] + ours[loss + 1 :] == theirs[:loss] + theirs[loss + 1 :]
+        if theirs[loss]:
+            assert math.isclose(float(ours[loss]), float(theirs[loss]), rel_tol=1e-5, abs_tol=1e-8)
+        else:
+            assert ours[loss] == ""
+
+
+def test_fleet_runs_follow_train_step_for_step(tmp_path) -> None:
+    """A fleet of a setting-1 run and a setting-2 run plays the very episodes train() plays
+    (same actions: exploration draws, greedy choices after episode 2, same returns and
+    counts), with the same losses up to float rounding."""
+    runs = [FleetRun("1", 0.1, seed=0, out=tmp_path / "f1"), FleetRun("2", 0.2, seed=1, out=tmp_path / "f2")]
+    train_fleet(runs, episodes=5, eval_episodes=0, progress=False, **TINY)
+    train("1", 0.1, seed=0, episodes=5, out=tmp_path / "t1", progress=False, eval_episodes=0,
+          tensorboard=False, **TINY)
+    train("2", 0.2, seed=1, episodes=5, out=tmp_path / "t2", progress=False, eval_episodes=0,
+          tensorboard=False, **TINY)
+    _assert_logs_match(_log(tmp_path / "f1" / "av_log.csv"), _log(tmp_path / "t1" / "av_log.csv"))
+    for agent in ("av", "pedestrian"):
+        _assert_logs_match(_log(tmp_path / "f2" / f"{agent}_log.csv"), _log(tmp_path / "t2" / f"{agent}_log.csv"))
+    # the fleet did learn: losses were logged once past learning_starts
+    assert any(row[LOG_COLUMNS.index("mean_loss")] for row in _log(tmp_path / "f1" / "av_log.csv")[1:])
+
+
+def test_same_seed_members_have_identical_logs(tmp_path) -> None:
+    runs = [FleetRun("1", 0.2, seed=4, out=tmp_path / "a"), FleetRun("1", 0.3, seed=5, out=tmp_path / "other"),
+            FleetRun("1", 0.2, seed=4, out=tmp_path / "b")]
+    train_fleet(runs, episodes=4, eval_episodes=0, progress=False, **TINY)
+    a, b = _log(tmp_path / "a" / "av_log.csv"), _log(tmp_path / "b" / "av_log.csv")
+    assert a == b and len(a) == 5
+    assert a != _log(tmp_path / "other" / "av_log.csv")
+
+
+def test_saved_members_load_and_act_in_the_run_layout(tmp_path) -> None:
+    runs = [{"setting": "1", "ped_noise": 0.0, "seed": 2, "out": str(tmp_path / "s1")},
+            {"setting": "2", "ped_noise": 0.3, "seed": 3, "out": str(tmp_path / "s2"), "episodes": 3}]
+    trainer = FleetTrainer(runs, episodes=5, eval_episodes=4, progress=False, **TINY)
+    results = trainer.train()
+    assert [r.episodes for r in results] == [5, 3] and all(r.finished for r in results)
+    for run_dir, agents in ((tmp_path / "s1", ("av",)), (tmp_path / "s2", ("av", "pedestrian"))):
+        config = json.loads((run_dir / "config.json").read_text())
+        assert config["trainer"] == "fleet" and config["learners"] == list(agents)
+        assert config["hyperparameters"]["net_arch"] == [32, 32]
+        status = json.loads((run_dir / "status.json").read_text())
+        assert status["finished"] is True
+        evaluation = json.loads((run_dir / "eval.json").read_text())
+        assert evaluation["episodes"] == 4
+        for agent in agents:
+            log = _log(run_dir / f"{agent}_log.csv")
+            assert log[0] == list(LOG_COLUMNS) and len(log) == status["episodes_done"] + 1
+            model = load_agent(run_dir / f"{agent}.zip", agent=agent)
+            assert model.num_timesteps == status["timesteps"][agent] == int(log[-1][-1])
+            assert model._episode_num == status["episodes_done"]
+            action, _ = model.predict(np.zeros(10, dtype=np.float32), deterministic=True)
+            assert 0 <= int(action) < (6 if agent == "av" else 2)
+    # the saved weights are the member's: same greedy Q-values as the fleet's network
+    model = load_agent(tmp_path / "s2" / "pedestrian.zip", agent="pedestrian")
+    obs = np.random.default_rng(0).normal(size=(5, 10)).astype(np.float32)
+    with th.no_grad():
+        q_model = model.q_net(th.as_tensor(obs)).numpy()
+        net = trainer.fleets["pedestrian"].net
+        q_fleet = net.q_values([p[0:1] for p in net.online], th.as_tensor(obs)[None])[0].numpy()
+    np.testing.assert_allclose(q_model, q_fleet, rtol=1e-5, atol=1e-6)
+
+
+def test_bad_arguments_raise_clear_errors(tmp_path) -> None:
+    run = FleetRun("1", 0.0, out=tmp_path / "r")
+    with pytest.raises(ValueError, match="device must be one of"):
+        FleetTrainer([run], device="tpu")
+    with pytest.raises(ValueError, match="train_freq must be 1"):
+        FleetTrainer([run], train_freq=4)
+    with pytest.raises(ValueError, match="no learner"):
+        FleetTrainer([FleetRun("X", 0.0, out=tmp_path / "x")])
+    with pytest.raises(ValueError, match="same directory"):
+        FleetTrainer([run, FleetRun("2", 0.1, out=tmp_path / "r")])
+    with pytest.raises(ValueError, match="ped_noise"):
+        FleetTrainer([FleetRun("1", -1.0, out=tmp_path / "n")])
+    with pytest.raises(ValueError, match="Unknown hyperparameter"):
+        FleetTrainer([run], not_a_parameter=1)
+
+
+def test_existing_run_is_not_overwritten_without_overwrite(tmp_path) -> None:
+    run = FleetRun("1", 0.0, out=tmp_path / "r")
+    train_fleet([run], episodes=1, eval_episodes=0, progress=False, **TINY)
+    with pytest.raises(ValueError, match="finished training run"):
+        train_fleet([run], episodes=1, eval_episodes=0, progress=False, **TINY)
+    train_fleet([run], episodes=2, eval_episodes=0, progress=False, overwrite=True, **TINY)
+    assert len(_log(tmp_path / "r" / "av_log.csv")) == 3
+
+
+def test_command_line(tmp_path, capsys) -> None:
+    assert main(["--ped-noise", "0.0,0.1", "--seeds", "0", "--episodes", "1", "--eval-episodes", "0",
+                 "--out", str(tmp_path), "--no-progress"]) == 0
+    printed = capsys.readouterr().out.split()
+    assert len(printed) == 2 and all((tmp_path / name).is_dir() for name in ("s1_ped0_seed0", "s1_ped0.1_seed0"))
+    with pytest.raises(SystemExit):
+        main(["--settings", "X", "--out", str(tmp_path / "x"), "--episodes", "1"])
