@@ -125,9 +125,12 @@ def test_buffer_add_wraps_like_sb3() -> None:
 @pytest.mark.parametrize("n_steps", [1, 3])
 @pytest.mark.parametrize("combined_replay", [True, False])
 @pytest.mark.parametrize("huber_delta", [1.0, None])
+@pytest.mark.parametrize("fused_adam", [True, False])  # torch's fused kernel, or the vectorised formula
 def test_update_equals_crosswalk_dqn_train(
-    double_q: bool, dueling: bool, n_steps: int, combined_replay: bool, huber_delta: float | None
+    double_q: bool, dueling: bool, n_steps: int, combined_replay: bool, huber_delta: float | None,
+    fused_adam: bool, monkeypatch: pytest.MonkeyPatch,
 ) -> None:
+    monkeypatch.setattr(StackedDQN, "fused_adam", fused_adam)
     hyper = {"double_q": double_q, "dueling": dueling, "n_steps": n_steps, "combined_replay": combined_replay,
              "huber_delta": huber_delta, "net_arch": [16, 16], "max_grad_norm": 0.5, "learning_rate": 1e-2}
     models = [_model(seed, **hyper) for seed in (11, 12, 13)]  # type: ignore[arg-type]

@@ -134,14 +134,35 @@ class StackedDQN:
         shapes += [(last, 1), (last, self.n_actions)] if self.dueling else [(last, self.n_actions)]
         self.layer_shapes = shapes
         k = self.members
-        self.online: list[th.Tensor] = []
+        # One flat row of P parameters per member; the layers are views into it, so that Adam,
+        # clipping and target copies run as a few operations over [K, P].
+        self._segments: list[tuple[int, tuple[int, int]]] = []  # (offset, (rows, cols)) per tensor
+        offset = 0
         for fan_in, fan_out in shapes:
-            self.online.append(th.zeros(k, fan_in, fan_out, device=self.device))
-            self.online.append(th.zeros(k, 1, fan_out, device=self.device))
-        self.target = [p.clone() for p in self.online]
-        self.exp_avg = [th.zeros_like(p) for p in self.online]
-        self.exp_avg_sq = [th.zeros_like(p) for p in self.online]
+            for rows in (fan_in, 1):  # weight [in, out], then bias [1, out]
+                self._segments.append((offset, (rows, fan_out)))
+                offset += rows * fan_out
+        self.n_params = offset
+        self.online_flat = th.zeros(k, offset, device=self.device)
+        self.target_flat = th.zeros(k, offset, device=self.device)
+        self.exp_avg = th.zeros(k, offset, device=self.device)
+        self.exp_avg_sq = th.zeros(k, offset, device=self.device)
+        self.online = self.views(self.online_flat)
+        self.target = self.views(self.target_flat)
         self.adam_steps = np.zeros(k, dtype=np.int64)  # per member, as torch's Adam "step"
+        # torch's fused Adam kernel (what Adam(fused=True) runs) over one row per member, each
+        # with its own step tensor: one pass over the learners' rows, the others untouched
+        self.fused_adam = self.fused_adam and hasattr(th, "_fused_adam_")
+        self._step_tensors = [th.zeros((), dtype=th.float32, device=self.device) for _ in range(k)]
+        self._rows = (self.online_flat.unbind(0), self.exp_avg.unbind(0), self.exp_avg_sq.unbind(0))
+
+    #: Use torch's fused Adam kernel where it exists (else the vectorised single-tensor formula).
+    fused_adam: bool = True
+
+    def views(self, flat: th.Tensor) -> list[th.Tensor]:
+        """The layer tensors ([M, in, out] weights, [M, 1, out] biases) as views of ``flat`` [M, P]."""
+        m = flat.shape[0]
+        return [flat[:, o : o + r * c].view(m, r, c) for o, (r, c) in self._segments]
 
     # ------------------------------------------------------------ weights in and out
 
@@ -168,9 +189,10 @@ class StackedDQN:
             optimizer = model.policy.optimizer
             linears = _linears(model.policy.q_net, self.dueling)
             tensors = [t for lin in linears for t in (lin.weight, lin.bias)]
+            moments = self.views(self.exp_avg[k : k + 1]), self.views(self.exp_avg_sq[k : k + 1])
             for i, tensor in enumerate(tensors):
                 is_weight = i % 2 == 0
-                m, v = self.exp_avg[i][k], self.exp_avg_sq[i][k]
+                m, v = moments[0][i][0], moments[1][i][0]
                 optimizer.state[tensor] = {
                     "step": th.tensor(float(self.adam_steps[k])),
                     "exp_avg": (m.T if is_weight else m[0]).cpu().clone(),
@@ -208,8 +230,16 @@ class StackedDQN:
         :param batch: their batches, member axis first (from :class:`FleetReplayBuffer`).
         """
         members = np.asarray(members, dtype=np.int64)
-        everyone = len(members) == self.members and bool(np.all(members == np.arange(self.members)))
-        idx = th.as_tensor(members, device=self.device)
+        k = self.members
+        everyone = len(members) == k and bool(np.all(members == np.arange(k)))
+        if not everyone:
+            # Every member runs through the batched computation; those not learning get an
+            # all-zero batch, a zero loss weight (hence a zero gradient) and Adam constants that
+            # leave their parameters and moments exactly as they are.
+            batch = FleetSamples(*(self._scatter(members, getattr(batch, name)) for name in (
+                "observations", "actions", "next_observations", "dones", "rewards", "discounts")))
+        learns = np.zeros(k, dtype=bool)
+        learns[members] = True
         dev = self.device
         obs = th.as_tensor(batch.observations, device=dev)
         next_obs = th.as_tensor(batch.next_observations, device=dev)
@@ -217,63 +247,80 @@ class StackedDQN:
         rewards = th.as_tensor(batch.rewards, device=dev)[:, :, None]
         dones = th.as_tensor(batch.dones, device=dev)[:, :, None]
         discounts = th.as_tensor(batch.discounts, device=dev)[:, :, None]
-        online = self.online if everyone else [p[idx] for p in self.online]
-        target = self.target if everyone else [p[idx] for p in self.target]
         with th.no_grad():
-            next_q_target = self.q_values(target, next_obs)
+            next_q_target = self.q_values(self.target, next_obs)
             if self.double_q:
-                best = self.q_values(online, next_obs).argmax(dim=2, keepdim=True)
+                best = self.q_values(self.online, next_obs).argmax(dim=2, keepdim=True)
                 next_q = th.gather(next_q_target, dim=2, index=best)
             else:
                 next_q = next_q_target.max(dim=2, keepdim=True).values
             target_q = rewards + (1 - dones) * discounts * next_q
-        leaves = [p.detach().requires_grad_(True) for p in online]
+        # one leaf per layer tensor (the backward of views of one flat leaf would add a
+        # zero-filled [K, P] tensor per view), concatenated into the flat gradient afterwards
+        leaves = [p.detach().requires_grad_(True) for p in self.online]
         current_q = th.gather(self.q_values(leaves, obs), dim=2, index=actions)
         if self.huber_delta is None:
             elementwise = F.mse_loss(current_q, target_q, reduction="none")
         else:
             elementwise = F.huber_loss(current_q, target_q, reduction="none", delta=self.huber_delta)
-        losses = elementwise.mean(dim=(1, 2))  # [M]: the batch mean of each member
-        grads = list(th.autograd.grad(losses.sum(), leaves))
-        self._clip(grads)
-        self._adam(members, idx, everyone, grads)
-        return losses.detach().cpu().numpy()
+        losses = elementwise.mean(dim=(1, 2))  # [K]: the batch mean of each member
+        total = losses.sum() if everyone else (losses * th.as_tensor(learns, dtype=losses.dtype, device=dev)).sum()
+        grads = th.autograd.grad(total, leaves)
+        grad = th.cat([g.reshape(k, -1) for g in grads], dim=1)  # [K, P], the flat layout
+        self._clip(grad)
+        self._adam(learns, grad)
+        return losses.detach().cpu().numpy()[members]
 
-    def _clip(self, grads: list[th.Tensor]) -> None:
-        """Scale each member's gradients as clip_grad_norm_ does with its own global norm."""
-        m = grads[0].shape[0]
-        norms = th.stack([th.linalg.vector_norm(g.reshape(m, -1), 2, dim=1) for g in grads], dim=1)
-        total = th.linalg.vector_norm(norms, 2, dim=1)  # [M]
+    def _scatter(self, members: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """``values`` [M, ...] of ``members`` placed into zeros [K, ...]."""
+        out = np.zeros((self.members, *values.shape[1:]), dtype=values.dtype)
+        out[members] = values
+        return out
+
+    def _clip(self, grad: th.Tensor) -> None:
+        """Scale each member's gradient [K, P] as clip_grad_norm_ does with its own global norm
+        (the 2-norm of the per-tensor 2-norms)."""
+        m = grad.shape[0]
+        norms = th.stack([th.linalg.vector_norm(g.reshape(m, -1), 2, dim=1) for g in self.views(grad)], dim=1)
+        total = th.linalg.vector_norm(norms, 2, dim=1)  # [K]
         coef = th.clamp(self.max_grad_norm / (total + CLIP_EPS), max=1.0)
-        for g in grads:
-            g.mul_(coef.view(m, 1, 1))
+        grad.mul_(coef[:, None])
 
-    def _adam(self, members: np.ndarray, idx: th.Tensor, everyone: bool, grads: list[th.Tensor]) -> None:
-        """torch.optim.Adam's single-tensor step for each member with its own step count."""
+    def _adam(self, learns: np.ndarray, grad: th.Tensor) -> None:
+        """torch.optim.Adam's single-tensor step for each member that ``learns`` (bool [K]),
+        with its own step count; the others are left exactly as they are."""
         beta1, beta2 = ADAM_BETAS
-        self.adam_steps[members] += 1
-        steps = self.adam_steps[members].astype(np.float64)
+        self.adam_steps[learns] += 1
+        if self.fused_adam:
+            rows = np.flatnonzero(learns).tolist()
+            steps_t = [self._step_tensors[r] for r in rows]
+            for step in steps_t:
+                step.add_(1)
+            grads = grad.unbind(0)
+            params, exp_avgs, exp_avg_sqs = ([t[r] for r in rows] for t in self._rows)
+            th._fused_adam_(  # type: ignore[attr-defined]
+                params, [grads[r] for r in rows], exp_avgs, exp_avg_sqs, [], steps_t,
+                lr=self.learning_rate, beta1=beta1, beta2=beta2, weight_decay=0.0, eps=ADAM_EPS,
+                amsgrad=False, maximize=False,
+            )
+            return
+        steps = self.adam_steps.astype(np.float64)
         bias_correction1 = 1 - beta1**steps
         bias_correction2 = 1 - beta2**steps
-        step_size = th.as_tensor(self.learning_rate / bias_correction1, dtype=th.float32, device=self.device)
-        bc2_sqrt = th.as_tensor(np.sqrt(bias_correction2), dtype=th.float32, device=self.device)
-        m = len(members)
-        step_size = step_size.view(m, 1, 1)
-        bc2_sqrt = bc2_sqrt.view(m, 1, 1)
+        # idle members: lerp weight 0, decay 1, step size 0 (x + 0 and x * 1 are exact)
+        lerp_weight = np.where(learns, 1 - beta1, 0.0)
+        decay = np.where(learns, beta2, 1.0)
+        step_size = np.where(learns, self.learning_rate / np.where(learns, bias_correction1, 1.0), 0.0)
+        bc2_sqrt = np.where(learns, np.sqrt(np.where(learns, bias_correction2, 1.0)), 1.0)
+
+        def column(values: np.ndarray) -> th.Tensor:
+            return th.as_tensor(values, dtype=th.float32, device=self.device)[:, None]
+
         with th.no_grad():
-            for i, g in enumerate(grads):
-                if everyone:
-                    exp_avg, exp_avg_sq, param = self.exp_avg[i], self.exp_avg_sq[i], self.online[i]
-                else:
-                    exp_avg, exp_avg_sq, param = self.exp_avg[i][idx], self.exp_avg_sq[i][idx], self.online[i][idx]
-                exp_avg.lerp_(g, 1 - beta1)
-                exp_avg_sq.mul_(beta2).addcmul_(g, g, value=1 - beta2)
-                denom = (exp_avg_sq.sqrt() / bc2_sqrt).add_(ADAM_EPS)
-                param.sub_(step_size * (exp_avg / denom))
-                if not everyone:
-                    self.exp_avg[i][idx] = exp_avg
-                    self.exp_avg_sq[i][idx] = exp_avg_sq
-                    self.online[i][idx] = param
+            self.exp_avg.lerp_(grad, column(lerp_weight))
+            self.exp_avg_sq.mul_(column(decay)).addcmul_(grad, grad, value=1 - beta2)
+            denom = self.exp_avg_sq.sqrt().div_(column(bc2_sqrt)).add_(ADAM_EPS)
+            self.online_flat.sub_(th.div(self.exp_avg, denom).mul_(column(step_size)))
 
     def update_target(self, members: np.ndarray) -> None:
         """SB3's polyak update of the target nets of ``members``: target = (1 - tau) target
@@ -282,11 +329,10 @@ class StackedDQN:
             return
         idx = th.as_tensor(np.asarray(members, dtype=np.int64), device=self.device)
         with th.no_grad():
-            for online, target in zip(self.online, self.target, strict=True):
-                if self.tau == 1.0:
-                    target[idx] = online[idx]
-                else:
-                    target[idx] = target[idx] * (1 - self.tau) + self.tau * online[idx]
+            if self.tau == 1.0:
+                self.target_flat[idx] = self.online_flat[idx]
+            else:
+                self.target_flat[idx] = self.target_flat[idx] * (1 - self.tau) + self.tau * self.online_flat[idx]
 
 
 @dataclass
@@ -541,7 +587,9 @@ class FleetTrainer:
             "command": sys.argv,
         }
 
-    def _open_runs(self) -> None:
+    def open_runs(self) -> None:
+        """Create (or, with ``overwrite``, clear) every run directory, write its config.json,
+        status.json and CSV log headers; :meth:`train` calls it, :meth:`step` needs it."""
         for state in self.runs:
             state.run_dir.mkdir(parents=True, exist_ok=True)
             _prepare_run_dir(state.run_dir, resume=False, overwrite=self.overwrite)
@@ -644,7 +692,7 @@ class FleetTrainer:
 
     def train(self) -> list[TrainingResult]:
         """Train every run to its episodes, save its models and evaluation; one result per run."""
-        self._open_runs()
+        self.open_runs()
         total = sum(s.episodes for s in self.runs)
         bar = tqdm(total=total, disable=not self.progress, unit="ep", dynamic_ncols=True,
                    desc=f"fleet of {sum(f.net.members for f in self.fleets.values())} learners")
