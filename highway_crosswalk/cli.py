@@ -379,7 +379,10 @@ def _add_sweep(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--ray-address", default=None, metavar="ADDR",
                         help="Ray cluster to join (default: start a local Ray)")
     parser.add_argument("--trainer", choices=sorted(TRAINERS), default="sb3",
-                        help="trainer of settings 1 and 2 (default: %(default)s)")
+                        help="trainer of settings 1 and 2 (default: %(default)s; fleet: all pending "
+                        "runs in one batched process)")
+    parser.add_argument("--device", choices=["cpu", "cuda"], default="cpu",
+                        help="torch device of the fleet trainer (default: %(default)s)")
     parser.set_defaults(func=_run_sweep)
 
 
@@ -390,7 +393,7 @@ def _run_sweep(args: argparse.Namespace) -> int:
         specs = make_specs(args.settings, args.ped_noise, args.seeds, av_noise=args.av_noise,
                            episodes=args.episodes, eval_episodes=args.eval_episodes, trainer=args.trainer)
         outcome = run_sweep(specs, args.out, workers=args.workers, backend=args.backend,
-                            ray_address=args.ray_address)
+                            ray_address=args.ray_address, device=args.device)
     except (ValueError, RuntimeError) as err:
         raise UsageError(str(err)) from err
     print(f"{len(outcome.executed)} run(s) executed, {len(outcome.skipped)} skipped as finished, "

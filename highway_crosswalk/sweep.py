@@ -140,9 +140,66 @@ def _train_sb3(spec: RunSpec, run_dir: Path) -> dict[str, Any]:
     return json.loads((run_dir / "eval.json").read_text(encoding="utf-8"))
 
 
+def _finished_eval(run_dir: Path) -> dict[str, Any] | None:
+    """eval.json of a run whose status.json says finished, else None."""
+    status_path = run_dir / "status.json"
+    status = json.loads(status_path.read_text(encoding="utf-8")) if status_path.is_file() else None
+    if status and status.get("finished") and (run_dir / "eval.json").is_file():
+        return json.loads((run_dir / "eval.json").read_text(encoding="utf-8"))
+    return None
+
+
+def _fleet_run(spec: RunSpec, run_dir: Path) -> Any:
+    from highway_crosswalk.agents.fleet import FleetRun
+
+    return FleetRun(spec.setting, spec.ped_noise, spec.av_noise, spec.seed, run_dir, spec.episodes)
+
+
+def _train_fleet(spec: RunSpec, run_dir: Path) -> dict[str, Any]:
+    """The fleet trainer (:mod:`highway_crosswalk.agents.fleet`): :func:`run_sweep` trains all
+    pending fleet runs together first; a run found unfinished here is trained alone (a fleet of
+    one, started over: a fleet keeps no checkpoints). Returns eval.json."""
+    found = _finished_eval(run_dir)
+    if found is not None:
+        return found
+    from highway_crosswalk.agents.fleet import train_fleet
+
+    has_anything = (run_dir / "status.json").is_file() or (run_dir / "config.json").exists()
+    train_fleet([_fleet_run(spec, run_dir)], episodes=spec.episodes, eval_episodes=spec.eval_episodes,
+                progress=False, overwrite=has_anything, **dict(spec.train_options))
+    return json.loads((run_dir / "eval.json").read_text(encoding="utf-8"))
+
+
 #: Trainers by name: each trains the run's learners into ``run_dir`` and returns the metrics of
 #: its final evaluation (the schema of ``evaluate --json``).
-TRAINERS: dict[str, Callable[[RunSpec, Path], dict[str, Any]]] = {"sb3": _train_sb3}
+TRAINERS: dict[str, Callable[[RunSpec, Path], dict[str, Any]]] = {"sb3": _train_sb3, "fleet": _train_fleet}
+
+
+def _train_fleets(specs: Sequence[RunSpec], runs_dir: Path, device: str, progress: bool) -> dict[str, str]:
+    """Train the pending fleet runs of a sweep in the main process, one fleet per set of
+    (train_options, eval_episodes); returns the error of each run whose fleet failed."""
+    from highway_crosswalk.agents.fleet import train_fleet
+
+    groups: dict[tuple[str, int], list[RunSpec]] = {}  # options may hold lists: keyed by repr
+    for spec in specs:
+        if _finished_eval(runs_dir / spec.run_id) is None:
+            groups.setdefault((repr(spec.train_options), spec.eval_episodes), []).append(spec)
+    errors: dict[str, str] = {}
+    for (_, eval_episodes), members in groups.items():
+        options = members[0].train_options
+        runs = []
+        for spec in members:
+            run_dir = runs_dir / spec.run_id
+            run_dir.mkdir(parents=True, exist_ok=True)
+            runs.append(_fleet_run(spec, run_dir))  # an unfinished one starts over (overwrite)
+        try:
+            train_fleet(runs, episodes=max(s.episodes for s in members), eval_episodes=eval_episodes,
+                        device=device, progress=progress, overwrite=True, **dict(options))
+        except Exception as error:  # noqa: BLE001 - recorded per run, the other fleets go on
+            logger.exception("fleet of %d runs failed", len(members))
+            for spec in members:
+                errors[spec.run_id] = f"fleet failed: {type(error).__name__}: {error}"
+    return errors
 
 
 def _evaluate_rules(spec: RunSpec) -> dict[str, Any]:
@@ -320,6 +377,7 @@ def run_sweep(
     ray_address: str | None = None,
     progress: bool = True,
     run: Callable[[dict[str, Any], str], dict[str, Any]] = _execute_run_from_dict,
+    device: str = "cpu",
 ) -> SweepOutcome:
     """Execute the runs of ``specs`` that are not finished in ``out``, in parallel, and write
     results.csv and summary.csv (after every finished run, so a killed sweep keeps its rows).
@@ -333,9 +391,14 @@ def run_sweep(
     :param progress: an overall tqdm bar (runs done of total, ETA) on stderr.
     :param run: the function executing one run (default :func:`execute_run`); a picklable
         module-level function of (spec as dict, run dir).
+    :param device: torch device of the fleet trainer (``trainer="fleet"``; default 'cpu'): its
+        pending setting-1/2 runs train together in one fleet in this process first, then each
+        is recorded (result.json) by ``run`` as the other runs are.
     """
     if backend not in BACKENDS:
         raise ValueError(f"Unknown backend {backend!r}; allowed: {list(BACKENDS)}.")
+    if device not in ("cpu", "cuda"):
+        raise ValueError(f"Unknown device {device!r}; allowed: ['cpu', 'cuda'].")
     workers = workers or os.cpu_count() or 1
     if workers < 1:
         raise ValueError(f"workers must be a positive integer; got {workers!r}.")
@@ -365,8 +428,15 @@ def run_sweep(
         failed = sum(r.get("status") != "ok" for r in records.values())
         bar.set_postfix(failed=failed)
 
-    jobs = [(asdict(spec), str(runs_dir / spec.run_id)) for spec in todo]
+    fleet_specs = [s for s in todo if s.trainer == "fleet" and get_setting(s.setting).trains]
+    fleet_errors = _train_fleets(fleet_specs, runs_dir, device, progress) if fleet_specs else {}
+    jobs = [(asdict(spec), str(runs_dir / spec.run_id)) for spec in todo if spec.run_id not in fleet_errors]
     try:
+        for spec in todo:
+            if spec.run_id in fleet_errors:
+                record = _failed_record(asdict(spec), fleet_errors[spec.run_id])
+                write_atomic(runs_dir / spec.run_id / "result.json", json.dumps(record, indent=2, allow_nan=False))
+                finished(record)
         if not jobs:
             pass
         elif backend == "ray":

@@ -311,3 +311,31 @@ def test_command_line(tmp_path, capsys) -> None:
     assert len(printed) == 2 and all((tmp_path / name).is_dir() for name in ("s1_ped0_seed0", "s1_ped0.1_seed0"))
     with pytest.raises(SystemExit):
         main(["--settings", "X", "--out", str(tmp_path / "x"), "--episodes", "1"])
+
+
+def test_sweep_with_the_fleet_trainer(tmp_path) -> None:
+    from highway_crosswalk.sweep import make_specs, run_sweep
+
+    specs = make_specs(["1", "2", "X"], [0.0], [0], episodes=2, eval_episodes=2, trainer="fleet", train_options=TINY)
+    outcome = run_sweep(specs, tmp_path, workers=1, progress=False)
+    assert outcome.failed == [] and len(outcome.executed) == 3
+    for spec in specs[:2]:
+        run_dir = tmp_path / "runs" / spec.run_id
+        assert json.loads((run_dir / "config.json").read_text())["trainer"] == "fleet"
+        assert json.loads((run_dir / "result.json").read_text())["status"] == "ok"
+    with open(tmp_path / "results.csv", newline="", encoding="utf-8") as handle:
+        rows = list(csv.DictReader(handle))
+    assert [r["status"] for r in rows] == ["ok"] * 3 and {r["trainer"] for r in rows} == {"fleet"}
+    again = run_sweep(specs, tmp_path, workers=1, progress=False)
+    assert again.executed == [] and len(again.skipped) == 3
+
+
+def test_sweep_records_a_failed_fleet(tmp_path) -> None:
+    from highway_crosswalk.sweep import make_specs, run_sweep
+
+    specs = make_specs(["1"], [0.0, 0.1], [0], episodes=1, eval_episodes=1, trainer="fleet",
+                       train_options={"not_a_parameter": 1})
+    outcome = run_sweep(specs, tmp_path, workers=1, progress=False)
+    assert sorted(outcome.failed) == sorted(s.run_id for s in specs)
+    record = json.loads((tmp_path / "runs" / specs[0].run_id / "result.json").read_text())
+    assert record["status"] == "failed" and "Unknown hyperparameter" in record["error"]
