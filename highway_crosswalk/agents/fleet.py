@@ -11,8 +11,11 @@ evaluated and updated as one batched computation:
   max) n-step target, its Huber(delta) loss averaged over its batch, clips the member's own
   global gradient norm exactly as ``torch.nn.utils.clip_grad_norm_`` (coefficient
   ``max_norm / (norm + 1e-6)`` clamped to 1) and applies Adam (SB3's default: betas
-  (0.9, 0.999), eps 1e-8, no weight decay) with the member's own step count. Only the members
-  that learn this step are touched; the others stay bit-identical.
+  (0.9, 0.999), eps 1e-8, no weight decay) with the member's own step count: torch's fused
+  Adam kernel (what ``Adam(fused=True)`` runs) over each learning member's parameter row, or,
+  where that kernel is missing, the same formula vectorised over members. Only the members
+  that learn this step are touched; the others stay bit-identical (they get a zero loss weight
+  and are left out of the Adam step).
 * :class:`~highway_crosswalk.agents.fleet_buffer.FleetReplayBuffer` holds the K replay buffers
   as preallocated arrays with SB3's n-step returns and combined replay.
 * Exploration is per member: the episode-counted epsilon
@@ -680,11 +683,12 @@ class FleetTrainer:
         for agent, rows in transitions.items():
             if not rows:
                 continue
-            members, obs, next_obs, acts, rewards, dones, timeouts = zip(*rows, strict=True)
+            cols = list(zip(*rows, strict=True))  # member, obs, next_obs, action, reward, done, timeout
             self.fleets[agent].step(
-                list(members), np.stack(obs).astype(np.float32), np.stack(next_obs).astype(np.float32),
-                np.asarray(acts, dtype=np.int64), np.asarray(rewards, dtype=np.float32),
-                np.asarray(dones, dtype=np.float32), np.asarray(timeouts, dtype=np.float32),
+                [int(m) for m in cols[0]], np.stack(cols[1]).astype(np.float32),
+                np.stack(cols[2]).astype(np.float32), np.asarray(cols[3], dtype=np.int64),
+                np.asarray(cols[4], dtype=np.float32), np.asarray(cols[5], dtype=np.float32),
+                np.asarray(cols[6], dtype=np.float32),
             )
         for state, truncated in ended:
             self._end_episode(state, truncated)
