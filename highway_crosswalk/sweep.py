@@ -114,32 +114,6 @@ def read_result(run_dir: Path) -> dict[str, Any] | None:
 # ----------------------------------------------------------------- one run
 
 
-def _train_sb3(spec: RunSpec, run_dir: Path) -> dict[str, Any]:
-    """Train with the agents issue's SB3 trainer (resuming a checkpointed run), return eval.json."""
-    from highway_crosswalk.agents.training import train
-
-    status_path = run_dir / "status.json"
-    status = json.loads(status_path.read_text(encoding="utf-8")) if status_path.is_file() else None
-    finished = bool(status and status.get("finished")) and (run_dir / "eval.json").is_file()
-    if not finished:
-        has_checkpoint = (run_dir / "checkpoints" / "state.json").is_file()
-        has_anything = status is not None or (run_dir / "config.json").exists()
-        train(
-            spec.setting,
-            ped_noise=spec.ped_noise,
-            av_noise=spec.av_noise,
-            seed=spec.seed,
-            episodes=spec.episodes,
-            out=run_dir,
-            resume=has_checkpoint,
-            overwrite=has_anything and not has_checkpoint,
-            progress=False,
-            eval_episodes=spec.eval_episodes,
-            **dict(spec.train_options),
-        )
-    return json.loads((run_dir / "eval.json").read_text(encoding="utf-8"))
-
-
 def _finished_eval(run_dir: Path) -> dict[str, Any] | None:
     """eval.json of a run whose status.json says finished, else None."""
     status_path = run_dir / "status.json"
@@ -147,6 +121,31 @@ def _finished_eval(run_dir: Path) -> dict[str, Any] | None:
     if status and status.get("finished") and (run_dir / "eval.json").is_file():
         return json.loads((run_dir / "eval.json").read_text(encoding="utf-8"))
     return None
+
+
+def _train_sb3(spec: RunSpec, run_dir: Path) -> dict[str, Any]:
+    """Train with the agents issue's SB3 trainer (resuming a checkpointed run), return eval.json."""
+    found = _finished_eval(run_dir)
+    if found is not None:
+        return found
+    from highway_crosswalk.agents.training import train
+
+    has_checkpoint = (run_dir / "checkpoints" / "state.json").is_file()
+    has_anything = (run_dir / "status.json").is_file() or (run_dir / "config.json").exists()
+    train(
+        spec.setting,
+        ped_noise=spec.ped_noise,
+        av_noise=spec.av_noise,
+        seed=spec.seed,
+        episodes=spec.episodes,
+        out=run_dir,
+        resume=has_checkpoint,
+        overwrite=has_anything and not has_checkpoint,
+        progress=False,
+        eval_episodes=spec.eval_episodes,
+        **dict(spec.train_options),
+    )
+    return json.loads((run_dir / "eval.json").read_text(encoding="utf-8"))
 
 
 def _fleet_run(spec: RunSpec, run_dir: Path) -> Any:
