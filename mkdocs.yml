@@ -30,6 +30,7 @@ nav:
   - Environment: environment.md
   - Modelling choices: modelling-choices.md
   - Agents: agents.md
+  - Pretrained agents: pretrained.md
   - Tutorials:
       - Train setting 1: tutorials/train-setting-1.md
       - Train setting 2: tutorials/train-setting-2.md
