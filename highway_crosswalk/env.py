@@ -21,7 +21,7 @@ from highway_crosswalk.observations import (
     CrosswalkMultiAgentObservation,
     CrosswalkObservation,
     Obs,
-    add_noise,
+    add_noise_inplace,
     time_to_collision,
 )
 from highway_crosswalk.policies import make_rule
@@ -264,7 +264,7 @@ class CrosswalkEnv(AbstractEnv):
         self._speed_limit = config["speed_limit"] / 3.6
         self._scale = np.asarray(config["observation_scale"], dtype=np.float64)
         self._normalize = config["normalize_observation"]
-        self._alphas = np.array([config["av_noise"], config["pedestrian_noise"]])
+        self._alpha_column = np.array([[config["av_noise"]], [config["pedestrian_noise"]]])
         self._policies = {
             "av": self._resolve_policy("av", config["av_policy"]),
             "pedestrian": self._resolve_policy("pedestrian", config["pedestrian_policy"]),
@@ -309,7 +309,9 @@ class CrosswalkEnv(AbstractEnv):
         """Draw both agents' observations of the current state in one go (row 0: the AV,
         row 1: the pedestrian), so the random stream is the same whoever is controlled."""
         self._state = state = self.true_state()
-        observed = add_noise(np.broadcast_to(state, (2, state.size)), self._alphas, self.np_random)
+        observed = np.empty((2, state.size))
+        observed[:] = state
+        add_noise_inplace(observed, self._alpha_column, self.np_random)
         if self._normalize:
             observed /= self._scale
         observed = observed.astype(np.float32)

@@ -70,9 +70,15 @@ def add_noise(state: np.ndarray, alpha: float | np.ndarray, rng: np.random.Gener
     (even 0), so the random stream, and with it every other draw, does not depend on alpha.
     """
     observed = np.array(state, dtype=np.float64, copy=True)
-    noise = rng.standard_normal(observed[..., :NOISY_COMPONENTS].shape)
-    observed[..., :NOISY_COMPONENTS] *= 1.0 + noise * np.asarray(alpha, dtype=np.float64)[..., None]
+    add_noise_inplace(observed, np.asarray(alpha, dtype=np.float64)[..., None], rng)
     return observed
+
+
+def add_noise_inplace(observed: np.ndarray, alpha_column: np.ndarray, rng: np.random.Generator) -> None:
+    """:func:`add_noise` on ``observed`` itself (float64, components on the last axis), with
+    ``alpha_column`` already shaped to broadcast against ``observed[..., :9]``."""
+    noisy = observed[..., :NOISY_COMPONENTS]
+    noisy *= 1.0 + rng.standard_normal(noisy.shape) * alpha_column
 
 
 class CrosswalkObservation(ObservationType):
