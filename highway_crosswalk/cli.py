@@ -485,6 +485,7 @@ def _add_report(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", default="docs/reproduction.md", help="the page to write (default: %(default)s)")
     parser.add_argument("--figures", default=None,
                         help="where the figures go (default: assets/reproduction beside the page)")
+    parser.add_argument("--note", default="", help="a paragraph placed after the introduction")
     parser.set_defaults(func=_run_report)
 
 
@@ -492,7 +493,7 @@ def _run_report(args: argparse.Namespace) -> int:
     from highway_crosswalk.report import write_report
 
     try:
-        path = write_report(args.sweeps, args.out, args.figures)
+        path = write_report(args.sweeps, args.out, args.figures, note=args.note)
     except (ValueError, FileNotFoundError) as err:
         raise UsageError(str(err)) from err
     print(path)

@@ -70,6 +70,7 @@ def write_report(
     figures: str | os.PathLike[str] | None = None,
     title: str = "Reproduction",
     intro: str = DEFAULT_INTRO,
+    note: str = "",
 ) -> Path:
     """Write the report page ``out`` and its figures (PNG, default: ``<out dir>/assets/reproduction``).
 
@@ -78,6 +79,7 @@ def write_report(
     :param figures: where the figures go (linked relative to ``out``).
     :param title: the page's heading.
     :param intro: a paragraph placed under the heading.
+    :param note: a further paragraph after it (e.g. what was left out, and why).
     """
     out = Path(out)
     figures_dir = Path(figures) if figures is not None else out.parent / "assets" / "reproduction"
@@ -104,12 +106,12 @@ def write_report(
             f"- command: `{_sweep_command(runs, sweep.name)}`\n"
             f"- runs: {len(results)} ({len(ok)} finished, {len(results) - len(ok)} failed), "
             f"{caption(sweep)}\n"
-            f"- total run time: {wall / 3600:.2f} CPU-hours (sum of the runs' wall times)\n"
+            f"- run time: {wall / 3600:.2f} h, the runs' wall times added up (runs in parallel share the cores)\n"
             f"- versions: {', '.join(f'{k} {v}' for k, v in versions.items())}\n"
         )
     rows.sort(key=lambda r: ({"1": 0, "2": 1, "X": 2}[r["setting"]], r["ped_noise"]))
-    note = " | ".join(f"{Path(s).name}: {caption(s)}" for s in sweeps)
-    paths = [p for p in plot_summary(rows, figures_dir, note) if p.suffix == ".png"]
+    figure_caption = " | ".join(f"{Path(s).name}: {caption(s)}" for s in sweeps)
+    paths = [p for p in plot_summary(rows, figures_dir, figure_caption) if p.suffix == ".png"]
 
     table = [
         "| setting | alpha_ped | runs | collision rate [%] | timeout rate [%] | AV time to goal [s] | pedestrian time to goal [s] |",
@@ -129,6 +131,7 @@ def write_report(
         "",
         intro,
         "",
+        *([note, ""] if note else []),
         "## What was run",
         "",
         *sections,
