@@ -30,37 +30,12 @@ import tempfile
 import time
 
 import torch as th
+from train_speed import time_trainer  # the single run: train_speed.py's setting-1 trainer loop
 
-from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.agents.fleet import FleetRun, FleetTrainer
-from highway_crosswalk.agents.training import make_training_env, run_episode
-from highway_crosswalk.settings import get_setting
 
 #: The paper's alpha_ped levels, cycled through the fleet's members.
 PED_NOISES = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
-
-
-def time_single(steps: int, warmup: int, seed: int) -> float:
-    """Learner steps/s of one CrosswalkDQN in the setting-1 trainer loop, after ``warmup``
-    untimed steps (which fill its buffer past ``learning_starts = warmup // 2``).
-
-    :param steps: timed learner steps (whole episodes, at least this many steps).
-    :param warmup: untimed steps first.
-    :param seed: model and env seed.
-    """
-    env = make_training_env(get_setting("1"), ped_noise=0.0, av_noise=0.05)
-    model = CrosswalkDQN(observation_space=env.observation_space, action_space=env.action_space, agent="av",
-                         seed=seed, learning_starts=warmup // 2)
-    episode = 0
-    while model.num_timesteps < warmup:
-        run_episode(env, {"av": model}, episode, seed=seed if episode == 0 else None)
-        episode += 1
-    first = model.num_timesteps
-    start = time.perf_counter()
-    while model.num_timesteps - first < steps:
-        run_episode(env, {"av": model}, episode)
-        episode += 1
-    return (model.num_timesteps - first) / (time.perf_counter() - start)
 
 
 def time_fleet(members: int, steps: int, warmup: int, device: str) -> float:
@@ -116,7 +91,7 @@ def main() -> None:
     th.set_num_threads(args.threads)
     single, fleet = [], []
     for repeat in range(args.repeats):
-        single.append(time_single(single_steps, args.warmup, seed=repeat))
+        single.append(time_trainer(single_steps, args.warmup, seed=repeat))
         fleet.append(time_fleet(args.members, fleet_steps, args.warmup, args.device))
     single_rate, fleet_rate = statistics.median(single), statistics.median(fleet)
     speedup = fleet_rate / single_rate
