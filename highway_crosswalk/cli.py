@@ -337,10 +337,7 @@ def _run_video(args: argparse.Namespace) -> int:
     return 0
 
 
-# ----------------------------------------------------------------- entry point
-
-#: Functions that register one subcommand each, in the order ``--help`` lists them.
-# ----------------------------------------------------------------- sweep, plot, analyse
+# ----------------------------------------------------------------- sweep, plot, analyse, report
 
 
 def _add_sweep(subparsers: argparse._SubParsersAction) -> None:
@@ -500,6 +497,9 @@ def _run_report(args: argparse.Namespace) -> int:
     return 0
 
 
+# ----------------------------------------------------------------- entry point
+
+#: Functions that register one subcommand each, in the order ``--help`` lists them.
 SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_evaluate, _add_demo, _add_train, _add_video, _add_sweep, _add_plot, _add_analyse, _add_report,
 ]
