@@ -11,7 +11,7 @@ import json
 from typing import Any
 
 from highway_crosswalk.agents import hyperparams as hp
-from highway_crosswalk.cli import _non_negative_float
+from highway_crosswalk.cli import _int_at_least, _non_negative_float
 
 #: Hyperparameter flags: (flag, CrosswalkDQN argument, type, help).
 _HYPERPARAMETER_FLAGS: tuple[tuple[str, str, Any, str], ...] = (
@@ -48,19 +48,6 @@ def _layer_sizes(text: str) -> list[int]:
     if not sizes or any(size < 1 for size in sizes):
         raise argparse.ArgumentTypeError(f"expected comma-separated positive integers, got {text!r}")
     return sizes
-
-
-def _int_at_least(low: int):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}") from None
-        if value < low:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}")
-        return value
-
-    return parse
 
 
 def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
