@@ -372,9 +372,11 @@ def _add_sweep(subparsers: argparse._SubParsersAction) -> None:
                         help="local process pool or Ray (default: %(default)s)")
     parser.add_argument("--ray-address", default=None, metavar="ADDR",
                         help="Ray cluster to join (default: start a local Ray)")
-    parser.add_argument("--trainer", choices=sorted(TRAINERS), default="sb3",
-                        help="trainer of settings 1 and 2 (default: %(default)s; fleet: all pending "
-                        "runs in one batched process)")
+    parser.add_argument("--trainer", choices=sorted(TRAINERS), default=None,
+                        help="trainer of settings 1 and 2: fleet (the pending runs as WORKERS "
+                        "batched fleets side by side, one process and core each) or sb3 (one "
+                        "CrosswalkDQN run per worker, checkpointed and resumable). Default: fleet "
+                        "with the local backend, sb3 with Ray (whose tasks are single runs)")
     parser.add_argument("--device", choices=["cpu", "cuda"], default="cpu",
                         help="torch device of the fleet trainer (default: %(default)s)")
     parser.set_defaults(func=_run_sweep)
@@ -385,7 +387,8 @@ def _run_sweep(args: argparse.Namespace) -> int:
 
     try:
         specs = make_specs(args.settings, args.ped_noise, args.seeds, av_noise=args.av_noise,
-                           episodes=args.episodes, eval_episodes=args.eval_episodes, trainer=args.trainer)
+                           episodes=args.episodes, eval_episodes=args.eval_episodes,
+                           trainer=args.trainer or ("sb3" if args.backend == "ray" else "fleet"))
         outcome = run_sweep(specs, args.out, workers=args.workers, backend=args.backend,
                             ray_address=args.ray_address, device=args.device)
     except (ValueError, RuntimeError) as err:

@@ -75,7 +75,7 @@ class RunSpec:
     seed: int = 0
     episodes: int = 8000
     eval_episodes: int = 10_000
-    trainer: str = "sb3"
+    trainer: str = "fleet"
     train_options: tuple[tuple[str, Any], ...] = ()
 
     @property
@@ -174,30 +174,79 @@ def _train_fleet(spec: RunSpec, run_dir: Path) -> dict[str, Any]:
 TRAINERS: dict[str, Callable[[RunSpec, Path], dict[str, Any]]] = {"sb3": _train_sb3, "fleet": _train_fleet}
 
 
-def _train_fleets(specs: Sequence[RunSpec], runs_dir: Path, device: str, progress: bool) -> dict[str, str]:
-    """Train the pending fleet runs of a sweep in the main process, one fleet per set of
-    (train_options, eval_episodes); returns the error of each run whose fleet failed."""
+def _learners(spec: RunSpec) -> int:
+    return len(get_setting(spec.setting).learners)
+
+
+def shard_runs(specs: Sequence[RunSpec], shards: int) -> list[list[RunSpec]]:
+    """Split ``specs`` into at most ``shards`` fleets of about equal work: by learners (a
+    setting-2 run has two), largest first, each into the lightest fleet so far; order kept
+    within a fleet."""
+    loads = [0] * max(1, min(shards, len(specs)))
+    groups: list[list[RunSpec]] = [[] for _ in loads]
+    for spec in sorted(specs, key=_learners, reverse=True):  # stable: ties keep their order
+        lightest = loads.index(min(loads))
+        groups[lightest].append(spec)
+        loads[lightest] += _learners(spec)
+    order = {spec.run_id: i for i, spec in enumerate(specs)}
+    return [sorted(group, key=lambda spec: order[spec.run_id]) for group in groups if group]
+
+
+def _train_fleet_shard(specs: Sequence[dict[str, Any]], runs_dir: str, device: str, progress: bool,
+                       position: int) -> None:
+    """Train one fleet of a sweep (picklable, for a worker process)."""
     from highway_crosswalk.agents.fleet import train_fleet
 
+    members = [RunSpec(**{**spec, "train_options": tuple(tuple(i) for i in spec["train_options"])})
+               for spec in specs]
+    runs = [_fleet_run(spec, Path(runs_dir) / spec.run_id) for spec in members]  # unfinished: start over
+    train_fleet(runs, episodes=max(s.episodes for s in members), eval_episodes=members[0].eval_episodes,
+                device=device, progress=progress, overwrite=True, progress_position=position,
+                **dict(members[0].train_options))
+
+
+def _train_fleets(specs: Sequence[RunSpec], runs_dir: Path, device: str, progress: bool,
+                  workers: int = 1) -> dict[str, str]:
+    """Train the pending fleet runs of a sweep, one fleet per set of (train_options,
+    eval_episodes), before the other runs; returns the error of each run whose fleet failed.
+
+    On the CPU the runs of a set are split into ``workers`` fleets (:func:`shard_runs`) trained
+    side by side in worker processes, one core each; on CUDA a set is one fleet in this process.
+    """
     groups: dict[tuple[str, int], list[RunSpec]] = {}  # options may hold lists: keyed by repr
     for spec in specs:
         if _finished_eval(runs_dir / spec.run_id) is None:
+            (runs_dir / spec.run_id).mkdir(parents=True, exist_ok=True)
             groups.setdefault((repr(spec.train_options), spec.eval_episodes), []).append(spec)
+    fleets = [shard for members in groups.values()
+              for shard in shard_runs(members, workers if device == "cpu" else 1)]
+    jobs = [([asdict(spec) for spec in shard], str(runs_dir), device, progress, i) for i, shard in enumerate(fleets)]
     errors: dict[str, str] = {}
-    for (_, eval_episodes), members in groups.items():
-        options = members[0].train_options
-        runs = []
-        for spec in members:
-            run_dir = runs_dir / spec.run_id
-            run_dir.mkdir(parents=True, exist_ok=True)
-            runs.append(_fleet_run(spec, run_dir))  # an unfinished one starts over (overwrite)
-        try:
-            train_fleet(runs, episodes=max(s.episodes for s in members), eval_episodes=eval_episodes,
-                        device=device, progress=progress, overwrite=True, **dict(options))
-        except Exception as error:  # noqa: BLE001 - recorded per run, the other fleets go on
-            logger.exception("fleet of %d runs failed", len(members))
-            for spec in members:
-                errors[spec.run_id] = f"fleet failed: {type(error).__name__}: {error}"
+
+    def failed(shard: Sequence[RunSpec], error: BaseException) -> None:
+        logger.error("fleet of %d runs failed: %s: %s", len(shard), type(error).__name__, error)
+        trace = "".join(traceback.format_exception(error))  # a worker's includes its remote traceback
+        for spec in shard:
+            errors[spec.run_id] = f"fleet failed: {type(error).__name__}: {error}"
+            with open(runs_dir / spec.run_id / "run.log", "a", encoding="utf-8") as log:
+                log.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} fleet of {len(shard)} runs failed\n{trace}")
+
+    if len(jobs) <= 1 or workers == 1:
+        for shard, job in zip(fleets, jobs, strict=True):
+            try:
+                _train_fleet_shard(*job)
+            except Exception as error:  # noqa: BLE001 - recorded per run, the other fleets go on
+                failed(shard, error)
+        return errors
+    import multiprocessing
+
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)),
+                             mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {pool.submit(_train_fleet_shard, *job): shard for shard, job in zip(fleets, jobs, strict=True)}
+        for future, shard in futures.items():
+            crash = future.exception()
+            if crash is not None:
+                failed(shard, crash)
     return errors
 
 
@@ -264,7 +313,7 @@ def make_specs(
     av_noise: float = 0.05,
     episodes: int = 8000,
     eval_episodes: int = 10_000,
-    trainer: str = "sb3",
+    trainer: str = "fleet",
     train_options: Mapping[str, Any] | None = None,
 ) -> list[RunSpec]:
     """The runs of a sweep: every setting x alpha_ped x seed (``seeds``: a count or a list)."""
@@ -390,9 +439,10 @@ def run_sweep(
     :param progress: an overall tqdm bar (runs done of total, ETA) on stderr.
     :param run: the function executing one run (default :func:`execute_run`); a picklable
         module-level function of (spec as dict, run dir).
-    :param device: torch device of the fleet trainer (``trainer="fleet"``; default 'cpu'): its
-        pending setting-1/2 runs train together in one fleet in this process first, then each
-        is recorded (result.json) by ``run`` as the other runs are.
+    :param device: torch device of the fleet trainer (``trainer="fleet"``; default 'cpu'). Its
+        pending setting-1/2 runs are trained first: on the CPU as ``workers`` fleets side by side
+        (one process and core each, :func:`shard_runs`), on CUDA as one fleet in this process;
+        then each is recorded (result.json) by ``run`` as the other runs are.
     """
     if backend not in BACKENDS:
         raise ValueError(f"Unknown backend {backend!r}; allowed: {list(BACKENDS)}.")
@@ -428,7 +478,7 @@ def run_sweep(
         bar.set_postfix(failed=failed)
 
     fleet_specs = [s for s in todo if s.trainer == "fleet" and get_setting(s.setting).trains]
-    fleet_errors = _train_fleets(fleet_specs, runs_dir, device, progress) if fleet_specs else {}
+    fleet_errors = _train_fleets(fleet_specs, runs_dir, device, progress, workers) if fleet_specs else {}
     jobs = [(asdict(spec), str(runs_dir / spec.run_id)) for spec in todo if spec.run_id not in fleet_errors]
     try:
         for spec in todo:

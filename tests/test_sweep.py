@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from highway_crosswalk.plotting import plot_sweep
+from highway_crosswalk.settings import get_setting
 from highway_crosswalk.sweep import METRICS, RunSpec, make_specs, run_sweep, summarise
 
 
@@ -170,3 +171,16 @@ def test_dead_worker_fails_its_runs_only(tmp_path):
     # The next sweep runs them for real.
     again = run_sweep(specs, tmp_path, workers=1, progress=False)
     assert again.failed == [] and sorted(again.executed) == sorted(s.run_id for s in specs)
+
+
+def test_fleet_runs_are_split_into_balanced_fleets():
+    from highway_crosswalk.sweep import shard_runs
+
+    specs = make_specs(["1", "2"], [0.0, 0.1, 0.2], 2)  # 6 setting-1 runs (1 learner), 6 setting-2 (2)
+    shards = shard_runs(specs, 4)
+    assert sorted(s.run_id for shard in shards for s in shard) == sorted(s.run_id for s in specs)
+    loads = [sum(len(get_setting(s.setting).learners) for s in shard) for shard in shards]
+    assert len(shards) == 4 and max(loads) - min(loads) <= 1 and sum(loads) == 18
+    for shard in shards:  # the sweep's order within each fleet
+        assert shard == sorted(shard, key=specs.index)
+    assert shard_runs(specs[:1], 4) == [specs[:1]]

@@ -6,16 +6,16 @@ every joint step all unfinished runs step together, and all learners of one agen
 evaluated and updated as one batched computation:
 
 * :class:`StackedDQN` holds the K Q-networks of one agent kind (the AV fleet: 6 actions; the
-  pedestrian fleet: 2 actions) as stacked weights ``[K, in, out]`` (online and target copies)
-  evaluated with ``torch.baddbmm``; one update step computes each member's double-DQN (or plain
-  max) n-step target, its Huber(delta) loss averaged over its batch, clips the member's own
-  global gradient norm exactly as ``torch.nn.utils.clip_grad_norm_`` (coefficient
-  ``max_norm / (norm + 1e-6)`` clamped to 1) and applies Adam (SB3's default: betas
-  (0.9, 0.999), eps 1e-8, no weight decay) with the member's own step count: torch's fused
-  Adam kernel (what ``Adam(fused=True)`` runs) over each learning member's parameter row, or,
-  where that kernel is missing, the same formula vectorised over members. Only the members
-  that learn this step are touched; the others stay bit-identical (they get a zero loss weight
-  and are left out of the Adam step).
+  pedestrian fleet: 2 actions) as stacked weights ``[K, in, out]`` (online and target copies).
+  One update step computes each member's double-DQN (or plain max) n-step target and its
+  Huber(delta) loss averaged over its batch, back-propagates it by hand through the MLP (the
+  products autograd would run, as batched matrix products), clips the member's own global
+  gradient norm as ``torch.nn.utils.clip_grad_norm_`` (coefficient ``max_norm / (norm +
+  1e-6)`` clamped to 1) and applies Adam (SB3's default: betas (0.9, 0.999), eps 1e-8, no
+  weight decay) with the member's own step count: torch's fused Adam kernel (what
+  ``Adam(fused=True)`` runs) member by member, or, where that kernel is missing, the same
+  formula vectorised over members. Only the members that learn this step are touched; the
+  others stay bit-identical (they get a zero loss weight and are left out of the Adam step).
 * :class:`~highway_crosswalk.agents.fleet_buffer.FleetReplayBuffer` holds the K replay buffers
   as preallocated arrays with SB3's n-step returns and combined replay.
 * Exploration is per member: the episode-counted epsilon
@@ -95,20 +95,43 @@ DEVICES = ("cpu", "cuda")
 _FIXED_ONE = {"train_freq": 1, "gradient_steps": 1}
 
 
-def _linears(q_net: nn.Module, dueling: bool) -> list[nn.Linear]:
-    """The Linear layers of a :class:`DuelingQNetwork` in the fleet's order: the trunk (or
-    the plain MLP), then for a dueling head the value head and the advantage head."""
+def _parameters(q_net: nn.Module, dueling: bool) -> list[th.Tensor]:
+    """The parameters of ``q_net`` (a :class:`DuelingQNetwork`) in the fleet's order: weight,
+    bias of each Linear of the trunk (or the plain MLP), then for a dueling head the value head's
+    and the advantage head's."""
     if dueling:
         trunk = [m for m in q_net.trunk if isinstance(m, nn.Linear)]  # type: ignore[union-attr]
-        return [*trunk, q_net.value_head, q_net.advantage_head]  # type: ignore[list-item]
-    return [m for m in q_net.q_net if isinstance(m, nn.Linear)]  # type: ignore[union-attr]
+        linears = [*trunk, q_net.value_head, q_net.advantage_head]
+    else:
+        linears = [m for m in q_net.q_net if isinstance(m, nn.Linear)]  # type: ignore[union-attr]
+    return [t for lin in linears for t in (lin.weight, lin.bias)]  # type: ignore[union-attr,misc]
+
+
+def _layers(q_net: nn.Module, dueling: bool) -> list[tuple[th.Tensor, th.Tensor]]:
+    """The fleet's layers of ``q_net`` as (weight [out, in], bias [out]) pairs: those of
+    :func:`_parameters`, with a dueling head's value and advantage heads stacked into one layer
+    (row 0 the value head, rows 1.. the advantage head)."""
+    params = _parameters(q_net, dueling)
+    pairs = list(zip(params[::2], params[1::2], strict=True))
+    if dueling:
+        (w_value, b_value), (w_adv, b_adv) = pairs[-2:]
+        pairs[-2:] = [(th.cat([w_value, w_adv]), th.cat([b_value, b_adv]))]
+    return pairs
 
 
 class StackedDQN:
     """The Q-networks, target networks and Adam states of K members of one agent kind.
 
-    Parameters are lists of tensors with the member axis first: per Linear layer a weight
-    ``[K, in, out]`` (the transpose of ``nn.Linear.weight``) and a bias ``[K, 1, out]``.
+    Each parameter set (``online``, ``target``, the Adam moments ``exp_avg`` / ``exp_avg_sq``,
+    the last update's clipped ``grads``) is a list of contiguous tensors with the member axis
+    first: per layer a weight ``[K, in, out]`` (the transpose of ``nn.Linear.weight``) and a
+    bias ``[K, 1, out]``. A dueling head is one layer of ``1 + n_actions`` outputs (column 0
+    the value head, columns 1.. the advantage head), so that it costs one batched product.
+
+    The update is written out by hand (forward, the loss gradient, backward through the MLP)
+    rather than through autograd: the same products autograd would run, but the online network
+    sees the batch and the next observations in one product, every product writes a contiguous
+    array (so that torch's batched GEMM runs, on all its threads), and no graph is built.
 
     :param members: K.
     :param obs_dim: observation length (10).
@@ -116,6 +139,9 @@ class StackedDQN:
     :param hyper: resolved hyperparameters (:func:`training.resolve_hyperparams`), fleet-wide.
     :param device: torch device ('cpu' or 'cuda').
     """
+
+    #: Use torch's fused Adam kernel where it exists (else the vectorised single-tensor formula).
+    fused_adam: bool = True
 
     def __init__(
         self, members: int, obs_dim: int, n_actions: int, hyper: Mapping[str, Any], device: str | th.device = "cpu"
@@ -132,96 +158,110 @@ class StackedDQN:
         self.max_grad_norm = float(hyper["max_grad_norm"])
         self.tau = float(hyper["tau"])
         sizes = [self.obs_dim, *self.net_arch]
-        shapes = [(sizes[i], sizes[i + 1]) for i in range(len(self.net_arch))]
-        last = sizes[-1]
-        shapes += [(last, 1), (last, self.n_actions)] if self.dueling else [(last, self.n_actions)]
-        self.layer_shapes = shapes
-        k = self.members
-        # One flat row of P parameters per member; the layers are views into it, so that Adam,
-        # clipping and target copies run as a few operations over [K, P].
-        self._segments: list[tuple[int, tuple[int, int]]] = []  # (offset, (rows, cols)) per tensor
-        offset = 0
-        for fan_in, fan_out in shapes:
-            for rows in (fan_in, 1):  # weight [in, out], then bias [1, out]
-                self._segments.append((offset, (rows, fan_out)))
-                offset += rows * fan_out
-        self.n_params = offset
-        self.online_flat = th.zeros(k, offset, device=self.device)
-        self.target_flat = th.zeros(k, offset, device=self.device)
-        self.exp_avg = th.zeros(k, offset, device=self.device)
-        self.exp_avg_sq = th.zeros(k, offset, device=self.device)
-        self.online = self.views(self.online_flat)
-        self.target = self.views(self.target_flat)
-        self.adam_steps = np.zeros(k, dtype=np.int64)  # per member, as torch's Adam "step"
-        # torch's fused Adam kernel (what Adam(fused=True) runs) over one row per member, each
-        # with its own step tensor: one pass over the learners' rows, the others untouched
+        self.head_outputs = self.n_actions + 1 if self.dueling else self.n_actions
+        self.layer_shapes = [*((sizes[i], sizes[i + 1]) for i in range(len(self.net_arch))),
+                             (sizes[-1], self.head_outputs)]
+        self.online = self._zeros()
+        self.target = self._zeros()
+        self.exp_avg = self._zeros()
+        self.exp_avg_sq = self._zeros()
+        self.grads = self._zeros()
+        self.adam_steps = np.zeros(self.members, dtype=np.int64)  # per member, as torch's Adam "step"
+        self._scratches: dict[str, th.Tensor] = {}
         self.fused_adam = self.fused_adam and hasattr(th, "_fused_adam_")
-        self._step_tensors = [th.zeros((), dtype=th.float32, device=self.device) for _ in range(k)]
-        self._rows = (self.online_flat.unbind(0), self.exp_avg.unbind(0), self.exp_avg_sq.unbind(0))
+        # torch's fused Adam kernel (what Adam(fused=True) runs) takes the learning members'
+        # slices, each with its member's step count
+        self._slices = [[tensor.unbind(0) for tensor in tensors]
+                        for tensors in (self.online, self.grads, self.exp_avg, self.exp_avg_sq)]
 
-    #: Use torch's fused Adam kernel where it exists (else the vectorised single-tensor formula).
-    fused_adam: bool = True
-
-    def views(self, flat: th.Tensor) -> list[th.Tensor]:
-        """The layer tensors ([M, in, out] weights, [M, 1, out] biases) as views of ``flat`` [M, P]."""
-        m = flat.shape[0]
-        return [flat[:, o : o + r * c].view(m, r, c) for o, (r, c) in self._segments]
+    def _zeros(self) -> list[th.Tensor]:
+        k = self.members
+        return [th.zeros(shape, device=self.device) for fan_in, fan_out in self.layer_shapes
+                for shape in ((k, fan_in, fan_out), (k, 1, fan_out))]
 
     # ------------------------------------------------------------ weights in and out
 
     def load_member(self, k: int, model: CrosswalkDQN) -> None:
         """Copy ``model`` 's online and target weights into member ``k``."""
-        shapes = [tuple(lin.weight.shape[::-1]) for lin in _linears(model.policy.q_net, self.dueling)]
+        shapes = [tuple(weight.shape[::-1]) for weight, _ in _layers(model.policy.q_net, self.dueling)]
         if shapes != self.layer_shapes:
             raise ValueError(f"Model layers {shapes} do not match the fleet's {self.layer_shapes} "
                              "(net_arch, dueling and the action count must be the same).")
-        for params, net in ((self.online, model.policy.q_net), (self.target, model.policy.q_net_target)):
-            for i, linear in enumerate(_linears(net, self.dueling)):
-                params[2 * i][k] = linear.weight.detach().T.to(self.device)
-                params[2 * i + 1][k, 0] = linear.bias.detach().to(self.device)
+        with th.no_grad():
+            for params, net in ((self.online, model.policy.q_net), (self.target, model.policy.q_net_target)):
+                for i, (weight, bias) in enumerate(_layers(net, self.dueling)):
+                    params[2 * i][k] = weight.detach().T.to(self.device)
+                    params[2 * i + 1][k, 0] = bias.detach().to(self.device)
+
+    def _member_tensors(self, tensors: Sequence[th.Tensor], k: int) -> list[th.Tensor]:
+        """Member ``k`` of ``tensors`` (a parameter set) in the shapes and order of
+        :func:`_parameters` (the dueling head split back into value and advantage)."""
+        out = [t[k].T if i % 2 == 0 else t[k, 0] for i, t in enumerate(tensors)]  # [out, in] / [out]
+        if self.dueling:
+            weight, bias = out[-2:]
+            out[-2:] = [weight[:1], bias[:1], weight[1:], bias[1:]]
+        return out
 
     def export_member(self, k: int, model: CrosswalkDQN) -> None:
         """Write member ``k`` 's weights and Adam state into ``model`` (built with the same
         spaces and hyperparameters)."""
         with th.no_grad():
-            for params, net in ((self.online, model.policy.q_net), (self.target, model.policy.q_net_target)):
-                for i, linear in enumerate(_linears(net, self.dueling)):
-                    linear.weight.copy_(params[2 * i][k].T.cpu())
-                    linear.bias.copy_(params[2 * i + 1][k, 0].cpu())
+            for tensors, net in ((self.online, model.policy.q_net), (self.target, model.policy.q_net_target)):
+                for param, value in zip(_parameters(net, self.dueling), self._member_tensors(tensors, k), strict=True):
+                    param.copy_(value.cpu())
         if self.adam_steps[k] > 0:
             optimizer = model.policy.optimizer
-            linears = _linears(model.policy.q_net, self.dueling)
-            tensors = [t for lin in linears for t in (lin.weight, lin.bias)]
-            moments = self.views(self.exp_avg[k : k + 1]), self.views(self.exp_avg_sq[k : k + 1])
-            for i, tensor in enumerate(tensors):
-                is_weight = i % 2 == 0
-                m, v = moments[0][i][0], moments[1][i][0]
-                optimizer.state[tensor] = {
+            moments = self._member_tensors(self.exp_avg, k), self._member_tensors(self.exp_avg_sq, k)
+            for param, m, v in zip(_parameters(model.policy.q_net, self.dueling), *moments, strict=True):
+                optimizer.state[param] = {
                     "step": th.tensor(float(self.adam_steps[k])),
-                    "exp_avg": (m.T if is_weight else m[0]).cpu().clone(),
-                    "exp_avg_sq": (v.T if is_weight else v[0]).cpu().clone(),
+                    "exp_avg": m.cpu().clone(),
+                    "exp_avg_sq": v.cpu().clone(),
                 }
 
     # ------------------------------------------------------------ forward
 
+    def _scratch(self, tag: str, shape: tuple[int, ...]) -> th.Tensor:
+        """A kept work array of ``shape`` named ``tag`` (reused from update to update, rather
+        than allocating the large activations afresh each time)."""
+        buffer = self._scratches.get(tag)
+        if buffer is None or buffer.shape != shape:
+            buffer = self._scratches[tag] = th.empty(shape, device=self.device)
+        return buffer
+
+    def _forward(self, params: Sequence[th.Tensor], obs: th.Tensor, tag: str | None = None
+                 ) -> tuple[th.Tensor, list[th.Tensor]]:
+        """The head's outputs [M, N, head_outputs] of the M members whose parameters are
+        ``params`` (tensors [M, ...]) for observations ``obs`` [M, N, obs_dim], and every
+        layer's input (obs first). With a ``tag``, the hidden activations are kept work arrays
+        of that name (valid until the next forward with the same tag)."""
+        inputs = [obs]
+        h = obs
+        m, rows = obs.shape[:2]
+        for i, width in enumerate(self.net_arch):
+            out = None if tag is None else self._scratch(f"{tag}{i}", (m, rows, width))
+            h = th.baddbmm(params[2 * i + 1], h, params[2 * i], out=out).relu_()
+            inputs.append(h)
+        return th.baddbmm(params[-1], h, params[-2]), inputs
+
+    def _combine(self, head: th.Tensor) -> th.Tensor:
+        """Q-values from the head's outputs: for a dueling head V + A - mean(A), as
+        :meth:`DuelingQNetwork.combine`."""
+        if not self.dueling:
+            return head
+        advantage = head[..., 1:]
+        return head[..., :1] + advantage - advantage.mean(dim=-1, keepdim=True)
+
     def q_values(self, params: Sequence[th.Tensor], obs: th.Tensor) -> th.Tensor:
         """Q-values [M, N, n_actions] of the M members whose parameters are ``params``
-        (tensors [M, ...]) for observations ``obs`` [M, N, obs_dim]."""
-        h = obs
-        hidden = len(self.net_arch)
-        for i in range(hidden):
-            h = th.relu(th.baddbmm(params[2 * i + 1], h, params[2 * i]))
-        if not self.dueling:
-            return th.baddbmm(params[2 * hidden + 1], h, params[2 * hidden])
-        value = th.baddbmm(params[2 * hidden + 1], h, params[2 * hidden])
-        advantage = th.baddbmm(params[2 * hidden + 3], h, params[2 * hidden + 2])
-        return value + advantage - advantage.mean(dim=2, keepdim=True)
+        (tensors [M, ...], e.g. ``online``) for observations ``obs`` [M, N, obs_dim]."""
+        with th.no_grad():
+            return self._combine(self._forward(params, obs)[0])
 
     def greedy(self, obs: np.ndarray) -> np.ndarray:
         """Greedy actions [K] of all members for one observation each, ``obs`` [K, obs_dim]."""
-        with th.no_grad():
-            x = th.as_tensor(obs, dtype=th.float32, device=self.device)[:, None, :]
-            return self.q_values(self.online, x)[:, 0, :].argmax(dim=1).cpu().numpy()
+        x = th.as_tensor(obs, dtype=th.float32, device=self.device)[:, None, :]
+        return self.q_values(self.online, x)[:, 0, :].argmax(dim=1).cpu().numpy()
 
     # ------------------------------------------------------------ learning
 
@@ -237,8 +277,8 @@ class StackedDQN:
         everyone = len(members) == k and bool(np.all(members == np.arange(k)))
         if not everyone:
             # Every member runs through the batched computation; those not learning get an
-            # all-zero batch, a zero loss weight (hence a zero gradient) and Adam constants that
-            # leave their parameters and moments exactly as they are.
+            # all-zero batch, a zero loss weight (hence a zero gradient) and are left out of
+            # the Adam step, so their parameters and moments stay exactly as they are.
             batch = FleetSamples(*(self._scatter(members, getattr(batch, name)) for name in (
                 "observations", "actions", "next_observations", "dones", "rewards", "discounts")))
         learns = np.zeros(k, dtype=bool)
@@ -250,29 +290,64 @@ class StackedDQN:
         rewards = th.as_tensor(batch.rewards, device=dev)[:, :, None]
         dones = th.as_tensor(batch.dones, device=dev)[:, :, None]
         discounts = th.as_tensor(batch.discounts, device=dev)[:, :, None]
+        n = obs.shape[1]
         with th.no_grad():
-            next_q_target = self.q_values(self.target, next_obs)
+            # the online network on the batch and (double DQN) its next observations at once
+            online_in = th.cat([obs, next_obs], dim=1) if self.double_q else obs
+            head, inputs = self._forward(self.online, online_in, "online")
+            next_q_target = self._combine(self._forward(self.target, next_obs, "target")[0])
             if self.double_q:
-                best = self.q_values(self.online, next_obs).argmax(dim=2, keepdim=True)
+                best = self._combine(head[:, n:]).argmax(dim=2, keepdim=True)
                 next_q = th.gather(next_q_target, dim=2, index=best)
             else:
                 next_q = next_q_target.max(dim=2, keepdim=True).values
             target_q = rewards + (1 - dones) * discounts * next_q
-        # one leaf per layer tensor (the backward of views of one flat leaf would add a
-        # zero-filled [K, P] tensor per view), concatenated into the flat gradient afterwards
-        leaves = [p.detach().requires_grad_(True) for p in self.online]
-        current_q = th.gather(self.q_values(leaves, obs), dim=2, index=actions)
+            current_q = th.gather(self._combine(head[:, :n]), dim=2, index=actions)
+            if self.huber_delta is None:
+                elementwise = F.mse_loss(current_q, target_q, reduction="none")
+            else:
+                elementwise = F.huber_loss(current_q, target_q, reduction="none", delta=self.huber_delta)
+            losses = elementwise.mean(dim=(1, 2))  # [K]: the batch mean of each member
+            weights = None if everyone else th.as_tensor(learns, dtype=obs.dtype, device=dev)
+            self._backward(inputs, n, actions, current_q - target_q, weights)
+            self._clip()
+            self._adam(learns)
+        return losses.cpu().numpy()[members]
+
+    def _backward(self, inputs: list[th.Tensor], n: int, actions: th.Tensor, error: th.Tensor,
+                  weights: th.Tensor | None) -> None:
+        """Gradients of each member's batch-mean loss (times ``weights`` [K]; None: 1) into
+        ``grads``: the loss derivative at the taken action, through the head, then back through
+        the MLP (the ReLU passes where its output is > 0, as torch's ReLU backward).
+
+        :param inputs: each layer's input in the online forward, rows ``:n`` being the batch.
+        :param n: the batch size.
+        :param actions: taken actions [K, n, 1].
+        :param error: Q(s, a) - target [K, n, 1].
+        """
         if self.huber_delta is None:
-            elementwise = F.mse_loss(current_q, target_q, reduction="none")
+            d_q = error * (2.0 / n)  # d/dq of mean((q - y)^2)
         else:
-            elementwise = F.huber_loss(current_q, target_q, reduction="none", delta=self.huber_delta)
-        losses = elementwise.mean(dim=(1, 2))  # [K]: the batch mean of each member
-        total = losses.sum() if everyone else (losses * th.as_tensor(learns, dtype=losses.dtype, device=dev)).sum()
-        grads = th.autograd.grad(total, leaves)
-        grad = th.cat([g.reshape(k, -1) for g in grads], dim=1)  # [K, P], the flat layout
-        self._clip(grad)
-        self._adam(learns, grad)
-        return losses.detach().cpu().numpy()[members]
+            d_q = error.clamp(-self.huber_delta, self.huber_delta) / n  # torch's Huber backward
+        if weights is not None:
+            d_q = d_q * weights[:, None, None]
+        d_head = th.zeros(d_q.shape[0], n, self.head_outputs, dtype=d_q.dtype, device=d_q.device)
+        if self.dueling:
+            # Q_a = V + A_a - mean(A): dV = dQ, dA_j = [j = a] dQ - dQ / n_actions
+            d_head[:, :, :1] = d_q
+            d_head[:, :, 1:] = -d_q / self.n_actions
+            d_head[:, :, 1:].scatter_add_(2, actions, d_q)
+        else:
+            d_head.scatter_(2, actions, d_q)
+        delta = d_head
+        for i in range(len(self.net_arch), -1, -1):
+            x = inputs[i][:, :n]
+            th.bmm(x.transpose(1, 2), delta, out=self.grads[2 * i])
+            th.sum(delta, dim=1, keepdim=True, out=self.grads[2 * i + 1])
+            if i > 0:  # back through layer i and the ReLU that made its input (in place)
+                out = self._scratch(f"delta{i}", x.shape)
+                th.bmm(delta, self.online[2 * i].transpose(1, 2), out=out)
+                delta = th.ops.aten.threshold_backward.grad_input(out, x, 0.0, grad_input=out)
 
     def _scatter(self, members: np.ndarray, values: np.ndarray) -> np.ndarray:
         """``values`` [M, ...] of ``members`` placed into zeros [K, ...]."""
@@ -280,36 +355,37 @@ class StackedDQN:
         out[members] = values
         return out
 
-    def _clip(self, grad: th.Tensor) -> None:
-        """Scale each member's gradient [K, P] as clip_grad_norm_ does with its own global norm
-        (the 2-norm of the per-tensor 2-norms)."""
-        m = grad.shape[0]
-        norms = th.stack([th.linalg.vector_norm(g.reshape(m, -1), 2, dim=1) for g in self.views(grad)], dim=1)
+    def _clip(self) -> None:
+        """Scale each member's gradients as clip_grad_norm_ does with its own global norm (the
+        2-norm of the per-tensor 2-norms)."""
+        norms = th.stack([th.linalg.vector_norm(g, 2, dim=(1, 2)) for g in self.grads], dim=1)
         total = th.linalg.vector_norm(norms, 2, dim=1)  # [K]
-        coef = th.clamp(self.max_grad_norm / (total + CLIP_EPS), max=1.0)
-        grad.mul_(coef[:, None])
+        coef = th.clamp(self.max_grad_norm / (total + CLIP_EPS), max=1.0)[:, None, None]
+        for g in self.grads:
+            g.mul_(coef)
 
-    def _adam(self, learns: np.ndarray, grad: th.Tensor) -> None:
-        """torch.optim.Adam's single-tensor step for each member that ``learns`` (bool [K]),
+    def _adam(self, learns: np.ndarray) -> None:
+        """torch.optim.Adam's step on ``grads`` for each member that ``learns`` (bool [K]),
         with its own step count; the others are left exactly as they are."""
         beta1, beta2 = ADAM_BETAS
         self.adam_steps[learns] += 1
         if self.fused_adam:
+            # member by member (one slice of each tensor per learning member), never the whole
+            # [K, ...] tensors at once: called on whole tensors, the kernel rounds some members
+            # differently (by where their slice falls), and two members with the same seed
+            # would no longer learn identically
             rows = np.flatnonzero(learns).tolist()
-            steps_t = [self._step_tensors[r] for r in rows]
-            for step in steps_t:
-                step.add_(1)
-            grads = grad.unbind(0)
-            params, exp_avgs, exp_avg_sqs = ([t[r] for r in rows] for t in self._rows)
-            th._fused_adam_(  # type: ignore[attr-defined]
-                params, [grads[r] for r in rows], exp_avgs, exp_avg_sqs, [], steps_t,
-                lr=self.learning_rate, beta1=beta1, beta2=beta2, weight_decay=0.0, eps=ADAM_EPS,
-                amsgrad=False, maximize=False,
+            params, grads, exp_avgs, exp_avg_sqs = ([slices[r] for r in rows for slices in kind]
+                                                    for kind in self._slices)
+            steps = [th.tensor(float(self.adam_steps[r]), device=self.device) for r in rows for _ in self.online]
+            th._fused_adam_(
+                params, grads, exp_avgs, exp_avg_sqs, [], steps, lr=self.learning_rate, beta1=beta1,
+                beta2=beta2, weight_decay=0.0, eps=ADAM_EPS, amsgrad=False, maximize=False,
             )
             return
-        steps = self.adam_steps.astype(np.float64)
-        bias_correction1 = 1 - beta1**steps
-        bias_correction2 = 1 - beta2**steps
+        steps_done = self.adam_steps.astype(np.float64)
+        bias_correction1 = 1 - beta1**steps_done
+        bias_correction2 = 1 - beta2**steps_done
         # idle members: lerp weight 0, decay 1, step size 0 (x + 0 and x * 1 are exact)
         lerp_weight = np.where(learns, 1 - beta1, 0.0)
         decay = np.where(learns, beta2, 1.0)
@@ -317,13 +393,13 @@ class StackedDQN:
         bc2_sqrt = np.where(learns, np.sqrt(np.where(learns, bias_correction2, 1.0)), 1.0)
 
         def column(values: np.ndarray) -> th.Tensor:
-            return th.as_tensor(values, dtype=th.float32, device=self.device)[:, None]
+            return th.as_tensor(values, dtype=th.float32, device=self.device)[:, None, None]
 
-        with th.no_grad():
-            self.exp_avg.lerp_(grad, column(lerp_weight))
-            self.exp_avg_sq.mul_(column(decay)).addcmul_(grad, grad, value=1 - beta2)
-            denom = self.exp_avg_sq.sqrt().div_(column(bc2_sqrt)).add_(ADAM_EPS)
-            self.online_flat.sub_(th.div(self.exp_avg, denom).mul_(column(step_size)))
+        for param, grad, m, v in zip(self.online, self.grads, self.exp_avg, self.exp_avg_sq, strict=True):
+            m.lerp_(grad, column(lerp_weight))
+            v.mul_(column(decay)).addcmul_(grad, grad, value=1 - beta2)
+            denom = v.sqrt().div_(column(bc2_sqrt)).add_(ADAM_EPS)
+            param.sub_(th.div(m, denom).mul_(column(step_size)))
 
     def update_target(self, members: np.ndarray) -> None:
         """SB3's polyak update of the target nets of ``members``: target = (1 - tau) target
@@ -332,10 +408,11 @@ class StackedDQN:
             return
         idx = th.as_tensor(np.asarray(members, dtype=np.int64), device=self.device)
         with th.no_grad():
-            if self.tau == 1.0:
-                self.target_flat[idx] = self.online_flat[idx]
-            else:
-                self.target_flat[idx] = self.target_flat[idx] * (1 - self.tau) + self.tau * self.online_flat[idx]
+            for online, target in zip(self.online, self.target, strict=True):
+                if self.tau == 1.0:
+                    target[idx] = online[idx]
+                else:
+                    target[idx] = target[idx] * (1 - self.tau) + self.tau * online[idx]
 
 
 @dataclass
@@ -461,6 +538,8 @@ class FleetTrainer:
         10,000, as :func:`training.train`; 0 skips it and writes no eval.json).
     :param device: torch device, 'cpu' (default) or 'cuda'.
     :param progress: show one tqdm bar over the whole fleet (default True).
+    :param progress_position: the bar's line (tqdm ``position``; default 0), for fleets trained
+        side by side.
     :param overwrite: replace runs already in the run directories (only a run's own files).
     :param torch_threads: ``torch.set_num_threads`` (default 1); None leaves it.
     :param hyperparams: :class:`CrosswalkDQN` arguments for every learner (fleet-wide).
@@ -477,6 +556,7 @@ class FleetTrainer:
         progress: bool = True,
         overwrite: bool = False,
         torch_threads: int | None = 1,
+        progress_position: int = 0,
         **hyperparams: Any,
     ) -> None:
         if not runs:
@@ -500,6 +580,7 @@ class FleetTrainer:
         self.eval_episodes = eval_episodes
         self.device = str(device)
         self.progress = progress
+        self.progress_position = int(progress_position)
         self.overwrite = overwrite
         if torch_threads is not None:
             th.set_num_threads(int(torch_threads))
@@ -699,6 +780,7 @@ class FleetTrainer:
         self.open_runs()
         total = sum(s.episodes for s in self.runs)
         bar = tqdm(total=total, disable=not self.progress, unit="ep", dynamic_ncols=True,
+                   position=self.progress_position,
                    desc=f"fleet of {sum(f.net.members for f in self.fleets.values())} learners")
         start = time.perf_counter()
         try:
@@ -770,13 +852,15 @@ def train_fleet(
     progress: bool = True,
     overwrite: bool = False,
     torch_threads: int | None = 1,
+    progress_position: int = 0,
     **hyperparams: Any,
 ) -> list[TrainingResult]:
     """Train ``runs`` as one fleet and write each run directory; see :class:`FleetTrainer`
     for the arguments (same names, same defaults). Returns one
     :class:`~highway_crosswalk.agents.training.TrainingResult` per run, in order."""
     trainer = FleetTrainer(runs, episodes=episodes, eval_episodes=eval_episodes, device=device,
-                           progress=progress, overwrite=overwrite, torch_threads=torch_threads, **hyperparams)
+                           progress=progress, overwrite=overwrite, torch_threads=torch_threads,
+                           progress_position=progress_position, **hyperparams)
     return trainer.train()
 
 

@@ -1,0 +1,97 @@
+"""Do fleet-trained and SB3-trained agents learn alike? Setting 1, alpha_ped 0.0 and 0.3.
+
+Trains (or, where a sweep directory already holds them, reads) the same runs with both
+trainers of ``sweep``: ``--trainer fleet`` (the batched fleet) and ``--trainer sb3`` (one
+CrosswalkDQN run per worker), by default 4 seeds x 3,000 episodes each, every run evaluated on
+10,000 episodes with eta = 0.5 m. Then, per alpha_ped and metric (collision rate, time-out rate,
+mean AV and pedestrian durations), it compares the two sets of seeds: each trainer's seed
+range [min, max] and median, and whether each trainer's median lies inside the other trainer's
+seed range ("within each other's seed spread").
+
+The fleet's arithmetic is that of an SB3 run (tests/test_fleet.py checks it update by update),
+but float rounding of the batched products differs by about 1e-7, and over thousands of
+updates that is enough to send a run of the same seed down another path: the comparison is
+statistical, seed set against seed set.
+
+Usage::
+
+    .venv/bin/python benchmarks/fleet_statistics.py --out sweeps/fleet-vs-sb3 [--seeds 4]
+        [--episodes 3000] [--eval-episodes 10000] [--workers 2]
+
+The runs go to OUT/fleet and OUT/sb3 (two ordinary sweep directories: ``plot``, ``report`` and
+``analyse`` read them); the comparison is printed, written to OUT/comparison.json, and its last
+line is that JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+from pathlib import Path
+from typing import Any
+
+from highway_crosswalk.sweep import METRICS, make_specs, run_sweep
+
+TRAINER_NAMES = ("fleet", "sb3")
+
+
+def compare(records: dict[str, list[dict[str, Any]]], ped_noises: list[float]) -> list[dict[str, Any]]:
+    """One row per (alpha_ped, metric): each trainer's seed values, median and range, and whether
+    each median lies in the other trainer's range."""
+    rows = []
+    for noise in ped_noises:
+        for metric in METRICS:
+            row: dict[str, Any] = {"ped_noise": noise, "metric": metric}
+            for name in TRAINER_NAMES:
+                values = [r["metrics"][metric] for r in records[name]
+                          if r["status"] == "ok" and r["ped_noise"] == noise and r["metrics"].get(metric) is not None]
+                row[name] = {"values": values, "median": statistics.median(values) if values else None,
+                             "min": min(values, default=None), "max": max(values, default=None)}
+            fleet, sb3 = row["fleet"], row["sb3"]
+            if fleet["values"] and sb3["values"]:
+                row["fleet_median_in_sb3_range"] = sb3["min"] <= fleet["median"] <= sb3["max"]
+                row["sb3_median_in_fleet_range"] = fleet["min"] <= sb3["median"] <= fleet["max"]
+            rows.append(row)
+    return rows
+
+
+def main() -> None:
+    """Run (or read) both sweeps, print the comparison and, last, one JSON line."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", required=True, help="parent directory of the two sweeps")
+    parser.add_argument("--ped-noise", type=float, nargs="+", default=[0.0, 0.3], help="alpha_ped levels (default 0 0.3)")
+    parser.add_argument("--seeds", type=int, default=4, help="seeds 0 .. SEEDS-1 (default 4)")
+    parser.add_argument("--episodes", type=int, default=3000, help="training episodes (default 3000)")
+    parser.add_argument("--eval-episodes", type=int, default=10_000, help="evaluation episodes (default 10000)")
+    parser.add_argument("--workers", type=int, default=None, help="sweep workers (default: the cores)")
+    args = parser.parse_args()
+    out = Path(args.out)
+    records = {}
+    for name in TRAINER_NAMES:
+        specs = make_specs(["1"], args.ped_noise, args.seeds, episodes=args.episodes,
+                           eval_episodes=args.eval_episodes, trainer=name)
+        outcome = run_sweep(specs, out / name, workers=args.workers)
+        if outcome.failed:
+            raise SystemExit(f"{name} runs failed: {outcome.failed} (see their run.log)")
+        records[name] = outcome.records
+    rows = compare(records, args.ped_noise)
+    print(f"setting 1, {args.seeds} seeds x {args.episodes} episodes, {args.eval_episodes} evaluation episodes each")
+    print(f"{'alpha_ped':>9} {'metric':<18} {'fleet median [min, max]':<30} {'sb3 median [min, max]':<30} within")
+    for row in rows:
+        cells = []
+        for name in TRAINER_NAMES:
+            s = row[name]
+            cells.append(f"{s['median']:.4g} [{s['min']:.4g}, {s['max']:.4g}]" if s["values"] else "-")
+        within = row.get("fleet_median_in_sb3_range") and row.get("sb3_median_in_fleet_range")
+        print(f"{row['ped_noise']:>9} {row['metric']:<18} {cells[0]:<30} {cells[1]:<30} {'yes' if within else 'no'}")
+    summary = {"seeds": args.seeds, "episodes": args.episodes, "eval_episodes": args.eval_episodes,
+               "all_within": all(r.get("fleet_median_in_sb3_range") and r.get("sb3_median_in_fleet_range")
+                                 for r in rows if "fleet_median_in_sb3_range" in r),
+               "rows": rows}
+    (out / "comparison.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    print(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main()
