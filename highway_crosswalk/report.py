@@ -45,6 +45,9 @@ def _sweep_command(runs: Sequence[dict[str, Any]], out: str) -> str:
     av = sorted({r["av_noise"] for r in runs})
     if av != [0.05]:
         parts += ["--av-noise", f"{av[0]:g}"]
+    trainers = sorted({r.get("trainer", "sb3") for r in runs if r["setting"] != "X"})
+    if trainers and trainers != ["fleet"]:
+        parts += ["--trainer", trainers[0]]
     parts += ["--out", out]
     return " ".join(parts)
 
@@ -100,13 +103,21 @@ def write_report(
             results = list(csv.DictReader(file))
         ok = [r for r in results if r["status"] == "ok"]
         wall = sum(float(r["wall_time"] or 0) for r in results)
+        fleet_seconds = [float(r["train_seconds"]) for r in results
+                         if r.get("trainer") == "fleet" and r["setting"] != "X" and r.get("train_seconds")]
+        if fleet_seconds:  # a fleet run's wall time is only its recording; its fleet's time counts
+            run_time = (f"training {max(fleet_seconds) / 3600:.2f} h of wall time for the fleets side by "
+                        f"side (the longest fleet, before the final evaluations), plus {wall / 3600:.2f} h "
+                        "of the runs' own wall times added up")
+        else:
+            run_time = f"{wall / 3600:.2f} h, the runs' wall times added up (runs in parallel share the cores)"
         versions = json.loads(ok[0]["versions"]) if ok else {}
         sections.append(
             f"### `{sweep.name}`\n\n"
             f"- command: `{_sweep_command(runs, sweep.name)}`\n"
             f"- runs: {len(results)} ({len(ok)} finished, {len(results) - len(ok)} failed), "
             f"{caption(sweep)}\n"
-            f"- run time: {wall / 3600:.2f} h, the runs' wall times added up (runs in parallel share the cores)\n"
+            f"- run time: {run_time}\n"
             f"- versions: {', '.join(f'{k} {v}' for k, v in versions.items())}\n"
         )
     rows.sort(key=lambda r: ({"1": 0, "2": 1, "X": 2}[r["setting"]], r["ped_noise"]))

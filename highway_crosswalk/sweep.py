@@ -51,7 +51,7 @@ BACKENDS = ("local", "ray")
 
 RESULT_COLUMNS = (
     "run_id", "setting", "av_noise", "ped_noise", "seed", "episodes", "eval_episodes", "trainer",
-    "status", *METRICS, "collisions", "eval_episodes_run", "wall_time", "error", "versions",
+    "status", *METRICS, "collisions", "eval_episodes_run", "wall_time", "train_seconds", "error", "versions",
 )
 
 
@@ -104,11 +104,26 @@ def write_atomic(path: Path, text: str) -> None:
 
 
 def read_result(run_dir: Path) -> dict[str, Any] | None:
-    """The run's result.json, or None when it has none (or an unreadable one)."""
+    """The run's result.json, or None when it has none (or an unreadable one). A record
+    written before ``train_seconds`` existed gets it from the run's status.json."""
     try:
-        return json.loads((run_dir / "result.json").read_text(encoding="utf-8"))
+        record = json.loads((run_dir / "result.json").read_text(encoding="utf-8"))
     except (FileNotFoundError, json.JSONDecodeError):
         return None
+    if "train_seconds" not in record:
+        record["train_seconds"] = _train_seconds(run_dir)
+    return record
+
+
+def _train_seconds(run_dir: Path) -> float | None:
+    """The trainer's own time for the run (status.json's ``last_session_seconds``: for the
+    fleet, the time of the whole fleet the run was part of), or None (not trained)."""
+    try:
+        status = json.loads((run_dir / "status.json").read_text(encoding="utf-8"))
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+    seconds = status.get("last_session_seconds")
+    return None if seconds is None else float(seconds)
 
 
 # ----------------------------------------------------------------- one run
@@ -290,7 +305,8 @@ def execute_run(spec: RunSpec, run_dir: str | os.PathLike[str]) -> dict[str, Any
         except Exception as error:  # noqa: BLE001 - a sweep records every failure and goes on
             traceback.print_exc(file=log)
             record.update(status="failed", metrics={}, error=f"{type(error).__name__}: {error}")
-        record.update(wall_time=time.perf_counter() - start, versions=_versions())
+        record.update(wall_time=time.perf_counter() - start, train_seconds=_train_seconds(run_dir),
+                      versions=_versions())
         print(f"--- status {record['status']} after {record['wall_time']:.1f} s", flush=True)
     write_atomic(run_dir / "result.json", json.dumps(record, indent=2, allow_nan=False))
     return record
@@ -538,6 +554,7 @@ def _failed_record(spec: dict[str, Any], error: str) -> dict[str, Any]:
         "metrics": {},
         "error": error,
         "wall_time": 0.0,
+        "train_seconds": None,
         "versions": _versions(),
     }
 

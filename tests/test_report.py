@@ -44,3 +44,23 @@ def test_report_numbers_match_summary(two_sweeps, tmp_path):
 def test_report_rejects_overlapping_sweeps(two_sweeps, tmp_path):
     with pytest.raises(ValueError, match="in both"):
         write_report([two_sweeps[0], two_sweeps[0]], tmp_path / "page.md")
+
+
+TINY = {"learning_starts": 20, "buffer_size": 200, "batch_size": 8, "random_episodes": 1,
+        "epsilon_decay_end": 2, "net_arch": [8]}
+
+
+@pytest.mark.parametrize("trainer", ["fleet", "sb3"])
+def test_report_of_a_trained_sweep_names_its_trainer_and_time(trainer, tmp_path):
+    import csv
+
+    sweep = tmp_path / f"s1-{trainer}"
+    run_sweep(make_specs(["1"], [0.0], 2, episodes=2, eval_episodes=4, trainer=trainer, train_options=TINY),
+              sweep, workers=1, progress=False)
+    with open(sweep / "results.csv", newline="") as file:
+        assert all(float(row["train_seconds"]) > 0 for row in csv.DictReader(file))
+    text = write_report([sweep], tmp_path / "page.md").read_text()
+    command = next(line for line in text.splitlines() if line.startswith("- command:"))
+    assert ("--trainer sb3" in command) == (trainer == "sb3")
+    run_time = next(line for line in text.splitlines() if line.startswith("- run time:"))
+    assert ("for the fleets side by side" in run_time) == (trainer == "fleet")
