@@ -34,6 +34,8 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/env_speed.py
 	$(BIN)/python benchmarks/evaluation_speed.py
 	$(BIN)/python benchmarks/train_speed.py
+	$(BIN)/python benchmarks/fleet_arithmetic.py
+	$(BIN)/python benchmarks/fleet_speed.py --quick
 
 docs: $(STAMP)
 	$(BIN)/mkdocs build --strict

@@ -367,7 +367,8 @@ def _add_sweep(subparsers: argparse._SubParsersAction) -> None:
                         help="evaluation episodes per run (default: %(default)s)")
     parser.add_argument("--out", required=True, help="sweep directory, created if needed")
     parser.add_argument("--workers", type=_positive_int, default=None,
-                        help="parallel runs (default: the number of cores)")
+                        help="parallel runs, and with the fleet trainer the number of fleets "
+                        "(default: the number of cores)")
     parser.add_argument("--backend", choices=list(BACKENDS), default="local",
                         help="local process pool or Ray (default: %(default)s)")
     parser.add_argument("--ray-address", default=None, metavar="ADDR",

@@ -1,0 +1,36 @@
+"""The fleet benchmarks run end to end (tiny sizes) and end with their JSON line."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
+
+
+def _last_json(args: list[str]) -> dict:
+    done = subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def test_fleet_speed_json_line_with_shards() -> None:
+    result = _last_json([str(BENCHMARKS / "fleet_speed.py"), "--members", "2", "--shards", "2", "--steps", "20",
+                         "--warmup", "40", "--repeats", "1", "--json"])
+    assert result["members"] == 2 and result["shards"] == 2
+    assert result["speedup"] > 0 and result["speedup_per_core"] == result["speedup"] / 2
+    assert result["fleet_steps_per_second"] == result["fleet_runs"][0]
+
+
+def test_fleet_speed_rejects_more_shards_than_members() -> None:
+    done = subprocess.run([sys.executable, str(BENCHMARKS / "fleet_speed.py"), "--members", "2", "--shards", "3"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "--shards" in done.stderr
+
+
+def test_fleet_arithmetic_json_line() -> None:
+    result = _last_json([str(BENCHMARKS / "fleet_arithmetic.py"), "--members", "2", "--repeats", "1"])
+    assert result["members"] == 2 and 11 < result["mflop_per_learner_step"] < 12.5  # the default MLP
+    assert result["update_ms"] > 0 and result["products_gflops"] > 0
