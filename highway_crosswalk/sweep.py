@@ -235,7 +235,8 @@ def _train_fleets(specs: Sequence[RunSpec], runs_dir: Path, device: str, progres
             groups.setdefault((repr(spec.train_options), spec.eval_episodes), []).append(spec)
     fleets = [shard for members in groups.values()
               for shard in shard_runs(members, workers if device == "cpu" else 1)]
-    jobs = [([asdict(spec) for spec in shard], str(runs_dir), device, progress, i) for i, shard in enumerate(fleets)]
+    jobs = [([asdict(spec) for spec in shard], str(runs_dir), device, progress, i % workers)  # bar line
+            for i, shard in enumerate(fleets)]
     errors: dict[str, str] = {}
 
     def failed(shard: Sequence[RunSpec], error: BaseException) -> None:
