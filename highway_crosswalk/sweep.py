@@ -212,8 +212,7 @@ def _train_fleet_shard(specs: Sequence[dict[str, Any]], runs_dir: str, device: s
     """Train one fleet of a sweep (picklable, for a worker process)."""
     from highway_crosswalk.agents.fleet import train_fleet
 
-    members = [RunSpec(**{**spec, "train_options": tuple(tuple(i) for i in spec["train_options"])})
-               for spec in specs]
+    members = [_spec_from_dict(spec) for spec in specs]
     runs = [_fleet_run(spec, Path(runs_dir) / spec.run_id) for spec in members]  # unfinished: start over
     train_fleet(runs, episodes=max(s.episodes for s in members), eval_episodes=members[0].eval_episodes,
                 device=device, progress=progress, overwrite=True, progress_position=position,
@@ -313,11 +312,14 @@ def execute_run(spec: RunSpec, run_dir: str | os.PathLike[str]) -> dict[str, Any
     return record
 
 
+def _spec_from_dict(spec: Mapping[str, Any]) -> RunSpec:
+    """``RunSpec`` from plain data (``asdict`` output, whose train_options pickle as lists)."""
+    return RunSpec(**{**spec, "train_options": tuple(tuple(item) for item in spec.get("train_options", ()))})
+
+
 def _execute_run_from_dict(spec: dict[str, Any], run_dir: str) -> dict[str, Any]:
     """Picklable entry point for workers: ``RunSpec`` from plain data."""
-    spec = dict(spec)
-    spec["train_options"] = tuple(tuple(item) for item in spec.get("train_options", ()))
-    return execute_run(RunSpec(**spec), run_dir)
+    return execute_run(_spec_from_dict(spec), run_dir)
 
 
 # ----------------------------------------------------------------- a sweep
@@ -547,10 +549,9 @@ def _run_on_pool(
 
 def _failed_record(spec: dict[str, Any], error: str) -> dict[str, Any]:
     """The record of a run whose worker died before it could write its own."""
-    options = tuple(tuple(item) for item in spec.get("train_options", ()))
     return {
         **spec,
-        "run_id": RunSpec(**{**spec, "train_options": options}).run_id,
+        "run_id": _spec_from_dict(spec).run_id,
         "status": "failed",
         "metrics": {},
         "error": error,

@@ -377,7 +377,9 @@ class StackedDQN:
             rows = np.flatnonzero(learns).tolist()
             params, grads, exp_avgs, exp_avg_sqs = ([slices[r] for r in rows for slices in kind]
                                                     for kind in self._slices)
-            steps = [th.tensor(float(self.adam_steps[r]), device=self.device) for r in rows for _ in self.online]
+            # one step tensor per member, shared by its tensors (the kernel only reads it)
+            steps = [step for r in rows
+                     for step in [th.tensor(float(self.adam_steps[r]), device=self.device)] * len(self.online)]
             th._fused_adam_(
                 params, grads, exp_avgs, exp_avg_sqs, [], steps, lr=self.learning_rate, beta1=beta1,
                 beta2=beta2, weight_decay=0.0, eps=ADAM_EPS, amsgrad=False, maximize=False,
