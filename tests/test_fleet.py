@@ -14,7 +14,7 @@ from stable_baselines3.common.utils import polyak_update
 
 from highway_crosswalk.agents import load_agent
 from highway_crosswalk.agents.dqn import CrosswalkDQN
-from highway_crosswalk.agents.fleet import FleetRun, FleetTrainer, StackedDQN, main, train_fleet
+from highway_crosswalk.agents.fleet import FleetRun, FleetTrainer, StackedDQN, _equal_runs, main, train_fleet
 from highway_crosswalk.agents.fleet_buffer import FleetReplayBuffer
 from highway_crosswalk.agents.training import LOG_COLUMNS, resolve_hyperparams, train
 
@@ -185,6 +185,45 @@ def test_update_of_all_members_at_once_equals_one_by_one() -> None:
             np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
 
 
+def test_equal_runs_split_members_by_learning_and_step_count() -> None:
+    learns = np.array([True, True, False, True, True, True, True])
+    steps = np.array([3, 3, 0, 2, 2, 5, 5])
+    assert _equal_runs(learns, steps) == [(0, 2), (3, 5), (5, 7)]
+    assert _equal_runs(np.zeros(3, dtype=bool), np.zeros(3)) == []
+
+
+@pytest.mark.parametrize("members", [5, 7])  # member counts that put the last members in Adam's tail
+def test_same_data_members_stay_bit_identical_wherever_they_sit(members: int) -> None:
+    """Members with the same weights and batches stay bit-identical after many updates,
+    first, in the middle and last (where the fused Adam kernel's vector tail falls), also
+    when the members' Adam step counts differ."""
+    hyper = resolve_hyperparams({"net_arch": [32, 32]})
+    net = StackedDQN(members, 10, 6, hyper)
+    model = _model(3, net_arch=[32, 32])  # type: ignore[arg-type]
+    for k in range(members):
+        net.load_member(k, model)
+    rng = np.random.default_rng(0)
+    buffer = FleetReplayBuffer(members, CAPACITY, 10, 3, [0.99] * members, list(range(members)))
+    for _ in range(CAPACITY):
+        row = (rng.normal(size=10), rng.normal(size=10), rng.integers(6), rng.normal(), float(rng.random() < 0.1))
+        buffer.add(np.arange(members), *(np.repeat(np.asarray(x)[None], members, axis=0) for x in row),
+                   np.zeros(members))
+    same = [0, members // 2, members - 1]
+    everyone = np.arange(members)
+    for step in range(60):
+        inds = np.repeat(rng.integers(0, CAPACITY, size=(1, BATCH)), members, axis=0)
+        # member 1 sits out a few steps, so that the step counts differ from member to member
+        learning = everyone if step % 7 else everyone[everyone != 1]
+        net.update(learning, buffer.get_samples(learning, inds[learning]))
+    assert net.adam_steps[1] < net.adam_steps[0]
+    for k in same[1:]:
+        for ours, theirs in zip(_member_params(net, k), _member_params(net, same[0]), strict=True):
+            np.testing.assert_array_equal(ours, theirs)
+    for tensors in (net.exp_avg, net.exp_avg_sq):
+        for t in tensors:
+            assert all(th.equal(t[k], t[0]) for k in same[1:])
+
+
 @pytest.mark.parametrize("tau", [1.0, 0.3])
 def test_target_update_equals_polyak(tau: float) -> None:
     hyper = resolve_hyperparams({"net_arch": [8], "tau": tau})
@@ -339,3 +378,27 @@ def test_sweep_records_a_failed_fleet(tmp_path) -> None:
     assert sorted(outcome.failed) == sorted(s.run_id for s in specs)
     record = json.loads((tmp_path / "runs" / specs[0].run_id / "result.json").read_text())
     assert record["status"] == "failed" and "Unknown hyperparameter" in record["error"]
+
+
+def test_flushed_denormals_is_scoped_and_leaves_the_setting() -> None:
+    from highway_crosswalk.agents.fleet import _flushes_denormals, flushed_denormals
+
+    if not th.set_flush_denormal(False):
+        pytest.skip("this CPU cannot flush denormals")
+    tiny = th.tensor([1e-39])
+    assert not _flushes_denormals() and (tiny * 2.0).item() > 0
+    with flushed_denormals():
+        assert _flushes_denormals() and (tiny * 2.0).item() == 0.0
+        with flushed_denormals():  # nested: the inner one leaves it on
+            pass
+        assert _flushes_denormals()
+    assert not _flushes_denormals()
+    with flushed_denormals(enabled=False):
+        assert not _flushes_denormals()
+    th.set_flush_denormal(True)
+    try:
+        with flushed_denormals():
+            pass
+        assert _flushes_denormals()  # was on before: stays on
+    finally:
+        th.set_flush_denormal(False)

@@ -13,7 +13,7 @@ evaluated and updated as one batched computation:
   gradient norm as ``torch.nn.utils.clip_grad_norm_`` (coefficient ``max_norm / (norm +
   1e-6)`` clamped to 1) and applies Adam (SB3's default: betas (0.9, 0.999), eps 1e-8, no
   weight decay) with the member's own step count: torch's fused Adam kernel (what
-  ``Adam(fused=True)`` runs) member by member, or, where that kernel is missing, the same
+  ``Adam(fused=True)`` runs) on ranges of members, or, where that kernel is missing, the same
   formula vectorised over members. Only the members that learn this step are touched; the
   others stay bit-identical (they get a zero loss weight and are left out of the Adam step).
 * :class:`~highway_crosswalk.agents.fleet_buffer.FleetReplayBuffer` holds the K replay buffers
@@ -43,12 +43,14 @@ TensorBoard logs and cannot be resumed: an interrupted fleet is started again.
 from __future__ import annotations
 
 import argparse
+import bisect
 import csv
 import math
 import os
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -93,6 +95,51 @@ DEVICES = ("cpu", "cuda")
 #: Hyperparameters the fleet needs to be the same for all members (they shape the batched
 #: computation); all hyperparameters are fleet-wide in this version.
 _FIXED_ONE = {"train_freq": 1, "gradient_steps": 1}
+#: Elements per member that let torch's fused Adam take several members' slices of a tensor
+#: in one piece and still round each member as it rounds one alone (a multiple of the CPU
+#: kernel's vector width, 16 floats with AVX-512, with room to spare).
+_ADAM_BLOCK = 64
+
+
+def _flushes_denormals() -> bool:
+    """Whether this thread's CPU float unit now flushes subnormal numbers to zero (torch can
+    set it, :func:`torch.set_flush_denormal`, but not report it)."""
+    return float((th.tensor([1e-39]) * 2.0).item()) == 0.0
+
+
+@contextmanager
+def flushed_denormals(enabled: bool = True) -> Iterator[None]:
+    """Flush subnormal floats to zero on this thread's CPU while inside (where the CPU can),
+    and leave the setting as it was after.
+
+    Why the fleet wants it: Adam's first moment of a parameter whose gradient is exactly zero
+    (a dead ReLU unit) decays by 0.9 per step into subnormal floats within about 800 steps,
+    and x86 CPUs compute on subnormals some 20 times slower; in a fleet they made the Adam
+    step about 2.5 times slower. Flushing changes only values below 1.2e-38 (to zero), far
+    below the float rounding of the weights they would move.
+    """
+    if not enabled or _flushes_denormals():
+        yield
+        return
+    th.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        th.set_flush_denormal(False)
+
+
+def _equal_runs(learns: np.ndarray, steps: np.ndarray) -> list[tuple[int, int]]:
+    """Maximal ranges ``[first, stop)`` of consecutive members that all learn and share one
+    step count: the pieces of one fused Adam call."""
+    runs: list[tuple[int, int]] = []
+    first = None
+    for k in range(len(learns) + 1):
+        if first is not None and (k == len(learns) or not learns[k] or steps[k] != steps[first]):
+            runs.append((first, k))
+            first = None
+        if k < len(learns) and learns[k] and first is None:
+            first = k
+    return runs
 
 
 def _parameters(q_net: nn.Module, dueling: bool) -> list[th.Tensor]:
@@ -169,10 +216,10 @@ class StackedDQN:
         self.adam_steps = np.zeros(self.members, dtype=np.int64)  # per member, as torch's Adam "step"
         self._scratches: dict[str, th.Tensor] = {}
         self.fused_adam = self.fused_adam and hasattr(th, "_fused_adam_")
-        # torch's fused Adam kernel (what Adam(fused=True) runs) takes the learning members'
-        # slices, each with its member's step count
-        self._slices = [[tensor.unbind(0) for tensor in tensors]
-                        for tensors in (self.online, self.grads, self.exp_avg, self.exp_avg_sq)]
+        # torch's fused Adam kernel (what Adam(fused=True) runs) takes ranges of members with
+        # equal step counts; per tensor, whether a range may be one slice (see _adam)
+        self._whole_adam = [tensor[0].numel() % _ADAM_BLOCK == 0 for tensor in self.online]
+        self._adam_calls: dict[tuple[tuple[int, int], ...], Any] = {}
 
     def _zeros(self) -> list[th.Tensor]:
         k = self.members
@@ -364,25 +411,47 @@ class StackedDQN:
         for g in self.grads:
             g.mul_(coef)
 
+    def _adam_call(self, runs: tuple[tuple[int, int], ...]
+                   ) -> tuple[tuple[list[th.Tensor], ...], list[th.Tensor]]:
+        """The tensor lists of one fused Adam call over the member ranges ``runs`` (params,
+        grads, moments, max moments (none), steps) and each range's step tensor."""
+        params, grads, exp_avgs, exp_avg_sqs, steps = [], [], [], [], []
+        run_steps = []
+        for first, stop in runs:
+            step = th.zeros((), device=self.device)  # the range's step count (the kernel reads it)
+            run_steps.append(step)
+            for i in range(len(self.online)):
+                # Slices [first:stop] of whole tensors where the kernel rounds every member
+                # alike; member by member where it would not (a member's size not a multiple
+                # of the vector block, e.g. a 7-wide bias: members in the kernel's scalar tail
+                # would round differently from the others, and two same-seed members would no
+                # longer learn identically).
+                ranges = [(first, stop)] if self._whole_adam[i] else [(r, r + 1) for r in range(first, stop)]
+                for a, b in ranges:
+                    params.append(self.online[i][a:b])
+                    grads.append(self.grads[i][a:b])
+                    exp_avgs.append(self.exp_avg[i][a:b])
+                    exp_avg_sqs.append(self.exp_avg_sq[i][a:b])
+                    steps.append(step)
+        return (params, grads, exp_avgs, exp_avg_sqs, [], steps), run_steps
+
     def _adam(self, learns: np.ndarray) -> None:
         """torch.optim.Adam's step on ``grads`` for each member that ``learns`` (bool [K]),
         with its own step count; the others are left exactly as they are."""
         beta1, beta2 = ADAM_BETAS
         self.adam_steps[learns] += 1
         if self.fused_adam:
-            # member by member (one slice of each tensor per learning member), never the whole
-            # [K, ...] tensors at once: called on whole tensors, the kernel rounds some members
-            # differently (by where their slice falls), and two members with the same seed
-            # would no longer learn identically
-            rows = np.flatnonzero(learns).tolist()
-            params, grads, exp_avgs, exp_avg_sqs = ([slices[r] for r in rows for slices in kind]
-                                                    for kind in self._slices)
-            # one step tensor per member, shared by its tensors (the kernel only reads it)
-            steps = [step for r in rows
-                     for step in [th.tensor(float(self.adam_steps[r]), device=self.device)] * len(self.online)]
+            runs = tuple(_equal_runs(learns, self.adam_steps))
+            if runs not in self._adam_calls:  # mostly the same ranges step after step: kept
+                if len(self._adam_calls) >= 16:  # (not where they change every step)
+                    self._adam_calls.clear()
+                self._adam_calls[runs] = self._adam_call(runs)
+            tensor_lists, run_steps = self._adam_calls[runs]
+            for (first, _), step in zip(runs, run_steps, strict=True):
+                step.fill_(float(self.adam_steps[first]))
             th._fused_adam_(
-                params, grads, exp_avgs, exp_avg_sqs, [], steps, lr=self.learning_rate, beta1=beta1,
-                beta2=beta2, weight_decay=0.0, eps=ADAM_EPS, amsgrad=False, maximize=False,
+                *tensor_lists, lr=self.learning_rate, beta1=beta1, beta2=beta2, weight_decay=0.0,
+                eps=ADAM_EPS, amsgrad=False, maximize=False,
             )
             return
         steps_done = self.adam_steps.astype(np.float64)
@@ -442,11 +511,14 @@ class _Learners:
         action from ``random_p`` or the greedy one)."""
         out = np.zeros(len(members), dtype=np.int64)
         greedy_rows = []
-        n = len(self.random_p)
+        # Generator.choice(n, size=1, p=p) is cumsum, normalise, one random(), searchsorted
+        # 'right': the same draw and the same action, without its per-call checks
+        cdf = np.cumsum(self.random_p)
+        cdf = (cdf / cdf[-1]).tolist()
         for row, k in enumerate(members):
             rng = self.rngs[k]
-            if rng.random(1)[0] < self.schedule(int(self.episode_num[k])):
-                out[row] = rng.choice(n, size=1, p=self.random_p)[0]
+            if rng.random() < self.schedule(int(self.episode_num[k])):
+                out[row] = bisect.bisect_right(cdf, rng.random())
             else:
                 greedy_rows.append(row)
         if greedy_rows:
@@ -544,6 +616,9 @@ class FleetTrainer:
         side by side.
     :param overwrite: replace runs already in the run directories (only a run's own files).
     :param torch_threads: ``torch.set_num_threads`` (default 1); None leaves it.
+    :param flush_denormals: flush subnormal floats to zero during each joint step (default
+        True, the fleet's own choice: see :func:`flushed_denormals`; SB3 and ``train()`` do
+        not). It changes no result above 1.2e-38; False leaves the CPU as it is.
     :param hyperparams: :class:`CrosswalkDQN` arguments for every learner (fleet-wide).
     :raises ValueError: for a bad run, setting, device or hyperparameter, or a run directory
         that already holds a run (without ``overwrite``).
@@ -559,6 +634,7 @@ class FleetTrainer:
         overwrite: bool = False,
         torch_threads: int | None = 1,
         progress_position: int = 0,
+        flush_denormals: bool = True,
         **hyperparams: Any,
     ) -> None:
         if not runs:
@@ -583,6 +659,7 @@ class FleetTrainer:
         self.device = str(device)
         self.progress = progress
         self.progress_position = int(progress_position)
+        self.flush_denormals = bool(flush_denormals)
         self.overwrite = overwrite
         if torch_threads is not None:
             th.set_num_threads(int(torch_threads))
@@ -723,6 +800,10 @@ class FleetTrainer:
 
     def step(self) -> int:
         """One joint step of every unfinished run; returns how many episodes ended."""
+        with flushed_denormals(self.flush_denormals):
+            return self._joint_step()
+
+    def _joint_step(self) -> int:
         live = [s for s in self.runs if s.done < s.episodes]
         for state in live:
             if state.start_episode:
@@ -855,6 +936,7 @@ def train_fleet(
     overwrite: bool = False,
     torch_threads: int | None = 1,
     progress_position: int = 0,
+    flush_denormals: bool = True,
     **hyperparams: Any,
 ) -> list[TrainingResult]:
     """Train ``runs`` as one fleet and write each run directory; see :class:`FleetTrainer`
@@ -862,7 +944,8 @@ def train_fleet(
     :class:`~highway_crosswalk.agents.training.TrainingResult` per run, in order."""
     trainer = FleetTrainer(runs, episodes=episodes, eval_episodes=eval_episodes, device=device,
                            progress=progress, overwrite=overwrite, torch_threads=torch_threads,
-                           progress_position=progress_position, **hyperparams)
+                           progress_position=progress_position, flush_denormals=flush_denormals,
+                           **hyperparams)
     return trainer.train()
 
 

@@ -101,6 +101,10 @@ class FleetReplayBuffer:
         self._step_discounts = np.stack(
             [g ** np.arange(self.n_steps, dtype=np.float32) for g in self.gammas]
         ).astype(np.float32)  # [K, n]
+        # gamma ** count for the n-step counts 0..n, the same float32 power as SB3's
+        self._count_discounts = np.stack(
+            [g ** np.arange(self.n_steps + 1, dtype=np.float32) for g in self.gammas]
+        ).astype(np.float32)  # [K, n + 1]
 
     def size(self, member: int) -> int:
         """Transitions stored by ``member``."""
@@ -164,42 +168,36 @@ class FleetReplayBuffer:
         """The n-step batches of ``members`` at ``batch_inds`` [M, B] (SB3's arithmetic)."""
         members = np.asarray(members, dtype=np.int64)
         batch_inds = np.asarray(batch_inds, dtype=np.int64)
-        n = self.n_steps
-        rows = members[:, None]  # [M, 1]
-        last_valid = (self.pos[members] - 1) % self.capacity  # [M]
+        n, c = self.n_steps, self.capacity
+        # gathers through flat indices into the [K * capacity] arrays (member * capacity + slot)
+        base = (members * c)[:, None]  # [M, 1]
+        rewards, dones, timeouts = self.rewards.reshape(-1), self.dones.reshape(-1), self.timeouts.reshape(-1)
+        last_valid = (self.pos[members] - 1) % c  # [M]
         # The newest slot counts as truncated while sampling (SB3's temporary change).
-        timeouts_last = np.logical_or(
-            self.timeouts[members, last_valid], np.logical_not(self.dones[members, last_valid])
-        ).astype(np.float32)
-        indices = (batch_inds[:, :, None] + np.arange(n)[None, None, :]) % self.capacity  # [M, B, n]
-        rows3 = members[:, None, None]
-        rewards_seq = self.rewards[rows3, indices]  # [M, B, n]
-        dones_seq = self.dones[rows3, indices]
-        truncated_seq = self.timeouts[rows3, indices]
+        last_flat = base[:, 0] + last_valid
+        timeouts_last = np.logical_or(timeouts[last_flat], np.logical_not(dones[last_flat]))  # [M]
+        indices = (batch_inds[:, :, None] + np.arange(n)) % c  # [M, B, n]
+        flat = indices + base[:, :, None]
+        done_or_truncated = np.logical_or(dones.take(flat), timeouts.take(flat))
         is_last = indices == last_valid[:, None, None]
-        truncated_seq = np.where(is_last, timeouts_last[:, None, None], truncated_seq)
-        done_or_truncated = np.logical_or(dones_seq, truncated_seq)
-        done_idx = done_or_truncated.argmax(axis=2)  # [M, B]
-        has_end = done_or_truncated.any(axis=2)
-        done_idx = np.where(has_end, done_idx, n - 1)
-        mask = np.arange(n)[None, None, :] <= done_idx[:, :, None]  # [M, B, n]
-        gammas = np.asarray(self.gammas, dtype=np.float64)[members]
-        counts = mask.sum(axis=2).astype(np.float32)  # [M, B]
-        # SB3: python float gamma ** float32 array -> float32, per member
-        target_discounts = np.stack([float(gammas[i]) ** counts[i] for i in range(len(members))]).astype(np.float32)
-        discounted = rewards_seq * self._step_discounts[members][:, None, :] * mask
+        if is_last.any():
+            done_or_truncated |= is_last & timeouts_last[:, None, None]
+        done_idx = done_or_truncated.argmax(axis=2)  # [M, B]: 0 where no step ends
+        done_idx = np.where(done_or_truncated.any(axis=2), done_idx, n - 1)
+        mask = np.arange(n) <= done_idx[:, :, None]  # [M, B, n]
+        # SB3: python float gamma ** float32 count -> float32, per member (counts 1..n)
+        target_discounts = self._count_discounts[members[:, None], done_idx + 1]
+        discounted = rewards.take(flat) * self._step_discounts[members][:, None, :] * mask
         n_step_returns = discounted.sum(axis=2)  # [M, B]
-        last_indices = (batch_inds + done_idx) % self.capacity
-        next_obs = self.next_observations[rows, last_indices]
-        next_dones = self.dones[rows, last_indices]
-        next_timeouts = np.where(
-            last_indices == last_valid[:, None], timeouts_last[:, None], self.timeouts[rows, last_indices]
-        )
-        final_dones = next_dones * (1.0 - next_timeouts)
+        last_indices = (batch_inds + done_idx) % c
+        last = base + last_indices
+        next_timeouts = np.where(last_indices == last_valid[:, None], timeouts_last[:, None], timeouts.take(last))
+        final_dones = dones.take(last) * (1.0 - next_timeouts)
+        obs_dim = self.observations.shape[2]
         return FleetSamples(
-            observations=self.observations[rows, batch_inds],
-            actions=self.actions[rows, batch_inds],
-            next_observations=next_obs,
+            observations=self.observations.reshape(-1, obs_dim).take(base + batch_inds, axis=0),
+            actions=self.actions.reshape(-1).take(base + batch_inds),
+            next_observations=self.next_observations.reshape(-1, obs_dim).take(last, axis=0),
             dones=final_dones.astype(np.float32),
             rewards=n_step_returns.astype(np.float32),
             discounts=target_discounts,
