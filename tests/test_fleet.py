@@ -14,7 +14,14 @@ from stable_baselines3.common.utils import polyak_update
 
 from highway_crosswalk.agents import load_agent
 from highway_crosswalk.agents.dqn import CrosswalkDQN
-from highway_crosswalk.agents.fleet import FleetRun, FleetTrainer, StackedDQN, _equal_runs, main, train_fleet
+from highway_crosswalk.agents.fleet import (
+    FleetRun,
+    FleetTrainer,
+    StackedDQN,
+    _equal_runs,
+    main,
+    train_fleet,
+)
 from highway_crosswalk.agents.fleet_buffer import FleetReplayBuffer
 from highway_crosswalk.agents.training import LOG_COLUMNS, resolve_hyperparams, train
 
