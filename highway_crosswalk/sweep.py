@@ -6,6 +6,8 @@ A run is one (setting, alpha_ped, seed): trained (settings 1, 2) with
 process pool (:mod:`concurrent.futures`) or Ray. A sweep directory holds::
 
     sweep.json                 the sweep's parameters (settings, noise levels, seeds, episodes)
+    fleets/<fleet id>.ckpt     while the fleet trainer runs: each fleet's checkpoint (.json:
+                               its runs), so that an interrupted fleet resumes where it was
     runs/<run id>/             one directory per run: its training files (settings 1, 2),
                                run.log (everything the run printed) and result.json
     results.csv                one row per run: parameters, metrics, wall time, versions, status
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import hashlib
 import io
 import json
 import logging
@@ -171,8 +174,8 @@ def _fleet_run(spec: RunSpec, run_dir: Path) -> Any:
 
 def _train_fleet(spec: RunSpec, run_dir: Path) -> dict[str, Any]:
     """The fleet trainer (:mod:`highway_crosswalk.agents.fleet`): :func:`run_sweep` trains all
-    pending fleet runs together first; a run found unfinished here is trained alone (a fleet of
-    one, started over: a fleet keeps no checkpoints). Returns eval.json."""
+    pending fleet runs together first; a run found unfinished here (its fleet failed, or it is
+    run outside a sweep) is trained alone, a fleet of one, started over. Returns eval.json."""
     found = _finished_eval(run_dir)
     if found is not None:
         return found
@@ -207,16 +210,63 @@ def shard_runs(specs: Sequence[RunSpec], shards: int) -> list[list[RunSpec]]:
     return [sorted(group, key=lambda spec: order[spec.run_id]) for group in groups if group]
 
 
+#: Seconds of training between a sweep fleet's checkpoints (OUT/fleets/<fleet id>.ckpt).
+FLEET_CHECKPOINT_SECONDS = 600.0
+
+
+def fleet_id(specs: Sequence[RunSpec]) -> str:
+    """A fleet's name in OUT/fleets/: a digest of its members' run ids (sorted)."""
+    return hashlib.sha1("\n".join(sorted(spec.run_id for spec in specs)).encode()).hexdigest()[:12]
+
+
 def _train_fleet_shard(specs: Sequence[dict[str, Any]], runs_dir: str, device: str, progress: bool,
-                       position: int) -> None:
-    """Train one fleet of a sweep (picklable, for a worker process)."""
-    from highway_crosswalk.agents.fleet import train_fleet
+                       position: int, checkpoint: str | None = None) -> None:
+    """Train one fleet of a sweep (picklable, for a worker process): from its checkpoint where
+    one is there, else afresh (an unfinished run of the fleet is started over)."""
+    from highway_crosswalk.agents.fleet import CheckpointMismatch, train_fleet
 
     members = [_spec_from_dict(spec) for spec in specs]
-    runs = [_fleet_run(spec, Path(runs_dir) / spec.run_id) for spec in members]  # unfinished: start over
-    train_fleet(runs, episodes=max(s.episodes for s in members), eval_episodes=members[0].eval_episodes,
-                device=device, progress=progress, overwrite=True, progress_position=position,
-                **dict(members[0].train_options))
+    runs = [_fleet_run(spec, Path(runs_dir) / spec.run_id) for spec in members]
+
+    def train(resume: bool) -> None:
+        train_fleet(runs, episodes=max(s.episodes for s in members), eval_episodes=members[0].eval_episodes,
+                    device=device, progress=progress, overwrite=not resume, progress_position=position,
+                    checkpoint=checkpoint, checkpoint_every=FLEET_CHECKPOINT_SECONDS, resume=resume,
+                    **dict(members[0].train_options))
+
+    if checkpoint is not None and Path(checkpoint).is_file():
+        try:
+            train(resume=True)
+            return
+        except CheckpointMismatch as error:  # e.g. the sweep asks for other episodes now
+            logger.warning("fleet %s starts over: %s", Path(checkpoint).stem, error)
+    train(resume=False)
+
+
+def _plan_fleets(groups: Mapping[Any, list[RunSpec]], fleets_dir: Path, workers: int
+                 ) -> list[list[RunSpec]]:
+    """The fleets to train: first each checkpointed fleet whose runs are all still pending in
+    one group (resumed as it was), then the group's other runs split into ``workers`` fleets
+    (:func:`shard_runs`). A checkpoint no longer matching the pending runs is deleted."""
+    plans: list[list[RunSpec]] = []
+    left = {key: list(members) for key, members in groups.items()}
+    for meta in sorted(fleets_dir.glob("*.json")) if fleets_dir.is_dir() else []:
+        ids = json.loads(meta.read_text(encoding="utf-8")).get("runs", [])
+        checkpoint = meta.with_suffix(".ckpt")
+        for key, members in left.items():
+            by_id = {spec.run_id: spec for spec in members}
+            if checkpoint.is_file() and ids and all(run_id in by_id for run_id in ids):
+                plans.append([by_id[run_id] for run_id in ids])
+                left[key] = [spec for spec in members if spec.run_id not in set(ids)]
+                break
+        else:
+            logger.warning("dropping fleet checkpoint %s: its runs are no longer all pending", meta.stem)
+            checkpoint.unlink(missing_ok=True)
+            meta.unlink()
+    for members in left.values():
+        if members:
+            plans += shard_runs(members, max(1, workers - len(plans)))
+    return plans
 
 
 def _train_fleets(specs: Sequence[RunSpec], runs_dir: Path, device: str, progress: bool,
@@ -226,17 +276,27 @@ def _train_fleets(specs: Sequence[RunSpec], runs_dir: Path, device: str, progres
 
     On the CPU the runs of a set are split into ``workers`` fleets (:func:`shard_runs`) trained
     side by side in worker processes, one core each; on CUDA a set is one fleet in this process.
+    Each fleet keeps a checkpoint in OUT/fleets/ (every :data:`FLEET_CHECKPOINT_SECONDS`), so
+    that a sweep started again resumes an interrupted fleet where it was.
     """
     groups: dict[tuple[str, int], list[RunSpec]] = {}  # options may hold lists: keyed by repr
     for spec in specs:
         if _finished_eval(runs_dir / spec.run_id) is None:
             (runs_dir / spec.run_id).mkdir(parents=True, exist_ok=True)
             groups.setdefault((repr(spec.train_options), spec.eval_episodes), []).append(spec)
-    fleets = [shard for members in groups.values()
-              for shard in shard_runs(members, workers if device == "cpu" else 1)]
-    jobs = [([asdict(spec) for spec in shard], str(runs_dir), device, progress, i % workers)  # bar line
-            for i, shard in enumerate(fleets)]
+    fleets_dir = runs_dir.parent / "fleets"
+    fleets = _plan_fleets(groups, fleets_dir, workers if device == "cpu" else 1)
+    jobs = []
+    for i, shard in enumerate(fleets):
+        name = fleet_id(shard)
+        fleets_dir.mkdir(parents=True, exist_ok=True)
+        write_atomic(fleets_dir / f"{name}.json", json.dumps({"runs": [spec.run_id for spec in shard]}, indent=2))
+        jobs.append(([asdict(spec) for spec in shard], str(runs_dir), device, progress, i % workers,  # bar line
+                     str(fleets_dir / f"{name}.ckpt")))
     errors: dict[str, str] = {}
+
+    def done(shard: Sequence[RunSpec]) -> None:
+        (fleets_dir / f"{fleet_id(shard)}.json").unlink(missing_ok=True)
 
     def failed(shard: Sequence[RunSpec], error: BaseException) -> None:
         logger.error("fleet of %d runs failed: %s: %s", len(shard), type(error).__name__, error)
@@ -250,6 +310,7 @@ def _train_fleets(specs: Sequence[RunSpec], runs_dir: Path, device: str, progres
         for shard, job in zip(fleets, jobs, strict=True):
             try:
                 _train_fleet_shard(*job)
+                done(shard)
             except Exception as error:  # noqa: BLE001 - recorded per run, the other fleets go on
                 failed(shard, error)
         return errors
@@ -260,7 +321,9 @@ def _train_fleets(specs: Sequence[RunSpec], runs_dir: Path, device: str, progres
         futures = {pool.submit(_train_fleet_shard, *job): shard for shard, job in zip(fleets, jobs, strict=True)}
         for future, shard in futures.items():
             crash = future.exception()
-            if crash is not None:
+            if crash is None:
+                done(shard)
+            else:
                 failed(shard, crash)
     return errors
 

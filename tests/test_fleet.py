@@ -409,3 +409,87 @@ def test_flushed_denormals_is_scoped_and_leaves_the_setting() -> None:
         assert _flushes_denormals()  # was on before: stays on
     finally:
         th.set_flush_denormal(False)
+
+
+def _fleet_runs(root) -> list[FleetRun]:
+    return [FleetRun("1", 0.1, seed=0, out=root / "f1"), FleetRun("2", 0.2, seed=1, out=root / "f2")]
+
+
+def test_resumed_fleet_plays_on_exactly_as_the_uninterrupted_one(tmp_path) -> None:
+    train_fleet(_fleet_runs(tmp_path / "whole"), episodes=6, eval_episodes=0, progress=False, **TINY)
+    checkpoint = tmp_path / "fleet.ckpt"
+    interrupted = FleetTrainer(_fleet_runs(tmp_path / "cut"), episodes=6, eval_episodes=0, progress=False,
+                               checkpoint=checkpoint, **TINY)
+    interrupted.open_runs()
+    while sum(s.done for s in interrupted.runs) < 4:
+        interrupted.step()
+    for _ in range(7):  # mid-episode, and past learning_starts
+        interrupted.step()
+    assert any(not s.start_episode for s in interrupted.runs)
+    interrupted.save_checkpoint(checkpoint, seconds=12.5)
+    status = json.loads((tmp_path / "cut" / "f1" / "status.json").read_text())
+    assert status["finished"] is False and status["episodes_done"] == interrupted.runs[0].done
+    while sum(s.done for s in interrupted.runs) < 7:  # episodes the resumed fleet must drop again
+        interrupted.step()
+    interrupted._close_logs()  # the process dies here
+
+    resumed = FleetTrainer(_fleet_runs(tmp_path / "cut"), episodes=6, eval_episodes=0, progress=False,
+                           checkpoint=checkpoint, resume=True, **TINY)
+    results = resumed.train()
+    assert not checkpoint.exists() and all(r.finished for r in results)
+    for run, agents in (("f1", ("av",)), ("f2", ("av", "pedestrian"))):
+        for agent in agents:
+            assert _log(tmp_path / "cut" / run / f"{agent}_log.csv") == _log(tmp_path / "whole" / run / f"{agent}_log.csv")
+            ours, theirs = (load_agent(tmp_path / d / run / f"{agent}.zip", agent) for d in ("cut", "whole"))
+            for a, b in zip(ours.policy.parameters(), theirs.policy.parameters(), strict=True):
+                assert th.equal(a, b)
+    status = json.loads((tmp_path / "cut" / "f1" / "status.json").read_text())
+    assert status["finished"] and status["last_session_seconds"] >= 12.5
+
+
+def test_checkpoint_of_another_fleet_is_refused(tmp_path) -> None:
+    checkpoint = tmp_path / "fleet.ckpt"
+    trainer = FleetTrainer(_fleet_runs(tmp_path), episodes=6, eval_episodes=0, progress=False,
+                           checkpoint=checkpoint, **TINY)
+    trainer.open_runs()
+    trainer.step()
+    trainer.save_checkpoint(checkpoint)
+    trainer._close_logs()
+    other = FleetTrainer(_fleet_runs(tmp_path), episodes=6, eval_episodes=0, progress=False,
+                         checkpoint=checkpoint, resume=True, **{**TINY, "batch_size": 8})
+    with pytest.raises(ValueError, match="different fleet.*hyperparams"):
+        other.train()
+    with pytest.raises(ValueError, match="resume needs a checkpoint"):
+        FleetTrainer(_fleet_runs(tmp_path), resume=True, progress=False)
+    with pytest.raises(ValueError, match="checkpoint_every"):
+        FleetTrainer(_fleet_runs(tmp_path), checkpoint=checkpoint, checkpoint_every=0, progress=False)
+
+
+def test_sweep_resumes_an_interrupted_fleet_from_its_checkpoint(tmp_path) -> None:
+    from highway_crosswalk.sweep import _fleet_run, fleet_id, make_specs, run_sweep
+
+    specs = make_specs(["1", "2"], [0.1], [0], episodes=5, eval_episodes=2, trainer="fleet", train_options=TINY)
+    run_sweep(specs, tmp_path / "whole", workers=1, progress=False)
+    # a sweep whose one fleet was killed after a checkpoint, mid-way
+    out = tmp_path / "cut"
+    fleets_dir = out / "fleets"
+    runs = [_fleet_run(spec, out / "runs" / spec.run_id) for spec in specs]
+    trainer = FleetTrainer(runs, episodes=5, eval_episodes=2, progress=False, overwrite=True, **TINY)
+    trainer.open_runs()
+    while sum(s.done for s in trainer.runs) < 4:
+        trainer.step()
+    trainer.save_checkpoint(fleets_dir / f"{fleet_id(specs)}.ckpt", seconds=1000.0)
+    trainer._close_logs()
+    (fleets_dir / f"{fleet_id(specs)}.json").write_text(json.dumps({"runs": [s.run_id for s in specs]}))
+    # a stale checkpoint of runs that are not pending is dropped
+    (fleets_dir / "stale.json").write_text(json.dumps({"runs": ["no-such-run"]}))
+    (fleets_dir / "stale.ckpt").write_bytes(b"")
+    outcome = run_sweep(specs, out, workers=1, progress=False)
+    assert outcome.failed == [] and sorted(outcome.executed) == sorted(s.run_id for s in specs)
+    assert list(fleets_dir.iterdir()) == []
+    for spec in specs:  # resumed (the checkpoint's training time carried on), not started over
+        status = json.loads((out / "runs" / spec.run_id / "status.json").read_text())
+        assert status["finished"] and status["last_session_seconds"] >= 1000.0
+        for agent in ("av", "pedestrian") if spec.setting == "2" else ("av",):
+            assert (_log(out / "runs" / spec.run_id / f"{agent}_log.csv")
+                    == _log(tmp_path / "whole" / "runs" / spec.run_id / f"{agent}_log.csv"))

@@ -36,8 +36,9 @@ pedestrian fleet; both step the run's one multi-agent environment.
 Each run is saved into the run layout of :func:`~highway_crosswalk.agents.training.train`
 (``config.json`` with ``"trainer": "fleet"``, ``<agent>_log.csv``, ``av.zip`` /
 ``pedestrian.zip`` as ordinary ``CrosswalkDQN`` zips, ``status.json``, ``eval.json``), so
-evaluate, analyse, plot and video read it unchanged. A fleet writes no checkpoints and no
-TensorBoard logs and cannot be resumed: an interrupted fleet is started again.
+evaluate, analyse, plot and video read it unchanged. A fleet writes no TensorBoard logs. It
+keeps one checkpoint file for the whole fleet where asked (``checkpoint=``, rewritten every
+``checkpoint_every`` seconds), and ``resume=True`` continues from it exactly where it was.
 """
 
 from __future__ import annotations
@@ -95,6 +96,13 @@ DEVICES = ("cpu", "cuda")
 #: Hyperparameters the fleet needs to be the same for all members (they shape the batched
 #: computation); all hyperparameters are fleet-wide in this version.
 _FIXED_ONE = {"train_freq": 1, "gradient_steps": 1}
+#: Version of the fleet checkpoint's layout (what :meth:`FleetTrainer.load_checkpoint` reads).
+CHECKPOINT_FORMAT = 1
+
+
+class CheckpointMismatch(ValueError):
+    """A fleet checkpoint written for other runs, episodes or hyperparameters (or another
+    format) than the trainer asked to resume it."""
 #: Elements per member that let torch's fused Adam take several members' slices of a tensor
 #: in one piece and still round each member as it rounds one alone (a multiple of the CPU
 #: kernel's vector width, 16 floats with AVX-512, with room to spare).
@@ -220,6 +228,12 @@ class StackedDQN:
         # equal step counts; per tensor, whether a range may be one slice (see _adam)
         self._whole_adam = [tensor[0].numel() % _ADAM_BLOCK == 0 for tensor in self.online]
         self._adam_calls: dict[tuple[tuple[int, int], ...], Any] = {}
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled (fleet checkpoints) without the work arrays and cached Adam calls."""
+        state = self.__dict__.copy()
+        state["_scratches"], state["_adam_calls"] = {}, {}
+        return state
 
     def _zeros(self) -> list[th.Tensor]:
         k = self.members
@@ -586,6 +600,10 @@ class _RunState:
     handles: dict[str, Any] = field(default_factory=dict)
     start_episode: bool = True
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled (fleet checkpoints) without the open log files."""
+        return {**self.__dict__, "writers": {}, "handles": {}}
+
     @property
     def seeds(self) -> dict[str, int]:
         s = int(self.run.seed)
@@ -619,6 +637,15 @@ class FleetTrainer:
     :param flush_denormals: flush subnormal floats to zero during each joint step (default
         True, the fleet's own choice: see :func:`flushed_denormals`; SB3 and ``train()`` do
         not). It changes no result above 1.2e-38; False leaves the CPU as it is.
+    :param checkpoint: a file to keep the whole fleet's state in (default None: none). While
+        :meth:`train` runs it is rewritten every ``checkpoint_every`` seconds (networks, Adam
+        states, replay buffers, generators, counters and each run's environment mid-episode);
+        it is deleted once the fleet has finished.
+    :param checkpoint_every: seconds of training between checkpoints (default 600).
+    :param resume: continue from ``checkpoint`` if that file exists (else start afresh). The
+        resumed fleet plays on exactly as the interrupted one would have (same logs, same
+        weights); the runs, episodes and hyperparameters must be those the checkpoint was
+        written with. The checkpoint is a pickle: load only your own.
     :param hyperparams: :class:`CrosswalkDQN` arguments for every learner (fleet-wide).
     :raises ValueError: for a bad run, setting, device or hyperparameter, or a run directory
         that already holds a run (without ``overwrite``).
@@ -635,6 +662,9 @@ class FleetTrainer:
         torch_threads: int | None = 1,
         progress_position: int = 0,
         flush_denormals: bool = True,
+        checkpoint: str | os.PathLike[str] | None = None,
+        checkpoint_every: float = 600.0,
+        resume: bool = False,
         **hyperparams: Any,
     ) -> None:
         if not runs:
@@ -660,6 +690,17 @@ class FleetTrainer:
         self.progress = progress
         self.progress_position = int(progress_position)
         self.flush_denormals = bool(flush_denormals)
+        if isinstance(checkpoint_every, bool) or not isinstance(checkpoint_every, (int, float)) or not (
+                checkpoint_every > 0):
+            raise ValueError(f"checkpoint_every must be a number of seconds > 0; got {checkpoint_every!r}.")
+        if resume and checkpoint is None:
+            raise ValueError("resume needs a checkpoint path to resume from.")
+        if resume and overwrite:
+            raise ValueError("resume and overwrite exclude each other: pick one.")
+        self.checkpoint = None if checkpoint is None else Path(checkpoint)
+        self.checkpoint_every = float(checkpoint_every)
+        self.resume = bool(resume)
+        self.seconds_before = 0.0  # training time of the sessions before a resumed checkpoint
         self.overwrite = overwrite
         if torch_threads is not None:
             th.set_num_threads(int(torch_threads))
@@ -859,26 +900,110 @@ class FleetTrainer:
         return len(ended)
 
     def train(self) -> list[TrainingResult]:
-        """Train every run to its episodes, save its models and evaluation; one result per run."""
-        self.open_runs()
+        """Train every run to its episodes, save its models and evaluation; one result per run.
+
+        With ``resume`` and an existing ``checkpoint``, continues from it; with a
+        ``checkpoint``, saves one every ``checkpoint_every`` seconds."""
+        if self.resume and self.checkpoint is not None and self.checkpoint.is_file():
+            self.load_checkpoint(self.checkpoint)
+        else:
+            self.open_runs()
         total = sum(s.episodes for s in self.runs)
-        bar = tqdm(total=total, disable=not self.progress, unit="ep", dynamic_ncols=True,
-                   position=self.progress_position,
+        bar = tqdm(total=total, initial=sum(s.done for s in self.runs), disable=not self.progress, unit="ep",
+                   dynamic_ncols=True, position=self.progress_position,
                    desc=f"fleet of {sum(f.net.members for f in self.fleets.values())} learners")
-        start = time.perf_counter()
+        start = last_checkpoint = time.perf_counter()
         try:
             while any(s.done < s.episodes for s in self.runs):
                 ended = self.step()
                 if ended:
                     bar.update(ended)
                     bar.set_postfix(slowest=min(s.done for s in self.runs), refresh=False)
+                if self.checkpoint is not None and time.perf_counter() - last_checkpoint >= self.checkpoint_every:
+                    self.save_checkpoint(self.checkpoint, self.seconds_before + time.perf_counter() - start)
+                    last_checkpoint = time.perf_counter()
         finally:
             bar.close()
-            for state in self.runs:
-                for handle in state.handles.values():
-                    handle.close()
-        elapsed = time.perf_counter() - start
-        return [self._finish(state, elapsed) for state in self.runs]
+            self._close_logs()
+        elapsed = self.seconds_before + time.perf_counter() - start
+        results = [self._finish(state, elapsed) for state in self.runs]
+        if self.checkpoint is not None:
+            self.checkpoint.unlink(missing_ok=True)
+        return results
+
+    def _close_logs(self) -> None:
+        for state in self.runs:
+            for handle in state.handles.values():
+                handle.close()
+            state.handles, state.writers = {}, {}
+
+    # ------------------------------------------------------------ checkpoints
+
+    def _fingerprint(self) -> dict[str, Any]:
+        """What a checkpoint must have been written with to be resumed by this trainer."""
+        return _json_safe({
+            "runs": [{"setting": str(s.run.setting), "ped_noise": float(s.run.ped_noise),
+                      "av_noise": float(s.run.av_noise), "seed": int(s.run.seed), "out": str(s.run_dir.resolve()),
+                      "episodes": s.episodes} for s in self.runs],
+            "hyperparams": self.hyper, "eval_episodes": self.eval_episodes,
+        })
+
+    def save_checkpoint(self, path: str | os.PathLike[str], seconds: float = 0.0) -> None:
+        """Write the whole fleet's state to ``path`` (atomically: a temporary file, then a
+        rename), and each run's status.json with its episodes so far.
+
+        :param path: the checkpoint file.
+        :param seconds: training time so far, kept for the runs' ``last_session_seconds``.
+        """
+        path = Path(path)
+        for state in self.runs:
+            for handle in state.handles.values():
+                handle.flush()  # the logs hold exactly the episodes the checkpoint has seen
+        payload = {"format": CHECKPOINT_FORMAT, "fingerprint": self._fingerprint(), "fleets": self.fleets,
+                   "runs": self.runs, "seconds": float(seconds)}
+        path.parent.mkdir(parents=True, exist_ok=True)
+        partial = path.with_name(path.name + ".partial")
+        th.save(payload, partial)
+        os.replace(partial, path)
+        for state in self.runs:
+            _write_json(state.run_dir / "status.json", {
+                "episodes_done": state.done, "episodes": state.episodes, "finished": False,
+                "trainer": "fleet", "checkpoint": str(path.resolve()),
+            })
+
+    def load_checkpoint(self, path: str | os.PathLike[str]) -> None:
+        """Continue from the checkpoint at ``path``: every member, generator and environment
+        as they were when it was written, and each run's logs cut back to its episodes then.
+
+        :raises CheckpointMismatch: (a ValueError) if the checkpoint was written for other
+            runs, episodes or hyperparameters, or by another version of its format.
+        """
+        payload = th.load(Path(path), map_location=self.device, weights_only=False)
+        if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+            raise CheckpointMismatch(f"{str(path)!r} is not a fleet checkpoint of format {CHECKPOINT_FORMAT}.")
+        ours, theirs = self._fingerprint(), payload["fingerprint"]
+        if ours != theirs:
+            different = sorted(key for key in ours if ours[key] != theirs.get(key))
+            raise CheckpointMismatch(f"The checkpoint {str(path)!r} was written for a different fleet ({', '.join(different)} "
+                             "differ); resume it with the same runs and hyperparameters, or start afresh.")
+        self.fleets = payload["fleets"]
+        for fleet in self.fleets.values():
+            fleet.net.device = th.device(self.device)
+        for state, saved in zip(self.runs, payload["runs"], strict=True):
+            for name in ("env", "done", "obs", "active", "stats", "start_episode"):
+                setattr(state, name, getattr(saved, name))
+            for agent in state.agents:
+                log_path = state.run_dir / f"{agent}_log.csv"
+                with log_path.open(newline="", encoding="utf-8") as handle:
+                    rows = list(csv.reader(handle))
+                if len(rows) < 1 + state.done:
+                    raise ValueError(f"{str(log_path)!r} holds {len(rows) - 1} episodes, fewer than the "
+                                     f"checkpoint's {state.done}: the run directory was changed.")
+                handle = log_path.open("w", newline="", encoding="utf-8")
+                state.handles[agent] = handle
+                state.writers[agent] = csv.writer(handle)
+                state.writers[agent].writerows(rows[: 1 + state.done])
+        self.seconds_before = float(payload["seconds"])
 
     def member_model(self, agent: str, member: int, spaces: tuple[Any, Any] | None = None) -> CrosswalkDQN:
         """Member ``member`` of the ``agent`` fleet as a :class:`CrosswalkDQN` (weights, Adam
@@ -937,6 +1062,9 @@ def train_fleet(
     torch_threads: int | None = 1,
     progress_position: int = 0,
     flush_denormals: bool = True,
+    checkpoint: str | os.PathLike[str] | None = None,
+    checkpoint_every: float = 600.0,
+    resume: bool = False,
     **hyperparams: Any,
 ) -> list[TrainingResult]:
     """Train ``runs`` as one fleet and write each run directory; see :class:`FleetTrainer`
@@ -945,6 +1073,7 @@ def train_fleet(
     trainer = FleetTrainer(runs, episodes=episodes, eval_episodes=eval_episodes, device=device,
                            progress=progress, overwrite=overwrite, torch_threads=torch_threads,
                            progress_position=progress_position, flush_denormals=flush_denormals,
+                           checkpoint=checkpoint, checkpoint_every=checkpoint_every, resume=resume,
                            **hyperparams)
     return trainer.train()
 
@@ -996,7 +1125,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["ADAM_BETAS", "ADAM_EPS", "DEVICES", "FleetRun", "FleetTrainer", "StackedDQN", "train_fleet"]
+__all__ = ["ADAM_BETAS", "ADAM_EPS", "CHECKPOINT_FORMAT", "DEVICES", "CheckpointMismatch", "FleetRun", "FleetTrainer", "StackedDQN", "train_fleet"]
 
 if __name__ == "__main__":
     raise SystemExit(main())
