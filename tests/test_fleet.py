@@ -493,3 +493,32 @@ def test_sweep_resumes_an_interrupted_fleet_from_its_checkpoint(tmp_path) -> Non
         for agent in ("av", "pedestrian") if spec.setting == "2" else ("av",):
             assert (_log(out / "runs" / spec.run_id / f"{agent}_log.csv")
                     == _log(tmp_path / "whole" / "runs" / spec.run_id / f"{agent}_log.csv"))
+
+
+def test_interrupt_checkpoints_between_joint_steps_and_resume_finishes(tmp_path, monkeypatch) -> None:
+    import os
+    import signal
+
+    train_fleet(_fleet_runs(tmp_path / "whole"), episodes=5, eval_episodes=0, progress=False, **TINY)
+    checkpoint = tmp_path / "fleet.ckpt"
+    trainer = FleetTrainer(_fleet_runs(tmp_path / "cut"), episodes=5, eval_episodes=0, progress=False,
+                           checkpoint=checkpoint, **TINY)
+    joint_step = trainer._joint_step
+    calls = []
+
+    def step_then_ctrl_c() -> int:
+        calls.append(1)
+        if len(calls) == 150:  # Ctrl-C arrives in the middle of a joint step
+            os.kill(os.getpid(), signal.SIGINT)
+        return joint_step()
+
+    monkeypatch.setattr(trainer, "_joint_step", step_then_ctrl_c)
+    with pytest.raises(KeyboardInterrupt):
+        trainer.train()
+    assert len(calls) == 150 and checkpoint.is_file()  # the step finished, then it stopped
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    FleetTrainer(_fleet_runs(tmp_path / "cut"), episodes=5, eval_episodes=0, progress=False,
+                 checkpoint=checkpoint, resume=True, **TINY).train()
+    for run, agents in (("f1", ("av",)), ("f2", ("av", "pedestrian"))):
+        for agent in agents:
+            assert _log(tmp_path / "cut" / run / f"{agent}_log.csv") == _log(tmp_path / "whole" / run / f"{agent}_log.csv")

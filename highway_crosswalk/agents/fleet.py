@@ -45,10 +45,13 @@ from __future__ import annotations
 
 import argparse
 import bisect
+import contextlib
 import csv
 import math
 import os
+import signal
 import sys
+import threading
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -113,6 +116,26 @@ def _flushes_denormals() -> bool:
     """Whether this thread's CPU float unit now flushes subnormal numbers to zero (torch can
     set it, :func:`torch.set_flush_denormal`, but not report it)."""
     return float((th.tensor([1e-39]) * 2.0).item()) == 0.0
+
+
+@contextmanager
+def _deferred_interrupt() -> Iterator[list[bool]]:
+    """While inside, SIGINT (Ctrl-C) sets ``flag[0]`` instead of raising KeyboardInterrupt
+    wherever the program is; the caller checks it at a safe point. Only in the main thread
+    (where Python handles signals); elsewhere the flag stays False."""
+    flag = [False]
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        flag[0] = True
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 @contextmanager
@@ -641,7 +664,8 @@ class FleetTrainer:
         :meth:`train` runs it is rewritten every ``checkpoint_every`` seconds (networks, Adam
         states, replay buffers, generators, counters and each run's environment mid-episode);
         it is deleted once the fleet has finished.
-    :param checkpoint_every: seconds of training between checkpoints (default 600).
+    :param checkpoint_every: seconds of training between checkpoints (default 600). An
+        interrupt (Ctrl-C, SIGINT) also writes one before :meth:`train` stops.
     :param resume: continue from ``checkpoint`` if that file exists (else start afresh). The
         resumed fleet plays on exactly as the interrupted one would have (same logs, same
         weights); the runs, episodes and hyperparameters must be those the checkpoint was
@@ -912,24 +936,36 @@ class FleetTrainer:
         bar = tqdm(total=total, initial=sum(s.done for s in self.runs), disable=not self.progress, unit="ep",
                    dynamic_ncols=True, position=self.progress_position,
                    desc=f"fleet of {sum(f.net.members for f in self.fleets.values())} learners")
-        start = last_checkpoint = time.perf_counter()
+        start = time.perf_counter()
+        with contextlib.ExitStack() as stack:
+            # with a checkpoint, an interrupt waits for the joint step to end (a checkpoint of
+            # a half-done step could not be resumed exactly)
+            interrupted = stack.enter_context(_deferred_interrupt()) if self.checkpoint else [False]
+            self._train_loop(bar, start, interrupted)
+        elapsed = self.seconds_before + time.perf_counter() - start
+        results = [self._finish(state, elapsed) for state in self.runs]
+        if self.checkpoint is not None:
+            self.checkpoint.unlink(missing_ok=True)
+        return results
+
+    def _train_loop(self, bar: Any, start: float, interrupted: list[bool]) -> None:
+        """Joint steps until every run is done; checkpoints when due and on an interrupt."""
+        last_checkpoint = start
         try:
             while any(s.done < s.episodes for s in self.runs):
                 ended = self.step()
                 if ended:
                     bar.update(ended)
                     bar.set_postfix(slowest=min(s.done for s in self.runs), refresh=False)
-                if self.checkpoint is not None and time.perf_counter() - last_checkpoint >= self.checkpoint_every:
+                due = time.perf_counter() - last_checkpoint >= self.checkpoint_every
+                if self.checkpoint is not None and (due or interrupted[0]):
                     self.save_checkpoint(self.checkpoint, self.seconds_before + time.perf_counter() - start)
                     last_checkpoint = time.perf_counter()
+                if interrupted[0]:  # Ctrl-C, now between two joint steps: checkpointed, stop
+                    raise KeyboardInterrupt
         finally:
             bar.close()
             self._close_logs()
-        elapsed = self.seconds_before + time.perf_counter() - start
-        results = [self._finish(state, elapsed) for state in self.runs]
-        if self.checkpoint is not None:
-            self.checkpoint.unlink(missing_ok=True)
-        return results
 
     def _close_logs(self) -> None:
         for state in self.runs:
