@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,25 @@ DEFAULT_INTRO = (
     "result figures are not part of the excerpt this project works from, so the page reports our "
     "numbers without a side-by-side comparison."
 )
+
+
+def fleet_wall_seconds(rows: Sequence[Mapping[str, Any]]) -> float:
+    """Wall time during which the fleets of ``rows`` (results.csv rows of fleet runs) trained:
+    the union of the intervals ``[trained_until - train_seconds, trained_until]`` (a fleet's
+    runs share one interval; fleets side by side overlap, fleets of later sweep calls follow),
+    plus the longest ``train_seconds`` of rows recorded before ``trained_until`` existed
+    (those came from one sweep call, whose fleets ran side by side)."""
+    intervals = sorted((float(r["trained_until"]) - float(r["train_seconds"]), float(r["trained_until"]))
+                       for r in rows if r.get("trained_until"))
+    total, end = 0.0, -math.inf
+    for first, last in intervals:
+        if first > end:
+            total += last - first
+        elif last > end:
+            total += last - end
+        end = max(end, last)
+    undated = [float(r["train_seconds"]) for r in rows if not r.get("trained_until")]
+    return total + (max(undated) if undated else 0.0)
 
 
 def _sweep_command(runs: Sequence[dict[str, Any]], out: str) -> str:
@@ -103,12 +123,13 @@ def write_report(
             results = list(csv.DictReader(file))
         ok = [r for r in results if r["status"] == "ok"]
         wall = sum(float(r["wall_time"] or 0) for r in results)
-        fleet_seconds = [float(r["train_seconds"]) for r in results
-                         if r.get("trainer") == "fleet" and r["setting"] != "X" and r.get("train_seconds")]
-        if fleet_seconds:  # a fleet run's wall time is only its recording; its fleet's time counts
-            run_time = (f"training {max(fleet_seconds) / 3600:.2f} h of wall time for the fleets side by "
-                        f"side (the longest fleet, before the final evaluations), plus {wall / 3600:.2f} h "
-                        "of the runs' own wall times added up")
+        fleet_rows = [r for r in results
+                      if r.get("trainer") == "fleet" and r["setting"] != "X" and r.get("train_seconds")]
+        if fleet_rows:  # a fleet run's wall time is only its recording; its fleet's time counts
+            run_time = (f"training {fleet_wall_seconds(fleet_rows) / 3600:.2f} h of wall time for the "
+                        "fleets (side by side or one after another, before their final evaluations)")
+            if wall >= 36:
+                run_time += f", plus {wall / 3600:.2f} h of the runs' own wall times added up"
         else:
             run_time = f"{wall / 3600:.2f} h, the runs' wall times added up (runs in parallel share the cores)"
         versions = json.loads(ok[0]["versions"]) if ok else {}

@@ -54,7 +54,8 @@ BACKENDS = ("local", "ray")
 
 RESULT_COLUMNS = (
     "run_id", "setting", "av_noise", "ped_noise", "seed", "episodes", "eval_episodes", "trainer",
-    "status", *METRICS, "collisions", "eval_episodes_run", "wall_time", "train_seconds", "error", "versions",
+    "status", *METRICS, "collisions", "eval_episodes_run", "wall_time", "train_seconds", "trained_until",
+    "error", "versions",
 )
 
 
@@ -108,25 +109,30 @@ def write_atomic(path: Path, text: str) -> None:
 
 def read_result(run_dir: Path) -> dict[str, Any] | None:
     """The run's result.json, or None when it has none (or an unreadable one). A record
-    written before ``train_seconds`` existed gets it from the run's status.json."""
+    written before ``train_seconds`` / ``trained_until`` existed gets them from the run's
+    status.json."""
     try:
         record = json.loads((run_dir / "result.json").read_text(encoding="utf-8"))
     except (FileNotFoundError, json.JSONDecodeError):
         return None
-    if "train_seconds" not in record:
-        record["train_seconds"] = _train_seconds(run_dir)
+    if "train_seconds" not in record or "trained_until" not in record:
+        record.update(_training_time(run_dir))
     return record
 
 
-def _train_seconds(run_dir: Path) -> float | None:
-    """The trainer's own time for the run (status.json's ``last_session_seconds``: for the
-    fleet, the time of the whole fleet the run was part of), or None (not trained)."""
+def _training_time(run_dir: Path) -> dict[str, float | None]:
+    """The trainer's own time for the run from its status.json: ``train_seconds`` (for the
+    fleet, the time of the whole fleet the run was part of, over all its sessions; for the SB3
+    trainer, its last session's) and ``trained_until`` (the fleet's: when its training ended,
+    epoch seconds); None where the run has no such record."""
     try:
         status = json.loads((run_dir / "status.json").read_text(encoding="utf-8"))
     except (FileNotFoundError, json.JSONDecodeError):
-        return None
-    seconds = status.get("last_session_seconds")
-    return None if seconds is None else float(seconds)
+        status = {}
+    seconds = status.get("train_seconds", status.get("last_session_seconds"))
+    until = status.get("trained_until")
+    return {"train_seconds": None if seconds is None else float(seconds),
+            "trained_until": None if until is None else float(until)}
 
 
 # ----------------------------------------------------------------- one run
@@ -368,7 +374,7 @@ def execute_run(spec: RunSpec, run_dir: str | os.PathLike[str]) -> dict[str, Any
         except Exception as error:  # noqa: BLE001 - a sweep records every failure and goes on
             traceback.print_exc(file=log)
             record.update(status="failed", metrics={}, error=f"{type(error).__name__}: {error}")
-        record.update(wall_time=time.perf_counter() - start, train_seconds=_train_seconds(run_dir),
+        record.update(wall_time=time.perf_counter() - start, **_training_time(run_dir),
                       versions=_versions())
         print(f"--- status {record['status']} after {record['wall_time']:.1f} s", flush=True)
     write_atomic(run_dir / "result.json", json.dumps(record, indent=2, allow_nan=False))
@@ -620,6 +626,7 @@ def _failed_record(spec: dict[str, Any], error: str) -> dict[str, Any]:
         "error": error,
         "wall_time": 0.0,
         "train_seconds": None,
+        "trained_until": None,
         "versions": _versions(),
     }
 

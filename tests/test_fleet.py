@@ -444,7 +444,7 @@ def test_resumed_fleet_plays_on_exactly_as_the_uninterrupted_one(tmp_path) -> No
             for a, b in zip(ours.policy.parameters(), theirs.policy.parameters(), strict=True):
                 assert th.equal(a, b)
     status = json.loads((tmp_path / "cut" / "f1" / "status.json").read_text())
-    assert status["finished"] and status["last_session_seconds"] >= 12.5
+    assert status["finished"] and status["train_seconds"] >= 12.5 + status["last_session_seconds"] - 0.1
 
 
 def test_checkpoint_of_another_fleet_is_refused(tmp_path) -> None:
@@ -489,7 +489,7 @@ def test_sweep_resumes_an_interrupted_fleet_from_its_checkpoint(tmp_path) -> Non
     assert list(fleets_dir.iterdir()) == []
     for spec in specs:  # resumed (the checkpoint's training time carried on), not started over
         status = json.loads((out / "runs" / spec.run_id / "status.json").read_text())
-        assert status["finished"] and status["last_session_seconds"] >= 1000.0
+        assert status["finished"] and status["train_seconds"] >= 1000.0
         for agent in ("av", "pedestrian") if spec.setting == "2" else ("av",):
             assert (_log(out / "runs" / spec.run_id / f"{agent}_log.csv")
                     == _log(tmp_path / "whole" / "runs" / spec.run_id / f"{agent}_log.csv"))

@@ -63,4 +63,20 @@ def test_report_of_a_trained_sweep_names_its_trainer_and_time(trainer, tmp_path)
     command = next(line for line in text.splitlines() if line.startswith("- command:"))
     assert ("--trainer sb3" in command) == (trainer == "sb3")
     run_time = next(line for line in text.splitlines() if line.startswith("- run time:"))
-    assert ("for the fleets side by side" in run_time) == (trainer == "fleet")
+    assert ("wall time for the fleets" in run_time) == (trainer == "fleet")
+
+
+def test_fleet_wall_time_is_the_union_of_the_fleets_intervals() -> None:
+    from highway_crosswalk.report import fleet_wall_seconds
+
+    rows = [
+        {"train_seconds": "100", "trained_until": "1100"},  # fleet A: [1000, 1100]
+        {"train_seconds": "100", "trained_until": "1100"},  # another run of fleet A
+        {"train_seconds": "50", "trained_until": "1080"},   # fleet B beside it: [1030, 1080]
+        {"train_seconds": "40", "trained_until": "1240"},   # a later sweep call: [1200, 1240]
+        {"train_seconds": "60", "trained_until": ""},       # recorded before trained_until existed
+        {"train_seconds": "70", "trained_until": None},
+    ]
+    assert fleet_wall_seconds(rows) == 100 + 40 + 70
+    assert fleet_wall_seconds([{"train_seconds": "10", "trained_until": "20"},
+                               {"train_seconds": "10", "trained_until": "25"}]) == 15

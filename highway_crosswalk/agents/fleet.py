@@ -942,8 +942,9 @@ class FleetTrainer:
             # a half-done step could not be resumed exactly)
             interrupted = stack.enter_context(_deferred_interrupt()) if self.checkpoint else [False]
             self._train_loop(bar, start, interrupted)
-        elapsed = self.seconds_before + time.perf_counter() - start
-        results = [self._finish(state, elapsed) for state in self.runs]
+        session = time.perf_counter() - start
+        until = time.time()  # when the training ended (before the evaluations)
+        results = [self._finish(state, session, until) for state in self.runs]
         if self.checkpoint is not None:
             self.checkpoint.unlink(missing_ok=True)
         return results
@@ -1062,7 +1063,7 @@ class FleetTrainer:
         model.replay_buffer.rng.bit_generator.state = fleet.buffer.rngs[member].bit_generator.state  # type: ignore[union-attr]
         return model
 
-    def _finish(self, state: _RunState, elapsed: float) -> TrainingResult:
+    def _finish(self, state: _RunState, session: float, until: float) -> TrainingResult:
         run_dir = state.run_dir
         paths = {}
         for agent in state.agents:
@@ -1083,7 +1084,9 @@ class FleetTrainer:
         _write_json(run_dir / "status.json", {
             "episodes_done": state.done, "episodes": state.episodes, "finished": True,
             "timesteps": {a: int(self.fleets[a].num_timesteps[state.members[a]]) for a in state.agents},
-            "last_session_seconds": round(elapsed, 1), "trainer": "fleet",
+            "last_session_seconds": round(session, 1), "trainer": "fleet",
+            # the whole fleet's training time, over all its sessions, and when it ended
+            "train_seconds": round(self.seconds_before + session, 1), "trained_until": round(until, 1),
         })
         return TrainingResult(run_dir, state.done, paths, evaluation, finished=True)
 
