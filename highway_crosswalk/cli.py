@@ -376,22 +376,23 @@ def _add_sweep(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--trainer", choices=sorted(TRAINERS), default=None,
                         help="trainer of settings 1 and 2: fleet (the pending runs as WORKERS "
                         "batched fleets side by side, one process and core each) or sb3 (one "
-                        "CrosswalkDQN run per worker, checkpointed and resumable). Default: fleet "
-                        "with the local backend, sb3 with Ray (whose tasks are single runs)")
-    parser.add_argument("--device", choices=["cpu", "cuda"], default="cpu",
-                        help="torch device of the fleet trainer (default: %(default)s)")
+                        "CrosswalkDQN run per worker; both checkpointed and resumable). Default: "
+                        "fleet with the local backend, sb3 with Ray (whose tasks are single runs)")
+    parser.add_argument("--device", choices=["cpu", "cuda"], default=None,
+                        help="torch device of the fleet trainer (default: cuda where torch sees a "
+                        "GPU, else cpu)")
     parser.set_defaults(func=_run_sweep)
 
 
 def _run_sweep(args: argparse.Namespace) -> int:
-    from highway_crosswalk.sweep import make_specs, run_sweep
+    from highway_crosswalk.sweep import default_fleet_device, make_specs, run_sweep
 
     try:
         specs = make_specs(args.settings, args.ped_noise, args.seeds, av_noise=args.av_noise,
                            episodes=args.episodes, eval_episodes=args.eval_episodes,
                            trainer=args.trainer or ("sb3" if args.backend == "ray" else "fleet"))
         outcome = run_sweep(specs, args.out, workers=args.workers, backend=args.backend,
-                            ray_address=args.ray_address, device=args.device)
+                            ray_address=args.ray_address, device=args.device or default_fleet_device())
     except (ValueError, RuntimeError) as err:
         raise UsageError(str(err)) from err
     print(f"{len(outcome.executed)} run(s) executed, {len(outcome.skipped)} skipped as finished, "

@@ -216,6 +216,14 @@ def shard_runs(specs: Sequence[RunSpec], shards: int) -> list[list[RunSpec]]:
     return [sorted(group, key=lambda spec: order[spec.run_id]) for group in groups if group]
 
 
+def default_fleet_device() -> str:
+    """The fleet trainer's device where none is asked for: 'cuda' where torch sees a GPU,
+    else 'cpu'."""
+    import torch
+
+    return "cuda" if torch.cuda.is_available() else "cpu"
+
+
 #: Seconds of training between a sweep fleet's checkpoints (OUT/fleets/<fleet id>.ckpt).
 FLEET_CHECKPOINT_SECONDS = 600.0
 

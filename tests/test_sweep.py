@@ -184,3 +184,14 @@ def test_fleet_runs_are_split_into_balanced_fleets():
     for shard in shards:  # the sweep's order within each fleet
         assert shard == sorted(shard, key=specs.index)
     assert shard_runs(specs[:1], 4) == [specs[:1]]
+
+
+def test_fleet_device_defaults_to_cuda_only_where_torch_sees_a_gpu(monkeypatch):
+    import torch
+
+    from highway_crosswalk.sweep import default_fleet_device
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert default_fleet_device() == "cpu"
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    assert default_fleet_device() == "cuda"
