@@ -24,7 +24,7 @@ from highway_crosswalk.observations import (
     add_noise_inplace,
     time_to_collision,
 )
-from highway_crosswalk.policies import make_rule
+from highway_crosswalk.policies import RulePolicy, make_rule
 from highway_crosswalk.road_users import AutonomousVehicle, Pedestrian, is_collision
 
 AGENTS = ("av", "pedestrian")
@@ -416,7 +416,10 @@ class CrosswalkEnv(AbstractEnv):
         arrived = self.av.arrived if agent == "av" else self.pedestrian.arrived
         if arrived:
             return None
-        action, _ = self._policies[agent].predict(self._observations[agent], deterministic=True)
+        policy = self._policies[agent]
+        if isinstance(policy, RulePolicy):
+            return policy.act_one(self._observations[agent])
+        action, _ = policy.predict(self._observations[agent], deterministic=True)
         return int(np.asarray(action).reshape(-1)[0])
 
     @staticmethod

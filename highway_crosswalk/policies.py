@@ -37,6 +37,7 @@ class RulePolicy:
         normalized: bool = True,
     ) -> None:
         self.scale = np.asarray(observation_scale, dtype=np.float64) if normalized else np.ones(10)
+        self._scale = self.scale.tolist()  # as Python floats, for act_one
 
     def predict(
         self,
@@ -59,6 +60,12 @@ class RulePolicy:
         physical = np.atleast_2d(obs) * self.scale
         actions = self._act(physical)
         return (actions[0] if obs.ndim == 1 else actions), state
+
+    def act_one(self, observation: np.ndarray) -> int:
+        """The action for one observation (shape (10,)), as ``predict`` gives it, without its
+        checks and batching: what the environment calls for a rule-driven agent every step."""
+        physical = np.asarray(observation, dtype=np.float64)[None, :] * self.scale
+        return int(self._act(physical)[0])
 
     def _act(self, physical: np.ndarray) -> np.ndarray:
         raise NotImplementedError
@@ -96,6 +103,15 @@ class PedestrianTTCRule(RulePolicy):
         av_passed = -physical[:, Obs.DX] >= self.passed_distance
         walk = already_walking | safe_gap | av_passed
         return np.where(walk, PedestrianAction.WALK, PedestrianAction.WAIT).astype(np.int64)
+
+    def act_one(self, observation: np.ndarray) -> int:
+        # _act's three tests on Python floats (the same float64 products), some ten times
+        # faster than the batched path for the one observation of an environment step
+        obs, scale = observation.tolist(), self._scale
+        walk = (obs[Obs.PEDESTRIAN_SPEED] * scale[Obs.PEDESTRIAN_SPEED] != 0.0
+                or obs[Obs.TTC] * scale[Obs.TTC] >= self.ttc_threshold
+                or -(obs[Obs.DX] * scale[Obs.DX]) >= self.passed_distance)
+        return int(PedestrianAction.WALK if walk else PedestrianAction.WAIT)
 
     @classmethod
     def from_config(cls, config: Mapping[str, Any]) -> PedestrianTTCRule:

@@ -46,6 +46,21 @@ def test_pedestrian_rule(ttc, dx, speed, expected):
     assert action == expected and state is None
 
 
+@pytest.mark.parametrize("rule", [PedestrianTTCRule(), AVBestResponse(), PedestrianTTCRule(normalized=False)])
+def test_act_one_equals_predict(rule):
+    """The environment's one-observation path gives predict's action, also at the thresholds
+    (observations as the env makes them: float32, scaled)."""
+    rng = np.random.default_rng(0)
+    edges = [physical_obs(TTC=3.0, DX=20.0), physical_obs(TTC=2.0, DX=-4.0), physical_obs(TTC=2.0, DX=-3.99),
+             physical_obs(TTC=1.0, DX=5.0, PEDESTRIAN_SPEED=1e-9)]
+    noisy = [physical_obs(TTC=t, DX=d, PEDESTRIAN_SPEED=v) * (1 + 0.3 * rng.standard_normal(10))
+             for t, d, v in zip(rng.uniform(-1, 8, 500), rng.uniform(-8, 40, 500), rng.choice([0.0, 1.4], 500), strict=True)]
+    observations = np.asarray(edges + noisy, dtype=np.float32)
+    batch, _ = rule.predict(observations)
+    assert [rule.act_one(obs) for obs in observations] == batch.tolist()
+    assert len(set(batch.tolist())) > 1  # both actions (the AV: several) occur
+
+
 def test_rule_predict_batches_and_rejects_bad_shapes():
     batch = np.stack([physical_obs(TTC=1.0, DX=20.0), physical_obs(TTC=4.0, DX=20.0)])
     actions, _ = PedestrianTTCRule().predict(batch)
