@@ -669,7 +669,8 @@ class FleetTrainer:
     :param resume: continue from ``checkpoint`` if that file exists (else start afresh). The
         resumed fleet plays on exactly as the interrupted one would have (same logs, same
         weights); the runs, episodes and hyperparameters must be those the checkpoint was
-        written with. The checkpoint is a pickle: load only your own.
+        written with. The checkpoint is a pickle of the fleet's objects: resume it with the
+        same version of this package, and load only your own.
     :param hyperparams: :class:`CrosswalkDQN` arguments for every learner (fleet-wide).
     :raises ValueError: for a bad run, setting, device or hyperparameter, or a run directory
         that already holds a run (without ``overwrite``).
@@ -990,7 +991,8 @@ class FleetTrainer:
         rename), and each run's status.json with its episodes so far.
 
         :param path: the checkpoint file.
-        :param seconds: training time so far, kept for the runs' ``last_session_seconds``.
+        :param seconds: training time so far (all sessions), carried on by a resumed fleet
+            into the runs' ``train_seconds``.
         """
         path = Path(path)
         for state in self.runs:
