@@ -35,6 +35,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/evaluation_speed.py
 	$(BIN)/python benchmarks/train_speed.py
 	$(BIN)/python benchmarks/fleet_arithmetic.py
+	$(BIN)/python benchmarks/fleet_breakdown.py
 	$(BIN)/python benchmarks/fleet_speed.py --quick
 
 docs: $(STAMP)

@@ -34,3 +34,11 @@ def test_fleet_arithmetic_json_line() -> None:
     result = _last_json([str(BENCHMARKS / "fleet_arithmetic.py"), "--members", "2", "--repeats", "1"])
     assert result["members"] == 2 and 11 < result["mflop_per_learner_step"] < 12.5  # the default MLP
     assert result["update_ms"] > 0 and result["products_gflops"] > 0
+
+
+def test_fleet_breakdown_json_line() -> None:
+    result = _last_json([str(BENCHMARKS / "fleet_breakdown.py"), "--members", "2", "--steps", "10",
+                         "--warmup", "40", "--fill"])
+    parts = result["ms_per_joint_step"]
+    assert result["members"] == 2 and result["fill"] is True
+    assert parts["joint step"] >= parts["update"] >= parts["forward"] > 0 and parts["env.step"] > 0

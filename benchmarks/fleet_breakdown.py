@@ -1,0 +1,116 @@
+"""Where a fleet's joint step goes: milliseconds per joint step, part by part, on one core.
+
+Trains a fleet of K setting-1 runs (seeds 0..K-1, alpha_ped cycling through the paper's six
+levels, default hyperparameters but ``learning_starts``, lowered so that the timed steps all
+learn), and times, over ``--steps`` joint steps after ``--warmup`` untimed ones, the parts of
+:meth:`FleetTrainer.step` by wrapping them with timers (which add a little to each):
+
+* ``update``: :meth:`StackedDQN.update` (one gradient step of every member), and inside it
+  ``forward`` (both forward passes: online network on batch + next observations, target
+  network on next observations), ``backward``, ``clip`` and ``adam``;
+* ``sample``: the replay batches (indices and gathers); ``add``: storing the transitions;
+* ``act``: epsilon-greedy actions; ``env.step``: the K environment steps;
+* ``joint step``: the whole of it, the rest being the loop's own bookkeeping.
+
+One torch thread. ``--fill`` first fills every replay buffer with random transitions (as deep
+into training, when the gathers reach across 50,000 transitions per member).
+
+Usage::
+
+    .venv/bin/python benchmarks/fleet_breakdown.py [--members 24] [--steps 600] [--warmup 1200] [--fill]
+
+The last line printed is one JSON object: ``members`` and milliseconds per joint step by part.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import torch as th
+
+from highway_crosswalk.agents import fleet
+from highway_crosswalk.agents.fleet_buffer import FleetReplayBuffer
+from highway_crosswalk.env import CrosswalkEnv
+
+#: The paper's alpha_ped levels, cycled through the fleet's members.
+PED_NOISES = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
+#: (class, method, label) of the timed parts.
+PARTS: tuple[tuple[type, str, str], ...] = (
+    (fleet.FleetTrainer, "_joint_step", "joint step"),
+    (fleet.StackedDQN, "update", "update"),
+    (fleet.StackedDQN, "_forward", "forward"),
+    (fleet.StackedDQN, "_backward", "backward"),
+    (fleet.StackedDQN, "_clip", "clip"),
+    (fleet.StackedDQN, "_adam", "adam"),
+    (FleetReplayBuffer, "sample", "sample"),
+    (FleetReplayBuffer, "add", "add"),
+    (fleet._Learners, "act", "act"),
+    (CrosswalkEnv, "step", "env.step"),
+)
+
+
+def _timed(method: Callable[..., Any], label: str, totals: dict[str, float]) -> Callable[..., Any]:
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        start = time.perf_counter()
+        try:
+            return method(*args, **kwargs)
+        finally:
+            totals[label] += time.perf_counter() - start
+    return wrapper
+
+
+def main() -> None:
+    """Run the fleet, print the parts (ms per joint step) and, last, one JSON line."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--members", type=int, default=24, help="fleet size K (default 24, a sweep's shard here)")
+    parser.add_argument("--steps", type=int, default=600, help="timed joint steps (default 600)")
+    parser.add_argument("--warmup", type=int, default=1200, help="untimed joint steps first (default 1200)")
+    parser.add_argument("--fill", action="store_true", help="fill the replay buffers with random transitions first")
+    args = parser.parse_args()
+    th.set_num_threads(1)
+    totals: dict[str, float] = defaultdict(float)
+    originals = [(cls, name, getattr(cls, name)) for cls, name, _ in PARTS]
+    for (cls, name, label), (_, _, method) in zip(PARTS, originals, strict=True):
+        setattr(cls, name, _timed(method, label, totals))
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            runs = [fleet.FleetRun("1", PED_NOISES[k % len(PED_NOISES)], seed=k, out=f"{tmp}/run{k}")
+                    for k in range(args.members)]
+            trainer = fleet.FleetTrainer(runs, episodes=10**9, eval_episodes=0, progress=False,
+                                         learning_starts=args.warmup // 2)
+            trainer.open_runs()
+            for _ in range(args.warmup):
+                trainer.step()
+            if args.fill:
+                buffer = trainer.fleets["av"].buffer
+                rng = np.random.default_rng(0)
+                for array in (buffer.observations, buffer.next_observations):
+                    array[:] = rng.normal(size=array.shape)
+                buffer.full[:] = True
+            totals.clear()
+            for _ in range(args.steps):
+                trainer.step()
+            trainer._close_logs()
+    finally:
+        for cls, name, method in originals:
+            setattr(cls, name, method)
+    per_step = {label: totals[label] / args.steps * 1e3 for _, _, label in PARTS}
+    print(f"fleet of {args.members} setting-1 learners, ms per joint step (one torch thread, "
+          f"{args.steps} steps after {args.warmup}{', buffers filled' if args.fill else ''}):")
+    for label, ms in per_step.items():
+        print(f"  {label:11s} {ms:7.3f}")
+    joint = per_step["joint step"]
+    print(f"  -> {args.members / joint * 1e3:,.0f} learner steps/s on this core (with the timers)")
+    print(json.dumps({"members": args.members, "fill": args.fill, "ms_per_joint_step": per_step,
+                      "learner_steps_per_second": args.members / joint * 1e3}))
+
+
+if __name__ == "__main__":
+    main()
