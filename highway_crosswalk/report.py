@@ -32,20 +32,22 @@ DEFAULT_INTRO = (
 
 
 def fleet_wall_seconds(rows: Sequence[Mapping[str, Any]]) -> float:
-    """Wall time during which the fleets of ``rows`` (results.csv rows of fleet runs) trained:
-    the union of the intervals ``[trained_until - train_seconds, trained_until]`` (a fleet's
-    runs share one interval; fleets side by side overlap, fleets of later sweep calls follow),
-    plus the longest ``train_seconds`` of rows recorded before ``trained_until`` existed
-    (those came from one sweep call, whose fleets ran side by side)."""
-    intervals = sorted((float(r["trained_until"]) - float(r["train_seconds"]), float(r["trained_until"]))
-                       for r in rows if r.get("trained_until"))
-    total, end = 0.0, -math.inf
-    for first, last in intervals:
-        if first > end:
-            total += last - first
-        elif last > end:
-            total += last - end
-        end = max(end, last)
+    """Wall time during which the fleets of ``rows`` (results.csv rows of fleet runs) trained.
+
+    The runs of one fleet share its ``train_seconds``; the fleet trained over
+    ``[end - train_seconds, end]``, ``end`` the latest ``trained_until`` of its runs. Fleets
+    side by side overlap and fleets of later sweep calls follow: the result is the length of
+    the union of the intervals. Rows without ``trained_until`` count as one more fleet call,
+    whose fleets ran side by side: their longest ``train_seconds`` is added."""
+    ends: dict[float, float] = {}
+    for row in rows:
+        if row.get("trained_until"):
+            seconds = float(row["train_seconds"])
+            ends[seconds] = max(ends.get(seconds, -math.inf), float(row["trained_until"]))
+    total, reached = 0.0, -math.inf
+    for first, last in sorted((end - seconds, end) for seconds, end in ends.items()):
+        total += max(0.0, last - max(first, reached))
+        reached = max(reached, last)
     undated = [float(r["train_seconds"]) for r in rows if not r.get("trained_until")]
     return total + (max(undated) if undated else 0.0)
 

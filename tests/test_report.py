@@ -71,7 +71,7 @@ def test_fleet_wall_time_is_the_union_of_the_fleets_intervals() -> None:
 
     rows = [
         {"train_seconds": "100", "trained_until": "1100"},  # fleet A: [1000, 1100]
-        {"train_seconds": "100", "trained_until": "1100"},  # another run of fleet A
+        {"train_seconds": "100", "trained_until": "1090"},  # another run of fleet A, done earlier
         {"train_seconds": "50", "trained_until": "1080"},   # fleet B beside it: [1030, 1080]
         {"train_seconds": "40", "trained_until": "1240"},   # a later sweep call: [1200, 1240]
         {"train_seconds": "60", "trained_until": ""},       # recorded before trained_until existed
@@ -79,4 +79,4 @@ def test_fleet_wall_time_is_the_union_of_the_fleets_intervals() -> None:
     ]
     assert fleet_wall_seconds(rows) == 100 + 40 + 70
     assert fleet_wall_seconds([{"train_seconds": "10", "trained_until": "20"},
-                               {"train_seconds": "10", "trained_until": "25"}]) == 15
+                               {"train_seconds": "12", "trained_until": "25"}]) == 15

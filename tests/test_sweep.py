@@ -195,3 +195,18 @@ def test_fleet_device_defaults_to_cuda_only_where_torch_sees_a_gpu(monkeypatch):
     assert default_fleet_device() == "cpu"
     monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
     assert default_fleet_device() == "cuda"
+
+
+def test_old_fleet_records_get_their_training_end_from_the_logs(tmp_path):
+    import os
+
+    from highway_crosswalk.sweep import _training_time
+
+    (tmp_path / "status.json").write_text(json.dumps({"finished": True, "trainer": "fleet",
+                                                      "last_session_seconds": 30.0}))
+    for name, when in (("av_log.csv", 1000.0), ("pedestrian_log.csv", 1005.0)):
+        (tmp_path / name).write_text("episode\n")
+        os.utime(tmp_path / name, (when, when))
+    assert _training_time(tmp_path) == {"train_seconds": 30.0, "trained_until": 1005.0}
+    (tmp_path / "status.json").write_text(json.dumps({"finished": True, "last_session_seconds": 30.0}))
+    assert _training_time(tmp_path) == {"train_seconds": 30.0, "trained_until": None}  # an SB3 run
