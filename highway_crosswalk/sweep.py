@@ -125,7 +125,7 @@ def _training_time(run_dir: Path) -> dict[str, float | None]:
     fleet, the time of the whole fleet the run was part of, over all its sessions; for the SB3
     trainer, its last session's) and ``trained_until`` (the fleet's: when its training ended,
     epoch seconds; for a fleet run recorded before that existed, when its logs were last
-    written); None where the run has no such record."""
+    written, as its fleet closed them); None where the run has no such record."""
     try:
         status = json.loads((run_dir / "status.json").read_text(encoding="utf-8"))
     except (FileNotFoundError, json.JSONDecodeError):
@@ -133,8 +133,8 @@ def _training_time(run_dir: Path) -> dict[str, float | None]:
     seconds = status.get("train_seconds", status.get("last_session_seconds"))
     until = status.get("trained_until")
     if until is None and seconds is not None and status.get("trainer") == "fleet":
-        # recorded before trained_until existed: the run's last episode, when its logs were
-        # last written (its fleet's end is the latest of its runs')
+        # recorded before trained_until existed: its logs were last written when its fleet
+        # closed them, at the end of the fleet's training
         logs = [path.stat().st_mtime for path in run_dir.glob("*_log.csv")]
         until = max(logs) if logs else None
     return {"train_seconds": None if seconds is None else float(seconds),
