@@ -267,7 +267,10 @@ def _plan_fleets(groups: Mapping[Any, list[RunSpec]], fleets_dir: Path, workers:
                  ) -> list[list[RunSpec]]:
     """The fleets to train: first each checkpointed fleet whose runs are all still pending in
     one group (resumed as it was), then the group's other runs split into ``workers`` fleets
-    (:func:`shard_runs`). A checkpoint no longer matching the pending runs is deleted."""
+    (:func:`shard_runs`). A checkpoint no longer matching the pending runs is deleted.
+
+    The other runs get ``workers`` fleets even beside resumed ones: the pool starts them as
+    resumed fleets end, and one fleet for all would train them on a single core."""
     plans: list[list[RunSpec]] = []
     left = {key: list(members) for key, members in groups.items()}
     for meta in sorted(fleets_dir.glob("*.json")) if fleets_dir.is_dir() else []:
@@ -285,7 +288,7 @@ def _plan_fleets(groups: Mapping[Any, list[RunSpec]], fleets_dir: Path, workers:
             meta.unlink()
     for members in left.values():
         if members:
-            plans += shard_runs(members, max(1, workers - len(plans)))
+            plans += shard_runs(members, workers)
     return plans
 
 

@@ -186,6 +186,22 @@ def test_fleet_runs_are_split_into_balanced_fleets():
     assert shard_runs(specs[:1], 4) == [specs[:1]]
 
 
+def test_runs_beside_a_resumed_fleet_still_get_one_fleet_per_worker(tmp_path):
+    from highway_crosswalk.sweep import _plan_fleets, fleet_id
+
+    specs = make_specs(["2"], [0.0, 0.1, 0.2], 2)
+    fleets_dir = tmp_path / "fleets"
+    fleets_dir.mkdir()
+    resumed = specs[:2]
+    (fleets_dir / f"{fleet_id(resumed)}.json").write_text(json.dumps({"runs": [s.run_id for s in resumed]}))
+    (fleets_dir / f"{fleet_id(resumed)}.ckpt").write_bytes(b"")
+    plans = _plan_fleets({"group": list(specs)}, fleets_dir, workers=2)
+    # the resumed fleet first, as it was; the other 4 runs as 2 fleets, not 1 for a single core
+    assert plans[0] == resumed
+    assert [len(plan) for plan in plans[1:]] == [2, 2]
+    assert sorted(s.run_id for plan in plans for s in plan) == sorted(s.run_id for s in specs)
+
+
 def test_fleet_device_defaults_to_cuda_only_where_torch_sees_a_gpu(monkeypatch):
     import torch
 
