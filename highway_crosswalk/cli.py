@@ -395,6 +395,10 @@ def _run_sweep(args: argparse.Namespace) -> int:
                             ray_address=args.ray_address, device=args.device or default_fleet_device())
     except (ValueError, RuntimeError) as err:
         raise UsageError(str(err)) from err
+    except KeyboardInterrupt:
+        print(f"interrupted: the running fleets and runs kept their checkpoints; the same command "
+              f"resumes them (results so far: {os.path.join(args.out, 'results.csv')})", file=sys.stderr)
+        return 130
     print(f"{len(outcome.executed)} run(s) executed, {len(outcome.skipped)} skipped as finished, "
           f"{len(outcome.failed)} failed")
     for run_id in outcome.failed:

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
+from highway_crosswalk.interrupts import deferred_interrupt
 from highway_crosswalk.settings import get_setting
 
 logger = logging.getLogger(__name__)
@@ -51,6 +52,8 @@ METRICS = ("collision_rate", "timeout_rate", "av_duration_mean", "ped_duration_m
 #: Quantiles of the band (the paper's 80 % interval) and the median.
 QUANTILES = {"median": 0.5, "q10": 0.1, "q90": 0.9}
 BACKENDS = ("local", "ray")
+#: The error recorded for a run stopped by Ctrl-C (its checkpoint kept).
+INTERRUPTED = "interrupted (Ctrl-C); run the same sweep again to resume it from its checkpoint"
 
 RESULT_COLUMNS = (
     "run_id", "setting", "av_noise", "ped_noise", "seed", "episodes", "eval_episodes", "trainer",
@@ -239,6 +242,41 @@ def fleet_id(specs: Sequence[RunSpec]) -> str:
     return hashlib.sha1("\n".join(sorted(spec.run_id for spec in specs)).encode()).hexdigest()[:12]
 
 
+def _on_pool(calls: Sequence[tuple[Callable[..., Any], tuple[Any, ...]]], workers: int,
+             ended: Callable[[int, Any, BaseException | None], None]) -> bool:
+    """Run ``calls`` (function, arguments) on a pool of ``workers`` fresh processes, at most
+    ``workers`` at a time, calling ``ended(index, result, error)`` in this process as each ends.
+    Returns whether the pool was interrupted.
+
+    Ctrl-C reaches the workers too (they share the terminal's process group): each running call
+    checkpoints and stops. Then no other call starts, which is why calls are handed to the pool
+    one per free worker (a pool's own queue starts the next ones). A call ending in
+    KeyboardInterrupt alone (its worker signalled) stops the pool the same way.
+    """
+    import multiprocessing
+
+    waiting = list(range(len(calls)))[::-1]
+    running: dict[Future, int] = {}
+    # "spawn": workers start clean, without the parent's torch threads or open files.
+    with deferred_interrupt() as interrupted, ProcessPoolExecutor(
+        max_workers=max(1, min(workers, len(calls))), mp_context=multiprocessing.get_context("spawn")
+    ) as pool:
+        while waiting or running:
+            while waiting and len(running) < workers and not interrupted[0]:
+                index = waiting.pop()
+                function, arguments = calls[index]
+                running[pool.submit(function, *arguments)] = index
+            if not running:
+                break
+            done, _ = wait(running, timeout=0.5, return_when=FIRST_COMPLETED)
+            for future in done:
+                error = future.exception()
+                if isinstance(error, KeyboardInterrupt):
+                    interrupted[0] = True
+                ended(running.pop(future), None if error else future.result(), error)
+        return interrupted[0]
+
+
 def _train_fleet_shard(specs: Sequence[dict[str, Any]], runs_dir: str, device: str, progress: bool,
                        position: int, checkpoint: str | None = None) -> None:
     """Train one fleet of a sweep (picklable, for a worker process): from its checkpoint where
@@ -293,9 +331,10 @@ def _plan_fleets(groups: Mapping[Any, list[RunSpec]], fleets_dir: Path, workers:
 
 
 def _train_fleets(specs: Sequence[RunSpec], runs_dir: Path, device: str, progress: bool,
-                  workers: int = 1) -> dict[str, str]:
+                  workers: int = 1) -> tuple[dict[str, str], bool]:
     """Train the pending fleet runs of a sweep, one fleet per set of (train_options,
-    eval_episodes), before the other runs; returns the error of each run whose fleet failed.
+    eval_episodes), before the other runs; returns the error of each run whose fleet failed
+    (or was interrupted), and whether the sweep was interrupted (Ctrl-C).
 
     On the CPU the runs of a set are split into ``workers`` fleets (:func:`shard_runs`) trained
     side by side in worker processes, one core each; on CUDA a set is one fleet in this process.
@@ -334,21 +373,23 @@ def _train_fleets(specs: Sequence[RunSpec], runs_dir: Path, device: str, progres
             try:
                 _train_fleet_shard(*job)
                 done(shard)
+            except KeyboardInterrupt:  # the fleet checkpointed first
+                errors.update(dict.fromkeys((spec.run_id for spec in shard), INTERRUPTED))
+                return errors, True
             except Exception as error:  # noqa: BLE001 - recorded per run, the other fleets go on
                 failed(shard, error)
-        return errors
-    import multiprocessing
+        return errors, False
 
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)),
-                             mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {pool.submit(_train_fleet_shard, *job): shard for shard, job in zip(fleets, jobs, strict=True)}
-        for future, shard in futures.items():
-            crash = future.exception()
-            if crash is None:
-                done(shard)
-            else:
-                failed(shard, crash)
-    return errors
+    def ended(index: int, result: Any, error: BaseException | None) -> None:
+        if error is None:
+            done(fleets[index])
+        elif isinstance(error, KeyboardInterrupt):
+            errors.update(dict.fromkeys((spec.run_id for spec in fleets[index]), INTERRUPTED))
+        else:
+            failed(fleets[index], error)
+
+    interrupted = _on_pool([(_train_fleet_shard, job) for job in jobs], workers, ended)
+    return errors, interrupted
 
 
 def _evaluate_rules(spec: RunSpec) -> dict[str, Any]:
@@ -583,7 +624,8 @@ def run_sweep(
         bar.set_postfix(failed=failed)
 
     fleet_specs = [s for s in todo if s.trainer == "fleet" and get_setting(s.setting).trains]
-    fleet_errors = _train_fleets(fleet_specs, runs_dir, device, progress, workers) if fleet_specs else {}
+    fleet_errors, interrupted = (_train_fleets(fleet_specs, runs_dir, device, progress, workers)
+                                 if fleet_specs else ({}, False))
     jobs = [(asdict(spec), str(runs_dir / spec.run_id)) for spec in todo if spec.run_id not in fleet_errors]
     try:
         for spec in todo:
@@ -591,6 +633,8 @@ def run_sweep(
                 record = _failed_record(asdict(spec), fleet_errors[spec.run_id])
                 write_atomic(runs_dir / spec.run_id / "result.json", json.dumps(record, indent=2, allow_nan=False))
                 finished(record)
+        if interrupted:  # the fleets kept their checkpoints; the other runs wait for the next sweep
+            raise KeyboardInterrupt
         if not jobs:
             pass
         elif backend == "ray":
@@ -617,20 +661,16 @@ def _run_on_pool(
     run: Callable[[dict[str, Any], str], dict[str, Any]],
     finished: Callable[[dict[str, Any]], None],
 ) -> None:
-    import multiprocessing
+    def ended(index: int, result: Any, error: BaseException | None) -> None:
+        if error is None:
+            finished(result)
+        elif isinstance(error, KeyboardInterrupt):
+            finished(_failed_record(jobs[index][0], INTERRUPTED))
+        else:
+            finished(_failed_record(jobs[index][0], f"worker died: {type(error).__name__}: {error}"))
 
-    # "spawn": workers start clean, without the parent's torch threads or open files.
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        pending: dict[Future, tuple[dict[str, Any], str]] = {pool.submit(run, *job): job for job in jobs}
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                spec, _ = pending.pop(future)
-                error = future.exception()
-                if error is None:
-                    finished(future.result())
-                else:
-                    finished(_failed_record(spec, f"worker died: {type(error).__name__}: {error}"))
+    if _on_pool([(run, job) for job in jobs], workers, ended):
+        raise KeyboardInterrupt
 
 
 def _failed_record(spec: dict[str, Any], error: str) -> dict[str, Any]:

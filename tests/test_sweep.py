@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 
 import numpy as np
 import pytest
@@ -184,6 +185,52 @@ def test_fleet_runs_are_split_into_balanced_fleets():
     for shard in shards:  # the sweep's order within each fleet
         assert shard == sorted(shard, key=specs.index)
     assert shard_runs(specs[:1], 4) == [specs[:1]]
+
+
+def _interrupted_below_seed_2(spec, run_dir):
+    """Seeds 0 and 1 end as a run stopped by Ctrl-C in its worker; the others run."""
+    from highway_crosswalk.sweep import _execute_run_from_dict
+
+    if spec["seed"] < 2:
+        raise KeyboardInterrupt
+    return _execute_run_from_dict(spec, run_dir)
+
+
+def test_an_interrupted_worker_stops_the_sweep_and_the_next_sweep_finishes_it(tmp_path):
+    from highway_crosswalk.sweep import INTERRUPTED
+
+    specs = make_specs(["X"], [0.0], 4, eval_episodes=5)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(specs, tmp_path, workers=2, progress=False, run=_interrupted_below_seed_2)
+    rows = {int(r["seed"]): r for r in _read_csv(tmp_path / "results.csv")}
+    # the two interrupted runs are recorded; no run started after the first interruption
+    assert sorted(rows) == [0, 1] and all(r["status"] == "failed" and r["error"] == INTERRUPTED for r in rows.values())
+    assert not any((tmp_path / "runs" / s.run_id / "result.json").exists() for s in specs[2:])
+    again = run_sweep(specs, tmp_path, workers=2, progress=False)
+    assert again.failed == [] and sorted(again.executed) == sorted(s.run_id for s in specs)
+
+
+def test_ctrl_c_stops_a_sweep_cli_with_its_runs_recorded(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    command = [sys.executable, "-m", "highway_crosswalk.cli", "sweep", "--settings", "X", "--ped-noise", "0",
+               "--seeds", "6", "--eval-episodes", "100000", "--out", str(tmp_path), "--workers", "2"]
+    # its own process group, as a terminal's: Ctrl-C signals the sweep and its workers
+    sweep = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             start_new_session=True)
+    deadline = time.monotonic() + 120
+    while len(list((tmp_path / "runs").glob("*/run.log"))) < 2 and time.monotonic() < deadline:
+        time.sleep(0.2)
+    time.sleep(1.0)  # the runs are evaluating
+    os.killpg(sweep.pid, signal.SIGINT)
+    out, err = sweep.communicate(timeout=120)
+    assert sweep.returncode == 130, err
+    assert "interrupted" in err and "resumes" in err
+    rows = _read_csv(tmp_path / "results.csv")
+    assert len(rows) == 2 and all(r["status"] == "failed" and "interrupted" in r["error"] for r in rows)
 
 
 def test_runs_beside_a_resumed_fleet_still_get_one_fleet_per_worker(tmp_path):

@@ -49,9 +49,7 @@ import contextlib
 import csv
 import math
 import os
-import signal
 import sys
-import threading
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -87,6 +85,7 @@ from highway_crosswalk.agents.training import (
     resolve_hyperparams,
 )
 from highway_crosswalk.env import CrosswalkEnv
+from highway_crosswalk.interrupts import deferred_interrupt
 from highway_crosswalk.settings import Setting, get_setting
 
 #: Adam's constants as SB3 builds DQN's optimizer (torch defaults; SB3 passes only lr).
@@ -106,6 +105,8 @@ CHECKPOINT_FORMAT = 1
 class CheckpointMismatch(ValueError):
     """A fleet checkpoint written for other runs, episodes or hyperparameters (or another
     format) than the trainer asked to resume it."""
+
+
 #: Elements per member that let torch's fused Adam take several members' slices of a tensor
 #: in one piece and still round each member as it rounds one alone (a multiple of the CPU
 #: kernel's vector width, 16 floats with AVX-512, with room to spare).
@@ -116,26 +117,6 @@ def _flushes_denormals() -> bool:
     """Whether this thread's CPU float unit now flushes subnormal numbers to zero (torch can
     set it, :func:`torch.set_flush_denormal`, but not report it)."""
     return float((th.tensor([1e-39]) * 2.0).item()) == 0.0
-
-
-@contextmanager
-def _deferred_interrupt() -> Iterator[list[bool]]:
-    """While inside, SIGINT (Ctrl-C) sets ``flag[0]`` instead of raising KeyboardInterrupt
-    wherever the program is; the caller checks it at a safe point. Only in the main thread
-    (where Python handles signals); elsewhere the flag stays False."""
-    flag = [False]
-    if threading.current_thread() is not threading.main_thread():
-        yield flag
-        return
-
-    def handler(signum: int, frame: Any) -> None:
-        flag[0] = True
-
-    previous = signal.signal(signal.SIGINT, handler)
-    try:
-        yield flag
-    finally:
-        signal.signal(signal.SIGINT, previous)
 
 
 @contextmanager
@@ -941,7 +922,7 @@ class FleetTrainer:
         with contextlib.ExitStack() as stack:
             # with a checkpoint, an interrupt waits for the joint step to end (a checkpoint of
             # a half-done step could not be resumed exactly)
-            interrupted = stack.enter_context(_deferred_interrupt()) if self.checkpoint else [False]
+            interrupted = stack.enter_context(deferred_interrupt()) if self.checkpoint else [False]
             self._train_loop(bar, start, interrupted)
         session = time.perf_counter() - start
         until = time.time()  # when the training ended (before the evaluations)
