@@ -221,12 +221,17 @@ def test_ctrl_c_stops_a_sweep_cli_with_its_runs_recorded(tmp_path):
     # its own process group, as a terminal's: Ctrl-C signals the sweep and its workers
     sweep = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                              start_new_session=True)
-    deadline = time.monotonic() + 120
-    while len(list((tmp_path / "runs").glob("*/run.log"))) < 2 and time.monotonic() < deadline:
-        time.sleep(0.2)
-    time.sleep(1.0)  # the runs are evaluating
-    os.killpg(sweep.pid, signal.SIGINT)
-    out, err = sweep.communicate(timeout=120)
+    try:
+        deadline = time.monotonic() + 120
+        while len(list((tmp_path / "runs").glob("*/run.log"))) < 2 and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(1.0)  # the runs are evaluating
+        os.killpg(sweep.pid, signal.SIGINT)
+        out, err = sweep.communicate(timeout=120)
+    finally:  # a sweep that did not stop must not outlive the test
+        if sweep.poll() is None:
+            os.killpg(sweep.pid, signal.SIGKILL)
+            sweep.communicate()
     assert sweep.returncode == 130, err
     assert "interrupted" in err and "resumes" in err
     rows = _read_csv(tmp_path / "results.csv")
