@@ -360,14 +360,15 @@ class StackedDQN:
             # the online network on the batch and (double DQN) its next observations at once
             online_in = th.cat([obs, next_obs], dim=1) if self.double_q else obs
             head, inputs = self._forward(self.online, online_in, "online")
+            online_q = self._combine(head)  # each row on its own: both halves in one pass
             next_q_target = self._combine(self._forward(self.target, next_obs, "target")[0])
             if self.double_q:
-                best = self._combine(head[:, n:]).argmax(dim=2, keepdim=True)
+                best = online_q[:, n:].argmax(dim=2, keepdim=True)
                 next_q = th.gather(next_q_target, dim=2, index=best)
             else:
                 next_q = next_q_target.max(dim=2, keepdim=True).values
             target_q = rewards + (1 - dones) * discounts * next_q
-            current_q = th.gather(self._combine(head[:, :n]), dim=2, index=actions)
+            current_q = th.gather(online_q[:, :n], dim=2, index=actions)
             if self.huber_delta is None:
                 elementwise = F.mse_loss(current_q, target_q, reduction="none")
             else:
