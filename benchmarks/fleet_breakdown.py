@@ -1,8 +1,8 @@
 """Where a fleet's joint step goes: milliseconds per joint step, part by part, on one core.
 
-Trains a fleet of K setting-1 runs (seeds 0..K-1, alpha_ped cycling through the paper's six
-levels, default hyperparameters but ``learning_starts``, lowered so that the timed steps all
-learn), and times, over ``--steps`` joint steps after ``--warmup`` untimed ones, the parts of
+Trains a fleet of K setting-1 runs (``--setting 2``: K setting-2 runs, 2K learners; seeds
+0..K-1, alpha_ped cycling through the paper's six levels, default hyperparameters but
+``learning_starts``, lowered so that the timed steps all learn), and times, over ``--steps`` joint steps after ``--warmup`` untimed ones, the parts of
 :meth:`FleetTrainer.step` by wrapping them with timers (which add a little to each):
 
 * ``update``: :meth:`StackedDQN.update` (one gradient step of every member), and inside it
@@ -17,9 +17,10 @@ into training, when the gathers reach across 50,000 transitions per member).
 
 Usage::
 
-    .venv/bin/python benchmarks/fleet_breakdown.py [--members 24] [--steps 600] [--warmup 1200] [--fill]
+    .venv/bin/python benchmarks/fleet_breakdown.py [--members 24] [--setting 1] [--steps 600] [--warmup 1200] [--fill]
 
-The last line printed is one JSON object: ``members`` and milliseconds per joint step by part.
+The last line printed is one JSON object: ``members``, ``setting``, the learner steps per second
+(``learner_steps_per_second``, timers included) and milliseconds per joint step by part.
 """
 
 from __future__ import annotations
@@ -69,7 +70,9 @@ def _timed(method: Callable[..., Any], label: str, totals: dict[str, float]) -> 
 def main() -> None:
     """Run the fleet, print the parts (ms per joint step) and, last, one JSON line."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--members", type=int, default=24, help="fleet size K (default 24, a sweep's shard here)")
+    parser.add_argument("--members", type=int, default=24, help="runs K (default 24, a sweep's shard here)")
+    parser.add_argument("--setting", choices=("1", "2"), default="1",
+                        help="setting of the runs (default 1; a setting-2 run has two learners)")
     parser.add_argument("--steps", type=int, default=600, help="timed joint steps (default 600)")
     parser.add_argument("--warmup", type=int, default=1200, help="untimed joint steps first (default 1200)")
     parser.add_argument("--fill", action="store_true", help="fill the replay buffers with random transitions first")
@@ -81,7 +84,7 @@ def main() -> None:
         setattr(cls, name, _timed(method, label, totals))
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            runs = [fleet.FleetRun("1", PED_NOISES[k % len(PED_NOISES)], seed=k, out=f"{tmp}/run{k}")
+            runs = [fleet.FleetRun(args.setting, PED_NOISES[k % len(PED_NOISES)], seed=k, out=f"{tmp}/run{k}")
                     for k in range(args.members)]
             trainer = fleet.FleetTrainer(runs, episodes=10**9, eval_episodes=0, progress=False,
                                          learning_starts=args.warmup // 2)
@@ -89,27 +92,30 @@ def main() -> None:
             for _ in range(args.warmup):
                 trainer.step()
             if args.fill:
-                buffer = trainer.fleets["av"].buffer
                 rng = np.random.default_rng(0)
-                for array in (buffer.observations, buffer.next_observations):
-                    array[:] = rng.normal(size=array.shape)
-                buffer.full[:] = True
+                for learners in trainer.fleets.values():
+                    buffer = learners.buffer
+                    for array in (buffer.observations, buffer.next_observations):
+                        array[:] = rng.normal(size=array.shape)
+                    buffer.full[:] = True
             totals.clear()
+            steps_before = sum(int(f.num_timesteps.sum()) for f in trainer.fleets.values())
             for _ in range(args.steps):
                 trainer.step()
+            learner_steps = sum(int(f.num_timesteps.sum()) for f in trainer.fleets.values()) - steps_before
             trainer._close_logs()
     finally:
         for cls, name, method in originals:
             setattr(cls, name, method)
     per_step = {label: totals[label] / args.steps * 1e3 for _, _, label in PARTS}
-    print(f"fleet of {args.members} setting-1 learners, ms per joint step (one torch thread, "
+    print(f"fleet of {args.members} setting-{args.setting} runs, ms per joint step (one torch thread, "
           f"{args.steps} steps after {args.warmup}{', buffers filled' if args.fill else ''}):")
     for label, ms in per_step.items():
         print(f"  {label:11s} {ms:7.3f}")
-    joint = per_step["joint step"]
-    print(f"  -> {args.members / joint * 1e3:,.0f} learner steps/s on this core (with the timers)")
-    print(json.dumps({"members": args.members, "fill": args.fill, "ms_per_joint_step": per_step,
-                      "learner_steps_per_second": args.members / joint * 1e3}))
+    rate = learner_steps / (totals["joint step"] or float("nan"))
+    print(f"  -> {rate:,.0f} learner steps/s on this core (with the timers)")
+    print(json.dumps({"members": args.members, "setting": args.setting, "fill": args.fill,
+                      "ms_per_joint_step": per_step, "learner_steps_per_second": rate}))
 
 
 if __name__ == "__main__":

@@ -42,3 +42,12 @@ def test_fleet_breakdown_json_line() -> None:
     parts = result["ms_per_joint_step"]
     assert result["members"] == 2 and result["fill"] is True
     assert parts["joint step"] >= parts["update"] >= parts["forward"] > 0 and parts["env.step"] > 0
+    assert result["setting"] == "1" and result["learner_steps_per_second"] > 0
+
+
+def test_fleet_breakdown_of_setting_2_counts_both_learners() -> None:
+    result = _last_json([str(BENCHMARKS / "fleet_breakdown.py"), "--members", "2", "--setting", "2",
+                         "--steps", "10", "--warmup", "40", "--fill"])
+    parts = result["ms_per_joint_step"]
+    # 2 runs of 2 learners: at most 4 learner steps per joint step
+    assert result["setting"] == "2" and 0 < result["learner_steps_per_second"] <= 4e3 / parts["joint step"] * 1.0001
