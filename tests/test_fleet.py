@@ -192,6 +192,37 @@ def test_update_of_all_members_at_once_equals_one_by_one() -> None:
             np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
 
 
+def test_members_learning_alone_update_as_a_fleet_of_just_them() -> None:
+    """Nothing is shared between members: those learning at a step (in any order) update bit
+    for bit as a fleet of only them would, and the others are not touched."""
+    hyper = resolve_hyperparams({"net_arch": [32, 32]})
+    models = [_model(30 + k, net_arch=[32, 32]) for k in range(5)]  # type: ignore[arg-type]
+    whole, alone = StackedDQN(5, 10, 6, hyper), StackedDQN(2, 10, 6, hyper)
+    for k, model in enumerate(models):
+        whole.load_member(k, model)
+    for k, model in enumerate((models[3], models[1])):  # in the order the fleet is given them
+        alone.load_member(k, model)
+    rng = np.random.default_rng(4)
+    buffer = FleetReplayBuffer(5, CAPACITY, 10, 3, [0.99] * 5, list(range(5)))
+    for _ in range(CAPACITY):
+        buffer.add(np.arange(5), rng.normal(size=(5, 10)), rng.normal(size=(5, 10)), rng.integers(6, size=5),
+                   rng.normal(size=5), (rng.random(5) < 0.1).astype(np.float32), np.zeros(5))
+    untouched = [_member_params(whole, k) for k in (0, 2, 4)]
+    learning = np.array([3, 1])
+    for _ in range(5):
+        batch = buffer.get_samples(learning, rng.integers(0, CAPACITY, size=(2, BATCH)))
+        np.testing.assert_array_equal(whole.update(learning, batch), alone.update(np.arange(2), batch))
+    for k, j in ((3, 0), (1, 1)):
+        for ours, theirs in zip(_member_params(whole, k), _member_params(alone, j), strict=True):
+            np.testing.assert_array_equal(ours, theirs)
+        for group in ("exp_avg", "exp_avg_sq"):
+            for a, b in zip(getattr(whole, group), getattr(alone, group), strict=True):
+                assert th.equal(a[k], b[j])
+    for k, params in zip((0, 2, 4), untouched, strict=True):
+        for ours, theirs in zip(_member_params(whole, k), params, strict=True):
+            np.testing.assert_array_equal(ours, theirs)
+
+
 def test_equal_runs_split_members_by_learning_and_step_count() -> None:
     learns = np.array([True, True, False, True, True, True, True])
     steps = np.array([3, 3, 0, 2, 2, 5, 5])
