@@ -5,14 +5,16 @@ Times, for K members of the default MLP (128 x 128, dueling head, batch 64, doub
 * the batched matrix products of one update alone (the online network on 2 x 64 rows, the
   target network on 64 rows, the backward products), at the fleet's shapes, and their
   GFLOP/s: the floor of an update on this machine;
-* one whole :meth:`StackedDQN.update` (products, loss, clipping, Adam) on a random batch.
+* one whole :meth:`StackedDQN.update` (products, loss, clipping, Adam) on a random batch,
+  of all K members or (``--learning M``) of the first M only, as when the other members'
+  agents wait (setting 2) or their runs have ended (a fleet's last episodes).
 
 and turns both into learner steps per second and core, the bound of a fleet before its
 replay sampling and environment steps. One torch thread.
 
 Usage::
 
-    .venv/bin/python benchmarks/fleet_arithmetic.py [--members 48] [--repeats 50]
+    .venv/bin/python benchmarks/fleet_arithmetic.py [--members 48] [--learning 48] [--repeats 50]
 
 The last line printed is one JSON object.
 """
@@ -48,8 +50,13 @@ def main() -> None:
     """Time the products and the update; print a table and, last, one JSON line."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--members", type=int, default=48, help="K (default 48)")
+    parser.add_argument("--learning", type=int, default=None,
+                        help="members learning in the timed update, the first M (default: all K)")
     parser.add_argument("--repeats", type=int, default=50, help="timed repeats (default 50)")
     args = parser.parse_args()
+    learning = args.members if args.learning is None else args.learning
+    if not 1 <= learning <= args.members:
+        parser.error(f"--learning must be between 1 and --members ({args.members}); got {learning}")
     th.set_num_threads(1)
     k, n = args.members, hp.BATCH_SIZE
     widths = [OBS_DIM, *hp.NET_ARCH, N_ACTIONS + 1]  # the dueling head: value + advantages
@@ -77,25 +84,26 @@ def main() -> None:
             online.normal_(0.0, 0.1, generator=gen)
             target.copy_(online)
     rng = np.random.default_rng(0)
+    m = learning
     batch = FleetSamples(
-        rng.normal(size=(k, n, OBS_DIM)).astype(np.float32), rng.integers(N_ACTIONS, size=(k, n)),
-        rng.normal(size=(k, n, OBS_DIM)).astype(np.float32), np.zeros((k, n), np.float32),
-        rng.normal(size=(k, n)).astype(np.float32), np.full((k, n), 0.97, np.float32),
+        rng.normal(size=(m, n, OBS_DIM)).astype(np.float32), rng.integers(N_ACTIONS, size=(m, n)),
+        rng.normal(size=(m, n, OBS_DIM)).astype(np.float32), np.zeros((m, n), np.float32),
+        rng.normal(size=(m, n)).astype(np.float32), np.full((m, n), 0.97, np.float32),
     )
-    members = np.arange(k)
+    members = np.arange(m)
     update_seconds = _seconds(lambda: net.update(members, batch), args.repeats)
 
     result = {
-        "members": k, "mflop_per_learner_step": flop / k / 1e6, "products_ms": product_seconds * 1e3,
+        "members": k, "learning": learning, "mflop_per_learner_step": flop / k / 1e6, "products_ms": product_seconds * 1e3,
         "products_gflops": flop / product_seconds / 1e9, "update_ms": update_seconds * 1e3,
         "products_bound_learner_steps_per_second": k / product_seconds,
-        "update_bound_learner_steps_per_second": k / update_seconds,
+        "update_bound_learner_steps_per_second": learning / update_seconds,
     }
     print(f"K = {k}, MLP {list(hp.NET_ARCH)}, batch {n}, one torch thread")
     print(f"  products of one update: {result['mflop_per_learner_step']:.1f} MFLOP per learner, "
           f"{result['products_ms']:.2f} ms for all K ({result['products_gflops']:.0f} GFLOP/s)"
           f" -> at most {result['products_bound_learner_steps_per_second']:,.0f} learner steps/s per core")
-    print(f"  whole update:           {result['update_ms']:.2f} ms for all K"
+    print(f"  whole update:           {result['update_ms']:.2f} ms for {learning} of the K learning"
           f" -> at most {result['update_bound_learner_steps_per_second']:,.0f} learner steps/s per core")
     print(json.dumps(result))
 

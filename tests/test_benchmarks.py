@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
 
 
@@ -34,6 +36,14 @@ def test_fleet_arithmetic_json_line() -> None:
     result = _last_json([str(BENCHMARKS / "fleet_arithmetic.py"), "--members", "2", "--repeats", "1"])
     assert result["members"] == 2 and 11 < result["mflop_per_learner_step"] < 12.5  # the default MLP
     assert result["update_ms"] > 0 and result["products_gflops"] > 0
+    assert result["learning"] == 2
+
+
+def test_fleet_arithmetic_times_an_update_of_some_members() -> None:
+    result = _last_json([str(BENCHMARKS / "fleet_arithmetic.py"), "--members", "4", "--learning", "1",
+                         "--repeats", "1"])
+    assert result["members"] == 4 and result["learning"] == 1
+    assert result["update_bound_learner_steps_per_second"] == pytest.approx(1e3 / result["update_ms"])
 
 
 def test_fleet_breakdown_json_line() -> None:

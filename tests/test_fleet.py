@@ -192,9 +192,14 @@ def test_update_of_all_members_at_once_equals_one_by_one() -> None:
             np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
 
 
-def test_members_learning_alone_update_as_a_fleet_of_just_them() -> None:
+@pytest.mark.parametrize("gather_share", [0.0, 1.0])  # the idle members computed along / not computed
+def test_members_learning_alone_update_as_a_fleet_of_just_them(gather_share: float,
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
     """Nothing is shared between members: those learning at a step (in any order) update bit
     for bit as a fleet of only them would, and the others are not touched."""
+    import highway_crosswalk.agents.fleet as fleet_module
+
+    monkeypatch.setattr(fleet_module, "_GATHER_SHARE", gather_share)
     hyper = resolve_hyperparams({"net_arch": [32, 32]})
     models = [_model(30 + k, net_arch=[32, 32]) for k in range(5)]  # type: ignore[arg-type]
     whole, alone = StackedDQN(5, 10, 6, hyper), StackedDQN(2, 10, 6, hyper)

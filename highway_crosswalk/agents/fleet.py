@@ -15,7 +15,8 @@ evaluated and updated as one batched computation:
   weight decay) with the member's own step count: torch's fused Adam kernel (what
   ``Adam(fused=True)`` runs) on ranges of members, or, where that kernel is missing, the same
   formula vectorised over members. Only the members that learn this step are touched; the
-  others stay bit-identical (they get a zero loss weight and are left out of the Adam step).
+  others stay bit-identical (they get a zero loss weight, or where at most half the members
+  learn they are not computed at all, and are left out of the Adam step).
 * :class:`~highway_crosswalk.agents.fleet_buffer.FleetReplayBuffer` holds the K replay buffers
   as preallocated arrays with SB3's n-step returns and combined replay.
 * Exploration is per member: the episode-counted epsilon
@@ -111,6 +112,10 @@ class CheckpointMismatch(ValueError):
 #: in one piece and still round each member as it rounds one alone (a multiple of the CPU
 #: kernel's vector width, 16 floats with AVX-512, with room to spare).
 _ADAM_BLOCK = 64
+#: An update where at most this share of the members learn computes only them (their weights
+#: gathered, their gradients put back); above it the idle members run along with a zero
+#: loss weight, since the gathers would cost what they save (benchmarks/fleet_arithmetic.py).
+_GATHER_SHARE = 0.5
 
 
 def _flushes_denormals() -> bool:
@@ -290,9 +295,11 @@ class StackedDQN:
         """A kept work array of ``shape`` named ``tag`` (reused from update to update, rather
         than allocating the large activations afresh each time)."""
         buffer = self._scratches.get(tag)
-        if buffer is None or buffer.shape != shape:
-            buffer = self._scratches[tag] = th.empty(shape, device=self.device)
-        return buffer
+        if buffer is None or buffer.shape[1:] != shape[1:] or buffer.shape[0] < shape[0]:
+            # room for every member: the leading rows serve any subset of them
+            rows = max(shape[0], self.members)
+            buffer = self._scratches[tag] = th.empty((rows, *shape[1:]), device=self.device)
+        return buffer[: shape[0]]
 
     def _forward(self, params: Sequence[th.Tensor], obs: th.Tensor, tag: str | None = None
                  ) -> tuple[th.Tensor, list[th.Tensor]]:
@@ -340,7 +347,16 @@ class StackedDQN:
         members = np.asarray(members, dtype=np.int64)
         k = self.members
         everyone = len(members) == k and bool(np.all(members == np.arange(k)))
-        if not everyone:
+        gathered = len(members) <= _GATHER_SHARE * k
+        online, target, grads = self.online, self.target, self.grads
+        if gathered:
+            # Only the learning members are computed: their weights gathered, their gradients
+            # put back after; the others' parameters and moments stay exactly as they are.
+            index = th.as_tensor(members, device=self.device)
+            online = self._gather(self.online, index, "online_params")
+            target = self._gather(self.target, index, "target_params")
+            grads = [self._scratch(f"grads{i}", (len(members), *g.shape[1:])) for i, g in enumerate(self.grads)]
+        elif not everyone:
             # Every member runs through the batched computation; those not learning get an
             # all-zero batch, a zero loss weight (hence a zero gradient) and are left out of
             # the Adam step, so their parameters and moments stay exactly as they are.
@@ -359,9 +375,9 @@ class StackedDQN:
         with th.no_grad():
             # the online network on the batch and (double DQN) its next observations at once
             online_in = th.cat([obs, next_obs], dim=1) if self.double_q else obs
-            head, inputs = self._forward(self.online, online_in, "online")
+            head, inputs = self._forward(online, online_in, "online")
             online_q = self._combine(head)  # each row on its own: both halves in one pass
-            next_q_target = self._combine(self._forward(self.target, next_obs, "target")[0])
+            next_q_target = self._combine(self._forward(target, next_obs, "target")[0])
             if self.double_q:
                 best = online_q[:, n:].argmax(dim=2, keepdim=True)
                 next_q = th.gather(next_q_target, dim=2, index=best)
@@ -373,19 +389,29 @@ class StackedDQN:
                 elementwise = F.mse_loss(current_q, target_q, reduction="none")
             else:
                 elementwise = F.huber_loss(current_q, target_q, reduction="none", delta=self.huber_delta)
-            losses = elementwise.mean(dim=(1, 2))  # [K]: the batch mean of each member
-            weights = None if everyone else th.as_tensor(learns, dtype=obs.dtype, device=dev)
-            self._backward(inputs, n, actions, current_q - target_q, weights)
-            self._clip()
+            losses = elementwise.mean(dim=(1, 2))  # the batch mean of each member computed
+            weights = None if everyone or gathered else th.as_tensor(learns, dtype=obs.dtype, device=dev)
+            self._backward(online, grads, inputs, n, actions, current_q - target_q, weights)
+            self._clip(grads)
+            if gathered:
+                for full, part in zip(self.grads, grads, strict=True):
+                    full.index_copy_(0, index, part)
             self._adam(learns)
-        return losses.cpu().numpy()[members]
+        return losses.cpu().numpy() if gathered else losses.cpu().numpy()[members]
 
-    def _backward(self, inputs: list[th.Tensor], n: int, actions: th.Tensor, error: th.Tensor,
-                  weights: th.Tensor | None) -> None:
-        """Gradients of each member's batch-mean loss (times ``weights`` [K]; None: 1) into
+    def _gather(self, tensors: Sequence[th.Tensor], index: th.Tensor, tag: str) -> list[th.Tensor]:
+        """Members ``index`` of ``tensors`` (a parameter set), copied into kept work arrays."""
+        return [th.index_select(t, 0, index, out=self._scratch(f"{tag}{i}", (len(index), *t.shape[1:])))
+                for i, t in enumerate(tensors)]
+
+    def _backward(self, params: Sequence[th.Tensor], grads: Sequence[th.Tensor], inputs: list[th.Tensor],
+                  n: int, actions: th.Tensor, error: th.Tensor, weights: th.Tensor | None) -> None:
+        """Gradients of each member's batch-mean loss (times ``weights`` [M]; None: 1) into
         ``grads``: the loss derivative at the taken action, through the head, then back through
         the MLP (the ReLU passes where its output is > 0, as torch's ReLU backward).
 
+        :param params: the members' online parameters (tensors [M, ...]).
+        :param grads: their gradients (tensors [M, ...]), written.
         :param inputs: each layer's input in the online forward, rows ``:n`` being the batch.
         :param n: the batch size.
         :param actions: taken actions [K, n, 1].
@@ -408,11 +434,11 @@ class StackedDQN:
         delta = d_head
         for i in range(len(self.net_arch), -1, -1):
             x = inputs[i][:, :n]
-            th.bmm(x.transpose(1, 2), delta, out=self.grads[2 * i])
-            th.sum(delta, dim=1, keepdim=True, out=self.grads[2 * i + 1])
+            th.bmm(x.transpose(1, 2), delta, out=grads[2 * i])
+            th.sum(delta, dim=1, keepdim=True, out=grads[2 * i + 1])
             if i > 0:  # back through layer i and the ReLU that made its input (in place)
                 out = self._scratch(f"delta{i}", x.shape)
-                th.bmm(delta, self.online[2 * i].transpose(1, 2), out=out)
+                th.bmm(delta, params[2 * i].transpose(1, 2), out=out)
                 delta = th.ops.aten.threshold_backward.grad_input(out, x, 0.0, grad_input=out)
 
     def _scatter(self, members: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -421,13 +447,13 @@ class StackedDQN:
         out[members] = values
         return out
 
-    def _clip(self) -> None:
-        """Scale each member's gradients as clip_grad_norm_ does with its own global norm (the
-        2-norm of the per-tensor 2-norms)."""
-        norms = th.stack([th.linalg.vector_norm(g, 2, dim=(1, 2)) for g in self.grads], dim=1)
-        total = th.linalg.vector_norm(norms, 2, dim=1)  # [K]
+    def _clip(self, grads: Sequence[th.Tensor]) -> None:
+        """Scale each member's ``grads`` (tensors [M, ...]) as clip_grad_norm_ does with its own
+        global norm (the 2-norm of the per-tensor 2-norms)."""
+        norms = th.stack([th.linalg.vector_norm(g, 2, dim=(1, 2)) for g in grads], dim=1)
+        total = th.linalg.vector_norm(norms, 2, dim=1)  # [M]
         coef = th.clamp(self.max_grad_norm / (total + CLIP_EPS), max=1.0)[:, None, None]
-        for g in self.grads:
+        for g in grads:
             g.mul_(coef)
 
     def _adam_call(self, runs: tuple[tuple[int, int], ...]
