@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import shutil
 
 import numpy as np
 import pytest
@@ -451,7 +452,8 @@ def _fleet_runs(root) -> list[FleetRun]:
     return [FleetRun("1", 0.1, seed=0, out=root / "f1"), FleetRun("2", 0.2, seed=1, out=root / "f2")]
 
 
-def test_resumed_fleet_plays_on_exactly_as_the_uninterrupted_one(tmp_path) -> None:
+@pytest.mark.parametrize("moved", [False, True])  # True: the run directories moved elsewhere before resuming
+def test_resumed_fleet_plays_on_exactly_as_the_uninterrupted_one(tmp_path, moved: bool) -> None:
     train_fleet(_fleet_runs(tmp_path / "whole"), episodes=6, eval_episodes=0, progress=False, **TINY)
     checkpoint = tmp_path / "fleet.ckpt"
     interrupted = FleetTrainer(_fleet_runs(tmp_path / "cut"), episodes=6, eval_episodes=0, progress=False,
@@ -468,19 +470,45 @@ def test_resumed_fleet_plays_on_exactly_as_the_uninterrupted_one(tmp_path) -> No
     while sum(s.done for s in interrupted.runs) < 7:  # episodes the resumed fleet must drop again
         interrupted.step()
     interrupted._close_logs()  # the process dies here
+    cut = tmp_path / "cut"
+    if moved:  # e.g. the sweep directory copied to another machine
+        cut = tmp_path / "elsewhere" / "cut"
+        shutil.move(tmp_path / "cut", cut)
 
-    resumed = FleetTrainer(_fleet_runs(tmp_path / "cut"), episodes=6, eval_episodes=0, progress=False,
+    resumed = FleetTrainer(_fleet_runs(cut), episodes=6, eval_episodes=0, progress=False,
                            checkpoint=checkpoint, resume=True, **TINY)
     results = resumed.train()
     assert not checkpoint.exists() and all(r.finished for r in results)
     for run, agents in (("f1", ("av",)), ("f2", ("av", "pedestrian"))):
         for agent in agents:
-            assert _log(tmp_path / "cut" / run / f"{agent}_log.csv") == _log(tmp_path / "whole" / run / f"{agent}_log.csv")
-            ours, theirs = (load_agent(tmp_path / d / run / f"{agent}.zip", agent) for d in ("cut", "whole"))
+            assert _log(cut / run / f"{agent}_log.csv") == _log(tmp_path / "whole" / run / f"{agent}_log.csv")
+            ours, theirs = (load_agent(d / run / f"{agent}.zip", agent) for d in (cut, tmp_path / "whole"))
             for a, b in zip(ours.policy.parameters(), theirs.policy.parameters(), strict=True):
                 assert th.equal(a, b)
-    status = json.loads((tmp_path / "cut" / "f1" / "status.json").read_text())
+    status = json.loads((cut / "f1" / "status.json").read_text())
     assert status["finished"] and status["train_seconds"] >= 12.5 + status["last_session_seconds"] - 0.1
+
+
+def test_checkpoint_naming_its_runs_by_path_resumes_where_the_names_match(tmp_path) -> None:
+    """Checkpoints of earlier versions name each run by its whole directory path."""
+    checkpoint = tmp_path / "fleet.ckpt"
+    trainer = FleetTrainer(_fleet_runs(tmp_path / "sweep"), episodes=6, eval_episodes=0, progress=False,
+                           checkpoint=checkpoint, **TINY)
+    trainer.open_runs()
+    trainer.step()
+    trainer.save_checkpoint(checkpoint)
+    trainer._close_logs()
+    payload = th.load(checkpoint, weights_only=False)
+    payload["fingerprint"]["runs"] = [{**run, "out": f"/somewhere/else/{run['out']}"}
+                                      for run in payload["fingerprint"]["runs"]]
+    th.save(payload, checkpoint)
+    FleetTrainer(_fleet_runs(tmp_path / "sweep"), episodes=6, eval_episodes=0, progress=False,
+                 checkpoint=checkpoint, resume=True, **TINY).load_checkpoint(checkpoint)
+    renamed = [FleetRun("1", 0.1, seed=0, out=tmp_path / "sweep" / "f1"),
+               FleetRun("2", 0.2, seed=1, out=tmp_path / "sweep" / "other")]
+    with pytest.raises(ValueError, match="different fleet.*runs"):
+        FleetTrainer(renamed, episodes=6, eval_episodes=0, progress=False, checkpoint=checkpoint,
+                     resume=True, **TINY).load_checkpoint(checkpoint)
 
 
 def test_checkpoint_of_another_fleet_is_refused(tmp_path) -> None:

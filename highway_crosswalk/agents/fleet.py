@@ -986,13 +986,25 @@ class FleetTrainer:
     # ------------------------------------------------------------ checkpoints
 
     def _fingerprint(self) -> dict[str, Any]:
-        """What a checkpoint must have been written with to be resumed by this trainer."""
+        """What a checkpoint must have been written with to be resumed by this trainer. A run
+        is known by its directory's name, not its path, so that a sweep directory moved or
+        copied elsewhere (another machine) resumes its fleets."""
         return _json_safe({
             "runs": [{"setting": str(s.run.setting), "ped_noise": float(s.run.ped_noise),
-                      "av_noise": float(s.run.av_noise), "seed": int(s.run.seed), "out": str(s.run_dir.resolve()),
+                      "av_noise": float(s.run.av_noise), "seed": int(s.run.seed), "out": s.run_dir.name,
                       "episodes": s.episodes} for s in self.runs],
             "hyperparams": self.hyper, "eval_episodes": self.eval_episodes,
         })
+
+    @staticmethod
+    def _by_name(fingerprint: Mapping[str, Any]) -> dict[str, Any]:
+        """``fingerprint`` with each run's directory as its name (checkpoints written before
+        this version hold the whole path)."""
+        runs = fingerprint.get("runs")
+        if not isinstance(runs, list):
+            return dict(fingerprint)
+        return {**fingerprint, "runs": [{**run, "out": Path(str(run.get("out", ""))).name}
+                                        if isinstance(run, dict) else run for run in runs]}
 
     def save_checkpoint(self, path: str | os.PathLike[str], seconds: float = 0.0) -> None:
         """Write the whole fleet's state to ``path`` (atomically: a temporary file, then a
@@ -1028,7 +1040,7 @@ class FleetTrainer:
         payload = th.load(Path(path), map_location=self.device, weights_only=False)
         if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
             raise CheckpointMismatch(f"{str(path)!r} is not a fleet checkpoint of format {CHECKPOINT_FORMAT}.")
-        ours, theirs = self._fingerprint(), payload["fingerprint"]
+        ours, theirs = self._fingerprint(), self._by_name(payload["fingerprint"])
         if ours != theirs:
             different = sorted(key for key in ours if ours[key] != theirs.get(key))
             raise CheckpointMismatch(f"The checkpoint {str(path)!r} was written for a different fleet ({', '.join(different)} "
