@@ -114,6 +114,17 @@ class EvaluationResult:
         return self.timeouts / self.episodes
 
     @property
+    def av_arrival_rate(self) -> float:
+        """av_arrivals / episodes: the share of episodes in which the AV reached its goal."""
+        return self.av_arrivals / self.episodes
+
+    @property
+    def ped_arrival_rate(self) -> float:
+        """ped_arrivals / episodes: the share of episodes in which the pedestrian reached its goal
+        (with the AV's, this tells which agent a timeout left on its way)."""
+        return self.ped_arrivals / self.episodes
+
+    @property
     def episodes_per_second(self) -> float:
         """Throughput of the run [episodes/s]."""
         return self.episodes / self.wall_time if self.wall_time > 0 else math.inf
@@ -134,6 +145,8 @@ class EvaluationResult:
             "timeouts": self.timeouts,
             "av_arrivals": self.av_arrivals,
             "ped_arrivals": self.ped_arrivals,
+            "av_arrival_rate": self.av_arrival_rate,
+            "ped_arrival_rate": self.ped_arrival_rate,
             "setting": self.setting,
             "av_noise": self.av_noise,
             "ped_noise": self.ped_noise,

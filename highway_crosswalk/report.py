@@ -75,7 +75,8 @@ def _sweep_command(runs: Sequence[dict[str, Any]], out: str) -> str:
 
 
 def _percent(row: dict[str, Any], metric: str) -> str:
-    values = [row[f"{metric}_{s}"] for s in ("median", "q10", "q90")]
+    # summaries of earlier versions lack the arrival rates: n/a as for a metric no run measured
+    values = [row.get(f"{metric}_{s}", math.nan) for s in ("median", "q10", "q90")]
     if any(v != v for v in values):  # NaN: no run measured it
         return "n/a"
     median, low, high = (100 * v for v in values)
@@ -148,14 +149,16 @@ def write_report(
     paths = [p for p in plot_summary(rows, figures_dir, figure_caption) if p.suffix == ".png"]
 
     table = [
-        "| setting | alpha_ped | runs | collision rate [%] | timeout rate [%] | AV time to goal [s] | pedestrian time to goal [s] |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| setting | alpha_ped | runs | collision rate [%] | timeout rate [%] | AV time to goal [s] "
+        "| pedestrian time to goal [s] | AV arrived [%] | pedestrian arrived [%] |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for row in rows:
         table.append(
             f"| {row['setting']} | {row['ped_noise']:g} | {int(row['runs'])} | {_percent(row, 'collision_rate')} | "
             f"{_percent(row, 'timeout_rate')} | {_seconds(row, 'av_duration_mean')} | "
-            f"{_seconds(row, 'ped_duration_mean')} |"
+            f"{_seconds(row, 'ped_duration_mean')} | {_percent(row, 'av_arrival_rate')} | "
+            f"{_percent(row, 'ped_arrival_rate')} |"
         )
     figure_lines = [f"![{p.stem}]({os.path.relpath(p, out.parent)})\n" for p in paths]
     text = "\n".join([
@@ -172,7 +175,9 @@ def write_report(
         "## Numbers",
         "",
         "Median over seeds, with the 10 % and 90 % quantiles in brackets (the paper's band). "
-        "Durations are means over the episodes where that agent reached its goal.",
+        "Durations are means over the episodes where that agent reached its goal; the arrival "
+        "columns are the shares of episodes in which it did (an episode that times out has left "
+        "at least one agent on its way).",
         "",
         *table,
         "",

@@ -47,8 +47,10 @@ logger = logging.getLogger(__name__)
 
 #: The paper's alpha_ped grid.
 PAPER_PED_NOISES = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
-#: The metrics summarised across seeds, and their columns in results.csv.
-METRICS = ("collision_rate", "timeout_rate", "av_duration_mean", "ped_duration_mean")
+#: The metrics summarised across seeds, and their columns in results.csv: the paper's four, then
+#: the shares of episodes in which each agent arrived (which agent a timeout left on its way).
+METRICS = ("collision_rate", "timeout_rate", "av_duration_mean", "ped_duration_mean",
+           "av_arrival_rate", "ped_arrival_rate")
 #: Quantiles of the band (the paper's 80 % interval) and the median.
 QUANTILES = {"median": 0.5, "q10": 0.1, "q90": 0.9}
 BACKENDS = ("local", "ray")
@@ -491,6 +493,10 @@ def _row(record: Mapping[str, Any]) -> dict[str, Any]:
     row = {column: record.get(column, "") for column in RESULT_COLUMNS}
     for metric in METRICS:
         value = metrics.get(metric)
+        if value is None and metric.endswith("_arrival_rate") and metrics.get("episodes"):
+            # records written before the arrival rates were metrics still hold the counts
+            arrivals = metrics.get(metric.replace("_arrival_rate", "_arrivals"))
+            value = None if arrivals is None else arrivals / metrics["episodes"]
         row[metric] = "" if value is None else value
     row["collisions"] = metrics.get("collisions", "")
     row["eval_episodes_run"] = metrics.get("episodes", "")
@@ -527,7 +533,7 @@ def summarise(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
             "setting": setting, "av_noise": av_noise, "ped_noise": ped_noise, "runs": len(members),
         }
         for metric in METRICS:
-            values = np.array([float(m[metric]) for m in members if m[metric] not in ("", None)])
+            values = np.array([float(m[metric]) for m in members if m.get(metric) not in ("", None)])
             for suffix, q in QUANTILES.items():
                 entry[f"{metric}_{suffix}"] = float(np.quantile(values, q)) if values.size else ""
         summary.append(entry)

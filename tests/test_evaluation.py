@@ -70,6 +70,9 @@ def test_metrics_are_consistent_counts(noisy_x: EvaluationResult) -> None:
     av_arrived = ~np.isnan(r.av_durations)
     ped_arrived = ~np.isnan(r.ped_durations)
     assert r.av_arrivals == av_arrived.sum() and r.ped_arrivals == ped_arrived.sum()
+    assert r.av_arrival_rate == r.av_arrivals / r.episodes and r.ped_arrival_rate == r.ped_arrivals / r.episodes
+    record = r.to_dict()
+    assert record["av_arrival_rate"] == r.av_arrival_rate and record["ped_arrival_rate"] == r.ped_arrival_rate
     # Every episode ends one way: collision, timeout, or both agents arrived.
     both = av_arrived & ped_arrived
     assert not np.any(r.collided & r.timed_out)

@@ -39,6 +39,30 @@ def test_report_numbers_match_summary(two_sweeps, tmp_path):
         line = next(li for li in text.splitlines() if li.startswith(f"| X | {noise:g} |"))
         av_cell = line.split("|")[6].strip()
         assert av_cell.startswith(f"{entry['av_duration_mean_median']:.2f} [")
+        cells = [cell.strip() for cell in line.split("|")]
+        assert cells[8] == " ".join([f"{100 * entry['av_arrival_rate_median']:.2f}",
+                                     f"[{100 * entry['av_arrival_rate_q10']:.2f},",
+                                     f"{100 * entry['av_arrival_rate_q90']:.2f}]"])
+        assert cells[9].startswith(f"{100 * entry['ped_arrival_rate_median']:.2f} [")
+
+
+def test_report_of_an_earlier_summary_without_arrival_rates(two_sweeps, tmp_path):
+    """Sweeps written before the arrival rates were metrics still make a page: n/a there."""
+    import csv
+    import shutil
+
+    old = tmp_path / "old"
+    shutil.copytree(two_sweeps[0], old)
+    with open(old / "summary.csv", newline="") as file:
+        rows = list(csv.DictReader(file))
+    kept = [c for c in rows[0] if "arrival" not in c]
+    with open(old / "summary.csv", "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=kept, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    text = write_report([old], tmp_path / "page.md").read_text()
+    line = next(li for li in text.splitlines() if li.startswith("| X | 0 |"))
+    assert [cell.strip() for cell in line.split("|")][8:10] == ["n/a", "n/a"]
 
 
 def test_report_rejects_overlapping_sweeps(two_sweeps, tmp_path):

@@ -41,6 +41,20 @@ def test_summary_quantiles_by_hand():
     assert entry["collision_rate_q90"] == pytest.approx(0.1 + 0.8 * 0.2)
     assert entry["av_duration_mean_q90"] == pytest.approx(6.0 + 0.8 * 3.0)
     assert entry["ped_duration_mean_median"] == ""  # no run measured it
+    assert entry["av_arrival_rate_median"] == ""  # rows without the column: not measured
+
+
+def test_results_rows_of_earlier_records_get_arrival_rates_from_counts():
+    """result.json written before the arrival rates were metrics holds the counts only."""
+    from highway_crosswalk.sweep import _row
+
+    record = {"run_id": "r", "setting": "2", "status": "ok",
+              "metrics": {"episodes": 200, "collisions": 1, "collision_rate": 0.005, "timeout_rate": 0.2,
+                          "av_duration_mean": 6.0, "ped_duration_mean": 5.0, "timeouts": 40,
+                          "av_arrivals": 159, "ped_arrivals": 199}}
+    row = _row(record)
+    assert row["av_arrival_rate"] == 159 / 200 and row["ped_arrival_rate"] == 199 / 200
+    assert _row({"run_id": "f", "status": "failed", "metrics": {}})["av_arrival_rate"] == ""
 
 
 def test_make_specs_validates():
