@@ -19,6 +19,8 @@ CASES = [
      "two independent learners: greedy collision rate"),
     ("custom_pedestrian_policy.py", ["--episodes", "50"], "CautiousPedestrian (gap 4.5 s)"),
     ("record_video.py", ["--episodes", "1", "--out", "{tmp}/example.gif"], "Wrote "),
+    ("fleet_seeds.py", ["--seeds", "2", "--episodes", "30", "--eval-episodes", "20", "--out", "{tmp}/fleet"],
+     "seed 0 reloaded, 20 fresh episodes: collision_rate"),
 ]
 
 
