@@ -414,8 +414,8 @@ class StackedDQN:
         :param grads: their gradients (tensors [M, ...]), written.
         :param inputs: each layer's input in the online forward, rows ``:n`` being the batch.
         :param n: the batch size.
-        :param actions: taken actions [K, n, 1].
-        :param error: Q(s, a) - target [K, n, 1].
+        :param actions: taken actions [M, n, 1].
+        :param error: Q(s, a) - target [M, n, 1].
         """
         if self.huber_delta is None:
             d_q = error * (2.0 / n)  # d/dq of mean((q - y)^2)
