@@ -1,4 +1,4 @@
-"""Speed of :func:`highway_crosswalk.evaluation.evaluate`: episodes/s and env steps/s.
+"""Speed of :func:`highway_crosswalk.evaluation.evaluator.evaluate`: episodes/s and env steps/s.
 
     python benchmarks/evaluation_speed.py [--setting X] [--ped-noise 0.3] [--episodes 10000]
         [--batch-size 256] [--av-model PATH] [--ped-model PATH] [--json]
@@ -15,7 +15,7 @@ import json
 import os
 import platform
 
-from highway_crosswalk.evaluation import DEFAULT_BATCH_SIZE, evaluate
+from highway_crosswalk.evaluation.evaluator import DEFAULT_BATCH_SIZE, evaluate
 
 
 def main() -> None:

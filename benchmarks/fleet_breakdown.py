@@ -36,9 +36,9 @@ from typing import Any
 import numpy as np
 import torch as th
 
-from highway_crosswalk.agents import fleet
-from highway_crosswalk.agents.fleet_buffer import FleetReplayBuffer
-from highway_crosswalk.env import CrosswalkEnv
+from highway_crosswalk.training.fleet import trainer as fleet
+from highway_crosswalk.training.fleet.buffer import FleetReplayBuffer
+from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
 
 #: The paper's alpha_ped levels, cycled through the fleet's members.
 PED_NOISES = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)

@@ -1,9 +1,9 @@
 """Learner steps per second of a fleet of K learners against one CrosswalkDQN run.
 
 The single run is the project's hand-driven setting-1 trainer loop (``run_episode`` of
-:mod:`highway_crosswalk.agents.training`, what ``highway-crosswalk train --setting 1`` runs):
+:mod:`highway_crosswalk.training.sb3`, what ``highway-crosswalk train --setting 1`` runs):
 one CrosswalkDQN, one environment, one gradient step per environment step. The fleet is
-:class:`~highway_crosswalk.agents.fleet.FleetTrainer` with K setting-1 runs (seeds 0..K-1,
+:class:`~highway_crosswalk.training.fleet.trainer.FleetTrainer` with K setting-1 runs (seeds 0..K-1,
 alpha_ped cycling through the paper's six levels), every member one gradient step per env step.
 Both use the default hyperparameters (MLP 128x128, batch 64, 50,000-transition buffers) except
 ``learning_starts``, lowered so that the timed steps all learn. A learner step is one stored
@@ -37,7 +37,7 @@ from typing import Any
 import torch as th
 from train_speed import time_trainer  # the single run: train_speed.py's setting-1 trainer loop
 
-from highway_crosswalk.agents.fleet import FleetRun, FleetTrainer
+from highway_crosswalk.training.fleet.trainer import FleetRun, FleetTrainer
 
 #: The paper's alpha_ped levels, cycled through the fleet's members.
 PED_NOISES = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)

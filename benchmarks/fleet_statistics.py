@@ -31,7 +31,7 @@ import statistics
 from pathlib import Path
 from typing import Any
 
-from highway_crosswalk.sweep import METRICS, make_specs, run_sweep
+from highway_crosswalk.experiments.sweep import METRICS, make_specs, run_sweep
 
 TRAINER_NAMES = ("fleet", "sb3")
 

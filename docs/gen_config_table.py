@@ -1,4 +1,4 @@
-"""Rewrite the configuration table of docs/environment.md from highway_crosswalk.config.
+"""Rewrite the configuration table of docs/environment.md from highway_crosswalk.envs.config.
 
     python docs/gen_config_table.py          # rewrite in place
     python docs/gen_config_table.py --check  # exit 1 if the docs are out of date
@@ -10,7 +10,7 @@ import argparse
 import pathlib
 import sys
 
-from highway_crosswalk.config import config_table_markdown
+from highway_crosswalk.envs.config import config_table_markdown
 
 DOC = pathlib.Path(__file__).with_name("environment.md")
 BEGIN, END = "<!-- config-table:begin -->", "<!-- config-table:end -->"

@@ -5,7 +5,7 @@ used in two ways:
 
 1. as the environment's ``pedestrian_policy`` in ``crosswalk-v0``, where an AV (here a random
    one, or your learner) acts and the pedestrian follows it;
-2. in :func:`highway_crosswalk.evaluation.evaluate`, as the pedestrian of setting 2, with the
+2. in :func:`highway_crosswalk.evaluation.evaluator.evaluate`, as the pedestrian of setting 2, with the
    best-response rule (``highway_crosswalk.AVBestResponse``) as the AV, next to setting X
    (both rules) on the same episodes.
 
@@ -21,8 +21,8 @@ import numpy as np
 
 import highway_crosswalk
 from highway_crosswalk import Obs, PedestrianAction
-from highway_crosswalk.config import DEFAULT_OBSERVATION_SCALE
-from highway_crosswalk.evaluation import evaluate
+from highway_crosswalk.envs.config import DEFAULT_OBSERVATION_SCALE
+from highway_crosswalk.evaluation.evaluator import evaluate
 
 
 class CautiousPedestrian:

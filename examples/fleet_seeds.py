@@ -1,12 +1,12 @@
 """A seed study in one process: several setting-1 runs trained together as a fleet.
 
-The fleet trainer (:func:`highway_crosswalk.agents.fleet.train_fleet`) trains every run's AV in
+The fleet trainer (:func:`highway_crosswalk.training.fleet.trainer.train_fleet`) trains every run's AV in
 lock-step, their Q-networks stacked into one batched computation, each member with exactly the
 arithmetic of its own ``highway-crosswalk train`` run. Each run still gets its own directory
 (``av.zip``, ``config.json``, ``av_log.csv``, ``eval.json``), so everything that reads a training
 run reads a fleet run. This script trains ``--seeds`` seeds at one alpha_ped, prints each run's
 evaluation, then loads one AV back as an ordinary ``CrosswalkDQN`` and evaluates it again on
-fresh episodes with :func:`highway_crosswalk.evaluation.evaluate`.
+fresh episodes with :func:`highway_crosswalk.evaluation.evaluator.evaluate`.
 
     python examples/fleet_seeds.py                                    # 4 seeds x 3,000 episodes
     python examples/fleet_seeds.py --episodes 30 --eval-episodes 20   # a smoke run
@@ -22,8 +22,8 @@ import statistics
 from pathlib import Path
 
 from highway_crosswalk.agents import CrosswalkDQN
-from highway_crosswalk.agents.fleet import FleetRun, train_fleet
-from highway_crosswalk.evaluation import evaluate
+from highway_crosswalk.training.fleet.trainer import FleetRun, train_fleet
+from highway_crosswalk.evaluation.evaluator import evaluate
 
 
 def main() -> None:

@@ -1,4 +1,4 @@
-"""Record episodes as a GIF or MP4 with :func:`highway_crosswalk.video.record_video`.
+"""Record episodes as a GIF or MP4 with :func:`highway_crosswalk.evaluation.video.record_video`.
 
 By default setting X (both rule policies) at alpha_ped = 0.3; pass --av-model / --ped-model
 and --setting 1 or 2 for trained agents. The same as ``highway-crosswalk video``.
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import argparse
 
-from highway_crosswalk.video import record_video
+from highway_crosswalk.evaluation.video import record_video
 
 
 def main() -> None:

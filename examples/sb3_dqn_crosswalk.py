@@ -3,7 +3,7 @@
 This is SB3's stock DQN, not the project's level-2 agent (``highway-crosswalk train``, with the
 paper's double/dueling/n-step/combined-replay extensions): it shows that the environment is an
 ordinary gymnasium env. It trains with the training margin eta = 1.5 m, as setting 1 does, then
-evaluates the greedy policy with :func:`highway_crosswalk.evaluation.evaluate` (eta = 0.5 m).
+evaluates the greedy policy with :func:`highway_crosswalk.evaluation.evaluator.evaluate` (eta = 0.5 m).
 
 Measured with the defaults (seed 0, 50,000 steps, about 140 s on one core): collision rate
 0.002 but timeout rate 0.79: most episodes end at the 15 s timeout. Stock DQN explores with
@@ -23,8 +23,8 @@ import torch
 from stable_baselines3 import DQN
 
 import highway_crosswalk  # noqa: F401  (registers crosswalk-v0)
-from highway_crosswalk.evaluation import evaluate
-from highway_crosswalk.settings import get_setting
+from highway_crosswalk.evaluation.evaluator import evaluate
+from highway_crosswalk.envs.settings import get_setting
 
 
 def main() -> None:

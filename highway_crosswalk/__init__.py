@@ -7,15 +7,22 @@ Without the import, use ``gymnasium.make("highway_crosswalk:crosswalk-v0")``.
 
 from __future__ import annotations
 
+import importlib
 from importlib.metadata import PackageNotFoundError, version
+from typing import Any
 
 import gymnasium
 
-from highway_crosswalk.actions import AVAction, PedestrianAction
-from highway_crosswalk.env import CrosswalkEnv
-from highway_crosswalk.observations import Obs
-from highway_crosswalk.policies import AVBestResponse, PedestrianTTCRule
-from highway_crosswalk.settings import SETTINGS, get_setting
+from highway_crosswalk.envs import (
+    SETTINGS,
+    AVAction,
+    AVBestResponse,
+    CrosswalkEnv,
+    Obs,
+    PedestrianAction,
+    PedestrianTTCRule,
+    get_setting,
+)
 
 try:
     __version__ = version("highway-crosswalk")
@@ -38,7 +45,7 @@ def _register() -> None:
             continue
         gymnasium.register(
             id=env_id,
-            entry_point="highway_crosswalk.env:CrosswalkEnv",
+            entry_point="highway_crosswalk.envs.crosswalk_env:CrosswalkEnv",
             kwargs={"defaults": {"controlled": controlled}},
         )
 
@@ -49,19 +56,37 @@ _register()
 def parallel_env(**config):  # noqa: ANN201 - the PettingZoo factory convention
     """A PettingZoo ``ParallelEnv`` with agents ``"av"`` and ``"pedestrian"``.
 
-    Keyword arguments are configuration keys (see :mod:`highway_crosswalk.config`), plus
+    Keyword arguments are configuration keys (see :mod:`highway_crosswalk.envs.config`), plus
     ``render_mode``.
     """
-    from highway_crosswalk.parallel import CrosswalkParallelEnv
+    from highway_crosswalk.envs.parallel_env import CrosswalkParallelEnv
 
     render_mode = config.pop("render_mode", None)
     return CrosswalkParallelEnv(config=config, render_mode=render_mode)
+
+
+#: Names served on first use, by the module that defines them (they import torch or SB3).
+_LAZY = {
+    "CrosswalkDQN": "highway_crosswalk.agents.dqn",
+    "load_agent": "highway_crosswalk.agents",
+    "load_pretrained": "highway_crosswalk.agents.pretrained",
+    "evaluate": "highway_crosswalk.evaluation.evaluator",
+    "train": "highway_crosswalk.training.sb3",
+    "train_fleet": "highway_crosswalk.training.fleet.trainer",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 __all__ = [
     "AVAction",
     "AVBestResponse",
     "CrosswalkEnv",
+    "CrosswalkDQN",
     "ENV_IDS",
     "Obs",
     "PedestrianAction",
@@ -70,4 +95,9 @@ __all__ = [
     "get_setting",
     "parallel_env",
     "__version__",
+    "evaluate",
+    "load_agent",
+    "load_pretrained",
+    "train",
+    "train_fleet",
 ]

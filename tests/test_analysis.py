@@ -10,8 +10,8 @@ import matplotlib.image
 import numpy as np
 import pytest
 
-from highway_crosswalk.analysis import analyse_run, chicken_statistics
-from highway_crosswalk.runs import read_run
+from highway_crosswalk.evaluation.analysis import analyse_run, chicken_statistics
+from highway_crosswalk.common.rundir import read_run
 
 
 def test_chicken_statistics_by_hand():
@@ -35,7 +35,7 @@ def test_read_run_errors(tmp_path):
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
-    from highway_crosswalk.agents.training import train
+    from highway_crosswalk.training.sb3 import train
 
     out = tmp_path_factory.mktemp("run")
     train("1", ped_noise=0.1, seed=0, episodes=3, out=out, progress=False, eval_episodes=0, tensorboard=False)

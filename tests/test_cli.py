@@ -48,7 +48,7 @@ def test_evaluate_error_subprocess_is_one_line_without_traceback() -> None:
 
 
 def test_evaluate_json_matches_function(capsys) -> None:
-    from highway_crosswalk.evaluation import evaluate
+    from highway_crosswalk.evaluation.evaluator import evaluate
 
     assert main(["evaluate", "--setting", "x", "--ped-noise", "0.3", "--episodes", "40",
                  "--seed", "2", "--json"]) == 0

@@ -6,7 +6,7 @@ import gymnasium as gym
 import pytest
 
 from highway_crosswalk import CrosswalkEnv
-from highway_crosswalk.config import CONFIG_BY_NAME, CONFIG_KEYS, default_config
+from highway_crosswalk.envs.config import CONFIG_BY_NAME, CONFIG_KEYS, default_config
 
 
 def test_every_default_key_is_documented():

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from highway_crosswalk.cli import main
-from highway_crosswalk.pretrained import (
+from highway_crosswalk.agents.pretrained import (
     list_pretrained,
     load_pretrained,
     pretrained_info,

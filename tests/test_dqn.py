@@ -12,7 +12,7 @@ from gymnasium import spaces
 from torch import nn
 
 import highway_crosswalk  # noqa: F401  (registers the env ids)
-from highway_crosswalk.actions import AV_ACCELERATIONS
+from highway_crosswalk.envs.actions import AV_ACCELERATIONS
 from highway_crosswalk.agents import (
     AV_RANDOM_ACTION_PROBABILITIES,
     PEDESTRIAN_RANDOM_ACTION_PROBABILITIES,

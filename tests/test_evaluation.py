@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from highway_crosswalk.env import CrosswalkEnv
-from highway_crosswalk.evaluation import EvaluationResult, episode_seed, evaluate, load_policy
-from highway_crosswalk.policies import AVBestResponse, PedestrianTTCRule, make_rule
+from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
+from highway_crosswalk.evaluation.evaluator import EvaluationResult, episode_seed, evaluate, load_policy
+from highway_crosswalk.envs.rules import AVBestResponse, PedestrianTTCRule, make_rule
 
 REQUIRED_KEYS = {
     "episodes", "collisions", "collision_rate", "timeout_rate", "av_duration_mean",
@@ -248,7 +248,7 @@ def test_saved_model_path_matches_the_loaded_model(tmp_path) -> None:
     import gymnasium as gym
     import torch
 
-    from highway_crosswalk.observations import observation_space
+    from highway_crosswalk.envs.observations import observation_space
 
     model = agents.CrosswalkDQN(env=None, observation_space=observation_space(),
                                 action_space=gym.spaces.Discrete(6), seed=0)

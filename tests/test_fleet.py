@@ -15,7 +15,7 @@ from stable_baselines3.common.utils import polyak_update
 
 from highway_crosswalk.agents import load_agent
 from highway_crosswalk.agents.dqn import CrosswalkDQN
-from highway_crosswalk.agents.fleet import (
+from highway_crosswalk.training.fleet.trainer import (
     FleetRun,
     FleetTrainer,
     StackedDQN,
@@ -23,8 +23,8 @@ from highway_crosswalk.agents.fleet import (
     main,
     train_fleet,
 )
-from highway_crosswalk.agents.fleet_buffer import FleetReplayBuffer
-from highway_crosswalk.agents.training import LOG_COLUMNS, resolve_hyperparams, train
+from highway_crosswalk.training.fleet.buffer import FleetReplayBuffer
+from highway_crosswalk.training.sb3 import LOG_COLUMNS, resolve_hyperparams, train
 
 OBS_SPACE = spaces.Box(-np.inf, np.inf, (10,), np.float32)
 CAPACITY = 40
@@ -198,7 +198,7 @@ def test_members_learning_alone_update_as_a_fleet_of_just_them(gather_share: flo
                                                                monkeypatch: pytest.MonkeyPatch) -> None:
     """Nothing is shared between members: those learning at a step (in any order) update bit
     for bit as a fleet of only them would, and the others are not touched."""
-    import highway_crosswalk.agents.fleet as fleet_module
+    import highway_crosswalk.training.fleet.trainer as fleet_module
 
     monkeypatch.setattr(fleet_module, "_GATHER_SHARE", gather_share)
     hyper = resolve_hyperparams({"net_arch": [32, 32]})
@@ -397,7 +397,7 @@ def test_command_line(tmp_path, capsys) -> None:
 
 
 def test_sweep_with_the_fleet_trainer(tmp_path) -> None:
-    from highway_crosswalk.sweep import make_specs, run_sweep
+    from highway_crosswalk.experiments.sweep import make_specs, run_sweep
 
     specs = make_specs(["1", "2", "X"], [0.0], [0], episodes=2, eval_episodes=2, trainer="fleet", train_options=TINY)
     outcome = run_sweep(specs, tmp_path, workers=1, progress=False)
@@ -414,7 +414,7 @@ def test_sweep_with_the_fleet_trainer(tmp_path) -> None:
 
 
 def test_sweep_records_a_failed_fleet(tmp_path) -> None:
-    from highway_crosswalk.sweep import make_specs, run_sweep
+    from highway_crosswalk.experiments.sweep import make_specs, run_sweep
 
     specs = make_specs(["1"], [0.0, 0.1], [0], episodes=1, eval_episodes=1, trainer="fleet",
                        train_options={"not_a_parameter": 1})
@@ -425,7 +425,7 @@ def test_sweep_records_a_failed_fleet(tmp_path) -> None:
 
 
 def test_flushed_denormals_is_scoped_and_leaves_the_setting() -> None:
-    from highway_crosswalk.agents.fleet import _flushes_denormals, flushed_denormals
+    from highway_crosswalk.training.fleet.trainer import _flushes_denormals, flushed_denormals
 
     if not th.set_flush_denormal(False):
         pytest.skip("this CPU cannot flush denormals")
@@ -530,7 +530,7 @@ def test_checkpoint_of_another_fleet_is_refused(tmp_path) -> None:
 
 
 def test_sweep_resumes_an_interrupted_fleet_from_its_checkpoint(tmp_path) -> None:
-    from highway_crosswalk.sweep import _fleet_run, fleet_id, make_specs, run_sweep
+    from highway_crosswalk.experiments.sweep import _fleet_run, fleet_id, make_specs, run_sweep
 
     specs = make_specs(["1", "2"], [0.1], [0], episodes=5, eval_episodes=2, trainer="fleet", train_options=TINY)
     run_sweep(specs, tmp_path / "whole", workers=1, progress=False)

@@ -8,8 +8,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from highway_crosswalk import AVAction, CrosswalkEnv, Obs
-from highway_crosswalk.config import DEFAULT_OBSERVATION_SCALE
-from highway_crosswalk.observations import time_to_collision
+from highway_crosswalk.envs.config import DEFAULT_OBSERVATION_SCALE
+from highway_crosswalk.envs.observations import time_to_collision
 
 
 def test_ttc_signed_and_clipped():

@@ -7,8 +7,8 @@ import pytest
 from highway_env import utils as hwe_utils
 
 from highway_crosswalk import AVAction, PedestrianAction
-from highway_crosswalk.actions import AV_ACCELERATIONS
-from highway_crosswalk.road_users import AutonomousVehicle, is_collision
+from highway_crosswalk.envs.actions import AV_ACCELERATIONS
+from highway_crosswalk.envs.road_users import AutonomousVehicle, is_collision
 
 DT = 0.1
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from highway_crosswalk import AVAction, AVBestResponse, Obs, PedestrianAction, PedestrianTTCRule
-from highway_crosswalk.actions import AV_ACCELERATIONS
-from highway_crosswalk.config import AV_RULES, DEFAULT_OBSERVATION_SCALE, PEDESTRIAN_RULES
-from highway_crosswalk.policies import AV_RULE_CLASSES, PEDESTRIAN_RULE_CLASSES
+from highway_crosswalk.envs.actions import AV_ACCELERATIONS
+from highway_crosswalk.envs.config import AV_RULES, DEFAULT_OBSERVATION_SCALE, PEDESTRIAN_RULES
+from highway_crosswalk.envs.rules import AV_RULE_CLASSES, PEDESTRIAN_RULE_CLASSES
 
 SCALE = np.array(DEFAULT_OBSERVATION_SCALE)
 

@@ -7,7 +7,7 @@ import pytest
 from highway_env.vehicle.graphics import VehicleGraphics
 
 from highway_crosswalk import AVAction, PedestrianAction
-from highway_crosswalk.rendering import BANNER_COLOR, PEDESTRIAN_COLOR, CrosswalkViewer
+from highway_crosswalk.envs.rendering import BANNER_COLOR, PEDESTRIAN_COLOR, CrosswalkViewer
 
 AV_COLOR = VehicleGraphics.EGO_COLOR
 CRASHED_COLOR = VehicleGraphics.RED

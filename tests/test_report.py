@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from highway_crosswalk.report import write_report
-from highway_crosswalk.sweep import make_specs, run_sweep, summarise
+from highway_crosswalk.experiments.report import write_report
+from highway_crosswalk.experiments.sweep import make_specs, run_sweep, summarise
 
 
 @pytest.fixture(scope="module")
@@ -91,7 +91,7 @@ def test_report_of_a_trained_sweep_names_its_trainer_and_time(trainer, tmp_path)
 
 
 def test_fleet_wall_time_is_the_union_of_the_fleets_intervals() -> None:
-    from highway_crosswalk.report import fleet_wall_seconds
+    from highway_crosswalk.experiments.report import fleet_wall_seconds
 
     rows = [
         {"train_seconds": "100", "trained_until": "1100"},  # fleet A: [1000, 1100]

@@ -9,9 +9,9 @@ import os
 import numpy as np
 import pytest
 
-from highway_crosswalk.plotting import plot_sweep
-from highway_crosswalk.settings import get_setting
-from highway_crosswalk.sweep import METRICS, RunSpec, make_specs, run_sweep, summarise
+from highway_crosswalk.experiments.plotting import plot_sweep
+from highway_crosswalk.envs.settings import get_setting
+from highway_crosswalk.experiments.sweep import METRICS, RunSpec, make_specs, run_sweep, summarise
 
 
 def _read_csv(path):
@@ -46,7 +46,7 @@ def test_summary_quantiles_by_hand():
 
 def test_results_rows_of_earlier_records_get_arrival_rates_from_counts():
     """result.json written before the arrival rates were metrics holds the counts only."""
-    from highway_crosswalk.sweep import _row
+    from highway_crosswalk.experiments.sweep import _row
 
     record = {"run_id": "r", "setting": "2", "status": "ok",
               "metrics": {"episodes": 200, "collisions": 1, "collision_rate": 0.005, "timeout_rate": 0.2,
@@ -189,7 +189,7 @@ def test_dead_worker_fails_its_runs_only(tmp_path):
 
 
 def test_fleet_runs_are_split_into_balanced_fleets():
-    from highway_crosswalk.sweep import shard_runs
+    from highway_crosswalk.experiments.sweep import shard_runs
 
     specs = make_specs(["1", "2"], [0.0, 0.1, 0.2], 2)  # 6 setting-1 runs (1 learner), 6 setting-2 (2)
     shards = shard_runs(specs, 4)
@@ -203,7 +203,7 @@ def test_fleet_runs_are_split_into_balanced_fleets():
 
 def _interrupted_below_seed_2(spec, run_dir):
     """Seeds 0 and 1 end as a run stopped by Ctrl-C in its worker; the others run."""
-    from highway_crosswalk.sweep import _execute_run_from_dict
+    from highway_crosswalk.experiments.sweep import _execute_run_from_dict
 
     if spec["seed"] < 2:
         raise KeyboardInterrupt
@@ -211,7 +211,7 @@ def _interrupted_below_seed_2(spec, run_dir):
 
 
 def test_an_interrupted_worker_stops_the_sweep_and_the_next_sweep_finishes_it(tmp_path):
-    from highway_crosswalk.sweep import INTERRUPTED
+    from highway_crosswalk.experiments.sweep import INTERRUPTED
 
     specs = make_specs(["X"], [0.0], 4, eval_episodes=5)
     with pytest.raises(KeyboardInterrupt):
@@ -253,7 +253,7 @@ def test_ctrl_c_stops_a_sweep_cli_with_its_runs_recorded(tmp_path):
 
 
 def test_runs_beside_a_resumed_fleet_still_get_one_fleet_per_worker(tmp_path):
-    from highway_crosswalk.sweep import _plan_fleets, fleet_id
+    from highway_crosswalk.experiments.sweep import _plan_fleets, fleet_id
 
     specs = make_specs(["2"], [0.0, 0.1, 0.2], 2)
     fleets_dir = tmp_path / "fleets"
@@ -271,7 +271,7 @@ def test_runs_beside_a_resumed_fleet_still_get_one_fleet_per_worker(tmp_path):
 def test_fleet_device_defaults_to_cuda_only_where_torch_sees_a_gpu(monkeypatch):
     import torch
 
-    from highway_crosswalk.sweep import default_fleet_device
+    from highway_crosswalk.experiments.sweep import default_fleet_device
 
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     assert default_fleet_device() == "cpu"
@@ -282,7 +282,7 @@ def test_fleet_device_defaults_to_cuda_only_where_torch_sees_a_gpu(monkeypatch):
 def test_old_fleet_records_get_their_training_end_from_the_logs(tmp_path):
     import os
 
-    from highway_crosswalk.sweep import _training_time
+    from highway_crosswalk.experiments.sweep import _training_time
 
     (tmp_path / "status.json").write_text(json.dumps({"finished": True, "trainer": "fleet",
                                                       "last_session_seconds": 30.0}))

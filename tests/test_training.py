@@ -10,9 +10,9 @@ import pytest
 
 from highway_crosswalk.agents import load_agent
 from highway_crosswalk.agents.dqn import CrosswalkDQN
-from highway_crosswalk.agents.training import LOG_COLUMNS, make_training_env, run_episode, train
+from highway_crosswalk.training.sb3 import LOG_COLUMNS, make_training_env, run_episode, train
 from highway_crosswalk.cli import main
-from highway_crosswalk.settings import get_setting
+from highway_crosswalk.envs.settings import get_setting
 
 #: Tiny budgets: learning starts after 30 transitions so the updates run too.
 FAST = {"learning_starts": 30, "eval_episodes": 20, "progress": False, "tensorboard": False}

@@ -1,4 +1,4 @@
-"""Episode videos (highway_crosswalk.video and `highway-crosswalk video`): frame counts read back
+"""Episode videos (highway_crosswalk.evaluation.video and `highway-crosswalk video`): frame counts read back
 from the files, frames that are not blank, MP4 and GIF, errors."""
 
 from __future__ import annotations
@@ -14,10 +14,10 @@ import pytest
 
 from highway_crosswalk import AVAction, PedestrianAction
 from highway_crosswalk.cli import main
-from highway_crosswalk.evaluation import evaluate
-from highway_crosswalk.rendering import BANNER_COLOR, PEDESTRIAN_COLOR
-from highway_crosswalk.runs import read_run
-from highway_crosswalk.video import record_video, video_format
+from highway_crosswalk.evaluation.evaluator import evaluate
+from highway_crosswalk.envs.rendering import BANNER_COLOR, PEDESTRIAN_COLOR
+from highway_crosswalk.common.rundir import read_run
+from highway_crosswalk.evaluation.video import record_video, video_format
 
 
 class Constant:
@@ -217,7 +217,7 @@ def test_cli_usage_errors(capsys, argv, fragment) -> None:
 @pytest.fixture(scope="module")
 def setting2_run(tmp_path_factory):
     """A (one-episode) setting-2 training run: config.json, av.zip, pedestrian.zip."""
-    from highway_crosswalk.agents.training import train
+    from highway_crosswalk.training.sb3 import train
 
     run = tmp_path_factory.mktemp("run") / "run"
     train("2", ped_noise=0.2, av_noise=0.1, seed=0, episodes=1, out=run, progress=False,

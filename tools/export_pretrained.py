@@ -15,7 +15,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from highway_crosswalk.pretrained import PRETRAINED_DIR, list_pretrained, pretrained_info
+from highway_crosswalk.agents.pretrained import PRETRAINED_DIR, list_pretrained, pretrained_info
 
 
 def write_table(path: Path) -> None:
@@ -41,7 +41,7 @@ def write_table(path: Path) -> None:
         "Shipped inside the package (`highway_crosswalk/pretrained/<name>/`: the models, the run's",
         "`config.json` and its `eval.json`), made by `highway-crosswalk train` with the default",
         "hyperparameters and copied by `python tools/export_pretrained.py RUN NAME`. Load one with",
-        "`highway_crosswalk.pretrained.load_pretrained(name, agent)`, or pass `--pretrained NAME` to",
+        "`highway_crosswalk.agents.pretrained.load_pretrained(name, agent)`, or pass `--pretrained NAME` to",
         "`highway-crosswalk evaluate` and `video`. The numbers are each run's final evaluation.",
         "",
         *rows,

@@ -1,10 +1,9 @@
-"""Level-2 agents: the paper's DQN on stable-baselines3, loading trained models, training.
+"""Level-2 agents: the paper's DQN on stable-baselines3, loading trained and pretrained models.
 
 ``load_agent(path, agent="av")`` is what evaluation, videos and the environment's
 ``av_policy`` / ``pedestrian_policy`` use to turn a saved model into a policy.
 
-torch and stable-baselines3 are imported on first use (``CrosswalkDQN``, ``load_agent``,
-``train``), so that importing this package, e.g. to build the command line, stays fast.
+torch and stable-baselines3 are imported on first use (``CrosswalkDQN``, ``load_agent``), so that importing this package, e.g. to build the command line, stays fast.
 """
 
 from __future__ import annotations
@@ -33,7 +32,8 @@ _LAZY = {
     "CombinedNStepReplayBuffer": "highway_crosswalk.agents.dqn",
     "DuelingDQNPolicy": "highway_crosswalk.agents.dqn",
     "DuelingQNetwork": "highway_crosswalk.agents.dqn",
-    "train": "highway_crosswalk.agents.training",
+    "load_pretrained": "highway_crosswalk.agents.pretrained",
+    "list_pretrained": "highway_crosswalk.agents.pretrained",
 }
 
 
@@ -92,6 +92,7 @@ __all__ = [
     "DuelingQNetwork",
     "EpisodeEpsilonSchedule",
     "PEDESTRIAN_RANDOM_ACTION_PROBABILITIES",
+    "list_pretrained",
     "load_agent",
-    "train",
+    "load_pretrained",
 ]

@@ -19,11 +19,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from highway_crosswalk.actions import AV_ACCELERATIONS
+from highway_crosswalk.envs.actions import AV_ACCELERATIONS
 from highway_crosswalk.agents import hyperparams as hp
 
 #: Probability of each AV action in a random (exploration) step, by index of
-#: :class:`~highway_crosswalk.actions.AVAction` (-9.8, -5.8, -3.8, 0, 1, 3 m/s^2).
+#: :class:`~highway_crosswalk.envs.actions.AVAction` (-9.8, -5.8, -3.8, 0, 1, 3 m/s^2).
 AV_RANDOM_ACTION_PROBABILITIES = (0.05, 0.05, 0.10, 0.20, 0.25, 0.35)
 #: Probability of each pedestrian action (wait, walk) in a random step: uniform.
 PEDESTRIAN_RANDOM_ACTION_PROBABILITIES = (0.5, 0.5)

@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from highway_crosswalk.actions import AV_ACCELERATIONS, PedestrianAction
-from highway_crosswalk.config import DEFAULT_OBSERVATION_SCALE, default_config
-from highway_crosswalk.observations import Obs
-from highway_crosswalk.road_users import AutonomousVehicle
+from highway_crosswalk.envs.actions import AV_ACCELERATIONS, PedestrianAction
+from highway_crosswalk.envs.config import DEFAULT_OBSERVATION_SCALE, default_config
+from highway_crosswalk.envs.observations import Obs
+from highway_crosswalk.envs.road_users import AutonomousVehicle
 
 _DEFAULTS = default_config()
 

@@ -1,7 +1,7 @@
 """Evaluation of the paper's settings 1, 2 and X: collision rate, timeouts, times to goal.
 
 :func:`evaluate` runs many episodes of the multi-agent crosswalk environment at once: it keeps a
-batch of :class:`~highway_crosswalk.env.CrosswalkEnv` instances, and at every step it gathers
+batch of :class:`~highway_crosswalk.envs.crosswalk_env.CrosswalkEnv` instances, and at every step it gathers
 each running episode's AV and pedestrian observations and asks each agent's policy for the
 actions of the whole batch in one ``predict`` call (one forward pass per step for a trained
 model). Each episode ``i`` is reset with its own seed derived from ``(seed, i)``
@@ -22,11 +22,11 @@ from typing import Any, Protocol
 import numpy as np
 from tqdm.auto import tqdm
 
-from highway_crosswalk.actions import PedestrianAction
-from highway_crosswalk.env import CrosswalkEnv
-from highway_crosswalk.observations import OBSERVATION_SIZE, Obs
-from highway_crosswalk.policies import make_rule
-from highway_crosswalk.settings import Setting, get_setting
+from highway_crosswalk.envs.actions import PedestrianAction
+from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
+from highway_crosswalk.envs.observations import OBSERVATION_SIZE, Obs
+from highway_crosswalk.envs.rules import make_rule
+from highway_crosswalk.envs.settings import Setting, get_setting
 
 #: The paper's alpha_AV in every evaluation.
 DEFAULT_AV_NOISE = 0.05
@@ -292,7 +292,7 @@ def evaluate(
     Each episode runs until both agents have arrived, a collision, or the timeout, with the
     setting's evaluation margin eta (0.5 m). Learners act greedily (``deterministic=True``).
 
-    :param setting: '1', '2' or 'X' (or a :class:`~highway_crosswalk.settings.Setting`).
+    :param setting: '1', '2' or 'X' (or a :class:`~highway_crosswalk.envs.settings.Setting`).
     :param ped_noise: alpha_ped, the pedestrian's observation noise (>= 0).
     :param av_noise: alpha_AV, the AV's observation noise (default 0.05, the paper's value).
     :param episodes: number of episodes (default 10,000, the paper's).

@@ -51,8 +51,8 @@ from stable_baselines3.common.logger import configure
 from tqdm.auto import tqdm
 
 from highway_crosswalk.agents.dqn import CrosswalkDQN
-from highway_crosswalk.env import CrosswalkEnv
-from highway_crosswalk.settings import Setting, get_setting
+from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
+from highway_crosswalk.envs.settings import Setting, get_setting
 
 #: Columns of each learner's per-episode CSV log.
 LOG_COLUMNS = (
@@ -554,7 +554,7 @@ def train(
         model.save(paths[agent])
     evaluation = None
     if eval_episodes > 0:
-        from highway_crosswalk.evaluation import evaluate
+        from highway_crosswalk.evaluation.evaluator import evaluate
 
         result = evaluate(
             setting.name,

@@ -10,7 +10,7 @@ from gymnasium import spaces
 from highway_env.envs.common.action import ActionType
 
 if TYPE_CHECKING:
-    from highway_crosswalk.env import CrosswalkEnv
+    from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
 
 
 class AVAction(IntEnum):
@@ -52,7 +52,7 @@ class AVAccelerationAction(ActionType):
 
     @property
     def vehicle_class(self) -> type:
-        from highway_crosswalk.road_users import AutonomousVehicle
+        from highway_crosswalk.envs.road_users import AutonomousVehicle
 
         return AutonomousVehicle
 
@@ -75,7 +75,7 @@ class PedestrianWalkAction(ActionType):
 
     @property
     def vehicle_class(self) -> type:
-        from highway_crosswalk.road_users import Pedestrian
+        from highway_crosswalk.envs.road_users import Pedestrian
 
         return Pedestrian
 
@@ -98,7 +98,7 @@ class CrosswalkMultiAgentAction(ActionType):
 
     @property
     def vehicle_class(self) -> type:
-        from highway_crosswalk.road_users import AutonomousVehicle
+        from highway_crosswalk.envs.road_users import AutonomousVehicle
 
         return AutonomousVehicle
 

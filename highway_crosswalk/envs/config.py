@@ -16,9 +16,9 @@ from typing import Any
 
 #: Agents that can be controlled from outside the environment.
 CONTROLLED_CHOICES = ("av", "pedestrian", "both")
-#: Names of the built-in AV rule policies (see :mod:`highway_crosswalk.policies`).
+#: Names of the built-in AV rule policies (see :mod:`highway_crosswalk.envs.rules`).
 AV_RULES = ("best_response",)
-#: Names of the built-in pedestrian rule policies (see :mod:`highway_crosswalk.policies`).
+#: Names of the built-in pedestrian rule policies (see :mod:`highway_crosswalk.envs.rules`).
 PEDESTRIAN_RULES = ("ttc_rule",)
 #: Sidewalks a pedestrian can start on, as seen by the AV driving along +x.
 SIDES = ("left", "right")

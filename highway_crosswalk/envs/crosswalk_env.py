@@ -9,23 +9,23 @@ import gymnasium as gym
 import numpy as np
 from highway_env.envs.common.abstract import AbstractEnv
 
-from highway_crosswalk.actions import (
+from highway_crosswalk.envs.actions import (
     AVAccelerationAction,
     CrosswalkMultiAgentAction,
     PedestrianWalkAction,
 )
-from highway_crosswalk.config import check_keys, validate_config
-from highway_crosswalk.config import default_config as crosswalk_default_config
-from highway_crosswalk.geometry import StreetGeometry
-from highway_crosswalk.observations import (
+from highway_crosswalk.envs.config import check_keys, validate_config
+from highway_crosswalk.envs.config import default_config as crosswalk_default_config
+from highway_crosswalk.envs.geometry import StreetGeometry
+from highway_crosswalk.envs.observations import (
     CrosswalkMultiAgentObservation,
     CrosswalkObservation,
     Obs,
     add_noise_inplace,
     time_to_collision,
 )
-from highway_crosswalk.policies import RulePolicy, make_rule
-from highway_crosswalk.road_users import AutonomousVehicle, Pedestrian, is_collision
+from highway_crosswalk.envs.rules import RulePolicy, make_rule
+from highway_crosswalk.envs.road_users import AutonomousVehicle, Pedestrian, is_collision
 
 AGENTS = ("av", "pedestrian")
 
@@ -57,13 +57,13 @@ class CrosswalkEnv(AbstractEnv):
     ## Action space
     | variant | space | meaning |
     | --- | --- | --- |
-    | AV | ``Discrete(6)`` | :class:`~highway_crosswalk.actions.AVAction`: -9.8, -5.8, -3.8, 0, 1, 3 m/s^2 |
-    | pedestrian | ``Discrete(2)`` | :class:`~highway_crosswalk.actions.PedestrianAction`: wait, walk |
+    | AV | ``Discrete(6)`` | :class:`~highway_crosswalk.envs.actions.AVAction`: -9.8, -5.8, -3.8, 0, 1, 3 m/s^2 |
+    | pedestrian | ``Discrete(2)`` | :class:`~highway_crosswalk.envs.actions.PedestrianAction`: wait, walk |
     | multi-agent | ``Tuple(Discrete(6), Discrete(2))`` | (AV action, pedestrian action) |
 
     ## Observation space
     ``Box(-inf, inf, (10,), float32)`` per agent (a ``Tuple`` of two in the multi-agent variant),
-    indexed by :class:`~highway_crosswalk.observations.Obs`:
+    indexed by :class:`~highway_crosswalk.envs.observations.Obs`:
 
     | index | component | unit | default scale |
     | --- | --- | --- | --- |
@@ -109,7 +109,7 @@ class CrosswalkEnv(AbstractEnv):
 
     ## Arguments
     ``gymnasium.make("crosswalk-v0", config={...}, render_mode=None | "rgb_array" | "human")``.
-    Every configuration key, with unit and default, is in :mod:`highway_crosswalk.config`; an
+    Every configuration key, with unit and default, is in :mod:`highway_crosswalk.envs.config`; an
     unknown key or a bad value raises ``ValueError``. ``reset(options={"config": {...}})``
     reconfigures, like highway-env.
 
@@ -129,7 +129,7 @@ class CrosswalkEnv(AbstractEnv):
         defaults: Mapping[str, Any] | None = None,
     ) -> None:
         """
-        :param config: configuration overrides (see :mod:`highway_crosswalk.config`).
+        :param config: configuration overrides (see :mod:`highway_crosswalk.envs.config`).
         :param render_mode: None, 'rgb_array' (offscreen) or 'human' (a window).
         :param defaults: the registered variant's own defaults (its ``controlled``), applied
             before ``config`` so that ``gymnasium.make(id, config=...)`` keeps the variant.
@@ -288,7 +288,7 @@ class CrosswalkEnv(AbstractEnv):
     # ----------------------------------------------------------------- observations
 
     def true_state(self) -> np.ndarray:
-        """The noise-free, unscaled state vector s (see :class:`~highway_crosswalk.observations.Obs`)."""
+        """The noise-free, unscaled state vector s (see :class:`~highway_crosswalk.envs.observations.Obs`)."""
         av, ped, street = self.av, self.pedestrian, self.street
         return np.array(
             [
@@ -495,7 +495,7 @@ class CrosswalkEnv(AbstractEnv):
             )
             return None
         if self.viewer is None:
-            from highway_crosswalk.rendering import CrosswalkViewer
+            from highway_crosswalk.envs.rendering import CrosswalkViewer
 
             self.viewer = CrosswalkViewer(self)
         self.viewer.display()

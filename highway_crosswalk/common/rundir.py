@@ -13,7 +13,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from highway_crosswalk.settings import Setting, get_setting
+from highway_crosswalk.envs.settings import Setting, get_setting
 
 
 @dataclass(frozen=True)

@@ -9,9 +9,9 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from highway_crosswalk.actions import AVAction, PedestrianAction
-from highway_crosswalk.env import AGENTS, CrosswalkEnv
-from highway_crosswalk.observations import observation_space
+from highway_crosswalk.envs.actions import AVAction, PedestrianAction
+from highway_crosswalk.envs.crosswalk_env import AGENTS, CrosswalkEnv
+from highway_crosswalk.envs.observations import observation_space
 
 
 class CrosswalkParallelEnv(ParallelEnv):
@@ -22,7 +22,7 @@ class CrosswalkParallelEnv(ParallelEnv):
     collision terminates both; the 15 s timeout truncates those still active. Each agent's
     ``infos`` entry is the environment's info dict of that step.
 
-    :param config: configuration keys of :mod:`highway_crosswalk.config`; ``controlled`` is
+    :param config: configuration keys of :mod:`highway_crosswalk.envs.config`; ``controlled`` is
         always ``"both"`` here.
     :param render_mode: None, 'rgb_array' or 'human', as for the gymnasium env.
     """
@@ -105,5 +105,5 @@ class CrosswalkParallelEnv(ParallelEnv):
         self.env.close()
 
     def state(self) -> np.ndarray:
-        """The noise-free, unscaled state vector (see :class:`~highway_crosswalk.observations.Obs`)."""
+        """The noise-free, unscaled state vector (see :class:`~highway_crosswalk.envs.observations.Obs`)."""
         return self.env.true_state()

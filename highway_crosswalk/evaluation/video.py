@@ -3,7 +3,7 @@
 :func:`record_video` runs episodes of the multi-agent environment (``controlled="both"``, the
 evaluation margin eta = 0.5 m) with a setting's rule policies or given models, renders each
 state with ``render_mode="rgb_array"`` (the frames of
-:class:`~highway_crosswalk.rendering.CrosswalkViewer`, whose heads-up display shows the time,
+:class:`~highway_crosswalk.envs.rendering.CrosswalkViewer`, whose heads-up display shows the time,
 the AV's speed and acceleration action, the TTC, the pedestrian's action, both noise levels and
 a collision banner) and writes them with imageio: an MP4 (H.264 through imageio-ffmpeg's own
 ffmpeg) or an animated GIF, chosen by the file's suffix.
@@ -12,7 +12,7 @@ Frames: an episode of ``n`` simulation steps gives ``n + 1`` frames, the state a
 ``reset()`` and the state after each of the ``n`` steps (the last one shows how it ended). At
 the default 10 frames per second (1 / delta_t) a video plays in real time.
 
-Episode ``i`` is reset with :func:`~highway_crosswalk.evaluation.episode_seed` (seed, i), so a
+Episode ``i`` is reset with :func:`~highway_crosswalk.evaluation.evaluator.episode_seed` (seed, i), so a
 video shows the first episodes of ``evaluate(...)`` run with the same seed, policies and noises.
 """
 
@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from highway_crosswalk.env import CrosswalkEnv
-from highway_crosswalk.evaluation import (
+from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
+from highway_crosswalk.evaluation.evaluator import (
     DEFAULT_AV_NOISE,
     PolicyLike,
     check_noise,
@@ -38,7 +38,7 @@ from highway_crosswalk.evaluation import (
     evaluation_config,
     resolve_policies,
 )
-from highway_crosswalk.settings import Setting, get_setting
+from highway_crosswalk.envs.settings import Setting, get_setting
 
 #: File suffixes :func:`record_video` writes, and the format each stands for.
 VIDEO_FORMATS = {".mp4": "MP4 (H.264, yuv420p)", ".gif": "animated GIF"}
@@ -232,10 +232,10 @@ def record_video(
 
     :param out: the file to write; its suffix picks the format: '.mp4' (H.264, yuv420p, via
         imageio-ffmpeg) or '.gif'. Its folder is created if needed.
-    :param setting: '1', '2' or 'X' (or a :class:`~highway_crosswalk.settings.Setting`);
+    :param setting: '1', '2' or 'X' (or a :class:`~highway_crosswalk.envs.settings.Setting`);
         default 'X', both rule policies.
     :param av_model: the AV's policy in settings 1 and 2 (required there, not allowed in X):
-        a model path, loaded by :func:`~highway_crosswalk.evaluation.load_policy`, or any
+        a model path, loaded by :func:`~highway_crosswalk.evaluation.evaluator.load_policy`, or any
         object with SB3's ``predict(obs, deterministic=...)``.
     :param ped_model: the pedestrian's policy in setting 2 (required there, not allowed in
         1 and X), as ``av_model``.
@@ -243,7 +243,7 @@ def record_video(
     :param av_noise: alpha_AV, the AV's observation noise (default 0.05, the paper's).
     :param episodes: number of episodes (default 3).
     :param seed: the run's seed (an integer >= 0, default 0); episode i is reset with
-        ``episode_seed(seed, i)``, as in :func:`~highway_crosswalk.evaluation.evaluate`.
+        ``episode_seed(seed, i)``, as in :func:`~highway_crosswalk.evaluation.evaluator.evaluate`.
     :param fps: frames per second of the file (default 10: real time, one frame per 0.1 s).
     :param env_config: further environment configuration, e.g. ``screen_width`` /
         ``screen_height`` [px] (default 600 x 200; odd sizes are padded to even ones in an

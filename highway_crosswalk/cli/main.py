@@ -19,13 +19,13 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from highway_crosswalk import __version__
-from highway_crosswalk.evaluation import (
+from highway_crosswalk.evaluation.evaluator import (
     DEFAULT_AV_NOISE,
     DEFAULT_EPISODES,
     EvaluationResult,
     evaluate,
 )
-from highway_crosswalk.settings import SETTINGS
+from highway_crosswalk.envs.settings import SETTINGS
 
 #: alpha_ped values of the paper's evaluation (and of the demo's table).
 PAPER_PED_NOISES = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
@@ -107,7 +107,7 @@ def _format_value(value: Any, unit: str = "") -> str:
 def format_result_table(result: EvaluationResult) -> str:
     """A readable table of one evaluation: the run's parameters, then the paper's metrics.
 
-    :param result: what :func:`~highway_crosswalk.evaluation.evaluate` returned.
+    :param result: what :func:`~highway_crosswalk.evaluation.evaluator.evaluate` returned.
     """
     data = result.to_dict()
     header = (
@@ -142,7 +142,7 @@ def _add_evaluate(subparsers: argparse._SubParsersAction) -> None:
                         help="1: DQN AV vs rule pedestrian; 2: DQN AV vs DQN pedestrian; X: both rules")
     source.add_argument("--pretrained", metavar="NAME",
                         help="a pretrained agent shipped with the package (its setting and models), "
-                        "e.g. setting-1_ped-0.0; see highway_crosswalk.pretrained.list_pretrained()")
+                        "e.g. setting-1_ped-0.0; see highway_crosswalk.agents.pretrained.list_pretrained()")
     parser.add_argument("--ped-noise", type=_non_negative_float, metavar="ALPHA",
                         help="alpha_ped: the pedestrian's observation noise (>= 0; required with "
                         "--setting; default with --pretrained: the noise it was trained at)")
@@ -167,8 +167,8 @@ def _run_evaluate(args: argparse.Namespace) -> int:
         if args.pretrained is not None:
             if av_model is not None or ped_model is not None:
                 raise UsageError("--av-model and --ped-model go with --setting; --pretrained brings its own models")
-            from highway_crosswalk.pretrained import pretrained_path
-            from highway_crosswalk.runs import read_run
+            from highway_crosswalk.agents.pretrained import pretrained_path
+            from highway_crosswalk.common.rundir import read_run
 
             run = read_run(pretrained_path(args.pretrained))
             setting, av_model, ped_model = run.setting, run.av_model, run.ped_model
@@ -220,7 +220,7 @@ def _add_demo(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run_demo(args: argparse.Namespace) -> int:
-    from highway_crosswalk.demo import run_demo
+    from highway_crosswalk.experiments.demo import run_demo
 
     outcome = run_demo(args.out, episodes=args.episodes, seed=args.seed, video_episodes=args.video_episodes)
     print(f"alpha_AV = {DEFAULT_AV_NOISE:g}, eta = 0.5 m, {args.episodes} episodes per row, seed {args.seed}:")
@@ -238,14 +238,14 @@ def _run_demo(args: argparse.Namespace) -> int:
 
 
 def _add_train(subparsers: argparse._SubParsersAction) -> None:
-    """Register ``highway-crosswalk train`` (its parser: :mod:`highway_crosswalk.agents.cli_train`)."""
-    from highway_crosswalk.agents.cli_train import add_train_parser
+    """Register ``highway-crosswalk train`` (its parser: :mod:`highway_crosswalk.cli.train`)."""
+    from highway_crosswalk.cli.train import add_train_parser
 
     add_train_parser(subparsers).set_defaults(func=_run_train)
 
 
 def _run_train(args: argparse.Namespace) -> int:
-    from highway_crosswalk.agents.cli_train import run_train
+    from highway_crosswalk.cli.train import run_train
 
     try:
         return run_train(args)
@@ -257,7 +257,7 @@ def _run_train(args: argparse.Namespace) -> int:
 
 
 def _add_video(subparsers: argparse._SubParsersAction) -> None:
-    """Register ``highway-crosswalk video`` (it runs :func:`highway_crosswalk.video.record_video`)."""
+    """Register ``highway-crosswalk video`` (it runs :func:`highway_crosswalk.evaluation.video.record_video`)."""
     parser = subparsers.add_parser(
         "video",
         help="record episodes offscreen as an MP4 or GIF, every step, with the heads-up display",
@@ -301,8 +301,8 @@ def _add_video(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run_video(args: argparse.Namespace) -> int:
-    from highway_crosswalk.runs import read_run
-    from highway_crosswalk.video import record_video
+    from highway_crosswalk.common.rundir import read_run
+    from highway_crosswalk.evaluation.video import record_video
 
     try:
         if args.run is not None or args.pretrained is not None:
@@ -310,7 +310,7 @@ def _run_video(args: argparse.Namespace) -> int:
                 raise UsageError("--av-model and --ped-model go with --setting; --run and "
                                  "--pretrained take the run's own models")
             if args.pretrained is not None:
-                from highway_crosswalk.pretrained import pretrained_path
+                from highway_crosswalk.agents.pretrained import pretrained_path
 
                 run = read_run(pretrained_path(args.pretrained))
             else:
@@ -339,7 +339,7 @@ def _run_video(args: argparse.Namespace) -> int:
 
 def _add_sweep(subparsers: argparse._SubParsersAction) -> None:
     """Register ``highway-crosswalk sweep``."""
-    from highway_crosswalk.sweep import BACKENDS, TRAINERS
+    from highway_crosswalk.experiments.sweep import BACKENDS, TRAINERS
 
     parser = subparsers.add_parser(
         "sweep",
@@ -385,7 +385,7 @@ def _add_sweep(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run_sweep(args: argparse.Namespace) -> int:
-    from highway_crosswalk.sweep import default_fleet_device, make_specs, run_sweep
+    from highway_crosswalk.experiments.sweep import default_fleet_device, make_specs, run_sweep
 
     try:
         specs = make_specs(args.settings, args.ped_noise, args.seeds, av_noise=args.av_noise,
@@ -423,7 +423,7 @@ def _add_plot(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run_plot(args: argparse.Namespace) -> int:
-    from highway_crosswalk.plotting import plot_sweep
+    from highway_crosswalk.experiments.plotting import plot_sweep
 
     try:
         paths = plot_sweep(args.sweep, args.out)
@@ -457,7 +457,7 @@ def _add_analyse(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run_analyse(args: argparse.Namespace) -> int:
-    from highway_crosswalk.analysis import analyse_run
+    from highway_crosswalk.evaluation.analysis import analyse_run
 
     try:
         summary = analyse_run(args.run, episodes=args.episodes, seed=args.seed, out=args.out)
@@ -493,7 +493,7 @@ def _add_report(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run_report(args: argparse.Namespace) -> int:
-    from highway_crosswalk.report import write_report
+    from highway_crosswalk.experiments.report import write_report
 
     try:
         path = write_report(args.sweeps, args.out, args.figures, note=args.note)
@@ -541,7 +541,3 @@ def main(argv: Sequence[str] | None = None) -> int:
         message = " ".join(str(err).split())  # one line, whatever the message held
         print(f"{parser.prog} {args.command}: error: {message}", file=sys.stderr)
         return 2
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

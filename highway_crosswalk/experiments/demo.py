@@ -15,8 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from highway_crosswalk.evaluation import DEFAULT_AV_NOISE, EvaluationResult, evaluate
-from highway_crosswalk.pretrained import list_pretrained, pretrained_path
+from highway_crosswalk.evaluation.evaluator import DEFAULT_AV_NOISE, EvaluationResult, evaluate
+from highway_crosswalk.agents.pretrained import list_pretrained, pretrained_path
 
 #: The noise levels the demo compares.
 DEMO_PED_NOISES = (0.0, 0.3)
@@ -80,7 +80,7 @@ def run_demo(out: str | os.PathLike[str] = "demo-output", episodes: int = 2000, 
 
     video_name = "setting-2_ped-0.3"
     if video_name in available:
-        from highway_crosswalk.video import record_video
+        from highway_crosswalk.evaluation.video import record_video
 
         run = pretrained_path(video_name)
         video = record_video(out_dir / "episode.mp4", setting="2", av_model=run / "av.zip",

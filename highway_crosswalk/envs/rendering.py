@@ -1,7 +1,7 @@
 """Drawing the crosswalk scene: street, sidewalks, the unmarked crossing, the AV, the pedestrian.
 
 :class:`CrosswalkViewer` is a highway-env :class:`~highway_env.envs.common.graphics.EnvViewer`
-that :meth:`CrosswalkEnv.render() <highway_crosswalk.env.CrosswalkEnv.render>` creates once and
+that :meth:`CrosswalkEnv.render() <highway_crosswalk.envs.crosswalk_env.CrosswalkEnv.render>` creates once and
 keeps across resets. At each new episode (a new ``env.road``) it places the camera and draws
 everything that stays put during the episode (verges, sidewalks, curbs, asphalt, highway-env's
 lane lines, the faint crossing band and goal marks) onto one cached background surface; each
@@ -26,12 +26,12 @@ from highway_env.envs.common.graphics import EnvViewer
 from highway_env.road.graphics import LaneGraphics, RoadObjectGraphics, WorldSurface
 from highway_env.vehicle.graphics import VehicleGraphics
 
-from highway_crosswalk.actions import AV_ACCELERATIONS, PedestrianAction
-from highway_crosswalk.observations import time_to_collision
-from highway_crosswalk.road_users import Pedestrian
+from highway_crosswalk.envs.actions import AV_ACCELERATIONS, PedestrianAction
+from highway_crosswalk.envs.observations import time_to_collision
+from highway_crosswalk.envs.road_users import Pedestrian
 
 if TYPE_CHECKING:
-    from highway_crosswalk.env import CrosswalkEnv
+    from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
 
 Color = tuple[int, int, int]
 

@@ -1,6 +1,6 @@
 """The ``highway-crosswalk train`` subcommand: its parser and the function that runs it.
 
-:mod:`highway_crosswalk.cli` registers it with :func:`add_train_parser`; torch and
+:mod:`highway_crosswalk.cli.main` registers it with :func:`add_train_parser`; torch and
 stable-baselines3 are imported only when the command runs.
 """
 
@@ -11,7 +11,7 @@ import json
 from typing import Any
 
 from highway_crosswalk.agents import hyperparams as hp
-from highway_crosswalk.cli import _int_at_least, _non_negative_float
+from highway_crosswalk.cli.main import _int_at_least, _non_negative_float
 
 #: Hyperparameter flags: (flag, CrosswalkDQN argument, type, help).
 _HYPERPARAMETER_FLAGS: tuple[tuple[str, str, Any, str], ...] = (
@@ -111,7 +111,7 @@ def run_train(args: argparse.Namespace) -> int:
     :param args: the namespace of :func:`add_train_parser`'s parser.
     :raises ValueError: for bad input (the command line turns it into a one-line error).
     """
-    from highway_crosswalk.agents.training import train
+    from highway_crosswalk.training.sb3 import train
 
     result = train(
         args.setting,

@@ -1,6 +1,6 @@
 """Fleet training: K independent level-2 learners in lock-step in one process.
 
-A *fleet* trains many runs of :func:`highway_crosswalk.agents.training.train` at once. Each run
+A *fleet* trains many runs of :func:`highway_crosswalk.training.sb3.train` at once. Each run
 (a :class:`FleetRun`: setting, noise levels, seed, run directory) keeps its own environment;
 every joint step all unfinished runs step together, and all learners of one agent kind are
 evaluated and updated as one batched computation:
@@ -17,7 +17,7 @@ evaluated and updated as one batched computation:
   formula vectorised over members. Only the members that learn this step are touched; the
   others stay bit-identical (they get a zero loss weight, or where at most half the members
   learn they are not computed at all, and are left out of the Adam step).
-* :class:`~highway_crosswalk.agents.fleet_buffer.FleetReplayBuffer` holds the K replay buffers
+* :class:`~highway_crosswalk.training.fleet.buffer.FleetReplayBuffer` holds the K replay buffers
   as preallocated arrays with SB3's n-step returns and combined replay.
 * Exploration is per member: the episode-counted epsilon
   (:class:`~highway_crosswalk.agents.exploration.EpisodeEpsilonSchedule`) and the agent's
@@ -25,7 +25,7 @@ evaluated and updated as one batched computation:
   :meth:`CrosswalkDQN.predict`.
 
 Nothing is shared between members. A member's arithmetic is that of the hand-driven
-:func:`~highway_crosswalk.agents.training.run_episode` loop with a
+:func:`~highway_crosswalk.training.sb3.run_episode` loop with a
 :class:`~highway_crosswalk.agents.dqn.CrosswalkDQN`: same initial weights (each member's network
 is initialised by a ``CrosswalkDQN`` built with the member's seed), same generators and draws,
 same order of operations per step (store, count, target update, gradient step); only the
@@ -34,7 +34,7 @@ float rounding of batched matrix products differs (about 1e-7).
 In setting 2 the AV of a run is a member of the AV fleet and its pedestrian a member of the
 pedestrian fleet; both step the run's one multi-agent environment.
 
-Each run is saved into the run layout of :func:`~highway_crosswalk.agents.training.train`
+Each run is saved into the run layout of :func:`~highway_crosswalk.training.sb3.train`
 (``config.json`` with ``"trainer": "fleet"``, ``<agent>_log.csv``, ``av.zip`` /
 ``pedestrian.zip`` as ordinary ``CrosswalkDQN`` zips, ``status.json``, ``eval.json``), so
 evaluate, analyse, plot and video read it unchanged. A fleet writes no TensorBoard logs. It
@@ -70,8 +70,8 @@ from highway_crosswalk.agents.exploration import (
     EpisodeEpsilonSchedule,
     check_probabilities,
 )
-from highway_crosswalk.agents.fleet_buffer import FleetReplayBuffer, FleetSamples
-from highway_crosswalk.agents.training import (
+from highway_crosswalk.training.fleet.buffer import FleetReplayBuffer, FleetSamples
+from highway_crosswalk.training.sb3 import (
     AGENT_INDEX,
     EVAL_SEED_OFFSET,
     LOG_COLUMNS,
@@ -85,9 +85,9 @@ from highway_crosswalk.agents.training import (
     make_training_env,
     resolve_hyperparams,
 )
-from highway_crosswalk.env import CrosswalkEnv
-from highway_crosswalk.interrupts import deferred_interrupt
-from highway_crosswalk.settings import Setting, get_setting
+from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
+from highway_crosswalk.common.interrupts import deferred_interrupt
+from highway_crosswalk.envs.settings import Setting, get_setting
 
 #: Adam's constants as SB3 builds DQN's optimizer (torch defaults; SB3 passes only lr).
 ADAM_BETAS = (0.9, 0.999)
@@ -1094,7 +1094,7 @@ class FleetTrainer:
             model.save(paths[agent])
         evaluation = None
         if self.eval_episodes > 0:
-            from highway_crosswalk.evaluation import evaluate
+            from highway_crosswalk.evaluation.evaluator import evaluate
 
             result = evaluate(
                 state.setting.name, ped_noise=float(state.run.ped_noise), av_noise=float(state.run.av_noise),
@@ -1130,7 +1130,7 @@ def train_fleet(
 ) -> list[TrainingResult]:
     """Train ``runs`` as one fleet and write each run directory; see :class:`FleetTrainer`
     for the arguments (same names, same defaults). Returns one
-    :class:`~highway_crosswalk.agents.training.TrainingResult` per run, in order."""
+    :class:`~highway_crosswalk.training.sb3.TrainingResult` per run, in order."""
     trainer = FleetTrainer(runs, episodes=episodes, eval_episodes=eval_episodes, device=device,
                            progress=progress, overwrite=overwrite, torch_threads=torch_threads,
                            progress_position=progress_position, flush_denormals=flush_denormals,
@@ -1154,12 +1154,12 @@ def _parse_ints(text: str) -> list[int]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m highway_crosswalk.agents.fleet``: train settings x alpha_ped x seeds as one
+    """``python -m highway_crosswalk.training.fleet.trainer``: train settings x alpha_ped x seeds as one
     fleet into OUT/s<setting>_ped<alpha>_seed<seed> (hyperparameters: the defaults).
 
     :param argv: command-line arguments (default: ``sys.argv[1:]``).
     """
-    parser = argparse.ArgumentParser(prog="python -m highway_crosswalk.agents.fleet", description=main.__doc__)
+    parser = argparse.ArgumentParser(prog="python -m highway_crosswalk.training.fleet.trainer", description=main.__doc__)
     parser.add_argument("--settings", default="1", help="comma-separated settings among 1,2 (default 1)")
     parser.add_argument("--ped-noise", type=_parse_floats, default=[0.0], help="alpha_ped values (default 0.0)")
     parser.add_argument("--av-noise", type=float, default=0.05, help="alpha_AV (default 0.05)")

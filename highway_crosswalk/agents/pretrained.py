@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 #: Where the pretrained run directories lie.
-PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
+PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained_runs"
 
 
 def list_pretrained() -> list[str]:

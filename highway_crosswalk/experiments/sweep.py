@@ -1,7 +1,7 @@
 """The paper's noise sweep: settings x alpha_ped x seeds, each a run, executed in parallel.
 
 A run is one (setting, alpha_ped, seed): trained (settings 1, 2) with
-:func:`highway_crosswalk.agents.training.train`, then evaluated, or only evaluated (setting X).
+:func:`highway_crosswalk.training.sb3.train`, then evaluated, or only evaluated (setting X).
 :func:`execute_run` is the whole run and is the same code whichever backend executes it: a local
 process pool (:mod:`concurrent.futures`) or Ray. A sweep directory holds::
 
@@ -40,8 +40,8 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
-from highway_crosswalk.interrupts import deferred_interrupt
-from highway_crosswalk.settings import get_setting
+from highway_crosswalk.common.interrupts import deferred_interrupt
+from highway_crosswalk.envs.settings import get_setting
 
 logger = logging.getLogger(__name__)
 
@@ -163,7 +163,7 @@ def _train_sb3(spec: RunSpec, run_dir: Path) -> dict[str, Any]:
     found = _finished_eval(run_dir)
     if found is not None:
         return found
-    from highway_crosswalk.agents.training import train
+    from highway_crosswalk.training.sb3 import train
 
     has_checkpoint = (run_dir / "checkpoints" / "state.json").is_file()
     has_anything = (run_dir / "status.json").is_file() or (run_dir / "config.json").exists()
@@ -184,19 +184,19 @@ def _train_sb3(spec: RunSpec, run_dir: Path) -> dict[str, Any]:
 
 
 def _fleet_run(spec: RunSpec, run_dir: Path) -> Any:
-    from highway_crosswalk.agents.fleet import FleetRun
+    from highway_crosswalk.training.fleet.trainer import FleetRun
 
     return FleetRun(spec.setting, spec.ped_noise, spec.av_noise, spec.seed, run_dir, spec.episodes)
 
 
 def _train_fleet(spec: RunSpec, run_dir: Path) -> dict[str, Any]:
-    """The fleet trainer (:mod:`highway_crosswalk.agents.fleet`): :func:`run_sweep` trains all
+    """The fleet trainer (:mod:`highway_crosswalk.training.fleet.trainer`): :func:`run_sweep` trains all
     pending fleet runs together first; a run found unfinished here (its fleet failed, or it is
     run outside a sweep) is trained alone, a fleet of one, started over. Returns eval.json."""
     found = _finished_eval(run_dir)
     if found is not None:
         return found
-    from highway_crosswalk.agents.fleet import train_fleet
+    from highway_crosswalk.training.fleet.trainer import train_fleet
 
     has_anything = (run_dir / "status.json").is_file() or (run_dir / "config.json").exists()
     train_fleet([_fleet_run(spec, run_dir)], episodes=spec.episodes, eval_episodes=spec.eval_episodes,
@@ -283,7 +283,7 @@ def _train_fleet_shard(specs: Sequence[dict[str, Any]], runs_dir: str, device: s
                        position: int, checkpoint: str | None = None) -> None:
     """Train one fleet of a sweep (picklable, for a worker process): from its checkpoint where
     one is there, else afresh (an unfinished run of the fleet is started over)."""
-    from highway_crosswalk.agents.fleet import CheckpointMismatch, train_fleet
+    from highway_crosswalk.training.fleet.trainer import CheckpointMismatch, train_fleet
 
     members = [_spec_from_dict(spec) for spec in specs]
     runs = [_fleet_run(spec, Path(runs_dir) / spec.run_id) for spec in members]
@@ -395,7 +395,7 @@ def _train_fleets(specs: Sequence[RunSpec], runs_dir: Path, device: str, progres
 
 
 def _evaluate_rules(spec: RunSpec) -> dict[str, Any]:
-    from highway_crosswalk.evaluation import evaluate
+    from highway_crosswalk.evaluation.evaluator import evaluate
 
     return evaluate(
         spec.setting,

@@ -20,7 +20,7 @@ from gymnasium import spaces
 from highway_env.envs.common.observation import ObservationType
 
 if TYPE_CHECKING:
-    from highway_crosswalk.env import CrosswalkEnv
+    from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
 
 
 class Obs(IntEnum):

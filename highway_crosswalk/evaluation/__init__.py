@@ -1,0 +1,9 @@
+"""Running policies: the paper's metrics (:mod:`~highway_crosswalk.evaluation.evaluator`),
+offscreen videos (:mod:`~highway_crosswalk.evaluation.video`) and behaviour analyses
+(:mod:`~highway_crosswalk.evaluation.analysis`)."""
+
+from __future__ import annotations
+
+from highway_crosswalk.evaluation.evaluator import EvaluationResult, episode_seed, evaluate
+
+__all__ = ["EvaluationResult", "episode_seed", "evaluate"]
