@@ -31,7 +31,9 @@ import statistics
 from pathlib import Path
 from typing import Any
 
-from highway_crosswalk.experiments.sweep import METRICS, make_specs, run_sweep
+from highway_crosswalk.experiments.results import METRICS
+from highway_crosswalk.experiments.specs import make_specs
+from highway_crosswalk.experiments.sweep import run_sweep
 
 TRAINER_NAMES = ("fleet", "sb3")
 

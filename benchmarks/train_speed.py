@@ -28,7 +28,8 @@ from stable_baselines3 import DQN
 import highway_crosswalk  # noqa: F401  (registers crosswalk-v0)
 from highway_crosswalk.agents import hyperparams as hp
 from highway_crosswalk.agents.dqn import CrosswalkDQN
-from highway_crosswalk.training.sb3 import make_training_env, run_episode
+from highway_crosswalk.training.common import make_training_env
+from highway_crosswalk.training.sb3 import run_episode
 from highway_crosswalk.envs.settings import get_setting
 
 SHARED = {

@@ -35,7 +35,7 @@ def test_read_run_errors(tmp_path):
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
-    from highway_crosswalk.training.sb3 import train
+    from highway_crosswalk.training import train
 
     out = tmp_path_factory.mktemp("run")
     train("1", ped_noise=0.1, seed=0, episodes=3, out=out, progress=False, eval_episodes=0, tensorboard=False)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 
@@ -236,11 +235,10 @@ def test_load_policy_errors(tmp_path) -> None:
         load_policy(tmp_path / "missing", "car")
     with pytest.raises(FileNotFoundError):
         evaluate("1", ped_noise=0.1, episodes=2, av_model=str(tmp_path / "missing"), progress=False)
-    if importlib.util.find_spec("highway_crosswalk.agents") is None:
-        model = tmp_path / "model.zip"
-        model.write_bytes(b"not a model")
-        with pytest.raises(RuntimeError, match="highway_crosswalk.agents"):
-            load_policy(model, "av")
+    model = tmp_path / "model.zip"
+    model.write_bytes(b"not a model")
+    with pytest.raises(ValueError, match="not a zip archive"):
+        load_policy(model, "av")
 
 
 def test_saved_model_path_matches_the_loaded_model(tmp_path) -> None:

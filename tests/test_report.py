@@ -5,7 +5,9 @@ from __future__ import annotations
 import pytest
 
 from highway_crosswalk.experiments.report import write_report
-from highway_crosswalk.experiments.sweep import make_specs, run_sweep, summarise
+from highway_crosswalk.experiments.results import summarise
+from highway_crosswalk.experiments.specs import make_specs
+from highway_crosswalk.experiments.sweep import run_sweep
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,9 @@ import pytest
 
 from highway_crosswalk.experiments.plotting import plot_sweep
 from highway_crosswalk.envs.settings import get_setting
-from highway_crosswalk.experiments.sweep import METRICS, RunSpec, make_specs, run_sweep, summarise
+from highway_crosswalk.experiments.results import METRICS, summarise
+from highway_crosswalk.experiments.specs import RunSpec, make_specs
+from highway_crosswalk.experiments.sweep import run_sweep
 
 
 def _read_csv(path):
@@ -46,7 +48,7 @@ def test_summary_quantiles_by_hand():
 
 def test_results_rows_of_earlier_records_get_arrival_rates_from_counts():
     """result.json written before the arrival rates were metrics holds the counts only."""
-    from highway_crosswalk.experiments.sweep import _row
+    from highway_crosswalk.experiments.results import result_row as _row
 
     record = {"run_id": "r", "setting": "2", "status": "ok",
               "metrics": {"episodes": 200, "collisions": 1, "collision_rate": 0.005, "timeout_rate": 0.2,
@@ -61,7 +63,7 @@ def test_make_specs_validates():
     assert len(make_specs(["1", "x"], [0.0, 0.1, 0.1], 3)) == 2 * 2 * 3
     with pytest.raises(ValueError, match="setting"):
         make_specs(["3"], [0.0], 1)
-    with pytest.raises(ValueError, match="Noise"):
+    with pytest.raises(ValueError, match="ped_noise"):
         make_specs(["X"], [-0.1], 1)
     with pytest.raises(ValueError, match="seed"):
         make_specs(["X"], [0.0], 0)
@@ -203,15 +205,15 @@ def test_fleet_runs_are_split_into_balanced_fleets():
 
 def _interrupted_below_seed_2(spec, run_dir):
     """Seeds 0 and 1 end as a run stopped by Ctrl-C in its worker; the others run."""
-    from highway_crosswalk.experiments.sweep import _execute_run_from_dict
+    from highway_crosswalk.experiments.runs import execute_run_from_dict
 
     if spec["seed"] < 2:
         raise KeyboardInterrupt
-    return _execute_run_from_dict(spec, run_dir)
+    return execute_run_from_dict(spec, run_dir)
 
 
 def test_an_interrupted_worker_stops_the_sweep_and_the_next_sweep_finishes_it(tmp_path):
-    from highway_crosswalk.experiments.sweep import INTERRUPTED
+    from highway_crosswalk.experiments.results import INTERRUPTED
 
     specs = make_specs(["X"], [0.0], 4, eval_episodes=5)
     with pytest.raises(KeyboardInterrupt):
@@ -282,13 +284,13 @@ def test_fleet_device_defaults_to_cuda_only_where_torch_sees_a_gpu(monkeypatch):
 def test_old_fleet_records_get_their_training_end_from_the_logs(tmp_path):
     import os
 
-    from highway_crosswalk.experiments.sweep import _training_time
+    from highway_crosswalk.common.rundir import RunDir
 
     (tmp_path / "status.json").write_text(json.dumps({"finished": True, "trainer": "fleet",
                                                       "last_session_seconds": 30.0}))
     for name, when in (("av_log.csv", 1000.0), ("pedestrian_log.csv", 1005.0)):
         (tmp_path / name).write_text("episode\n")
         os.utime(tmp_path / name, (when, when))
-    assert _training_time(tmp_path) == {"train_seconds": 30.0, "trained_until": 1005.0}
+    assert RunDir(tmp_path).training_time() == {"train_seconds": 30.0, "trained_until": 1005.0}
     (tmp_path / "status.json").write_text(json.dumps({"finished": True, "last_session_seconds": 30.0}))
-    assert _training_time(tmp_path) == {"train_seconds": 30.0, "trained_until": None}  # an SB3 run
+    assert RunDir(tmp_path).training_time() == {"train_seconds": 30.0, "trained_until": None}  # an SB3 run

@@ -10,7 +10,9 @@ import pytest
 
 from highway_crosswalk.agents import load_agent
 from highway_crosswalk.agents.dqn import CrosswalkDQN
-from highway_crosswalk.training.sb3 import LOG_COLUMNS, make_training_env, run_episode, train
+from highway_crosswalk.common.rundir import LOG_COLUMNS
+from highway_crosswalk.training.common import make_training_env
+from highway_crosswalk.training.sb3 import run_episode, train
 from highway_crosswalk.cli import main
 from highway_crosswalk.envs.settings import get_setting
 

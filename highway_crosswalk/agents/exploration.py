@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from highway_crosswalk.envs.actions import AV_ACCELERATIONS
 from highway_crosswalk.agents import hyperparams as hp
+from highway_crosswalk.envs.actions import AV_ACCELERATIONS
 
 #: Probability of each AV action in a random (exploration) step, by index of
 #: :class:`~highway_crosswalk.envs.actions.AVAction` (-9.8, -5.8, -3.8, 0, 1, 3 m/s^2).

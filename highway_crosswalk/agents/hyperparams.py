@@ -8,6 +8,9 @@ command shows them in its ``--help``.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 LEARNING_RATE = 5e-4  # Adam step size
 BUFFER_SIZE = 50_000  # [transitions] paper
 LEARNING_STARTS = 1_000  # [transitions] collected before the first gradient step
@@ -49,4 +52,20 @@ DEFAULTS: dict[str, object] = {
     "random_episodes": RANDOM_EPISODES,
     "epsilon_decay_end": EPSILON_DECAY_END,
     "exploration_final_eps": EXPLORATION_FINAL_EPS,
+    # None: the agent's own distribution (agents.exploration.RANDOM_ACTION_PROBABILITIES)
+    "random_action_probabilities": None,
 }
+
+
+def resolve_hyperparams(overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """:data:`DEFAULTS` updated by ``overrides``, JSON-friendly (tuples as lists).
+
+    :param overrides: by :class:`~highway_crosswalk.agents.dqn.CrosswalkDQN` argument name
+        (e.g. ``gamma``).
+    :raises ValueError: naming unknown names and the allowed ones.
+    """
+    unknown = sorted(set(overrides) - set(DEFAULTS))
+    if unknown:
+        raise ValueError(f"Unknown hyperparameter(s) {unknown}; allowed: {sorted(DEFAULTS)}.")
+    resolved = {**DEFAULTS, **overrides}
+    return {key: list(value) if isinstance(value, tuple) else value for key, value in resolved.items()}

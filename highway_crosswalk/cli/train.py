@@ -1,7 +1,6 @@
-"""The ``highway-crosswalk train`` subcommand: its parser and the function that runs it.
+"""``highway-crosswalk train``: the level-2 agents of setting 1 or 2, one SB3 run.
 
-:mod:`highway_crosswalk.cli.main` registers it with :func:`add_train_parser`; torch and
-stable-baselines3 are imported only when the command runs.
+torch and stable-baselines3 are imported only when the command runs.
 """
 
 from __future__ import annotations
@@ -11,7 +10,19 @@ import json
 from typing import Any
 
 from highway_crosswalk.agents import hyperparams as hp
-from highway_crosswalk.cli.main import _int_at_least, _non_negative_float
+from highway_crosswalk.cli.common import (
+    input_errors,
+    non_negative_float,
+    non_negative_int,
+    positive_int,
+)
+from highway_crosswalk.common.checks import argparse_type, check_int
+from highway_crosswalk.envs.settings import (
+    PAPER_AV_NOISE,
+    PAPER_EVAL_EPISODES,
+    PAPER_TRAIN_EPISODES,
+)
+from highway_crosswalk.training.common import DEFAULT_CHECKPOINT_EVERY
 
 #: Hyperparameter flags: (flag, CrosswalkDQN argument, type, help).
 _HYPERPARAMETER_FLAGS: tuple[tuple[str, str, Any, str], ...] = (
@@ -50,8 +61,8 @@ def _layer_sizes(text: str) -> list[int]:
     return sizes
 
 
-def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    """Add the ``train`` parser to ``subparsers`` and return it (the caller sets ``func``).
+def add(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``highway-crosswalk train``.
 
     :param subparsers: the ``add_subparsers()`` object of the ``highway-crosswalk`` parser.
     """
@@ -67,21 +78,21 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
     )
     parser.add_argument("--setting", required=True, choices=["1", "2"],
                         help="1: DQN AV vs rule pedestrian; 2: DQN AV and DQN pedestrian")
-    parser.add_argument("--ped-noise", required=True, type=_non_negative_float, metavar="ALPHA",
+    parser.add_argument("--ped-noise", required=True, type=non_negative_float, metavar="ALPHA",
                         help="alpha_ped: the pedestrian's observation noise, in training and evaluation")
-    parser.add_argument("--av-noise", type=_non_negative_float, default=0.05, metavar="ALPHA",
+    parser.add_argument("--av-noise", type=non_negative_float, default=PAPER_AV_NOISE, metavar="ALPHA",
                         help="alpha_AV (default: %(default)s)")
-    parser.add_argument("--seed", required=True, type=_int_at_least(0), help="seed of the run")
-    parser.add_argument("--episodes", type=_int_at_least(1), default=8000,
+    parser.add_argument("--seed", required=True, type=non_negative_int, help="seed of the run")
+    parser.add_argument("--episodes", type=positive_int, default=PAPER_TRAIN_EPISODES,
                         help="training episodes (default: %(default)s, the paper's)")
     parser.add_argument("--out", required=True, metavar="RUN", help="the run directory")
     group = parser.add_mutually_exclusive_group()
     group.add_argument("--resume", action="store_true",
                        help="continue the run in OUT from its last checkpoint")
     group.add_argument("--overwrite", action="store_true", help="replace a run in OUT")
-    parser.add_argument("--checkpoint-every", type=_int_at_least(1), default=250, metavar="EPISODES",
+    parser.add_argument("--checkpoint-every", type=positive_int, default=DEFAULT_CHECKPOINT_EVERY, metavar="EPISODES",
                         help="episodes between checkpoints (default: %(default)s)")
-    parser.add_argument("--eval-episodes", type=_int_at_least(0), default=10_000,
+    parser.add_argument("--eval-episodes", type=argparse_type(check_int, int), default=PAPER_EVAL_EPISODES,
                         help="episodes of the final evaluation, 0 skips it (default: %(default)s)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard logs")
@@ -96,7 +107,7 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
                            default=argparse.SUPPRESS, help=f"{text} (default: {shown})")
     for flag, name, text in _ABLATION_FLAGS:
         hyper.add_argument(flag, dest=name, action="store_false", default=argparse.SUPPRESS, help=text)
-    return parser
+    parser.set_defaults(func=run)
 
 
 def hyperparameters_from_args(args: argparse.Namespace) -> dict[str, Any]:
@@ -105,29 +116,26 @@ def hyperparameters_from_args(args: argparse.Namespace) -> dict[str, Any]:
     return {name: getattr(args, name) for name in names if hasattr(args, name)}
 
 
-def run_train(args: argparse.Namespace) -> int:
-    """Run ``train`` for parsed arguments; prints where the run went and its evaluation.
-
-    :param args: the namespace of :func:`add_train_parser`'s parser.
-    :raises ValueError: for bad input (the command line turns it into a one-line error).
-    """
+def run(args: argparse.Namespace) -> int:
+    """Train for parsed ``args``; prints where the run went and its evaluation."""
     from highway_crosswalk.training.sb3 import train
 
-    result = train(
-        args.setting,
-        ped_noise=args.ped_noise,
-        av_noise=args.av_noise,
-        seed=args.seed,
-        episodes=args.episodes,
-        out=args.out,
-        resume=args.resume,
-        overwrite=args.overwrite,
-        progress=not args.no_progress,
-        checkpoint_every=args.checkpoint_every,
-        eval_episodes=args.eval_episodes,
-        tensorboard=not args.no_tensorboard,
-        **hyperparameters_from_args(args),
-    )
+    with input_errors((ValueError, FileNotFoundError)):
+        result = train(
+            args.setting,
+            ped_noise=args.ped_noise,
+            av_noise=args.av_noise,
+            seed=args.seed,
+            episodes=args.episodes,
+            out=args.out,
+            resume=args.resume,
+            overwrite=args.overwrite,
+            progress=not args.no_progress,
+            checkpoint_every=args.checkpoint_every,
+            eval_episodes=args.eval_episodes,
+            tensorboard=not args.no_tensorboard,
+            **hyperparameters_from_args(args),
+        )
     models = ", ".join(str(path) for path in result.models.values())
     print(f"Trained setting {args.setting} for {result.episodes} episodes: {models}")
     if result.evaluation is not None:

@@ -1,19 +1,380 @@
-"""Run directories: what a training run (or a sweep's run) says about itself.
+"""Run directories: the one module that knows their files, and who may overwrite them.
 
-A training run (``highway-crosswalk train --out RUN``, or a pretrained agent) holds
-``config.json`` with its setting, noise levels and seed, and the models ``av.zip`` /
-``pedestrian.zip`` of its learners; a setting-X run of a sweep holds ``result.json`` instead.
-Evaluation, videos and the analysis read runs through :func:`read_run`.
+A training run (``highway-crosswalk train --out RUN``, a fleet run, a sweep's run, a pretrained
+agent) is a directory::
+
+    config.json             the resolved configuration: setting, noises, seeds, env config,
+                            hyperparameters, trainer, package versions
+    status.json             episodes done, whether the run finished, the trainer's time
+    av.zip, pedestrian.zip  the final models (SB3 zips; pedestrian.zip in setting 2 only)
+    av_log.csv, ...         one row per episode per learner (:data:`LOG_COLUMNS`)
+    tensorboard/<agent>/    TensorBoard event files (SB3 trainer)
+    checkpoints/            the SB3 trainer's latest checkpoint
+    eval.json               the final evaluation (eta = 0.5 m), the schema of ``evaluate --json``
+    run.log, result.json    in a sweep: everything the run printed, and its record
+
+A setting-X run of a sweep holds only ``run.log`` and ``result.json``. Evaluation, videos and
+the analysis read runs through :func:`read_run`; the trainers and the sweep write them through
+:class:`RunDir`.
 """
 
 from __future__ import annotations
 
-import json
+import csv
 import os
+import shutil
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO, Any
 
+from highway_crosswalk.common.files import package_versions, read_json, write_json
 from highway_crosswalk.envs.settings import Setting, get_setting
+
+#: Columns of each learner's per-episode CSV log.
+LOG_COLUMNS = (
+    "episode",  # index of the episode, from 0
+    "return",  # the learner's undiscounted return over its own steps
+    "length",  # the learner's own steps (transitions it stored) in this episode
+    "collision",  # 1 if the episode ended in a collision
+    "arrived",  # 1 if the learner reached its goal
+    "timeout",  # 1 if the episode was truncated at the timeout
+    "epsilon",  # the learner's epsilon during this episode
+    "mean_loss",  # mean Huber loss of its gradient steps in this episode (empty if none)
+    "timesteps",  # the learner's total transitions so far
+)
+#: Files and folders a training writes (and the only ones ``overwrite`` removes).
+TRAINING_ENTRIES = (
+    "config.json",
+    "status.json",
+    "eval.json",
+    "av.zip",
+    "pedestrian.zip",
+    "av_log.csv",
+    "pedestrian_log.csv",
+    "tensorboard",
+    "checkpoints",
+    "checkpoints.tmp",
+    "checkpoints.old",
+)
+
+
+@dataclass
+class EpisodeRecord:
+    """One learner's statistics of one episode: a row of its CSV log (see :data:`LOG_COLUMNS`)."""
+
+    episode: int
+    ret: float
+    length: int
+    collision: bool
+    arrived: bool
+    timeout: bool
+    epsilon: float
+    mean_loss: float | None
+    timesteps: int
+
+    def row(self) -> list[Any]:
+        """The CSV row (booleans as 0/1, a missing loss as an empty cell)."""
+        return [
+            self.episode,
+            repr(float(self.ret)),
+            self.length,
+            int(self.collision),
+            int(self.arrived),
+            int(self.timeout),
+            repr(float(self.epsilon)),
+            "" if self.mean_loss is None else repr(float(self.mean_loss)),
+            self.timesteps,
+        ]
+
+
+class EpisodeLog:
+    """A learner's open CSV log: one :class:`EpisodeRecord` per row."""
+
+    def __init__(self, handle: IO[str]) -> None:
+        self.handle = handle
+        self._writer = csv.writer(handle)
+
+    def write(self, record: EpisodeRecord) -> None:
+        """Append the record's row."""
+        self._writer.writerow(record.row())
+
+    def flush(self) -> None:
+        """Push the rows written so far to the file (before a checkpoint names them)."""
+        self.handle.flush()
+
+    def close(self) -> None:
+        """Close the file."""
+        self.handle.close()
+
+
+class RunDir:
+    """The files of one run directory (see the module docstring for the layout).
+
+    :param path: the directory; nothing is created until something is written.
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+
+    def __repr__(self) -> str:
+        return f"RunDir({str(self.path)!r})"
+
+    # ------------------------------------------------------------ paths
+
+    @property
+    def config_path(self) -> Path:
+        """``config.json``."""
+        return self.path / "config.json"
+
+    @property
+    def status_path(self) -> Path:
+        """``status.json``."""
+        return self.path / "status.json"
+
+    @property
+    def eval_path(self) -> Path:
+        """``eval.json``."""
+        return self.path / "eval.json"
+
+    @property
+    def result_path(self) -> Path:
+        """``result.json`` (a sweep's record of the run)."""
+        return self.path / "result.json"
+
+    @property
+    def run_log_path(self) -> Path:
+        """``run.log`` (everything a sweep's run printed)."""
+        return self.path / "run.log"
+
+    @property
+    def checkpoint_dir(self) -> Path:
+        """``checkpoints/`` (the SB3 trainer's latest checkpoint)."""
+        return self.path / "checkpoints"
+
+    def model_path(self, agent: str) -> Path:
+        """``<agent>.zip``: the final model of a learner."""
+        return self.path / f"{agent}.zip"
+
+    def episode_log_path(self, agent: str) -> Path:
+        """``<agent>_log.csv``: a learner's per-episode log."""
+        return self.path / f"{agent}_log.csv"
+
+    # ------------------------------------------------------------ records
+
+    def read_config(self) -> dict[str, Any] | None:
+        """config.json, or None."""
+        return read_json(self.config_path)
+
+    def write_config(self, config: Mapping[str, Any]) -> None:
+        """Write config.json."""
+        self.path.mkdir(parents=True, exist_ok=True)
+        write_json(self.config_path, dict(config))
+
+    def read_status(self) -> dict[str, Any] | None:
+        """status.json, or None."""
+        return read_json(self.status_path)
+
+    def write_status(self, episodes_done: int, episodes: int, finished: bool, **extra: Any) -> None:
+        """Write status.json: ``episodes_done`` of ``episodes``, whether the run ``finished``,
+        and the trainer's ``extra`` fields (its name, timesteps, training time, checkpoint)."""
+        self.path.mkdir(parents=True, exist_ok=True)
+        write_json(
+            self.status_path,
+            {"episodes_done": int(episodes_done), "episodes": int(episodes), "finished": bool(finished), **extra},
+        )
+
+    def write_eval(self, evaluation: Mapping[str, Any]) -> None:
+        """Write eval.json (``EvaluationResult.to_dict()``)."""
+        write_json(self.eval_path, dict(evaluation))
+
+    def finished_eval(self) -> dict[str, Any] | None:
+        """eval.json of a run whose status.json says finished, else None."""
+        status = self.read_status()
+        if status and status.get("finished"):
+            return read_json(self.eval_path)
+        return None
+
+    def read_result(self) -> dict[str, Any] | None:
+        """result.json, or None when it has none (or an unreadable one). A record without
+        ``train_seconds`` / ``trained_until`` gets them from status.json
+        (:meth:`training_time`)."""
+        record = read_json(self.result_path)
+        if record is None:
+            return None
+        if "train_seconds" not in record or "trained_until" not in record:
+            record.update(self.training_time())
+        return record
+
+    def write_result(self, record: Mapping[str, Any]) -> None:
+        """Write result.json."""
+        write_json(self.result_path, dict(record))
+
+    def training_time(self) -> dict[str, float | None]:
+        """The trainer's own time for the run, from status.json.
+
+        ``train_seconds``: for the fleet, the time of the whole fleet the run was part of,
+        over all its sessions; for the SB3 trainer, its last session's. ``trained_until``: the
+        fleet's end of training (epoch seconds); a fleet record without it takes the time its
+        logs were last written, as its fleet closed them at the end of training. None where
+        the run has no such record.
+        """
+        status = self.read_status() or {}
+        seconds = status.get("train_seconds", status.get("last_session_seconds"))
+        until = status.get("trained_until")
+        if until is None and seconds is not None and status.get("trainer") == "fleet":
+            logs = [path.stat().st_mtime for path in self.path.glob("*_log.csv")]
+            until = max(logs) if logs else None
+        return {
+            "train_seconds": None if seconds is None else float(seconds),
+            "trained_until": None if until is None else float(until),
+        }
+
+    # ------------------------------------------------------------ overwrite rules
+
+    def holds_training(self) -> bool:
+        """Whether a training has written here (status.json or config.json)."""
+        return self.status_path.is_file() or self.config_path.exists()
+
+    def has_checkpoint(self) -> bool:
+        """Whether the SB3 trainer's checkpoint is complete here."""
+        return (self.checkpoint_dir / "state.json").is_file()
+
+    def prepare(self, resume: bool, overwrite: bool) -> bool:
+        """Create the directory and check what it holds against ``resume`` / ``overwrite``;
+        returns whether to resume.
+
+        :raises ValueError: for both flags at once, a resume without a checkpoint, or a run
+            that is there and neither flag given.
+        """
+        if resume and overwrite:
+            raise ValueError("resume and overwrite exclude each other: pick one.")
+        self.path.mkdir(parents=True, exist_ok=True)
+        if not self.holds_training():
+            if resume:
+                raise ValueError(f"Cannot resume: {str(self.path)!r} holds no training run (no status.json).")
+            return False
+        if overwrite:
+            for name in TRAINING_ENTRIES:
+                entry = self.path / name
+                if entry.is_dir():
+                    shutil.rmtree(entry)
+                elif entry.exists():
+                    entry.unlink()
+            return False
+        if resume:
+            if not self.has_checkpoint():
+                raise ValueError(
+                    f"Cannot resume {str(self.path)!r}: it has no checkpoint yet; "
+                    "start it again with overwrite (--overwrite)."
+                )
+            return True
+        status = self.read_status()
+        if status and status.get("finished"):
+            raise ValueError(
+                f"{str(self.path)!r} holds a finished training run; refusing to overwrite "
+                "it (pass overwrite / --overwrite to replace it)."
+            )
+        raise ValueError(
+            f"{str(self.path)!r} holds an unfinished training run; pass resume (--resume) "
+            "to continue it or overwrite (--overwrite) to start over."
+        )
+
+    # ------------------------------------------------------------ episode logs
+
+    def open_episode_logs(self, agents: tuple[str, ...], keep: int | None = None) -> dict[str, EpisodeLog]:
+        """Open each learner's CSV log for writing.
+
+        :param agents: the learners.
+        :param keep: None starts each log afresh (its header only); a number keeps the header
+            and the first ``keep`` episodes of the log there (a resumed run cut back to its
+            checkpoint).
+        :raises ValueError: if a log holds fewer than ``keep`` episodes.
+        """
+        logs = {}
+        for agent in agents:
+            path = self.episode_log_path(agent)
+            rows: list[list[str]] = [list(LOG_COLUMNS)]
+            if keep is not None:
+                with path.open(newline="", encoding="utf-8") as handle:
+                    rows = list(csv.reader(handle))
+                if len(rows) < 1 + keep:
+                    raise ValueError(
+                        f"{str(path)!r} holds {len(rows) - 1} episodes, fewer than the "
+                        f"checkpoint's {keep}: the run directory was changed."
+                    )
+            handle = path.open("w", newline="", encoding="utf-8")
+            csv.writer(handle).writerows(rows[: 1 + keep] if keep is not None else rows)
+            logs[agent] = EpisodeLog(handle)
+        return logs
+
+    # ------------------------------------------------------------ SB3 checkpoints
+
+    def replace_checkpoint(self, write: Callable[[Path], None]) -> None:
+        """Write a new checkpoint with ``write(folder)`` into a fresh folder, then put it in
+        place of the old one (which is removed only once the new one is complete)."""
+        tmp = self.path / "checkpoints.tmp"
+        old = self.path / "checkpoints.old"
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        tmp.mkdir()
+        write(tmp)
+        if old.exists():  # left by an interrupted rotation
+            shutil.rmtree(old)
+        if self.checkpoint_dir.exists():
+            os.replace(self.checkpoint_dir, old)
+        os.replace(tmp, self.checkpoint_dir)
+        if old.exists():
+            shutil.rmtree(old)
+
+
+def training_config(
+    setting: Setting,
+    ped_noise: float,
+    av_noise: float,
+    seed: int,
+    seeds: Mapping[str, int],
+    episodes: int,
+    hyperparameters: Mapping[str, Any],
+    env_config: Mapping[str, Any],
+    eval_episodes: int,
+    torch_threads: int | None,
+    trainer: str,
+    command: list[str],
+    **extra: Any,
+) -> dict[str, Any]:
+    """The config.json of a training run, whichever trainer writes it.
+
+    :param seeds: the run's seeds by use ('env', 'evaluation', and one per learner).
+    :param hyperparameters: the learners' resolved hyperparameters (JSON-safe).
+    :param env_config: the training environment's configuration (JSON-safe).
+    :param trainer: 'sb3' or 'fleet'.
+    :param command: the command line that started the training.
+    :param extra: the trainer's own fields (``checkpoint_every``, ``fleet``).
+    """
+    learners = tuple(setting.learners)
+    return {
+        "setting": setting.name,
+        "description": setting.description,
+        "ped_noise": float(ped_noise),
+        "av_noise": float(av_noise),
+        "seed": int(seed),
+        "seeds": {k: int(v) for k, v in seeds.items() if k in ("env", "evaluation", *learners)},
+        "episodes": int(episodes),
+        "learners": list(learners),
+        "hyperparameters": dict(hyperparameters),
+        "env_config": dict(env_config),
+        "eval_episodes": int(eval_episodes),
+        "eval_collision_margin": setting.eval_collision_margin,
+        "torch_threads": torch_threads,
+        "trainer": trainer,
+        **extra,
+        "versions": package_versions(),
+        "command": list(command),
+    }
+
+
+# ---------------------------------------------------------------- reading a run
 
 
 @dataclass(frozen=True)
@@ -38,15 +399,15 @@ def read_run(run_dir: str | os.PathLike[str]) -> RunInfo:
         config.json / result.json, a key, or the model of a learner: a model is written when
         the training finishes).
     """
-    path = Path(run_dir)
-    if not path.is_dir():
-        raise ValueError(f"Run directory {str(path)!r} does not exist.")
-    source = path / "config.json"
+    run = RunDir(run_dir)
+    if not run.path.is_dir():
+        raise ValueError(f"Run directory {str(run.path)!r} does not exist.")
+    source = run.config_path if run.config_path.is_file() else run.result_path
     if not source.is_file():
-        source = path / "result.json"
-    if not source.is_file():
-        raise ValueError(f"{str(path)!r} is not a run directory: it has no config.json or result.json.")
-    data = json.loads(source.read_text(encoding="utf-8"))
+        raise ValueError(f"{str(run.path)!r} is not a run directory: it has no config.json or result.json.")
+    data = read_json(source)
+    if not isinstance(data, dict):
+        raise ValueError(f"{str(source)!r} is not a JSON object.")
     try:
         setting = get_setting(data["setting"])
         ped_noise, av_noise, seed = float(data["ped_noise"]), float(data["av_noise"]), int(data["seed"])
@@ -54,11 +415,11 @@ def read_run(run_dir: str | os.PathLike[str]) -> RunInfo:
         raise ValueError(f"{str(source)!r} lacks the key {error.args[0]!r}.") from None
     models: dict[str, Path | None] = {"av": None, "pedestrian": None}
     for agent in setting.learners:
-        model = path / f"{agent}.zip"
+        model = run.model_path(agent)
         if not model.is_file():
             raise ValueError(
-                f"{str(path)!r} is a setting-{setting.name} run without {model.name} "
+                f"{str(run.path)!r} is a setting-{setting.name} run without {model.name} "
                 "(a model is written when the training finishes)."
             )
         models[agent] = model
-    return RunInfo(path, setting, ped_noise, av_noise, seed, models["av"], models["pedestrian"])
+    return RunInfo(run.path, setting, ped_noise, av_noise, seed, models["av"], models["pedestrian"])

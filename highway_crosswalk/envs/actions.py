@@ -40,6 +40,21 @@ class PedestrianAction(IntEnum):
     WALK = 1
 
 
+#: The two agents, in the order of joint actions, observations and rewards (index 0: the AV).
+AGENTS = ("av", "pedestrian")
+#: Each agent's position in joint actions, observations, rewards and ``info["agents_*"]``.
+AGENT_INDEX = {agent: index for index, agent in enumerate(AGENTS)}
+#: Number of actions of each agent.
+ACTIONS_BY_AGENT = {"av": len(AVAction), "pedestrian": len(PedestrianAction)}
+
+
+def check_agent(name: str, agent: object) -> str:
+    """``agent`` if it is one of :data:`AGENTS`, else ``ValueError`` naming ``name``."""
+    if agent not in AGENTS:
+        raise ValueError(f"Unknown {name} {agent!r}; allowed: {list(AGENTS)}.")
+    return str(agent)
+
+
 class AVAccelerationAction(ActionType):
     """highway-env action type of the AV: ``Discrete(6)``, one acceleration per index."""
 

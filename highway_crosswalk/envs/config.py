@@ -16,10 +16,16 @@ from typing import Any
 
 #: Agents that can be controlled from outside the environment.
 CONTROLLED_CHOICES = ("av", "pedestrian", "both")
+#: The level-1 AV's rule: the best response to a walking pedestrian
+#: (:class:`~highway_crosswalk.envs.rules.AVBestResponse`).
+BEST_RESPONSE = "best_response"
+#: The level-1 pedestrian's rule: walk once TTC >= 3 s
+#: (:class:`~highway_crosswalk.envs.rules.PedestrianTTCRule`).
+TTC_RULE = "ttc_rule"
 #: Names of the built-in AV rule policies (see :mod:`highway_crosswalk.envs.rules`).
-AV_RULES = ("best_response",)
+AV_RULES = (BEST_RESPONSE,)
 #: Names of the built-in pedestrian rule policies (see :mod:`highway_crosswalk.envs.rules`).
-PEDESTRIAN_RULES = ("ttc_rule",)
+PEDESTRIAN_RULES = (TTC_RULE,)
 #: Sidewalks a pedestrian can start on, as seen by the AV driving along +x.
 SIDES = ("left", "right")
 

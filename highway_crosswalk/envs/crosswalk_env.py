@@ -24,8 +24,8 @@ from highway_crosswalk.envs.observations import (
     add_noise_inplace,
     time_to_collision,
 )
-from highway_crosswalk.envs.rules import RulePolicy, make_rule
 from highway_crosswalk.envs.road_users import AutonomousVehicle, Pedestrian, is_collision
+from highway_crosswalk.envs.rules import RulePolicy, make_rule
 
 AGENTS = ("av", "pedestrian")
 

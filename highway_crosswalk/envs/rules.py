@@ -16,7 +16,12 @@ from typing import Any
 import numpy as np
 
 from highway_crosswalk.envs.actions import AV_ACCELERATIONS, PedestrianAction
-from highway_crosswalk.envs.config import DEFAULT_OBSERVATION_SCALE, default_config
+from highway_crosswalk.envs.config import (
+    BEST_RESPONSE,
+    DEFAULT_OBSERVATION_SCALE,
+    TTC_RULE,
+    default_config,
+)
 from highway_crosswalk.envs.observations import Obs
 from highway_crosswalk.envs.road_users import AutonomousVehicle
 
@@ -170,8 +175,8 @@ class AVBestResponse(RulePolicy):
 
 
 #: Rule classes by the names the env config's ``av_policy`` / ``pedestrian_policy`` accept.
-AV_RULE_CLASSES: dict[str, type[RulePolicy]] = {"best_response": AVBestResponse}
-PEDESTRIAN_RULE_CLASSES: dict[str, type[RulePolicy]] = {"ttc_rule": PedestrianTTCRule}
+AV_RULE_CLASSES: dict[str, type[RulePolicy]] = {BEST_RESPONSE: AVBestResponse}
+PEDESTRIAN_RULE_CLASSES: dict[str, type[RulePolicy]] = {TTC_RULE: PedestrianTTCRule}
 
 
 def make_rule(agent: str, name: str, config: Mapping[str, Any]) -> RulePolicy:

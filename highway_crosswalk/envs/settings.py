@@ -1,15 +1,30 @@
-"""The paper's three settings: who learns, which rules the others follow, which margins apply.
+"""The paper's three settings: who learns, which rules the others follow, which margins apply;
+and the paper's experiment grid.
 
-This is the one place that maps a setting name to agents; training, evaluation, sweeps and
-videos all ask it.
+This is the one place that maps a setting name to agents, and that holds the paper's noise
+levels, episode counts and seeds; training, evaluation, sweeps and videos all ask it.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from highway_crosswalk.envs.actions import AGENTS
+from highway_crosswalk.envs.config import BEST_RESPONSE, CONFIG_BY_NAME, TTC_RULE
+
 TRAIN_COLLISION_MARGIN = 1.5  # [m] eta_train: the grown footprint while level-2 agents learn
-EVAL_COLLISION_MARGIN = 0.5  # [m] eta: the footprint margin in evaluation (and the env default)
+#: [m] eta: the footprint margin in evaluation (the env's default ``collision_margin``).
+EVAL_COLLISION_MARGIN: float = CONFIG_BY_NAME["collision_margin"].default
+#: alpha_AV of every run of the paper (the env's default ``av_noise``).
+PAPER_AV_NOISE: float = CONFIG_BY_NAME["av_noise"].default
+#: The paper's alpha_ped grid, trained and evaluated at each level.
+PAPER_PED_NOISES = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
+#: Seeds per (setting, alpha_ped) in the paper's figures.
+PAPER_SEEDS = 8
+#: Training episodes of a level-2 run in the paper.
+PAPER_TRAIN_EPISODES = 8_000
+#: Evaluation episodes of a run in the paper.
+PAPER_EVAL_EPISODES = 10_000
 
 
 @dataclass(frozen=True)
@@ -39,12 +54,13 @@ class Setting:
 
 
 SETTINGS: dict[str, Setting] = {
-    "1": Setting("1", ("av",), None, "ttc_rule",
-                 "level-2 AV (DQN) against the level-1 TTC-rule pedestrian"),
-    "2": Setting("2", ("av", "pedestrian"), None, None,
-                 "level-2 AV and level-2 pedestrian, independent DQN learners trained together"),
-    "X": Setting("X", (), "best_response", "ttc_rule",
-                 "level-1 best-response AV against the level-1 TTC-rule pedestrian"),
+    "1": Setting("1", ("av",), None, TTC_RULE, "level-2 AV (DQN) against the level-1 TTC-rule pedestrian"),
+    "2": Setting(
+        "2", AGENTS, None, None, "level-2 AV and level-2 pedestrian, independent DQN learners trained together"
+    ),
+    "X": Setting(
+        "X", (), BEST_RESPONSE, TTC_RULE, "level-1 best-response AV against the level-1 TTC-rule pedestrian"
+    ),
 }
 
 

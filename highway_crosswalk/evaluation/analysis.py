@@ -26,10 +26,15 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from highway_crosswalk.common.rundir import RunInfo, read_run  # noqa: E402
 from highway_crosswalk.envs.actions import AV_ACCELERATIONS, PedestrianAction  # noqa: E402
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv  # noqa: E402
-from highway_crosswalk.evaluation.evaluator import episode_seed, evaluate, evaluation_config, resolve_policies  # noqa: E402
-from highway_crosswalk.common.rundir import RunInfo, read_run  # noqa: E402
+from highway_crosswalk.evaluation.evaluator import (  # noqa: E402
+    episode_seed,
+    evaluate,
+    evaluation_config,
+    resolve_policies,
+)
 
 #: The pedestrian rule's threshold: crossings started below it are "chicken" crossings [s].
 CHICKEN_TTC = 3.0

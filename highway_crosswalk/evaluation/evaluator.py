@@ -22,16 +22,19 @@ from typing import Any, Protocol
 import numpy as np
 from tqdm.auto import tqdm
 
-from highway_crosswalk.envs.actions import PedestrianAction
+from highway_crosswalk.agents import load_agent
+from highway_crosswalk.common.checks import check_noise, check_positive_int
+from highway_crosswalk.envs.actions import AGENTS, PedestrianAction, check_agent
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
 from highway_crosswalk.envs.observations import OBSERVATION_SIZE, Obs
 from highway_crosswalk.envs.rules import make_rule
-from highway_crosswalk.envs.settings import Setting, get_setting
+from highway_crosswalk.envs.settings import (
+    PAPER_AV_NOISE,
+    PAPER_EVAL_EPISODES,
+    Setting,
+    get_setting,
+)
 
-#: The paper's alpha_AV in every evaluation.
-DEFAULT_AV_NOISE = 0.05
-#: The paper's number of evaluation episodes per run.
-DEFAULT_EPISODES = 10_000
 #: How many environments step together by default: large enough that a model's forward pass
 #: per step is amortised, small enough to stay cheap in memory (about 250 kB per environment).
 DEFAULT_BATCH_SIZE = 256
@@ -172,31 +175,19 @@ def episode_seed(seed: int, episode: int) -> int:
 
 
 def load_policy(path: str | os.PathLike, agent: str) -> Policy:
-    """Load a trained model of ``agent`` ('av' or 'pedestrian') from ``path``.
-
-    Delegates to :func:`highway_crosswalk.agents.load_agent`.
+    """Load a trained model of ``agent`` ('av' or 'pedestrian') from ``path``
+    (:func:`highway_crosswalk.agents.load_agent`).
 
     :param path: the saved model (as written by the training command).
     :param agent: which agent the model drives: 'av' or 'pedestrian'.
-    :raises ValueError: for an unknown agent.
+    :raises ValueError: for an unknown agent, or a file that is not a model of ``agent``.
     :raises FileNotFoundError: when ``path`` (or ``path`` + '.zip') does not exist.
-    :raises RuntimeError: when this installation has no ``highway_crosswalk.agents`` module.
     """
-    if agent not in ("av", "pedestrian"):
-        raise ValueError(f"Unknown agent {agent!r}; allowed: ['av', 'pedestrian'].")
+    check_agent("agent", agent)
     path_str = os.fspath(path)
     if not (os.path.exists(path_str) or os.path.exists(path_str + ".zip")):
         raise FileNotFoundError(f"No {agent} model at {path_str!r} (nor {path_str + '.zip'!r}).")
-    try:
-        from highway_crosswalk import agents
-    except ModuleNotFoundError as err:
-        if err.name != "highway_crosswalk.agents":
-            raise
-        raise RuntimeError(
-            f"Loading the {agent} model {path_str!r} needs the module highway_crosswalk.agents "
-            "(load_agent), which this installation does not have yet."
-        ) from err
-    return agents.load_agent(path, agent=agent)
+    return load_agent(path, agent=agent)
 
 
 def resolve_policies(
@@ -206,7 +197,7 @@ def resolve_policies(
     models = {"av": av_model, "pedestrian": ped_model}
     flags = {"av": "av_model (--av-model)", "pedestrian": "ped_model (--ped-model)"}
     resolved: dict[str, Policy] = {}
-    for agent in ("av", "pedestrian"):
+    for agent in AGENTS:
         model = models[agent]
         if agent in setting.learners:
             if model is None:
@@ -235,23 +226,6 @@ def resolve_policies(
     return resolved["av"], resolved["pedestrian"]
 
 
-def check_noise(name: str, value: Any) -> float:
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, (int, float, np.floating, np.integer))
-        or not math.isfinite(value)
-        or value < 0
-    ):
-        raise ValueError(f"{name} must be a finite number >= 0; got {value!r}.")
-    return float(value)
-
-
-def check_positive_int(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer; got {value!r}.")
-    return int(value)
-
-
 def evaluation_config(
     setting: Setting, ped_noise: float, av_noise: float, env_config: Mapping[str, Any] | None, caller: str
 ) -> dict[str, Any]:
@@ -277,8 +251,8 @@ def evaluation_config(
 def evaluate(
     setting: str | int | Setting,
     ped_noise: float,
-    av_noise: float = DEFAULT_AV_NOISE,
-    episodes: int = DEFAULT_EPISODES,
+    av_noise: float = PAPER_AV_NOISE,
+    episodes: int = PAPER_EVAL_EPISODES,
     seed: int = 0,
     av_model: PolicyLike | None = None,
     ped_model: PolicyLike | None = None,

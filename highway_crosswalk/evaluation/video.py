@@ -28,17 +28,15 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from highway_crosswalk.common.checks import check_noise, check_positive_int
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
+from highway_crosswalk.envs.settings import PAPER_AV_NOISE, Setting, get_setting
 from highway_crosswalk.evaluation.evaluator import (
-    DEFAULT_AV_NOISE,
     PolicyLike,
-    check_noise,
-    check_positive_int,
     episode_seed,
     evaluation_config,
     resolve_policies,
 )
-from highway_crosswalk.envs.settings import Setting, get_setting
 
 #: File suffixes :func:`record_video` writes, and the format each stands for.
 VIDEO_FORMATS = {".mp4": "MP4 (H.264, yuv420p)", ".gif": "animated GIF"}
@@ -218,7 +216,7 @@ def record_video(
     av_model: PolicyLike | None = None,
     ped_model: PolicyLike | None = None,
     ped_noise: float = 0.0,
-    av_noise: float = DEFAULT_AV_NOISE,
+    av_noise: float = PAPER_AV_NOISE,
     episodes: int = 3,
     seed: int = 0,
     fps: float = DEFAULT_FPS,

@@ -15,8 +15,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from highway_crosswalk.evaluation.evaluator import DEFAULT_AV_NOISE, EvaluationResult, evaluate
 from highway_crosswalk.agents.pretrained import list_pretrained, pretrained_path
+from highway_crosswalk.envs.settings import PAPER_AV_NOISE
+from highway_crosswalk.evaluation.evaluator import EvaluationResult, evaluate
 
 #: The noise levels the demo compares.
 DEMO_PED_NOISES = (0.0, 0.3)
@@ -68,7 +69,7 @@ def run_demo(out: str | os.PathLike[str] = "demo-output", episodes: int = 2000, 
                 models["av_model"] = run / "av.zip"
                 if setting == "2":
                     models["ped_model"] = run / "pedestrian.zip"
-            result = evaluate(setting, ped_noise=ped_noise, av_noise=DEFAULT_AV_NOISE, episodes=episodes,
+            result = evaluate(setting, ped_noise=ped_noise, av_noise=PAPER_AV_NOISE, episodes=episodes,
                               seed=seed, progress=progress, **models)
             entries.append(DemoEntry(label, setting, ped_noise, name, result))
 

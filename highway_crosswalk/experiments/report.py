@@ -17,8 +17,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from highway_crosswalk.common.files import write_atomic
 from highway_crosswalk.experiments.plotting import caption, plot_summary, read_summary
-from highway_crosswalk.experiments.sweep import write_atomic
 
 #: The paragraph under the heading: what the page is, and what it is not.
 DEFAULT_INTRO = (

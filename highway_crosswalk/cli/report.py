@@ -1,0 +1,36 @@
+"""``highway-crosswalk report``: the reproduction page from sweep directories."""
+
+from __future__ import annotations
+
+import argparse
+
+from highway_crosswalk.cli.common import input_errors
+
+
+def add(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``highway-crosswalk report``."""
+    parser = subparsers.add_parser(
+        "report",
+        help="write the reproduction page (figures and a table of numbers) from sweep directories",
+        description=(
+            "Read the sweeps' sweep.json, results.csv and summary.csv, draw the paper's figures "
+            "from all of them together and write a Markdown page with the commands that were run "
+            "and a table of the numbers."
+        ),
+    )
+    parser.add_argument("sweeps", nargs="+", metavar="SWEEP", help="sweep directories")
+    parser.add_argument("--out", default="docs/reproduction.md", help="the page to write (default: %(default)s)")
+    parser.add_argument("--figures", default=None,
+                        help="where the figures go (default: assets/reproduction beside the page)")
+    parser.add_argument("--note", default="", help="a paragraph placed after the introduction")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the command for parsed ``args``; returns the exit code."""
+    from highway_crosswalk.experiments.report import write_report
+
+    with input_errors((ValueError, FileNotFoundError)):
+        path = write_report(args.sweeps, args.out, args.figures, note=args.note)
+    print(path)
+    return 0

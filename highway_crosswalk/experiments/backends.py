@@ -1,0 +1,118 @@
+"""Where a sweep's jobs run: a local pool of fresh processes, or Ray tasks.
+
+Both take picklable module-level functions and report each job's end to a callback in this
+process, so that the sweep writes its tables after every run.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from typing import Any
+
+from highway_crosswalk.common.interrupts import deferred_interrupt
+from highway_crosswalk.experiments.results import INTERRUPTED, failed_record
+
+#: The back-ends :func:`~highway_crosswalk.experiments.sweep.run_sweep` runs jobs on.
+BACKENDS = ("local", "ray")
+
+#: A run's job: its spec as plain data and its run directory.
+Job = tuple[dict[str, Any], str]
+#: Runs one job and returns the run's record.
+RunFunction = Callable[[dict[str, Any], str], dict[str, Any]]
+
+
+def on_pool(
+    calls: Sequence[tuple[Callable[..., Any], tuple[Any, ...]]],
+    workers: int,
+    ended: Callable[[int, Any, BaseException | None], None],
+) -> bool:
+    """Run ``calls`` (function, arguments) on a pool of ``workers`` fresh processes, at most
+    ``workers`` at a time, calling ``ended(index, result, error)`` in this process as each
+    ends. Returns whether the pool was interrupted.
+
+    Ctrl-C reaches the workers too (they share the terminal's process group): each running call
+    checkpoints and stops. Then no other call starts, which is why calls are handed to the pool
+    one per free worker (a pool's own queue would start the next ones). A call ending in
+    KeyboardInterrupt alone (its worker signalled) stops the pool the same way.
+    """
+    waiting = list(range(len(calls)))[::-1]
+    running: dict[Future, int] = {}
+    # "spawn": workers start clean, without the parent's torch threads or open files.
+    context = multiprocessing.get_context("spawn")
+    with (
+        deferred_interrupt() as interrupted,
+        ProcessPoolExecutor(max_workers=max(1, min(workers, len(calls))), mp_context=context) as pool,
+    ):
+        while waiting or running:
+            while waiting and len(running) < workers and not interrupted[0]:
+                index = waiting.pop()
+                function, arguments = calls[index]
+                running[pool.submit(function, *arguments)] = index
+            if not running:
+                break
+            done, _ = wait(running, timeout=0.5, return_when=FIRST_COMPLETED)
+            for future in done:
+                error = future.exception()
+                if isinstance(error, KeyboardInterrupt):
+                    interrupted[0] = True
+                ended(running.pop(future), None if error else future.result(), error)
+        return interrupted[0]
+
+
+def run_on_pool(
+    jobs: Sequence[Job], workers: int, run: RunFunction, finished: Callable[[dict[str, Any]], None]
+) -> None:
+    """Run each job with ``run`` on a local pool (:func:`on_pool`); a dead worker fails its run
+    only. Raises KeyboardInterrupt once the interrupted runs are recorded."""
+
+    def ended(index: int, result: Any, error: BaseException | None) -> None:
+        if error is None:
+            finished(result)
+        elif isinstance(error, KeyboardInterrupt):
+            finished(failed_record(jobs[index][0], INTERRUPTED))
+        else:
+            finished(failed_record(jobs[index][0], f"worker died: {type(error).__name__}: {error}"))
+
+    if on_pool([(run, job) for job in jobs], workers, ended):
+        raise KeyboardInterrupt
+
+
+def run_on_ray(
+    jobs: Sequence[Job],
+    workers: int,
+    ray_address: str | None,
+    run: RunFunction,
+    finished: Callable[[dict[str, Any]], None],
+) -> None:
+    """Run each job with ``run`` as a Ray task of one CPU; a lost task fails its run only.
+
+    :param ray_address: the cluster to join; None starts a local Ray with ``workers`` CPUs.
+    :raises RuntimeError: where Ray is not installed.
+    """
+    try:
+        import ray
+    except ImportError as error:
+        raise RuntimeError("The Ray backend needs Ray: pip install 'highway-crosswalk[ray]'.") from error
+    started_here = not ray.is_initialized()
+    if started_here:
+        if ray_address:
+            ray.init(address=ray_address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+    try:
+        task = ray.remote(num_cpus=1, max_retries=0)(run)
+        pending = {task.remote(*job): job for job in jobs}
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                spec, _ = pending.pop(ref)
+                try:
+                    record = ray.get(ref)
+                except Exception as error:  # noqa: BLE001 - a lost worker fails its run only
+                    record = failed_record(spec, f"ray task failed: {type(error).__name__}: {error}")
+                finished(record)
+    finally:
+        if started_here:
+            ray.shutdown()

@@ -1,0 +1,199 @@
+"""The jobs of a sweep, each run in a worker process (or a Ray task): one run trained by the
+SB3 trainer or evaluated with the rules (:func:`execute_run`), or one fleet of runs
+(:func:`train_fleet_job`). Each job writes and returns its runs' records (result.json)."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import time
+import traceback
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import asdict
+from pathlib import Path
+from typing import IO, Any
+
+from highway_crosswalk.common.files import package_versions
+from highway_crosswalk.common.rundir import RunDir
+from highway_crosswalk.evaluation.evaluator import evaluate
+from highway_crosswalk.experiments.specs import RunSpec, spec_from_dict
+
+logger = logging.getLogger(__name__)
+
+#: Seconds of training between a sweep fleet's checkpoints (OUT/fleets/<fleet id>.ckpt).
+FLEET_CHECKPOINT_SECONDS = 600.0
+
+
+def run_record(spec: RunSpec, run: RunDir, metrics: Mapping[str, Any] | None, error: str, wall_time: float
+            ) -> dict[str, Any]:
+    """The run's result.json: its spec, status (failed where there is an ``error``), metrics,
+    wall time, the trainer's time (from status.json) and package versions."""
+    return {
+        **asdict(spec),
+        "run_id": spec.run_id,
+        "train_options": dict(spec.train_options),
+        "status": "failed" if error else "ok",
+        "metrics": dict(metrics or {}),
+        "error": error,
+        "wall_time": wall_time,
+        **run.training_time(),
+        "versions": package_versions(),
+    }
+
+
+@contextlib.contextmanager
+def _run_log(run: RunDir) -> Iterator[IO[str]]:
+    """Everything printed inside goes to the run's run.log (appended)."""
+    run.path.mkdir(parents=True, exist_ok=True)
+    with (
+        open(run.run_log_path, "a", encoding="utf-8") as log,
+        contextlib.redirect_stdout(log),
+        contextlib.redirect_stderr(log),
+    ):
+        yield log
+
+
+def _stamp() -> str:
+    return time.strftime("%Y-%m-%d %H:%M:%S")
+
+
+# ----------------------------------------------------------------- one run
+
+
+def _train_sb3(spec: RunSpec, run: RunDir) -> dict[str, Any]:
+    """Train with the SB3 trainer, resuming a checkpointed run; returns its eval.json."""
+    from highway_crosswalk.training.sb3 import train
+
+    resume = run.has_checkpoint()
+    train(
+        spec.setting,
+        ped_noise=spec.ped_noise,
+        av_noise=spec.av_noise,
+        seed=spec.seed,
+        episodes=spec.episodes,
+        out=run.path,
+        resume=resume,
+        overwrite=run.holds_training() and not resume,
+        progress=False,
+        eval_episodes=spec.eval_episodes,
+        **dict(spec.train_options),
+    )
+    evaluation = run.finished_eval()
+    if evaluation is None:
+        raise RuntimeError(f"{run.path} finished training without an evaluation")
+    return evaluation
+
+
+def _evaluate_rules(spec: RunSpec) -> dict[str, Any]:
+    return evaluate(
+        spec.setting,
+        ped_noise=spec.ped_noise,
+        av_noise=spec.av_noise,
+        episodes=spec.eval_episodes,
+        seed=spec.seed,
+        progress=False,
+    ).to_dict()
+
+
+def execute_run(spec: RunSpec, run_dir: str | os.PathLike[str]) -> dict[str, Any]:
+    """Run ``spec`` in ``run_dir`` and record it there as result.json; returns that record.
+
+    Setting X is evaluated with the rules; settings 1 and 2 are trained by the spec's trainer
+    (the fleet trainer as a fleet of this one run, :func:`train_fleet_job`). Everything the run
+    prints goes to ``run_dir/run.log``. An exception is caught and recorded (status
+    ``failed``, the error and its traceback in the log), so one bad run never stops a sweep.
+    """
+    run = RunDir(run_dir)
+    if spec.trains and spec.trainer == "fleet":
+        return train_fleet_job([asdict(spec)], [str(run.path)], "cpu", False, 0)[0]
+    start = time.perf_counter()
+    metrics, error = None, ""
+    with _run_log(run) as log:
+        print(f"--- {_stamp()} run {spec.run_id}", flush=True)
+        try:
+            metrics = _train_sb3(spec, run) if spec.trains else _evaluate_rules(spec)
+        except Exception as caught:  # noqa: BLE001 - a sweep records every failure and goes on
+            traceback.print_exc(file=log)
+            error = f"{type(caught).__name__}: {caught}"
+        record = run_record(spec, run, metrics, error, time.perf_counter() - start)
+        print(f"--- status {record['status']} after {record['wall_time']:.1f} s", flush=True)
+    run.write_result(record)
+    return record
+
+
+def execute_run_from_dict(spec: dict[str, Any], run_dir: str) -> dict[str, Any]:
+    """Picklable entry point for workers: :func:`execute_run` of a spec as plain data."""
+    return execute_run(spec_from_dict(spec), run_dir)
+
+
+# ----------------------------------------------------------------- a fleet of runs
+
+
+def train_fleet_job(
+    specs: Sequence[Mapping[str, Any]],
+    run_dirs: Sequence[str],
+    device: str,
+    progress: bool,
+    position: int,
+    checkpoint: str | None = None,
+) -> list[dict[str, Any]]:
+    """Train one fleet of a sweep's runs and record each run (result.json); returns the
+    records, in order. Picklable, for a worker process.
+
+    The fleet resumes from ``checkpoint`` where that file is there (and matches), else it
+    starts afresh (an unfinished run of it is started over). A fleet that fails raises: its
+    runs cannot be recorded one by one.
+
+    :param specs: the runs (``asdict`` of :class:`RunSpec`), with the same train options and
+        evaluation episodes.
+    :param run_dirs: each run's directory.
+    :param device: torch device.
+    :param progress: the fleet's progress bar, on line ``position``.
+    :param checkpoint: the fleet's checkpoint file (None: none).
+    """
+    from highway_crosswalk.training.fleet import CheckpointMismatch, FleetRun, train_fleet
+
+    members = [spec_from_dict(spec) for spec in specs]
+    runs = [RunDir(path) for path in run_dirs]
+    fleet = [
+        FleetRun(spec.setting, spec.ped_noise, spec.av_noise, spec.seed, run.path, spec.episodes)
+        for spec, run in zip(members, runs, strict=True)
+    ]
+    start = time.perf_counter()
+    for run, spec in zip(runs, members, strict=True):
+        with _run_log(run):
+            print(f"--- {_stamp()} run {spec.run_id}: trained in a fleet of {len(members)} runs", flush=True)
+
+    def train(resume: bool) -> list[Any]:
+        return train_fleet(
+            fleet,
+            episodes=max(s.episodes for s in members),
+            eval_episodes=members[0].eval_episodes,
+            device=device,
+            progress=progress,
+            overwrite=not resume,
+            progress_position=position,
+            checkpoint=checkpoint,
+            checkpoint_every=FLEET_CHECKPOINT_SECONDS,
+            resume=resume,
+            **dict(members[0].train_options),
+        )
+
+    results = None
+    if checkpoint is not None and Path(checkpoint).is_file():
+        try:
+            results = train(resume=True)
+        except CheckpointMismatch as error:  # e.g. the sweep asks for other episodes now
+            logger.warning("fleet %s starts over: %s", Path(checkpoint).stem, error)
+    if results is None:
+        results = train(resume=False)
+    wall_time = time.perf_counter() - start
+    records = []
+    for run, spec, result in zip(runs, members, results, strict=True):
+        record = run_record(spec, run, result.evaluation, "", wall_time)
+        with _run_log(run):
+            print(f"--- {_stamp()} status ok after {wall_time:.1f} s (the fleet's time)", flush=True)
+        run.write_result(record)
+        records.append(record)
+    return records

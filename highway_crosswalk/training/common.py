@@ -1,0 +1,146 @@
+"""What both trainers share: the training environment, a run's seeds, its config.json, and
+what a training returns."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from gymnasium import spaces
+
+from highway_crosswalk.common.checks import check_noise, check_seed
+from highway_crosswalk.common.files import json_safe
+from highway_crosswalk.common.rundir import training_config
+from highway_crosswalk.envs.actions import AGENT_INDEX
+from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
+from highway_crosswalk.envs.settings import Setting
+from highway_crosswalk.evaluation.evaluator import evaluate
+
+#: Episodes between the SB3 trainer's checkpoints, by default.
+DEFAULT_CHECKPOINT_EVERY = 250
+#: Offset between the AV's and the pedestrian's model seeds.
+PEDESTRIAN_SEED_OFFSET = 10_000
+#: Offset added to the training seed for the final evaluation, so it sees fresh episodes.
+EVAL_SEED_OFFSET = 1_000_000
+
+
+@dataclass
+class TrainingResult:
+    """What a training produced for one run."""
+
+    run_dir: Path
+    episodes: int
+    """Episodes trained in total (including those before a resume)."""
+    models: dict[str, Path]
+    """The final model zip of each learner."""
+    evaluation: dict[str, Any] | None
+    """The final evaluation (``EvaluationResult.to_dict()``), or None if skipped or stopped."""
+    finished: bool
+    """False when a callback stopped the run early (it can be resumed)."""
+
+
+def run_seeds(seed: int) -> dict[str, int]:
+    """The seeds a run derives from ``seed``: the env's first reset, each learner's model and
+    the final evaluation's."""
+    return {
+        "env": seed,
+        "av": seed,
+        "pedestrian": seed + PEDESTRIAN_SEED_OFFSET,
+        "evaluation": seed + EVAL_SEED_OFFSET,
+    }
+
+
+def check_run_arguments(ped_noise: Any, av_noise: Any, seed: Any) -> tuple[float, float, int]:
+    """A run's noise levels and seed, checked (``ValueError`` naming the bad one)."""
+    return check_noise("ped_noise", ped_noise), check_noise("av_noise", av_noise), check_seed("seed", seed)
+
+
+def make_training_env(setting: Setting, ped_noise: float, av_noise: float) -> CrosswalkEnv:
+    """The env a setting trains on: margin eta_train, the learners controlled, rules for the rest.
+
+    :param setting: setting 1 (AV learns, ``controlled="av"``, rule pedestrian) or 2 (both).
+    :param ped_noise: alpha_ped.
+    :param av_noise: alpha_AV.
+    """
+    config: dict[str, Any] = {
+        "av_noise": av_noise,
+        "pedestrian_noise": ped_noise,
+        "collision_margin": setting.train_collision_margin,
+    }
+    if setting.learners == ("av",):
+        config.update(controlled="av", pedestrian_policy=setting.pedestrian_rule)
+    elif set(setting.learners) == set(AGENT_INDEX):
+        config["controlled"] = "both"
+    else:
+        raise ValueError(
+            f"Setting {setting.name} has no level-2 learner to train; training supports settings 1 and 2."
+        )
+    return CrosswalkEnv(config=config)
+
+
+def learner_spaces(env: CrosswalkEnv, agent: str) -> tuple[spaces.Space, spaces.Space]:
+    """(observation space, action space) of the learner ``agent`` in a training env: the env's
+    own with one learner, its part of the joint spaces with two."""
+    if env.config["controlled"] != "both":
+        return env.observation_space, env.action_space
+    index = AGENT_INDEX[agent]
+    return env.observation_space[index], env.action_space[index]  # type: ignore[index]
+
+
+def run_config(
+    setting: Setting,
+    env: CrosswalkEnv,
+    ped_noise: float,
+    av_noise: float,
+    seed: int,
+    episodes: int,
+    hyperparams: Mapping[str, Any],
+    eval_episodes: int,
+    torch_threads: int | None,
+    trainer: str,
+    **extra: Any,
+) -> dict[str, Any]:
+    """The config.json of a run trained on ``env`` (see
+    :func:`~highway_crosswalk.common.rundir.training_config`)."""
+    return training_config(
+        setting,
+        ped_noise,
+        av_noise,
+        seed,
+        run_seeds(seed),
+        episodes,
+        json_safe(hyperparams),
+        json_safe(dict(env.config)),
+        eval_episodes,
+        torch_threads,
+        trainer,
+        sys.argv,
+        **extra,
+    )
+
+
+def final_evaluation(
+    setting: Setting,
+    ped_noise: float,
+    av_noise: float,
+    seed: int,
+    models: Mapping[str, Path],
+    episodes: int,
+    progress: bool,
+) -> dict[str, Any]:
+    """Evaluate a run's saved models as the paper does (eta = 0.5 m, fresh episodes from the
+    run's evaluation seed); ``EvaluationResult.to_dict()``."""
+    result = evaluate(
+        setting.name,
+        ped_noise=ped_noise,
+        av_noise=av_noise,
+        episodes=episodes,
+        seed=run_seeds(seed)["evaluation"],
+        av_model=str(models["av"]),
+        ped_model=str(models["pedestrian"]) if "pedestrian" in models else None,
+        progress=progress,
+    )
+    return result.to_dict()
