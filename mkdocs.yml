@@ -40,6 +40,7 @@ nav:
       - Your own pedestrian policy: tutorials/custom-pedestrian.md
   - Reproduction: reproduction.md
   - Performance: performance.md
+  - Architecture: architecture.md
   - API reference: api.md
 
 markdown_extensions:

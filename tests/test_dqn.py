@@ -326,5 +326,21 @@ def test_load_agent_errors_name_the_file_and_the_expectation(tmp_path):
     make_model(2).save(ped)
     with pytest.raises(ValueError, match=r"pedestrian\.zip.*model of the pedestrian \(2 actions\).*expected a av"):
         load_agent(ped, agent="av")
-    with pytest.raises(ValueError, match="agent must be one of"):
+    with pytest.raises(ValueError, match="Unknown agent"):
         load_agent(ped, agent="cyclist")
+
+
+def test_hyperparameter_defaults_are_the_models_signature():
+    import inspect
+
+    from highway_crosswalk.agents.hyperparams import DEFAULTS, resolve_hyperparams
+
+    not_hyperparameters = {"self", "policy", "env", "observation_space", "action_space", "seed", "device",
+                           "_init_setup_model", "kwargs", "agent"}
+    signature = {name: parameter.default for name, parameter in inspect.signature(CrosswalkDQN.__init__).parameters.items()
+                 if name not in not_hyperparameters}
+    assert signature == DEFAULTS
+    assert resolve_hyperparams({"gamma": 0.5})["gamma"] == 0.5
+    assert resolve_hyperparams({})["net_arch"] == list(DEFAULTS["net_arch"])
+    with pytest.raises(ValueError, match=r"Unknown hyperparameter\(s\) \['gama'\]"):
+        resolve_hyperparams({"gama": 0.5})

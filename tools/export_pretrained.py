@@ -4,7 +4,7 @@
     python tools/export_pretrained.py --table FILE   # write the docs page of the shipped agents
 
 The first copies RUN/av.zip (and RUN/pedestrian.zip), config.json and eval.json into
-highway_crosswalk/pretrained/NAME/; only a finished run (status.json says so) is accepted.
+highway_crosswalk/agents/pretrained_runs/NAME/; only a finished run (status.json says so) is accepted.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ def write_table(path: Path) -> None:
         "",
         "<!-- Written by `python tools/export_pretrained.py --table docs/pretrained.md`. -->",
         "",
-        "Shipped inside the package (`highway_crosswalk/pretrained/<name>/`: the models, the run's",
+        "Shipped inside the package (`highway_crosswalk/agents/pretrained_runs/<name>/`: the models, the run's",
         "`config.json` and its `eval.json`), made by `highway-crosswalk train` with the default",
         "hyperparameters and copied by `python tools/export_pretrained.py RUN NAME`. Load one with",
         "`highway_crosswalk.agents.pretrained.load_pretrained(name, agent)`, or pass `--pretrained NAME` to",

@@ -14,6 +14,7 @@ import zipfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from highway_crosswalk.envs.actions import ACTIONS_BY_AGENT, check_agent
 from highway_crosswalk.agents.exploration import (
     AV_RANDOM_ACTION_PROBABILITIES,
     PEDESTRIAN_RANDOM_ACTION_PROBABILITIES,
@@ -23,8 +24,6 @@ from highway_crosswalk.agents.exploration import (
 if TYPE_CHECKING:
     from highway_crosswalk.agents.dqn import CrosswalkDQN
 
-#: Number of actions of each agent's action space.
-ACTIONS_BY_AGENT = {"av": 6, "pedestrian": 2}
 
 #: Names served lazily, by the module that defines them.
 _LAZY = {
@@ -53,8 +52,7 @@ def load_agent(path: str | os.PathLike[str], agent: str = "av") -> CrosswalkDQN:
     :raises ValueError: naming the file and what was expected when it is missing, not an SB3
         model zip, or a model of the other agent.
     """
-    if agent not in ACTIONS_BY_AGENT:
-        raise ValueError(f"load_agent: agent must be one of {sorted(ACTIONS_BY_AGENT)}; got {agent!r}.")
+    check_agent("agent", agent)
     file = Path(path)
     if not file.is_file() and file.with_name(file.name + ".zip").is_file():
         file = file.with_name(file.name + ".zip")
@@ -75,7 +73,8 @@ def load_agent(path: str | os.PathLike[str], agent: str = "av") -> CrosswalkDQN:
     n_actions = getattr(model.action_space, "n", None)
     saved_agent = getattr(model, "agent", None)
     if n_actions != ACTIONS_BY_AGENT[agent] or (saved_agent is not None and saved_agent != agent):
-        other = saved_agent or {6: "av", 2: "pedestrian"}.get(int(n_actions or 0), "unknown agent")
+        by_actions = {n: name for name, n in ACTIONS_BY_AGENT.items()}
+        other = saved_agent or by_actions.get(int(n_actions or 0), "unknown agent")
         raise ValueError(
             f"Model file {str(file)!r} holds a model of the {other} ({n_actions} actions); "
             f"expected {expected} with {ACTIONS_BY_AGENT[agent]} actions."

@@ -51,6 +51,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from highway_crosswalk.agents import hyperparams as hp
+from highway_crosswalk.envs.actions import ACTIONS_BY_AGENT
 from highway_crosswalk.agents.exploration import (
     RANDOM_ACTION_PROBABILITIES,
     EpisodeEpsilonSchedule,
@@ -58,7 +59,7 @@ from highway_crosswalk.agents.exploration import (
 )
 
 #: The agent a model acts for, by the size of its action space.
-AGENT_BY_ACTIONS = {6: "av", 2: "pedestrian"}
+AGENT_BY_ACTIONS = {n: agent for agent, n in ACTIONS_BY_AGENT.items()}
 
 
 class DuelingQNetwork(QNetwork):

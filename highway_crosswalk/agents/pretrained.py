@@ -1,7 +1,7 @@
 """Pretrained agents shipped inside the package.
 
 Each pretrained agent is a run directory made by the project's own ``highway-crosswalk train``
-and copied, models and all, into ``highway_crosswalk/pretrained/<name>/`` by
+and copied, models and all, into ``highway_crosswalk/agents/pretrained_runs/<name>/`` by
 ``python tools/export_pretrained.py RUN NAME``: ``av.zip`` (and ``pedestrian.zip`` in setting 2),
 the run's ``config.json`` (setting, noise levels, seed, episodes, hyperparameters, versions) and
 its ``eval.json`` (the final evaluation, eta = 0.5 m). Names follow

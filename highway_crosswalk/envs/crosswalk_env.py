@@ -10,6 +10,7 @@ import numpy as np
 from highway_env.envs.common.abstract import AbstractEnv
 
 from highway_crosswalk.envs.actions import (
+    AGENTS,
     AVAccelerationAction,
     CrosswalkMultiAgentAction,
     PedestrianWalkAction,
@@ -26,8 +27,6 @@ from highway_crosswalk.envs.observations import (
 )
 from highway_crosswalk.envs.road_users import AutonomousVehicle, Pedestrian, is_collision
 from highway_crosswalk.envs.rules import RulePolicy, make_rule
-
-AGENTS = ("av", "pedestrian")
 
 # Keys of AbstractEnv.default_config() that this scenario does not use: its spaces come from
 # its own keys, and it has no other traffic and no keyboard control.

@@ -9,8 +9,8 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from highway_crosswalk.envs.actions import AVAction, PedestrianAction
-from highway_crosswalk.envs.crosswalk_env import AGENTS, CrosswalkEnv
+from highway_crosswalk.envs.actions import AGENTS, AVAction, PedestrianAction
+from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
 from highway_crosswalk.envs.observations import observation_space
 
 

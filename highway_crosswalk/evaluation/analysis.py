@@ -27,7 +27,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from highway_crosswalk.common.rundir import RunInfo, read_run  # noqa: E402
-from highway_crosswalk.envs.actions import AV_ACCELERATIONS, PedestrianAction  # noqa: E402
+from highway_crosswalk.envs.actions import AGENTS, AV_ACCELERATIONS, PedestrianAction  # noqa: E402
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv  # noqa: E402
 from highway_crosswalk.evaluation.evaluator import (  # noqa: E402
     episode_seed,
@@ -52,7 +52,7 @@ def trace_episode(run: RunInfo, seed: int) -> dict[str, np.ndarray | str | bool]
     while not done:
         actions = [
             int(np.asarray(policies[a].predict(env.observe_agent(a), deterministic=True)[0]).reshape(-1)[0])
-            for a in ("av", "pedestrian")
+            for a in AGENTS
         ]
         av_active, ped_active = not env.av.arrived, not env.pedestrian.arrived
         _, _, terminated, truncated, info = env.step(tuple(actions))

@@ -75,7 +75,7 @@ def _sweep_command(runs: Sequence[dict[str, Any]], out: str) -> str:
 
 
 def _percent(row: dict[str, Any], metric: str) -> str:
-    # summaries of earlier versions lack the arrival rates: n/a as for a metric no run measured
+    # a summary without the arrival rates shows n/a, as for a metric no run measured
     values = [row.get(f"{metric}_{s}", math.nan) for s in ("median", "q10", "q90")]
     if any(v != v for v in values):  # NaN: no run measured it
         return "n/a"
