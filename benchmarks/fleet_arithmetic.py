@@ -30,9 +30,9 @@ import numpy as np
 import torch as th
 
 from highway_crosswalk.agents import hyperparams as hp
-from highway_crosswalk.training.fleet.trainer import StackedDQN
+from highway_crosswalk.agents.hyperparams import resolve_hyperparams
 from highway_crosswalk.training.fleet.buffer import FleetSamples
-from highway_crosswalk.training.sb3 import resolve_hyperparams
+from highway_crosswalk.training.fleet.networks import StackedDQN
 
 OBS_DIM, N_ACTIONS = 10, 6
 

@@ -36,23 +36,25 @@ from typing import Any
 import numpy as np
 import torch as th
 
-from highway_crosswalk.training.fleet import trainer as fleet
-from highway_crosswalk.training.fleet.buffer import FleetReplayBuffer
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
+from highway_crosswalk.training.fleet.buffer import FleetReplayBuffer
+from highway_crosswalk.training.fleet.learners import Learners
+from highway_crosswalk.training.fleet.networks import StackedDQN
+from highway_crosswalk.training.fleet.trainer import FleetRun, FleetTrainer
 
 #: The paper's alpha_ped levels, cycled through the fleet's members.
 PED_NOISES = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
 #: (class, method, label) of the timed parts.
 PARTS: tuple[tuple[type, str, str], ...] = (
-    (fleet.FleetTrainer, "_joint_step", "joint step"),
-    (fleet.StackedDQN, "update", "update"),
-    (fleet.StackedDQN, "_forward", "forward"),
-    (fleet.StackedDQN, "_backward", "backward"),
-    (fleet.StackedDQN, "_clip", "clip"),
-    (fleet.StackedDQN, "_adam", "adam"),
+    (FleetTrainer, "_joint_step", "joint step"),
+    (StackedDQN, "update", "update"),
+    (StackedDQN, "_forward", "forward"),
+    (StackedDQN, "_backward", "backward"),
+    (StackedDQN, "_clip", "clip"),
+    (StackedDQN, "_adam", "adam"),
     (FleetReplayBuffer, "sample", "sample"),
     (FleetReplayBuffer, "add", "add"),
-    (fleet._Learners, "act", "act"),
+    (Learners, "act", "act"),
     (CrosswalkEnv, "step", "env.step"),
 )
 
@@ -84,10 +86,10 @@ def main() -> None:
         setattr(cls, name, _timed(method, label, totals))
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            runs = [fleet.FleetRun(args.setting, PED_NOISES[k % len(PED_NOISES)], seed=k, out=f"{tmp}/run{k}")
+            runs = [FleetRun(args.setting, PED_NOISES[k % len(PED_NOISES)], seed=k, out=f"{tmp}/run{k}")
                     for k in range(args.members)]
-            trainer = fleet.FleetTrainer(runs, episodes=10**9, eval_episodes=0, progress=False,
-                                         learning_starts=args.warmup // 2)
+            trainer = FleetTrainer(runs, episodes=10**9, eval_episodes=0, progress=False,
+                                   learning_starts=args.warmup // 2)
             trainer.open_runs()
             for _ in range(args.warmup):
                 trainer.step()

@@ -37,7 +37,7 @@ from typing import Any
 import torch as th
 from train_speed import time_trainer  # the single run: train_speed.py's setting-1 trainer loop
 
-from highway_crosswalk.training.fleet.trainer import FleetRun, FleetTrainer
+from highway_crosswalk.training.fleet import FleetRun, FleetTrainer
 
 #: The paper's alpha_ped levels, cycled through the fleet's members.
 PED_NOISES = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
@@ -73,9 +73,7 @@ def time_fleet(members: int, steps: int, warmup: int, device: str, first_seed: i
             th.cuda.synchronize()
         elapsed = time.perf_counter() - start
         rate = (int(av.num_timesteps.sum()) - first) / elapsed
-        for state in trainer.runs:
-            for handle in state.handles.values():
-                handle.close()
+        trainer._close_logs()
     return rate
 
 

@@ -22,8 +22,8 @@ import statistics
 from pathlib import Path
 
 from highway_crosswalk.agents import CrosswalkDQN
-from highway_crosswalk.training.fleet.trainer import FleetRun, train_fleet
 from highway_crosswalk.evaluation.evaluator import evaluate
+from highway_crosswalk.training.fleet import FleetRun, train_fleet
 
 
 def main() -> None:

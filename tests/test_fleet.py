@@ -15,16 +15,12 @@ from stable_baselines3.common.utils import polyak_update
 
 from highway_crosswalk.agents import load_agent
 from highway_crosswalk.agents.dqn import CrosswalkDQN
-from highway_crosswalk.training.fleet.trainer import (
-    FleetRun,
-    FleetTrainer,
-    StackedDQN,
-    _equal_runs,
-    main,
-    train_fleet,
-)
+from highway_crosswalk.agents.hyperparams import resolve_hyperparams
+from highway_crosswalk.common.rundir import LOG_COLUMNS
+from highway_crosswalk.training import train
+from highway_crosswalk.training.fleet import CheckpointMismatch, FleetRun, FleetTrainer, train_fleet
 from highway_crosswalk.training.fleet.buffer import FleetReplayBuffer
-from highway_crosswalk.training.sb3 import LOG_COLUMNS, resolve_hyperparams, train
+from highway_crosswalk.training.fleet.networks import StackedDQN, _equal_runs
 
 OBS_SPACE = spaces.Box(-np.inf, np.inf, (10,), np.float32)
 CAPACITY = 40
@@ -198,7 +194,7 @@ def test_members_learning_alone_update_as_a_fleet_of_just_them(gather_share: flo
                                                                monkeypatch: pytest.MonkeyPatch) -> None:
     """Nothing is shared between members: those learning at a step (in any order) update bit
     for bit as a fleet of only them would, and the others are not touched."""
-    import highway_crosswalk.training.fleet.trainer as fleet_module
+    import highway_crosswalk.training.fleet.networks as fleet_module
 
     monkeypatch.setattr(fleet_module, "_GATHER_SHARE", gather_share)
     hyper = resolve_hyperparams({"net_arch": [32, 32]})
@@ -362,6 +358,24 @@ def test_saved_members_load_and_act_in_the_run_layout(tmp_path) -> None:
     np.testing.assert_allclose(q_model, q_fleet, rtol=1e-5, atol=1e-6)
 
 
+def test_snapshots_are_the_members_after_so_many_episodes(tmp_path) -> None:
+    train_fleet([FleetRun("2", 0.1, seed=6, out=tmp_path / "long")], episodes=6, eval_episodes=0,
+                progress=False, snapshot_every=2, **TINY)
+    train_fleet([FleetRun("2", 0.1, seed=6, out=tmp_path / "short")], episodes=4, eval_episodes=0,
+                progress=False, **TINY)
+    snapshots = tmp_path / "long" / "snapshots"
+    assert sorted(p.name for p in snapshots.iterdir()) == [
+        "ep2_av.zip", "ep2_pedestrian.zip", "ep4_av.zip", "ep4_pedestrian.zip"]  # the end is av.zip
+    for agent in ("av", "pedestrian"):
+        snapshot = load_agent(snapshots / f"ep4_{agent}.zip", agent=agent)
+        final = load_agent(tmp_path / "short" / f"{agent}.zip", agent=agent)
+        assert snapshot._episode_num == final._episode_num == 4
+        for key, value in final.policy.state_dict().items():
+            assert th.equal(snapshot.policy.state_dict()[key], value), key
+    with pytest.raises(ValueError, match="snapshot_every must be a positive integer"):
+        FleetTrainer([FleetRun("1", 0.0, out=tmp_path / "bad")], snapshot_every=0)
+
+
 def test_bad_arguments_raise_clear_errors(tmp_path) -> None:
     run = FleetRun("1", 0.0, out=tmp_path / "r")
     with pytest.raises(ValueError, match="device must be one of"):
@@ -387,17 +401,9 @@ def test_existing_run_is_not_overwritten_without_overwrite(tmp_path) -> None:
     assert len(_log(tmp_path / "r" / "av_log.csv")) == 3
 
 
-def test_command_line(tmp_path, capsys) -> None:
-    assert main(["--ped-noise", "0.0,0.1", "--seeds", "0", "--episodes", "1", "--eval-episodes", "0",
-                 "--out", str(tmp_path), "--no-progress"]) == 0
-    printed = capsys.readouterr().out.split()
-    assert len(printed) == 2 and all((tmp_path / name).is_dir() for name in ("s1_ped0_seed0", "s1_ped0.1_seed0"))
-    with pytest.raises(SystemExit):
-        main(["--settings", "X", "--out", str(tmp_path / "x"), "--episodes", "1"])
-
-
 def test_sweep_with_the_fleet_trainer(tmp_path) -> None:
-    from highway_crosswalk.experiments.sweep import make_specs, run_sweep
+    from highway_crosswalk.experiments.specs import make_specs
+    from highway_crosswalk.experiments.sweep import run_sweep
 
     specs = make_specs(["1", "2", "X"], [0.0], [0], episodes=2, eval_episodes=2, trainer="fleet", train_options=TINY)
     outcome = run_sweep(specs, tmp_path, workers=1, progress=False)
@@ -414,7 +420,8 @@ def test_sweep_with_the_fleet_trainer(tmp_path) -> None:
 
 
 def test_sweep_records_a_failed_fleet(tmp_path) -> None:
-    from highway_crosswalk.experiments.sweep import make_specs, run_sweep
+    from highway_crosswalk.experiments.specs import make_specs
+    from highway_crosswalk.experiments.sweep import run_sweep
 
     specs = make_specs(["1"], [0.0, 0.1], [0], episodes=1, eval_episodes=1, trainer="fleet",
                        train_options={"not_a_parameter": 1})
@@ -425,7 +432,7 @@ def test_sweep_records_a_failed_fleet(tmp_path) -> None:
 
 
 def test_flushed_denormals_is_scoped_and_leaves_the_setting() -> None:
-    from highway_crosswalk.training.fleet.trainer import _flushes_denormals, flushed_denormals
+    from highway_crosswalk.training.fleet.networks import _flushes_denormals, flushed_denormals
 
     if not th.set_flush_denormal(False):
         pytest.skip("this CPU cannot flush denormals")
@@ -490,7 +497,8 @@ def test_resumed_fleet_plays_on_exactly_as_the_uninterrupted_one(tmp_path, moved
 
 
 def test_checkpoint_naming_its_runs_by_path_resumes_where_the_names_match(tmp_path) -> None:
-    """Checkpoints of earlier versions name each run by its whole directory path."""
+    """A checkpoint whose fingerprint names each run by its whole directory path resumes
+    where the directories' names match."""
     checkpoint = tmp_path / "fleet.ckpt"
     trainer = FleetTrainer(_fleet_runs(tmp_path / "sweep"), episodes=6, eval_episodes=0, progress=False,
                            checkpoint=checkpoint, **TINY)
@@ -509,6 +517,43 @@ def test_checkpoint_naming_its_runs_by_path_resumes_where_the_names_match(tmp_pa
     with pytest.raises(ValueError, match="different fleet.*runs"):
         FleetTrainer(renamed, episodes=6, eval_episodes=0, progress=False, checkpoint=checkpoint,
                      resume=True, **TINY).load_checkpoint(checkpoint)
+
+
+class _OldLayoutObject:
+    """Stands for an object of the package's earlier layout in a pickled checkpoint."""
+
+
+@pytest.mark.parametrize("missing", ["module", "class"])
+def test_checkpoint_of_the_earlier_layout_is_refused_as_a_mismatch(tmp_path, monkeypatch,
+                                                                   missing: str) -> None:
+    """A checkpoint naming modules (``highway_crosswalk.agents.fleet``) or classes that no
+    longer exist is refused with CheckpointMismatch, which the sweep answers by starting the
+    fleet afresh."""
+    import sys
+    import types
+
+    import highway_crosswalk.training.fleet.trainer as trainer_module
+
+    if missing == "module":
+        name = "highway_crosswalk.agents.fleet"  # the fleet's module in the earlier layout
+        module = types.ModuleType(name)
+        monkeypatch.setitem(sys.modules, name, module)
+        holder: object = module
+    else:
+        name = trainer_module.__name__
+        holder = trainer_module
+    monkeypatch.setattr(_OldLayoutObject, "__module__", name)
+    monkeypatch.setattr(holder, "_OldLayoutObject", _OldLayoutObject, raising=False)
+    checkpoint = tmp_path / "fleet.ckpt"
+    th.save({"format": 1, "fingerprint": {}, "fleets": {"av": _OldLayoutObject()}, "runs": [],
+             "seconds": 0.0}, checkpoint)
+    monkeypatch.undo()  # the module (or the class) is gone, as after an upgrade
+    trainer = FleetTrainer(_fleet_runs(tmp_path), episodes=6, eval_episodes=0, progress=False,
+                           checkpoint=checkpoint, resume=True, **TINY)
+    with pytest.raises(CheckpointMismatch, match=r"earlier version of highway-crosswalk \(format 1\); "
+                                                 "start the fleet afresh"):
+        trainer.train()
+    assert not (tmp_path / "f1").exists()  # nothing written for a refused checkpoint
 
 
 def test_checkpoint_of_another_fleet_is_refused(tmp_path) -> None:
@@ -530,14 +575,16 @@ def test_checkpoint_of_another_fleet_is_refused(tmp_path) -> None:
 
 
 def test_sweep_resumes_an_interrupted_fleet_from_its_checkpoint(tmp_path) -> None:
-    from highway_crosswalk.experiments.sweep import _fleet_run, fleet_id, make_specs, run_sweep
+    from highway_crosswalk.experiments.specs import make_specs
+    from highway_crosswalk.experiments.sweep import fleet_id, run_sweep
 
     specs = make_specs(["1", "2"], [0.1], [0], episodes=5, eval_episodes=2, trainer="fleet", train_options=TINY)
     run_sweep(specs, tmp_path / "whole", workers=1, progress=False)
     # a sweep whose one fleet was killed after a checkpoint, mid-way
     out = tmp_path / "cut"
     fleets_dir = out / "fleets"
-    runs = [_fleet_run(spec, out / "runs" / spec.run_id) for spec in specs]
+    runs = [FleetRun(spec.setting, spec.ped_noise, spec.av_noise, spec.seed, out / "runs" / spec.run_id,
+                     spec.episodes) for spec in specs]
     trainer = FleetTrainer(runs, episodes=5, eval_episodes=2, progress=False, overwrite=True, **TINY)
     trainer.open_runs()
     while sum(s.done for s in trainer.runs) < 4:

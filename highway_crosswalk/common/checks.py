@@ -34,7 +34,8 @@ def check_noise(name: str, value: Any) -> float:
 def check_int(name: str, value: Any, low: int = 0) -> int:
     """An integer >= ``low`` (0 for seeds, 1 for counts); booleans are refused."""
     if isinstance(value, bool) or not isinstance(value, _INTEGER_TYPES) or value < low:
-        raise ValueError(f"{name} must be an integer >= {low}; got {value!r}.")
+        kind = "a positive integer" if low == 1 else f"an integer >= {low}"
+        raise ValueError(f"{name} must be {kind}; got {value!r}.")
     return int(value)
 
 

@@ -10,6 +10,7 @@ agent) is a directory::
     av_log.csv, ...         one row per episode per learner (:data:`LOG_COLUMNS`)
     tensorboard/<agent>/    TensorBoard event files (SB3 trainer)
     checkpoints/            the SB3 trainer's latest checkpoint
+    snapshots/              models saved during training, where asked (``ep<N>_<agent>.zip``)
     eval.json               the final evaluation (eta = 0.5 m), the schema of ``evaluate --json``
     run.log, result.json    in a sweep: everything the run printed, and its record
 
@@ -56,6 +57,7 @@ TRAINING_ENTRIES = (
     "checkpoints",
     "checkpoints.tmp",
     "checkpoints.old",
+    "snapshots",
 )
 
 
@@ -155,6 +157,10 @@ class RunDir:
     def model_path(self, agent: str) -> Path:
         """``<agent>.zip``: the final model of a learner."""
         return self.path / f"{agent}.zip"
+
+    def snapshot_path(self, agent: str, episodes: int) -> Path:
+        """``snapshots/ep<episodes>_<agent>.zip``: a learner's model after ``episodes``."""
+        return self.path / "snapshots" / f"ep{episodes}_{agent}.zip"
 
     def episode_log_path(self, agent: str) -> Path:
         """``<agent>_log.csv``: a learner's per-episode log."""

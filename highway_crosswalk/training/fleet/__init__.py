@@ -1,7 +1,15 @@
-"""The fleet: many level-2 learners trained in lock-step, their networks stacked."""
+"""The fleet: many level-2 learners trained in lock-step, their networks stacked.
+
+:mod:`~highway_crosswalk.training.fleet.trainer` runs the fleet (its runs, the joint step, the
+run directories), :mod:`~highway_crosswalk.training.fleet.learners` one agent kind's members,
+:mod:`~highway_crosswalk.training.fleet.networks` their batched networks and update,
+:mod:`~highway_crosswalk.training.fleet.buffer` their replay buffers and
+:mod:`~highway_crosswalk.training.fleet.checkpoint` the fleet's checkpoint.
+"""
 
 from __future__ import annotations
 
-from highway_crosswalk.training.fleet.trainer import CheckpointMismatch, FleetRun, FleetTrainer, train_fleet
+from highway_crosswalk.training.fleet.checkpoint import CheckpointMismatch
+from highway_crosswalk.training.fleet.trainer import FleetRun, FleetTrainer, train_fleet
 
 __all__ = ["CheckpointMismatch", "FleetRun", "FleetTrainer", "train_fleet"]

@@ -1,0 +1,171 @@
+"""A fleet's checkpoint: the whole state of a fleet in one file, to resume it exactly.
+
+The file (``torch.save`` of a dict) holds every member's networks, Adam moments and step
+counts, replay buffers, generators and counters, each run's environment mid-episode, the
+training time so far, and a *fingerprint* of what the fleet was asked to train (its runs,
+their episodes, the hyperparameters, the evaluation episodes). A resumed fleet plays on
+exactly as the interrupted one would have: same logs, same weights, bit for bit; each run's
+log is cut back to the episodes the checkpoint has seen.
+
+A checkpoint of another fleet, of another format, or one whose pickled objects this version
+of the package no longer has is refused with :class:`CheckpointMismatch`, so that a caller
+(the sweep) can start the fleet afresh. The file is a pickle: load only your own.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import torch as th
+
+from highway_crosswalk.common.files import atomic_path, json_safe
+
+if TYPE_CHECKING:
+    from highway_crosswalk.training.fleet.trainer import FleetTrainer
+
+#: Version of the fleet checkpoint's layout (what :func:`load_checkpoint` reads).
+CHECKPOINT_FORMAT = 2
+#: What a run takes over from the checkpoint's copy of it.
+_RUN_FIELDS = ("env", "done", "obs", "active", "stats", "start_episode")
+
+
+class CheckpointMismatch(ValueError):
+    """A fleet checkpoint written for other runs, episodes or hyperparameters (or another
+    format, or by an earlier version of the package) than the trainer asked to resume it."""
+
+
+def fingerprint(trainer: FleetTrainer) -> dict[str, Any]:
+    """What a checkpoint must have been written with to be resumed by ``trainer``.
+
+    A run is known by its directory's name, not its path, so that a sweep directory moved or
+    copied elsewhere (another machine) resumes its fleets.
+
+    :param trainer: the fleet.
+    """
+    return json_safe(
+        {
+            "runs": [
+                {
+                    "setting": str(s.run.setting),
+                    "ped_noise": float(s.run.ped_noise),
+                    "av_noise": float(s.run.av_noise),
+                    "seed": int(s.run.seed),
+                    "out": s.rundir.path.name,
+                    "episodes": s.episodes,
+                }
+                for s in trainer.runs
+            ],
+            "hyperparams": trainer.hyper,
+            "eval_episodes": trainer.eval_episodes,
+        }
+    )
+
+
+def _by_name(fingerprint: Mapping[str, Any]) -> dict[str, Any]:
+    """``fingerprint`` with each run's directory reduced to its name (a fingerprint may name
+    it by its whole path)."""
+    runs = fingerprint.get("runs")
+    if not isinstance(runs, list):
+        return dict(fingerprint)
+    return {
+        **fingerprint,
+        "runs": [
+            {**run, "out": Path(str(run.get("out", ""))).name} if isinstance(run, dict) else run
+            for run in runs
+        ],
+    }
+
+
+def save_checkpoint(
+    trainer: FleetTrainer, path: str | os.PathLike[str], seconds: float = 0.0
+) -> None:
+    """Write the whole fleet's state to ``path`` (atomically:
+    :func:`~highway_crosswalk.common.files.atomic_path`), and each run's status.json with its
+    episodes so far.
+
+    :param trainer: the fleet, between two joint steps.
+    :param path: the checkpoint file.
+    :param seconds: training time so far (all sessions), carried on by a resumed fleet into
+        the runs' ``train_seconds``.
+    """
+    path = Path(path)
+    for state in trainer.runs:
+        for log in state.logs.values():
+            log.flush()  # the logs hold exactly the episodes the checkpoint has seen
+    payload = {
+        "format": CHECKPOINT_FORMAT,
+        "fingerprint": fingerprint(trainer),
+        "fleets": trainer.fleets,
+        "runs": trainer.runs,
+        "seconds": float(seconds),
+    }
+    with atomic_path(path) as tmp:
+        th.save(payload, tmp)
+    for state in trainer.runs:
+        state.rundir.write_status(
+            state.done, state.episodes, False, trainer="fleet", checkpoint=str(path.resolve())
+        )
+
+
+def _earlier(path: Path, found: int, detail: str | None = None) -> str:
+    """The refusal of a checkpoint of an earlier format ``found``."""
+    why = "" if detail is None else f" ({detail})"
+    return (
+        f"{str(path)!r} was written by an earlier version of highway-crosswalk (format {found}); "
+        f"start the fleet afresh{why}."
+    )
+
+
+def load_checkpoint(trainer: FleetTrainer, path: str | os.PathLike[str]) -> None:
+    """Continue ``trainer`` from the checkpoint at ``path``: every member, generator and
+    environment as they were when it was written, and each run's logs cut back to its
+    episodes then.
+
+    :param trainer: the fleet, built with the runs and hyperparameters of the checkpoint.
+    :param path: the checkpoint file.
+    :raises CheckpointMismatch: (a ValueError) if the checkpoint was written for other runs,
+        episodes or hyperparameters, in another format, or by an earlier version of the
+        package whose objects no longer unpickle.
+    :raises ValueError: if a run's log holds fewer episodes than the checkpoint has seen.
+    """
+    path = Path(path)
+    try:
+        payload = th.load(path, map_location=trainer.device, weights_only=False)
+    except (ImportError, AttributeError) as error:
+        # the pickle names modules or classes of the package's format-1 layout
+        raise CheckpointMismatch(_earlier(path, 1, f"{type(error).__name__}: {error}")) from error
+    found = payload.get("format") if isinstance(payload, dict) else None
+    if found != CHECKPOINT_FORMAT:
+        if isinstance(found, int) and 0 < found < CHECKPOINT_FORMAT:
+            raise CheckpointMismatch(_earlier(path, found))
+        raise CheckpointMismatch(
+            f"{str(path)!r} is not a fleet checkpoint of format {CHECKPOINT_FORMAT}."
+        )
+    ours, theirs = fingerprint(trainer), _by_name(payload["fingerprint"])
+    if ours != theirs:
+        different = sorted(key for key in ours if ours[key] != theirs.get(key))
+        raise CheckpointMismatch(
+            f"The checkpoint {str(path)!r} was written for a different fleet "
+            f"({', '.join(different)} differ); resume it with the same runs and "
+            "hyperparameters, or start afresh."
+        )
+    trainer.fleets = payload["fleets"]
+    for fleet in trainer.fleets.values():
+        fleet.net.device = th.device(trainer.device)
+    for state, saved in zip(trainer.runs, payload["runs"], strict=True):
+        for name in _RUN_FIELDS:
+            setattr(state, name, getattr(saved, name))
+        state.logs = state.rundir.open_episode_logs(state.agents, keep=state.done)
+    trainer.seconds_before = float(payload["seconds"])
+
+
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "CheckpointMismatch",
+    "fingerprint",
+    "load_checkpoint",
+    "save_checkpoint",
+]

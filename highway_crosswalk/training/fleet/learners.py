@@ -1,0 +1,226 @@
+"""One agent kind's learners in a fleet: their stacked networks, replay buffers, exploration
+and the order in which each joint step stores, counts and learns.
+
+Exploration is per member: the episode-counted epsilon
+(:class:`~highway_crosswalk.agents.exploration.EpisodeEpsilonSchedule`) and the agent's
+random-action distribution, drawn from each member's own generator with the same calls as
+:meth:`~highway_crosswalk.agents.dqn.CrosswalkDQN.predict`. Each step follows the hand-driven
+:func:`~highway_crosswalk.training.sb3.run_episode` loop: store the transition, count it,
+update the target network where due, then one gradient step once past ``learning_starts``.
+Nothing is shared between members: each has its own seeds, generators, counters and buffer.
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from highway_crosswalk.agents.dqn import CrosswalkDQN
+from highway_crosswalk.agents.exploration import (
+    RANDOM_ACTION_PROBABILITIES,
+    EpisodeEpsilonSchedule,
+    check_probabilities,
+)
+from highway_crosswalk.training.fleet.buffer import FleetReplayBuffer
+from highway_crosswalk.training.fleet.networks import StackedDQN
+
+
+@dataclass
+class Learners:
+    """One agent kind's fleet: networks, buffers and per-member counters and generators.
+
+    :param agent: 'av' or 'pedestrian'.
+    :param net: the members' stacked networks.
+    :param buffer: the members' replay buffers.
+    :param seeds: each member's model seed.
+    :param schedule: the episode-counted epsilon (fleet-wide).
+    :param random_p: the agent's random-action distribution.
+    :param learning_starts: transitions a member stores before it learns.
+    :param target_update_interval: a member's transitions between target updates.
+    :param batch_size: transitions per gradient step.
+    :param rngs: each member's exploration generator.
+    :param num_timesteps: each member's stored transitions.
+    :param episode_num: each member's finished episodes.
+    :param n_updates: each member's gradient steps.
+    :param losses: each member's losses in its current episode.
+    """
+
+    agent: str
+    net: StackedDQN
+    buffer: FleetReplayBuffer
+    seeds: list[int]
+    schedule: EpisodeEpsilonSchedule
+    random_p: np.ndarray
+    learning_starts: int
+    target_update_interval: int
+    batch_size: int
+    rngs: list[np.random.Generator] = field(default_factory=list)
+    num_timesteps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    episode_num: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    n_updates: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    losses: list[list[float]] = field(default_factory=list)
+
+    def act(self, members: list[int], obs: np.ndarray) -> np.ndarray:
+        """Epsilon-greedy actions of ``members`` for their observations ``obs`` [M, obs_dim],
+        each drawn as :meth:`CrosswalkDQN.predict` draws them (coin flip, then a random
+        action from ``random_p`` or the greedy one).
+
+        :param members: member indices [M].
+        :param obs: their observations [M, obs_dim].
+        :returns: their actions [M].
+        """
+        out = np.zeros(len(members), dtype=np.int64)
+        greedy_rows = []
+        # Generator.choice(n, size=1, p=p) is cumsum, normalise, one random(), searchsorted
+        # 'right': the same draw and the same action, without its per-call checks
+        cdf = np.cumsum(self.random_p)
+        cdf = (cdf / cdf[-1]).tolist()
+        for row, k in enumerate(members):
+            rng = self.rngs[k]
+            if rng.random() < self.schedule(int(self.episode_num[k])):
+                out[row] = bisect.bisect_right(cdf, rng.random())
+            else:
+                greedy_rows.append(row)
+        if greedy_rows:
+            full = np.zeros((self.net.members, obs.shape[1]), dtype=np.float32)
+            chosen = [members[r] for r in greedy_rows]
+            full[chosen] = obs[greedy_rows]
+            out[greedy_rows] = self.net.greedy(full)[chosen]
+        return out
+
+    def step(
+        self,
+        members: list[int],
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        actions: np.ndarray,
+        rewards: np.ndarray,
+        dones: np.ndarray,
+        timeouts: np.ndarray,
+    ) -> None:
+        """Store one transition per member, count it, update targets that are due and take
+        one gradient step for each member past ``learning_starts`` (run_episode's order).
+
+        :param members: member indices [M].
+        :param obs: observations [M, obs_dim] the actions were taken in.
+        :param next_obs: observations [M, obs_dim] after the step.
+        :param actions: actions taken [M].
+        :param rewards: rewards [M].
+        :param dones: 1 where the member's trajectory ended (terminal or time-out) [M].
+        :param timeouts: 1 where it ended at the timeout [M].
+        """
+        if not members:
+            return
+        index = np.asarray(members, dtype=np.int64)
+        self.buffer.add(index, obs, next_obs, actions, rewards, dones, timeouts)
+        self.num_timesteps[index] += 1
+        due = index[self.num_timesteps[index] % max(self.target_update_interval, 1) == 0]
+        self.net.update_target(due)
+        learning = np.sort(index[self.num_timesteps[index] > self.learning_starts])
+        if len(learning):
+            _, batch = self.buffer.sample(learning, self.batch_size)
+            losses = self.net.update(learning, batch)
+            self.n_updates[learning] += 1
+            for k, loss in zip(learning, losses, strict=True):
+                self.losses[k].append(float(loss))
+
+    def export_member(self, k: int, model: CrosswalkDQN) -> None:
+        """Write member ``k`` into ``model`` (built by :func:`member_dqn` with its seed):
+        weights, Adam state, counters and generator states; the replay buffer is not copied.
+
+        :param k: the member.
+        :param model: the model to write into.
+        """
+        self.net.export_member(k, model)
+        model.num_timesteps = int(self.num_timesteps[k])
+        model._n_calls = int(self.num_timesteps[k])
+        model._episode_num = int(self.episode_num[k])
+        model._n_updates = int(self.n_updates[k])
+        model.exploration_rate = model.current_epsilon()
+        model.exploration_rng.bit_generator.state = self.rngs[k].bit_generator.state
+        rb_rng = model.replay_buffer.rng  # type: ignore[union-attr]
+        rb_rng.bit_generator.state = self.buffer.rngs[k].bit_generator.state
+
+
+def member_dqn(
+    agent: str, seed: int, spaces: tuple[Any, Any], hyper: Mapping[str, Any]
+) -> CrosswalkDQN:
+    """A fresh :class:`CrosswalkDQN` of a member, as :func:`~highway_crosswalk.training.sb3.train`
+    builds it.
+
+    :param agent: 'av' or 'pedestrian'.
+    :param seed: the member's model seed.
+    :param spaces: (observation space, action space) of the learner.
+    :param hyper: resolved hyperparameters.
+    """
+    return CrosswalkDQN(
+        observation_space=spaces[0], action_space=spaces[1], agent=agent, seed=seed, **hyper
+    )
+
+
+def build_learners(
+    agent: str,
+    seeds: Sequence[int],
+    spaces: Sequence[tuple[Any, Any]],
+    hyper: Mapping[str, Any],
+    device: str,
+) -> Learners:
+    """The fleet of one agent kind, each member starting as the run trained alone would.
+
+    :param agent: 'av' or 'pedestrian'.
+    :param seeds: each member's model seed.
+    :param spaces: each member's (observation space, action space); all of one shape.
+    :param hyper: resolved hyperparameters (fleet-wide).
+    :param device: torch device of the networks.
+    """
+    h = hyper
+    k = len(seeds)
+    obs_space, act_space = spaces[0]
+    n_actions = int(act_space.n)
+    net = StackedDQN(k, int(np.prod(obs_space.shape)), n_actions, h, device)
+    member_seeds = [int(seed) for seed in seeds]
+    for member, (seed, member_spaces) in enumerate(zip(member_seeds, spaces, strict=True)):
+        model = member_dqn(agent, seed, member_spaces, h)  # the initial weights train() would get
+        net.load_member(member, model)
+        del model
+    buffer = FleetReplayBuffer(
+        k,
+        int(h["buffer_size"]),
+        net.obs_dim,
+        int(h["n_steps"]),
+        [float(h["gamma"])] * k,
+        member_seeds,
+        bool(h["combined_replay"]),
+    )
+    probabilities = h["random_action_probabilities"]
+    random_p = check_probabilities(
+        RANDOM_ACTION_PROBABILITIES[agent] if probabilities is None else tuple(probabilities),
+        n_actions,
+    )
+    return Learners(
+        agent=agent,
+        net=net,
+        buffer=buffer,
+        seeds=member_seeds,
+        schedule=EpisodeEpsilonSchedule(
+            int(h["random_episodes"]),
+            int(h["epsilon_decay_end"]),
+            float(h["exploration_final_eps"]),
+        ),
+        random_p=random_p,
+        learning_starts=int(h["learning_starts"]),
+        target_update_interval=int(h["target_update_interval"]),
+        batch_size=int(h["batch_size"]),
+        rngs=[np.random.default_rng([s, 0]) for s in member_seeds],
+        num_timesteps=np.zeros(k, dtype=np.int64),
+        episode_num=np.zeros(k, dtype=np.int64),
+        n_updates=np.zeros(k, dtype=np.int64),
+        losses=[[] for _ in range(k)],
+    )
+
+
+__all__ = ["Learners", "build_learners", "member_dqn"]

@@ -1,0 +1,541 @@
+"""The stacked networks of a fleet: the Q-networks of K members of one agent kind as one
+batched computation.
+
+:class:`StackedDQN` holds the K Q-networks of one agent kind (the AV fleet: 6 actions; the
+pedestrian fleet: 2 actions) as stacked weights ``[K, in, out]`` (online and target copies).
+One update step computes each member's double-DQN (or plain max) n-step target and its
+Huber(delta) loss averaged over its batch, back-propagates it by hand through the MLP (the
+products autograd would run, as batched matrix products), clips the member's own global
+gradient norm as ``torch.nn.utils.clip_grad_norm_`` (coefficient ``max_norm / (norm + 1e-6)``
+clamped to 1) and applies Adam (SB3's default: betas (0.9, 0.999), eps 1e-8, no weight decay)
+with the member's own step count: torch's fused Adam kernel (what ``Adam(fused=True)`` runs)
+on ranges of members, or, where that kernel is missing, the same formula vectorised over
+members. Only the members that learn this step are touched; the others stay bit-identical
+(they get a zero loss weight, or where at most half the members learn they are not computed
+at all, and are left out of the Adam step).
+
+A member's arithmetic is that of a :class:`~highway_crosswalk.agents.dqn.CrosswalkDQN`
+update (``train(gradient_steps=1)``): same initial weights (copied in from a ``CrosswalkDQN``
+built with the member's seed), same order of operations; only the float rounding of batched
+matrix products differs (about 1e-7).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+import numpy as np
+import torch as th
+from torch import nn
+from torch.nn import functional as F
+
+from highway_crosswalk.agents.dqn import CrosswalkDQN
+from highway_crosswalk.training.fleet.buffer import FleetSamples
+
+#: Adam's constants as SB3 builds DQN's optimizer (torch defaults; SB3 passes only lr).
+ADAM_BETAS = (0.9, 0.999)
+ADAM_EPS = 1e-8
+#: torch.nn.utils.clip_grad_norm_'s guard in clip_coef = max_norm / (norm + 1e-6).
+CLIP_EPS = 1e-6
+#: Elements per member that let torch's fused Adam take several members' slices of a tensor
+#: in one piece and still round each member as it rounds one alone (a multiple of the CPU
+#: kernel's vector width, 16 floats with AVX-512, with room to spare).
+_ADAM_BLOCK = 64
+#: An update where at most this share of the members learn computes only them (their weights
+#: gathered, their gradients put back); above it the idle members run along with a zero
+#: loss weight, since the gathers would cost what they save (benchmarks/fleet_arithmetic.py).
+_GATHER_SHARE = 0.5
+
+
+def _flushes_denormals() -> bool:
+    """Whether this thread's CPU float unit now flushes subnormal numbers to zero (torch can
+    set it, :func:`torch.set_flush_denormal`, but not report it)."""
+    return float((th.tensor([1e-39]) * 2.0).item()) == 0.0
+
+
+@contextmanager
+def flushed_denormals(enabled: bool = True) -> Iterator[None]:
+    """Flush subnormal floats to zero on this thread's CPU while inside (where the CPU can),
+    and leave the setting as it was after.
+
+    Why the fleet wants it: Adam's first moment of a parameter whose gradient is exactly zero
+    (a dead ReLU unit) decays by 0.9 per step into subnormal floats within about 800 steps,
+    and x86 CPUs compute on subnormals some 20 times slower; in a fleet they made the Adam
+    step about 2.5 times slower. Flushing changes only values below 1.2e-38 (to zero), far
+    below the float rounding of the weights they would move.
+    """
+    if not enabled or _flushes_denormals():
+        yield
+        return
+    th.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        th.set_flush_denormal(False)
+
+
+def _equal_runs(learns: np.ndarray, steps: np.ndarray) -> list[tuple[int, int]]:
+    """Maximal ranges ``[first, stop)`` of consecutive members that all learn and share one
+    step count: the pieces of one fused Adam call."""
+    runs: list[tuple[int, int]] = []
+    first = None
+    for k in range(len(learns) + 1):
+        if first is not None and (k == len(learns) or not learns[k] or steps[k] != steps[first]):
+            runs.append((first, k))
+            first = None
+        if k < len(learns) and learns[k] and first is None:
+            first = k
+    return runs
+
+
+def _parameters(q_net: nn.Module, dueling: bool) -> list[th.Tensor]:
+    """The parameters of ``q_net`` (a :class:`DuelingQNetwork`) in the fleet's order: weight,
+    bias of each Linear of the trunk (or the plain MLP), then for a dueling head the value head's
+    and the advantage head's."""
+    if dueling:
+        trunk = [m for m in q_net.trunk if isinstance(m, nn.Linear)]  # type: ignore[union-attr]
+        linears = [*trunk, q_net.value_head, q_net.advantage_head]
+    else:
+        linears = [m for m in q_net.q_net if isinstance(m, nn.Linear)]  # type: ignore[union-attr]
+    return [t for lin in linears for t in (lin.weight, lin.bias)]  # type: ignore[union-attr,misc]
+
+
+def _layers(q_net: nn.Module, dueling: bool) -> list[tuple[th.Tensor, th.Tensor]]:
+    """The fleet's layers of ``q_net`` as (weight [out, in], bias [out]) pairs: those of
+    :func:`_parameters`, with a dueling head's value and advantage heads stacked into one layer
+    (row 0 the value head, rows 1.. the advantage head)."""
+    params = _parameters(q_net, dueling)
+    pairs = list(zip(params[::2], params[1::2], strict=True))
+    if dueling:
+        (w_value, b_value), (w_adv, b_adv) = pairs[-2:]
+        pairs[-2:] = [(th.cat([w_value, w_adv]), th.cat([b_value, b_adv]))]
+    return pairs
+
+
+class StackedDQN:
+    """The Q-networks, target networks and Adam states of K members of one agent kind.
+
+    Each parameter set (``online``, ``target``, the Adam moments ``exp_avg`` / ``exp_avg_sq``,
+    the last update's clipped ``grads``) is a list of contiguous tensors with the member axis
+    first: per layer a weight ``[K, in, out]`` (the transpose of ``nn.Linear.weight``) and a
+    bias ``[K, 1, out]``. A dueling head is one layer of ``1 + n_actions`` outputs (column 0
+    the value head, columns 1.. the advantage head), so that it costs one batched product.
+
+    The update is written out by hand (forward, the loss gradient, backward through the MLP)
+    rather than through autograd: the same products autograd would run, but the online network
+    sees the batch and the next observations in one product, every product writes a contiguous
+    array (so that torch's batched GEMM runs, on all its threads), and no graph is built.
+
+    :param members: K.
+    :param obs_dim: observation length (10).
+    :param n_actions: actions of the agent (AV 6, pedestrian 2).
+    :param hyper: resolved hyperparameters, fleet-wide
+        (:func:`~highway_crosswalk.agents.hyperparams.resolve_hyperparams`).
+    :param device: torch device ('cpu' or 'cuda').
+    """
+
+    #: Use torch's fused Adam kernel where it exists (else the vectorised single-tensor formula).
+    fused_adam: bool = True
+
+    def __init__(
+        self,
+        members: int,
+        obs_dim: int,
+        n_actions: int,
+        hyper: Mapping[str, Any],
+        device: str | th.device = "cpu",
+    ) -> None:
+        self.members = int(members)
+        self.obs_dim = int(obs_dim)
+        self.n_actions = int(n_actions)
+        self.device = th.device(device)
+        self.net_arch = [int(h) for h in hyper["net_arch"]]
+        self.dueling = bool(hyper["dueling"])
+        self.double_q = bool(hyper["double_q"])
+        self.huber_delta = None if hyper["huber_delta"] is None else float(hyper["huber_delta"])
+        self.learning_rate = float(hyper["learning_rate"])
+        self.max_grad_norm = float(hyper["max_grad_norm"])
+        self.tau = float(hyper["tau"])
+        sizes = [self.obs_dim, *self.net_arch]
+        self.head_outputs = self.n_actions + 1 if self.dueling else self.n_actions
+        self.layer_shapes = [
+            *((sizes[i], sizes[i + 1]) for i in range(len(self.net_arch))),
+            (sizes[-1], self.head_outputs),
+        ]
+        self.online = self._zeros()
+        self.target = self._zeros()
+        self.exp_avg = self._zeros()
+        self.exp_avg_sq = self._zeros()
+        self.grads = self._zeros()
+        self.adam_steps = np.zeros(
+            self.members, dtype=np.int64
+        )  # per member, as torch's Adam "step"
+        self._scratches: dict[str, th.Tensor] = {}
+        self.fused_adam = self.fused_adam and hasattr(th, "_fused_adam_")
+        # torch's fused Adam kernel (what Adam(fused=True) runs) takes ranges of members with
+        # equal step counts; per tensor, whether a range may be one slice (see _adam)
+        self._whole_adam = [tensor[0].numel() % _ADAM_BLOCK == 0 for tensor in self.online]
+        self._adam_calls: dict[tuple[tuple[int, int], ...], Any] = {}
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled (fleet checkpoints) without the work arrays and cached Adam calls."""
+        state = self.__dict__.copy()
+        state["_scratches"], state["_adam_calls"] = {}, {}
+        return state
+
+    def _zeros(self) -> list[th.Tensor]:
+        k = self.members
+        return [
+            th.zeros(shape, device=self.device)
+            for fan_in, fan_out in self.layer_shapes
+            for shape in ((k, fan_in, fan_out), (k, 1, fan_out))
+        ]
+
+    # ------------------------------------------------------------ weights in and out
+
+    def load_member(self, k: int, model: CrosswalkDQN) -> None:
+        """Copy ``model`` 's online and target weights into member ``k``."""
+        shapes = [
+            tuple(weight.shape[::-1]) for weight, _ in _layers(model.policy.q_net, self.dueling)
+        ]
+        if shapes != self.layer_shapes:
+            raise ValueError(
+                f"Model layers {shapes} do not match the fleet's {self.layer_shapes} "
+                "(net_arch, dueling and the action count must be the same)."
+            )
+        with th.no_grad():
+            for params, net in (
+                (self.online, model.policy.q_net),
+                (self.target, model.policy.q_net_target),
+            ):
+                for i, (weight, bias) in enumerate(_layers(net, self.dueling)):
+                    params[2 * i][k] = weight.detach().T.to(self.device)
+                    params[2 * i + 1][k, 0] = bias.detach().to(self.device)
+
+    def _member_tensors(self, tensors: Sequence[th.Tensor], k: int) -> list[th.Tensor]:
+        """Member ``k`` of ``tensors`` (a parameter set) in the shapes and order of
+        :func:`_parameters` (the dueling head split back into value and advantage)."""
+        out = [
+            t[k].T if i % 2 == 0 else t[k, 0] for i, t in enumerate(tensors)
+        ]  # [out, in] / [out]
+        if self.dueling:
+            weight, bias = out[-2:]
+            out[-2:] = [weight[:1], bias[:1], weight[1:], bias[1:]]
+        return out
+
+    def export_member(self, k: int, model: CrosswalkDQN) -> None:
+        """Write member ``k`` 's weights and Adam state into ``model`` (built with the same
+        spaces and hyperparameters)."""
+        with th.no_grad():
+            for tensors, net in (
+                (self.online, model.policy.q_net),
+                (self.target, model.policy.q_net_target),
+            ):
+                for param, value in zip(
+                    _parameters(net, self.dueling), self._member_tensors(tensors, k), strict=True
+                ):
+                    param.copy_(value.cpu())
+        if self.adam_steps[k] > 0:
+            optimizer = model.policy.optimizer
+            moments = (
+                self._member_tensors(self.exp_avg, k),
+                self._member_tensors(self.exp_avg_sq, k),
+            )
+            for param, m, v in zip(
+                _parameters(model.policy.q_net, self.dueling), *moments, strict=True
+            ):
+                optimizer.state[param] = {
+                    "step": th.tensor(float(self.adam_steps[k])),
+                    "exp_avg": m.cpu().clone(),
+                    "exp_avg_sq": v.cpu().clone(),
+                }
+
+    # ------------------------------------------------------------ forward
+
+    def _scratch(self, tag: str, shape: tuple[int, ...]) -> th.Tensor:
+        """A kept work array of ``shape`` named ``tag`` (reused from update to update, rather
+        than allocating the large activations afresh each time)."""
+        buffer = self._scratches.get(tag)
+        if buffer is None or buffer.shape[1:] != shape[1:] or buffer.shape[0] < shape[0]:
+            # room for every member: the leading rows serve any subset of them
+            rows = max(shape[0], self.members)
+            buffer = self._scratches[tag] = th.empty((rows, *shape[1:]), device=self.device)
+        return buffer[: shape[0]]
+
+    def _forward(
+        self, params: Sequence[th.Tensor], obs: th.Tensor, tag: str | None = None
+    ) -> tuple[th.Tensor, list[th.Tensor]]:
+        """The head's outputs [M, N, head_outputs] of the M members whose parameters are
+        ``params`` (tensors [M, ...]) for observations ``obs`` [M, N, obs_dim], and every
+        layer's input (obs first). With a ``tag``, the hidden activations are kept work arrays
+        of that name (valid until the next forward with the same tag)."""
+        inputs = [obs]
+        h = obs
+        m, rows = obs.shape[:2]
+        for i, width in enumerate(self.net_arch):
+            out = None if tag is None else self._scratch(f"{tag}{i}", (m, rows, width))
+            h = th.baddbmm(params[2 * i + 1], h, params[2 * i], out=out).relu_()
+            inputs.append(h)
+        return th.baddbmm(params[-1], h, params[-2]), inputs
+
+    def _combine(self, head: th.Tensor) -> th.Tensor:
+        """Q-values from the head's outputs: for a dueling head V + A - mean(A), as
+        :meth:`DuelingQNetwork.combine`."""
+        if not self.dueling:
+            return head
+        advantage = head[..., 1:]
+        return head[..., :1] + advantage - advantage.mean(dim=-1, keepdim=True)
+
+    def q_values(self, params: Sequence[th.Tensor], obs: th.Tensor) -> th.Tensor:
+        """Q-values [M, N, n_actions] of the M members whose parameters are ``params``
+        (tensors [M, ...], e.g. ``online``) for observations ``obs`` [M, N, obs_dim]."""
+        with th.no_grad():
+            return self._combine(self._forward(params, obs)[0])
+
+    def greedy(self, obs: np.ndarray) -> np.ndarray:
+        """Greedy actions [K] of all members for one observation each, ``obs`` [K, obs_dim]."""
+        x = th.as_tensor(obs, dtype=th.float32, device=self.device)[:, None, :]
+        return self.q_values(self.online, x)[:, 0, :].argmax(dim=1).cpu().numpy()
+
+    # ------------------------------------------------------------ learning
+
+    def update(self, members: np.ndarray, batch: FleetSamples) -> np.ndarray:
+        """One gradient step of each member in ``members`` on its own batch; returns the
+        losses [M] (before the step), as :meth:`CrosswalkDQN.train` logs them.
+
+        :param members: distinct member indices [M] (sorted or not).
+        :param batch: their batches, member axis first (from :class:`FleetReplayBuffer`).
+        """
+        members = np.asarray(members, dtype=np.int64)
+        k = self.members
+        everyone = len(members) == k and bool(np.all(members == np.arange(k)))
+        gathered = len(members) <= _GATHER_SHARE * k
+        online, target, grads = self.online, self.target, self.grads
+        if gathered:
+            # Only the learning members are computed: their weights gathered, their gradients
+            # put back after; the others' parameters and moments stay exactly as they are.
+            index = th.as_tensor(members, device=self.device)
+            online = self._gather(self.online, index, "online_params")
+            target = self._gather(self.target, index, "target_params")
+            grads = [
+                self._scratch(f"grads{i}", (len(members), *g.shape[1:]))
+                for i, g in enumerate(self.grads)
+            ]
+        elif not everyone:
+            # Every member runs through the batched computation; those not learning get an
+            # all-zero batch, a zero loss weight (hence a zero gradient) and are left out of
+            # the Adam step, so their parameters and moments stay exactly as they are.
+            batch = FleetSamples(
+                *(
+                    self._scatter(members, getattr(batch, name))
+                    for name in (
+                        "observations",
+                        "actions",
+                        "next_observations",
+                        "dones",
+                        "rewards",
+                        "discounts",
+                    )
+                )
+            )
+        learns = np.zeros(k, dtype=bool)
+        learns[members] = True
+        dev = self.device
+        obs = th.as_tensor(batch.observations, device=dev)
+        next_obs = th.as_tensor(batch.next_observations, device=dev)
+        actions = th.as_tensor(batch.actions, device=dev)[:, :, None]
+        rewards = th.as_tensor(batch.rewards, device=dev)[:, :, None]
+        dones = th.as_tensor(batch.dones, device=dev)[:, :, None]
+        discounts = th.as_tensor(batch.discounts, device=dev)[:, :, None]
+        n = obs.shape[1]
+        with th.no_grad():
+            # the online network on the batch and (double DQN) its next observations at once
+            online_in = th.cat([obs, next_obs], dim=1) if self.double_q else obs
+            head, inputs = self._forward(online, online_in, "online")
+            online_q = self._combine(head)  # each row on its own: both halves in one pass
+            next_q_target = self._combine(self._forward(target, next_obs, "target")[0])
+            if self.double_q:
+                best = online_q[:, n:].argmax(dim=2, keepdim=True)
+                next_q = th.gather(next_q_target, dim=2, index=best)
+            else:
+                next_q = next_q_target.max(dim=2, keepdim=True).values
+            target_q = rewards + (1 - dones) * discounts * next_q
+            current_q = th.gather(online_q[:, :n], dim=2, index=actions)
+            if self.huber_delta is None:
+                elementwise = F.mse_loss(current_q, target_q, reduction="none")
+            else:
+                elementwise = F.huber_loss(
+                    current_q, target_q, reduction="none", delta=self.huber_delta
+                )
+            losses = elementwise.mean(dim=(1, 2))  # the batch mean of each member computed
+            weights = (
+                None if everyone or gathered else th.as_tensor(learns, dtype=obs.dtype, device=dev)
+            )
+            self._backward(online, grads, inputs, n, actions, current_q - target_q, weights)
+            self._clip(grads)
+            if gathered:
+                for full, part in zip(self.grads, grads, strict=True):
+                    full.index_copy_(0, index, part)
+            self._adam(learns)
+        return losses.cpu().numpy() if gathered else losses.cpu().numpy()[members]
+
+    def _gather(self, tensors: Sequence[th.Tensor], index: th.Tensor, tag: str) -> list[th.Tensor]:
+        """Members ``index`` of ``tensors`` (a parameter set), copied into kept work arrays."""
+        return [
+            th.index_select(t, 0, index, out=self._scratch(f"{tag}{i}", (len(index), *t.shape[1:])))
+            for i, t in enumerate(tensors)
+        ]
+
+    def _backward(
+        self,
+        params: Sequence[th.Tensor],
+        grads: Sequence[th.Tensor],
+        inputs: list[th.Tensor],
+        n: int,
+        actions: th.Tensor,
+        error: th.Tensor,
+        weights: th.Tensor | None,
+    ) -> None:
+        """Gradients of each member's batch-mean loss (times ``weights`` [M]; None: 1) into
+        ``grads``: the loss derivative at the taken action, through the head, then back through
+        the MLP (the ReLU passes where its output is > 0, as torch's ReLU backward).
+
+        :param params: the members' online parameters (tensors [M, ...]).
+        :param grads: their gradients (tensors [M, ...]), written.
+        :param inputs: each layer's input in the online forward, rows ``:n`` being the batch.
+        :param n: the batch size.
+        :param actions: taken actions [M, n, 1].
+        :param error: Q(s, a) - target [M, n, 1].
+        """
+        if self.huber_delta is None:
+            d_q = error * (2.0 / n)  # d/dq of mean((q - y)^2)
+        else:
+            d_q = error.clamp(-self.huber_delta, self.huber_delta) / n  # torch's Huber backward
+        if weights is not None:
+            d_q = d_q * weights[:, None, None]
+        d_head = th.zeros(d_q.shape[0], n, self.head_outputs, dtype=d_q.dtype, device=d_q.device)
+        if self.dueling:
+            # Q_a = V + A_a - mean(A): dV = dQ, dA_j = [j = a] dQ - dQ / n_actions
+            d_head[:, :, :1] = d_q
+            d_head[:, :, 1:] = -d_q / self.n_actions
+            d_head[:, :, 1:].scatter_add_(2, actions, d_q)
+        else:
+            d_head.scatter_(2, actions, d_q)
+        delta = d_head
+        for i in range(len(self.net_arch), -1, -1):
+            x = inputs[i][:, :n]
+            th.bmm(x.transpose(1, 2), delta, out=grads[2 * i])
+            th.sum(delta, dim=1, keepdim=True, out=grads[2 * i + 1])
+            if i > 0:  # back through layer i and the ReLU that made its input (in place)
+                out = self._scratch(f"delta{i}", x.shape)
+                th.bmm(delta, params[2 * i].transpose(1, 2), out=out)
+                delta = th.ops.aten.threshold_backward.grad_input(out, x, 0.0, grad_input=out)
+
+    def _scatter(self, members: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """``values`` [M, ...] of ``members`` placed into zeros [K, ...]."""
+        out = np.zeros((self.members, *values.shape[1:]), dtype=values.dtype)
+        out[members] = values
+        return out
+
+    def _clip(self, grads: Sequence[th.Tensor]) -> None:
+        """Scale each member's ``grads`` (tensors [M, ...]) as clip_grad_norm_ does with its own
+        global norm (the 2-norm of the per-tensor 2-norms)."""
+        norms = th.stack([th.linalg.vector_norm(g, 2, dim=(1, 2)) for g in grads], dim=1)
+        total = th.linalg.vector_norm(norms, 2, dim=1)  # [M]
+        coef = th.clamp(self.max_grad_norm / (total + CLIP_EPS), max=1.0)[:, None, None]
+        for g in grads:
+            g.mul_(coef)
+
+    def _adam_call(
+        self, runs: tuple[tuple[int, int], ...]
+    ) -> tuple[tuple[list[th.Tensor], ...], list[th.Tensor]]:
+        """The tensor lists of one fused Adam call over the member ranges ``runs`` (params,
+        grads, moments, max moments (none), steps) and each range's step tensor."""
+        params, grads, exp_avgs, exp_avg_sqs, steps = [], [], [], [], []
+        run_steps = []
+        for first, stop in runs:
+            step = th.zeros((), device=self.device)  # the range's step count (the kernel reads it)
+            run_steps.append(step)
+            for i in range(len(self.online)):
+                # Slices [first:stop] of whole tensors where the kernel rounds every member
+                # alike; member by member where it would not (a member's size not a multiple
+                # of the vector block, e.g. a 7-wide bias: members in the kernel's scalar tail
+                # would round differently from the others, and two same-seed members would no
+                # longer learn identically).
+                ranges = (
+                    [(first, stop)]
+                    if self._whole_adam[i]
+                    else [(r, r + 1) for r in range(first, stop)]
+                )
+                for a, b in ranges:
+                    params.append(self.online[i][a:b])
+                    grads.append(self.grads[i][a:b])
+                    exp_avgs.append(self.exp_avg[i][a:b])
+                    exp_avg_sqs.append(self.exp_avg_sq[i][a:b])
+                    steps.append(step)
+        return (params, grads, exp_avgs, exp_avg_sqs, [], steps), run_steps
+
+    def _adam(self, learns: np.ndarray) -> None:
+        """torch.optim.Adam's step on ``grads`` for each member that ``learns`` (bool [K]),
+        with its own step count; the others are left exactly as they are."""
+        beta1, beta2 = ADAM_BETAS
+        self.adam_steps[learns] += 1
+        if self.fused_adam:
+            runs = tuple(_equal_runs(learns, self.adam_steps))
+            if runs not in self._adam_calls:  # mostly the same ranges step after step: kept
+                if len(self._adam_calls) >= 16:  # (not where they change every step)
+                    self._adam_calls.clear()
+                self._adam_calls[runs] = self._adam_call(runs)
+            tensor_lists, run_steps = self._adam_calls[runs]
+            for (first, _), step in zip(runs, run_steps, strict=True):
+                step.fill_(float(self.adam_steps[first]))
+            th._fused_adam_(
+                *tensor_lists,
+                lr=self.learning_rate,
+                beta1=beta1,
+                beta2=beta2,
+                weight_decay=0.0,
+                eps=ADAM_EPS,
+                amsgrad=False,
+                maximize=False,
+            )
+            return
+        steps_done = self.adam_steps.astype(np.float64)
+        bias_correction1 = 1 - beta1**steps_done
+        bias_correction2 = 1 - beta2**steps_done
+        # idle members: lerp weight 0, decay 1, step size 0 (x + 0 and x * 1 are exact)
+        lerp_weight = np.where(learns, 1 - beta1, 0.0)
+        decay = np.where(learns, beta2, 1.0)
+        step_size = np.where(
+            learns, self.learning_rate / np.where(learns, bias_correction1, 1.0), 0.0
+        )
+        bc2_sqrt = np.where(learns, np.sqrt(np.where(learns, bias_correction2, 1.0)), 1.0)
+
+        def column(values: np.ndarray) -> th.Tensor:
+            return th.as_tensor(values, dtype=th.float32, device=self.device)[:, None, None]
+
+        for param, grad, m, v in zip(
+            self.online, self.grads, self.exp_avg, self.exp_avg_sq, strict=True
+        ):
+            m.lerp_(grad, column(lerp_weight))
+            v.mul_(column(decay)).addcmul_(grad, grad, value=1 - beta2)
+            denom = v.sqrt().div_(column(bc2_sqrt)).add_(ADAM_EPS)
+            param.sub_(th.div(m, denom).mul_(column(step_size)))
+
+    def update_target(self, members: np.ndarray) -> None:
+        """SB3's polyak update of the target nets of ``members``: target = (1 - tau) target
+        + tau online (tau = 1: a hard copy)."""
+        if len(members) == 0:
+            return
+        idx = th.as_tensor(np.asarray(members, dtype=np.int64), device=self.device)
+        with th.no_grad():
+            for online, target in zip(self.online, self.target, strict=True):
+                if self.tau == 1.0:
+                    target[idx] = online[idx]
+                else:
+                    target[idx] = target[idx] * (1 - self.tau) + self.tau * online[idx]
+
+
+__all__ = ["ADAM_BETAS", "ADAM_EPS", "CLIP_EPS", "StackedDQN", "flushed_denormals"]
