@@ -27,7 +27,8 @@ demo: $(STAMP)
 	$(BIN)/highway-crosswalk demo
 
 lint: $(STAMP)
-	$(BIN)/ruff check highway_crosswalk tests benchmarks
+	$(BIN)/ruff format --check highway_crosswalk tests benchmarks examples tools
+	$(BIN)/ruff check highway_crosswalk tests benchmarks examples tools
 	$(BIN)/mypy
 
 bench: $(STAMP)

@@ -40,7 +40,9 @@ def steps_per_second(steps: int, seed: int = 0) -> float:
 def frames_per_second(frames: int, seed: int = 0) -> float:
     """Offscreen ``render()`` calls per second at 600x200, one env step between frames
     (the step time is excluded)."""
-    env = gym.make("crosswalk-v0", render_mode="rgb_array", config={"screen_width": 600, "screen_height": 200})
+    env = gym.make(
+        "crosswalk-v0", render_mode="rgb_array", config={"screen_width": 600, "screen_height": 200}
+    )
     rng = np.random.default_rng(seed)
     env.reset(seed=seed)
     env.render()  # opens the viewer outside the timed loop
@@ -59,7 +61,9 @@ def frames_per_second(frames: int, seed: int = 0) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=200_000, help="env steps to time (default 200,000)")
+    parser.add_argument(
+        "--steps", type=int, default=200_000, help="env steps to time (default 200,000)"
+    )
     parser.add_argument("--frames", type=int, default=1_000, help="frames to time (default 1,000)")
     parser.add_argument("--json", action="store_true", help="print one JSON line")
     args = parser.parse_args()

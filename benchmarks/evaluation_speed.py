@@ -34,9 +34,15 @@ def main() -> None:
     if not args.no_pin and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
         pinned = True
-    result = evaluate(args.setting, args.ped_noise, episodes=args.episodes,
-                      batch_size=args.batch_size, av_model=args.av_model,
-                      ped_model=args.ped_model, progress=False)
+    result = evaluate(
+        args.setting,
+        args.ped_noise,
+        episodes=args.episodes,
+        batch_size=args.batch_size,
+        av_model=args.av_model,
+        ped_model=args.ped_model,
+        progress=False,
+    )
     report = {
         "setting": result.setting,
         "ped_noise": result.ped_noise,

@@ -50,8 +50,12 @@ def main() -> None:
     """Time the products and the update; print a table and, last, one JSON line."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--members", type=int, default=48, help="K (default 48)")
-    parser.add_argument("--learning", type=int, default=None,
-                        help="members learning in the timed update, the first M (default: all K)")
+    parser.add_argument(
+        "--learning",
+        type=int,
+        default=None,
+        help="members learning in the timed update, the first M (default: all K)",
+    )
     parser.add_argument("--repeats", type=int, default=50, help="timed repeats (default 50)")
     args = parser.parse_args()
     learning = args.members if args.learning is None else args.learning
@@ -61,12 +65,18 @@ def main() -> None:
     k, n = args.members, hp.BATCH_SIZE
     widths = [OBS_DIM, *hp.NET_ARCH, N_ACTIONS + 1]  # the dueling head: value + advantages
     gen = th.Generator().manual_seed(0)
-    weights = [th.randn(k, a, b, generator=gen) for a, b in zip(widths[:-1], widths[1:], strict=True)]
+    weights = [
+        th.randn(k, a, b, generator=gen) for a, b in zip(widths[:-1], widths[1:], strict=True)
+    ]
     products = []  # (left [K, rows, a], right [K, a, b]) of one update, as StackedDQN runs them
     for rows in (2 * n, n):  # online on batch + next observations, target on next observations
         products += [(th.randn(k, rows, w.shape[1], generator=gen), w) for w in weights]
-    for w in weights:  # weight gradients x^T delta, input gradients delta W^T (not for the input layer)
-        products.append((th.randn(k, w.shape[1], n, generator=gen), th.randn(k, n, w.shape[2], generator=gen)))
+    for (
+        w
+    ) in weights:  # weight gradients x^T delta, input gradients delta W^T (not for the input layer)
+        products.append(
+            (th.randn(k, w.shape[1], n, generator=gen), th.randn(k, n, w.shape[2], generator=gen))
+        )
     for w in weights[1:]:
         products.append((th.randn(k, n, w.shape[2], generator=gen), w.transpose(1, 2).contiguous()))
     flop = sum(2 * a.shape[0] * a.shape[1] * a.shape[2] * b.shape[2] for a, b in products)
@@ -86,25 +96,36 @@ def main() -> None:
     rng = np.random.default_rng(0)
     m = learning
     batch = FleetSamples(
-        rng.normal(size=(m, n, OBS_DIM)).astype(np.float32), rng.integers(N_ACTIONS, size=(m, n)),
-        rng.normal(size=(m, n, OBS_DIM)).astype(np.float32), np.zeros((m, n), np.float32),
-        rng.normal(size=(m, n)).astype(np.float32), np.full((m, n), 0.97, np.float32),
+        rng.normal(size=(m, n, OBS_DIM)).astype(np.float32),
+        rng.integers(N_ACTIONS, size=(m, n)),
+        rng.normal(size=(m, n, OBS_DIM)).astype(np.float32),
+        np.zeros((m, n), np.float32),
+        rng.normal(size=(m, n)).astype(np.float32),
+        np.full((m, n), 0.97, np.float32),
     )
     members = np.arange(m)
     update_seconds = _seconds(lambda: net.update(members, batch), args.repeats)
 
     result = {
-        "members": k, "learning": learning, "mflop_per_learner_step": flop / k / 1e6, "products_ms": product_seconds * 1e3,
-        "products_gflops": flop / product_seconds / 1e9, "update_ms": update_seconds * 1e3,
+        "members": k,
+        "learning": learning,
+        "mflop_per_learner_step": flop / k / 1e6,
+        "products_ms": product_seconds * 1e3,
+        "products_gflops": flop / product_seconds / 1e9,
+        "update_ms": update_seconds * 1e3,
         "products_bound_learner_steps_per_second": k / product_seconds,
         "update_bound_learner_steps_per_second": learning / update_seconds,
     }
     print(f"K = {k}, MLP {list(hp.NET_ARCH)}, batch {n}, one torch thread")
-    print(f"  products of one update: {result['mflop_per_learner_step']:.1f} MFLOP per learner, "
-          f"{result['products_ms']:.2f} ms for all K ({result['products_gflops']:.0f} GFLOP/s)"
-          f" -> at most {result['products_bound_learner_steps_per_second']:,.0f} learner steps/s per core")
-    print(f"  whole update:           {result['update_ms']:.2f} ms for {learning} of the K learning"
-          f" -> at most {result['update_bound_learner_steps_per_second']:,.0f} learner steps/s per core")
+    print(
+        f"  products of one update: {result['mflop_per_learner_step']:.1f} MFLOP per learner, "
+        f"{result['products_ms']:.2f} ms for all K ({result['products_gflops']:.0f} GFLOP/s)"
+        f" -> at most {result['products_bound_learner_steps_per_second']:,.0f} learner steps/s per core"
+    )
+    print(
+        f"  whole update:           {result['update_ms']:.2f} ms for {learning} of the K learning"
+        f" -> at most {result['update_bound_learner_steps_per_second']:,.0f} learner steps/s per core"
+    )
     print(json.dumps(result))
 
 

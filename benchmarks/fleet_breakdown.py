@@ -66,18 +66,29 @@ def _timed(method: Callable[..., Any], label: str, totals: dict[str, float]) -> 
             return method(*args, **kwargs)
         finally:
             totals[label] += time.perf_counter() - start
+
     return wrapper
 
 
 def main() -> None:
     """Run the fleet, print the parts (ms per joint step) and, last, one JSON line."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--members", type=int, default=24, help="runs K (default 24, a sweep's shard here)")
-    parser.add_argument("--setting", choices=("1", "2"), default="1",
-                        help="setting of the runs (default 1; a setting-2 run has two learners)")
+    parser.add_argument(
+        "--members", type=int, default=24, help="runs K (default 24, a sweep's shard here)"
+    )
+    parser.add_argument(
+        "--setting",
+        choices=("1", "2"),
+        default="1",
+        help="setting of the runs (default 1; a setting-2 run has two learners)",
+    )
     parser.add_argument("--steps", type=int, default=600, help="timed joint steps (default 600)")
-    parser.add_argument("--warmup", type=int, default=1200, help="untimed joint steps first (default 1200)")
-    parser.add_argument("--fill", action="store_true", help="fill the replay buffers with random transitions first")
+    parser.add_argument(
+        "--warmup", type=int, default=1200, help="untimed joint steps first (default 1200)"
+    )
+    parser.add_argument(
+        "--fill", action="store_true", help="fill the replay buffers with random transitions first"
+    )
     args = parser.parse_args()
     th.set_num_threads(1)
     totals: dict[str, float] = defaultdict(float)
@@ -86,10 +97,17 @@ def main() -> None:
         setattr(cls, name, _timed(method, label, totals))
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            runs = [FleetRun(args.setting, PED_NOISES[k % len(PED_NOISES)], seed=k, out=f"{tmp}/run{k}")
-                    for k in range(args.members)]
-            trainer = FleetTrainer(runs, episodes=10**9, eval_episodes=0, progress=False,
-                                   learning_starts=args.warmup // 2)
+            runs = [
+                FleetRun(args.setting, PED_NOISES[k % len(PED_NOISES)], seed=k, out=f"{tmp}/run{k}")
+                for k in range(args.members)
+            ]
+            trainer = FleetTrainer(
+                runs,
+                episodes=10**9,
+                eval_episodes=0,
+                progress=False,
+                learning_starts=args.warmup // 2,
+            )
             trainer.open_runs()
             for _ in range(args.warmup):
                 trainer.step()
@@ -104,20 +122,33 @@ def main() -> None:
             steps_before = sum(int(f.num_timesteps.sum()) for f in trainer.fleets.values())
             for _ in range(args.steps):
                 trainer.step()
-            learner_steps = sum(int(f.num_timesteps.sum()) for f in trainer.fleets.values()) - steps_before
+            learner_steps = (
+                sum(int(f.num_timesteps.sum()) for f in trainer.fleets.values()) - steps_before
+            )
             trainer._close_logs()
     finally:
         for cls, name, method in originals:
             setattr(cls, name, method)
     per_step = {label: totals[label] / args.steps * 1e3 for _, _, label in PARTS}
-    print(f"fleet of {args.members} setting-{args.setting} runs, ms per joint step (one torch thread, "
-          f"{args.steps} steps after {args.warmup}{', buffers filled' if args.fill else ''}):")
+    print(
+        f"fleet of {args.members} setting-{args.setting} runs, ms per joint step (one torch thread, "
+        f"{args.steps} steps after {args.warmup}{', buffers filled' if args.fill else ''}):"
+    )
     for label, ms in per_step.items():
         print(f"  {label:11s} {ms:7.3f}")
     rate = learner_steps / (totals["joint step"] or float("nan"))
     print(f"  -> {rate:,.0f} learner steps/s on this core (with the timers)")
-    print(json.dumps({"members": args.members, "setting": args.setting, "fill": args.fill,
-                      "ms_per_joint_step": per_step, "learner_steps_per_second": rate}))
+    print(
+        json.dumps(
+            {
+                "members": args.members,
+                "setting": args.setting,
+                "fill": args.fill,
+                "ms_per_joint_step": per_step,
+                "learner_steps_per_second": rate,
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

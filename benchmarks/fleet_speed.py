@@ -43,8 +43,9 @@ from highway_crosswalk.training.fleet import FleetRun, FleetTrainer
 PED_NOISES = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
 
 
-def time_fleet(members: int, steps: int, warmup: int, device: str, first_seed: int = 0,
-               ready: Any = None) -> float:
+def time_fleet(
+    members: int, steps: int, warmup: int, device: str, first_seed: int = 0, ready: Any = None
+) -> float:
     """Learner steps/s (all members together) of a fleet of ``members`` setting-1 runs.
 
     :param members: K.
@@ -55,10 +56,18 @@ def time_fleet(members: int, steps: int, warmup: int, device: str, first_seed: i
     :param ready: a barrier to wait at before the timed steps (fleets timed side by side).
     """
     with tempfile.TemporaryDirectory() as tmp:
-        runs = [FleetRun("1", PED_NOISES[k % len(PED_NOISES)], seed=k, out=f"{tmp}/run{k}")
-                for k in range(first_seed, first_seed + members)]
-        trainer = FleetTrainer(runs, episodes=10**9, eval_episodes=0, device=device, progress=False,
-                               learning_starts=warmup // 2)
+        runs = [
+            FleetRun("1", PED_NOISES[k % len(PED_NOISES)], seed=k, out=f"{tmp}/run{k}")
+            for k in range(first_seed, first_seed + members)
+        ]
+        trainer = FleetTrainer(
+            runs,
+            episodes=10**9,
+            eval_episodes=0,
+            device=device,
+            progress=False,
+            learning_starts=warmup // 2,
+        )
         trainer.open_runs()
         av = trainer.fleets["av"]
         for _ in range(warmup):
@@ -77,7 +86,9 @@ def time_fleet(members: int, steps: int, warmup: int, device: str, first_seed: i
     return rate
 
 
-def _shard(members: int, first_seed: int, steps: int, warmup: int, device: str, ready: Any, results: Any) -> None:
+def _shard(
+    members: int, first_seed: int, steps: int, warmup: int, device: str, ready: Any, results: Any
+) -> None:
     results.put(time_fleet(members, steps, warmup, device, first_seed, ready))
 
 
@@ -90,8 +101,10 @@ def time_shards(members: int, shards: int, steps: int, warmup: int, device: str)
     ready, results = context.Barrier(shards), context.Queue()
     sizes = [members // shards + (i < members % shards) for i in range(shards)]
     firsts = [sum(sizes[:i]) for i in range(shards)]
-    processes = [context.Process(target=_shard, args=(size, first, steps, warmup, device, ready, results))
-                 for size, first in zip(sizes, firsts, strict=True)]
+    processes = [
+        context.Process(target=_shard, args=(size, first, steps, warmup, device, ready, results))
+        for size, first in zip(sizes, firsts, strict=True)
+    ]
     for process in processes:
         process.start()
     rates = [results.get() for _ in processes]
@@ -104,20 +117,38 @@ def main() -> None:
     """Run the benchmark; print a table and, last, one JSON line."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--members", type=int, default=48, help="fleet size K (default 48)")
-    parser.add_argument("--steps", type=int, default=3000,
-                        help="timed steps: learner steps of the single run, joint steps of the fleet (default 3000)")
+    parser.add_argument(
+        "--steps",
+        type=int,
+        default=3000,
+        help="timed steps: learner steps of the single run, joint steps of the fleet (default 3000)",
+    )
     parser.add_argument("--warmup", type=int, default=400, help="untimed steps first (default 400)")
     parser.add_argument("--repeats", type=int, default=2, help="alternating repeats (default 2)")
-    parser.add_argument("--shards", type=int, default=1,
-                        help="split the fleet into this many processes, one core each (default 1)")
-    parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="fleet's torch device (default cpu)")
+    parser.add_argument(
+        "--shards",
+        type=int,
+        default=1,
+        help="split the fleet into this many processes, one core each (default 1)",
+    )
+    parser.add_argument(
+        "--device",
+        choices=("cpu", "cuda"),
+        default="cpu",
+        help="fleet's torch device (default cpu)",
+    )
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    parser.add_argument("--quick", action="store_true",
-                        help="a short measurement (under a minute): 600 single steps, 150 fleet steps, 1 repeat")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="a short measurement (under a minute): 600 single steps, 150 fleet steps, 1 repeat",
+    )
     parser.add_argument("--json", action="store_true", help="print only the JSON line")
     args = parser.parse_args()
     if not 1 <= args.shards <= args.members:
-        parser.error(f"--shards must be between 1 and --members ({args.members}); got {args.shards}")
+        parser.error(
+            f"--shards must be between 1 and --members ({args.members}); got {args.shards}"
+        )
     if args.quick:
         args.repeats, args.warmup = 1, 200
         single_steps, fleet_steps = 600, 150
@@ -131,18 +162,39 @@ def main() -> None:
     single_rate, fleet_rate = statistics.median(single), statistics.median(fleet)
     speedup = fleet_rate / single_rate
     if not args.json:
-        print(f"learner steps/s, torch threads {args.threads}, fleet device {args.device}, "
-              f"median of {args.repeats} (single {single_steps} steps, fleet {fleet_steps} joint steps)")
-        print(f"  one CrosswalkDQN, train loop (setting 1): {single_rate:8.0f}   "
-              f"(runs: {', '.join(f'{r:.0f}' for r in single)})")
+        print(
+            f"learner steps/s, torch threads {args.threads}, fleet device {args.device}, "
+            f"median of {args.repeats} (single {single_steps} steps, fleet {fleet_steps} joint steps)"
+        )
+        print(
+            f"  one CrosswalkDQN, train loop (setting 1): {single_rate:8.0f}   "
+            f"(runs: {', '.join(f'{r:.0f}' for r in single)})"
+        )
         where = "one process" if args.shards == 1 else f"{args.shards} processes side by side"
-        print(f"  fleet of {args.members} (setting 1), {where}: {fleet_rate:8.0f}   "
-              f"(runs: {', '.join(f'{r:.0f}' for r in fleet)})")
-        print(f"  speed-up: {speedup:.1f}, per core {speedup / args.shards:.1f}  (target >= 20 for 48 members)")
-    print(json.dumps({"members": args.members, "shards": args.shards, "speedup": speedup,
-                      "speedup_per_core": speedup / args.shards, "single_steps_per_second": single_rate,
-                      "fleet_steps_per_second": fleet_rate, "single_runs": single, "fleet_runs": fleet,
-                      "device": args.device, "threads": args.threads, "quick": args.quick}))
+        print(
+            f"  fleet of {args.members} (setting 1), {where}: {fleet_rate:8.0f}   "
+            f"(runs: {', '.join(f'{r:.0f}' for r in fleet)})"
+        )
+        print(
+            f"  speed-up: {speedup:.1f}, per core {speedup / args.shards:.1f}  (target >= 20 for 48 members)"
+        )
+    print(
+        json.dumps(
+            {
+                "members": args.members,
+                "shards": args.shards,
+                "speedup": speedup,
+                "speedup_per_core": speedup / args.shards,
+                "single_steps_per_second": single_rate,
+                "fleet_steps_per_second": fleet_rate,
+                "single_runs": single,
+                "fleet_runs": fleet,
+                "device": args.device,
+                "threads": args.threads,
+                "quick": args.quick,
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -38,7 +38,9 @@ from highway_crosswalk.experiments.sweep import run_sweep
 TRAINER_NAMES = ("fleet", "sb3")
 
 
-def compare(records: dict[str, list[dict[str, Any]]], ped_noises: list[float]) -> list[dict[str, Any]]:
+def compare(
+    records: dict[str, list[dict[str, Any]]], ped_noises: list[float]
+) -> list[dict[str, Any]]:
     """One row per (alpha_ped, metric): each trainer's seed values, median and range, and whether
     each median lies in the other trainer's range."""
     rows = []
@@ -46,10 +48,19 @@ def compare(records: dict[str, list[dict[str, Any]]], ped_noises: list[float]) -
         for metric in METRICS:
             row: dict[str, Any] = {"ped_noise": noise, "metric": metric}
             for name in TRAINER_NAMES:
-                values = [r["metrics"][metric] for r in records[name]
-                          if r["status"] == "ok" and r["ped_noise"] == noise and r["metrics"].get(metric) is not None]
-                row[name] = {"values": values, "median": statistics.median(values) if values else None,
-                             "min": min(values, default=None), "max": max(values, default=None)}
+                values = [
+                    r["metrics"][metric]
+                    for r in records[name]
+                    if r["status"] == "ok"
+                    and r["ped_noise"] == noise
+                    and r["metrics"].get(metric) is not None
+                ]
+                row[name] = {
+                    "values": values,
+                    "median": statistics.median(values) if values else None,
+                    "min": min(values, default=None),
+                    "max": max(values, default=None),
+                }
             fleet, sb3 = row["fleet"], row["sb3"]
             if fleet["values"] and sb3["values"]:
                 row["fleet_median_in_sb3_range"] = sb3["min"] <= fleet["median"] <= sb3["max"]
@@ -62,35 +73,68 @@ def main() -> None:
     """Run (or read) both sweeps, print the comparison and, last, one JSON line."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", required=True, help="parent directory of the two sweeps")
-    parser.add_argument("--ped-noise", type=float, nargs="+", default=[0.0, 0.3], help="alpha_ped levels (default 0 0.3)")
+    parser.add_argument(
+        "--ped-noise",
+        type=float,
+        nargs="+",
+        default=[0.0, 0.3],
+        help="alpha_ped levels (default 0 0.3)",
+    )
     parser.add_argument("--seeds", type=int, default=4, help="seeds 0 .. SEEDS-1 (default 4)")
-    parser.add_argument("--episodes", type=int, default=3000, help="training episodes (default 3000)")
-    parser.add_argument("--eval-episodes", type=int, default=10_000, help="evaluation episodes (default 10000)")
-    parser.add_argument("--workers", type=int, default=None, help="sweep workers (default: the cores)")
+    parser.add_argument(
+        "--episodes", type=int, default=3000, help="training episodes (default 3000)"
+    )
+    parser.add_argument(
+        "--eval-episodes", type=int, default=10_000, help="evaluation episodes (default 10000)"
+    )
+    parser.add_argument(
+        "--workers", type=int, default=None, help="sweep workers (default: the cores)"
+    )
     args = parser.parse_args()
     out = Path(args.out)
     records = {}
     for name in TRAINER_NAMES:
-        specs = make_specs(["1"], args.ped_noise, args.seeds, episodes=args.episodes,
-                           eval_episodes=args.eval_episodes, trainer=name)
+        specs = make_specs(
+            ["1"],
+            args.ped_noise,
+            args.seeds,
+            episodes=args.episodes,
+            eval_episodes=args.eval_episodes,
+            trainer=name,
+        )
         outcome = run_sweep(specs, out / name, workers=args.workers)
         if outcome.failed:
             raise SystemExit(f"{name} runs failed: {outcome.failed} (see their run.log)")
         records[name] = outcome.records
     rows = compare(records, args.ped_noise)
-    print(f"setting 1, {args.seeds} seeds x {args.episodes} episodes, {args.eval_episodes} evaluation episodes each")
-    print(f"{'alpha_ped':>9} {'metric':<18} {'fleet median [min, max]':<30} {'sb3 median [min, max]':<30} within")
+    print(
+        f"setting 1, {args.seeds} seeds x {args.episodes} episodes, {args.eval_episodes} evaluation episodes each"
+    )
+    print(
+        f"{'alpha_ped':>9} {'metric':<18} {'fleet median [min, max]':<30} {'sb3 median [min, max]':<30} within"
+    )
     for row in rows:
         cells = []
         for name in TRAINER_NAMES:
             s = row[name]
-            cells.append(f"{s['median']:.4g} [{s['min']:.4g}, {s['max']:.4g}]" if s["values"] else "-")
+            cells.append(
+                f"{s['median']:.4g} [{s['min']:.4g}, {s['max']:.4g}]" if s["values"] else "-"
+            )
         within = row.get("fleet_median_in_sb3_range") and row.get("sb3_median_in_fleet_range")
-        print(f"{row['ped_noise']:>9} {row['metric']:<18} {cells[0]:<30} {cells[1]:<30} {'yes' if within else 'no'}")
-    summary = {"seeds": args.seeds, "episodes": args.episodes, "eval_episodes": args.eval_episodes,
-               "all_within": all(r.get("fleet_median_in_sb3_range") and r.get("sb3_median_in_fleet_range")
-                                 for r in rows if "fleet_median_in_sb3_range" in r),
-               "rows": rows}
+        print(
+            f"{row['ped_noise']:>9} {row['metric']:<18} {cells[0]:<30} {cells[1]:<30} {'yes' if within else 'no'}"
+        )
+    summary = {
+        "seeds": args.seeds,
+        "episodes": args.episodes,
+        "eval_episodes": args.eval_episodes,
+        "all_within": all(
+            r.get("fleet_median_in_sb3_range") and r.get("sb3_median_in_fleet_range")
+            for r in rows
+            if "fleet_median_in_sb3_range" in r
+        ),
+        "rows": rows,
+    }
     (out / "comparison.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
     print(json.dumps(summary))
 

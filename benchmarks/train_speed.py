@@ -28,9 +28,9 @@ from stable_baselines3 import DQN
 import highway_crosswalk  # noqa: F401  (registers crosswalk-v0)
 from highway_crosswalk.agents import hyperparams as hp
 from highway_crosswalk.agents.dqn import CrosswalkDQN
+from highway_crosswalk.envs.settings import get_setting
 from highway_crosswalk.training.common import make_training_env
 from highway_crosswalk.training.sb3 import run_episode
-from highway_crosswalk.envs.settings import get_setting
 
 SHARED = {
     "learning_rate": hp.LEARNING_RATE,
@@ -46,7 +46,9 @@ SHARED = {
 
 
 def _env() -> gym.Env:
-    return gym.make("crosswalk-v0", config={"collision_margin": get_setting("1").train_collision_margin})
+    return gym.make(
+        "crosswalk-v0", config={"collision_margin": get_setting("1").train_collision_margin}
+    )
 
 
 def time_learn(kind: str, steps: int, warmup: int, seed: int) -> float:
@@ -61,8 +63,14 @@ def time_learn(kind: str, steps: int, warmup: int, seed: int) -> float:
     if kind == "crosswalk":
         model = CrosswalkDQN(env=env, seed=seed, learning_starts=warmup // 2, **SHARED)
     else:
-        model = DQN("MlpPolicy", env, seed=seed, learning_starts=warmup // 2,
-                    policy_kwargs={"net_arch": list(hp.NET_ARCH)}, **SHARED)
+        model = DQN(
+            "MlpPolicy",
+            env,
+            seed=seed,
+            learning_starts=warmup // 2,
+            policy_kwargs={"net_arch": list(hp.NET_ARCH)},
+            **SHARED,
+        )
     model.learn(warmup)
     start = time.perf_counter()
     model.learn(steps, reset_num_timesteps=False)
@@ -72,9 +80,14 @@ def time_learn(kind: str, steps: int, warmup: int, seed: int) -> float:
 def time_trainer(steps: int, warmup: int, seed: int) -> float:
     """Learner steps per second of the hand-driven setting-1 trainer loop (``run_episode``)."""
     env = make_training_env(get_setting("1"), ped_noise=0.0, av_noise=0.05)
-    model = CrosswalkDQN(observation_space=env.observation_space, action_space=env.action_space,
-                         agent="av", seed=seed, learning_starts=warmup // 2,
-                         **{k: v for k, v in SHARED.items()})
+    model = CrosswalkDQN(
+        observation_space=env.observation_space,
+        action_space=env.action_space,
+        agent="av",
+        seed=seed,
+        learning_starts=warmup // 2,
+        **{k: v for k, v in SHARED.items()},
+    )
     episode = 0
     while model.num_timesteps < warmup:
         run_episode(env, {"av": model}, episode, seed=seed if episode == 0 else None)
@@ -90,8 +103,12 @@ def time_trainer(steps: int, warmup: int, seed: int) -> float:
 def main() -> None:
     """Run the benchmark and print a table and one JSON line."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=4000, help="timed steps per run (default: 4000)")
-    parser.add_argument("--warmup", type=int, default=1000, help="untimed steps first (default: 1000)")
+    parser.add_argument(
+        "--steps", type=int, default=4000, help="timed steps per run (default: 4000)"
+    )
+    parser.add_argument(
+        "--warmup", type=int, default=1000, help="untimed steps first (default: 1000)"
+    )
     parser.add_argument("--repeats", type=int, default=3, help="runs per variant (default: 3)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
     args = parser.parse_args()
@@ -108,16 +125,30 @@ def main() -> None:
         "crosswalk": "CrosswalkDQN, learn()",
         "trainer": "CrosswalkDQN, train loop (setting 1)",
     }
-    print(f"learner steps/s, {args.steps} timed steps after {args.warmup}, median of {args.repeats}, "
-          f"torch threads {args.threads}, MLP {list(hp.NET_ARCH)}")
+    print(
+        f"learner steps/s, {args.steps} timed steps after {args.warmup}, median of {args.repeats}, "
+        f"torch threads {args.threads}, MLP {list(hp.NET_ARCH)}"
+    )
     for key, label in labels.items():
         runs = ", ".join(f"{r:.0f}" for r in rates[key])
         print(f"  {label:<38} {median[key]:7.0f}   (runs: {runs})")
     ratio = median["crosswalk"] / median["sb3"]
     trainer_ratio = median["trainer"] / median["sb3"]
-    print(f"  ratio CrosswalkDQN / SB3: {ratio:.2f}  (target >= 0.8); train loop / SB3: {trainer_ratio:.2f}")
-    print(json.dumps({"steps_per_second": median, "runs": rates, "ratio": ratio,
-                      "trainer_ratio": trainer_ratio, "steps": args.steps, "threads": args.threads}))
+    print(
+        f"  ratio CrosswalkDQN / SB3: {ratio:.2f}  (target >= 0.8); train loop / SB3: {trainer_ratio:.2f}"
+    )
+    print(
+        json.dumps(
+            {
+                "steps_per_second": median,
+                "runs": rates,
+                "ratio": ratio,
+                "trainer_ratio": trainer_ratio,
+                "steps": args.steps,
+                "threads": args.threads,
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

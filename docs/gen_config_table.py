@@ -1,7 +1,7 @@
 """Rewrite the configuration table of docs/environment.md from highway_crosswalk.envs.config.
 
-    python docs/gen_config_table.py          # rewrite in place
-    python docs/gen_config_table.py --check  # exit 1 if the docs are out of date
+python docs/gen_config_table.py          # rewrite in place
+python docs/gen_config_table.py --check  # exit 1 if the docs are out of date
 """
 
 from __future__ import annotations

@@ -35,8 +35,9 @@ class CautiousPedestrian:
         default: the env's default).
     """
 
-    def __init__(self, gap: float = 4.5, passed: float = 4.0,
-                 observation_scale=DEFAULT_OBSERVATION_SCALE) -> None:
+    def __init__(
+        self, gap: float = 4.5, passed: float = 4.0, observation_scale=DEFAULT_OBSERVATION_SCALE
+    ) -> None:
         self.gap, self.passed = gap, passed
         self.scale = np.asarray(observation_scale, dtype=float)
 
@@ -55,35 +56,57 @@ class CautiousPedestrian:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=2000, help="evaluation episodes (default: %(default)s)")
-    parser.add_argument("--gap", type=float, default=4.5, help="accepted gap [s] (default: %(default)s)")
-    parser.add_argument("--ped-noise", type=float, default=0.3, help="alpha_ped (default: %(default)s)")
+    parser.add_argument(
+        "--episodes", type=int, default=2000, help="evaluation episodes (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--gap", type=float, default=4.5, help="accepted gap [s] (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--ped-noise", type=float, default=0.3, help="alpha_ped (default: %(default)s)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed (default: %(default)s)")
     args = parser.parse_args()
     pedestrian = CautiousPedestrian(gap=args.gap)
 
     # 1. In the gymnasium env: the AV acts (randomly here), the pedestrian is ours.
-    env = gym.make("crosswalk-v0", config={"pedestrian_policy": pedestrian,
-                                           "pedestrian_noise": args.ped_noise})
+    env = gym.make(
+        "crosswalk-v0", config={"pedestrian_policy": pedestrian, "pedestrian_noise": args.ped_noise}
+    )
     env.action_space.seed(args.seed)
     env.reset(seed=args.seed)
     done, steps = False, 0
     while not done:
         _, _, terminated, truncated, info = env.step(env.action_space.sample())
         done, steps = terminated or truncated, steps + 1
-    print(f"crosswalk-v0 with CautiousPedestrian: {steps} steps, collision={info['collision']}, "
-          f"pedestrian arrived={info['pedestrian_arrived']}")
+    print(
+        f"crosswalk-v0 with CautiousPedestrian: {steps} steps, collision={info['collision']}, "
+        f"pedestrian arrived={info['pedestrian_arrived']}"
+    )
     env.close()
 
     # 2. Evaluated against the best-response AV (setting 2's slots), next to setting X.
-    ours = evaluate("2", ped_noise=args.ped_noise, episodes=args.episodes, seed=args.seed,
-                    av_model=highway_crosswalk.AVBestResponse(), ped_model=pedestrian, progress=False)
-    rule = evaluate("X", ped_noise=args.ped_noise, episodes=args.episodes, seed=args.seed,
-                    progress=False)
+    ours = evaluate(
+        "2",
+        ped_noise=args.ped_noise,
+        episodes=args.episodes,
+        seed=args.seed,
+        av_model=highway_crosswalk.AVBestResponse(),
+        ped_model=pedestrian,
+        progress=False,
+    )
+    rule = evaluate(
+        "X", ped_noise=args.ped_noise, episodes=args.episodes, seed=args.seed, progress=False
+    )
     print(f"alpha_ped={args.ped_noise:g}, {args.episodes} episodes each, eta = 0.5 m")
-    for name, r in ((f"CautiousPedestrian (gap {args.gap:g} s)", ours), ("rule pedestrian (3 s)", rule)):
-        print(f"{name:<32} collision_rate {r.collision_rate:.4f}  timeout_rate {r.timeout_rate:.4f}  "
-              f"ped_duration_mean {r.ped_duration_mean:.2f} s")
+    for name, r in (
+        (f"CautiousPedestrian (gap {args.gap:g} s)", ours),
+        ("rule pedestrian (3 s)", rule),
+    ):
+        print(
+            f"{name:<32} collision_rate {r.collision_rate:.4f}  timeout_rate {r.timeout_rate:.4f}  "
+            f"ped_duration_mean {r.ped_duration_mean:.2f} s"
+        )
 
 
 if __name__ == "__main__":

@@ -37,7 +37,9 @@ def features(obs: np.ndarray, scale: np.ndarray, agent: str) -> tuple[int, ...]:
     if agent == "av":
         speed = int(np.digitize(physical[Obs.AV_SPEED], SPEED_EDGES))
         dx = int(np.digitize(physical[Obs.DX], DX_EDGES))
-        on_street = int(physical[Obs.PDTC] > 0.5 and physical[Obs.PDTC] < physical[Obs.STREET_WIDTH] + 0.5)
+        on_street = int(
+            physical[Obs.PDTC] > 0.5 and physical[Obs.PDTC] < physical[Obs.STREET_WIDTH] + 0.5
+        )
         return ttc, speed, dx, walking, on_street
     return ttc, walking
 
@@ -50,8 +52,14 @@ class QLearner:
     :param alpha: learning rate; :param gamma: discount; :param epsilon: exploration rate.
     """
 
-    def __init__(self, n_actions: int, rng: np.random.Generator, alpha: float = 0.1,
-                 gamma: float = 0.99, epsilon: float = 0.1) -> None:
+    def __init__(
+        self,
+        n_actions: int,
+        rng: np.random.Generator,
+        alpha: float = 0.1,
+        gamma: float = 0.99,
+        epsilon: float = 0.1,
+    ) -> None:
         self.q: defaultdict[tuple, np.ndarray] = defaultdict(lambda: np.zeros(n_actions))
         self.n_actions, self.rng = n_actions, rng
         self.alpha, self.gamma, self.epsilon = alpha, gamma, epsilon
@@ -62,7 +70,9 @@ class QLearner:
         values = self.q[state]
         return int(self.rng.choice(np.flatnonzero(values == values.max())))
 
-    def update(self, state: tuple, action: int, reward: float, next_state: tuple, terminal: bool) -> None:
+    def update(
+        self, state: tuple, action: int, reward: float, next_state: tuple, terminal: bool
+    ) -> None:
         target = reward if terminal else reward + self.gamma * self.q[next_state].max()
         self.q[state][action] += self.alpha * (target - self.q[state][action])
 
@@ -77,8 +87,13 @@ def run_episode(env, learners, scale, seed: int, learn: bool) -> dict:
         for agent in actions:
             next_state = features(observations[agent], scale, agent)
             if learn:
-                learners[agent].update(states[agent], actions[agent], rewards[agent], next_state,
-                                       terminal=terminations[agent])
+                learners[agent].update(
+                    states[agent],
+                    actions[agent],
+                    rewards[agent],
+                    next_state,
+                    terminal=terminations[agent],
+                )
             states[agent] = next_state
     info = next(iter(infos.values()))
     return {"collision": info["collision"], "time": info["time"]}
@@ -86,10 +101,18 @@ def run_episode(env, learners, scale, seed: int, learn: bool) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=2000, help="training episodes (default: %(default)s)")
-    parser.add_argument("--eval-episodes", type=int, default=200,
-                        help="greedy evaluation episodes (default: %(default)s)")
-    parser.add_argument("--ped-noise", type=float, default=0.0, help="alpha_ped (default: %(default)s)")
+    parser.add_argument(
+        "--episodes", type=int, default=2000, help="training episodes (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=200,
+        help="greedy evaluation episodes (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--ped-noise", type=float, default=0.0, help="alpha_ped (default: %(default)s)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed (default: %(default)s)")
     args = parser.parse_args()
 
@@ -103,23 +126,31 @@ def main() -> None:
     block = max(1, args.episodes // 5)
     collisions = 0
     for episode in range(args.episodes):
-        collisions += run_episode(env, learners, scale, seed=args.seed * 1_000_003 + episode, learn=True)["collision"]
+        collisions += run_episode(
+            env, learners, scale, seed=args.seed * 1_000_003 + episode, learn=True
+        )["collision"]
         if (episode + 1) % block == 0 or episode + 1 == args.episodes:
             done_in_block = (episode % block) + 1
-            print(f"episodes {episode + 1 - done_in_block}-{episode}: collision rate "
-                  f"{collisions / done_in_block:.3f} (eta = 1.5 m, exploring)")
+            print(
+                f"episodes {episode + 1 - done_in_block}-{episode}: collision rate "
+                f"{collisions / done_in_block:.3f} (eta = 1.5 m, exploring)"
+            )
             collisions = 0
     env.close()
 
     # Greedy evaluation with the evaluation margin eta = 0.5 m, on episodes not trained on.
     env = highway_crosswalk.parallel_env(pedestrian_noise=args.ped_noise, collision_margin=0.5)
-    results = [run_episode(env, learners, scale, seed=10**9 + i, learn=False)
-               for i in range(args.eval_episodes)]
+    results = [
+        run_episode(env, learners, scale, seed=10**9 + i, learn=False)
+        for i in range(args.eval_episodes)
+    ]
     env.close()
     rate = np.mean([r["collision"] for r in results])
-    print(f"two independent learners: greedy collision rate {rate:.3f} over {len(results)} "
-          f"episodes (eta = 0.5 m); Q-table states: av {len(learners['av'].q)}, "
-          f"pedestrian {len(learners['pedestrian'].q)}")
+    print(
+        f"two independent learners: greedy collision rate {rate:.3f} over {len(results)} "
+        f"episodes (eta = 0.5 m); Q-table states: av {len(learners['av'].q)}, "
+        f"pedestrian {len(learners['pedestrian'].q)}"
+    )
 
 
 if __name__ == "__main__":

@@ -23,16 +23,21 @@ import torch
 from stable_baselines3 import DQN
 
 import highway_crosswalk  # noqa: F401  (registers crosswalk-v0)
-from highway_crosswalk.evaluation.evaluator import evaluate
 from highway_crosswalk.envs.settings import get_setting
+from highway_crosswalk.evaluation.evaluator import evaluate
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--timesteps", type=int, default=50_000, help="training steps (default: %(default)s)")
-    parser.add_argument("--eval-episodes", type=int, default=1000,
-                        help="evaluation episodes (default: %(default)s)")
-    parser.add_argument("--ped-noise", type=float, default=0.0, help="alpha_ped (default: %(default)s)")
+    parser.add_argument(
+        "--timesteps", type=int, default=50_000, help="training steps (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--eval-episodes", type=int, default=1000, help="evaluation episodes (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--ped-noise", type=float, default=0.0, help="alpha_ped (default: %(default)s)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed (default: %(default)s)")
     args = parser.parse_args()
 
@@ -40,22 +45,44 @@ def main() -> None:
     setting = get_setting("1")
     env = gym.make(
         "crosswalk-v0",
-        config={"pedestrian_noise": args.ped_noise, "collision_margin": setting.train_collision_margin},
+        config={
+            "pedestrian_noise": args.ped_noise,
+            "collision_margin": setting.train_collision_margin,
+        },
     )
     model = DQN(
-        "MlpPolicy", env, learning_rate=5e-4, buffer_size=50_000,
-        learning_starts=min(1000, args.timesteps // 2), batch_size=64, gamma=0.99,
-        train_freq=1, target_update_interval=500, exploration_fraction=0.3,
-        policy_kwargs={"net_arch": [64, 64]}, seed=args.seed, verbose=0,
+        "MlpPolicy",
+        env,
+        learning_rate=5e-4,
+        buffer_size=50_000,
+        learning_starts=min(1000, args.timesteps // 2),
+        batch_size=64,
+        gamma=0.99,
+        train_freq=1,
+        target_update_interval=500,
+        exploration_fraction=0.3,
+        policy_kwargs={"net_arch": [64, 64]},
+        seed=args.seed,
+        verbose=0,
     )
     model.learn(total_timesteps=args.timesteps)
     env.close()
 
-    result = evaluate("1", ped_noise=args.ped_noise, episodes=args.eval_episodes,
-                      seed=args.seed, av_model=model, progress=False)
-    print(f"SB3 DQN after {args.timesteps} steps, {result.episodes} evaluation episodes (eta = 0.5 m):")
-    print(f"collision_rate {result.collision_rate:.4f}  timeout_rate {result.timeout_rate:.4f}  "
-          f"av_duration_mean {result.av_duration_mean}")
+    result = evaluate(
+        "1",
+        ped_noise=args.ped_noise,
+        episodes=args.eval_episodes,
+        seed=args.seed,
+        av_model=model,
+        progress=False,
+    )
+    print(
+        f"SB3 DQN after {args.timesteps} steps, {result.episodes} evaluation episodes (eta = 0.5 m):"
+    )
+    print(
+        f"collision_rate {result.collision_rate:.4f}  timeout_rate {result.timeout_rate:.4f}  "
+        f"av_duration_mean {result.av_duration_mean}"
+    )
 
 
 if __name__ == "__main__":

@@ -19,36 +19,79 @@ def _last_json(args: list[str]) -> dict:
 
 
 def test_fleet_speed_json_line_with_shards() -> None:
-    result = _last_json([str(BENCHMARKS / "fleet_speed.py"), "--members", "2", "--shards", "2", "--steps", "20",
-                         "--warmup", "40", "--repeats", "1", "--json"])
+    result = _last_json(
+        [
+            str(BENCHMARKS / "fleet_speed.py"),
+            "--members",
+            "2",
+            "--shards",
+            "2",
+            "--steps",
+            "20",
+            "--warmup",
+            "40",
+            "--repeats",
+            "1",
+            "--json",
+        ]
+    )
     assert result["members"] == 2 and result["shards"] == 2
     assert result["speedup"] > 0 and result["speedup_per_core"] == result["speedup"] / 2
     assert result["fleet_steps_per_second"] == result["fleet_runs"][0]
 
 
 def test_fleet_speed_rejects_more_shards_than_members() -> None:
-    done = subprocess.run([sys.executable, str(BENCHMARKS / "fleet_speed.py"), "--members", "2", "--shards", "3"],
-                          capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [sys.executable, str(BENCHMARKS / "fleet_speed.py"), "--members", "2", "--shards", "3"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 2 and "--shards" in done.stderr
 
 
 def test_fleet_arithmetic_json_line() -> None:
-    result = _last_json([str(BENCHMARKS / "fleet_arithmetic.py"), "--members", "2", "--repeats", "1"])
-    assert result["members"] == 2 and 11 < result["mflop_per_learner_step"] < 12.5  # the default MLP
+    result = _last_json(
+        [str(BENCHMARKS / "fleet_arithmetic.py"), "--members", "2", "--repeats", "1"]
+    )
+    assert (
+        result["members"] == 2 and 11 < result["mflop_per_learner_step"] < 12.5
+    )  # the default MLP
     assert result["update_ms"] > 0 and result["products_gflops"] > 0
     assert result["learning"] == 2
 
 
 def test_fleet_arithmetic_times_an_update_of_some_members() -> None:
-    result = _last_json([str(BENCHMARKS / "fleet_arithmetic.py"), "--members", "4", "--learning", "1",
-                         "--repeats", "1"])
+    result = _last_json(
+        [
+            str(BENCHMARKS / "fleet_arithmetic.py"),
+            "--members",
+            "4",
+            "--learning",
+            "1",
+            "--repeats",
+            "1",
+        ]
+    )
     assert result["members"] == 4 and result["learning"] == 1
-    assert result["update_bound_learner_steps_per_second"] == pytest.approx(1e3 / result["update_ms"])
+    assert result["update_bound_learner_steps_per_second"] == pytest.approx(
+        1e3 / result["update_ms"]
+    )
 
 
 def test_fleet_breakdown_json_line() -> None:
-    result = _last_json([str(BENCHMARKS / "fleet_breakdown.py"), "--members", "2", "--steps", "10",
-                         "--warmup", "40", "--fill"])
+    result = _last_json(
+        [
+            str(BENCHMARKS / "fleet_breakdown.py"),
+            "--members",
+            "2",
+            "--steps",
+            "10",
+            "--warmup",
+            "40",
+            "--fill",
+        ]
+    )
     parts = result["ms_per_joint_step"]
     assert result["members"] == 2 and result["fill"] is True
     assert parts["joint step"] >= parts["update"] >= parts["forward"] > 0 and parts["env.step"] > 0
@@ -56,8 +99,23 @@ def test_fleet_breakdown_json_line() -> None:
 
 
 def test_fleet_breakdown_of_setting_2_counts_both_learners() -> None:
-    result = _last_json([str(BENCHMARKS / "fleet_breakdown.py"), "--members", "2", "--setting", "2",
-                         "--steps", "10", "--warmup", "40", "--fill"])
+    result = _last_json(
+        [
+            str(BENCHMARKS / "fleet_breakdown.py"),
+            "--members",
+            "2",
+            "--setting",
+            "2",
+            "--steps",
+            "10",
+            "--warmup",
+            "40",
+            "--fill",
+        ]
+    )
     parts = result["ms_per_joint_step"]
     # 2 runs of 2 learners: at most 4 learner steps per joint step
-    assert result["setting"] == "2" and 0 < result["learner_steps_per_second"] <= 4e3 / parts["joint step"] * 1.0001
+    assert (
+        result["setting"] == "2"
+        and 0 < result["learner_steps_per_second"] <= 4e3 / parts["joint step"] * 1.0001
+    )

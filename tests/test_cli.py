@@ -13,7 +13,11 @@ from highway_crosswalk import __version__
 from highway_crosswalk.cli import build_parser, main
 
 REQUIRED_KEYS = {
-    "episodes", "collisions", "collision_rate", "timeout_rate", "av_duration_mean",
+    "episodes",
+    "collisions",
+    "collision_rate",
+    "timeout_rate",
+    "av_duration_mean",
     "ped_duration_mean",
 }
 
@@ -22,12 +26,17 @@ def _run_cli(*args: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "SDL_VIDEODRIVER": os.environ.get("SDL_VIDEODRIVER", "offscreen")}
     return subprocess.run(
         [sys.executable, "-m", "highway_crosswalk.cli", *args],
-        capture_output=True, text=True, timeout=120, env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
     )
 
 
 def test_evaluate_json_subprocess() -> None:
-    proc = _run_cli("evaluate", "--setting", "X", "--ped-noise", "0.1", "--episodes", "50", "--json")
+    proc = _run_cli(
+        "evaluate", "--setting", "X", "--ped-noise", "0.1", "--episodes", "50", "--json"
+    )
     assert proc.returncode == 0, proc.stderr
     last = proc.stdout.strip().splitlines()[-1]
     data = json.loads(last)
@@ -50,8 +59,23 @@ def test_evaluate_error_subprocess_is_one_line_without_traceback() -> None:
 def test_evaluate_json_matches_function(capsys) -> None:
     from highway_crosswalk.evaluation.evaluator import evaluate
 
-    assert main(["evaluate", "--setting", "x", "--ped-noise", "0.3", "--episodes", "40",
-                 "--seed", "2", "--json"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--setting",
+                "x",
+                "--ped-noise",
+                "0.3",
+                "--episodes",
+                "40",
+                "--seed",
+                "2",
+                "--json",
+            ]
+        )
+        == 0
+    )
     data = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     direct = evaluate("X", ped_noise=0.3, episodes=40, seed=2, progress=False).to_dict()
     for key in REQUIRED_KEYS | {"seed", "setting"}:
@@ -78,8 +102,10 @@ def test_evaluate_table_prints_every_metric(capsys) -> None:
         (["evaluate", "--ped-noise", "0.1"], "--setting"),
         (["evaluate", "--setting", "X", "--ped-noise", "0.1", "--episodes", "0"], "--episodes"),
         (["evaluate", "--setting", "1", "--ped-noise", "0.1"], "--av-model"),
-        (["evaluate", "--setting", "2", "--ped-noise", "0.1", "--av-model", "nowhere.zip"],
-         "nowhere.zip"),
+        (
+            ["evaluate", "--setting", "2", "--ped-noise", "0.1", "--av-model", "nowhere.zip"],
+            "nowhere.zip",
+        ),
         (["evaluate", "--setting", "X", "--ped-noise", "0.1", "--av-model", "m.zip"], "must not"),
         (["no-such-command"], "invalid choice"),
         ([], "required"),

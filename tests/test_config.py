@@ -95,6 +95,8 @@ def test_docs_config_table_is_current():
 
     root = pathlib.Path(__file__).resolve().parents[1]
     result = subprocess.run(
-        [sys.executable, str(root / "docs" / "gen_config_table.py"), "--check"], capture_output=True, text=True
+        [sys.executable, str(root / "docs" / "gen_config_table.py"), "--check"],
+        capture_output=True,
+        text=True,
     )
     assert result.returncode == 0, result.stderr

@@ -8,13 +8,13 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-from highway_crosswalk.cli import main
 from highway_crosswalk.agents.pretrained import (
     list_pretrained,
     load_pretrained,
     pretrained_info,
     pretrained_path,
 )
+from highway_crosswalk.cli import main
 
 SHIPPED = ("setting-1_ped-0.0", "setting-1_ped-0.3", "setting-2_ped-0.0", "setting-2_ped-0.3")
 
@@ -43,7 +43,21 @@ def test_load_pretrained():
 
 
 def test_pretrained_evaluate_cli(capsys):
-    assert main(["evaluate", "--pretrained", "setting-1_ped-0.0", "--ped-noise", "0", "--episodes", "30", "--json"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--pretrained",
+                "setting-1_ped-0.0",
+                "--ped-noise",
+                "0",
+                "--episodes",
+                "30",
+                "--json",
+            ]
+        )
+        == 0
+    )
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["setting"] == "1" and result["episodes"] == 30
 

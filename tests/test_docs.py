@@ -22,14 +22,18 @@ DOCS = ROOT / "docs"
 GIF = DOCS / "assets" / "episode.gif"
 
 #: The docs toolchain (the `dev` extra): mkdocs, mkdocs-material, mkdocstrings[python].
-_MISSING = [name for name in ("mkdocs", "material", "mkdocstrings", "mkdocstrings_handlers")
-            if importlib.util.find_spec(name) is None]
+_MISSING = [
+    name
+    for name in ("mkdocs", "material", "mkdocstrings", "mkdocstrings_handlers")
+    if importlib.util.find_spec(name) is None
+]
 
 
 def _nav_files(config_text: str) -> list[str]:
     """The Markdown files the nav of mkdocs.yml names."""
-    return re.findall(r":\s*([\w./-]+\.md)\s*$", config_text.split("\nnav:", 1)[1].split("\n\n")[0],
-                      re.M)
+    return re.findall(
+        r":\s*([\w./-]+\.md)\s*$", config_text.split("\nnav:", 1)[1].split("\n\n")[0], re.M
+    )
 
 
 def test_nav_pages_exist() -> None:
@@ -40,14 +44,28 @@ def test_nav_pages_exist() -> None:
     assert not missing, f"nav pages without a file in docs/: {missing}"
 
 
-@pytest.mark.skipif(bool(_MISSING), reason=f"the docs toolchain is not installed (missing: {_MISSING}); "
-                    "pip install -e '.[dev]'")
+@pytest.mark.skipif(
+    bool(_MISSING),
+    reason=f"the docs toolchain is not installed (missing: {_MISSING}); pip install -e '.[dev]'",
+)
 def test_mkdocs_build_strict(tmp_path) -> None:
     site = tmp_path / "site"
     proc = subprocess.run(
-        [sys.executable, "-m", "mkdocs", "build", "--strict", "--config-file",
-         str(ROOT / "mkdocs.yml"), "--site-dir", str(site)],
-        capture_output=True, text=True, timeout=300, cwd=ROOT,
+        [
+            sys.executable,
+            "-m",
+            "mkdocs",
+            "build",
+            "--strict",
+            "--config-file",
+            str(ROOT / "mkdocs.yml"),
+            "--site-dir",
+            str(site),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
         env={**os.environ, "NO_MKDOCS_2_WARNING": "1"},
     )
     assert proc.returncode == 0, f"mkdocs build --strict failed:\n{proc.stdout}\n{proc.stderr}"
@@ -59,8 +77,14 @@ def test_mkdocs_build_strict(tmp_path) -> None:
     # generated from the docstrings, not written by hand
     for name in ("record_video", "CrosswalkEnv", "evaluate", "AVBestResponse", "CrosswalkDQN"):
         assert name in api, f"{name} missing from the API reference"
-    for page in ("train-setting-1", "train-setting-2", "record-a-video", "sweep", "pettingzoo",
-                 "custom-pedestrian"):
+    for page in (
+        "train-setting-1",
+        "train-setting-2",
+        "record-a-video",
+        "sweep",
+        "pettingzoo",
+        "custom-pedestrian",
+    ):
         assert (site / "tutorials" / page / "index.html").is_file()
 
 

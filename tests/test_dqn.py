@@ -12,7 +12,6 @@ from gymnasium import spaces
 from torch import nn
 
 import highway_crosswalk  # noqa: F401  (registers the env ids)
-from highway_crosswalk.envs.actions import AV_ACCELERATIONS
 from highway_crosswalk.agents import (
     AV_RANDOM_ACTION_PROBABILITIES,
     PEDESTRIAN_RANDOM_ACTION_PROBABILITIES,
@@ -21,13 +20,15 @@ from highway_crosswalk.agents import (
 )
 from highway_crosswalk.agents.dqn import CombinedNStepReplayBuffer, CrosswalkDQN, DuelingQNetwork
 from highway_crosswalk.agents.exploration import expected_random_acceleration
+from highway_crosswalk.envs.actions import AV_ACCELERATIONS
 
 OBS_SPACE = spaces.Box(-np.inf, np.inf, (10,), np.float32)
 
 
 def make_model(n_actions: int = 6, **kwargs) -> CrosswalkDQN:
-    return CrosswalkDQN(observation_space=OBS_SPACE, action_space=spaces.Discrete(n_actions),
-                        seed=0, **kwargs)
+    return CrosswalkDQN(
+        observation_space=OBS_SPACE, action_space=spaces.Discrete(n_actions), seed=0, **kwargs
+    )
 
 
 class Table(nn.Module):
@@ -110,14 +111,21 @@ def fill(buffer: CombinedNStepReplayBuffer, n: int, episode_length: int = 10) ->
     for i in range(n):
         obs = np.full((1, 10), i, dtype=np.float32)
         done = (i + 1) % episode_length == 0
-        buffer.add(obs, obs + 1, np.array([i % 6]), np.array([float(i)]), np.array([done]),
-                   [{"TimeLimit.truncated": False}])
+        buffer.add(
+            obs,
+            obs + 1,
+            np.array([i % 6]),
+            np.array([float(i)]),
+            np.array([done]),
+            [{"TimeLimit.truncated": False}],
+        )
 
 
 @pytest.mark.parametrize("n_added", [1, 5, 100, 250])  # 250 > capacity: wrapped around
 def test_every_sampled_batch_holds_the_newest_transition(n_added):
-    buffer = CombinedNStepReplayBuffer(200, OBS_SPACE, spaces.Discrete(6), n_steps=3, gamma=0.9,
-                                       combined=True, seed=0)
+    buffer = CombinedNStepReplayBuffer(
+        200, OBS_SPACE, spaces.Discrete(6), n_steps=3, gamma=0.9, combined=True, seed=0
+    )
     fill(buffer, n_added)
     newest_obs = float(n_added - 1)
     for _ in range(50):
@@ -147,12 +155,19 @@ def test_sampling_uses_the_buffers_own_generator():
 
 def short_trajectory(gamma: float, last_timeout: bool) -> CombinedNStepReplayBuffer:
     """One 5-step episode with rewards 1..5, then one step of the next episode."""
-    buffer = CombinedNStepReplayBuffer(100, OBS_SPACE, spaces.Discrete(6), n_steps=3, gamma=gamma,
-                                       combined=False, seed=0)
+    buffer = CombinedNStepReplayBuffer(
+        100, OBS_SPACE, spaces.Discrete(6), n_steps=3, gamma=gamma, combined=False, seed=0
+    )
     for t in range(5):
         obs = np.full((1, 10), t, dtype=np.float32)
-        buffer.add(obs, obs + 1, np.array([0]), np.array([t + 1.0]), np.array([t == 4]),
-                   [{"TimeLimit.truncated": t == 4 and last_timeout}])
+        buffer.add(
+            obs,
+            obs + 1,
+            np.array([0]),
+            np.array([t + 1.0]),
+            np.array([t == 4]),
+            [{"TimeLimit.truncated": t == 4 and last_timeout}],
+        )
     obs = np.full((1, 10), 100, dtype=np.float32)
     buffer.add(obs, obs + 1, np.array([0]), np.array([50.0]), np.array([False]), [{}])
     return buffer
@@ -171,8 +186,9 @@ def test_n_step_return_of_a_short_trajectory():
     np.testing.assert_allclose(rewards[3], 5.0, rtol=1e-6)
     np.testing.assert_allclose(batch.next_observations[:, 0].numpy(), [3.0, 5.0, 5.0, 5.0])
     np.testing.assert_allclose(batch.dones.numpy().ravel(), [0.0, 1.0, 1.0, 1.0])
-    np.testing.assert_allclose(batch.discounts.numpy().ravel(), [gamma**3, gamma**3, gamma**2, gamma],
-                               rtol=1e-6)
+    np.testing.assert_allclose(
+        batch.discounts.numpy().ravel(), [gamma**3, gamma**3, gamma**2, gamma], rtol=1e-6
+    )
 
 
 def test_n_step_return_bootstraps_after_a_timeout():
@@ -234,10 +250,14 @@ def test_random_actions_follow_the_documented_distribution():
     ped = make_model(2)
     av_draws = av.random_actions(60_000)
     ped_draws = ped.random_actions(20_000)
-    np.testing.assert_allclose(np.bincount(av_draws, minlength=6) / 60_000,
-                               AV_RANDOM_ACTION_PROBABILITIES, atol=0.01)
-    np.testing.assert_allclose(np.bincount(ped_draws, minlength=2) / 20_000,
-                               PEDESTRIAN_RANDOM_ACTION_PROBABILITIES, atol=0.015)
+    np.testing.assert_allclose(
+        np.bincount(av_draws, minlength=6) / 60_000, AV_RANDOM_ACTION_PROBABILITIES, atol=0.01
+    )
+    np.testing.assert_allclose(
+        np.bincount(ped_draws, minlength=2) / 20_000,
+        PEDESTRIAN_RANDOM_ACTION_PROBABILITIES,
+        atol=0.015,
+    )
     assert AV_ACCELERATIONS[av_draws].mean() >= 0.0
 
 
@@ -245,8 +265,9 @@ def test_fully_random_episodes_draw_from_the_biased_distribution():
     model = make_model(6)
     obs = np.zeros(10, dtype=np.float32)
     actions = np.array([int(model.predict(obs)[0]) for _ in range(3000)])
-    np.testing.assert_allclose(np.bincount(actions, minlength=6) / 3000,
-                               AV_RANDOM_ACTION_PROBABILITIES, atol=0.03)
+    np.testing.assert_allclose(
+        np.bincount(actions, minlength=6) / 3000, AV_RANDOM_ACTION_PROBABILITIES, atol=0.03
+    )
     # past the decay, nearly always greedy
     model._episode_num = 8000
     greedy = int(model.predict(obs, deterministic=True)[0])
@@ -285,7 +306,9 @@ def test_bad_random_action_probabilities_are_rejected():
 
 def test_learns_through_sb3s_own_loop_and_counts_episodes():
     env = gym.make("crosswalk-v0", config={"collision_margin": 1.5})
-    model = CrosswalkDQN(env=env, seed=0, learning_starts=50, random_episodes=2, epsilon_decay_end=5)
+    model = CrosswalkDQN(
+        env=env, seed=0, learning_starts=50, random_episodes=2, epsilon_decay_end=5
+    )
     model.learn(400)
     assert model._episode_num > 5
     assert model._n_updates == 400 - 50  # one gradient step per env step past learning_starts
@@ -301,11 +324,13 @@ def test_save_and_load_give_the_same_actions(tmp_path):
     assert type(loaded.policy).__name__ == "DuelingDQNPolicy"
     assert loaded.agent == "av" and loaded._episode_num == 321
     obs = np.random.default_rng(0).normal(size=(64, 10)).astype(np.float32)
-    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0],
-                                  loaded.predict(obs, deterministic=True)[0])
+    np.testing.assert_array_equal(
+        model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0]
+    )
     via_helper = load_agent(path, agent="av")
-    np.testing.assert_array_equal(via_helper.predict(obs, deterministic=True)[0],
-                                  loaded.predict(obs, deterministic=True)[0])
+    np.testing.assert_array_equal(
+        via_helper.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0]
+    )
     # the ".zip" suffix may be left out, as in SB3
     assert load_agent(tmp_path / "av", agent="av").agent == "av"
 
@@ -324,7 +349,9 @@ def test_load_agent_errors_name_the_file_and_the_expectation(tmp_path):
         load_agent(foreign, agent="av")
     ped = tmp_path / "pedestrian.zip"
     make_model(2).save(ped)
-    with pytest.raises(ValueError, match=r"pedestrian\.zip.*model of the pedestrian \(2 actions\).*expected a av"):
+    with pytest.raises(
+        ValueError, match=r"pedestrian\.zip.*model of the pedestrian \(2 actions\).*expected a av"
+    ):
         load_agent(ped, agent="av")
     with pytest.raises(ValueError, match="Unknown agent"):
         load_agent(ped, agent="cyclist")
@@ -335,10 +362,23 @@ def test_hyperparameter_defaults_are_the_models_signature():
 
     from highway_crosswalk.agents.hyperparams import DEFAULTS, resolve_hyperparams
 
-    not_hyperparameters = {"self", "policy", "env", "observation_space", "action_space", "seed", "device",
-                           "_init_setup_model", "kwargs", "agent"}
-    signature = {name: parameter.default for name, parameter in inspect.signature(CrosswalkDQN.__init__).parameters.items()
-                 if name not in not_hyperparameters}
+    not_hyperparameters = {
+        "self",
+        "policy",
+        "env",
+        "observation_space",
+        "action_space",
+        "seed",
+        "device",
+        "_init_setup_model",
+        "kwargs",
+        "agent",
+    }
+    signature = {
+        name: parameter.default
+        for name, parameter in inspect.signature(CrosswalkDQN.__init__).parameters.items()
+        if name not in not_hyperparameters
+    }
     assert signature == DEFAULTS
     assert resolve_hyperparams({"gamma": 0.5})["gamma"] == 0.5
     assert resolve_hyperparams({})["net_arch"] == list(DEFAULTS["net_arch"])

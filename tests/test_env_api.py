@@ -53,7 +53,12 @@ def test_spaces():
     assert isinstance(obs, tuple) and len(obs) == 2
     assert all(o.shape == (10,) and o.dtype == np.float32 for o in obs)
     assert [a.name for a in AVAction] == [
-        "BRAKE_HARD", "BRAKE", "BRAKE_SOFT", "COAST", "ACCELERATE_SOFT", "ACCELERATE",
+        "BRAKE_HARD",
+        "BRAKE",
+        "BRAKE_SOFT",
+        "COAST",
+        "ACCELERATE_SOFT",
+        "ACCELERATE",
     ]
     assert [a.acceleration for a in AVAction] == [-9.8, -5.8, -3.8, 0.0, 1.0, 3.0]
     assert PedestrianAction.WAIT == 0 and PedestrianAction.WALK == 1
@@ -146,7 +151,9 @@ def test_different_seeds_different_scenarios(env_id):
     for seed in range(20):
         env = gym.make(env_id).unwrapped
         env.reset(seed=seed)
-        scenes.add((env.street.width, env.side, env.pedestrian.walking_speed, round(env.av.speed, 6)))
+        scenes.add(
+            (env.street.width, env.side, env.pedestrian.walking_speed, round(env.av.speed, 6))
+        )
     assert len(scenes) == 20
 
 
@@ -180,8 +187,15 @@ def test_info_keys(make_env):
     env = make_env("crosswalk-v0")
     _, info = env.reset(seed=0)
     for key in (
-        "collision", "av_arrived", "pedestrian_arrived", "ttc", "av_time_to_goal",
-        "pedestrian_time_to_goal", "time", "agents_rewards", "agents_terminated",
+        "collision",
+        "av_arrived",
+        "pedestrian_arrived",
+        "ttc",
+        "av_time_to_goal",
+        "pedestrian_time_to_goal",
+        "time",
+        "agents_rewards",
+        "agents_terminated",
     ):
         assert key in info
     _, _, _, _, info = env.step(3)

@@ -9,11 +9,20 @@ import numpy as np
 import pytest
 
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
-from highway_crosswalk.evaluation.evaluator import EvaluationResult, episode_seed, evaluate, load_policy
 from highway_crosswalk.envs.rules import AVBestResponse, PedestrianTTCRule, make_rule
+from highway_crosswalk.evaluation.evaluator import (
+    EvaluationResult,
+    episode_seed,
+    evaluate,
+    load_policy,
+)
 
 REQUIRED_KEYS = {
-    "episodes", "collisions", "collision_rate", "timeout_rate", "av_duration_mean",
+    "episodes",
+    "collisions",
+    "collision_rate",
+    "timeout_rate",
+    "av_duration_mean",
     "ped_duration_mean",
 }
 
@@ -69,9 +78,15 @@ def test_metrics_are_consistent_counts(noisy_x: EvaluationResult) -> None:
     av_arrived = ~np.isnan(r.av_durations)
     ped_arrived = ~np.isnan(r.ped_durations)
     assert r.av_arrivals == av_arrived.sum() and r.ped_arrivals == ped_arrived.sum()
-    assert r.av_arrival_rate == r.av_arrivals / r.episodes and r.ped_arrival_rate == r.ped_arrivals / r.episodes
+    assert (
+        r.av_arrival_rate == r.av_arrivals / r.episodes
+        and r.ped_arrival_rate == r.ped_arrivals / r.episodes
+    )
     record = r.to_dict()
-    assert record["av_arrival_rate"] == r.av_arrival_rate and record["ped_arrival_rate"] == r.ped_arrival_rate
+    assert (
+        record["av_arrival_rate"] == r.av_arrival_rate
+        and record["ped_arrival_rate"] == r.ped_arrival_rate
+    )
     # Every episode ends one way: collision, timeout, or both agents arrived.
     both = av_arrived & ped_arrived
     assert not np.any(r.collided & r.timed_out)
@@ -104,7 +119,9 @@ def test_results_do_not_depend_on_batch_size(noisy_x: EvaluationResult, batch_si
         ref = evaluate("X", ped_noise=0.5, episodes=40, seed=3, batch_size=16, progress=False)
         assert _same(small, ref)
         return
-    other = evaluate("X", ped_noise=0.5, episodes=200, seed=3, batch_size=batch_size, progress=False)
+    other = evaluate(
+        "X", ped_noise=0.5, episodes=200, seed=3, batch_size=batch_size, progress=False
+    )
     assert _same(noisy_x, other)
 
 
@@ -133,11 +150,23 @@ def test_one_predict_per_step_for_the_whole_batch() -> None:
 def test_rule_objects_as_models_reproduce_setting_x() -> None:
     config = CrosswalkEnv(config={"controlled": "both"}).config
     x = evaluate("X", ped_noise=0.2, episodes=150, seed=1, progress=False)
-    one = evaluate("1", ped_noise=0.2, episodes=150, seed=1, progress=False,
-                   av_model=AVBestResponse.from_config(config))
-    two = evaluate("2", ped_noise=0.2, episodes=150, seed=1, progress=False,
-                   av_model=AVBestResponse.from_config(config),
-                   ped_model=PedestrianTTCRule.from_config(config))
+    one = evaluate(
+        "1",
+        ped_noise=0.2,
+        episodes=150,
+        seed=1,
+        progress=False,
+        av_model=AVBestResponse.from_config(config),
+    )
+    two = evaluate(
+        "2",
+        ped_noise=0.2,
+        episodes=150,
+        seed=1,
+        progress=False,
+        av_model=AVBestResponse.from_config(config),
+        ped_model=PedestrianTTCRule.from_config(config),
+    )
     for result in (one, two):
         assert (result.collisions, result.timeouts) == (x.collisions, x.timeouts)
         assert np.array_equal(result.av_durations, x.av_durations, equal_nan=True)
@@ -158,8 +187,14 @@ def test_stopping_av_times_out_and_durations_are_null() -> None:
 
 def test_reckless_agents_collide() -> None:
     # Full throttle against a pedestrian that walks at once: many episodes end in a collision.
-    r = evaluate("2", ped_noise=0.0, episodes=100, av_model=ConstantPolicy(5),
-                 ped_model=ConstantPolicy(1), progress=False)
+    r = evaluate(
+        "2",
+        ped_noise=0.0,
+        episodes=100,
+        av_model=ConstantPolicy(5),
+        ped_model=ConstantPolicy(1),
+        progress=False,
+    )
     assert r.collisions > 0 and 0.0 < r.collision_rate <= 1.0
     assert r.collision_rate == r.collisions / 100
     # A collision ends the episode before the pedestrian reaches the far sidewalk.
@@ -167,11 +202,23 @@ def test_reckless_agents_collide() -> None:
 
 
 def test_eval_margin_and_env_config_override() -> None:
-    narrow = evaluate("2", ped_noise=0.0, episodes=100, av_model=ConstantPolicy(5),
-                      ped_model=ConstantPolicy(1), progress=False)
-    wide = evaluate("2", ped_noise=0.0, episodes=100, av_model=ConstantPolicy(5),
-                    ped_model=ConstantPolicy(1), progress=False,
-                    env_config={"collision_margin": 1.5})
+    narrow = evaluate(
+        "2",
+        ped_noise=0.0,
+        episodes=100,
+        av_model=ConstantPolicy(5),
+        ped_model=ConstantPolicy(1),
+        progress=False,
+    )
+    wide = evaluate(
+        "2",
+        ped_noise=0.0,
+        episodes=100,
+        av_model=ConstantPolicy(5),
+        ped_model=ConstantPolicy(1),
+        progress=False,
+        env_config={"collision_margin": 1.5},
+    )
     assert narrow.collision_margin == 0.5 and wide.collision_margin == 1.5
     assert wide.collisions >= narrow.collisions
     assert np.all(wide.collided[narrow.collided])
@@ -209,8 +256,10 @@ def test_setting_x_is_the_paper_rule_pair_on_a_clean_run() -> None:
         ({"setting": "1"}, "needs a trained av model"),
         ({"setting": "2", "av_model": ConstantPolicy(3)}, "needs a trained pedestrian model"),
         ({"setting": "X", "av_model": ConstantPolicy(3)}, "must not be given"),
-        ({"setting": "1", "av_model": ConstantPolicy(3), "ped_model": ConstantPolicy(1)},
-         "must not be given"),
+        (
+            {"setting": "1", "av_model": ConstantPolicy(3), "ped_model": ConstantPolicy(1)},
+            "must not be given",
+        ),
         ({"setting": "3"}, "Unknown setting"),
         ({"setting": "X", "ped_noise": -0.1}, "ped_noise"),
         ({"setting": "X", "av_noise": float("nan")}, "av_noise"),
@@ -248,20 +297,39 @@ def test_saved_model_path_matches_the_loaded_model(tmp_path) -> None:
 
     from highway_crosswalk.envs.observations import observation_space
 
-    model = agents.CrosswalkDQN(env=None, observation_space=observation_space(),
-                                action_space=gym.spaces.Discrete(6), seed=0)
+    model = agents.CrosswalkDQN(
+        env=None, observation_space=observation_space(), action_space=gym.spaces.Discrete(6), seed=0
+    )
     model.save(tmp_path / "av.zip")
     threads = torch.get_num_threads()
-    by_path = evaluate("1", ped_noise=0.1, episodes=24, batch_size=8, progress=False,
-                       av_model=str(tmp_path / "av.zip"))
+    by_path = evaluate(
+        "1",
+        ped_noise=0.1,
+        episodes=24,
+        batch_size=8,
+        progress=False,
+        av_model=str(tmp_path / "av.zip"),
+    )
     assert torch.get_num_threads() == threads  # restored after the run
-    by_object = evaluate("1", ped_noise=0.1, episodes=24, batch_size=24, progress=False,
-                         av_model=agents.load_agent(tmp_path / "av.zip", agent="av"))
+    by_object = evaluate(
+        "1",
+        ped_noise=0.1,
+        episodes=24,
+        batch_size=24,
+        progress=False,
+        av_model=agents.load_agent(tmp_path / "av.zip", agent="av"),
+    )
     assert by_path.collisions == by_object.collisions
     assert np.array_equal(by_path.av_durations, by_object.av_durations, equal_nan=True)
     with pytest.raises(ValueError):  # an AV model is not a pedestrian model
-        evaluate("2", ped_noise=0.1, episodes=2, progress=False,
-                 av_model=str(tmp_path / "av.zip"), ped_model=str(tmp_path / "av.zip"))
+        evaluate(
+            "2",
+            ped_noise=0.1,
+            episodes=2,
+            progress=False,
+            av_model=str(tmp_path / "av.zip"),
+            ped_model=str(tmp_path / "av.zip"),
+        )
 
 
 def test_env_steps_count_every_step() -> None:

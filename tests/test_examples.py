@@ -15,12 +15,18 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 CASES = [
     ("sb3_dqn_crosswalk.py", ["--timesteps", "200", "--eval-episodes", "10"], "collision_rate"),
     ("pedestrian_view.py", ["--episodes", "2", "--ped-noise", "0.3"], "episode 1: "),
-    ("pettingzoo_two_learners.py", ["--episodes", "10", "--eval-episodes", "5"],
-     "two independent learners: greedy collision rate"),
+    (
+        "pettingzoo_two_learners.py",
+        ["--episodes", "10", "--eval-episodes", "5"],
+        "two independent learners: greedy collision rate",
+    ),
     ("custom_pedestrian_policy.py", ["--episodes", "50"], "CautiousPedestrian (gap 4.5 s)"),
     ("record_video.py", ["--episodes", "1", "--out", "{tmp}/example.gif"], "Wrote "),
-    ("fleet_seeds.py", ["--seeds", "2", "--episodes", "30", "--eval-episodes", "20", "--out", "{tmp}/fleet"],
-     "seed 0 reloaded, 20 fresh episodes: collision_rate"),
+    (
+        "fleet_seeds.py",
+        ["--seeds", "2", "--episodes", "30", "--eval-episodes", "20", "--out", "{tmp}/fleet"],
+        "seed 0 reloaded, 20 fresh episodes: collision_rate",
+    ),
 ]
 
 
@@ -33,7 +39,10 @@ def test_example_runs(tmp_path, script, args, fragment) -> None:
     argv = [a.replace("{tmp}", str(tmp_path)) for a in args]
     proc = subprocess.run(
         [sys.executable, str(EXAMPLES / script), *argv],
-        capture_output=True, text=True, timeout=180, cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=180,
+        cwd=tmp_path,
         env={**os.environ, "SDL_VIDEODRIVER": "offscreen"},
     )
     assert proc.returncode == 0, f"{script} failed:\n{proc.stdout}\n{proc.stderr}"

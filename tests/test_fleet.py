@@ -26,13 +26,27 @@ OBS_SPACE = spaces.Box(-np.inf, np.inf, (10,), np.float32)
 CAPACITY = 40
 BATCH = 8
 #: Small, fast hyperparameters for the end-to-end runs (the same for fleet and train()).
-TINY = {"learning_starts": 40, "buffer_size": 400, "batch_size": 16, "random_episodes": 2,
-        "epsilon_decay_end": 4, "target_update_interval": 60, "net_arch": [32, 32]}
+TINY = {
+    "learning_starts": 40,
+    "buffer_size": 400,
+    "batch_size": 16,
+    "random_episodes": 2,
+    "epsilon_decay_end": 4,
+    "target_update_interval": 60,
+    "net_arch": [32, 32],
+}
 
 
 def _model(seed: int, n_actions: int = 6, **hyper: object) -> CrosswalkDQN:
-    return CrosswalkDQN(observation_space=OBS_SPACE, action_space=spaces.Discrete(n_actions), seed=seed,
-                        buffer_size=CAPACITY, batch_size=BATCH, learning_starts=0, **hyper)  # type: ignore[arg-type]
+    return CrosswalkDQN(
+        observation_space=OBS_SPACE,
+        action_space=spaces.Discrete(n_actions),
+        seed=seed,
+        buffer_size=CAPACITY,
+        batch_size=BATCH,
+        learning_starts=0,
+        **hyper,
+    )  # type: ignore[arg-type]
 
 
 def _fill(model: CrosswalkDQN, transitions: int, rng: np.random.Generator) -> None:
@@ -42,9 +56,12 @@ def _fill(model: CrosswalkDQN, transitions: int, rng: np.random.Generator) -> No
         end = rng.random()
         done, timeout = end < 0.15, 0.15 <= end < 0.25
         model.replay_buffer.add(  # type: ignore[union-attr]
-            rng.normal(size=(1, 10)).astype(np.float32), rng.normal(size=(1, 10)).astype(np.float32),
-            np.array([rng.integers(n_actions)]), np.array([rng.normal()], dtype=np.float32),
-            np.array([done or timeout]), [{"TimeLimit.truncated": timeout}],
+            rng.normal(size=(1, 10)).astype(np.float32),
+            rng.normal(size=(1, 10)).astype(np.float32),
+            np.array([rng.integers(n_actions)]),
+            np.array([rng.normal()], dtype=np.float32),
+            np.array([done or timeout]),
+            [{"TimeLimit.truncated": timeout}],
         )
 
 
@@ -71,9 +88,17 @@ def _model_params(model: CrosswalkDQN, like: StackedDQN) -> list[np.ndarray]:
 
 
 def _hyper_of(net: StackedDQN) -> dict[str, object]:
-    return resolve_hyperparams({"net_arch": net.net_arch, "dueling": net.dueling, "double_q": net.double_q,
-                                "huber_delta": net.huber_delta, "learning_rate": net.learning_rate,
-                                "max_grad_norm": net.max_grad_norm, "tau": net.tau})
+    return resolve_hyperparams(
+        {
+            "net_arch": net.net_arch,
+            "dueling": net.dueling,
+            "double_q": net.double_q,
+            "huber_delta": net.huber_delta,
+            "learning_rate": net.learning_rate,
+            "max_grad_norm": net.max_grad_norm,
+            "tau": net.tau,
+        }
+    )
 
 
 @pytest.mark.parametrize("transitions", [25, 57])  # buffer filling, and wrapped around (full)
@@ -98,7 +123,9 @@ def test_buffer_samples_equal_sb3(transitions: int, n_steps: int) -> None:
         np.testing.assert_array_equal(inds[0], captured[-1])
         assert inds[0, -1] == (model.replay_buffer.pos - 1) % CAPACITY  # type: ignore[union-attr]
         np.testing.assert_array_equal(ours.observations[0], reference.observations.numpy())
-        np.testing.assert_array_equal(ours.next_observations[0], reference.next_observations.numpy())
+        np.testing.assert_array_equal(
+            ours.next_observations[0], reference.next_observations.numpy()
+        )
         np.testing.assert_array_equal(ours.actions[0], reference.actions.numpy()[:, 0])
         np.testing.assert_array_equal(ours.rewards[0], reference.rewards.numpy()[:, 0])
         np.testing.assert_array_equal(ours.dones[0], reference.dones.numpy()[:, 0])
@@ -116,8 +143,15 @@ def test_buffer_samples_equal_sb3(transitions: int, n_steps: int) -> None:
 def test_buffer_add_wraps_like_sb3() -> None:
     fleet = FleetReplayBuffer(2, 3, 10, 1, [0.9, 0.9], [0, 1])
     for t in range(4):
-        fleet.add(np.array([0]), np.full((1, 10), t), np.zeros((1, 10)), np.array([t]), np.array([t]),
-                  np.array([0.0]), np.array([0.0]))
+        fleet.add(
+            np.array([0]),
+            np.full((1, 10), t),
+            np.zeros((1, 10)),
+            np.array([t]),
+            np.array([t]),
+            np.array([0.0]),
+            np.array([0.0]),
+        )
     assert fleet.pos.tolist() == [1, 0] and fleet.full.tolist() == [True, False]
     assert fleet.actions[0].tolist() == [3, 1, 2]
     with pytest.raises(ValueError, match="empty replay buffer of member 1"):
@@ -129,14 +163,29 @@ def test_buffer_add_wraps_like_sb3() -> None:
 @pytest.mark.parametrize("n_steps", [1, 3])
 @pytest.mark.parametrize("combined_replay", [True, False])
 @pytest.mark.parametrize("huber_delta", [1.0, None])
-@pytest.mark.parametrize("fused_adam", [True, False])  # torch's fused kernel, or the vectorised formula
+@pytest.mark.parametrize(
+    "fused_adam", [True, False]
+)  # torch's fused kernel, or the vectorised formula
 def test_update_equals_crosswalk_dqn_train(
-    double_q: bool, dueling: bool, n_steps: int, combined_replay: bool, huber_delta: float | None,
-    fused_adam: bool, monkeypatch: pytest.MonkeyPatch,
+    double_q: bool,
+    dueling: bool,
+    n_steps: int,
+    combined_replay: bool,
+    huber_delta: float | None,
+    fused_adam: bool,
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     monkeypatch.setattr(StackedDQN, "fused_adam", fused_adam)
-    hyper = {"double_q": double_q, "dueling": dueling, "n_steps": n_steps, "combined_replay": combined_replay,
-             "huber_delta": huber_delta, "net_arch": [16, 16], "max_grad_norm": 0.5, "learning_rate": 1e-2}
+    hyper = {
+        "double_q": double_q,
+        "dueling": dueling,
+        "n_steps": n_steps,
+        "combined_replay": combined_replay,
+        "huber_delta": huber_delta,
+        "net_arch": [16, 16],
+        "max_grad_norm": 0.5,
+        "learning_rate": 1e-2,
+    }
     models = [_model(seed, **hyper) for seed in (11, 12, 13)]  # type: ignore[arg-type]
     reference = models[1]
     _fill(reference, 57, np.random.default_rng(1))
@@ -147,7 +196,9 @@ def test_update_equals_crosswalk_dqn_train(
     net = StackedDQN(3, 10, 6, resolve_hyperparams(hyper))
     for k, model in enumerate(models):
         net.load_member(k, model)
-    buffer = FleetReplayBuffer(3, CAPACITY, 10, n_steps, [0.99] * 3, [11, 12, 13], combined=combined_replay)
+    buffer = FleetReplayBuffer(
+        3, CAPACITY, 10, n_steps, [0.99] * 3, [11, 12, 13], combined=combined_replay
+    )
     _copy_buffer(reference, buffer, 1)
     before = [_member_params(net, k) for k in (0, 2)]
     rng = np.random.default_rng(5)
@@ -178,8 +229,15 @@ def test_update_of_all_members_at_once_equals_one_by_one() -> None:
     rng = np.random.default_rng(0)
     buffer = FleetReplayBuffer(2, CAPACITY, 10, 3, [0.99, 0.99], [1, 2])
     for _ in range(30):
-        buffer.add(np.array([0, 1]), rng.normal(size=(2, 10)), rng.normal(size=(2, 10)), rng.integers(6, size=2),
-                   rng.normal(size=2), (rng.random(2) < 0.1).astype(np.float32), np.zeros(2))
+        buffer.add(
+            np.array([0, 1]),
+            rng.normal(size=(2, 10)),
+            rng.normal(size=(2, 10)),
+            rng.integers(6, size=2),
+            rng.normal(size=2),
+            (rng.random(2) < 0.1).astype(np.float32),
+            np.zeros(2),
+        )
     inds = rng.integers(0, 30, size=(2, BATCH))
     nets[0].update(np.array([0, 1]), buffer.get_samples(np.array([0, 1]), inds))
     for k in (1, 0):
@@ -189,9 +247,12 @@ def test_update_of_all_members_at_once_equals_one_by_one() -> None:
             np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
 
 
-@pytest.mark.parametrize("gather_share", [0.0, 1.0])  # the idle members computed along / not computed
-def test_members_learning_alone_update_as_a_fleet_of_just_them(gather_share: float,
-                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize(
+    "gather_share", [0.0, 1.0]
+)  # the idle members computed along / not computed
+def test_members_learning_alone_update_as_a_fleet_of_just_them(
+    gather_share: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """Nothing is shared between members: those learning at a step (in any order) update bit
     for bit as a fleet of only them would, and the others are not touched."""
     import highway_crosswalk.training.fleet.networks as fleet_module
@@ -207,13 +268,22 @@ def test_members_learning_alone_update_as_a_fleet_of_just_them(gather_share: flo
     rng = np.random.default_rng(4)
     buffer = FleetReplayBuffer(5, CAPACITY, 10, 3, [0.99] * 5, list(range(5)))
     for _ in range(CAPACITY):
-        buffer.add(np.arange(5), rng.normal(size=(5, 10)), rng.normal(size=(5, 10)), rng.integers(6, size=5),
-                   rng.normal(size=5), (rng.random(5) < 0.1).astype(np.float32), np.zeros(5))
+        buffer.add(
+            np.arange(5),
+            rng.normal(size=(5, 10)),
+            rng.normal(size=(5, 10)),
+            rng.integers(6, size=5),
+            rng.normal(size=5),
+            (rng.random(5) < 0.1).astype(np.float32),
+            np.zeros(5),
+        )
     untouched = [_member_params(whole, k) for k in (0, 2, 4)]
     learning = np.array([3, 1])
     for _ in range(5):
         batch = buffer.get_samples(learning, rng.integers(0, CAPACITY, size=(2, BATCH)))
-        np.testing.assert_array_equal(whole.update(learning, batch), alone.update(np.arange(2), batch))
+        np.testing.assert_array_equal(
+            whole.update(learning, batch), alone.update(np.arange(2), batch)
+        )
     for k, j in ((3, 0), (1, 1)):
         for ours, theirs in zip(_member_params(whole, k), _member_params(alone, j), strict=True):
             np.testing.assert_array_equal(ours, theirs)
@@ -232,7 +302,9 @@ def test_equal_runs_split_members_by_learning_and_step_count() -> None:
     assert _equal_runs(np.zeros(3, dtype=bool), np.zeros(3)) == []
 
 
-@pytest.mark.parametrize("members", [5, 7])  # member counts that put the last members in Adam's tail
+@pytest.mark.parametrize(
+    "members", [5, 7]
+)  # member counts that put the last members in Adam's tail
 def test_same_data_members_stay_bit_identical_wherever_they_sit(members: int) -> None:
     """Members with the same weights and batches stay bit-identical after many updates,
     first, in the middle and last (where the fused Adam kernel's vector tail falls), also
@@ -245,9 +317,18 @@ def test_same_data_members_stay_bit_identical_wherever_they_sit(members: int) ->
     rng = np.random.default_rng(0)
     buffer = FleetReplayBuffer(members, CAPACITY, 10, 3, [0.99] * members, list(range(members)))
     for _ in range(CAPACITY):
-        row = (rng.normal(size=10), rng.normal(size=10), rng.integers(6), rng.normal(), float(rng.random() < 0.1))
-        buffer.add(np.arange(members), *(np.repeat(np.asarray(x)[None], members, axis=0) for x in row),
-                   np.zeros(members))
+        row = (
+            rng.normal(size=10),
+            rng.normal(size=10),
+            rng.integers(6),
+            rng.normal(),
+            float(rng.random() < 0.1),
+        )
+        buffer.add(
+            np.arange(members),
+            *(np.repeat(np.asarray(x)[None], members, axis=0) for x in row),
+            np.zeros(members),
+        )
     same = [0, members // 2, members - 1]
     everyone = np.arange(members)
     for step in range(60):
@@ -304,22 +385,50 @@ def test_fleet_runs_follow_train_step_for_step(tmp_path) -> None:
     """A fleet of a setting-1 run and a setting-2 run plays the very episodes train() plays
     (same actions: exploration draws, greedy choices after episode 2, same returns and
     counts), with the same losses up to float rounding."""
-    runs = [FleetRun("1", 0.1, seed=0, out=tmp_path / "f1"), FleetRun("2", 0.2, seed=1, out=tmp_path / "f2")]
+    runs = [
+        FleetRun("1", 0.1, seed=0, out=tmp_path / "f1"),
+        FleetRun("2", 0.2, seed=1, out=tmp_path / "f2"),
+    ]
     train_fleet(runs, episodes=5, eval_episodes=0, progress=False, **TINY)
-    train("1", 0.1, seed=0, episodes=5, out=tmp_path / "t1", progress=False, eval_episodes=0,
-          tensorboard=False, **TINY)
-    train("2", 0.2, seed=1, episodes=5, out=tmp_path / "t2", progress=False, eval_episodes=0,
-          tensorboard=False, **TINY)
+    train(
+        "1",
+        0.1,
+        seed=0,
+        episodes=5,
+        out=tmp_path / "t1",
+        progress=False,
+        eval_episodes=0,
+        tensorboard=False,
+        **TINY,
+    )
+    train(
+        "2",
+        0.2,
+        seed=1,
+        episodes=5,
+        out=tmp_path / "t2",
+        progress=False,
+        eval_episodes=0,
+        tensorboard=False,
+        **TINY,
+    )
     _assert_logs_match(_log(tmp_path / "f1" / "av_log.csv"), _log(tmp_path / "t1" / "av_log.csv"))
     for agent in ("av", "pedestrian"):
-        _assert_logs_match(_log(tmp_path / "f2" / f"{agent}_log.csv"), _log(tmp_path / "t2" / f"{agent}_log.csv"))
+        _assert_logs_match(
+            _log(tmp_path / "f2" / f"{agent}_log.csv"), _log(tmp_path / "t2" / f"{agent}_log.csv")
+        )
     # the fleet did learn: losses were logged once past learning_starts
-    assert any(row[LOG_COLUMNS.index("mean_loss")] for row in _log(tmp_path / "f1" / "av_log.csv")[1:])
+    assert any(
+        row[LOG_COLUMNS.index("mean_loss")] for row in _log(tmp_path / "f1" / "av_log.csv")[1:]
+    )
 
 
 def test_same_seed_members_have_identical_logs(tmp_path) -> None:
-    runs = [FleetRun("1", 0.2, seed=4, out=tmp_path / "a"), FleetRun("1", 0.3, seed=5, out=tmp_path / "other"),
-            FleetRun("1", 0.2, seed=4, out=tmp_path / "b")]
+    runs = [
+        FleetRun("1", 0.2, seed=4, out=tmp_path / "a"),
+        FleetRun("1", 0.3, seed=5, out=tmp_path / "other"),
+        FleetRun("1", 0.2, seed=4, out=tmp_path / "b"),
+    ]
     train_fleet(runs, episodes=4, eval_episodes=0, progress=False, **TINY)
     a, b = _log(tmp_path / "a" / "av_log.csv"), _log(tmp_path / "b" / "av_log.csv")
     assert a == b and len(a) == 5
@@ -327,8 +436,10 @@ def test_same_seed_members_have_identical_logs(tmp_path) -> None:
 
 
 def test_saved_members_load_and_act_in_the_run_layout(tmp_path) -> None:
-    runs = [{"setting": "1", "ped_noise": 0.0, "seed": 2, "out": str(tmp_path / "s1")},
-            {"setting": "2", "ped_noise": 0.3, "seed": 3, "out": str(tmp_path / "s2"), "episodes": 3}]
+    runs = [
+        {"setting": "1", "ped_noise": 0.0, "seed": 2, "out": str(tmp_path / "s1")},
+        {"setting": "2", "ped_noise": 0.3, "seed": 3, "out": str(tmp_path / "s2"), "episodes": 3},
+    ]
     trainer = FleetTrainer(runs, episodes=5, eval_episodes=4, progress=False, **TINY)
     results = trainer.train()
     assert [r.episodes for r in results] == [5, 3] and all(r.finished for r in results)
@@ -359,13 +470,28 @@ def test_saved_members_load_and_act_in_the_run_layout(tmp_path) -> None:
 
 
 def test_snapshots_are_the_members_after_so_many_episodes(tmp_path) -> None:
-    train_fleet([FleetRun("2", 0.1, seed=6, out=tmp_path / "long")], episodes=6, eval_episodes=0,
-                progress=False, snapshot_every=2, **TINY)
-    train_fleet([FleetRun("2", 0.1, seed=6, out=tmp_path / "short")], episodes=4, eval_episodes=0,
-                progress=False, **TINY)
+    train_fleet(
+        [FleetRun("2", 0.1, seed=6, out=tmp_path / "long")],
+        episodes=6,
+        eval_episodes=0,
+        progress=False,
+        snapshot_every=2,
+        **TINY,
+    )
+    train_fleet(
+        [FleetRun("2", 0.1, seed=6, out=tmp_path / "short")],
+        episodes=4,
+        eval_episodes=0,
+        progress=False,
+        **TINY,
+    )
     snapshots = tmp_path / "long" / "snapshots"
     assert sorted(p.name for p in snapshots.iterdir()) == [
-        "ep2_av.zip", "ep2_pedestrian.zip", "ep4_av.zip", "ep4_pedestrian.zip"]  # the end is av.zip
+        "ep2_av.zip",
+        "ep2_pedestrian.zip",
+        "ep4_av.zip",
+        "ep4_pedestrian.zip",
+    ]  # the end is av.zip
     for agent in ("av", "pedestrian"):
         snapshot = load_agent(snapshots / f"ep4_{agent}.zip", agent=agent)
         final = load_agent(tmp_path / "short" / f"{agent}.zip", agent=agent)
@@ -405,7 +531,15 @@ def test_sweep_with_the_fleet_trainer(tmp_path) -> None:
     from highway_crosswalk.experiments.specs import make_specs
     from highway_crosswalk.experiments.sweep import run_sweep
 
-    specs = make_specs(["1", "2", "X"], [0.0], [0], episodes=2, eval_episodes=2, trainer="fleet", train_options=TINY)
+    specs = make_specs(
+        ["1", "2", "X"],
+        [0.0],
+        [0],
+        episodes=2,
+        eval_episodes=2,
+        trainer="fleet",
+        train_options=TINY,
+    )
     outcome = run_sweep(specs, tmp_path, workers=1, progress=False)
     assert outcome.failed == [] and len(outcome.executed) == 3
     for spec in specs[:2]:
@@ -423,8 +557,15 @@ def test_sweep_records_a_failed_fleet(tmp_path) -> None:
     from highway_crosswalk.experiments.specs import make_specs
     from highway_crosswalk.experiments.sweep import run_sweep
 
-    specs = make_specs(["1"], [0.0, 0.1], [0], episodes=1, eval_episodes=1, trainer="fleet",
-                       train_options={"not_a_parameter": 1})
+    specs = make_specs(
+        ["1"],
+        [0.0, 0.1],
+        [0],
+        episodes=1,
+        eval_episodes=1,
+        trainer="fleet",
+        train_options={"not_a_parameter": 1},
+    )
     outcome = run_sweep(specs, tmp_path, workers=1, progress=False)
     assert sorted(outcome.failed) == sorted(s.run_id for s in specs)
     record = json.loads((tmp_path / "runs" / specs[0].run_id / "result.json").read_text())
@@ -456,15 +597,28 @@ def test_flushed_denormals_is_scoped_and_leaves_the_setting() -> None:
 
 
 def _fleet_runs(root) -> list[FleetRun]:
-    return [FleetRun("1", 0.1, seed=0, out=root / "f1"), FleetRun("2", 0.2, seed=1, out=root / "f2")]
+    return [
+        FleetRun("1", 0.1, seed=0, out=root / "f1"),
+        FleetRun("2", 0.2, seed=1, out=root / "f2"),
+    ]
 
 
-@pytest.mark.parametrize("moved", [False, True])  # True: the run directories moved elsewhere before resuming
+@pytest.mark.parametrize(
+    "moved", [False, True]
+)  # True: the run directories moved elsewhere before resuming
 def test_resumed_fleet_plays_on_exactly_as_the_uninterrupted_one(tmp_path, moved: bool) -> None:
-    train_fleet(_fleet_runs(tmp_path / "whole"), episodes=6, eval_episodes=0, progress=False, **TINY)
+    train_fleet(
+        _fleet_runs(tmp_path / "whole"), episodes=6, eval_episodes=0, progress=False, **TINY
+    )
     checkpoint = tmp_path / "fleet.ckpt"
-    interrupted = FleetTrainer(_fleet_runs(tmp_path / "cut"), episodes=6, eval_episodes=0, progress=False,
-                               checkpoint=checkpoint, **TINY)
+    interrupted = FleetTrainer(
+        _fleet_runs(tmp_path / "cut"),
+        episodes=6,
+        eval_episodes=0,
+        progress=False,
+        checkpoint=checkpoint,
+        **TINY,
+    )
     interrupted.open_runs()
     while sum(s.done for s in interrupted.runs) < 4:
         interrupted.step()
@@ -482,41 +636,78 @@ def test_resumed_fleet_plays_on_exactly_as_the_uninterrupted_one(tmp_path, moved
         cut = tmp_path / "elsewhere" / "cut"
         shutil.move(tmp_path / "cut", cut)
 
-    resumed = FleetTrainer(_fleet_runs(cut), episodes=6, eval_episodes=0, progress=False,
-                           checkpoint=checkpoint, resume=True, **TINY)
+    resumed = FleetTrainer(
+        _fleet_runs(cut),
+        episodes=6,
+        eval_episodes=0,
+        progress=False,
+        checkpoint=checkpoint,
+        resume=True,
+        **TINY,
+    )
     results = resumed.train()
     assert not checkpoint.exists() and all(r.finished for r in results)
     for run, agents in (("f1", ("av",)), ("f2", ("av", "pedestrian"))):
         for agent in agents:
-            assert _log(cut / run / f"{agent}_log.csv") == _log(tmp_path / "whole" / run / f"{agent}_log.csv")
-            ours, theirs = (load_agent(d / run / f"{agent}.zip", agent) for d in (cut, tmp_path / "whole"))
+            assert _log(cut / run / f"{agent}_log.csv") == _log(
+                tmp_path / "whole" / run / f"{agent}_log.csv"
+            )
+            ours, theirs = (
+                load_agent(d / run / f"{agent}.zip", agent) for d in (cut, tmp_path / "whole")
+            )
             for a, b in zip(ours.policy.parameters(), theirs.policy.parameters(), strict=True):
                 assert th.equal(a, b)
     status = json.loads((cut / "f1" / "status.json").read_text())
-    assert status["finished"] and status["train_seconds"] >= 12.5 + status["last_session_seconds"] - 0.1
+    assert (
+        status["finished"]
+        and status["train_seconds"] >= 12.5 + status["last_session_seconds"] - 0.1
+    )
 
 
 def test_checkpoint_naming_its_runs_by_path_resumes_where_the_names_match(tmp_path) -> None:
     """A checkpoint whose fingerprint names each run by its whole directory path resumes
     where the directories' names match."""
     checkpoint = tmp_path / "fleet.ckpt"
-    trainer = FleetTrainer(_fleet_runs(tmp_path / "sweep"), episodes=6, eval_episodes=0, progress=False,
-                           checkpoint=checkpoint, **TINY)
+    trainer = FleetTrainer(
+        _fleet_runs(tmp_path / "sweep"),
+        episodes=6,
+        eval_episodes=0,
+        progress=False,
+        checkpoint=checkpoint,
+        **TINY,
+    )
     trainer.open_runs()
     trainer.step()
     trainer.save_checkpoint(checkpoint)
     trainer._close_logs()
     payload = th.load(checkpoint, weights_only=False)
-    payload["fingerprint"]["runs"] = [{**run, "out": f"/somewhere/else/{run['out']}"}
-                                      for run in payload["fingerprint"]["runs"]]
+    payload["fingerprint"]["runs"] = [
+        {**run, "out": f"/somewhere/else/{run['out']}"} for run in payload["fingerprint"]["runs"]
+    ]
     th.save(payload, checkpoint)
-    FleetTrainer(_fleet_runs(tmp_path / "sweep"), episodes=6, eval_episodes=0, progress=False,
-                 checkpoint=checkpoint, resume=True, **TINY).load_checkpoint(checkpoint)
-    renamed = [FleetRun("1", 0.1, seed=0, out=tmp_path / "sweep" / "f1"),
-               FleetRun("2", 0.2, seed=1, out=tmp_path / "sweep" / "other")]
+    FleetTrainer(
+        _fleet_runs(tmp_path / "sweep"),
+        episodes=6,
+        eval_episodes=0,
+        progress=False,
+        checkpoint=checkpoint,
+        resume=True,
+        **TINY,
+    ).load_checkpoint(checkpoint)
+    renamed = [
+        FleetRun("1", 0.1, seed=0, out=tmp_path / "sweep" / "f1"),
+        FleetRun("2", 0.2, seed=1, out=tmp_path / "sweep" / "other"),
+    ]
     with pytest.raises(ValueError, match="different fleet.*runs"):
-        FleetTrainer(renamed, episodes=6, eval_episodes=0, progress=False, checkpoint=checkpoint,
-                     resume=True, **TINY).load_checkpoint(checkpoint)
+        FleetTrainer(
+            renamed,
+            episodes=6,
+            eval_episodes=0,
+            progress=False,
+            checkpoint=checkpoint,
+            resume=True,
+            **TINY,
+        ).load_checkpoint(checkpoint)
 
 
 class _OldLayoutObject:
@@ -524,8 +715,9 @@ class _OldLayoutObject:
 
 
 @pytest.mark.parametrize("missing", ["module", "class"])
-def test_checkpoint_of_the_earlier_layout_is_refused_as_a_mismatch(tmp_path, monkeypatch,
-                                                                   missing: str) -> None:
+def test_checkpoint_of_the_earlier_layout_is_refused_as_a_mismatch(
+    tmp_path, monkeypatch, missing: str
+) -> None:
     """A checkpoint naming modules (``highway_crosswalk.agents.fleet``) or classes that no
     longer exist is refused with CheckpointMismatch, which the sweep answers by starting the
     fleet afresh."""
@@ -545,53 +737,101 @@ def test_checkpoint_of_the_earlier_layout_is_refused_as_a_mismatch(tmp_path, mon
     monkeypatch.setattr(_OldLayoutObject, "__module__", name)
     monkeypatch.setattr(holder, "_OldLayoutObject", _OldLayoutObject, raising=False)
     checkpoint = tmp_path / "fleet.ckpt"
-    th.save({"format": 1, "fingerprint": {}, "fleets": {"av": _OldLayoutObject()}, "runs": [],
-             "seconds": 0.0}, checkpoint)
+    th.save(
+        {
+            "format": 1,
+            "fingerprint": {},
+            "fleets": {"av": _OldLayoutObject()},
+            "runs": [],
+            "seconds": 0.0,
+        },
+        checkpoint,
+    )
     monkeypatch.undo()  # the module (or the class) is gone, as after an upgrade
-    trainer = FleetTrainer(_fleet_runs(tmp_path), episodes=6, eval_episodes=0, progress=False,
-                           checkpoint=checkpoint, resume=True, **TINY)
-    with pytest.raises(CheckpointMismatch, match=r"earlier version of highway-crosswalk \(format 1\); "
-                                                 "start the fleet afresh"):
+    trainer = FleetTrainer(
+        _fleet_runs(tmp_path),
+        episodes=6,
+        eval_episodes=0,
+        progress=False,
+        checkpoint=checkpoint,
+        resume=True,
+        **TINY,
+    )
+    with pytest.raises(
+        CheckpointMismatch,
+        match=r"earlier version of highway-crosswalk \(format 1\); "
+        "start the fleet afresh",
+    ):
         trainer.train()
     assert not (tmp_path / "f1").exists()  # nothing written for a refused checkpoint
 
 
 def test_checkpoint_of_another_fleet_is_refused(tmp_path) -> None:
     checkpoint = tmp_path / "fleet.ckpt"
-    trainer = FleetTrainer(_fleet_runs(tmp_path), episodes=6, eval_episodes=0, progress=False,
-                           checkpoint=checkpoint, **TINY)
+    trainer = FleetTrainer(
+        _fleet_runs(tmp_path),
+        episodes=6,
+        eval_episodes=0,
+        progress=False,
+        checkpoint=checkpoint,
+        **TINY,
+    )
     trainer.open_runs()
     trainer.step()
     trainer.save_checkpoint(checkpoint)
     trainer._close_logs()
-    other = FleetTrainer(_fleet_runs(tmp_path), episodes=6, eval_episodes=0, progress=False,
-                         checkpoint=checkpoint, resume=True, **{**TINY, "batch_size": 8})
+    other = FleetTrainer(
+        _fleet_runs(tmp_path),
+        episodes=6,
+        eval_episodes=0,
+        progress=False,
+        checkpoint=checkpoint,
+        resume=True,
+        **{**TINY, "batch_size": 8},
+    )
     with pytest.raises(ValueError, match="different fleet.*hyperparams"):
         other.train()
     with pytest.raises(ValueError, match="resume needs a checkpoint"):
         FleetTrainer(_fleet_runs(tmp_path), resume=True, progress=False)
     with pytest.raises(ValueError, match="checkpoint_every"):
-        FleetTrainer(_fleet_runs(tmp_path), checkpoint=checkpoint, checkpoint_every=0, progress=False)
+        FleetTrainer(
+            _fleet_runs(tmp_path), checkpoint=checkpoint, checkpoint_every=0, progress=False
+        )
 
 
 def test_sweep_resumes_an_interrupted_fleet_from_its_checkpoint(tmp_path) -> None:
     from highway_crosswalk.experiments.specs import make_specs
     from highway_crosswalk.experiments.sweep import fleet_id, run_sweep
 
-    specs = make_specs(["1", "2"], [0.1], [0], episodes=5, eval_episodes=2, trainer="fleet", train_options=TINY)
+    specs = make_specs(
+        ["1", "2"], [0.1], [0], episodes=5, eval_episodes=2, trainer="fleet", train_options=TINY
+    )
     run_sweep(specs, tmp_path / "whole", workers=1, progress=False)
     # a sweep whose one fleet was killed after a checkpoint, mid-way
     out = tmp_path / "cut"
     fleets_dir = out / "fleets"
-    runs = [FleetRun(spec.setting, spec.ped_noise, spec.av_noise, spec.seed, out / "runs" / spec.run_id,
-                     spec.episodes) for spec in specs]
-    trainer = FleetTrainer(runs, episodes=5, eval_episodes=2, progress=False, overwrite=True, **TINY)
+    runs = [
+        FleetRun(
+            spec.setting,
+            spec.ped_noise,
+            spec.av_noise,
+            spec.seed,
+            out / "runs" / spec.run_id,
+            spec.episodes,
+        )
+        for spec in specs
+    ]
+    trainer = FleetTrainer(
+        runs, episodes=5, eval_episodes=2, progress=False, overwrite=True, **TINY
+    )
     trainer.open_runs()
     while sum(s.done for s in trainer.runs) < 4:
         trainer.step()
     trainer.save_checkpoint(fleets_dir / f"{fleet_id(specs)}.ckpt", seconds=1000.0)
     trainer._close_logs()
-    (fleets_dir / f"{fleet_id(specs)}.json").write_text(json.dumps({"runs": [s.run_id for s in specs]}))
+    (fleets_dir / f"{fleet_id(specs)}.json").write_text(
+        json.dumps({"runs": [s.run_id for s in specs]})
+    )
     # a stale checkpoint of runs that are not pending is dropped
     (fleets_dir / "stale.json").write_text(json.dumps({"runs": ["no-such-run"]}))
     (fleets_dir / "stale.ckpt").write_bytes(b"")
@@ -602,18 +842,29 @@ def test_sweep_resumes_an_interrupted_fleet_from_its_checkpoint(tmp_path) -> Non
         status = json.loads((out / "runs" / spec.run_id / "status.json").read_text())
         assert status["finished"] and status["train_seconds"] >= 1000.0
         for agent in ("av", "pedestrian") if spec.setting == "2" else ("av",):
-            assert (_log(out / "runs" / spec.run_id / f"{agent}_log.csv")
-                    == _log(tmp_path / "whole" / "runs" / spec.run_id / f"{agent}_log.csv"))
+            assert _log(out / "runs" / spec.run_id / f"{agent}_log.csv") == _log(
+                tmp_path / "whole" / "runs" / spec.run_id / f"{agent}_log.csv"
+            )
 
 
-def test_interrupt_checkpoints_between_joint_steps_and_resume_finishes(tmp_path, monkeypatch) -> None:
+def test_interrupt_checkpoints_between_joint_steps_and_resume_finishes(
+    tmp_path, monkeypatch
+) -> None:
     import os
     import signal
 
-    train_fleet(_fleet_runs(tmp_path / "whole"), episodes=5, eval_episodes=0, progress=False, **TINY)
+    train_fleet(
+        _fleet_runs(tmp_path / "whole"), episodes=5, eval_episodes=0, progress=False, **TINY
+    )
     checkpoint = tmp_path / "fleet.ckpt"
-    trainer = FleetTrainer(_fleet_runs(tmp_path / "cut"), episodes=5, eval_episodes=0, progress=False,
-                           checkpoint=checkpoint, **TINY)
+    trainer = FleetTrainer(
+        _fleet_runs(tmp_path / "cut"),
+        episodes=5,
+        eval_episodes=0,
+        progress=False,
+        checkpoint=checkpoint,
+        **TINY,
+    )
     joint_step = trainer._joint_step
     calls = []
 
@@ -628,8 +879,17 @@ def test_interrupt_checkpoints_between_joint_steps_and_resume_finishes(tmp_path,
         trainer.train()
     assert len(calls) == 150 and checkpoint.is_file()  # the step finished, then it stopped
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
-    FleetTrainer(_fleet_runs(tmp_path / "cut"), episodes=5, eval_episodes=0, progress=False,
-                 checkpoint=checkpoint, resume=True, **TINY).train()
+    FleetTrainer(
+        _fleet_runs(tmp_path / "cut"),
+        episodes=5,
+        eval_episodes=0,
+        progress=False,
+        checkpoint=checkpoint,
+        resume=True,
+        **TINY,
+    ).train()
     for run, agents in (("f1", ("av",)), ("f2", ("av", "pedestrian"))):
         for agent in agents:
-            assert _log(tmp_path / "cut" / run / f"{agent}_log.csv") == _log(tmp_path / "whole" / run / f"{agent}_log.csv")
+            assert _log(tmp_path / "cut" / run / f"{agent}_log.csv") == _log(
+                tmp_path / "whole" / run / f"{agent}_log.csv"
+            )

@@ -77,18 +77,27 @@ def test_imports_point_down(module):
         for imported in _imports(MODULES[module])
         if _layer(imported) != layer and _layer(imported) not in ALLOWED[layer]
     )
-    assert not upward, f"{module} ({layer}) imports {upward}; {layer} may import {sorted(ALLOWED[layer])}"
+    assert not upward, (
+        f"{module} ({layer}) imports {upward}; {layer} may import {sorted(ALLOWED[layer])}"
+    )
 
 
 def test_no_import_cycle_at_module_level():
-    graph = {module: _imports(path, module_level_only=True) - {module} for module, path in MODULES.items()}
+    graph = {
+        module: _imports(path, module_level_only=True) - {module}
+        for module, path in MODULES.items()
+    }
     state: dict[str, str] = {}
 
     def visit(module: str, trail: list[str]) -> None:
         state[module] = "open"
         for imported in sorted(graph.get(module, ())):
             if state.get(imported) == "open":
-                cycle = trail[trail.index(imported):] + [imported] if imported in trail else [module, imported]
+                cycle = (
+                    trail[trail.index(imported) :] + [imported]
+                    if imported in trail
+                    else [module, imported]
+                )
                 raise AssertionError(f"import cycle: {' -> '.join(cycle)}")
             if imported not in state:
                 visit(imported, [*trail, imported])

@@ -83,8 +83,12 @@ _configs = st.fixed_dictionaries(
         "av_noise": st.floats(0.0, 1.0),
         "pedestrian_noise": st.floats(0.0, 1.0),
         "collision_margin": st.sampled_from([0.0, 0.5, 1.5, 3.0]),
-        "initial_speed_range": st.tuples(st.floats(0.0, 60.0), st.floats(0.0, 60.0)).map(sorted).map(tuple),
-        "initial_ttc_range": st.tuples(st.floats(0.0, 8.0), st.floats(0.0, 8.0)).map(sorted).map(tuple),
+        "initial_speed_range": st.tuples(st.floats(0.0, 60.0), st.floats(0.0, 60.0))
+        .map(sorted)
+        .map(tuple),
+        "initial_ttc_range": st.tuples(st.floats(0.0, 8.0), st.floats(0.0, 8.0))
+        .map(sorted)
+        .map(tuple),
         "street_widths": st.lists(st.floats(2.0, 12.0), min_size=1, max_size=3).map(tuple),
         "walking_speeds": st.lists(st.floats(0.1, 3.0), min_size=1, max_size=3).map(tuple),
         "normalize_observation": st.booleans(),
@@ -94,7 +98,11 @@ _configs = st.fixed_dictionaries(
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(config=_configs, seed=st.integers(0, 2**31 - 1), actions=st.lists(st.integers(0, 11), min_size=1, max_size=200))
+@given(
+    config=_configs,
+    seed=st.integers(0, 2**31 - 1),
+    actions=st.lists(st.integers(0, 11), min_size=1, max_size=200),
+)
 def test_observations_always_finite(config, seed, actions):
     env = CrosswalkEnv(config=config)
     obs, _ = env.reset(seed=seed)
@@ -114,4 +122,7 @@ def test_observations_always_finite(config, seed, actions):
             observations.append(obs)
     stacked = np.asarray(observations, dtype=np.float64)
     assert np.all(np.isfinite(stacked))
-    assert np.all(np.abs(stacked[..., Obs.TTC]) <= 10.0 * (1 + 10 * max(config["av_noise"], config["pedestrian_noise"])) + 1e-6)
+    assert np.all(
+        np.abs(stacked[..., Obs.TTC])
+        <= 10.0 * (1 + 10 * max(config["av_noise"], config["pedestrian_noise"])) + 1e-6
+    )

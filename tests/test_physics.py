@@ -57,17 +57,19 @@ def test_av_speed_after_n_steps(make_env, action, n):
 
 @pytest.mark.parametrize("seed", range(6))
 def test_pedestrian_crossing_time(make_env, seed):
-    env = make_env(
-        "crosswalk-multi-agent-v0", initial_ttc_range=(5.0, 5.0), pedestrian_noise=0.0
-    )
+    env = make_env("crosswalk-multi-agent-v0", initial_ttc_range=(5.0, 5.0), pedestrian_noise=0.0)
     env.reset(seed=seed)
     expected = (env.street.width + 1.0) / env.pedestrian.walking_speed
     while env.pedestrian_time_to_goal is None:
-        _, _, terminated, truncated, info = env.step((int(AVAction.BRAKE_HARD), int(PedestrianAction.WALK)))
+        _, _, terminated, truncated, info = env.step(
+            (int(AVAction.BRAKE_HARD), int(PedestrianAction.WALK))
+        )
         assert not info["collision"]
     assert abs(env.pedestrian_time_to_goal - expected) <= DT + 1e-9
     assert info["pedestrian_arrived"] and info["agents_terminated"][1]
-    assert abs(env.pedestrian.position[1] - env.pedestrian.goal_y) < env.pedestrian.walking_speed * DT
+    assert (
+        abs(env.pedestrian.position[1] - env.pedestrian.goal_y) < env.pedestrian.walking_speed * DT
+    )
     assert env.pedestrian.position[0] == env.street.crossing_x  # straight across
 
 
@@ -138,21 +140,30 @@ def test_collision_equals_highway_env_rectangle_overlap(margin):
         av_box = hwe_utils.rect_corners(np.zeros(2), 5.0, 2.0, 0.0)
         ped_box = hwe_utils.rect_corners(ped, 2 * margin, 2 * margin, 0.0)
         overlap, _, _ = hwe_utils.are_polygons_intersecting(
-            np.vstack([av_box, av_box[:1]]), np.vstack([ped_box, ped_box[:1]]), np.zeros(2), np.zeros(2)
+            np.vstack([av_box, av_box[:1]]),
+            np.vstack([ped_box, ped_box[:1]]),
+            np.zeros(2),
+            np.zeros(2),
         )
         assert is_collision(np.zeros(2), ped, margin) == overlap
 
 
 def test_collision_terminates_both(make_env):
-    env = make_env("crosswalk-multi-agent-v0", initial_ttc_range=(1.0, 1.0), initial_speed_range=(50.0, 50.0))
+    env = make_env(
+        "crosswalk-multi-agent-v0", initial_ttc_range=(1.0, 1.0), initial_speed_range=(50.0, 50.0)
+    )
     env.reset(seed=0)
     done = False
     while not done:
-        _, reward, terminated, truncated, info = env.step((int(AVAction.ACCELERATE), int(PedestrianAction.WALK)))
+        _, reward, terminated, truncated, info = env.step(
+            (int(AVAction.ACCELERATE), int(PedestrianAction.WALK))
+        )
         done = terminated or truncated
     assert info["collision"] and terminated and not truncated
     assert info["agents_terminated"] == (True, True)
-    assert info["agents_rewards"][0] == pytest.approx(-0.01 - 10.0 - 0.05 * (env.av.speed - 3 * DT > 50 / 3.6))
+    assert info["agents_rewards"][0] == pytest.approx(
+        -0.01 - 10.0 - 0.05 * (env.av.speed - 3 * DT > 50 / 3.6)
+    )
     assert info["agents_rewards"][1] == pytest.approx(-10.01)
 
 
@@ -160,7 +171,10 @@ def test_waiting_pedestrian_on_sidewalk_is_not_hit_with_training_margin(make_env
     # With eta = 1.5 the grown footprint reaches the near sidewalk (dy = b/4 + 0.5 <= 2.375 m),
     # but only a pedestrian on the carriageway can be hit.
     env = make_env(
-        "crosswalk-v0", collision_margin=1.5, sides=("right",), street_widths=(6.0,),
+        "crosswalk-v0",
+        collision_margin=1.5,
+        sides=("right",),
+        street_widths=(6.0,),
         pedestrian_policy=ConstantPolicy(0),
     )
     env.reset(seed=0)

@@ -42,19 +42,34 @@ def test_rule_names_match_config():
     ],
 )
 def test_pedestrian_rule(ttc, dx, speed, expected):
-    action, state = PedestrianTTCRule().predict(physical_obs(TTC=ttc, DX=dx, PEDESTRIAN_SPEED=speed))
+    action, state = PedestrianTTCRule().predict(
+        physical_obs(TTC=ttc, DX=dx, PEDESTRIAN_SPEED=speed)
+    )
     assert action == expected and state is None
 
 
-@pytest.mark.parametrize("rule", [PedestrianTTCRule(), AVBestResponse(), PedestrianTTCRule(normalized=False)])
+@pytest.mark.parametrize(
+    "rule", [PedestrianTTCRule(), AVBestResponse(), PedestrianTTCRule(normalized=False)]
+)
 def test_act_one_equals_predict(rule):
     """The environment's one-observation path gives predict's action, also at the thresholds
     (observations as the env makes them: float32, scaled)."""
     rng = np.random.default_rng(0)
-    edges = [physical_obs(TTC=3.0, DX=20.0), physical_obs(TTC=2.0, DX=-4.0), physical_obs(TTC=2.0, DX=-3.99),
-             physical_obs(TTC=1.0, DX=5.0, PEDESTRIAN_SPEED=1e-9)]
-    noisy = [physical_obs(TTC=t, DX=d, PEDESTRIAN_SPEED=v) * (1 + 0.3 * rng.standard_normal(10))
-             for t, d, v in zip(rng.uniform(-1, 8, 500), rng.uniform(-8, 40, 500), rng.choice([0.0, 1.4], 500), strict=True)]
+    edges = [
+        physical_obs(TTC=3.0, DX=20.0),
+        physical_obs(TTC=2.0, DX=-4.0),
+        physical_obs(TTC=2.0, DX=-3.99),
+        physical_obs(TTC=1.0, DX=5.0, PEDESTRIAN_SPEED=1e-9),
+    ]
+    noisy = [
+        physical_obs(TTC=t, DX=d, PEDESTRIAN_SPEED=v) * (1 + 0.3 * rng.standard_normal(10))
+        for t, d, v in zip(
+            rng.uniform(-1, 8, 500),
+            rng.uniform(-8, 40, 500),
+            rng.choice([0.0, 1.4], 500),
+            strict=True,
+        )
+    ]
     observations = np.asarray(edges + noisy, dtype=np.float32)
     batch, _ = rule.predict(observations)
     assert [rule.act_one(obs) for obs in observations] == batch.tolist()
@@ -88,7 +103,9 @@ def test_best_response_slows_toward_d_low_over_crossing_time():
     action, _ = rule.predict(obs)
     assert action == AVAction.BRAKE_HARD  # 13 - 0.98 is the closest to 5 m/s
     # Once the pedestrian is behind the AV's front, back to the limit.
-    assert rule.best_speed(np.atleast_2d(physical_obs(DX=2.0, PEDESTRIAN_SPEED=1.5)) * SCALE)[0] == pytest.approx(50 / 3.6)
+    assert rule.best_speed(np.atleast_2d(physical_obs(DX=2.0, PEDESTRIAN_SPEED=1.5)) * SCALE)[
+        0
+    ] == pytest.approx(50 / 3.6)
 
 
 @pytest.mark.parametrize("ttc_init", [2.0, 3.5])
@@ -96,7 +113,9 @@ def test_rules_in_the_env(make_env, ttc_init):
     """TTC_init 2 s: the pedestrian waits (the AV holds the limit) until the AV is 4 m past.
     TTC_init 3.5 s: it walks at once, and the best response slows down."""
     env = make_env(
-        "crosswalk-multi-agent-v0", av_noise=0.0, initial_ttc_range=(ttc_init, ttc_init),
+        "crosswalk-multi-agent-v0",
+        av_noise=0.0,
+        initial_ttc_range=(ttc_init, ttc_init),
         initial_speed_range=(50.0, 50.0),
     )
     (obs_av, obs_ped), _ = env.reset(seed=0)

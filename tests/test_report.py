@@ -21,11 +21,18 @@ def two_sweeps(tmp_path_factory):
 def test_report_tables_figures_and_commands(two_sweeps, tmp_path):
     page = write_report(two_sweeps, tmp_path / "reproduction.md")
     text = page.read_text()
-    assert f"highway-crosswalk sweep --settings X --ped-noise 0 0.1 --seeds 2 --eval-episodes 12 --out {two_sweeps[0].name}" in text
+    assert (
+        f"highway-crosswalk sweep --settings X --ped-noise 0 0.1 --seeds 2 --eval-episodes 12 --out {two_sweeps[0].name}"
+        in text
+    )
     assert "--ped-noise 0.4 --seeds 2" in text
     rows = [line for line in text.splitlines() if line.startswith("| X |")]
     assert [row.split("|")[2].strip() for row in rows] == ["0", "0.1", "0.4"]
-    for name in ("collision_rate_setting-X.png", "durations_setting-X.png", "collision_rate_settings.png"):
+    for name in (
+        "collision_rate_setting-X.png",
+        "durations_setting-X.png",
+        "collision_rate_settings.png",
+    ):
         assert (tmp_path / "assets" / "reproduction" / name).is_file()
         assert f"(assets/reproduction/{name})" in text
 
@@ -42,9 +49,13 @@ def test_report_numbers_match_summary(two_sweeps, tmp_path):
         av_cell = line.split("|")[6].strip()
         assert av_cell.startswith(f"{entry['av_duration_mean_median']:.2f} [")
         cells = [cell.strip() for cell in line.split("|")]
-        assert cells[8] == " ".join([f"{100 * entry['av_arrival_rate_median']:.2f}",
-                                     f"[{100 * entry['av_arrival_rate_q10']:.2f},",
-                                     f"{100 * entry['av_arrival_rate_q90']:.2f}]"])
+        assert cells[8] == " ".join(
+            [
+                f"{100 * entry['av_arrival_rate_median']:.2f}",
+                f"[{100 * entry['av_arrival_rate_q10']:.2f},",
+                f"{100 * entry['av_arrival_rate_q90']:.2f}]",
+            ]
+        )
         assert cells[9].startswith(f"{100 * entry['ped_arrival_rate_median']:.2f} [")
 
 
@@ -72,8 +83,14 @@ def test_report_rejects_overlapping_sweeps(two_sweeps, tmp_path):
         write_report([two_sweeps[0], two_sweeps[0]], tmp_path / "page.md")
 
 
-TINY = {"learning_starts": 20, "buffer_size": 200, "batch_size": 8, "random_episodes": 1,
-        "epsilon_decay_end": 2, "net_arch": [8]}
+TINY = {
+    "learning_starts": 20,
+    "buffer_size": 200,
+    "batch_size": 8,
+    "random_episodes": 1,
+    "epsilon_decay_end": 2,
+    "net_arch": [8],
+}
 
 
 @pytest.mark.parametrize("trainer", ["fleet", "sb3"])
@@ -81,8 +98,14 @@ def test_report_of_a_trained_sweep_names_its_trainer_and_time(trainer, tmp_path)
     import csv
 
     sweep = tmp_path / f"s1-{trainer}"
-    run_sweep(make_specs(["1"], [0.0], 2, episodes=2, eval_episodes=4, trainer=trainer, train_options=TINY),
-              sweep, workers=1, progress=False)
+    run_sweep(
+        make_specs(
+            ["1"], [0.0], 2, episodes=2, eval_episodes=4, trainer=trainer, train_options=TINY
+        ),
+        sweep,
+        workers=1,
+        progress=False,
+    )
     with open(sweep / "results.csv", newline="") as file:
         assert all(float(row["train_seconds"]) > 0 for row in csv.DictReader(file))
     text = write_report([sweep], tmp_path / "page.md").read_text()
@@ -98,11 +121,18 @@ def test_fleet_wall_time_is_the_union_of_the_fleets_intervals() -> None:
     rows = [
         {"train_seconds": "100", "trained_until": "1100"},  # fleet A: [1000, 1100]
         {"train_seconds": "100", "trained_until": "1090"},  # another run of fleet A, done earlier
-        {"train_seconds": "50", "trained_until": "1080"},   # fleet B beside it: [1030, 1080]
-        {"train_seconds": "40", "trained_until": "1240"},   # a later sweep call: [1200, 1240]
-        {"train_seconds": "60", "trained_until": ""},       # recorded before trained_until existed
+        {"train_seconds": "50", "trained_until": "1080"},  # fleet B beside it: [1030, 1080]
+        {"train_seconds": "40", "trained_until": "1240"},  # a later sweep call: [1200, 1240]
+        {"train_seconds": "60", "trained_until": ""},  # recorded before trained_until existed
         {"train_seconds": "70", "trained_until": None},
     ]
     assert fleet_wall_seconds(rows) == 100 + 40 + 70
-    assert fleet_wall_seconds([{"train_seconds": "10", "trained_until": "20"},
-                               {"train_seconds": "12", "trained_until": "25"}]) == 15
+    assert (
+        fleet_wall_seconds(
+            [
+                {"train_seconds": "10", "trained_until": "20"},
+                {"train_seconds": "12", "trained_until": "25"},
+            ]
+        )
+        == 15
+    )

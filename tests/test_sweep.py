@@ -9,8 +9,8 @@ import os
 import numpy as np
 import pytest
 
-from highway_crosswalk.experiments.plotting import plot_sweep
 from highway_crosswalk.envs.settings import get_setting
+from highway_crosswalk.experiments.plotting import plot_sweep
 from highway_crosswalk.experiments.results import METRICS, summarise
 from highway_crosswalk.experiments.specs import RunSpec, make_specs
 from highway_crosswalk.experiments.sweep import run_sweep
@@ -30,11 +30,29 @@ def _png_not_blank(path):
 
 def test_summary_quantiles_by_hand():
     rows = [
-        {"setting": "X", "av_noise": 0.05, "ped_noise": 0.1, "status": "ok", "collision_rate": c,
-         "timeout_rate": 0.0, "av_duration_mean": d, "ped_duration_mean": ""}
+        {
+            "setting": "X",
+            "av_noise": 0.05,
+            "ped_noise": 0.1,
+            "status": "ok",
+            "collision_rate": c,
+            "timeout_rate": 0.0,
+            "av_duration_mean": d,
+            "ped_duration_mean": "",
+        }
         for c, d in [(0.0, 5.0), (0.1, 6.0), (0.3, 9.0)]
-    ] + [{"setting": "X", "av_noise": 0.05, "ped_noise": 0.1, "status": "failed", "collision_rate": "",
-          "timeout_rate": "", "av_duration_mean": "", "ped_duration_mean": ""}]
+    ] + [
+        {
+            "setting": "X",
+            "av_noise": 0.05,
+            "ped_noise": 0.1,
+            "status": "failed",
+            "collision_rate": "",
+            "timeout_rate": "",
+            "av_duration_mean": "",
+            "ped_duration_mean": "",
+        }
+    ]
     (entry,) = summarise(rows)
     assert entry["runs"] == 3
     # numpy's linear quantiles of [0, 0.1, 0.3]: position q * (n - 1).
@@ -50,10 +68,22 @@ def test_results_rows_of_earlier_records_get_arrival_rates_from_counts():
     """result.json written before the arrival rates were metrics holds the counts only."""
     from highway_crosswalk.experiments.results import result_row as _row
 
-    record = {"run_id": "r", "setting": "2", "status": "ok",
-              "metrics": {"episodes": 200, "collisions": 1, "collision_rate": 0.005, "timeout_rate": 0.2,
-                          "av_duration_mean": 6.0, "ped_duration_mean": 5.0, "timeouts": 40,
-                          "av_arrivals": 159, "ped_arrivals": 199}}
+    record = {
+        "run_id": "r",
+        "setting": "2",
+        "status": "ok",
+        "metrics": {
+            "episodes": 200,
+            "collisions": 1,
+            "collision_rate": 0.005,
+            "timeout_rate": 0.2,
+            "av_duration_mean": 6.0,
+            "ped_duration_mean": 5.0,
+            "timeouts": 40,
+            "av_arrivals": 159,
+            "ped_arrivals": 199,
+        },
+    }
     row = _row(record)
     assert row["av_arrival_rate"] == 159 / 200 and row["ped_arrival_rate"] == 199 / 200
     assert _row({"run_id": "f", "status": "failed", "metrics": {}})["av_arrival_rate"] == ""
@@ -71,7 +101,9 @@ def test_make_specs_validates():
 
 def test_tiny_sweep(tmp_path):
     specs = make_specs(["X", "1"], [0.0, 0.3], 2, episodes=4, eval_episodes=24)
-    broken = RunSpec("1", 0.3, seed=9, episodes=4, eval_episodes=24, train_options=(("no_such_option", 1),))
+    broken = RunSpec(
+        "1", 0.3, seed=9, episodes=4, eval_episodes=24, train_options=(("no_such_option", 1),)
+    )
     outcome = run_sweep([*specs, broken], tmp_path, workers=2, progress=False)
     assert outcome.failed == [broken.run_id]
     assert len(outcome.executed) == 9 and not outcome.skipped
@@ -94,8 +126,11 @@ def test_tiny_sweep(tmp_path):
     }
     for entry in summary:
         members = [
-            r for r in rows
-            if r["status"] == "ok" and r["setting"] == entry["setting"] and float(r["ped_noise"]) == float(entry["ped_noise"])
+            r
+            for r in rows
+            if r["status"] == "ok"
+            and r["setting"] == entry["setting"]
+            and float(r["ped_noise"]) == float(entry["ped_noise"])
         ]
         assert int(entry["runs"]) == len(members) == 2
         for metric in METRICS:
@@ -114,8 +149,13 @@ def test_tiny_sweep(tmp_path):
 
     figures = plot_sweep(tmp_path)
     names = {p.name for p in figures}
-    for stem in ("collision_rate_setting-1", "durations_setting-1", "collision_rate_setting-X",
-                 "durations_setting-X", "collision_rate_settings"):
+    for stem in (
+        "collision_rate_setting-1",
+        "durations_setting-1",
+        "collision_rate_setting-X",
+        "durations_setting-X",
+        "collision_rate_settings",
+    ):
         assert {f"{stem}.png", f"{stem}.svg"} <= names
     for path in figures:
         assert path.stat().st_size > 1000
@@ -158,9 +198,25 @@ def test_sweep_and_plot_cli(tmp_path):
 
     cli = [sys.executable, "-m", "highway_crosswalk.cli"]
     out = subprocess.run(
-        [*cli, "sweep", "--settings", "X", "--ped-noise", "0", "0.2", "--seeds", "2",
-         "--eval-episodes", "10", "--out", str(tmp_path), "--workers", "2"],
-        capture_output=True, text=True,
+        [
+            *cli,
+            "sweep",
+            "--settings",
+            "X",
+            "--ped-noise",
+            "0",
+            "0.2",
+            "--seeds",
+            "2",
+            "--eval-episodes",
+            "10",
+            "--out",
+            str(tmp_path),
+            "--workers",
+            "2",
+        ],
+        capture_output=True,
+        text=True,
     )
     assert out.returncode == 0, out.stderr
     assert "4 run(s) executed" in out.stdout and "sweep runs" in out.stderr  # the progress bar
@@ -168,7 +224,9 @@ def test_sweep_and_plot_cli(tmp_path):
     plotted = subprocess.run([*cli, "plot", str(tmp_path)], capture_output=True, text=True)
     assert plotted.returncode == 0, plotted.stderr
     assert (tmp_path / "collision_rate_setting-X.svg").is_file()
-    missing = subprocess.run([*cli, "plot", str(tmp_path / "nothing")], capture_output=True, text=True)
+    missing = subprocess.run(
+        [*cli, "plot", str(tmp_path / "nothing")], capture_output=True, text=True
+    )
     assert missing.returncode == 2 and "summary.csv" in missing.stderr
 
 
@@ -193,7 +251,9 @@ def test_dead_worker_fails_its_runs_only(tmp_path):
 def test_fleet_runs_are_split_into_balanced_fleets():
     from highway_crosswalk.experiments.sweep import shard_runs
 
-    specs = make_specs(["1", "2"], [0.0, 0.1, 0.2], 2)  # 6 setting-1 runs (1 learner), 6 setting-2 (2)
+    specs = make_specs(
+        ["1", "2"], [0.0, 0.1, 0.2], 2
+    )  # 6 setting-1 runs (1 learner), 6 setting-2 (2)
     shards = shard_runs(specs, 4)
     assert sorted(s.run_id for shard in shards for s in shard) == sorted(s.run_id for s in specs)
     loads = [sum(len(get_setting(s.setting).learners) for s in shard) for shard in shards]
@@ -220,7 +280,9 @@ def test_an_interrupted_worker_stops_the_sweep_and_the_next_sweep_finishes_it(tm
         run_sweep(specs, tmp_path, workers=2, progress=False, run=_interrupted_below_seed_2)
     rows = {int(r["seed"]): r for r in _read_csv(tmp_path / "results.csv")}
     # the two interrupted runs are recorded; no run started after the first interruption
-    assert sorted(rows) == [0, 1] and all(r["status"] == "failed" and r["error"] == INTERRUPTED for r in rows.values())
+    assert sorted(rows) == [0, 1] and all(
+        r["status"] == "failed" and r["error"] == INTERRUPTED for r in rows.values()
+    )
     assert not any((tmp_path / "runs" / s.run_id / "result.json").exists() for s in specs[2:])
     again = run_sweep(specs, tmp_path, workers=2, progress=False)
     assert again.failed == [] and sorted(again.executed) == sorted(s.run_id for s in specs)
@@ -232,11 +294,28 @@ def test_ctrl_c_stops_a_sweep_cli_with_its_runs_recorded(tmp_path):
     import sys
     import time
 
-    command = [sys.executable, "-m", "highway_crosswalk.cli", "sweep", "--settings", "X", "--ped-noise", "0",
-               "--seeds", "6", "--eval-episodes", "100000", "--out", str(tmp_path), "--workers", "2"]
+    command = [
+        sys.executable,
+        "-m",
+        "highway_crosswalk.cli",
+        "sweep",
+        "--settings",
+        "X",
+        "--ped-noise",
+        "0",
+        "--seeds",
+        "6",
+        "--eval-episodes",
+        "100000",
+        "--out",
+        str(tmp_path),
+        "--workers",
+        "2",
+    ]
     # its own process group, as a terminal's: Ctrl-C signals the sweep and its workers
-    sweep = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                             start_new_session=True)
+    sweep = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
     try:
         deadline = time.monotonic() + 120
         while len(list((tmp_path / "runs").glob("*/run.log"))) < 2 and time.monotonic() < deadline:
@@ -251,7 +330,9 @@ def test_ctrl_c_stops_a_sweep_cli_with_its_runs_recorded(tmp_path):
     assert sweep.returncode == 130, err
     assert "interrupted" in err and "resumes" in err
     rows = _read_csv(tmp_path / "results.csv")
-    assert len(rows) == 2 and all(r["status"] == "failed" and "interrupted" in r["error"] for r in rows)
+    assert len(rows) == 2 and all(
+        r["status"] == "failed" and "interrupted" in r["error"] for r in rows
+    )
 
 
 def test_runs_beside_a_resumed_fleet_still_get_one_fleet_per_worker(tmp_path):
@@ -261,7 +342,9 @@ def test_runs_beside_a_resumed_fleet_still_get_one_fleet_per_worker(tmp_path):
     fleets_dir = tmp_path / "fleets"
     fleets_dir.mkdir()
     resumed = specs[:2]
-    (fleets_dir / f"{fleet_id(resumed)}.json").write_text(json.dumps({"runs": [s.run_id for s in resumed]}))
+    (fleets_dir / f"{fleet_id(resumed)}.json").write_text(
+        json.dumps({"runs": [s.run_id for s in resumed]})
+    )
     (fleets_dir / f"{fleet_id(resumed)}.ckpt").write_bytes(b"")
     plans = _plan_fleets({"group": list(specs)}, fleets_dir, workers=2)
     # the resumed fleet first, as it was; the other 4 runs as 2 fleets, not 1 for a single core
@@ -286,11 +369,17 @@ def test_old_fleet_records_get_their_training_end_from_the_logs(tmp_path):
 
     from highway_crosswalk.common.rundir import RunDir
 
-    (tmp_path / "status.json").write_text(json.dumps({"finished": True, "trainer": "fleet",
-                                                      "last_session_seconds": 30.0}))
+    (tmp_path / "status.json").write_text(
+        json.dumps({"finished": True, "trainer": "fleet", "last_session_seconds": 30.0})
+    )
     for name, when in (("av_log.csv", 1000.0), ("pedestrian_log.csv", 1005.0)):
         (tmp_path / name).write_text("episode\n")
         os.utime(tmp_path / name, (when, when))
     assert RunDir(tmp_path).training_time() == {"train_seconds": 30.0, "trained_until": 1005.0}
-    (tmp_path / "status.json").write_text(json.dumps({"finished": True, "last_session_seconds": 30.0}))
-    assert RunDir(tmp_path).training_time() == {"train_seconds": 30.0, "trained_until": None}  # an SB3 run
+    (tmp_path / "status.json").write_text(
+        json.dumps({"finished": True, "last_session_seconds": 30.0})
+    )
+    assert RunDir(tmp_path).training_time() == {
+        "train_seconds": 30.0,
+        "trained_until": None,
+    }  # an SB3 run

@@ -10,11 +10,11 @@ import pytest
 
 from highway_crosswalk.agents import load_agent
 from highway_crosswalk.agents.dqn import CrosswalkDQN
+from highway_crosswalk.cli import main
 from highway_crosswalk.common.rundir import LOG_COLUMNS
+from highway_crosswalk.envs.settings import get_setting
 from highway_crosswalk.training.common import make_training_env
 from highway_crosswalk.training.sb3 import run_episode, train
-from highway_crosswalk.cli import main
-from highway_crosswalk.envs.settings import get_setting
 
 #: Tiny budgets: learning starts after 30 transitions so the updates run too.
 FAST = {"learning_starts": 30, "eval_episodes": 20, "progress": False, "tensorboard": False}
@@ -30,8 +30,13 @@ def read_log(path):
 
 def two_learners(env, learning_starts=10_000):
     return {
-        agent: CrosswalkDQN(observation_space=env.observation_space[i], action_space=env.action_space[i],
-                            agent=agent, seed=i, learning_starts=learning_starts)
+        agent: CrosswalkDQN(
+            observation_space=env.observation_space[i],
+            action_space=env.action_space[i],
+            agent=agent,
+            seed=i,
+            learning_starts=learning_starts,
+        )
         for i, agent in enumerate(("av", "pedestrian"))
     }
 
@@ -113,9 +118,32 @@ def test_training_env_uses_the_training_margin_and_the_rule_pedestrian():
 @pytest.mark.parametrize("setting", ["1", "2"])
 def test_train_through_the_cli(tmp_path, capsys, setting):
     run = tmp_path / "run"
-    code = main(["train", "--setting", setting, "--ped-noise", "0.1", "--seed", "0", "--episodes", "5",
-                 "--out", str(run), "--eval-episodes", "20", "--no-progress", "--learning-starts", "30",
-                 "--gamma", "0.95", "--net-arch", "32,32", "--checkpoint-every", "2"])
+    code = main(
+        [
+            "train",
+            "--setting",
+            setting,
+            "--ped-noise",
+            "0.1",
+            "--seed",
+            "0",
+            "--episodes",
+            "5",
+            "--out",
+            str(run),
+            "--eval-episodes",
+            "20",
+            "--no-progress",
+            "--learning-starts",
+            "30",
+            "--gamma",
+            "0.95",
+            "--net-arch",
+            "32,32",
+            "--checkpoint-every",
+            "2",
+        ]
+    )
     assert code == 0, capsys.readouterr().err
     learners = ["av"] if setting == "1" else ["av", "pedestrian"]
     for agent in learners:
@@ -129,7 +157,9 @@ def test_train_through_the_cli(tmp_path, capsys, setting):
         assert (run / "checkpoints" / f"{agent}_replay_buffer.pkl").is_file()
     assert (run / "pedestrian.zip").exists() == (setting == "2")
     config = json.loads((run / "config.json").read_text())
-    assert config["setting"] == setting and config["ped_noise"] == 0.1 and config["av_noise"] == 0.05
+    assert (
+        config["setting"] == setting and config["ped_noise"] == 0.1 and config["av_noise"] == 0.05
+    )
     assert config["env_config"]["collision_margin"] == 1.5
     assert config["hyperparameters"]["gamma"] == 0.95
     assert config["hyperparameters"]["buffer_size"] == 50_000
@@ -140,8 +170,22 @@ def test_train_through_the_cli(tmp_path, capsys, setting):
     assert json.loads((run / "status.json").read_text())["finished"] is True
 
     # a finished run is not overwritten unless asked
-    again = ["train", "--setting", setting, "--ped-noise", "0.1", "--seed", "0", "--episodes", "3",
-             "--out", str(run), "--eval-episodes", "0", "--no-progress"]
+    again = [
+        "train",
+        "--setting",
+        setting,
+        "--ped-noise",
+        "0.1",
+        "--seed",
+        "0",
+        "--episodes",
+        "3",
+        "--out",
+        str(run),
+        "--eval-episodes",
+        "0",
+        "--no-progress",
+    ]
     capsys.readouterr()
     assert main(again) == 2
     assert "finished training run" in capsys.readouterr().err
@@ -154,8 +198,24 @@ def test_train_through_the_cli(tmp_path, capsys, setting):
 def test_cli_rejects_bad_input(capsys):
     assert main(["train", "--setting", "X", "--ped-noise", "0", "--seed", "0", "--out", "r"]) == 2
     assert main(["train", "--setting", "1", "--ped-noise", "-1", "--seed", "0", "--out", "r"]) == 2
-    assert main(["train", "--setting", "1", "--ped-noise", "0", "--seed", "0", "--out", "r",
-                 "--net-arch", "a,b"]) == 2
+    assert (
+        main(
+            [
+                "train",
+                "--setting",
+                "1",
+                "--ped-noise",
+                "0",
+                "--seed",
+                "0",
+                "--out",
+                "r",
+                "--net-arch",
+                "a,b",
+            ]
+        )
+        == 2
+    )
 
 
 def test_unknown_hyperparameters_are_rejected(tmp_path):
@@ -170,7 +230,9 @@ def test_same_seed_twice_gives_identical_logs(tmp_path):
     logs = []
     for name, seed in (("a", 4), ("b", 4), ("c", 5)):
         train("2", 0.1, seed=seed, episodes=6, out=tmp_path / name, **FAST)
-        logs.append([read_log(tmp_path / name / f"{agent}_log.csv") for agent in ("av", "pedestrian")])
+        logs.append(
+            [read_log(tmp_path / name / f"{agent}_log.csv") for agent in ("av", "pedestrian")]
+        )
     assert logs[0] == logs[1]
     assert logs[0] != logs[2]
     losses = [row[LOG_COLUMNS.index("mean_loss")] for row in logs[0][0][1:]]
@@ -194,12 +256,20 @@ def test_resume_continues_from_the_checkpoint(tmp_path):
         train("2", 0.3, out=tmp_path / "cut", resume=True, **common)
 
     seen = []
-    resumed = train("2", 0.0, out=tmp_path / "cut", resume=True,
-                    callback=lambda done, records: seen.append((done, records["av"].epsilon)), **common)
+    resumed = train(
+        "2",
+        0.0,
+        out=tmp_path / "cut",
+        resume=True,
+        callback=lambda done, records: seen.append((done, records["av"].epsilon)),
+        **common,
+    )
     assert resumed.finished and resumed.episodes == 7
     assert [done for done, _ in seen] == [4, 5, 6, 7]  # continued from the checkpoint's counter
     for agent in ("av", "pedestrian"):
-        assert read_log(tmp_path / "cut" / f"{agent}_log.csv") == read_log(tmp_path / "full" / f"{agent}_log.csv")
+        assert read_log(tmp_path / "cut" / f"{agent}_log.csv") == read_log(
+            tmp_path / "full" / f"{agent}_log.csv"
+        )
         a = load_agent(tmp_path / "cut" / f"{agent}.zip", agent)
         b = load_agent(tmp_path / "full" / f"{agent}.zip", agent)
         assert a._episode_num == b._episode_num == 7
@@ -221,8 +291,18 @@ def test_resume_needs_a_run(tmp_path):
 def test_setting_1_learns_to_avoid_the_rule_pedestrian(tmp_path):
     """A short setting-1 run at alpha_ped = 0 (4-12 minutes, by machine load): far fewer
     collisions than a random AV, in an evaluation with eta = 0.5 m."""
-    result = train("1", 0.0, seed=0, episodes=1200, out=tmp_path / "run", eval_episodes=2000,
-                   progress=False, tensorboard=False, random_episodes=100, epsilon_decay_end=400)
+    result = train(
+        "1",
+        0.0,
+        seed=0,
+        episodes=1200,
+        out=tmp_path / "run",
+        eval_episodes=2000,
+        progress=False,
+        tensorboard=False,
+        random_episodes=100,
+        epsilon_decay_end=400,
+    )
     log = read_log(tmp_path / "run" / "av_log.csv")
     early = np.mean([int(row[3]) for row in log[1:101]])  # random episodes
     assert early > 0.1

@@ -14,9 +14,9 @@ import pytest
 
 from highway_crosswalk import AVAction, PedestrianAction
 from highway_crosswalk.cli import main
-from highway_crosswalk.evaluation.evaluator import evaluate
-from highway_crosswalk.envs.rendering import BANNER_COLOR, PEDESTRIAN_COLOR
 from highway_crosswalk.common.rundir import read_run
+from highway_crosswalk.envs.rendering import BANNER_COLOR, PEDESTRIAN_COLOR
+from highway_crosswalk.evaluation.evaluator import evaluate
 from highway_crosswalk.evaluation.video import record_video, video_format
 
 
@@ -120,7 +120,9 @@ def test_mp4_frame_count_codec_and_content(tmp_path) -> None:
 
 def test_mp4_odd_frame_size_is_padded_to_even(tmp_path) -> None:
     result = record_video(
-        tmp_path / "odd.MP4", episodes=1, progress=False,
+        tmp_path / "odd.MP4",
+        episodes=1,
+        progress=False,
         env_config={"screen_width": 301, "screen_height": 151},
     )
     frames, _ = read_mp4(result.path)
@@ -130,9 +132,13 @@ def test_mp4_odd_frame_size_is_padded_to_even(tmp_path) -> None:
 
 def test_collision_banner_and_models_as_objects(tmp_path) -> None:
     result = record_video(
-        tmp_path / "crash.gif", setting="2",
-        av_model=Constant(AVAction.ACCELERATE), ped_model=Constant(PedestrianAction.WALK),
-        episodes=1, progress=False, env_config=COLLISION_CONFIG,
+        tmp_path / "crash.gif",
+        setting="2",
+        av_model=Constant(AVAction.ACCELERATE),
+        ped_model=Constant(PedestrianAction.WALK),
+        episodes=1,
+        progress=False,
+        env_config=COLLISION_CONFIG,
     )
     (episode,) = result.episodes
     assert episode.collision and episode.label == "collision"
@@ -174,25 +180,53 @@ def test_bad_arguments(tmp_path, kwargs, fragment) -> None:
 def test_cli_subprocess_writes_gif(tmp_path) -> None:
     out = tmp_path / "cli.gif"
     proc = subprocess.run(
-        [sys.executable, "-m", "highway_crosswalk.cli", "video", "--setting", "x", "--episodes", "1",
-         "--seed", "2", "--ped-noise", "0.2", "--out", str(out), "--no-progress"],
-        capture_output=True, text=True, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "highway_crosswalk.cli",
+            "video",
+            "--setting",
+            "x",
+            "--episodes",
+            "1",
+            "--seed",
+            "2",
+            "--ped-noise",
+            "0.2",
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
         env={**os.environ, "SDL_VIDEODRIVER": "offscreen"},
     )
     assert proc.returncode == 0, proc.stderr
     assert f"Wrote {out}" in proc.stdout
     assert "episode 0:" in proc.stdout
     frames = read_gif(out)
-    expected = record_video(tmp_path / "same.gif", setting="X", ped_noise=0.2, episodes=1, seed=2,
-                            progress=False)
+    expected = record_video(
+        tmp_path / "same.gif", setting="X", ped_noise=0.2, episodes=1, seed=2, progress=False
+    )
     assert frames.shape[0] == expected.total_frames
 
 
 def test_cli_bad_suffix_subprocess_is_one_line(tmp_path) -> None:
     proc = subprocess.run(
-        [sys.executable, "-m", "highway_crosswalk.cli", "video", "--setting", "X",
-         "--out", str(tmp_path / "x.avi")],
-        capture_output=True, text=True, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "highway_crosswalk.cli",
+            "video",
+            "--setting",
+            "X",
+            "--out",
+            str(tmp_path / "x.avi"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert proc.returncode == 2
     errors = [line for line in proc.stderr.splitlines() if "error:" in line and "XDG" not in line]
@@ -203,7 +237,10 @@ def test_cli_bad_suffix_subprocess_is_one_line(tmp_path) -> None:
 @pytest.mark.parametrize(
     "argv, fragment",
     [
-        (["video", "--out", "x.gif"], "one of the arguments --run --setting --pretrained is required"),
+        (
+            ["video", "--out", "x.gif"],
+            "one of the arguments --run --setting --pretrained is required",
+        ),
         (["video", "--run", "r", "--setting", "X", "--out", "x.gif"], "not allowed with"),
         (["video", "--setting", "X"], "--out"),
         (["video", "--run", "/nonexistent/run", "--out", "x.gif"], "does not exist"),
@@ -220,8 +257,17 @@ def setting2_run(tmp_path_factory):
     from highway_crosswalk.training import train
 
     run = tmp_path_factory.mktemp("run") / "run"
-    train("2", ped_noise=0.2, av_noise=0.1, seed=0, episodes=1, out=run, progress=False,
-          eval_episodes=0, tensorboard=False)
+    train(
+        "2",
+        ped_noise=0.2,
+        av_noise=0.1,
+        seed=0,
+        episodes=1,
+        out=run,
+        progress=False,
+        eval_episodes=0,
+        tensorboard=False,
+    )
     return run
 
 
@@ -230,8 +276,9 @@ def test_cli_video_of_a_training_run(setting2_run, tmp_path, capsys) -> None:
     assert (models.setting.name, models.ped_noise, models.av_noise) == ("2", 0.2, 0.1)
     assert models.ped_model is not None and models.ped_model.name == "pedestrian.zip"
     out = tmp_path / "run.mp4"
-    code = main(["video", "--run", str(setting2_run), "--episodes", "1", "--out", str(out),
-                 "--no-progress"])
+    code = main(
+        ["video", "--run", str(setting2_run), "--episodes", "1", "--out", str(out), "--no-progress"]
+    )
     printed = capsys.readouterr().out
     assert code == 0
     assert "setting 2, alpha_ped=0.2, alpha_AV=0.1" in printed
@@ -240,8 +287,9 @@ def test_cli_video_of_a_training_run(setting2_run, tmp_path, capsys) -> None:
     assert frames.shape[0] == n_frames
     assert_not_blank(frames[0])
     # --run takes the run's own models: --av-model is a usage error
-    assert main(["video", "--run", str(setting2_run), "--av-model", "m.zip", "--out",
-                 str(out)]) == 2
+    assert (
+        main(["video", "--run", str(setting2_run), "--av-model", "m.zip", "--out", str(out)]) == 2
+    )
 
 
 def test_run_without_models_is_a_clear_error(setting2_run, tmp_path) -> None:

@@ -33,28 +33,36 @@ def write_table(path: Path) -> None:
             f"{c['episodes']:,} | {e['episodes']:,} | {100 * e['collision_rate']:.2f} % | "
             f"{100 * e['timeout_rate']:.2f} % | {e['av_duration_mean']:.2f} | {e['ped_duration_mean']:.2f} |"
         )
-    text = "\n".join([
-        "# Pretrained agents",
-        "",
-        "<!-- Written by `python tools/export_pretrained.py --table docs/pretrained.md`. -->",
-        "",
-        "Shipped inside the package (`highway_crosswalk/agents/pretrained_runs/<name>/`: the models, the run's",
-        "`config.json` and its `eval.json`), made by `highway-crosswalk train` with the default",
-        "hyperparameters and copied by `python tools/export_pretrained.py RUN NAME`. Load one with",
-        "`highway_crosswalk.agents.pretrained.load_pretrained(name, agent)`, or pass `--pretrained NAME` to",
-        "`highway-crosswalk evaluate` and `video`. The numbers are each run's final evaluation.",
-        "",
-        *rows,
-        "",
-    ])
+    text = "\n".join(
+        [
+            "# Pretrained agents",
+            "",
+            "<!-- Written by `python tools/export_pretrained.py --table docs/pretrained.md`. -->",
+            "",
+            "Shipped inside the package (`highway_crosswalk/agents/pretrained_runs/<name>/`: the models, the run's",
+            "`config.json` and its `eval.json`), made by `highway-crosswalk train` with the default",
+            "hyperparameters and copied by `python tools/export_pretrained.py RUN NAME`. Load one with",
+            "`highway_crosswalk.agents.pretrained.load_pretrained(name, agent)`, or pass `--pretrained NAME` to",
+            "`highway-crosswalk evaluate` and `video`. The numbers are each run's final evaluation.",
+            "",
+            *rows,
+            "",
+        ]
+    )
     path.write_text(text, encoding="utf-8")
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("run", type=Path, nargs="?", help="a run directory written by `highway-crosswalk train`")
-    parser.add_argument("name", nargs="?", help="the pretrained agent's name, e.g. setting-1_ped-0.0")
-    parser.add_argument("--table", type=Path, metavar="FILE", help="write the docs page of the shipped agents")
+    parser.add_argument(
+        "run", type=Path, nargs="?", help="a run directory written by `highway-crosswalk train`"
+    )
+    parser.add_argument(
+        "name", nargs="?", help="the pretrained agent's name, e.g. setting-1_ped-0.0"
+    )
+    parser.add_argument(
+        "--table", type=Path, metavar="FILE", help="write the docs page of the shipped agents"
+    )
     args = parser.parse_args()
     if args.table is not None:
         write_table(args.table)

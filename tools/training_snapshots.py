@@ -21,8 +21,19 @@ from pathlib import Path
 from highway_crosswalk.evaluation.evaluator import evaluate
 from highway_crosswalk.training.fleet import FleetRun, train_fleet
 
-COLUMNS = ("run", "setting", "ped_noise", "seed", "episode", "collision_rate", "timeout_rate",
-           "av_arrival_rate", "ped_arrival_rate", "av_duration_mean", "ped_duration_mean")
+COLUMNS = (
+    "run",
+    "setting",
+    "ped_noise",
+    "seed",
+    "episode",
+    "collision_rate",
+    "timeout_rate",
+    "av_arrival_rate",
+    "ped_arrival_rate",
+    "av_duration_mean",
+    "ped_duration_mean",
+)
 
 
 def _parse_run(text: str) -> tuple[str, float, int]:
@@ -34,7 +45,9 @@ def _parse_run(text: str) -> tuple[str, float, int]:
 
 
 def train(out: Path, runs: list[tuple[str, float, int]], episodes: int, every: int) -> None:
-    fleet = [FleetRun(s, noise, seed=seed, out=out / f"{s}_{noise:g}_{seed}") for s, noise, seed in runs]
+    fleet = [
+        FleetRun(s, noise, seed=seed, out=out / f"{s}_{noise:g}_{seed}") for s, noise, seed in runs
+    ]
     train_fleet(fleet, episodes=episodes, eval_episodes=1000, snapshot_every=every)
 
 
@@ -43,19 +56,39 @@ def evaluate_snapshots(out: Path, episodes: int) -> None:
     for config_path in sorted(out.glob("*/config.json")):
         run_dir = config_path.parent
         config = json.loads(config_path.read_text(encoding="utf-8"))
-        points = sorted({int(p.name[2:].split("_")[0]) for p in (run_dir / "snapshots").glob("ep*_av.zip")})
+        points = sorted(
+            {int(p.name[2:].split("_")[0]) for p in (run_dir / "snapshots").glob("ep*_av.zip")}
+        )
         for episode in points:
             ped_model = run_dir / "snapshots" / f"ep{episode}_pedestrian.zip"
-            result = evaluate(config["setting"], ped_noise=config["ped_noise"], av_noise=config["av_noise"],
-                              episodes=episodes, seed=config["seeds"]["evaluation"],
-                              av_model=str(run_dir / "snapshots" / f"ep{episode}_av.zip"),
-                              ped_model=str(ped_model) if ped_model.is_file() else None, progress=False)
+            result = evaluate(
+                config["setting"],
+                ped_noise=config["ped_noise"],
+                av_noise=config["av_noise"],
+                episodes=episodes,
+                seed=config["seeds"]["evaluation"],
+                av_model=str(run_dir / "snapshots" / f"ep{episode}_av.zip"),
+                ped_model=str(ped_model) if ped_model.is_file() else None,
+                progress=False,
+            )
             data = result.to_dict()
-            rows.append({"run": run_dir.name, "setting": config["setting"], "ped_noise": config["ped_noise"],
-                         "seed": config["seed"], "episode": episode,
-                         **{key: data[key] for key in COLUMNS[5:]}})
-            print(run_dir.name, episode, f"collisions {100 * data['collision_rate']:.2f} %",
-                  f"timeouts {100 * data['timeout_rate']:.2f} %", flush=True)
+            rows.append(
+                {
+                    "run": run_dir.name,
+                    "setting": config["setting"],
+                    "ped_noise": config["ped_noise"],
+                    "seed": config["seed"],
+                    "episode": episode,
+                    **{key: data[key] for key in COLUMNS[5:]},
+                }
+            )
+            print(
+                run_dir.name,
+                episode,
+                f"collisions {100 * data['collision_rate']:.2f} %",
+                f"timeouts {100 * data['timeout_rate']:.2f} %",
+                flush=True,
+            )
     with (out / "snapshots.csv").open("w", newline="", encoding="utf-8") as handle:
         writer = csv.DictWriter(handle, fieldnames=COLUMNS)
         writer.writeheader()
@@ -63,7 +96,9 @@ def evaluate_snapshots(out: Path, episodes: int) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     t = sub.add_parser("train")
     t.add_argument("--out", type=Path, required=True)

@@ -14,12 +14,12 @@ import zipfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from highway_crosswalk.envs.actions import ACTIONS_BY_AGENT, check_agent
 from highway_crosswalk.agents.exploration import (
     AV_RANDOM_ACTION_PROBABILITIES,
     PEDESTRIAN_RANDOM_ACTION_PROBABILITIES,
     EpisodeEpsilonSchedule,
 )
+from highway_crosswalk.envs.actions import ACTIONS_BY_AGENT, check_agent
 
 if TYPE_CHECKING:
     from highway_crosswalk.agents.dqn import CrosswalkDQN

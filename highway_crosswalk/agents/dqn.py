@@ -51,12 +51,12 @@ from torch import nn
 from torch.nn import functional as F
 
 from highway_crosswalk.agents import hyperparams as hp
-from highway_crosswalk.envs.actions import ACTIONS_BY_AGENT
 from highway_crosswalk.agents.exploration import (
     RANDOM_ACTION_PROBABILITIES,
     EpisodeEpsilonSchedule,
     check_probabilities,
 )
+from highway_crosswalk.envs.actions import ACTIONS_BY_AGENT
 
 #: The agent a model acts for, by the size of its action space.
 AGENT_BY_ACTIONS = {n: agent for agent, n in ACTIONS_BY_AGENT.items()}
@@ -177,7 +177,9 @@ class CombinedNStepReplayBuffer(NStepReplayBuffer):
     ) -> None:
         super().__init__(*args, n_steps=n_steps, gamma=gamma, **kwargs)
         if self.n_envs != 1:
-            raise ValueError(f"CombinedNStepReplayBuffer supports n_envs=1 only; got {self.n_envs}.")
+            raise ValueError(
+                f"CombinedNStepReplayBuffer supports n_envs=1 only; got {self.n_envs}."
+            )
         self.combined = bool(combined)
         self.rng = np.random.default_rng(None if seed is None else [int(seed), 1])
 
@@ -195,7 +197,9 @@ class CombinedNStepReplayBuffer(NStepReplayBuffer):
             raise ValueError("Cannot sample from an empty replay buffer.")
         n_random = batch_size - 1 if self.combined else batch_size
         if self.full:
-            batch_inds = (self.rng.integers(1, self.buffer_size, size=n_random) + self.pos) % self.buffer_size
+            batch_inds = (
+                self.rng.integers(1, self.buffer_size, size=n_random) + self.pos
+            ) % self.buffer_size
         else:
             batch_inds = self.rng.integers(0, self.pos, size=n_random)
         if self.combined:
@@ -288,12 +292,16 @@ class CrosswalkDQN(DQN):
         if int(n_steps) < 1:
             raise ValueError(f"n_steps must be a positive integer; got {n_steps!r}.")
         if huber_delta is not None and not huber_delta > 0:
-            raise ValueError(f"huber_delta must be positive or None (squared error); got {huber_delta!r}.")
+            raise ValueError(
+                f"huber_delta must be positive or None (squared error); got {huber_delta!r}."
+            )
         if agent is not None and agent not in AGENT_BY_ACTIONS.values():
             raise ValueError(f"agent must be 'av', 'pedestrian' or None; got {agent!r}.")
         policy_kwargs = dict(kwargs.pop("policy_kwargs", None) or {})
         policy_kwargs.setdefault("net_arch", list(net_arch))
-        policy_class = self.policy_aliases.get(policy, policy) if isinstance(policy, str) else policy
+        policy_class = (
+            self.policy_aliases.get(policy, policy) if isinstance(policy, str) else policy
+        )
         if isinstance(policy_class, type) and issubclass(policy_class, DuelingDQNPolicy):
             policy_kwargs.setdefault("dueling", bool(dueling))
         elif dueling and _init_setup_model:
@@ -358,7 +366,9 @@ class CrosswalkDQN(DQN):
     def _setup_model(self) -> None:
         with warnings.catch_warnings():
             # The n-step return is configured through replay_buffer_kwargs, as SB3 asks.
-            warnings.filterwarnings("ignore", message=r".*is ignored because a custom `replay_buffer_class`")
+            warnings.filterwarnings(
+                "ignore", message=r".*is ignored because a custom `replay_buffer_class`"
+            )
             super()._setup_model()
         n_actions = int(self.action_space.n)  # type: ignore[attr-defined]
         if self.agent is None:
@@ -371,7 +381,9 @@ class CrosswalkDQN(DQN):
             self._logger = Logger(folder=None, output_formats=[])
         # Restored by load() (set in __dict__ before _setup_model runs): keep its state.
         if getattr(self, "exploration_rng", None) is None:
-            self.exploration_rng = np.random.default_rng(None if self.seed is None else [int(self.seed), 0])
+            self.exploration_rng = np.random.default_rng(
+                None if self.seed is None else [int(self.seed), 0]
+            )
 
     # ------------------------------------------------------------------ exploration
 
@@ -381,7 +393,9 @@ class CrosswalkDQN(DQN):
 
     def random_actions(self, n: int) -> np.ndarray:
         """``n`` random actions drawn from ``random_action_p`` with the model's own generator."""
-        return self.exploration_rng.choice(len(self.random_action_p), size=n, p=self.random_action_p)
+        return self.exploration_rng.choice(
+            len(self.random_action_p), size=n, p=self.random_action_p
+        )
 
     def predict(
         self,
@@ -474,7 +488,9 @@ class CrosswalkDQN(DQN):
             target_q = self.td_target(
                 replay_data.rewards, replay_data.dones, discounts, replay_data.next_observations
             )
-            current_q = th.gather(self.q_net(replay_data.observations), dim=1, index=replay_data.actions.long())
+            current_q = th.gather(
+                self.q_net(replay_data.observations), dim=1, index=replay_data.actions.long()
+            )
             loss = self.loss(current_q, target_q)
             losses.append(loss.item())
             self.policy.optimizer.zero_grad()

@@ -68,4 +68,6 @@ def resolve_hyperparams(overrides: Mapping[str, Any]) -> dict[str, Any]:
     if unknown:
         raise ValueError(f"Unknown hyperparameter(s) {unknown}; allowed: {sorted(DEFAULTS)}.")
     resolved = {**DEFAULTS, **overrides}
-    return {key: list(value) if isinstance(value, tuple) else value for key, value in resolved.items()}
+    return {
+        key: list(value) if isinstance(value, tuple) else value for key, value in resolved.items()
+    }

@@ -39,7 +39,9 @@ def pretrained_info(name: str) -> dict[str, Any]:
     evaluation = path / "eval.json"
     return {
         "config": json.loads((path / "config.json").read_text(encoding="utf-8")),
-        "eval": json.loads(evaluation.read_text(encoding="utf-8")) if evaluation.is_file() else None,
+        "eval": json.loads(evaluation.read_text(encoding="utf-8"))
+        if evaluation.is_file()
+        else None,
     }
 
 
@@ -54,5 +56,7 @@ def load_pretrained(name: str, agent: str = "av"):  # noqa: ANN201 - returns a C
 
     model = pretrained_path(name) / f"{agent}.zip"
     if not model.is_file():
-        raise ValueError(f"The pretrained run {name!r} has no {agent} model (setting 1 trains the AV only).")
+        raise ValueError(
+            f"The pretrained run {name!r} has no {agent} model (setting 1 trains the AV only)."
+        )
     return load_agent(model, agent=agent)

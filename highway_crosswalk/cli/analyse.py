@@ -20,11 +20,21 @@ def add(subparsers: argparse._SubParsersAction) -> None:
             "RUN/analysis/."
         ),
     )
-    parser.add_argument("run", metavar="RUN", help="a run directory (train --out, or SWEEP/runs/<id>)")
-    parser.add_argument("--episodes", type=positive_int, default=1000,
-                        help="evaluation episodes for the statistics (default: %(default)s)")
-    parser.add_argument("--seed", type=non_negative_int, default=None,
-                        help="evaluation seed (default: the run's seed + 2,000,000)")
+    parser.add_argument(
+        "run", metavar="RUN", help="a run directory (train --out, or SWEEP/runs/<id>)"
+    )
+    parser.add_argument(
+        "--episodes",
+        type=positive_int,
+        default=1000,
+        help="evaluation episodes for the statistics (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--seed",
+        type=non_negative_int,
+        default=None,
+        help="evaluation seed (default: the run's seed + 2,000,000)",
+    )
     parser.add_argument("--out", default=None, help="output directory (default: RUN/analysis)")
     parser.set_defaults(func=run)
 
@@ -39,7 +49,9 @@ def run(args: argparse.Namespace) -> int:
         entry = summary["crossings"][side]
         index = entry["chicken_index"]
         shown = "n/a" if index is None else f"{100 * index:.1f} %"
-        print(f"{side:>5}: {entry['crossings']} crossings, started in front of the AV at 0 <= TTC < 3 s: {shown}")
+        print(
+            f"{side:>5}: {entry['crossings']} crossings, started in front of the AV at 0 <= TTC < 3 s: {shown}"
+        )
     for path in summary["files"]:
         print(path)
     return 0

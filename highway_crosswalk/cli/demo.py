@@ -19,14 +19,29 @@ def add(subparsers: argparse._SubParsersAction) -> None:
             "write comparison.json, comparison.png and episode.mp4 into the output folder."
         ),
     )
-    parser.add_argument("--episodes", type=positive_int, default=2000,
-                        help="evaluation episodes per policy pair and noise level (default: %(default)s)")
-    parser.add_argument("--seed", type=non_negative_int, default=0,
-                        help="seed of the evaluations and of the video (default: 0)")
-    parser.add_argument("--video-episodes", type=positive_int, default=2,
-                        help="episodes in the video (default: %(default)s)")
-    parser.add_argument("--out", default="demo-output",
-                        help="output folder, created if needed (default: %(default)s)")
+    parser.add_argument(
+        "--episodes",
+        type=positive_int,
+        default=2000,
+        help="evaluation episodes per policy pair and noise level (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--seed",
+        type=non_negative_int,
+        default=0,
+        help="seed of the evaluations and of the video (default: 0)",
+    )
+    parser.add_argument(
+        "--video-episodes",
+        type=positive_int,
+        default=2,
+        help="episodes in the video (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--out",
+        default="demo-output",
+        help="output folder, created if needed (default: %(default)s)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -34,8 +49,12 @@ def run(args: argparse.Namespace) -> int:
     """Run the command for parsed ``args``; returns the exit code."""
     from highway_crosswalk.experiments.demo import run_demo
 
-    outcome = run_demo(args.out, episodes=args.episodes, seed=args.seed, video_episodes=args.video_episodes)
-    print(f"alpha_AV = {PAPER_AV_NOISE:g}, eta = {EVAL_COLLISION_MARGIN:g} m, {args.episodes} episodes per row, seed {args.seed}:")
+    outcome = run_demo(
+        args.out, episodes=args.episodes, seed=args.seed, video_episodes=args.video_episodes
+    )
+    print(
+        f"alpha_AV = {PAPER_AV_NOISE:g}, eta = {EVAL_COLLISION_MARGIN:g} m, {args.episodes} episodes per row, seed {args.seed}:"
+    )
     print(outcome["table"])
     for name in outcome["skipped"]:
         print(f"(pretrained agent {name} is not installed: its rows are left out)")

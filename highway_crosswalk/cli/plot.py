@@ -17,7 +17,9 @@ def add(subparsers: argparse._SubParsersAction) -> None:
             "and pedestrian times to goal; and the settings' collision rates side by side."
         ),
     )
-    parser.add_argument("sweep", metavar="SWEEP", help="a directory written by `highway-crosswalk sweep`")
+    parser.add_argument(
+        "sweep", metavar="SWEEP", help="a directory written by `highway-crosswalk sweep`"
+    )
     parser.add_argument("--out", default=None, help="where to write the figures (default: SWEEP)")
     parser.set_defaults(func=run)
 

@@ -19,9 +19,14 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     parser.add_argument("sweeps", nargs="+", metavar="SWEEP", help="sweep directories")
-    parser.add_argument("--out", default="docs/reproduction.md", help="the page to write (default: %(default)s)")
-    parser.add_argument("--figures", default=None,
-                        help="where the figures go (default: assets/reproduction beside the page)")
+    parser.add_argument(
+        "--out", default="docs/reproduction.md", help="the page to write (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--figures",
+        default=None,
+        help="where the figures go (default: assets/reproduction beside the page)",
+    )
     parser.add_argument("--note", default="", help="a paragraph placed after the introduction")
     parser.set_defaults(func=run)
 

@@ -38,36 +38,84 @@ def add(subparsers: argparse._SubParsersAction) -> None:
             "finishes the others; a failed run is recorded and does not stop the rest."
         ),
     )
-    parser.add_argument("--settings", nargs="+", type=setting_name, choices=list(SETTINGS),
-                        default=["1", "2", "X"], help="settings to run (default: 1 2 X)")
-    parser.add_argument("--ped-noise", nargs="+", type=non_negative_float, metavar="ALPHA",
-                        default=list(PAPER_PED_NOISES),
-                        help="alpha_ped levels (default: the paper's "
-                        + " ".join(f"{level:g}" for level in PAPER_PED_NOISES) + ")")
-    parser.add_argument("--av-noise", type=non_negative_float, default=PAPER_AV_NOISE,
-                        metavar="ALPHA", help="alpha_AV (default: %(default)s)")
-    parser.add_argument("--seeds", type=positive_int, default=PAPER_SEEDS,
-                        help="seeds per (setting, alpha_ped): 0 .. SEEDS-1 (default: %(default)s, the paper's)")
-    parser.add_argument("--episodes", type=positive_int, default=PAPER_TRAIN_EPISODES,
-                        help="training episodes of settings 1 and 2 (default: %(default)s, the paper's)")
-    parser.add_argument("--eval-episodes", type=positive_int, default=PAPER_EVAL_EPISODES,
-                        help="evaluation episodes per run (default: %(default)s)")
+    parser.add_argument(
+        "--settings",
+        nargs="+",
+        type=setting_name,
+        choices=list(SETTINGS),
+        default=["1", "2", "X"],
+        help="settings to run (default: 1 2 X)",
+    )
+    parser.add_argument(
+        "--ped-noise",
+        nargs="+",
+        type=non_negative_float,
+        metavar="ALPHA",
+        default=list(PAPER_PED_NOISES),
+        help="alpha_ped levels (default: the paper's "
+        + " ".join(f"{level:g}" for level in PAPER_PED_NOISES)
+        + ")",
+    )
+    parser.add_argument(
+        "--av-noise",
+        type=non_negative_float,
+        default=PAPER_AV_NOISE,
+        metavar="ALPHA",
+        help="alpha_AV (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--seeds",
+        type=positive_int,
+        default=PAPER_SEEDS,
+        help="seeds per (setting, alpha_ped): 0 .. SEEDS-1 (default: %(default)s, the paper's)",
+    )
+    parser.add_argument(
+        "--episodes",
+        type=positive_int,
+        default=PAPER_TRAIN_EPISODES,
+        help="training episodes of settings 1 and 2 (default: %(default)s, the paper's)",
+    )
+    parser.add_argument(
+        "--eval-episodes",
+        type=positive_int,
+        default=PAPER_EVAL_EPISODES,
+        help="evaluation episodes per run (default: %(default)s)",
+    )
     parser.add_argument("--out", required=True, help="sweep directory, created if needed")
-    parser.add_argument("--workers", type=positive_int, default=None,
-                        help="parallel runs, and with the fleet trainer the number of fleets "
-                        "(default: the number of cores)")
-    parser.add_argument("--backend", choices=list(BACKENDS), default="local",
-                        help="local process pool or Ray (default: %(default)s)")
-    parser.add_argument("--ray-address", default=None, metavar="ADDR",
-                        help="Ray cluster to join (default: start a local Ray)")
-    parser.add_argument("--trainer", choices=list(TRAINERS), default=None,
-                        help="trainer of settings 1 and 2: fleet (the pending runs as WORKERS "
-                        "batched fleets side by side, one process and core each) or sb3 (one "
-                        "CrosswalkDQN run per worker; both checkpointed and resumable). Default: "
-                        "fleet with the local backend, sb3 with Ray (whose tasks are single runs)")
-    parser.add_argument("--device", choices=list(FLEET_DEVICES), default=None,
-                        help="torch device of the fleet trainer (default: cuda where torch sees a "
-                        "GPU, else cpu)")
+    parser.add_argument(
+        "--workers",
+        type=positive_int,
+        default=None,
+        help="parallel runs, and with the fleet trainer the number of fleets "
+        "(default: the number of cores)",
+    )
+    parser.add_argument(
+        "--backend",
+        choices=list(BACKENDS),
+        default="local",
+        help="local process pool or Ray (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--ray-address",
+        default=None,
+        metavar="ADDR",
+        help="Ray cluster to join (default: start a local Ray)",
+    )
+    parser.add_argument(
+        "--trainer",
+        choices=list(TRAINERS),
+        default=None,
+        help="trainer of settings 1 and 2: fleet (the pending runs as WORKERS "
+        "batched fleets side by side, one process and core each) or sb3 (one "
+        "CrosswalkDQN run per worker; both checkpointed and resumable). Default: "
+        "fleet with the local backend, sb3 with Ray (whose tasks are single runs)",
+    )
+    parser.add_argument(
+        "--device",
+        choices=list(FLEET_DEVICES),
+        default=None,
+        help="torch device of the fleet trainer (default: cuda where torch sees a GPU, else cpu)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -75,18 +123,37 @@ def run(args: argparse.Namespace) -> int:
     """Run the sweep; exit code 0, 1 when a run failed, 130 after Ctrl-C."""
     try:
         with input_errors((ValueError, RuntimeError)):
-            specs = make_specs(args.settings, args.ped_noise, args.seeds, av_noise=args.av_noise,
-                               episodes=args.episodes, eval_episodes=args.eval_episodes,
-                               trainer=args.trainer or ("sb3" if args.backend == "ray" else "fleet"))
-            outcome = run_sweep(specs, args.out, workers=args.workers, backend=args.backend,
-                                ray_address=args.ray_address, device=args.device or default_fleet_device())
+            specs = make_specs(
+                args.settings,
+                args.ped_noise,
+                args.seeds,
+                av_noise=args.av_noise,
+                episodes=args.episodes,
+                eval_episodes=args.eval_episodes,
+                trainer=args.trainer or ("sb3" if args.backend == "ray" else "fleet"),
+            )
+            outcome = run_sweep(
+                specs,
+                args.out,
+                workers=args.workers,
+                backend=args.backend,
+                ray_address=args.ray_address,
+                device=args.device or default_fleet_device(),
+            )
     except KeyboardInterrupt:
-        print(f"interrupted: the running fleets and runs kept their checkpoints; the same command "
-              f"resumes them (results so far: {os.path.join(args.out, 'results.csv')})", file=sys.stderr)
+        print(
+            f"interrupted: the running fleets and runs kept their checkpoints; the same command "
+            f"resumes them (results so far: {os.path.join(args.out, 'results.csv')})",
+            file=sys.stderr,
+        )
         return 130
-    print(f"{len(outcome.executed)} run(s) executed, {len(outcome.skipped)} skipped as finished, "
-          f"{len(outcome.failed)} failed")
+    print(
+        f"{len(outcome.executed)} run(s) executed, {len(outcome.skipped)} skipped as finished, "
+        f"{len(outcome.failed)} failed"
+    )
     for run_id in outcome.failed:
         print(f"  failed: {run_id} (see {os.path.join(args.out, 'runs', run_id, 'run.log')})")
-    print(f"results: {os.path.join(args.out, 'results.csv')}; summary: {os.path.join(args.out, 'summary.csv')}")
+    print(
+        f"results: {os.path.join(args.out, 'results.csv')}; summary: {os.path.join(args.out, 'summary.csv')}"
+    )
     return 1 if outcome.failed else 0

@@ -31,14 +31,28 @@ _HYPERPARAMETER_FLAGS: tuple[tuple[str, str, Any, str], ...] = (
     ("--batch-size", "batch_size", int, "minibatch size"),
     ("--buffer-size", "buffer_size", int, "replay capacity in transitions (paper: 50,000)"),
     ("--learning-starts", "learning_starts", int, "transitions before the first update"),
-    ("--target-update-interval", "target_update_interval", int,
-     "env steps between target-network copies"),
+    (
+        "--target-update-interval",
+        "target_update_interval",
+        int,
+        "env steps between target-network copies",
+    ),
     ("--tau", "tau", float, "target update coefficient (1: hard copy)"),
     ("--n-steps", "n_steps", int, "n of the n-step return (1 disables it)"),
     ("--net-arch", "net_arch", None, "hidden layer sizes, comma-separated"),
     ("--exploration-final-eps", "exploration_final_eps", float, "epsilon floor"),
-    ("--random-episodes", "random_episodes", int, "fully random episodes at the start (paper: 250)"),
-    ("--epsilon-decay-end", "epsilon_decay_end", int, "episode where epsilon reaches its floor (paper: 800)"),
+    (
+        "--random-episodes",
+        "random_episodes",
+        int,
+        "fully random episodes at the start (paper: 250)",
+    ),
+    (
+        "--epsilon-decay-end",
+        "epsilon_decay_end",
+        int,
+        "episode where epsilon reaches its floor (paper: 800)",
+    ),
     ("--max-grad-norm", "max_grad_norm", float, "gradient-norm clip (paper: 10)"),
     ("--huber-delta", "huber_delta", float, "Huber loss delta (paper: 1)"),
 )
@@ -46,7 +60,11 @@ _HYPERPARAMETER_FLAGS: tuple[tuple[str, str, Any, str], ...] = (
 _ABLATION_FLAGS = (
     ("--no-double-q", "double_q", "plain DQN target (max over the target net)"),
     ("--no-dueling", "dueling", "plain Q-network head"),
-    ("--no-combined-replay", "combined_replay", "uniform replay (the newest transition is not forced)"),
+    (
+        "--no-combined-replay",
+        "combined_replay",
+        "uniform replay (the newest transition is not forced)",
+    ),
 )
 
 
@@ -55,9 +73,13 @@ def _layer_sizes(text: str) -> list[int]:
     try:
         sizes = [int(part) for part in text.split(",") if part.strip()]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated integers, got {text!r}"
+        ) from None
     if not sizes or any(size < 1 for size in sizes):
-        raise argparse.ArgumentTypeError(f"expected comma-separated positive integers, got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated positive integers, got {text!r}"
+        )
     return sizes
 
 
@@ -76,24 +98,52 @@ def add(subparsers: argparse._SubParsersAction) -> None:
             "config.json, a CSV log per agent, TensorBoard logs, checkpoints, eval.json."
         ),
     )
-    parser.add_argument("--setting", required=True, choices=["1", "2"],
-                        help="1: DQN AV vs rule pedestrian; 2: DQN AV and DQN pedestrian")
-    parser.add_argument("--ped-noise", required=True, type=non_negative_float, metavar="ALPHA",
-                        help="alpha_ped: the pedestrian's observation noise, in training and evaluation")
-    parser.add_argument("--av-noise", type=non_negative_float, default=PAPER_AV_NOISE, metavar="ALPHA",
-                        help="alpha_AV (default: %(default)s)")
+    parser.add_argument(
+        "--setting",
+        required=True,
+        choices=["1", "2"],
+        help="1: DQN AV vs rule pedestrian; 2: DQN AV and DQN pedestrian",
+    )
+    parser.add_argument(
+        "--ped-noise",
+        required=True,
+        type=non_negative_float,
+        metavar="ALPHA",
+        help="alpha_ped: the pedestrian's observation noise, in training and evaluation",
+    )
+    parser.add_argument(
+        "--av-noise",
+        type=non_negative_float,
+        default=PAPER_AV_NOISE,
+        metavar="ALPHA",
+        help="alpha_AV (default: %(default)s)",
+    )
     parser.add_argument("--seed", required=True, type=non_negative_int, help="seed of the run")
-    parser.add_argument("--episodes", type=positive_int, default=PAPER_TRAIN_EPISODES,
-                        help="training episodes (default: %(default)s, the paper's)")
+    parser.add_argument(
+        "--episodes",
+        type=positive_int,
+        default=PAPER_TRAIN_EPISODES,
+        help="training episodes (default: %(default)s, the paper's)",
+    )
     parser.add_argument("--out", required=True, metavar="RUN", help="the run directory")
     group = parser.add_mutually_exclusive_group()
-    group.add_argument("--resume", action="store_true",
-                       help="continue the run in OUT from its last checkpoint")
+    group.add_argument(
+        "--resume", action="store_true", help="continue the run in OUT from its last checkpoint"
+    )
     group.add_argument("--overwrite", action="store_true", help="replace a run in OUT")
-    parser.add_argument("--checkpoint-every", type=positive_int, default=DEFAULT_CHECKPOINT_EVERY, metavar="EPISODES",
-                        help="episodes between checkpoints (default: %(default)s)")
-    parser.add_argument("--eval-episodes", type=argparse_type(check_int, int), default=PAPER_EVAL_EPISODES,
-                        help="episodes of the final evaluation, 0 skips it (default: %(default)s)")
+    parser.add_argument(
+        "--checkpoint-every",
+        type=positive_int,
+        default=DEFAULT_CHECKPOINT_EVERY,
+        metavar="EPISODES",
+        help="episodes between checkpoints (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--eval-episodes",
+        type=argparse_type(check_int, int),
+        default=PAPER_EVAL_EPISODES,
+        help="episodes of the final evaluation, 0 skips it (default: %(default)s)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard logs")
 
@@ -103,16 +153,25 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     for flag, name, kind, text in _HYPERPARAMETER_FLAGS:
         default = hp.DEFAULTS[name]
         shown = ",".join(str(v) for v in default) if isinstance(default, tuple) else default
-        hyper.add_argument(flag, dest=name, type=_layer_sizes if kind is None else kind,
-                           default=argparse.SUPPRESS, help=f"{text} (default: {shown})")
+        hyper.add_argument(
+            flag,
+            dest=name,
+            type=_layer_sizes if kind is None else kind,
+            default=argparse.SUPPRESS,
+            help=f"{text} (default: {shown})",
+        )
     for flag, name, text in _ABLATION_FLAGS:
-        hyper.add_argument(flag, dest=name, action="store_false", default=argparse.SUPPRESS, help=text)
+        hyper.add_argument(
+            flag, dest=name, action="store_false", default=argparse.SUPPRESS, help=text
+        )
     parser.set_defaults(func=run)
 
 
 def hyperparameters_from_args(args: argparse.Namespace) -> dict[str, Any]:
     """The hyperparameter overrides the command line gave (flags left out are absent)."""
-    names = [name for _, name, _, _ in _HYPERPARAMETER_FLAGS] + [name for _, name, _ in _ABLATION_FLAGS]
+    names = [name for _, name, _, _ in _HYPERPARAMETER_FLAGS] + [
+        name for _, name, _ in _ABLATION_FLAGS
+    ]
     return {name: getattr(args, name) for name in names if hasattr(args, name)}
 
 

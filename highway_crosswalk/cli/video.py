@@ -32,31 +32,73 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     source = parser.add_mutually_exclusive_group(required=True)
-    source.add_argument("--run", metavar="RUN",
-                        help="a training run directory: its config.json gives the setting and the "
-                        "noises, RUN/av.zip (and RUN/pedestrian.zip in setting 2) the agents")
-    source.add_argument("--setting", type=setting_name, choices=list(SETTINGS),
-                        help="1: DQN AV vs rule pedestrian; 2: DQN AV vs DQN pedestrian; X: both rules")
-    source.add_argument("--pretrained", metavar="NAME",
-                        help="a pretrained agent shipped with the package, e.g. setting-2_ped-0.3")
-    parser.add_argument("--av-model", metavar="PATH",
-                        help="trained AV model (with --setting 1 or 2)")
-    parser.add_argument("--ped-model", metavar="PATH",
-                        help="trained pedestrian model (with --setting 2)")
-    parser.add_argument("--ped-noise", type=non_negative_float, default=None, metavar="ALPHA",
-                        help="alpha_ped (default: the run's, or 0 with --setting)")
-    parser.add_argument("--av-noise", type=non_negative_float, default=None, metavar="ALPHA",
-                        help=f"alpha_AV (default: the run's, or {PAPER_AV_NOISE:g} with --setting)")
-    parser.add_argument("--episodes", type=positive_int, default=3,
-                        help="episodes, one after the other in the file (default: %(default)s)")
-    parser.add_argument("--seed", type=non_negative_int, default=0,
-                        help="seed; episode i gets its own seed from (seed, i) (default: 0)")
-    parser.add_argument("--fps", type=positive_int, default=10,
-                        help="frames per second (default: %(default)s, real time)")
-    parser.add_argument("--width", type=positive_int, default=600, help="frame width [px] (default: %(default)s)")
-    parser.add_argument("--height", type=positive_int, default=200, help="frame height [px] (default: %(default)s)")
-    parser.add_argument("--out", required=True, metavar="FILE",
-                        help="the video to write: FILE.mp4 (H.264) or FILE.gif")
+    source.add_argument(
+        "--run",
+        metavar="RUN",
+        help="a training run directory: its config.json gives the setting and the "
+        "noises, RUN/av.zip (and RUN/pedestrian.zip in setting 2) the agents",
+    )
+    source.add_argument(
+        "--setting",
+        type=setting_name,
+        choices=list(SETTINGS),
+        help="1: DQN AV vs rule pedestrian; 2: DQN AV vs DQN pedestrian; X: both rules",
+    )
+    source.add_argument(
+        "--pretrained",
+        metavar="NAME",
+        help="a pretrained agent shipped with the package, e.g. setting-2_ped-0.3",
+    )
+    parser.add_argument(
+        "--av-model", metavar="PATH", help="trained AV model (with --setting 1 or 2)"
+    )
+    parser.add_argument(
+        "--ped-model", metavar="PATH", help="trained pedestrian model (with --setting 2)"
+    )
+    parser.add_argument(
+        "--ped-noise",
+        type=non_negative_float,
+        default=None,
+        metavar="ALPHA",
+        help="alpha_ped (default: the run's, or 0 with --setting)",
+    )
+    parser.add_argument(
+        "--av-noise",
+        type=non_negative_float,
+        default=None,
+        metavar="ALPHA",
+        help=f"alpha_AV (default: the run's, or {PAPER_AV_NOISE:g} with --setting)",
+    )
+    parser.add_argument(
+        "--episodes",
+        type=positive_int,
+        default=3,
+        help="episodes, one after the other in the file (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--seed",
+        type=non_negative_int,
+        default=0,
+        help="seed; episode i gets its own seed from (seed, i) (default: 0)",
+    )
+    parser.add_argument(
+        "--fps",
+        type=positive_int,
+        default=10,
+        help="frames per second (default: %(default)s, real time)",
+    )
+    parser.add_argument(
+        "--width", type=positive_int, default=600, help="frame width [px] (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--height", type=positive_int, default=200, help="frame height [px] (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--out",
+        required=True,
+        metavar="FILE",
+        help="the video to write: FILE.mp4 (H.264) or FILE.gif",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -68,10 +110,12 @@ def run(args: argparse.Namespace) -> int:
     with input_errors():
         if args.run is not None or args.pretrained is not None:
             if args.av_model is not None or args.ped_model is not None:
-                raise UsageError("--av-model and --ped-model go with --setting; --run and "
-                                 "--pretrained take the run's own models")
+                raise UsageError(
+                    "--av-model and --ped-model go with --setting; --run and "
+                    "--pretrained take the run's own models"
+                )
             if args.pretrained is not None:
-                    info = read_run(pretrained_path(args.pretrained))
+                info = read_run(pretrained_path(args.pretrained))
             else:
                 info = read_run(args.run)
             setting, av_model, ped_model = info.setting, info.av_model, info.ped_model
@@ -82,9 +126,16 @@ def run(args: argparse.Namespace) -> int:
             ped_noise = 0.0 if args.ped_noise is None else args.ped_noise
             av_noise = PAPER_AV_NOISE if args.av_noise is None else args.av_noise
         result = record_video(
-            args.out, setting=setting, av_model=av_model, ped_model=ped_model,
-            ped_noise=ped_noise, av_noise=av_noise, episodes=args.episodes, seed=args.seed,
-            fps=args.fps, env_config={"screen_width": args.width, "screen_height": args.height},
+            args.out,
+            setting=setting,
+            av_model=av_model,
+            ped_model=ped_model,
+            ped_noise=ped_noise,
+            av_noise=av_noise,
+            episodes=args.episodes,
+            seed=args.seed,
+            fps=args.fps,
+            env_config={"screen_width": args.width, "screen_height": args.height},
             progress=not args.no_progress,
         )
     print(result.summary())

@@ -83,7 +83,9 @@ def argparse_type(
         try:
             return check("the value", value)
         except ValueError as error:
-            raise argparse.ArgumentTypeError(f"{error} (from {text!r})".replace("; got", ", got")) from None
+            raise argparse.ArgumentTypeError(
+                f"{error} (from {text!r})".replace("; got", ", got")
+            ) from None
 
     convert.__name__ = check.__name__.removeprefix("check_")  # argparse names it in errors
     return convert

@@ -187,7 +187,12 @@ class RunDir:
         self.path.mkdir(parents=True, exist_ok=True)
         write_json(
             self.status_path,
-            {"episodes_done": int(episodes_done), "episodes": int(episodes), "finished": bool(finished), **extra},
+            {
+                "episodes_done": int(episodes_done),
+                "episodes": int(episodes),
+                "finished": bool(finished),
+                **extra,
+            },
         )
 
     def write_eval(self, evaluation: Mapping[str, Any]) -> None:
@@ -258,7 +263,9 @@ class RunDir:
         self.path.mkdir(parents=True, exist_ok=True)
         if not self.holds_training():
             if resume:
-                raise ValueError(f"Cannot resume: {str(self.path)!r} holds no training run (no status.json).")
+                raise ValueError(
+                    f"Cannot resume: {str(self.path)!r} holds no training run (no status.json)."
+                )
             return False
         if overwrite:
             for name in TRAINING_ENTRIES:
@@ -288,7 +295,9 @@ class RunDir:
 
     # ------------------------------------------------------------ episode logs
 
-    def open_episode_logs(self, agents: tuple[str, ...], keep: int | None = None) -> dict[str, EpisodeLog]:
+    def open_episode_logs(
+        self, agents: tuple[str, ...], keep: int | None = None
+    ) -> dict[str, EpisodeLog]:
         """Open each learner's CSV log for writing.
 
         :param agents: the learners.
@@ -410,13 +419,19 @@ def read_run(run_dir: str | os.PathLike[str]) -> RunInfo:
         raise ValueError(f"Run directory {str(run.path)!r} does not exist.")
     source = run.config_path if run.config_path.is_file() else run.result_path
     if not source.is_file():
-        raise ValueError(f"{str(run.path)!r} is not a run directory: it has no config.json or result.json.")
+        raise ValueError(
+            f"{str(run.path)!r} is not a run directory: it has no config.json or result.json."
+        )
     data = read_json(source)
     if not isinstance(data, dict):
         raise ValueError(f"{str(source)!r} is not a JSON object.")
     try:
         setting = get_setting(data["setting"])
-        ped_noise, av_noise, seed = float(data["ped_noise"]), float(data["av_noise"]), int(data["seed"])
+        ped_noise, av_noise, seed = (
+            float(data["ped_noise"]),
+            float(data["av_noise"]),
+            int(data["seed"]),
+        )
     except KeyError as error:
         raise ValueError(f"{str(source)!r} lacks the key {error.args[0]!r}.") from None
     models: dict[str, Path | None] = {"av": None, "pedestrian": None}

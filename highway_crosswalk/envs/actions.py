@@ -106,7 +106,9 @@ class CrosswalkMultiAgentAction(ActionType):
 
     def __init__(self, env: CrosswalkEnv) -> None:
         super().__init__(env)
-        self._space = spaces.Tuple((spaces.Discrete(len(AVAction)), spaces.Discrete(len(PedestrianAction))))
+        self._space = spaces.Tuple(
+            (spaces.Discrete(len(AVAction)), spaces.Discrete(len(PedestrianAction)))
+        )
 
     def space(self) -> spaces.Tuple:
         return self._space

@@ -115,10 +115,16 @@ def _choice(choices: Sequence[str]):
 def _policy(rules: Sequence[str]):
     def check(value: Any) -> str | None:
         if isinstance(value, str):
-            return None if value in rules else f"a rule name in {tuple(rules)} or an object with predict()"
+            return (
+                None
+                if value in rules
+                else f"a rule name in {tuple(rules)} or an object with predict()"
+            )
         if callable(getattr(value, "predict", None)):
             return None
-        return f"a rule name in {tuple(rules)} or an object with SB3's predict(obs, deterministic=...)"
+        return (
+            f"a rule name in {tuple(rules)} or an object with SB3's predict(obs, deterministic=...)"
+        )
 
     return check
 
@@ -158,79 +164,219 @@ _noise = _number(0.0, 10.0)
 #: Every key of the crosswalk configuration, in documentation order.
 CONFIG_KEYS: tuple[ConfigKey, ...] = (
     # Who is controlled, and who follows which policy.
-    ConfigKey("controlled", "av", "-", "Agent(s) acting through `step()`: 'av' (crosswalk-v0), "
-              "'pedestrian' (crosswalk-pedestrian-v0) or 'both' (crosswalk-multi-agent-v0).",
-              _choice(CONTROLLED_CHOICES)),
-    ConfigKey("av_policy", "best_response", "-", "Policy of the AV when it is not controlled: a rule "
-              "name or any object with SB3's `predict(obs, deterministic=...)` (a trained model).",
-              _policy(AV_RULES)),
-    ConfigKey("pedestrian_policy", "ttc_rule", "-", "Policy of the pedestrian when it is not "
-              "controlled: a rule name or any object with SB3's `predict`.",
-              _policy(PEDESTRIAN_RULES)),
+    ConfigKey(
+        "controlled",
+        "av",
+        "-",
+        "Agent(s) acting through `step()`: 'av' (crosswalk-v0), "
+        "'pedestrian' (crosswalk-pedestrian-v0) or 'both' (crosswalk-multi-agent-v0).",
+        _choice(CONTROLLED_CHOICES),
+    ),
+    ConfigKey(
+        "av_policy",
+        "best_response",
+        "-",
+        "Policy of the AV when it is not controlled: a rule "
+        "name or any object with SB3's `predict(obs, deterministic=...)` (a trained model).",
+        _policy(AV_RULES),
+    ),
+    ConfigKey(
+        "pedestrian_policy",
+        "ttc_rule",
+        "-",
+        "Policy of the pedestrian when it is not "
+        "controlled: a rule name or any object with SB3's `predict`.",
+        _policy(PEDESTRIAN_RULES),
+    ),
     # Perception.
-    ConfigKey("av_noise", 0.05, "-", "alpha_AV: std of the AV's multiplicative observation noise, "
-              "z = (1 + n) s with n ~ N(0, alpha^2).", _noise),
-    ConfigKey("pedestrian_noise", 0.0, "-", "alpha_ped: std of the pedestrian's multiplicative "
-              "observation noise.", _noise),
-    ConfigKey("normalize_observation", True, "-", "Divide each observation component by "
-              "`observation_scale`, so learners see values of about [-1, 1].", _bool),
-    ConfigKey("observation_scale", DEFAULT_OBSERVATION_SCALE, "per component",
-              "Scale of [TTC s, |v_ped| m/s, |v_walk| m/s, |v_AV| m/s, |a_AV| m/s^2, dx m, dy m, "
-              "PDTC m, b m, side].", _scale),
-    ConfigKey("ttc_max", 10.0, "s", "TTC_max: the TTC observation is clipped to [-TTC_max, TTC_max].",
-              _number(0.0, low_open=True)),
+    ConfigKey(
+        "av_noise",
+        0.05,
+        "-",
+        "alpha_AV: std of the AV's multiplicative observation noise, "
+        "z = (1 + n) s with n ~ N(0, alpha^2).",
+        _noise,
+    ),
+    ConfigKey(
+        "pedestrian_noise",
+        0.0,
+        "-",
+        "alpha_ped: std of the pedestrian's multiplicative observation noise.",
+        _noise,
+    ),
+    ConfigKey(
+        "normalize_observation",
+        True,
+        "-",
+        "Divide each observation component by "
+        "`observation_scale`, so learners see values of about [-1, 1].",
+        _bool,
+    ),
+    ConfigKey(
+        "observation_scale",
+        DEFAULT_OBSERVATION_SCALE,
+        "per component",
+        "Scale of [TTC s, |v_ped| m/s, |v_walk| m/s, |v_AV| m/s, |a_AV| m/s^2, dx m, dy m, "
+        "PDTC m, b m, side].",
+        _scale,
+    ),
+    ConfigKey(
+        "ttc_max",
+        10.0,
+        "s",
+        "TTC_max: the TTC observation is clipped to [-TTC_max, TTC_max].",
+        _number(0.0, low_open=True),
+    ),
     # Collision.
-    ConfigKey("collision_margin", 0.5, "m", "eta: the AV's footprint is grown by this margin on all "
-              "sides for the collision test (0.5 in evaluation, 1.5 while level-2 agents train).",
-              _number(0.0, 100.0)),
+    ConfigKey(
+        "collision_margin",
+        0.5,
+        "m",
+        "eta: the AV's footprint is grown by this margin on all "
+        "sides for the collision test (0.5 in evaluation, 1.5 while level-2 agents train).",
+        _number(0.0, 100.0),
+    ),
     # Scenario distributions.
-    ConfigKey("initial_speed_range", (30.0, 50.0), "km/h", "v_AV at reset ~ U(low, high).",
-              _range(0.0, 144.0)),
-    ConfigKey("initial_ttc_range", (1.0, 5.0), "s", "TTC_init ~ U(low, high); the AV starts "
-              "TTC_init * v_AV before the crossing line.", _range(0.0, 60.0)),
-    ConfigKey("street_widths", (6.0, 7.5), "m", "b: street width, drawn uniformly from these values.",
-              _positive_numbers),
-    ConfigKey("walking_speeds", (1.16, 1.38, 1.47, 1.53, 1.55), "m/s", "v_walk: the pedestrian's "
-              "walking speed, drawn uniformly from these values.", _positive_numbers),
+    ConfigKey(
+        "initial_speed_range",
+        (30.0, 50.0),
+        "km/h",
+        "v_AV at reset ~ U(low, high).",
+        _range(0.0, 144.0),
+    ),
+    ConfigKey(
+        "initial_ttc_range",
+        (1.0, 5.0),
+        "s",
+        "TTC_init ~ U(low, high); the AV starts TTC_init * v_AV before the crossing line.",
+        _range(0.0, 60.0),
+    ),
+    ConfigKey(
+        "street_widths",
+        (6.0, 7.5),
+        "m",
+        "b: street width, drawn uniformly from these values.",
+        _positive_numbers,
+    ),
+    ConfigKey(
+        "walking_speeds",
+        (1.16, 1.38, 1.47, 1.53, 1.55),
+        "m/s",
+        "v_walk: the pedestrian's walking speed, drawn uniformly from these values.",
+        _positive_numbers,
+    ),
     ConfigKey("sides", SIDES, "-", "Sidewalks the pedestrian starts on, drawn uniformly.", _sides),
-    ConfigKey("pedestrian_curb_distance", 0.5, "m", "zeta_ped: the pedestrian starts this far from "
-              "its curb and arrives this far beyond the far curb.", _number(0.0, 50.0)),
-    ConfigKey("av_goal_distance", 10.0, "m", "zeta_AV: the AV arrives when its centre has passed the "
-              "crossing line by this distance.", _number(0.0, 1000.0, low_open=True)),
-    ConfigKey("speed_limit", 50.0, "km/h", "v_limit: the AV is penalised above it; the best-response "
-              "rule drives at it.", _number(0.0, 144.0, low_open=True)),
-    ConfigKey("timeout", 15.0, "s", "nu: the episode is truncated (not terminated) at this time.",
-              _number(0.0, 3600.0, low_open=True)),
+    ConfigKey(
+        "pedestrian_curb_distance",
+        0.5,
+        "m",
+        "zeta_ped: the pedestrian starts this far from "
+        "its curb and arrives this far beyond the far curb.",
+        _number(0.0, 50.0),
+    ),
+    ConfigKey(
+        "av_goal_distance",
+        10.0,
+        "m",
+        "zeta_AV: the AV arrives when its centre has passed the crossing line by this distance.",
+        _number(0.0, 1000.0, low_open=True),
+    ),
+    ConfigKey(
+        "speed_limit",
+        50.0,
+        "km/h",
+        "v_limit: the AV is penalised above it; the best-response rule drives at it.",
+        _number(0.0, 144.0, low_open=True),
+    ),
+    ConfigKey(
+        "timeout",
+        15.0,
+        "s",
+        "nu: the episode is truncated (not terminated) at this time.",
+        _number(0.0, 3600.0, low_open=True),
+    ),
     # Rewards.
-    ConfigKey("av_step_penalty", 0.01, "-", "tau_AV: subtracted from the AV's reward every step "
-              "until it arrives.", _number()),
+    ConfigKey(
+        "av_step_penalty",
+        0.01,
+        "-",
+        "tau_AV: subtracted from the AV's reward every step until it arrives.",
+        _number(),
+    ),
     ConfigKey("av_collision_penalty", 10.0, "-", "beta_AV: subtracted on a collision.", _number()),
-    ConfigKey("av_speeding_penalty", 0.05, "-", "psi_AV: subtracted on a step that starts above the "
-              "speed limit.", _number()),
-    ConfigKey("pedestrian_step_penalty", 0.01, "-", "tau_ped: subtracted from the pedestrian's reward "
-              "every step until it arrives.", _number()),
-    ConfigKey("pedestrian_collision_penalty", 10.0, "-", "beta_ped: subtracted on a collision.",
-              _number()),
+    ConfigKey(
+        "av_speeding_penalty",
+        0.05,
+        "-",
+        "psi_AV: subtracted on a step that starts above the speed limit.",
+        _number(),
+    ),
+    ConfigKey(
+        "pedestrian_step_penalty",
+        0.01,
+        "-",
+        "tau_ped: subtracted from the pedestrian's reward every step until it arrives.",
+        _number(),
+    ),
+    ConfigKey(
+        "pedestrian_collision_penalty", 10.0, "-", "beta_ped: subtracted on a collision.", _number()
+    ),
     # Simulation and rendering (keys of highway-env's AbstractEnv).
-    ConfigKey("simulation_frequency", 10, "Hz", "Integration steps per second (1 / delta_t). Must "
-              "equal `policy_frequency`: one decision and one integration step per delta_t.",
-              _positive_int),
+    ConfigKey(
+        "simulation_frequency",
+        10,
+        "Hz",
+        "Integration steps per second (1 / delta_t). Must "
+        "equal `policy_frequency`: one decision and one integration step per delta_t.",
+        _positive_int,
+    ),
     ConfigKey("policy_frequency", 10, "Hz", "Decisions per second.", _positive_int),
     ConfigKey("screen_width", 600, "px", "Width of rendered frames.", _positive_int),
     ConfigKey("screen_height", 200, "px", "Height of rendered frames.", _positive_int),
-    ConfigKey("scaling", None, "px/m", "Zoom of the rendered frames; None fits the crossing and the "
-              "AV's start into the frame at every reset.",
-              lambda v: None if v is None or (_is_number(v) and v > 0) else "None or a positive number"),
-    ConfigKey("centering_position", (0.5, 0.5), "-", "Where the camera's centre lies in the frame, "
-              "as fractions of width and height (highway-env's convention).", _pair_of_numbers),
-    ConfigKey("offscreen_rendering", None, "-", "highway-env's switch; None derives it from "
-              "render_mode ('rgb_array' renders offscreen).", _optional_bool),
-    ConfigKey("real_time_rendering", False, "-", "With render_mode='human', wait so that the window "
-              "plays in real time.", _bool),
-    ConfigKey("render_agent", True, "-", "highway-env's switch: grab frames from the window in "
-              "'human' mode.", _bool),
-    ConfigKey("show_hud", True, "-", "Draw the heads-up text (time, speeds, TTC, actions) on frames.",
-              _bool),
+    ConfigKey(
+        "scaling",
+        None,
+        "px/m",
+        "Zoom of the rendered frames; None fits the crossing and the "
+        "AV's start into the frame at every reset.",
+        lambda v: None if v is None or (_is_number(v) and v > 0) else "None or a positive number",
+    ),
+    ConfigKey(
+        "centering_position",
+        (0.5, 0.5),
+        "-",
+        "Where the camera's centre lies in the frame, "
+        "as fractions of width and height (highway-env's convention).",
+        _pair_of_numbers,
+    ),
+    ConfigKey(
+        "offscreen_rendering",
+        None,
+        "-",
+        "highway-env's switch; None derives it from render_mode ('rgb_array' renders offscreen).",
+        _optional_bool,
+    ),
+    ConfigKey(
+        "real_time_rendering",
+        False,
+        "-",
+        "With render_mode='human', wait so that the window plays in real time.",
+        _bool,
+    ),
+    ConfigKey(
+        "render_agent",
+        True,
+        "-",
+        "highway-env's switch: grab frames from the window in 'human' mode.",
+        _bool,
+    ),
+    ConfigKey(
+        "show_hud",
+        True,
+        "-",
+        "Draw the heads-up text (time, speeds, TTC, actions) on frames.",
+        _bool,
+    ),
 )
 
 CONFIG_BY_NAME: dict[str, ConfigKey] = {key.name: key for key in CONFIG_KEYS}
@@ -279,5 +425,7 @@ def config_table_markdown() -> str:
 
     rows = ["| key | default | unit | meaning |", "| --- | --- | --- | --- |"]
     for key in CONFIG_KEYS:
-        rows.append(f"| `{key.name}` | {show(key.default)} | {key.unit} | {key.doc.replace('|', '/')} |")
+        rows.append(
+            f"| `{key.name}` | {show(key.default)} | {key.unit} | {key.doc.replace('|', '/')} |"
+        )
     return "\n".join(rows)

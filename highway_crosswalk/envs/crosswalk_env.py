@@ -209,7 +209,9 @@ class CrosswalkEnv(AbstractEnv):
             unknown = set(options) - {"config"}
             if unknown:
                 # Warn rather than raise: generic tools (PettingZoo's API test) pass their own.
-                gym.logger.warn(f"Ignoring unknown reset option(s) {sorted(unknown)}; known: ['config'].")
+                gym.logger.warn(
+                    f"Ignoring unknown reset option(s) {sorted(unknown)}; known: ['config']."
+                )
             self.configure(options.get("config"))
         self.update_metadata()
         self.define_spaces()
@@ -291,7 +293,9 @@ class CrosswalkEnv(AbstractEnv):
         av, ped, street = self.av, self.pedestrian, self.street
         return np.array(
             [
-                time_to_collision(street.crossing_x, av.position[0], av.speed, self.config["ttc_max"]),
+                time_to_collision(
+                    street.crossing_x, av.position[0], av.speed, self.config["ttc_max"]
+                ),
                 ped.speed,
                 ped.walking_speed,
                 av.speed,
@@ -408,7 +412,9 @@ class CrosswalkEnv(AbstractEnv):
             av_action = self._policy_action("av")
         return (
             self._checked_action(av_action, 6, "AV") if not self.av.arrived else None,
-            self._checked_action(ped_action, 2, "pedestrian") if not self.pedestrian.arrived else None,
+            self._checked_action(ped_action, 2, "pedestrian")
+            if not self.pedestrian.arrived
+            else None,
         )
 
     def _policy_action(self, agent: str) -> int | None:
@@ -430,7 +436,9 @@ class CrosswalkEnv(AbstractEnv):
         else:
             array = np.asarray(action) if action is not None else np.asarray([])
             if array.size != 1 or not np.issubdtype(array.dtype, np.integer):
-                raise ValueError(f"Invalid {who} action {action!r}; expected an integer in [0, {n}).")
+                raise ValueError(
+                    f"Invalid {who} action {action!r}; expected an integer in [0, {n})."
+                )
             index = int(array.reshape(-1)[0])
         if not 0 <= index < n:
             raise ValueError(f"Invalid {who} action {action!r}; expected an integer in [0, {n}).")

@@ -74,7 +74,9 @@ def add_noise(state: np.ndarray, alpha: float | np.ndarray, rng: np.random.Gener
     return observed
 
 
-def add_noise_inplace(observed: np.ndarray, alpha_column: np.ndarray, rng: np.random.Generator) -> None:
+def add_noise_inplace(
+    observed: np.ndarray, alpha_column: np.ndarray, rng: np.random.Generator
+) -> None:
     """:func:`add_noise` on ``observed`` itself (float64, components on the last axis), with
     ``alpha_column`` already shaped to broadcast against ``observed[..., :9]``."""
     noisy = observed[..., :NOISY_COMPONENTS]

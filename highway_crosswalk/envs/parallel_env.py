@@ -35,7 +35,9 @@ class CrosswalkParallelEnv(ParallelEnv):
     }
     possible_agents = list(AGENTS)
 
-    def __init__(self, config: Mapping[str, Any] | None = None, render_mode: str | None = None) -> None:
+    def __init__(
+        self, config: Mapping[str, Any] | None = None, render_mode: str | None = None
+    ) -> None:
         config = dict(config or {})
         if config.setdefault("controlled", "both") != "both":
             raise ValueError(
@@ -68,7 +70,9 @@ class CrosswalkParallelEnv(ParallelEnv):
             {agent: dict(info) for agent in self.agents},
         )
 
-    def step(self, actions: Mapping[str, int]) -> tuple[
+    def step(
+        self, actions: Mapping[str, int]
+    ) -> tuple[
         dict[str, np.ndarray],
         dict[str, float],
         dict[str, bool],
@@ -93,9 +97,7 @@ class CrosswalkParallelEnv(ParallelEnv):
             {agent: bool(truncated and not agents_done[agent]) for agent in active},
             {agent: dict(info) for agent in active},
         )
-        self.agents = [
-            agent for agent in active if not (result[2][agent] or result[3][agent])
-        ]
+        self.agents = [agent for agent in active if not (result[2][agent] or result[3][agent])]
         return result
 
     def render(self) -> np.ndarray | None:

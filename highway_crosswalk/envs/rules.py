@@ -113,9 +113,11 @@ class PedestrianTTCRule(RulePolicy):
         # _act's three tests on Python floats (the same float64 products), some ten times
         # faster than the batched path for the one observation of an environment step
         obs, scale = observation.tolist(), self._scale
-        walk = (obs[Obs.PEDESTRIAN_SPEED] * scale[Obs.PEDESTRIAN_SPEED] != 0.0
-                or obs[Obs.TTC] * scale[Obs.TTC] >= self.ttc_threshold
-                or -(obs[Obs.DX] * scale[Obs.DX]) >= self.passed_distance)
+        walk = (
+            obs[Obs.PEDESTRIAN_SPEED] * scale[Obs.PEDESTRIAN_SPEED] != 0.0
+            or obs[Obs.TTC] * scale[Obs.TTC] >= self.ttc_threshold
+            or -(obs[Obs.DX] * scale[Obs.DX]) >= self.passed_distance
+        )
         return int(PedestrianAction.WALK if walk else PedestrianAction.WAIT)
 
     @classmethod
@@ -157,7 +159,9 @@ class AVBestResponse(RulePolicy):
         with np.errstate(divide="ignore", invalid="ignore"):
             crossing_time = physical[:, Obs.PDTC] / physical[:, Obs.WALKING_SPEED]
             yielding = walking & (d_low > 0.0) & (crossing_time > 0.0)
-            return np.where(yielding, d_low / np.where(yielding, crossing_time, 1.0), self.speed_limit)
+            return np.where(
+                yielding, d_low / np.where(yielding, crossing_time, 1.0), self.speed_limit
+            )
 
     def _act(self, physical: np.ndarray) -> np.ndarray:
         v_best = self.best_speed(physical)

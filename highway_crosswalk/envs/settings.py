@@ -54,12 +54,22 @@ class Setting:
 
 
 SETTINGS: dict[str, Setting] = {
-    "1": Setting("1", ("av",), None, TTC_RULE, "level-2 AV (DQN) against the level-1 TTC-rule pedestrian"),
+    "1": Setting(
+        "1", ("av",), None, TTC_RULE, "level-2 AV (DQN) against the level-1 TTC-rule pedestrian"
+    ),
     "2": Setting(
-        "2", AGENTS, None, None, "level-2 AV and level-2 pedestrian, independent DQN learners trained together"
+        "2",
+        AGENTS,
+        None,
+        None,
+        "level-2 AV and level-2 pedestrian, independent DQN learners trained together",
     ),
     "X": Setting(
-        "X", (), BEST_RESPONSE, TTC_RULE, "level-1 best-response AV against the level-1 TTC-rule pedestrian"
+        "X",
+        (),
+        BEST_RESPONSE,
+        TTC_RULE,
+        "level-1 best-response AV against the level-1 TTC-rule pedestrian",
     ),
 }
 

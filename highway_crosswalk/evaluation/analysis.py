@@ -43,7 +43,9 @@ CHICKEN_TTC = 3.0
 def trace_episode(run: RunInfo, seed: int) -> dict[str, np.ndarray | str | bool]:
     """One evaluation episode of ``run`` (eta = 0.5 m), step by step: time [s], AV speed
     [m/s], AV acceleration action [m/s^2], true TTC [s], pedestrian action (0 wait, 1 walk)."""
-    env = CrosswalkEnv(config=evaluation_config(run.setting, run.ped_noise, run.av_noise, None, "trace_episode()"))
+    env = CrosswalkEnv(
+        config=evaluation_config(run.setting, run.ped_noise, run.av_noise, None, "trace_episode()")
+    )
     av_policy, ped_policy = resolve_policies(run.setting, run.av_model, run.ped_model, env.config)
     policies = {"av": av_policy, "pedestrian": ped_policy}
     env.reset(seed=seed)
@@ -51,24 +53,35 @@ def trace_episode(run: RunInfo, seed: int) -> dict[str, np.ndarray | str | bool]
     done = False
     while not done:
         actions = [
-            int(np.asarray(policies[a].predict(env.observe_agent(a), deterministic=True)[0]).reshape(-1)[0])
+            int(
+                np.asarray(
+                    policies[a].predict(env.observe_agent(a), deterministic=True)[0]
+                ).reshape(-1)[0]
+            )
             for a in AGENTS
         ]
         av_active, ped_active = not env.av.arrived, not env.pedestrian.arrived
         _, _, terminated, truncated, info = env.step(tuple(actions))
         # An arrived AV is parked and reports standstill: leave it out of the curves.
-        rows.append((
-            env.time,
-            env.av.speed if not env.av.arrived else np.nan,
-            AV_ACCELERATIONS[actions[0]] if av_active else np.nan,
-            info["ttc"] if not env.av.arrived else np.nan,
-            actions[1] if ped_active else np.nan,
-        ))
+        rows.append(
+            (
+                env.time,
+                env.av.speed if not env.av.arrived else np.nan,
+                AV_ACCELERATIONS[actions[0]] if av_active else np.nan,
+                info["ttc"] if not env.av.arrived else np.nan,
+                actions[1] if ped_active else np.nan,
+            )
+        )
         done = terminated or truncated
     columns = np.array(rows, dtype=float).T
     return {
-        "time": columns[0], "av_speed": columns[1], "av_acceleration": columns[2], "ttc": columns[3],
-        "pedestrian_action": columns[4], "side": env.side, "collision": bool(env.collision),
+        "time": columns[0],
+        "av_speed": columns[1],
+        "av_acceleration": columns[2],
+        "ttc": columns[3],
+        "pedestrian_action": columns[4],
+        "side": env.side,
+        "collision": bool(env.collision),
     }
 
 
@@ -78,11 +91,17 @@ def chicken_statistics(walk_ttc: np.ndarray, sides: np.ndarray) -> dict[str, Any
     never did)."""
     started = ~np.isnan(walk_ttc)
     result: dict[str, Any] = {}
-    for name, mask in (("all", np.ones_like(started)), ("left", sides == "left"), ("right", sides == "right")):
+    for name, mask in (
+        ("all", np.ones_like(started)),
+        ("left", sides == "left"),
+        ("right", sides == "right"),
+    ):
         chosen = walk_ttc[started & mask]
         result[name] = {
             "crossings": int(chosen.size),
-            "chicken_index": float(np.mean((chosen >= 0.0) & (chosen < CHICKEN_TTC))) if chosen.size else None,
+            "chicken_index": float(np.mean((chosen >= 0.0) & (chosen < CHICKEN_TTC)))
+            if chosen.size
+            else None,
             "ttc_at_walk_median": float(np.median(chosen)) if chosen.size else None,
         }
     return result
@@ -119,14 +138,18 @@ def _plot_episode(trace: dict[str, Any], title: str, out: Path) -> list[Path]:
     return paths
 
 
-def _plot_walk_ttc(walk_ttc: np.ndarray, sides: np.ndarray, stats: dict[str, Any], title: str, out: Path) -> list[Path]:
+def _plot_walk_ttc(
+    walk_ttc: np.ndarray, sides: np.ndarray, stats: dict[str, Any], title: str, out: Path
+) -> list[Path]:
     fig, ax = plt.subplots(figsize=(6, 3.6))
     finite = walk_ttc[~np.isnan(walk_ttc)]
     bins = np.linspace(min(-10.0, finite.min()) if finite.size else -10, 10, 41)
     for side, colour in (("left", "#1f77b4"), ("right", "#d62728")):
         chosen = walk_ttc[(sides == side) & ~np.isnan(walk_ttc)]
         index = stats[side]["chicken_index"]
-        label = f"started {side} (n={chosen.size}" + (f", 0 <= TTC < 3 s: {100 * index:.1f} %)" if index is not None else ")")
+        label = f"started {side} (n={chosen.size}" + (
+            f", 0 <= TTC < 3 s: {100 * index:.1f} %)" if index is not None else ")"
+        )
         ax.hist(chosen, bins=list(bins), alpha=0.55, color=colour, label=label)
     ax.axvline(CHICKEN_TTC, color="black", ls=":", lw=1)
     ax.set(xlabel="true TTC when the pedestrian starts to walk [s]", ylabel="episodes", title=title)
@@ -161,20 +184,39 @@ def analyse_run(
     seed = run.seed + 2_000_000 if seed is None else seed
     out_dir = Path(out) if out is not None else run.path / "analysis"
     out_dir.mkdir(parents=True, exist_ok=True)
-    title = (f"setting {run.setting.name}, alpha_ped = {run.ped_noise:g}, alpha_AV = {run.av_noise:g}, "
-             f"run seed {run.seed}")
+    title = (
+        f"setting {run.setting.name}, alpha_ped = {run.ped_noise:g}, alpha_AV = {run.av_noise:g}, "
+        f"run seed {run.seed}"
+    )
     trace = trace_episode(run, episode_seed(seed, 0))
-    files = _plot_episode(trace, f"{title}: one evaluation episode (started {trace['side']})", out_dir)
+    files = _plot_episode(
+        trace, f"{title}: one evaluation episode (started {trace['side']})", out_dir
+    )
     result = evaluate(
-        run.setting, ped_noise=run.ped_noise, av_noise=run.av_noise, episodes=episodes, seed=seed,
-        av_model=run.av_model, ped_model=run.ped_model, progress=progress,
+        run.setting,
+        ped_noise=run.ped_noise,
+        av_noise=run.av_noise,
+        episodes=episodes,
+        seed=seed,
+        av_model=run.av_model,
+        ped_model=run.ped_model,
+        progress=progress,
     )
     stats = chicken_statistics(result.walk_ttc, result.sides)
-    files += _plot_walk_ttc(result.walk_ttc, result.sides, stats, f"{title}: {episodes:,} episodes", out_dir)
+    files += _plot_walk_ttc(
+        result.walk_ttc, result.sides, stats, f"{title}: {episodes:,} episodes", out_dir
+    )
     summary = {
-        "run": str(run.path), "setting": run.setting.name, "ped_noise": run.ped_noise, "av_noise": run.av_noise,
-        "episodes": episodes, "seed": seed, "chicken_ttc": CHICKEN_TTC, "crossings": stats,
-        "evaluation": result.to_dict(), "files": [str(f) for f in files],
+        "run": str(run.path),
+        "setting": run.setting.name,
+        "ped_noise": run.ped_noise,
+        "av_noise": run.av_noise,
+        "episodes": episodes,
+        "seed": seed,
+        "chicken_ttc": CHICKEN_TTC,
+        "crossings": stats,
+        "evaluation": result.to_dict(),
+        "files": [str(f) for f in files],
     }
     (out_dir / "analysis.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
     return summary

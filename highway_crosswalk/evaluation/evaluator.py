@@ -39,7 +39,13 @@ from highway_crosswalk.envs.settings import (
 #: per step is amortised, small enough to stay cheap in memory (about 250 kB per environment).
 DEFAULT_BATCH_SIZE = 256
 #: Environment keys that :func:`evaluate` sets itself and ``env_config`` must not override.
-_RESERVED_ENV_KEYS = ("controlled", "av_noise", "pedestrian_noise", "av_policy", "pedestrian_policy")
+_RESERVED_ENV_KEYS = (
+    "controlled",
+    "av_noise",
+    "pedestrian_noise",
+    "av_policy",
+    "pedestrian_policy",
+)
 
 
 class Policy(Protocol):
@@ -191,7 +197,10 @@ def load_policy(path: str | os.PathLike, agent: str) -> Policy:
 
 
 def resolve_policies(
-    setting: Setting, av_model: PolicyLike | None, ped_model: PolicyLike | None, config: Mapping[str, Any]
+    setting: Setting,
+    av_model: PolicyLike | None,
+    ped_model: PolicyLike | None,
+    config: Mapping[str, Any],
 ) -> tuple[Policy, Policy]:
     """(AV policy, pedestrian policy) of ``setting``: its rules, or the given models."""
     models = {"av": av_model, "pedestrian": ped_model}
@@ -227,7 +236,11 @@ def resolve_policies(
 
 
 def evaluation_config(
-    setting: Setting, ped_noise: float, av_noise: float, env_config: Mapping[str, Any] | None, caller: str
+    setting: Setting,
+    ped_noise: float,
+    av_noise: float,
+    env_config: Mapping[str, Any] | None,
+    caller: str,
 ) -> dict[str, Any]:
     """The multi-agent env configuration of an evaluation episode of ``setting``: both agents
     controlled from outside, the given noises, the setting's evaluation margin eta (0.5 m)
@@ -238,7 +251,9 @@ def evaluation_config(
     extra = dict(env_config or {})
     reserved = sorted(set(extra) & set(_RESERVED_ENV_KEYS))
     if reserved:
-        raise ValueError(f"env_config must not set {reserved}: {caller} sets {list(_RESERVED_ENV_KEYS)} itself.")
+        raise ValueError(
+            f"env_config must not set {reserved}: {caller} sets {list(_RESERVED_ENV_KEYS)} itself."
+        )
     return {
         "collision_margin": setting.eval_collision_margin,
         **extra,
@@ -311,8 +326,13 @@ def evaluate(
         torch.set_num_threads(torch_threads)
     try:
         outcome = _run_batched(
-            envs, av_policy, ped_policy, episodes, seed,
-            progress=progress, description=f"setting {setting.name}, alpha_ped={ped_noise:g}",
+            envs,
+            av_policy,
+            ped_policy,
+            episodes,
+            seed,
+            progress=progress,
+            description=f"setting {setting.name}, alpha_ped={ped_noise:g}",
         )
     finally:
         if torch is not None:
@@ -403,8 +423,14 @@ def _run_batched(
     next_episode = n_envs
     active = list(range(n_envs))  # slots with a running episode, in increasing order
 
-    with tqdm(total=episodes, disable=not progress, file=sys.stderr, desc=description,
-              unit="ep", mininterval=0.5) as bar:
+    with tqdm(
+        total=episodes,
+        disable=not progress,
+        file=sys.stderr,
+        desc=description,
+        unit="ep",
+        mininterval=0.5,
+    ) as bar:
         while active:
             all_active = len(active) == n_envs
             batch_av = av_obs if all_active else av_obs[active]

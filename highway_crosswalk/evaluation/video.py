@@ -116,7 +116,9 @@ class VideoResult:
         ]
         for i, e in enumerate(self.episodes):
             av = "n/a" if e.av_time_to_goal is None else f"{e.av_time_to_goal:.1f} s"
-            ped = "n/a" if e.pedestrian_time_to_goal is None else f"{e.pedestrian_time_to_goal:.1f} s"
+            ped = (
+                "n/a" if e.pedestrian_time_to_goal is None else f"{e.pedestrian_time_to_goal:.1f} s"
+            )
             lines.append(
                 f"  episode {i}: {e.label}, {e.steps} steps ({e.frames} frames), "
                 f"AV time to goal {av}, pedestrian time to goal {ped}"
@@ -162,8 +164,14 @@ class _Writer:
             # macro_block_size=2: frames are padded to even sizes (_even_frame), which is
             # what libx264 with yuv420p needs; the default 16 would rescale most frame sizes.
             self._mp4 = imageio.get_writer(
-                os.fspath(path), format="FFMPEG", mode="I", fps=fps, codec="libx264",
-                pixelformat="yuv420p", macro_block_size=2, quality=7,
+                os.fspath(path),
+                format="FFMPEG",
+                mode="I",
+                fps=fps,
+                codec="libx264",
+                pixelformat="yuv420p",
+                macro_block_size=2,
+                quality=7,
             )
 
     def append(self, frame: np.ndarray) -> None:
@@ -190,8 +198,11 @@ class _Writer:
 
             # duration: milliseconds per frame (GIF stores hundredths of a second).
             iio.imwrite(
-                os.fspath(self.path), np.stack(self._gif_frames), extension=".gif",
-                duration=1000.0 / self.fps, loop=0,
+                os.fspath(self.path),
+                np.stack(self._gif_frames),
+                extension=".gif",
+                duration=1000.0 / self.fps,
+                loop=0,
             )
         self._gif_frames = []
 
@@ -275,8 +286,13 @@ def record_video(
         av_policy, ped_policy = resolve_policies(setting, av_model, ped_model, env.config)
         path.parent.mkdir(parents=True, exist_ok=True)
         writer = _Writer(path, suffix, float(fps))
-        bar = tqdm(range(episodes), disable=not progress, file=sys.stderr, unit="ep",
-                   desc=f"video: setting {setting.name}, alpha_ped={ped_noise:g}")
+        bar = tqdm(
+            range(episodes),
+            disable=not progress,
+            file=sys.stderr,
+            unit="ep",
+            desc=f"video: setting {setting.name}, alpha_ped={ped_noise:g}",
+        )
         for episode in bar:
             reset_seed = episode_seed(int(seed), episode)
             env.reset(seed=reset_seed)
@@ -290,15 +306,17 @@ def record_video(
                 _, _, terminated, truncated, _ = env.step(actions)
                 writer.append(_frame(env))
                 frames += 1
-            outcomes.append(EpisodeOutcome(
-                seed=reset_seed,
-                steps=int(env.steps),
-                frames=frames,
-                collision=bool(env.collision),
-                timeout=bool(truncated and not env.collision),
-                av_time_to_goal=env.av_time_to_goal,
-                pedestrian_time_to_goal=env.pedestrian_time_to_goal,
-            ))
+            outcomes.append(
+                EpisodeOutcome(
+                    seed=reset_seed,
+                    steps=int(env.steps),
+                    frames=frames,
+                    collision=bool(env.collision),
+                    timeout=bool(truncated and not env.collision),
+                    av_time_to_goal=env.av_time_to_goal,
+                    pedestrian_time_to_goal=env.pedestrian_time_to_goal,
+                )
+            )
             bar.set_postfix_str(outcomes[-1].label)
         writer.close()
     except BaseException:

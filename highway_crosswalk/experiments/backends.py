@@ -43,7 +43,9 @@ def on_pool(
     context = multiprocessing.get_context("spawn")
     with (
         deferred_interrupt() as interrupted,
-        ProcessPoolExecutor(max_workers=max(1, min(workers, len(calls))), mp_context=context) as pool,
+        ProcessPoolExecutor(
+            max_workers=max(1, min(workers, len(calls))), mp_context=context
+        ) as pool,
     ):
         while waiting or running:
             while waiting and len(running) < workers and not interrupted[0]:
@@ -94,7 +96,9 @@ def run_on_ray(
     try:
         import ray
     except ImportError as error:
-        raise RuntimeError("The Ray backend needs Ray: pip install 'highway-crosswalk[ray]'.") from error
+        raise RuntimeError(
+            "The Ray backend needs Ray: pip install 'highway-crosswalk[ray]'."
+        ) from error
     started_here = not ray.is_initialized()
     if started_here:
         if ray_address:
@@ -111,7 +115,9 @@ def run_on_ray(
                 try:
                     record = ray.get(ref)
                 except Exception as error:  # noqa: BLE001 - a lost worker fails its run only
-                    record = failed_record(spec, f"ray task failed: {type(error).__name__}: {error}")
+                    record = failed_record(
+                        spec, f"ray task failed: {type(error).__name__}: {error}"
+                    )
                 finished(record)
     finally:
         if started_here:

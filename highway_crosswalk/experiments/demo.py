@@ -39,12 +39,21 @@ def _pairs(ped_noise: float) -> list[tuple[str, str, str | None]]:
     return [
         ("rules (setting X)", "X", None),
         ("pretrained AV vs rule pedestrian (setting 1)", "1", f"setting-1_ped-{ped_noise:.1f}"),
-        ("pretrained AV vs pretrained pedestrian (setting 2)", "2", f"setting-2_ped-{ped_noise:.1f}"),
+        (
+            "pretrained AV vs pretrained pedestrian (setting 2)",
+            "2",
+            f"setting-2_ped-{ped_noise:.1f}",
+        ),
     ]
 
 
-def run_demo(out: str | os.PathLike[str] = "demo-output", episodes: int = 2000, seed: int = 0,
-             video_episodes: int = 2, progress: bool = True) -> dict[str, Any]:
+def run_demo(
+    out: str | os.PathLike[str] = "demo-output",
+    episodes: int = 2000,
+    seed: int = 0,
+    video_episodes: int = 2,
+    progress: bool = True,
+) -> dict[str, Any]:
     """Run the demo (see the module docstring); returns what it wrote and measured.
 
     :param out: the output folder, created if needed (default ``demo-output``).
@@ -69,14 +78,26 @@ def run_demo(out: str | os.PathLike[str] = "demo-output", episodes: int = 2000, 
                 models["av_model"] = run / "av.zip"
                 if setting == "2":
                     models["ped_model"] = run / "pedestrian.zip"
-            result = evaluate(setting, ped_noise=ped_noise, av_noise=PAPER_AV_NOISE, episodes=episodes,
-                              seed=seed, progress=progress, **models)
+            result = evaluate(
+                setting,
+                ped_noise=ped_noise,
+                av_noise=PAPER_AV_NOISE,
+                episodes=episodes,
+                seed=seed,
+                progress=progress,
+                **models,
+            )
             entries.append(DemoEntry(label, setting, ped_noise, name, result))
 
     table = format_comparison(entries)
-    (out_dir / "comparison.json").write_text(json.dumps(
-        [{"label": e.label, "pretrained": e.pretrained, **e.result.to_dict()} for e in entries], indent=2,
-        allow_nan=False), encoding="utf-8")
+    (out_dir / "comparison.json").write_text(
+        json.dumps(
+            [{"label": e.label, "pretrained": e.pretrained, **e.result.to_dict()} for e in entries],
+            indent=2,
+            allow_nan=False,
+        ),
+        encoding="utf-8",
+    )
     figure = plot_comparison(entries, out_dir / "comparison.png")
 
     video_name = "setting-2_ped-0.3"
@@ -84,31 +105,62 @@ def run_demo(out: str | os.PathLike[str] = "demo-output", episodes: int = 2000, 
         from highway_crosswalk.evaluation.video import record_video
 
         run = pretrained_path(video_name)
-        video = record_video(out_dir / "episode.mp4", setting="2", av_model=run / "av.zip",
-                             ped_model=run / "pedestrian.zip", ped_noise=0.3, episodes=video_episodes,
-                             seed=seed, progress=progress)
+        video = record_video(
+            out_dir / "episode.mp4",
+            setting="2",
+            av_model=run / "av.zip",
+            ped_model=run / "pedestrian.zip",
+            ped_noise=0.3,
+            episodes=video_episodes,
+            seed=seed,
+            progress=progress,
+        )
         video_path: Path | None = video.path
     else:
         video_path = None
-    return {"table": table, "entries": entries, "figure": figure, "video": video_path,
-            "json": out_dir / "comparison.json", "skipped": skipped}
+    return {
+        "table": table,
+        "entries": entries,
+        "figure": figure,
+        "video": video_path,
+        "json": out_dir / "comparison.json",
+        "skipped": skipped,
+    }
 
 
 def format_comparison(entries: list[DemoEntry]) -> str:
     """The comparison as an aligned text table."""
-    header = ("policies", "alpha_ped", "episodes", "collision rate", "timeout rate", "AV time [s]", "ped time [s]")
+    header = (
+        "policies",
+        "alpha_ped",
+        "episodes",
+        "collision rate",
+        "timeout rate",
+        "AV time [s]",
+        "ped time [s]",
+    )
     rows = [header]
     for e in entries:
         r = e.result
-        rows.append((
-            e.label, f"{e.ped_noise:g}", str(r.episodes), f"{100 * r.collision_rate:.2f} %",
-            f"{100 * r.timeout_rate:.2f} %",
-            "n/a" if r.av_duration_mean is None else f"{r.av_duration_mean:.2f}",
-            "n/a" if r.ped_duration_mean is None else f"{r.ped_duration_mean:.2f}",
-        ))
+        rows.append(
+            (
+                e.label,
+                f"{e.ped_noise:g}",
+                str(r.episodes),
+                f"{100 * r.collision_rate:.2f} %",
+                f"{100 * r.timeout_rate:.2f} %",
+                "n/a" if r.av_duration_mean is None else f"{r.av_duration_mean:.2f}",
+                "n/a" if r.ped_duration_mean is None else f"{r.ped_duration_mean:.2f}",
+            )
+        )
     widths = [max(len(row[i]) for row in rows) for i in range(len(header))]
-    lines = ["  ".join(v.ljust(w) if i == 0 else v.rjust(w) for i, (v, w) in enumerate(zip(row, widths, strict=True)))
-             for row in rows]
+    lines = [
+        "  ".join(
+            v.ljust(w) if i == 0 else v.rjust(w)
+            for i, (v, w) in enumerate(zip(row, widths, strict=True))
+        )
+        for row in rows
+    ]
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(lines)
 
@@ -123,24 +175,36 @@ def plot_comparison(entries: list[DemoEntry], path: Path) -> Path:
 
     labels = list(dict.fromkeys(e.label for e in entries))
     noises = list(dict.fromkeys(e.ped_noise for e in entries))
-    panels = (("collision rate [%]", lambda r: 100 * r.collision_rate),
-              ("AV time to goal [s]", lambda r: r.av_duration_mean),
-              ("pedestrian time to goal [s]", lambda r: r.ped_duration_mean))
+    panels = (
+        ("collision rate [%]", lambda r: 100 * r.collision_rate),
+        ("AV time to goal [s]", lambda r: r.av_duration_mean),
+        ("pedestrian time to goal [s]", lambda r: r.ped_duration_mean),
+    )
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.6))
     width = 0.8 / max(len(labels), 1)
     colours = ("#2ca02c", "#1f77b4", "#d62728")
     for ax, (ylabel, get) in zip(axes, panels, strict=True):
         for i, label in enumerate(labels):
             by_noise = {e.ped_noise: e.result for e in entries if e.label == label}
-            values = [get(by_noise[n]) if n in by_noise and get(by_noise[n]) is not None else np.nan for n in noises]
-            ax.bar(np.arange(len(noises)) + (i - (len(labels) - 1) / 2) * width, values, width,
-                   label=label, color=colours[i % len(colours)])
+            values = [
+                get(by_noise[n]) if n in by_noise and get(by_noise[n]) is not None else np.nan
+                for n in noises
+            ]
+            ax.bar(
+                np.arange(len(noises)) + (i - (len(labels) - 1) / 2) * width,
+                values,
+                width,
+                label=label,
+                color=colours[i % len(colours)],
+            )
         ax.set_xticks(np.arange(len(noises)), [f"alpha_ped = {n:g}" for n in noises])
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3, axis="y")
     episodes = entries[0].result.episodes if entries else 0
-    fig.suptitle(f"Pretrained agents against the rules ({episodes:,} evaluation episodes each, eta = 0.5 m)",
-                 fontsize=10)
+    fig.suptitle(
+        f"Pretrained agents against the rules ({episodes:,} evaluation episodes each, eta = 0.5 m)",
+        fontsize=10,
+    )
     handles, names = axes[0].get_legend_handles_labels()
     fig.legend(handles, names, loc="lower center", ncol=len(labels), fontsize=8)
     fig.tight_layout(rect=(0, 0.1, 1, 1))

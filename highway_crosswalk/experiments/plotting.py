@@ -22,16 +22,20 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 SETTING_COLOURS = {"1": "#1f77b4", "2": "#d62728", "X": "#2ca02c"}
-SETTING_LABELS = {"1": "setting 1 (level-2 AV, rule pedestrian)",
-                  "2": "setting 2 (level-2 AV and pedestrian)",
-                  "X": "setting X (rule AV, rule pedestrian)"}
+SETTING_LABELS = {
+    "1": "setting 1 (level-2 AV, rule pedestrian)",
+    "2": "setting 2 (level-2 AV and pedestrian)",
+    "X": "setting X (rule AV, rule pedestrian)",
+}
 
 
 def read_summary(sweep_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
     """summary.csv as a list of rows with numbers parsed (empty cells become NaN)."""
     path = Path(sweep_dir) / "summary.csv"
     if not path.is_file():
-        raise ValueError(f"{str(path)!r} not found: run `highway-crosswalk sweep ... --out {sweep_dir}` first.")
+        raise ValueError(
+            f"{str(path)!r} not found: run `highway-crosswalk sweep ... --out {sweep_dir}` first."
+        )
     rows = []
     with open(path, newline="", encoding="utf-8") as file:
         for row in csv.DictReader(file):
@@ -85,10 +89,16 @@ def _save(fig: plt.Figure, out: Path, name: str, note: str) -> list[Path]:
     return paths
 
 
-def plot_sweep(sweep_dir: str | os.PathLike[str], out: str | os.PathLike[str] | None = None) -> list[Path]:
+def plot_sweep(
+    sweep_dir: str | os.PathLike[str], out: str | os.PathLike[str] | None = None
+) -> list[Path]:
     """Write the sweep's figures (PNG and SVG) into ``out`` (default: the sweep directory)
     and return their paths."""
-    return plot_summary(read_summary(sweep_dir), Path(out) if out is not None else Path(sweep_dir), caption(sweep_dir))
+    return plot_summary(
+        read_summary(sweep_dir),
+        Path(out) if out is not None else Path(sweep_dir),
+        caption(sweep_dir),
+    )
 
 
 def plot_summary(rows: Sequence[Mapping[str, Any]], out_dir: Path, note: str = "") -> list[Path]:
@@ -103,8 +113,11 @@ def plot_summary(rows: Sequence[Mapping[str, Any]], out_dir: Path, note: str = "
         x, median, low, high = _series(rows, setting, "collision_rate", 100.0)
         ax.fill_between(x, low, high, color=colour, alpha=0.25, label="10-90 % band")
         ax.plot(x, median, "o-", color=colour, label="median")
-        ax.set(xlabel="pedestrian noise alpha_ped", ylabel="collision rate [%]",
-               title=f"Collision rate, {SETTING_LABELS[setting]}")
+        ax.set(
+            xlabel="pedestrian noise alpha_ped",
+            ylabel="collision rate [%]",
+            title=f"Collision rate, {SETTING_LABELS[setting]}",
+        )
         ax.set_ylim(bottom=0)
         ax.title.set_fontsize(9)
         ax.legend(fontsize=8)
@@ -112,12 +125,18 @@ def plot_summary(rows: Sequence[Mapping[str, Any]], out_dir: Path, note: str = "
         written += _save(fig, out_dir, f"collision_rate_setting-{setting}", note)
 
         fig, ax = plt.subplots(figsize=(5, 3.4))
-        for metric, label, style in (("av_duration_mean", "AV", "o-"), ("ped_duration_mean", "pedestrian", "s--")):
+        for metric, label, style in (
+            ("av_duration_mean", "AV", "o-"),
+            ("ped_duration_mean", "pedestrian", "s--"),
+        ):
             x, median, low, high = _series(rows, setting, metric)
             ax.fill_between(x, low, high, color=colour, alpha=0.15 if label == "AV" else 0.3)
             ax.plot(x, median, style, color=colour, label=f"{label} time to goal (median)")
-        ax.set(xlabel="pedestrian noise alpha_ped", ylabel="time to goal [s]",
-               title=f"Durations, {SETTING_LABELS[setting]}")
+        ax.set(
+            xlabel="pedestrian noise alpha_ped",
+            ylabel="time to goal [s]",
+            title=f"Durations, {SETTING_LABELS[setting]}",
+        )
         ax.title.set_fontsize(9)
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
@@ -128,15 +147,41 @@ def plot_summary(rows: Sequence[Mapping[str, Any]], out_dir: Path, note: str = "
     width = 0.8 / max(len(settings), 1)
     for i, setting in enumerate(settings):
         by_noise = {r["ped_noise"]: r for r in rows if r["setting"] == setting}
-        median = np.array([by_noise[n]["collision_rate_median"] if n in by_noise else np.nan for n in noises]) * 100
-        low = np.array([by_noise[n]["collision_rate_q10"] if n in by_noise else np.nan for n in noises]) * 100
-        high = np.array([by_noise[n]["collision_rate_q90"] if n in by_noise else np.nan for n in noises]) * 100
+        median = (
+            np.array(
+                [by_noise[n]["collision_rate_median"] if n in by_noise else np.nan for n in noises]
+            )
+            * 100
+        )
+        low = (
+            np.array(
+                [by_noise[n]["collision_rate_q10"] if n in by_noise else np.nan for n in noises]
+            )
+            * 100
+        )
+        high = (
+            np.array(
+                [by_noise[n]["collision_rate_q90"] if n in by_noise else np.nan for n in noises]
+            )
+            * 100
+        )
         positions = np.arange(len(noises)) + (i - (len(settings) - 1) / 2) * width
-        ax.bar(positions, median, width, color=SETTING_COLOURS[setting], label=f"setting {setting}",
-               yerr=np.vstack([median - low, high - median]), capsize=3, error_kw={"elinewidth": 1})
+        ax.bar(
+            positions,
+            median,
+            width,
+            color=SETTING_COLOURS[setting],
+            label=f"setting {setting}",
+            yerr=np.vstack([median - low, high - median]),
+            capsize=3,
+            error_kw={"elinewidth": 1},
+        )
     ax.set_xticks(np.arange(len(noises)), [f"{n:g}" for n in noises])
-    ax.set(xlabel="pedestrian noise alpha_ped", ylabel="collision rate [%]",
-           title="Collision rate by setting (median, 10-90 % band as error bars)")
+    ax.set(
+        xlabel="pedestrian noise alpha_ped",
+        ylabel="collision rate [%]",
+        title="Collision rate by setting (median, 10-90 % band as error bars)",
+    )
     ax.title.set_fontsize(9)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, axis="y")

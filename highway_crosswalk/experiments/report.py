@@ -56,7 +56,13 @@ def _sweep_command(runs: Sequence[dict[str, Any]], out: str) -> str:
     settings = list(dict.fromkeys(r["setting"] for r in runs))
     noises = list(dict.fromkeys(r["ped_noise"] for r in runs))
     seeds = sorted({r["seed"] for r in runs})
-    parts = ["highway-crosswalk sweep", "--settings", *settings, "--ped-noise", *(f"{n:g}" for n in noises)]
+    parts = [
+        "highway-crosswalk sweep",
+        "--settings",
+        *settings,
+        "--ped-noise",
+        *(f"{n:g}" for n in noises),
+    ]
     parts += ["--seeds", str(len(seeds))]
     if seeds != list(range(len(seeds))):
         parts.append(f"# seeds {seeds}")
@@ -118,7 +124,9 @@ def write_report(
         for row in summary:
             key = (row["setting"], row["av_noise"], row["ped_noise"])
             if key in seen:
-                raise ValueError(f"Setting {key[0]} at alpha_ped={key[2]:g} is in both {seen[key]} and {sweep}.")
+                raise ValueError(
+                    f"Setting {key[0]} at alpha_ped={key[2]:g} is in both {seen[key]} and {sweep}."
+                )
             seen[key] = str(sweep)
         rows += summary
         runs = json.loads((sweep / "sweep.json").read_text(encoding="utf-8"))["runs"]
@@ -126,11 +134,16 @@ def write_report(
             results = list(csv.DictReader(file))
         ok = [r for r in results if r["status"] == "ok"]
         wall = sum(float(r["wall_time"] or 0) for r in results)
-        fleet_rows = [r for r in results
-                      if r.get("trainer") == "fleet" and r["setting"] != "X" and r.get("train_seconds")]
+        fleet_rows = [
+            r
+            for r in results
+            if r.get("trainer") == "fleet" and r["setting"] != "X" and r.get("train_seconds")
+        ]
         if fleet_rows:  # a fleet run's wall time is only its recording; its fleet's time counts
-            run_time = (f"training {fleet_wall_seconds(fleet_rows) / 3600:.2f} h of wall time for the "
-                        "fleets (side by side or one after another, before their final evaluations)")
+            run_time = (
+                f"training {fleet_wall_seconds(fleet_rows) / 3600:.2f} h of wall time for the "
+                "fleets (side by side or one after another, before their final evaluations)"
+            )
             if wall >= 36:
                 run_time += f", plus {wall / 3600:.2f} h of the runs' own wall times added up"
         else:
@@ -161,30 +174,32 @@ def write_report(
             f"{_percent(row, 'ped_arrival_rate')} |"
         )
     figure_lines = [f"![{p.stem}]({os.path.relpath(p, out.parent)})\n" for p in paths]
-    text = "\n".join([
-        f"# {title}",
-        "",
-        "<!-- Written by `highway-crosswalk report`; do not edit by hand. -->",
-        "",
-        intro,
-        "",
-        *([note, ""] if note else []),
-        "## What was run",
-        "",
-        *sections,
-        "## Numbers",
-        "",
-        "Median over seeds, with the 10 % and 90 % quantiles in brackets (the paper's band). "
-        "Durations are means over the episodes where that agent reached its goal; the arrival "
-        "columns are the shares of episodes in which it did (an episode that times out has left "
-        "at least one agent on its way).",
-        "",
-        *table,
-        "",
-        "## Figures",
-        "",
-        *figure_lines,
-        "",
-    ])
+    text = "\n".join(
+        [
+            f"# {title}",
+            "",
+            "<!-- Written by `highway-crosswalk report`; do not edit by hand. -->",
+            "",
+            intro,
+            "",
+            *([note, ""] if note else []),
+            "## What was run",
+            "",
+            *sections,
+            "## Numbers",
+            "",
+            "Median over seeds, with the 10 % and 90 % quantiles in brackets (the paper's band). "
+            "Durations are means over the episodes where that agent reached its goal; the arrival "
+            "columns are the shares of episodes in which it did (an episode that times out has left "
+            "at least one agent on its way).",
+            "",
+            *table,
+            "",
+            "## Figures",
+            "",
+            *figure_lines,
+            "",
+        ]
+    )
     write_atomic(out, text)
     return out

@@ -121,7 +121,9 @@ def summarise(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
             "runs": len(members),
         }
         for metric in METRICS:
-            values = np.array([float(m[metric]) for m in members if m.get(metric) not in ("", None)])
+            values = np.array(
+                [float(m[metric]) for m in members if m.get(metric) not in ("", None)]
+            )
             for suffix, q in QUANTILES.items():
                 entry[f"{metric}_{suffix}"] = float(np.quantile(values, q)) if values.size else ""
         summary.append(entry)

@@ -25,8 +25,9 @@ logger = logging.getLogger(__name__)
 FLEET_CHECKPOINT_SECONDS = 600.0
 
 
-def run_record(spec: RunSpec, run: RunDir, metrics: Mapping[str, Any] | None, error: str, wall_time: float
-            ) -> dict[str, Any]:
+def run_record(
+    spec: RunSpec, run: RunDir, metrics: Mapping[str, Any] | None, error: str, wall_time: float
+) -> dict[str, Any]:
     """The run's result.json: its spec, status (failed where there is an ``error``), metrics,
     wall time, the trainer's time (from status.json) and package versions."""
     return {
@@ -163,7 +164,10 @@ def train_fleet_job(
     start = time.perf_counter()
     for run, spec in zip(runs, members, strict=True):
         with _run_log(run):
-            print(f"--- {_stamp()} run {spec.run_id}: trained in a fleet of {len(members)} runs", flush=True)
+            print(
+                f"--- {_stamp()} run {spec.run_id}: trained in a fleet of {len(members)} runs",
+                flush=True,
+            )
 
     def train(resume: bool) -> list[Any]:
         return train_fleet(
@@ -193,7 +197,9 @@ def train_fleet_job(
     for run, spec, result in zip(runs, members, results, strict=True):
         record = run_record(spec, run, result.evaluation, "", wall_time)
         with _run_log(run):
-            print(f"--- {_stamp()} status ok after {wall_time:.1f} s (the fleet's time)", flush=True)
+            print(
+                f"--- {_stamp()} status ok after {wall_time:.1f} s (the fleet's time)", flush=True
+            )
         run.write_result(record)
         records.append(record)
     return records

@@ -66,7 +66,9 @@ class RunSpec:
 
 def spec_from_dict(spec: Mapping[str, Any]) -> RunSpec:
     """``RunSpec`` from plain data (``asdict`` output, whose train_options pickle as lists)."""
-    return RunSpec(**{**spec, "train_options": tuple(tuple(item) for item in spec.get("train_options", ()))})
+    return RunSpec(
+        **{**spec, "train_options": tuple(tuple(item) for item in spec.get("train_options", ()))}
+    )
 
 
 def make_specs(
@@ -83,7 +85,9 @@ def make_specs(
 
     :raises ValueError: naming the bad argument (a setting, noise level, seed, count or trainer).
     """
-    seed_list = list(range(check_positive_int("seeds", seeds))) if isinstance(seeds, int) else list(seeds)
+    seed_list = (
+        list(range(check_positive_int("seeds", seeds))) if isinstance(seeds, int) else list(seeds)
+    )
     if not seed_list:
         raise ValueError("A sweep needs at least one seed.")
     seed_list = [check_seed("seed", seed) for seed in seed_list]

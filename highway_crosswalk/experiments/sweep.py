@@ -97,7 +97,9 @@ def _plan_fleets(
                 left[key] = [spec for spec in members if spec.run_id not in set(ids)]
                 break
         else:
-            logger.warning("dropping fleet checkpoint %s: its runs are no longer all pending", meta.stem)
+            logger.warning(
+                "dropping fleet checkpoint %s: its runs are no longer all pending", meta.stem
+            )
             checkpoint.unlink(missing_ok=True)
             meta.unlink()
     for members in left.values():
@@ -140,8 +142,16 @@ def _train_fleets(
         name = fleet_id(shard)
         write_json(fleets_dir / f"{name}.json", {"runs": [spec.run_id for spec in shard]})
         run_dirs = [str(runs_dir / spec.run_id) for spec in shard]
-        jobs.append(([asdict(spec) for spec in shard], run_dirs, device, progress, i % workers,
-                     str(fleets_dir / f"{name}.ckpt")))
+        jobs.append(
+            (
+                [asdict(spec) for spec in shard],
+                run_dirs,
+                device,
+                progress,
+                i % workers,
+                str(fleets_dir / f"{name}.ckpt"),
+            )
+        )
 
     def ended(index: int, records: Any, error: BaseException | None) -> None:
         shard = fleets[index]
@@ -157,9 +167,13 @@ def _train_fleets(
             message = f"fleet failed: {type(error).__name__}: {error}"
             trace = "".join(traceback.format_exception(error))  # a worker's holds its remote one
             for spec in shard:
-                with open(RunDir(runs_dir / spec.run_id).run_log_path, "a", encoding="utf-8") as log:
-                    log.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} fleet of {len(shard)} runs "
-                              f"failed\n{trace}")
+                with open(
+                    RunDir(runs_dir / spec.run_id).run_log_path, "a", encoding="utf-8"
+                ) as log:
+                    log.write(
+                        f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} fleet of {len(shard)} runs "
+                        f"failed\n{trace}"
+                    )
         for spec in shard:
             record = failed_record(asdict(spec), message)
             RunDir(runs_dir / spec.run_id).write_result(record)
@@ -233,8 +247,10 @@ def run_sweep(
     out = Path(out)
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
-    write_json(out / "sweep.json", {"runs": [asdict(s) | {"run_id": s.run_id} for s in specs],
-                                    "versions": package_versions()})
+    write_json(
+        out / "sweep.json",
+        {"runs": [asdict(s) | {"run_id": s.run_id} for s in specs], "versions": package_versions()},
+    )
     records: dict[str, dict[str, Any]] = {}
     todo: list[RunSpec] = []
     for spec in specs:
@@ -244,7 +260,9 @@ def run_sweep(
         else:
             todo.append(spec)
     skipped = list(records)
-    bar = tqdm(total=len(specs), initial=len(skipped), desc="sweep runs", unit="run", disable=not progress)
+    bar = tqdm(
+        total=len(specs), initial=len(skipped), desc="sweep runs", unit="run", disable=not progress
+    )
 
     def finished(record: dict[str, Any]) -> None:
         records[record["run_id"]] = record
@@ -255,7 +273,9 @@ def run_sweep(
     fleet_specs = [s for s in todo if s.trainer == "fleet" and s.trains]
     jobs: list[Job] = [(asdict(s), str(runs_dir / s.run_id)) for s in todo if s not in fleet_specs]
     try:
-        if fleet_specs and _train_fleets(fleet_specs, runs_dir, device, progress, workers, finished):
+        if fleet_specs and _train_fleets(
+            fleet_specs, runs_dir, device, progress, workers, finished
+        ):
             raise KeyboardInterrupt  # the fleets kept their checkpoints; the other runs wait
         if not jobs:
             pass

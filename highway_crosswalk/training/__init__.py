@@ -11,7 +11,10 @@ import importlib
 from typing import Any
 
 #: Names served on first use, by the module that defines them.
-_LAZY = {"train": "highway_crosswalk.training.sb3", "TrainingResult": "highway_crosswalk.training.common"}
+_LAZY = {
+    "train": "highway_crosswalk.training.sb3",
+    "TrainingResult": "highway_crosswalk.training.common",
+}
 
 
 def __getattr__(name: str) -> Any:

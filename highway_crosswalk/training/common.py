@@ -55,7 +55,11 @@ def run_seeds(seed: int) -> dict[str, int]:
 
 def check_run_arguments(ped_noise: Any, av_noise: Any, seed: Any) -> tuple[float, float, int]:
     """A run's noise levels and seed, checked (``ValueError`` naming the bad one)."""
-    return check_noise("ped_noise", ped_noise), check_noise("av_noise", av_noise), check_seed("seed", seed)
+    return (
+        check_noise("ped_noise", ped_noise),
+        check_noise("av_noise", av_noise),
+        check_seed("seed", seed),
+    )
 
 
 def make_training_env(setting: Setting, ped_noise: float, av_noise: float) -> CrosswalkEnv:

@@ -67,7 +67,9 @@ _RESUME_KEYS = ("setting", "ped_noise", "av_noise", "seed", "hyperparameters", "
 # ----------------------------------------------------------------- checkpoints
 
 
-def _save_checkpoint(run: RunDir, models: Mapping[str, CrosswalkDQN], state: dict[str, Any]) -> None:
+def _save_checkpoint(
+    run: RunDir, models: Mapping[str, CrosswalkDQN], state: dict[str, Any]
+) -> None:
     """Write models, replay buffers and ``state`` as the run's checkpoint."""
 
     def write(folder: Path) -> None:
@@ -79,7 +81,9 @@ def _save_checkpoint(run: RunDir, models: Mapping[str, CrosswalkDQN], state: dic
     run.replace_checkpoint(write)
 
 
-def _load_checkpoint(run: RunDir, agents: tuple[str, ...]) -> tuple[dict[str, CrosswalkDQN], dict[str, Any]]:
+def _load_checkpoint(
+    run: RunDir, agents: tuple[str, ...]
+) -> tuple[dict[str, CrosswalkDQN], dict[str, Any]]:
     folder = run.checkpoint_dir
     state = json.loads((folder / "state.json").read_text(encoding="utf-8"))
     models = {}
@@ -225,8 +229,19 @@ def train(
         th.set_num_threads(int(torch_threads))
 
     seeds = run_seeds(seed)
-    config = run_config(setting, env, ped_noise, av_noise, seed, episodes, hyper, eval_episodes, torch_threads,
-                        "sb3", checkpoint_every=checkpoint_every)
+    config = run_config(
+        setting,
+        env,
+        ped_noise,
+        av_noise,
+        seed,
+        episodes,
+        hyper,
+        eval_episodes,
+        torch_threads,
+        "sb3",
+        checkpoint_every=checkpoint_every,
+    )
     if resuming:
         previous = run.read_config() or {}
         changed = [k for k in _RESUME_KEYS if previous.get(k) != config[k]]
@@ -239,8 +254,10 @@ def train(
         done = int(state["episodes_done"])
         status = run.read_status() or {}
         if status.get("finished") and done >= episodes:
-            raise ValueError(f"{str(run.path)!r} already finished its {done} episodes; pass a larger "
-                             "episodes (--episodes) to extend it.")
+            raise ValueError(
+                f"{str(run.path)!r} already finished its {done} episodes; pass a larger "
+                "episodes (--episodes) to extend it."
+            )
         env.reset(seed=seeds["env"])  # creates the generator; its state comes from the checkpoint
         env.np_random.bit_generator.state = state["env_rng"]
         recent = deque(state["recent_collisions"], maxlen=100)
@@ -248,8 +265,13 @@ def train(
         models = {}
         for agent in agents:
             obs_space, act_space = learner_spaces(env, agent)
-            models[agent] = CrosswalkDQN(observation_space=obs_space, action_space=act_space, agent=agent,
-                                         seed=seeds[agent], **hyper)
+            models[agent] = CrosswalkDQN(
+                observation_space=obs_space,
+                action_space=act_space,
+                agent=agent,
+                seed=seeds[agent],
+                **hyper,
+            )
         done = 0
         recent = deque(maxlen=100)
     logs = run.open_episode_logs(agents, keep=done if resuming else None)
@@ -264,17 +286,27 @@ def train(
         loggers[agent] = logger
 
     def checkpoint(episodes_done: int) -> None:
-        _save_checkpoint(run, models, {
-            "episodes_done": episodes_done,
-            "env_rng": env.np_random.bit_generator.state,
-            "recent_collisions": list(recent),
-            "timesteps": {a: m.num_timesteps for a, m in models.items()},
-            "epsilon": {a: m.current_epsilon() for a, m in models.items()},
-        })
+        _save_checkpoint(
+            run,
+            models,
+            {
+                "episodes_done": episodes_done,
+                "env_rng": env.np_random.bit_generator.state,
+                "recent_collisions": list(recent),
+                "timesteps": {a: m.num_timesteps for a, m in models.items()},
+                "epsilon": {a: m.current_epsilon() for a, m in models.items()},
+            },
+        )
         run.write_status(episodes_done, episodes, finished=False, trainer="sb3")
 
-    bar = tqdm(total=episodes, initial=done, disable=not progress, unit="ep",
-               desc=f"train setting {setting.name}", dynamic_ncols=True)
+    bar = tqdm(
+        total=episodes,
+        initial=done,
+        disable=not progress,
+        unit="ep",
+        desc=f"train setting {setting.name}",
+        dynamic_ncols=True,
+    )
     stopped = False
     start = time.perf_counter()
     try:
@@ -286,11 +318,16 @@ def train(
                 logs[agent].write(record)
                 logger = loggers[agent]
                 for key in ("ret", "length", "collision", "arrived", "timeout", "epsilon"):
-                    logger.record(f"episode/{key if key != 'ret' else 'return'}", float(getattr(record, key)))
+                    logger.record(
+                        f"episode/{key if key != 'ret' else 'return'}", float(getattr(record, key))
+                    )
                 logger.dump(step=record.timesteps)
             bar.update(1)
-            bar.set_postfix(collisions100=f"{np.mean(recent):.2f}",
-                            eps=f"{records[agents[0]].epsilon:.3f}", refresh=False)
+            bar.set_postfix(
+                collisions100=f"{np.mean(recent):.2f}",
+                eps=f"{records[agents[0]].epsilon:.3f}",
+                refresh=False,
+            )
             if done % checkpoint_every == 0 or done == episodes:
                 for log in logs.values():
                     log.flush()
@@ -314,11 +351,18 @@ def train(
         model.save(paths[agent])
     evaluation = None
     if eval_episodes > 0:
-        evaluation = final_evaluation(setting, ped_noise, av_noise, seed, paths, eval_episodes, progress)
+        evaluation = final_evaluation(
+            setting, ped_noise, av_noise, seed, paths, eval_episodes, progress
+        )
         run.write_eval(evaluation)
-    run.write_status(done, episodes, finished=True, trainer="sb3",
-                     timesteps={a: m.num_timesteps for a, m in models.items()},
-                     last_session_seconds=round(elapsed, 1))
+    run.write_status(
+        done,
+        episodes,
+        finished=True,
+        trainer="sb3",
+        timesteps={a: m.num_timesteps for a, m in models.items()},
+        last_session_seconds=round(elapsed, 1),
+    )
     return TrainingResult(run.path, done, paths, evaluation, finished=True)
 
 

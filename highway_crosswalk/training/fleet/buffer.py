@@ -171,7 +171,11 @@ class FleetReplayBuffer:
         n, c = self.n_steps, self.capacity
         # gathers through flat indices into the [K * capacity] arrays (member * capacity + slot)
         base = (members * c)[:, None]  # [M, 1]
-        rewards, dones, timeouts = self.rewards.reshape(-1), self.dones.reshape(-1), self.timeouts.reshape(-1)
+        rewards, dones, timeouts = (
+            self.rewards.reshape(-1),
+            self.dones.reshape(-1),
+            self.timeouts.reshape(-1),
+        )
         last_valid = (self.pos[members] - 1) % c  # [M]
         # The newest slot counts as truncated while sampling (SB3's temporary change).
         last_flat = base[:, 0] + last_valid
@@ -191,7 +195,9 @@ class FleetReplayBuffer:
         n_step_returns = discounted.sum(axis=2)  # [M, B]
         last_indices = (batch_inds + done_idx) % c
         last = base + last_indices
-        next_timeouts = np.where(last_indices == last_valid[:, None], timeouts_last[:, None], timeouts.take(last))
+        next_timeouts = np.where(
+            last_indices == last_valid[:, None], timeouts_last[:, None], timeouts.take(last)
+        )
         final_dones = dones.take(last) * (1.0 - next_timeouts)
         obs_dim = self.observations.shape[2]
         return FleetSamples(

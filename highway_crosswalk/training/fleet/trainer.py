@@ -234,7 +234,9 @@ class FleetTrainer:
         self.checkpoint_every = float(checkpoint_every)
         self.resume = bool(resume)
         self.seconds_before = 0.0  # training time of the sessions before a resumed checkpoint
-        self.snapshot_every = None if snapshot_every is None else check_positive_int("snapshot_every", snapshot_every)
+        self.snapshot_every = (
+            None if snapshot_every is None else check_positive_int("snapshot_every", snapshot_every)
+        )
         self.overwrite = overwrite
         if torch_threads is not None:
             th.set_num_threads(int(torch_threads))
@@ -352,7 +354,11 @@ class FleetTrainer:
             )
         state.done += 1
         state.start_episode = True
-        if self.snapshot_every and state.done % self.snapshot_every == 0 and state.done < state.episodes:
+        if (
+            self.snapshot_every
+            and state.done % self.snapshot_every == 0
+            and state.done < state.episodes
+        ):
             for agent in state.agents:
                 path = state.rundir.snapshot_path(agent, state.done)
                 path.parent.mkdir(exist_ok=True)
@@ -564,7 +570,9 @@ class FleetTrainer:
         return TrainingResult(rundir.path, state.done, paths, evaluation, finished=True)
 
 
-def train_fleet(runs: Sequence[FleetRun | Mapping[str, Any]], **options: Any) -> list[TrainingResult]:
+def train_fleet(
+    runs: Sequence[FleetRun | Mapping[str, Any]], **options: Any
+) -> list[TrainingResult]:
     """Train ``runs`` as one fleet and write each run directory: ``FleetTrainer(runs,
     **options).train()``.
 
