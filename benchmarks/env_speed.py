@@ -72,7 +72,10 @@ def main() -> None:
     result = {
         "env_steps_per_s": round(steps_per_second(args.steps)),
         "frames_per_s": round(frames_per_second(args.frames)),
-        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
+        "machine": (
+            f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+            f"Python {platform.python_version()}"
+        ),
         "steps": args.steps,
         "frames": args.frames,
     }

@@ -120,11 +120,13 @@ def main() -> None:
     print(
         f"  products of one update: {result['mflop_per_learner_step']:.1f} MFLOP per learner, "
         f"{result['products_ms']:.2f} ms for all K ({result['products_gflops']:.0f} GFLOP/s)"
-        f" -> at most {result['products_bound_learner_steps_per_second']:,.0f} learner steps/s per core"
+        f" -> at most {result['products_bound_learner_steps_per_second']:,.0f}"
+        " learner steps/s per core"
     )
     print(
         f"  whole update:           {result['update_ms']:.2f} ms for {learning} of the K learning"
-        f" -> at most {result['update_bound_learner_steps_per_second']:,.0f} learner steps/s per core"
+        f" -> at most {result['update_bound_learner_steps_per_second']:,.0f}"
+        " learner steps/s per core"
     )
     print(json.dumps(result))
 

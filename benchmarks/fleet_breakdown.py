@@ -2,8 +2,9 @@
 
 Trains a fleet of K setting-1 runs (``--setting 2``: K setting-2 runs, 2K learners; seeds
 0..K-1, alpha_ped cycling through the paper's six levels, default hyperparameters but
-``learning_starts``, lowered so that the timed steps all learn), and times, over ``--steps`` joint steps after ``--warmup`` untimed ones, the parts of
-:meth:`FleetTrainer.step` by wrapping them with timers (which add a little to each):
+``learning_starts``, lowered so that the timed steps all learn), and times, over ``--steps``
+joint steps after ``--warmup`` untimed ones, the parts of :meth:`FleetTrainer.step` by wrapping
+them with timers (which add a little to each):
 
 * ``update``: :meth:`StackedDQN.update` (one gradient step of every member), and inside it
   ``forward`` (both forward passes: online network on batch + next observations, target
@@ -17,7 +18,8 @@ into training, when the gathers reach across 50,000 transitions per member).
 
 Usage::
 
-    .venv/bin/python benchmarks/fleet_breakdown.py [--members 24] [--setting 1] [--steps 600] [--warmup 1200] [--fill]
+    .venv/bin/python benchmarks/fleet_breakdown.py [--members 24] [--setting 1] [--steps 600]
+        [--warmup 1200] [--fill]
 
 The last line printed is one JSON object: ``members``, ``setting``, the learner steps per second
 (``learner_steps_per_second``, timers included) and milliseconds per joint step by part.
@@ -131,8 +133,9 @@ def main() -> None:
             setattr(cls, name, method)
     per_step = {label: totals[label] / args.steps * 1e3 for _, _, label in PARTS}
     print(
-        f"fleet of {args.members} setting-{args.setting} runs, ms per joint step (one torch thread, "
-        f"{args.steps} steps after {args.warmup}{', buffers filled' if args.fill else ''}):"
+        f"fleet of {args.members} setting-{args.setting} runs, ms per joint step "
+        f"(one torch thread, {args.steps} steps after {args.warmup}"
+        f"{', buffers filled' if args.fill else ''}):"
     )
     for label, ms in per_step.items():
         print(f"  {label:11s} {ms:7.3f}")

@@ -18,7 +18,8 @@ Target: speed-up >= 20 for K = 48.
 
 Usage::
 
-    .venv/bin/python benchmarks/fleet_speed.py [--members 48] [--shards 1] [--steps 3000] [--repeats 2]
+    .venv/bin/python benchmarks/fleet_speed.py [--members 48] [--shards 1] [--steps 3000]
+        [--repeats 2]
     .venv/bin/python benchmarks/fleet_speed.py --quick --json   # under a minute
 
 The last line printed is one JSON object with at least ``members`` and ``speedup``.
@@ -121,7 +122,9 @@ def main() -> None:
         "--steps",
         type=int,
         default=3000,
-        help="timed steps: learner steps of the single run, joint steps of the fleet (default 3000)",
+        help=(
+            "timed steps: learner steps of the single run, joint steps of the fleet (default 3000)"
+        ),
     )
     parser.add_argument("--warmup", type=int, default=400, help="untimed steps first (default 400)")
     parser.add_argument("--repeats", type=int, default=2, help="alternating repeats (default 2)")
@@ -164,7 +167,8 @@ def main() -> None:
     if not args.json:
         print(
             f"learner steps/s, torch threads {args.threads}, fleet device {args.device}, "
-            f"median of {args.repeats} (single {single_steps} steps, fleet {fleet_steps} joint steps)"
+            f"median of {args.repeats} (single {single_steps} steps, "
+            f"fleet {fleet_steps} joint steps)"
         )
         print(
             f"  one CrosswalkDQN, train loop (setting 1): {single_rate:8.0f}   "
@@ -176,7 +180,8 @@ def main() -> None:
             f"(runs: {', '.join(f'{r:.0f}' for r in fleet)})"
         )
         print(
-            f"  speed-up: {speedup:.1f}, per core {speedup / args.shards:.1f}  (target >= 20 for 48 members)"
+            f"  speed-up: {speedup:.1f}, per core {speedup / args.shards:.1f}  "
+            "(target >= 20 for 48 members)"
         )
     print(
         json.dumps(

@@ -108,10 +108,12 @@ def main() -> None:
         records[name] = outcome.records
     rows = compare(records, args.ped_noise)
     print(
-        f"setting 1, {args.seeds} seeds x {args.episodes} episodes, {args.eval_episodes} evaluation episodes each"
+        f"setting 1, {args.seeds} seeds x {args.episodes} episodes, "
+        f"{args.eval_episodes} evaluation episodes each"
     )
     print(
-        f"{'alpha_ped':>9} {'metric':<18} {'fleet median [min, max]':<30} {'sb3 median [min, max]':<30} within"
+        f"{'alpha_ped':>9} {'metric':<18} "
+        f"{'fleet median [min, max]':<30} {'sb3 median [min, max]':<30} within"
     )
     for row in rows:
         cells = []
@@ -122,7 +124,8 @@ def main() -> None:
             )
         within = row.get("fleet_median_in_sb3_range") and row.get("sb3_median_in_fleet_range")
         print(
-            f"{row['ped_noise']:>9} {row['metric']:<18} {cells[0]:<30} {cells[1]:<30} {'yes' if within else 'no'}"
+            f"{row['ped_noise']:>9} {row['metric']:<18} "
+            f"{cells[0]:<30} {cells[1]:<30} {'yes' if within else 'no'}"
         )
     summary = {
         "seeds": args.seeds,

@@ -135,7 +135,8 @@ def main() -> None:
     ratio = median["crosswalk"] / median["sb3"]
     trainer_ratio = median["trainer"] / median["sb3"]
     print(
-        f"  ratio CrosswalkDQN / SB3: {ratio:.2f}  (target >= 0.8); train loop / SB3: {trainer_ratio:.2f}"
+        f"  ratio CrosswalkDQN / SB3: {ratio:.2f}  (target >= 0.8); "
+        f"train loop / SB3: {trainer_ratio:.2f}"
     )
     print(
         json.dumps(

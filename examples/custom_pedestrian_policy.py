@@ -5,9 +5,9 @@ used in two ways:
 
 1. as the environment's ``pedestrian_policy`` in ``crosswalk-v0``, where an AV (here a random
    one, or your learner) acts and the pedestrian follows it;
-2. in :func:`highway_crosswalk.evaluation.evaluator.evaluate`, as the pedestrian of setting 2, with the
-   best-response rule (``highway_crosswalk.AVBestResponse``) as the AV, next to setting X
-   (both rules) on the same episodes.
+2. in :func:`highway_crosswalk.evaluation.evaluator.evaluate`, as the pedestrian of setting 2,
+   with the best-response rule (``highway_crosswalk.AVBestResponse``) as the AV, next to
+   setting X (both rules) on the same episodes.
 
     python examples/custom_pedestrian_policy.py --episodes 2000 --gap 4.5
 """

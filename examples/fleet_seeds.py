@@ -1,12 +1,12 @@
 """A seed study in one process: several setting-1 runs trained together as a fleet.
 
-The fleet trainer (:func:`highway_crosswalk.training.fleet.trainer.train_fleet`) trains every run's AV in
-lock-step, their Q-networks stacked into one batched computation, each member with exactly the
-arithmetic of its own ``highway-crosswalk train`` run. Each run still gets its own directory
-(``av.zip``, ``config.json``, ``av_log.csv``, ``eval.json``), so everything that reads a training
-run reads a fleet run. This script trains ``--seeds`` seeds at one alpha_ped, prints each run's
-evaluation, then loads one AV back as an ordinary ``CrosswalkDQN`` and evaluates it again on
-fresh episodes with :func:`highway_crosswalk.evaluation.evaluator.evaluate`.
+The fleet trainer (:func:`highway_crosswalk.training.fleet.trainer.train_fleet`) trains every
+run's AV in lock-step, their Q-networks stacked into one batched computation, each member with
+exactly the arithmetic of its own ``highway-crosswalk train`` run. Each run still gets its own
+directory (``av.zip``, ``config.json``, ``av_log.csv``, ``eval.json``), so everything that reads
+a training run reads a fleet run. This script trains ``--seeds`` seeds at one alpha_ped, prints
+each run's evaluation, then loads one AV back as an ordinary ``CrosswalkDQN`` and evaluates it
+again on fresh episodes with :func:`highway_crosswalk.evaluation.evaluator.evaluate`.
 
     python examples/fleet_seeds.py                                    # 4 seeds x 3,000 episodes
     python examples/fleet_seeds.py --episodes 30 --eval-episodes 20   # a smoke run
@@ -67,13 +67,15 @@ def main() -> None:
     )
 
     print(
-        f"setting 1, alpha_ped = {args.ped_noise:g}: {args.seeds} runs of {args.episodes} episodes, one fleet"
+        f"setting 1, alpha_ped = {args.ped_noise:g}: "
+        f"{args.seeds} runs of {args.episodes} episodes, one fleet"
     )
     for run, result in zip(runs, results, strict=True):
         metrics = result.evaluation
         print(
             f"seed {run.seed}: collision_rate {metrics['collision_rate']:.4f}  "
-            f"timeout_rate {metrics['timeout_rate']:.4f}  AV arrived {metrics['av_arrival_rate']:.4f}  "
+            f"timeout_rate {metrics['timeout_rate']:.4f}  "
+            f"AV arrived {metrics['av_arrival_rate']:.4f}  "
             f"({result.run_dir})"
         )
     rates = [r.evaluation["collision_rate"] for r in results]
@@ -90,7 +92,8 @@ def main() -> None:
         progress=False,
     )
     print(
-        f"seed 0 reloaded, {again.episodes} fresh episodes: collision_rate {again.collision_rate:.4f}  "
+        f"seed 0 reloaded, {again.episodes} fresh episodes: "
+        f"collision_rate {again.collision_rate:.4f}  "
         f"timeout_rate {again.timeout_rate:.4f}"
     )
 

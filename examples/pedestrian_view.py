@@ -77,7 +77,8 @@ def main() -> None:
             done = terminated or truncated
         outcome = "collision" if info["collision"] else "timeout" if truncated else "arrived"
         print(
-            f"episode {episode}: {outcome} after {info['time']:.1f} s, pedestrian return {total:.2f}"
+            f"episode {episode}: {outcome} after {info['time']:.1f} s, "
+            f"pedestrian return {total:.2f}"
         )
     env.close()
 

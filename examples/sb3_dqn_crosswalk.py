@@ -3,7 +3,8 @@
 This is SB3's stock DQN, not the project's level-2 agent (``highway-crosswalk train``, with the
 paper's double/dueling/n-step/combined-replay extensions): it shows that the environment is an
 ordinary gymnasium env. It trains with the training margin eta = 1.5 m, as setting 1 does, then
-evaluates the greedy policy with :func:`highway_crosswalk.evaluation.evaluator.evaluate` (eta = 0.5 m).
+evaluates the greedy policy with :func:`highway_crosswalk.evaluation.evaluator.evaluate`
+(eta = 0.5 m).
 
 Measured with the defaults (seed 0, 50,000 steps, about 140 s on one core): collision rate
 0.002 but timeout rate 0.79: most episodes end at the 15 s timeout. Stock DQN explores with
@@ -77,7 +78,8 @@ def main() -> None:
         progress=False,
     )
     print(
-        f"SB3 DQN after {args.timesteps} steps, {result.episodes} evaluation episodes (eta = 0.5 m):"
+        f"SB3 DQN after {args.timesteps} steps, "
+        f"{result.episodes} evaluation episodes (eta = 0.5 m):"
     )
     print(
         f"collision_rate {result.collision_rate:.4f}  timeout_rate {result.timeout_rate:.4f}  "

@@ -22,8 +22,8 @@ def test_report_tables_figures_and_commands(two_sweeps, tmp_path):
     page = write_report(two_sweeps, tmp_path / "reproduction.md")
     text = page.read_text()
     assert (
-        f"highway-crosswalk sweep --settings X --ped-noise 0 0.1 --seeds 2 --eval-episodes 12 --out {two_sweeps[0].name}"
-        in text
+        "highway-crosswalk sweep --settings X --ped-noise 0 0.1 --seeds 2 --eval-episodes 12 "
+        f"--out {two_sweeps[0].name}" in text
     )
     assert "--ped-noise 0.4 --seeds 2" in text
     rows = [line for line in text.splitlines() if line.startswith("| X |")]

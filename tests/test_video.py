@@ -1,5 +1,5 @@
-"""Episode videos (highway_crosswalk.evaluation.video and `highway-crosswalk video`): frame counts read back
-from the files, frames that are not blank, MP4 and GIF, errors."""
+"""Episode videos (highway_crosswalk.evaluation.video and `highway-crosswalk video`): frame
+counts read back from the files, frames that are not blank, MP4 and GIF, errors."""
 
 from __future__ import annotations
 

@@ -4,7 +4,8 @@
     python tools/export_pretrained.py --table FILE   # write the docs page of the shipped agents
 
 The first copies RUN/av.zip (and RUN/pedestrian.zip), config.json and eval.json into
-highway_crosswalk/agents/pretrained_runs/NAME/; only a finished run (status.json says so) is accepted.
+highway_crosswalk/agents/pretrained_runs/NAME/; only a finished run (status.json says so) is
+accepted.
 """
 
 from __future__ import annotations
@@ -21,8 +22,9 @@ from highway_crosswalk.agents.pretrained import PRETRAINED_DIR, list_pretrained,
 def write_table(path: Path) -> None:
     """The docs page of the shipped pretrained agents: how each was trained and evaluated."""
     rows = [
-        "| name | setting | α_ped | α_AV | seed | training episodes | evaluation episodes (η = 0.5 m) "
-        "| collision rate | timeout rate | AV time to goal [s] | pedestrian time to goal [s] |",
+        "| name | setting | α_ped | α_AV | seed | training episodes "
+        "| evaluation episodes (η = 0.5 m) | collision rate | timeout rate "
+        "| AV time to goal [s] | pedestrian time to goal [s] |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name in list_pretrained():
@@ -31,7 +33,8 @@ def write_table(path: Path) -> None:
         rows.append(
             f"| `{name}` | {c['setting']} | {c['ped_noise']:g} | {c['av_noise']:g} | {c['seed']} | "
             f"{c['episodes']:,} | {e['episodes']:,} | {100 * e['collision_rate']:.2f} % | "
-            f"{100 * e['timeout_rate']:.2f} % | {e['av_duration_mean']:.2f} | {e['ped_duration_mean']:.2f} |"
+            f"{100 * e['timeout_rate']:.2f} % | {e['av_duration_mean']:.2f} | "
+            f"{e['ped_duration_mean']:.2f} |"
         )
     text = "\n".join(
         [
@@ -39,11 +42,26 @@ def write_table(path: Path) -> None:
             "",
             "<!-- Written by `python tools/export_pretrained.py --table docs/pretrained.md`. -->",
             "",
-            "Shipped inside the package (`highway_crosswalk/agents/pretrained_runs/<name>/`: the models, the run's",
-            "`config.json` and its `eval.json`), made by `highway-crosswalk train` with the default",
-            "hyperparameters and copied by `python tools/export_pretrained.py RUN NAME`. Load one with",
-            "`highway_crosswalk.agents.pretrained.load_pretrained(name, agent)`, or pass `--pretrained NAME` to",
-            "`highway-crosswalk evaluate` and `video`. The numbers are each run's final evaluation.",
+            (
+                "Shipped inside the package (`highway_crosswalk/agents/pretrained_runs/<name>/`: "
+                "the models, the run's"
+            ),
+            (
+                "`config.json` and its `eval.json`), made by `highway-crosswalk train` "
+                "with the default"
+            ),
+            (
+                "hyperparameters and copied by `python tools/export_pretrained.py RUN NAME`. "
+                "Load one with"
+            ),
+            (
+                "`highway_crosswalk.agents.pretrained.load_pretrained(name, agent)`, "
+                "or pass `--pretrained NAME` to"
+            ),
+            (
+                "`highway-crosswalk evaluate` and `video`. "
+                "The numbers are each run's final evaluation."
+            ),
             "",
             *rows,
             "",

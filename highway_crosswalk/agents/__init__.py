@@ -3,7 +3,8 @@
 ``load_agent(path, agent="av")`` is what evaluation, videos and the environment's
 ``av_policy`` / ``pedestrian_policy`` use to turn a saved model into a policy.
 
-torch and stable-baselines3 are imported on first use (``CrosswalkDQN``, ``load_agent``), so that importing this package, e.g. to build the command line, stays fast.
+torch and stable-baselines3 are imported on first use (``CrosswalkDQN``, ``load_agent``), so
+that importing this package, e.g. to build the command line, stays fast.
 """
 
 from __future__ import annotations
@@ -56,7 +57,10 @@ def load_agent(path: str | os.PathLike[str], agent: str = "av") -> CrosswalkDQN:
     file = Path(path)
     if not file.is_file() and file.with_name(file.name + ".zip").is_file():
         file = file.with_name(file.name + ".zip")
-    expected = f"a {agent} model saved by `highway-crosswalk train` (a CrosswalkDQN zip such as {agent}.zip)"
+    expected = (
+        f"a {agent} model saved by `highway-crosswalk train` "
+        f"(a CrosswalkDQN zip such as {agent}.zip)"
+    )
     if not file.is_file():
         raise ValueError(f"Model file {str(file)!r} does not exist; expected {expected}.")
     if not zipfile.is_zipfile(file):

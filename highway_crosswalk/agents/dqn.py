@@ -17,7 +17,7 @@ gradient clipping 10   ``max_grad_norm=10``        SB3
 update every step      ``train_freq=1``,           SB3
                        ``gradient_steps=1``
 50,000 transitions     ``buffer_size=50_000``      SB3
-episode-counted eps    ``random_episodes=250``,    :class:`~highway_crosswalk.agents.exploration.EpisodeEpsilonSchedule`
+episode-counted eps    ``random_episodes=250``,    :class:`~.exploration.EpisodeEpsilonSchedule`
                        ``epsilon_decay_end=800``
 biased random actions  ``random_action_probabilities``  :meth:`CrosswalkDQN.random_actions`
 =====================  ==========================  ===================================

@@ -50,7 +50,8 @@ def run(args: argparse.Namespace) -> int:
         index = entry["chicken_index"]
         shown = "n/a" if index is None else f"{100 * index:.1f} %"
         print(
-            f"{side:>5}: {entry['crossings']} crossings, started in front of the AV at 0 <= TTC < 3 s: {shown}"
+            f"{side:>5}: {entry['crossings']} crossings, "
+            f"started in front of the AV at 0 <= TTC < 3 s: {shown}"
         )
     for path in summary["files"]:
         print(path)

@@ -12,7 +12,10 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     """Register ``highway-crosswalk demo``."""
     parser = subparsers.add_parser(
         "demo",
-        help="pretrained agents against the rule policies at alpha_ped 0 and 0.3: table, figure, video",
+        help=(
+            "pretrained agents against the rule policies at alpha_ped 0 and 0.3: "
+            "table, figure, video"
+        ),
         description=(
             "Evaluate the rules (setting X), the pretrained setting-1 AV and the pretrained "
             "setting-2 AV and pedestrian at alpha_ped 0.0 and 0.3, print a comparison table and "
@@ -53,7 +56,8 @@ def run(args: argparse.Namespace) -> int:
         args.out, episodes=args.episodes, seed=args.seed, video_episodes=args.video_episodes
     )
     print(
-        f"alpha_AV = {PAPER_AV_NOISE:g}, eta = {EVAL_COLLISION_MARGIN:g} m, {args.episodes} episodes per row, seed {args.seed}:"
+        f"alpha_AV = {PAPER_AV_NOISE:g}, eta = {EVAL_COLLISION_MARGIN:g} m, "
+        f"{args.episodes} episodes per row, seed {args.seed}:"
     )
     print(outcome["table"])
     for name in outcome["skipped"]:

@@ -135,7 +135,8 @@ def run(args: argparse.Namespace) -> int:
         if args.pretrained is not None:
             if av_model is not None or ped_model is not None:
                 raise UsageError(
-                    "--av-model and --ped-model go with --setting; --pretrained brings its own models"
+                    "--av-model and --ped-model go with --setting; "
+                    "--pretrained brings its own models"
                 )
             info = read_run(pretrained_path(args.pretrained))
             setting, av_model, ped_model = info.setting, info.av_model, info.ped_model

@@ -29,7 +29,10 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     """Register ``highway-crosswalk sweep``."""
     parser = subparsers.add_parser(
         "sweep",
-        help="the paper's noise sweep: settings x alpha_ped x seeds, trained and evaluated in parallel",
+        help=(
+            "the paper's noise sweep: settings x alpha_ped x seeds, "
+            "trained and evaluated in parallel"
+        ),
         description=(
             "Run every (setting, alpha_ped, seed): settings 1 and 2 are trained, then evaluated "
             "with eta = 0.5 m; setting X is evaluated. Writes OUT/results.csv (one row per run), "
@@ -154,6 +157,7 @@ def run(args: argparse.Namespace) -> int:
     for run_id in outcome.failed:
         print(f"  failed: {run_id} (see {os.path.join(args.out, 'runs', run_id, 'run.log')})")
     print(
-        f"results: {os.path.join(args.out, 'results.csv')}; summary: {os.path.join(args.out, 'summary.csv')}"
+        f"results: {os.path.join(args.out, 'results.csv')}; "
+        f"summary: {os.path.join(args.out, 'summary.csv')}"
     )
     return 1 if outcome.failed else 0

@@ -18,7 +18,10 @@ from highway_crosswalk.envs.settings import PAPER_AV_NOISE, SETTINGS
 
 
 def add(subparsers: argparse._SubParsersAction) -> None:
-    """Register ``highway-crosswalk video`` (it runs :func:`highway_crosswalk.evaluation.video.record_video`)."""
+    """Register ``highway-crosswalk video``.
+
+    It runs :func:`highway_crosswalk.evaluation.video.record_video`.
+    """
     parser = subparsers.add_parser(
         "video",
         help="record episodes offscreen as an MP4 or GIF, every step, with the heads-up display",

@@ -54,10 +54,13 @@ class CrosswalkEnv(AbstractEnv):
     convention).
 
     ## Action space
+    The AV's actions are :class:`~highway_crosswalk.envs.actions.AVAction`, the pedestrian's
+    :class:`~highway_crosswalk.envs.actions.PedestrianAction`.
+
     | variant | space | meaning |
     | --- | --- | --- |
-    | AV | ``Discrete(6)`` | :class:`~highway_crosswalk.envs.actions.AVAction`: -9.8, -5.8, -3.8, 0, 1, 3 m/s^2 |
-    | pedestrian | ``Discrete(2)`` | :class:`~highway_crosswalk.envs.actions.PedestrianAction`: wait, walk |
+    | AV | ``Discrete(6)`` | AVAction: -9.8, -5.8, -3.8, 0, 1, 3 m/s^2 |
+    | pedestrian | ``Discrete(2)`` | PedestrianAction: wait, walk |
     | multi-agent | ``Tuple(Discrete(6), Discrete(2))`` | (AV action, pedestrian action) |
 
     ## Observation space
@@ -66,7 +69,7 @@ class CrosswalkEnv(AbstractEnv):
 
     | index | component | unit | default scale |
     | --- | --- | --- | --- |
-    | 0 | TTC: signed time for the AV's centre to reach the crossing line, clipped to +-10 s | s | 10 |
+    | 0 | TTC: signed time from the AV's centre to the crossing line, clipped to +-10 s | s | 10 |
     | 1 | abs(v_ped): the pedestrian's current speed | m/s | 2 |
     | 2 | abs(v_walk): its walking speed | m/s | 2 |
     | 3 | abs(v_AV): the AV's speed | m/s | 20 |
@@ -289,7 +292,10 @@ class CrosswalkEnv(AbstractEnv):
     # ----------------------------------------------------------------- observations
 
     def true_state(self) -> np.ndarray:
-        """The noise-free, unscaled state vector s (see :class:`~highway_crosswalk.envs.observations.Obs`)."""
+        """The noise-free, unscaled state vector s.
+
+        See :class:`~highway_crosswalk.envs.observations.Obs` for its components.
+        """
         av, ped, street = self.av, self.pedestrian, self.street
         return np.array(
             [

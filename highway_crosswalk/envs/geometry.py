@@ -68,7 +68,10 @@ class StreetGeometry:
         return 0.0 <= y <= self.width
 
     def make_road(self, np_random: np.random.Generator | None = None) -> Road:
-        """highway-env's road for this street: two straight lanes, solid curbs, a dashed centre line."""
+        """highway-env's road for this street.
+
+        Two straight lanes, solid curbs, a dashed centre line.
+        """
         network = RoadNetwork()
         half = self.lane_width
         # Lane 0 is the left (oncoming) lane, lane 1 the AV's; both are drawn along +x,

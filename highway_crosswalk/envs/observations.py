@@ -44,7 +44,7 @@ NOISY_COMPONENTS = OBSERVATION_SIZE - 1
 
 
 def time_to_collision(crossing_x: float, av_x: float, av_speed: float, ttc_max: float) -> float:
-    """Signed TTC from the AV's centre to the crossing line, clipped to [-ttc_max, ttc_max], in seconds.
+    """Signed TTC [s] from the AV's centre to the crossing line, clipped to [-ttc_max, ttc_max].
 
     Positive while the AV approaches, negative once its centre has passed the line; an AV at
     standstill gives +ttc_max before the line and -ttc_max after it. Never inf or NaN.

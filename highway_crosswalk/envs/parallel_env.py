@@ -107,5 +107,8 @@ class CrosswalkParallelEnv(ParallelEnv):
         self.env.close()
 
     def state(self) -> np.ndarray:
-        """The noise-free, unscaled state vector (see :class:`~highway_crosswalk.envs.observations.Obs`)."""
+        """The noise-free, unscaled state vector.
+
+        See :class:`~highway_crosswalk.envs.observations.Obs` for its components.
+        """
         return self.env.true_state()

@@ -1,12 +1,12 @@
 """Drawing the crosswalk scene: street, sidewalks, the unmarked crossing, the AV, the pedestrian.
 
 :class:`CrosswalkViewer` is a highway-env :class:`~highway_env.envs.common.graphics.EnvViewer`
-that :meth:`CrosswalkEnv.render() <highway_crosswalk.envs.crosswalk_env.CrosswalkEnv.render>` creates once and
-keeps across resets. At each new episode (a new ``env.road``) it places the camera and draws
-everything that stays put during the episode (verges, sidewalks, curbs, asphalt, highway-env's
-lane lines, the faint crossing band and goal marks) onto one cached background surface; each
-frame then blits that background and draws the AV (highway-env's car graphic), the pedestrian (a
-person seen from above) and the heads-up display.
+that :meth:`CrosswalkEnv.render() <highway_crosswalk.envs.crosswalk_env.CrosswalkEnv.render>`
+creates once and keeps across resets. At each new episode (a new ``env.road``) it places the
+camera and draws everything that stays put during the episode (verges, sidewalks, curbs,
+asphalt, highway-env's lane lines, the faint crossing band and goal marks) onto one cached
+background surface; each frame then blits that background and draws the AV (highway-env's car
+graphic), the pedestrian (a person seen from above) and the heads-up display.
 
 Camera: with ``config["scaling"] = None`` the frame fits the x-span from behind the AV's start to
 beyond its goal, and both sidewalks across, below the HUD strip; with a number [px/m] it is that

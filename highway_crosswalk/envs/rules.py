@@ -86,7 +86,8 @@ class PedestrianTTCRule(RulePolicy):
     crossing by 4 m; wait otherwise. Once walking it keeps walking to its goal.
 
     :param ttc_threshold: walk at an observed TTC at or above this [s] (paper: 3 s).
-    :param passed_distance: walk once the AV's centre is this far past the crossing [m] (paper: 4 m).
+    :param passed_distance: walk once the AV's centre is this far past the crossing [m]
+        (paper: 4 m).
     """
 
     def __init__(

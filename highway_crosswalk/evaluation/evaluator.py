@@ -1,10 +1,10 @@
 """Evaluation of the paper's settings 1, 2 and X: collision rate, timeouts, times to goal.
 
 :func:`evaluate` runs many episodes of the multi-agent crosswalk environment at once: it keeps a
-batch of :class:`~highway_crosswalk.envs.crosswalk_env.CrosswalkEnv` instances, and at every step it gathers
-each running episode's AV and pedestrian observations and asks each agent's policy for the
-actions of the whole batch in one ``predict`` call (one forward pass per step for a trained
-model). Each episode ``i`` is reset with its own seed derived from ``(seed, i)``
+batch of :class:`~highway_crosswalk.envs.crosswalk_env.CrosswalkEnv` instances, and at every
+step it gathers each running episode's AV and pedestrian observations and asks each agent's
+policy for the actions of the whole batch in one ``predict`` call (one forward pass per step
+for a trained model). Each episode ``i`` is reset with its own seed derived from ``(seed, i)``
 (:func:`episode_seed`), so the numbers depend on ``seed`` and the policies only, never on the
 batch size or the order in which episodes finish.
 """
@@ -104,7 +104,7 @@ class EvaluationResult:
     timed_out: np.ndarray = field(repr=False, compare=False)
     """Per-episode timeout flags."""
     walk_ttc: np.ndarray = field(repr=False, compare=False)
-    """Per-episode true TTC [s] at the step the pedestrian first chose to walk, NaN if it never did."""
+    """Per-episode true TTC [s] at the step of the pedestrian's first walk action, NaN if none."""
     sides: np.ndarray = field(repr=False, compare=False)
     """Per-episode starting side of the pedestrian ('left' or 'right')."""
     env_steps: int = 0
@@ -220,14 +220,16 @@ def resolve_policies(
                 resolved[agent] = model
             else:
                 raise ValueError(
-                    f"{flags[agent]} must be a model path or an object with predict(obs, deterministic=...); "
+                    f"{flags[agent]} must be a model path "
+                    "or an object with predict(obs, deterministic=...); "
                     f"got {type(model).__name__}."
                 )
         else:
             if model is not None:
                 raise ValueError(
                     f"Setting {setting.name}'s {agent} follows the rule {setting.rule(agent)!r}; "
-                    f"{flags[agent]} must not be given (it is used by settings where the {agent} learns)."
+                    f"{flags[agent]} must not be given "
+                    f"(it is used by settings where the {agent} learns)."
                 )
             rule = setting.rule(agent)
             assert rule is not None  # every non-learner of a setting has a rule

@@ -12,8 +12,9 @@ Frames: an episode of ``n`` simulation steps gives ``n + 1`` frames, the state a
 ``reset()`` and the state after each of the ``n`` steps (the last one shows how it ended). At
 the default 10 frames per second (1 / delta_t) a video plays in real time.
 
-Episode ``i`` is reset with :func:`~highway_crosswalk.evaluation.evaluator.episode_seed` (seed, i), so a
-video shows the first episodes of ``evaluate(...)`` run with the same seed, policies and noises.
+Episode ``i`` is reset with :func:`~highway_crosswalk.evaluation.evaluator.episode_seed`
+(seed, i), so a video shows the first episodes of ``evaluate(...)`` run with the same seed,
+policies and noises.
 """
 
 from __future__ import annotations

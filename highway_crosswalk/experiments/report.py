@@ -104,11 +104,12 @@ def write_report(
     intro: str = DEFAULT_INTRO,
     note: str = "",
 ) -> Path:
-    """Write the report page ``out`` and its figures (PNG, default: ``<out dir>/assets/reproduction``).
+    """Write the report page ``out`` and its PNG figures.
 
     :param sweeps: sweep directories; a (setting, alpha_AV, alpha_ped) may appear in one only.
     :param out: the Markdown file to write.
-    :param figures: where the figures go (linked relative to ``out``).
+    :param figures: where the figures go (linked relative to ``out``), by default
+        ``<out dir>/assets/reproduction``.
     :param title: the page's heading.
     :param intro: a paragraph placed under the heading.
     :param note: a further paragraph after it (e.g. what was left out, and why).
@@ -147,7 +148,10 @@ def write_report(
             if wall >= 36:
                 run_time += f", plus {wall / 3600:.2f} h of the runs' own wall times added up"
         else:
-            run_time = f"{wall / 3600:.2f} h, the runs' wall times added up (runs in parallel share the cores)"
+            run_time = (
+                f"{wall / 3600:.2f} h, the runs' wall times added up "
+                "(runs in parallel share the cores)"
+            )
         versions = json.loads(ok[0]["versions"]) if ok else {}
         sections.append(
             f"### `{sweep.name}`\n\n"
@@ -162,13 +166,15 @@ def write_report(
     paths = [p for p in plot_summary(rows, figures_dir, figure_caption) if p.suffix == ".png"]
 
     table = [
-        "| setting | alpha_ped | runs | collision rate [%] | timeout rate [%] | AV time to goal [s] "
-        "| pedestrian time to goal [s] | AV arrived [%] | pedestrian arrived [%] |",
+        "| setting | alpha_ped | runs | collision rate [%] | timeout rate [%] "
+        "| AV time to goal [s] | pedestrian time to goal [s] "
+        "| AV arrived [%] | pedestrian arrived [%] |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for row in rows:
         table.append(
-            f"| {row['setting']} | {row['ped_noise']:g} | {int(row['runs'])} | {_percent(row, 'collision_rate')} | "
+            f"| {row['setting']} | {row['ped_noise']:g} | {int(row['runs'])} | "
+            f"{_percent(row, 'collision_rate')} | "
             f"{_percent(row, 'timeout_rate')} | {_seconds(row, 'av_duration_mean')} | "
             f"{_seconds(row, 'ped_duration_mean')} | {_percent(row, 'av_arrival_rate')} | "
             f"{_percent(row, 'ped_arrival_rate')} |"
@@ -190,8 +196,8 @@ def write_report(
             "",
             "Median over seeds, with the 10 % and 90 % quantiles in brackets (the paper's band). "
             "Durations are means over the episodes where that agent reached its goal; the arrival "
-            "columns are the shares of episodes in which it did (an episode that times out has left "
-            "at least one agent on its way).",
+            "columns are the shares of episodes in which it did (an episode that times out has "
+            "left at least one agent on its way).",
             "",
             *table,
             "",

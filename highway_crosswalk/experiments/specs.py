@@ -51,7 +51,10 @@ class RunSpec:
     @property
     def run_id(self) -> str:
         """The run's directory name, e.g. ``setting-1_ped-0.30_av-0.05_seed-3``."""
-        return f"setting-{self.setting}_ped-{self.ped_noise:.2f}_av-{self.av_noise:.2f}_seed-{self.seed}"
+        return (
+            f"setting-{self.setting}_ped-{self.ped_noise:.2f}"
+            f"_av-{self.av_noise:.2f}_seed-{self.seed}"
+        )
 
     @property
     def trains(self) -> bool:

@@ -80,7 +80,8 @@ def make_training_env(setting: Setting, ped_noise: float, av_noise: float) -> Cr
         config["controlled"] = "both"
     else:
         raise ValueError(
-            f"Setting {setting.name} has no level-2 learner to train; training supports settings 1 and 2."
+            f"Setting {setting.name} has no level-2 learner to train; "
+            "training supports settings 1 and 2."
         )
     return CrosswalkEnv(config=config)
 

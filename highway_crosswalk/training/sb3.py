@@ -361,7 +361,7 @@ def train(
         finished=True,
         trainer="sb3",
         timesteps={a: m.num_timesteps for a, m in models.items()},
-        last_session_seconds=round(elapsed, 1),
+        last_session_seconds=round(elapsed, 3),
     )
     return TrainingResult(run.path, done, paths, evaluation, finished=True)
 

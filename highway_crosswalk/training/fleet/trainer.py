@@ -562,9 +562,9 @@ class FleetTrainer:
             timesteps={
                 a: int(self.fleets[a].num_timesteps[state.members[a]]) for a in state.agents
             },
-            last_session_seconds=round(session, 1),
+            last_session_seconds=round(session, 3),
             # the whole fleet's training time, over all its sessions, and when it ended
-            train_seconds=round(self.seconds_before + session, 1),
+            train_seconds=round(self.seconds_before + session, 3),
             trained_until=round(until, 1),
         )
         return TrainingResult(rundir.path, state.done, paths, evaluation, finished=True)
