@@ -1,18 +1,23 @@
-"""What every command shares: the one-line usage error, and argparse types made from the
-package's argument checks (:mod:`highway_crosswalk.common.checks`)."""
+"""What the commands share: the one-line usage error, argparse types made from the package's
+argument checks (:mod:`highway_crosswalk.common.checks`), and the options that choose which
+agents play."""
 
 from __future__ import annotations
 
 import argparse
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 
+from highway_crosswalk.agents.pretrained import pretrained_path
 from highway_crosswalk.common.checks import (
     argparse_type,
     check_noise,
     check_positive_int,
     check_seed,
 )
+from highway_crosswalk.common.rundir import read_run
+from highway_crosswalk.envs.settings import PAPER_AV_NOISE, SETTINGS
 
 #: Errors of the API that are the user's input (a bad value, a missing file) and become
 #: ``<prog> <command>: error: ...`` with exit code 2.
@@ -55,3 +60,90 @@ def setting_name(text: str) -> str:
 
 #: Registers one command on the ``add_subparsers()`` object and sets its ``func``.
 AddCommand = Callable[[argparse._SubParsersAction], None]
+
+
+# ----------------------------------------------------------------- which agents play
+
+
+def add_agent_source(parser: argparse.ArgumentParser, with_run: bool) -> None:
+    """The options that choose the agents: ``--setting`` (its rules, plus ``--av-model`` /
+    ``--ped-model`` for its learners), ``--pretrained NAME`` or, ``with_run``, ``--run RUN``
+    (the run's setting, models and noise levels); and ``--ped-noise`` / ``--av-noise``, which
+    default to the run's where there is one."""
+    source = parser.add_mutually_exclusive_group(required=True)
+    if with_run:
+        source.add_argument(
+            "--run",
+            metavar="RUN",
+            help="a training run directory: its config.json gives the setting and the "
+            "noises, RUN/av.zip (and RUN/pedestrian.zip in setting 2) the agents",
+        )
+    source.add_argument(
+        "--setting",
+        type=setting_name,
+        choices=list(SETTINGS),
+        help="1: DQN AV vs rule pedestrian; 2: DQN AV vs DQN pedestrian; X: both rules",
+    )
+    source.add_argument(
+        "--pretrained",
+        metavar="NAME",
+        help="a pretrained agent shipped with the package (its setting, models and noise), "
+        "e.g. setting-2_ped-0.3; see highway_crosswalk.agents.list_pretrained()",
+    )
+    parser.add_argument(
+        "--av-model", metavar="PATH", help="trained AV model (with --setting 1 or 2)"
+    )
+    parser.add_argument(
+        "--ped-model", metavar="PATH", help="trained pedestrian model (with --setting 2)"
+    )
+    parser.add_argument(
+        "--ped-noise",
+        type=non_negative_float,
+        default=None,
+        metavar="ALPHA",
+        help="alpha_ped: the pedestrian's observation noise (default: the run's)",
+    )
+    parser.add_argument(
+        "--av-noise",
+        type=non_negative_float,
+        default=None,
+        metavar="ALPHA",
+        help=f"alpha_AV: the AV's observation noise (default: the run's, or {PAPER_AV_NOISE:g})",
+    )
+
+
+@dataclass(frozen=True)
+class AgentSource:
+    """The agents :func:`add_agent_source`'s options chose."""
+
+    setting: str
+    av_model: str | None
+    ped_model: str | None
+    ped_noise: float | None
+    """None where neither ``--ped-noise`` nor a run gave it."""
+    av_noise: float
+
+
+def agent_source(args: argparse.Namespace) -> AgentSource:
+    """Resolve :func:`add_agent_source`'s options (a run's values unless overridden).
+
+    :raises UsageError: for models given beside a run.
+    :raises ValueError: for a run directory or pretrained name that cannot be read.
+    """
+    run_dir = getattr(args, "run", None)
+    if run_dir is None and args.pretrained is None:
+        av_noise = PAPER_AV_NOISE if args.av_noise is None else args.av_noise
+        return AgentSource(args.setting, args.av_model, args.ped_model, args.ped_noise, av_noise)
+    if args.av_model is not None or args.ped_model is not None:
+        raise UsageError(
+            "--av-model and --ped-model go with --setting; a run or a pretrained agent "
+            "brings its own models"
+        )
+    info = read_run(pretrained_path(args.pretrained) if run_dir is None else run_dir)
+    return AgentSource(
+        info.setting.name,
+        None if info.av_model is None else str(info.av_model),
+        None if info.ped_model is None else str(info.ped_model),
+        info.ped_noise if args.ped_noise is None else args.ped_noise,
+        info.av_noise if args.av_noise is None else args.av_noise,
+    )

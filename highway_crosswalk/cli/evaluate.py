@@ -6,17 +6,15 @@ import argparse
 import json
 from typing import Any
 
-from highway_crosswalk.agents.pretrained import pretrained_path
 from highway_crosswalk.cli.common import (
     UsageError,
+    add_agent_source,
+    agent_source,
     input_errors,
-    non_negative_float,
     non_negative_int,
     positive_int,
-    setting_name,
 )
-from highway_crosswalk.common.rundir import read_run
-from highway_crosswalk.envs.settings import PAPER_AV_NOISE, PAPER_EVAL_EPISODES, SETTINGS
+from highway_crosswalk.envs.settings import PAPER_EVAL_EPISODES
 from highway_crosswalk.evaluation.evaluator import EvaluationResult, evaluate
 
 #: The rows of the readable evaluation table: (result key, label, unit).
@@ -70,33 +68,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
             "ped_duration_mean (seconds, over the episodes where that agent arrived)."
         ),
     )
-    source = parser.add_mutually_exclusive_group(required=True)
-    source.add_argument(
-        "--setting",
-        type=setting_name,
-        choices=list(SETTINGS),
-        help="1: DQN AV vs rule pedestrian; 2: DQN AV vs DQN pedestrian; X: both rules",
-    )
-    source.add_argument(
-        "--pretrained",
-        metavar="NAME",
-        help="a pretrained agent shipped with the package (its setting and models), "
-        "e.g. setting-1_ped-0.0; see highway_crosswalk.agents.pretrained.list_pretrained()",
-    )
-    parser.add_argument(
-        "--ped-noise",
-        type=non_negative_float,
-        metavar="ALPHA",
-        help="alpha_ped: the pedestrian's observation noise (>= 0; required with "
-        "--setting; default with --pretrained: the noise it was trained at)",
-    )
-    parser.add_argument(
-        "--av-noise",
-        type=non_negative_float,
-        default=PAPER_AV_NOISE,
-        metavar="ALPHA",
-        help="alpha_AV: the AV's observation noise (default: %(default)s)",
-    )
+    add_agent_source(parser, with_run=False)
     parser.add_argument(
         "--episodes",
         type=positive_int,
@@ -110,12 +82,6 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         help="seed of the run; episode i gets its own seed from (seed, i) (default: 0)",
     )
     parser.add_argument(
-        "--av-model", metavar="PATH", help="trained AV model (required for settings 1 and 2)"
-    )
-    parser.add_argument(
-        "--ped-model", metavar="PATH", help="trained pedestrian model (required for setting 2)"
-    )
-    parser.add_argument(
         "--json",
         action="store_true",
         help="print the metrics as one JSON object on the last line of stdout",
@@ -126,31 +92,17 @@ def add(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the command for parsed ``args``; returns the exit code."""
     with input_errors():
-        setting, av_model, ped_model, ped_noise = (
-            args.setting,
-            args.av_model,
-            args.ped_model,
-            args.ped_noise,
-        )
-        if args.pretrained is not None:
-            if av_model is not None or ped_model is not None:
-                raise UsageError(
-                    "--av-model and --ped-model go with --setting; "
-                    "--pretrained brings its own models"
-                )
-            info = read_run(pretrained_path(args.pretrained))
-            setting, av_model, ped_model = info.setting, info.av_model, info.ped_model
-            ped_noise = info.ped_noise if ped_noise is None else ped_noise
-        elif ped_noise is None:
+        agents = agent_source(args)
+        if agents.ped_noise is None:
             raise UsageError("--ped-noise is required with --setting")
         result = evaluate(
-            setting,
-            ped_noise=ped_noise,
-            av_noise=args.av_noise,
+            agents.setting,
+            ped_noise=agents.ped_noise,
+            av_noise=agents.av_noise,
             episodes=args.episodes,
             seed=args.seed,
-            av_model=av_model,
-            ped_model=ped_model,
+            av_model=agents.av_model,
+            ped_model=agents.ped_model,
             progress=True,
         )
     if args.json:

@@ -4,17 +4,13 @@ from __future__ import annotations
 
 import argparse
 
-from highway_crosswalk.agents.pretrained import pretrained_path
 from highway_crosswalk.cli.common import (
-    UsageError,
+    add_agent_source,
+    agent_source,
     input_errors,
-    non_negative_float,
     non_negative_int,
     positive_int,
-    setting_name,
 )
-from highway_crosswalk.common.rundir import read_run
-from highway_crosswalk.envs.settings import PAPER_AV_NOISE, SETTINGS
 
 
 def add(subparsers: argparse._SubParsersAction) -> None:
@@ -34,44 +30,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
             "(--setting). Episode i is reset with the same seed as in `evaluate`."
         ),
     )
-    source = parser.add_mutually_exclusive_group(required=True)
-    source.add_argument(
-        "--run",
-        metavar="RUN",
-        help="a training run directory: its config.json gives the setting and the "
-        "noises, RUN/av.zip (and RUN/pedestrian.zip in setting 2) the agents",
-    )
-    source.add_argument(
-        "--setting",
-        type=setting_name,
-        choices=list(SETTINGS),
-        help="1: DQN AV vs rule pedestrian; 2: DQN AV vs DQN pedestrian; X: both rules",
-    )
-    source.add_argument(
-        "--pretrained",
-        metavar="NAME",
-        help="a pretrained agent shipped with the package, e.g. setting-2_ped-0.3",
-    )
-    parser.add_argument(
-        "--av-model", metavar="PATH", help="trained AV model (with --setting 1 or 2)"
-    )
-    parser.add_argument(
-        "--ped-model", metavar="PATH", help="trained pedestrian model (with --setting 2)"
-    )
-    parser.add_argument(
-        "--ped-noise",
-        type=non_negative_float,
-        default=None,
-        metavar="ALPHA",
-        help="alpha_ped (default: the run's, or 0 with --setting)",
-    )
-    parser.add_argument(
-        "--av-noise",
-        type=non_negative_float,
-        default=None,
-        metavar="ALPHA",
-        help=f"alpha_AV (default: the run's, or {PAPER_AV_NOISE:g} with --setting)",
-    )
+    add_agent_source(parser, with_run=True)
     parser.add_argument(
         "--episodes",
         type=positive_int,
@@ -111,30 +70,14 @@ def run(args: argparse.Namespace) -> int:
     from highway_crosswalk.evaluation.video import record_video
 
     with input_errors():
-        if args.run is not None or args.pretrained is not None:
-            if args.av_model is not None or args.ped_model is not None:
-                raise UsageError(
-                    "--av-model and --ped-model go with --setting; --run and "
-                    "--pretrained take the run's own models"
-                )
-            if args.pretrained is not None:
-                info = read_run(pretrained_path(args.pretrained))
-            else:
-                info = read_run(args.run)
-            setting, av_model, ped_model = info.setting, info.av_model, info.ped_model
-            ped_noise = info.ped_noise if args.ped_noise is None else args.ped_noise
-            av_noise = info.av_noise if args.av_noise is None else args.av_noise
-        else:
-            setting, av_model, ped_model = args.setting, args.av_model, args.ped_model
-            ped_noise = 0.0 if args.ped_noise is None else args.ped_noise
-            av_noise = PAPER_AV_NOISE if args.av_noise is None else args.av_noise
+        agents = agent_source(args)
         result = record_video(
             args.out,
-            setting=setting,
-            av_model=av_model,
-            ped_model=ped_model,
-            ped_noise=ped_noise,
-            av_noise=av_noise,
+            setting=agents.setting,
+            av_model=agents.av_model,
+            ped_model=agents.ped_model,
+            ped_noise=0.0 if agents.ped_noise is None else agents.ped_noise,
+            av_noise=agents.av_noise,
             episodes=args.episodes,
             seed=args.seed,
             fps=args.fps,
