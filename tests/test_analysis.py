@@ -43,7 +43,7 @@ def test_read_run_errors(tmp_path):
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
-    from highway_crosswalk.training import train
+    from highway_crosswalk.training.sb3 import train
 
     out = tmp_path_factory.mktemp("run")
     train(

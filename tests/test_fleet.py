@@ -17,10 +17,10 @@ from highway_crosswalk.agents import load_agent
 from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.agents.hyperparams import resolve_hyperparams
 from highway_crosswalk.common.rundir import LOG_COLUMNS
-from highway_crosswalk.training import train
 from highway_crosswalk.training.fleet import CheckpointMismatch, FleetRun, FleetTrainer, train_fleet
 from highway_crosswalk.training.fleet.buffer import FleetReplayBuffer
 from highway_crosswalk.training.fleet.networks import StackedDQN, _equal_runs
+from highway_crosswalk.training.sb3 import train
 
 OBS_SPACE = spaces.Box(-np.inf, np.inf, (10,), np.float32)
 CAPACITY = 40

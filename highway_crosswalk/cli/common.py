@@ -65,6 +65,17 @@ AddCommand = Callable[[argparse._SubParsersAction], None]
 # ----------------------------------------------------------------- which agents play
 
 
+def add_av_noise(parser: argparse.ArgumentParser) -> None:
+    """``--av-noise``: alpha_AV, the paper's by default."""
+    parser.add_argument(
+        "--av-noise",
+        type=non_negative_float,
+        default=PAPER_AV_NOISE,
+        metavar="ALPHA",
+        help="alpha_AV (default: %(default)s)",
+    )
+
+
 def add_agent_source(parser: argparse.ArgumentParser, with_run: bool) -> None:
     """The options that choose the agents: ``--setting`` (its rules, plus ``--av-model`` /
     ``--ped-model`` for its learners), ``--pretrained NAME`` or, ``with_run``, ``--run RUN``

@@ -7,13 +7,13 @@ import os
 import sys
 
 from highway_crosswalk.cli.common import (
+    add_av_noise,
     input_errors,
     non_negative_float,
     positive_int,
     setting_name,
 )
 from highway_crosswalk.envs.settings import (
-    PAPER_AV_NOISE,
     PAPER_EVAL_EPISODES,
     PAPER_PED_NOISES,
     PAPER_SEEDS,
@@ -59,13 +59,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         + " ".join(f"{level:g}" for level in PAPER_PED_NOISES)
         + ")",
     )
-    parser.add_argument(
-        "--av-noise",
-        type=non_negative_float,
-        default=PAPER_AV_NOISE,
-        metavar="ALPHA",
-        help="alpha_AV (default: %(default)s)",
-    )
+    add_av_noise(parser)
     parser.add_argument(
         "--seeds",
         type=positive_int,

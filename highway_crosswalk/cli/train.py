@@ -11,6 +11,7 @@ from typing import Any
 
 from highway_crosswalk.agents import hyperparams as hp
 from highway_crosswalk.cli.common import (
+    add_av_noise,
     input_errors,
     non_negative_float,
     non_negative_int,
@@ -18,7 +19,6 @@ from highway_crosswalk.cli.common import (
 )
 from highway_crosswalk.common.checks import argparse_type, check_int
 from highway_crosswalk.envs.settings import (
-    PAPER_AV_NOISE,
     PAPER_EVAL_EPISODES,
     PAPER_TRAIN_EPISODES,
 )
@@ -111,13 +111,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         metavar="ALPHA",
         help="alpha_ped: the pedestrian's observation noise, in training and evaluation",
     )
-    parser.add_argument(
-        "--av-noise",
-        type=non_negative_float,
-        default=PAPER_AV_NOISE,
-        metavar="ALPHA",
-        help="alpha_AV (default: %(default)s)",
-    )
+    add_av_noise(parser)
     parser.add_argument("--seed", required=True, type=non_negative_int, help="seed of the run")
     parser.add_argument(
         "--episodes",

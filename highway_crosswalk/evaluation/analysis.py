@@ -130,8 +130,13 @@ def _plot_episode(trace: dict[str, Any], title: str, out: Path) -> list[Path]:
     for ax in axes:
         ax.grid(alpha=0.3)
     fig.suptitle(title, fontsize=9)
+    return _save(fig, out / "episode")
+
+
+def _save(fig: Any, stem: Path) -> list[Path]:
+    """Write ``fig`` as STEM.png and STEM.svg, and close it."""
     fig.tight_layout()
-    paths = [out / "episode.png", out / "episode.svg"]
+    paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
     for path in paths:
         fig.savefig(path, dpi=150)
     plt.close(fig)
@@ -156,12 +161,7 @@ def _plot_walk_ttc(
     ax.title.set_fontsize(9)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    paths = [out / "ttc_at_walk.png", out / "ttc_at_walk.svg"]
-    for path in paths:
-        fig.savefig(path, dpi=150)
-    plt.close(fig)
-    return paths
+    return _save(fig, out / "ttc_at_walk")
 
 
 def analyse_run(
