@@ -93,10 +93,10 @@ def _hyper_of(net: StackedDQN) -> dict[str, object]:
             "net_arch": net.net_arch,
             "dueling": net.dueling,
             "double_q": net.double_q,
-            "huber_delta": net.huber_delta,
-            "learning_rate": net.learning_rate,
-            "max_grad_norm": net.max_grad_norm,
-            "tau": net.tau,
+            "huber_delta": None if net.huber_deltas is None else float(net.huber_deltas[0]),
+            "learning_rate": float(net.learning_rates[0]),
+            "max_grad_norm": float(net.max_grad_norms[0]),
+            "tau": float(net.taus[0]),
         }
     )
 
@@ -502,6 +502,67 @@ def test_snapshots_are_the_members_after_so_many_episodes(tmp_path) -> None:
         FleetTrainer([FleetRun("1", 0.0, out=tmp_path / "bad")], snapshot_every=0)
 
 
+#: Per-member hyperparameters of one stack: every one a member may have of its own.
+MEMBER_HYPERPARAMETERS = (
+    {"gamma": 0.95, "learning_rate": 1e-3, "tau": 0.5, "target_update_interval": 30,
+     "learning_starts": 25, "max_grad_norm": 0.5, "huber_delta": 0.3, "random_episodes": 1,
+     "epsilon_decay_end": 3, "exploration_final_eps": 0.2},
+    {},
+    {"gamma": 0.999, "learning_rate": 2e-4, "max_grad_norm": 3.0, "huber_delta": 2.0},
+)  # fmt: skip
+
+
+def _run_files(run_dir, agents):
+    models = {a: load_agent(run_dir / f"{a}.zip", agent=a) for a in agents}
+    weights = {
+        a: {k: v.clone() for k, v in m.policy.state_dict().items()} for a, m in models.items()
+    }
+    return {a: _log(run_dir / f"{a}_log.csv") for a in agents}, weights
+
+
+@pytest.mark.parametrize("setting", ["1", "2"])
+def test_per_member_hyperparameters_learn_exactly_as_independent_runs(tmp_path, setting) -> None:
+    agents = ("av",) if setting == "1" else ("av", "pedestrian")
+    runs = [
+        FleetRun(setting, 0.2, seed=10 + i, out=tmp_path / f"fleet{i}", hyperparams=h)
+        for i, h in enumerate(MEMBER_HYPERPARAMETERS)
+    ]
+    trainer = FleetTrainer(runs, episodes=6, eval_episodes=0, progress=False, **TINY)
+    assert sorted(trainer.fleets) == sorted(agents)  # one stack per agent kind
+    trainer.train()
+    for i, hyper in enumerate(MEMBER_HYPERPARAMETERS):
+        alone = FleetRun(setting, 0.2, seed=10 + i, out=tmp_path / f"alone{i}")
+        train_fleet([alone], episodes=6, eval_episodes=0, progress=False, **{**TINY, **hyper})
+        logs, weights = _run_files(tmp_path / f"fleet{i}", agents)
+        alone_logs, alone_weights = _run_files(tmp_path / f"alone{i}", agents)
+        assert logs == alone_logs, i
+        for agent in agents:
+            for key, value in alone_weights[agent].items():
+                assert th.equal(weights[agent][key], value), (i, agent, key)
+        config = json.loads((tmp_path / f"fleet{i}" / "config.json").read_text())
+        assert {k: config["hyperparameters"][k] for k in hyper} == hyper
+    # the runs learned differently: the hyperparameters reached their members
+    assert _run_files(tmp_path / "fleet0", agents)[0] != _run_files(tmp_path / "fleet1", agents)[0]
+
+
+def test_members_that_differ_in_shape_form_their_own_stack(tmp_path) -> None:
+    runs = [
+        FleetRun("2", 0.1, seed=1, out=tmp_path / "a"),
+        FleetRun("2", 0.1, seed=2, out=tmp_path / "b", hyperparams={"net_arch": [16]}),
+        FleetRun("1", 0.1, seed=3, out=tmp_path / "c", hyperparams={"gamma": 0.9}),
+    ]
+    trainer = FleetTrainer(runs, episodes=3, eval_episodes=0, progress=False, **TINY)
+    assert {name: f.net.members for name, f in trainer.fleets.items()} == {
+        "av": 2, "av#1": 1, "pedestrian": 1, "pedestrian#1": 1}  # fmt: skip
+    trainer.train()
+    train_fleet([FleetRun("2", 0.1, seed=2, out=tmp_path / "alone")], episodes=3,
+                eval_episodes=0, progress=False, **{**TINY, "net_arch": [16]})  # fmt: skip
+    assert _run_files(tmp_path / "b", ("av", "pedestrian"))[0] == _run_files(
+        tmp_path / "alone", ("av", "pedestrian"))[0]  # fmt: skip
+    with pytest.raises(ValueError, match=r"FleetRun 0: Unknown hyperparameter\(s\) \['gama'\]"):
+        FleetTrainer([FleetRun("1", 0.0, out=tmp_path / "bad", hyperparams={"gama": 1})])
+
+
 def test_bad_arguments_raise_clear_errors(tmp_path) -> None:
     run = FleetRun("1", 0.0, out=tmp_path / "r")
     with pytest.raises(ValueError, match="device must be one of"):
@@ -525,6 +586,30 @@ def test_existing_run_is_not_overwritten_without_overwrite(tmp_path) -> None:
         train_fleet([run], episodes=1, eval_episodes=0, progress=False, **TINY)
     train_fleet([run], episodes=2, eval_episodes=0, progress=False, overwrite=True, **TINY)
     assert len(_log(tmp_path / "r" / "av_log.csv")) == 3
+
+
+def test_sweep_trains_runs_of_other_hyperparameters_in_one_fleet(tmp_path) -> None:
+    import dataclasses
+
+    from highway_crosswalk.experiments.specs import make_specs
+    from highway_crosswalk.experiments.sweep import run_sweep
+
+    (base,) = make_specs(["1"], [0.0], [0], episodes=2, eval_episodes=2, train_options=TINY)
+    options = dict(base.train_options)
+    specs = [
+        dataclasses.replace(
+            base, seed=seed, train_options=tuple(sorted({**options, "gamma": g}.items()))
+        )
+        for seed, g in ((0, 0.9), (1, 0.97))
+    ]
+    outcome = run_sweep(specs, tmp_path, workers=1, progress=False)
+    assert outcome.failed == []
+    for spec, gamma in zip(specs, (0.9, 0.97), strict=True):
+        run_dir = tmp_path / "runs" / spec.run_id
+        assert (
+            json.loads((run_dir / "config.json").read_text())["hyperparameters"]["gamma"] == gamma
+        )
+        assert "trained in a fleet of 2 runs" in (run_dir / "run.log").read_text()
 
 
 def test_sweep_with_the_fleet_trainer(tmp_path) -> None:

@@ -12,7 +12,9 @@ from highway_env.envs.common.abstract import AbstractEnv
 from highway_crosswalk.envs.actions import (
     AGENTS,
     AVAccelerationAction,
+    AVAction,
     CrosswalkMultiAgentAction,
+    PedestrianAction,
     PedestrianWalkAction,
 )
 from highway_crosswalk.envs.config import check_keys, validate_config
@@ -417,8 +419,8 @@ class CrosswalkEnv(AbstractEnv):
             ped_action = action
             av_action = self._policy_action("av")
         return (
-            self._checked_action(av_action, 6, "AV") if not self.av.arrived else None,
-            self._checked_action(ped_action, 2, "pedestrian")
+            self._checked_action(av_action, len(AVAction), "AV") if not self.av.arrived else None,
+            self._checked_action(ped_action, len(PedestrianAction), "pedestrian")
             if not self.pedestrian.arrived
             else None,
         )

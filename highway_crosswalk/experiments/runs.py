@@ -14,6 +14,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import IO, Any
 
+from highway_crosswalk.agents.hyperparams import DEFAULTS
 from highway_crosswalk.common.files import package_versions
 from highway_crosswalk.common.rundir import RunDir
 from highway_crosswalk.evaluation.evaluator import evaluate
@@ -131,6 +132,17 @@ def execute_run_from_dict(spec: dict[str, Any], run_dir: str) -> dict[str, Any]:
 # ----------------------------------------------------------------- a fleet of runs
 
 
+def hyperparameter_options(spec: RunSpec) -> dict[str, Any]:
+    """The spec's train options that are learner hyperparameters (each fleet member may have
+    its own)."""
+    return {key: value for key, value in spec.train_options if key in DEFAULTS}
+
+
+def trainer_options(spec: RunSpec) -> dict[str, Any]:
+    """The spec's other train options: the fleet trainer's own, shared by a fleet."""
+    return {key: value for key, value in spec.train_options if key not in DEFAULTS}
+
+
 def train_fleet_job(
     specs: Sequence[Mapping[str, Any]],
     run_dirs: Sequence[str],
@@ -146,8 +158,8 @@ def train_fleet_job(
     starts afresh (an unfinished run of it is started over). A fleet that fails raises: its
     runs cannot be recorded one by one.
 
-    :param specs: the runs (``asdict`` of :class:`RunSpec`), with the same train options and
-        evaluation episodes.
+    :param specs: the runs (``asdict`` of :class:`RunSpec`), with the same trainer options
+        (:func:`trainer_options`) and evaluation episodes; their hyperparameters may differ.
     :param run_dirs: each run's directory.
     :param device: torch device.
     :param progress: the fleet's progress bar, on line ``position``.
@@ -158,7 +170,15 @@ def train_fleet_job(
     members = [spec_from_dict(spec) for spec in specs]
     runs = [RunDir(path) for path in run_dirs]
     fleet = [
-        FleetRun(spec.setting, spec.ped_noise, spec.av_noise, spec.seed, run.path, spec.episodes)
+        FleetRun(
+            spec.setting,
+            spec.ped_noise,
+            spec.av_noise,
+            spec.seed,
+            run.path,
+            spec.episodes,
+            hyperparams=hyperparameter_options(spec),
+        )
         for spec, run in zip(members, runs, strict=True)
     ]
     start = time.perf_counter()
@@ -181,7 +201,7 @@ def train_fleet_job(
             checkpoint=checkpoint,
             checkpoint_every=FLEET_CHECKPOINT_SECONDS,
             resume=resume,
-            **dict(members[0].train_options),
+            **trainer_options(members[0]),
         )
 
     results = None

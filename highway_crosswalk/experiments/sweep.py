@@ -40,7 +40,12 @@ from highway_crosswalk.common.files import package_versions, write_json
 from highway_crosswalk.common.rundir import RunDir
 from highway_crosswalk.experiments.backends import BACKENDS, Job, on_pool, run_on_pool, run_on_ray
 from highway_crosswalk.experiments.results import INTERRUPTED, failed_record, write_tables
-from highway_crosswalk.experiments.runs import execute_run_from_dict, run_record, train_fleet_job
+from highway_crosswalk.experiments.runs import (
+    execute_run_from_dict,
+    run_record,
+    train_fleet_job,
+    trainer_options,
+)
 from highway_crosswalk.experiments.specs import RunSpec
 
 logger = logging.getLogger(__name__)
@@ -116,9 +121,10 @@ def _train_fleets(
     workers: int,
     finished: Callable[[dict[str, Any]], None],
 ) -> bool:
-    """Train the pending fleet runs of a sweep, one set of fleets per (train_options,
+    """Train the pending fleet runs of a sweep, one set of fleets per (trainer options,
     eval_episodes), and hand every run's record to ``finished`` (a failed fleet's runs as
-    failed); returns whether the sweep was interrupted (Ctrl-C).
+    failed); returns whether the sweep was interrupted (Ctrl-C). Runs that differ only in
+    their hyperparameters share fleets, each member with its own.
 
     On the CPU the runs of a set are split into ``workers`` fleets (:func:`shard_runs`) trained
     side by side in worker processes, one core each; on CUDA a set is one fleet in this process.
@@ -134,7 +140,7 @@ def _train_fleets(
             run.write_result(record)
             finished(record)
             continue
-        groups.setdefault((repr(spec.train_options), spec.eval_episodes), []).append(spec)
+        groups.setdefault((repr(trainer_options(spec)), spec.eval_episodes), []).append(spec)
     fleets_dir = runs_dir.parent / "fleets"
     fleets = _plan_fleets(groups, fleets_dir, workers if device == "cpu" else 1)
     jobs = []

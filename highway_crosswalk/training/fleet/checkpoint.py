@@ -41,7 +41,8 @@ def fingerprint(trainer: FleetTrainer) -> dict[str, Any]:
     """What a checkpoint must have been written with to be resumed by ``trainer``.
 
     A run is known by its directory's name, not its path, so that a sweep directory moved or
-    copied elsewhere (another machine) resumes its fleets.
+    copied elsewhere (another machine) resumes its fleets; and by its resolved
+    hyperparameters, however they were given (fleet-wide or per run).
 
     :param trainer: the fleet.
     """
@@ -55,10 +56,10 @@ def fingerprint(trainer: FleetTrainer) -> dict[str, Any]:
                     "seed": int(s.run.seed),
                     "out": s.rundir.path.name,
                     "episodes": s.episodes,
+                    "hyperparams": s.hyper,
                 }
                 for s in trainer.runs
             ],
-            "hyperparams": trainer.hyper,
             "eval_episodes": trainer.eval_episodes,
         }
     )
@@ -110,6 +111,17 @@ def save_checkpoint(
         )
 
 
+def _differences(ours: Mapping[str, Any], theirs: Mapping[str, Any]) -> list[str]:
+    """The fields in which two fingerprints differ, run by run (``runs[0].hyperparams``)."""
+    found = [key for key in ours if key != "runs" and ours[key] != theirs.get(key)]
+    our_runs, their_runs = ours["runs"], theirs.get("runs")
+    if not isinstance(their_runs, list) or len(their_runs) != len(our_runs):
+        return ["runs", *found]
+    for i, (mine, other) in enumerate(zip(our_runs, their_runs, strict=True)):
+        found += [f"runs[{i}].{key}" for key in mine if mine[key] != dict(other).get(key)]
+    return found
+
+
 def _earlier(path: Path, found: int, detail: str | None = None) -> str:
     """The refusal of a checkpoint of an earlier format ``found``."""
     why = "" if detail is None else f" ({detail})"
@@ -146,7 +158,7 @@ def load_checkpoint(trainer: FleetTrainer, path: str | os.PathLike[str]) -> None
         )
     ours, theirs = fingerprint(trainer), _by_name(payload["fingerprint"])
     if ours != theirs:
-        different = sorted(key for key in ours if ours[key] != theirs.get(key))
+        different = _differences(ours, theirs)
         raise CheckpointMismatch(
             f"The checkpoint {str(path)!r} was written for a different fleet "
             f"({', '.join(different)} differ); resume it with the same runs and "

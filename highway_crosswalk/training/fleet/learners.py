@@ -26,7 +26,7 @@ from highway_crosswalk.agents.exploration import (
     check_probabilities,
 )
 from highway_crosswalk.training.fleet.buffer import FleetReplayBuffer
-from highway_crosswalk.training.fleet.networks import StackedDQN
+from highway_crosswalk.training.fleet.networks import NETWORK_KEYS, StackedDQN
 
 
 @dataclass
@@ -37,10 +37,10 @@ class Learners:
     :param net: the members' stacked networks.
     :param buffer: the members' replay buffers.
     :param seeds: each member's model seed.
-    :param schedule: the episode-counted epsilon (fleet-wide).
+    :param schedules: each member's episode-counted epsilon.
     :param random_p: the agent's random-action distribution.
-    :param learning_starts: transitions a member stores before it learns.
-    :param target_update_interval: a member's transitions between target updates.
+    :param learning_starts: transitions each member stores before it learns [K].
+    :param target_update_interval: each member's transitions between target updates [K].
     :param batch_size: transitions per gradient step.
     :param rngs: each member's exploration generator.
     :param num_timesteps: each member's stored transitions.
@@ -53,16 +53,20 @@ class Learners:
     net: StackedDQN
     buffer: FleetReplayBuffer
     seeds: list[int]
-    schedule: EpisodeEpsilonSchedule
+    schedules: list[EpisodeEpsilonSchedule]
     random_p: np.ndarray
-    learning_starts: int
-    target_update_interval: int
+    learning_starts: np.ndarray
+    target_update_interval: np.ndarray
     batch_size: int
     rngs: list[np.random.Generator] = field(default_factory=list)
     num_timesteps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     episode_num: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     n_updates: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     losses: list[list[float]] = field(default_factory=list)
+
+    def epsilon(self, k: int) -> float:
+        """Member ``k``'s epsilon in its current episode."""
+        return self.schedules[k](int(self.episode_num[k]))
 
     def act(self, members: list[int], obs: np.ndarray) -> np.ndarray:
         """Epsilon-greedy actions of ``members`` for their observations ``obs`` [M, obs_dim],
@@ -81,7 +85,7 @@ class Learners:
         cdf = (cdf / cdf[-1]).tolist()
         for row, k in enumerate(members):
             rng = self.rngs[k]
-            if rng.random() < self.schedule(int(self.episode_num[k])):
+            if rng.random() < self.epsilon(k):
                 out[row] = bisect.bisect_right(cdf, rng.random())
             else:
                 greedy_rows.append(row)
@@ -118,9 +122,10 @@ class Learners:
         index = np.asarray(members, dtype=np.int64)
         self.buffer.add(index, obs, next_obs, actions, rewards, dones, timeouts)
         self.num_timesteps[index] += 1
-        due = index[self.num_timesteps[index] % max(self.target_update_interval, 1) == 0]
+        intervals = np.maximum(self.target_update_interval[index], 1)
+        due = index[self.num_timesteps[index] % intervals == 0]
         self.net.update_target(due)
-        learning = np.sort(index[self.num_timesteps[index] > self.learning_starts])
+        learning = np.sort(index[self.num_timesteps[index] > self.learning_starts[index]])
         if len(learning):
             _, batch = self.buffer.sample(learning, self.batch_size)
             losses = self.net.update(learning, batch)
@@ -162,29 +167,58 @@ def member_dqn(
     )
 
 
+#: Hyperparameters that shape a stack of learners (its tensors, buffers and exploration):
+#: members that differ in one of them train in separate stacks. Every other hyperparameter
+#: may differ from member to member.
+STACK_KEYS = (
+    *NETWORK_KEYS,
+    "batch_size",
+    "buffer_size",
+    "n_steps",
+    "combined_replay",
+    "random_action_probabilities",
+    "train_freq",
+    "gradient_steps",
+)
+
+
+def stack_key(hyper: Mapping[str, Any]) -> tuple[Any, ...]:
+    """What members must share to be one stack (:data:`STACK_KEYS`; a Huber delta only as
+    "a number or None")."""
+    return tuple(
+        repr(hyper[key] is None) if key == "huber_delta" else repr(hyper[key]) for key in STACK_KEYS
+    )
+
+
 def build_learners(
     agent: str,
     seeds: Sequence[int],
     spaces: Sequence[tuple[Any, Any]],
-    hyper: Mapping[str, Any],
+    hypers: Sequence[Mapping[str, Any]],
     device: str,
 ) -> Learners:
-    """The fleet of one agent kind, each member starting as the run trained alone would.
+    """The stack of one agent kind's learners, each member starting as the run trained alone
+    would.
 
     :param agent: 'av' or 'pedestrian'.
     :param seeds: each member's model seed.
     :param spaces: each member's (observation space, action space); all of one shape.
-    :param hyper: resolved hyperparameters (fleet-wide).
+    :param hypers: each member's resolved hyperparameters, equal in :data:`STACK_KEYS`.
     :param device: torch device of the networks.
+    :raises ValueError: where the members differ in a key of :data:`STACK_KEYS`.
     """
-    h = hyper
     k = len(seeds)
+    if len(hypers) != k or len({stack_key(h) for h in hypers}) != 1:
+        raise ValueError(f"The members of one stack share {list(STACK_KEYS)}.")
+    h = hypers[0]
     obs_space, act_space = spaces[0]
     n_actions = int(act_space.n)
-    net = StackedDQN(k, int(np.prod(obs_space.shape)), n_actions, h, device)
+    net = StackedDQN(k, int(np.prod(obs_space.shape)), n_actions, hypers, device)
     member_seeds = [int(seed) for seed in seeds]
-    for member, (seed, member_spaces) in enumerate(zip(member_seeds, spaces, strict=True)):
-        model = member_dqn(agent, seed, member_spaces, h)  # the initial weights train() would get
+    for member, (seed, member_spaces, hyper) in enumerate(
+        zip(member_seeds, spaces, hypers, strict=True)
+    ):
+        model = member_dqn(agent, seed, member_spaces, hyper)  # the initial weights of train()
         net.load_member(member, model)
         del model
     buffer = FleetReplayBuffer(
@@ -192,7 +226,7 @@ def build_learners(
         int(h["buffer_size"]),
         net.obs_dim,
         int(h["n_steps"]),
-        [float(h["gamma"])] * k,
+        [float(hyper["gamma"]) for hyper in hypers],
         member_seeds,
         bool(h["combined_replay"]),
     )
@@ -206,14 +240,17 @@ def build_learners(
         net=net,
         buffer=buffer,
         seeds=member_seeds,
-        schedule=EpisodeEpsilonSchedule(
-            int(h["random_episodes"]),
-            int(h["epsilon_decay_end"]),
-            float(h["exploration_final_eps"]),
-        ),
+        schedules=[
+            EpisodeEpsilonSchedule(
+                int(hyper["random_episodes"]),
+                int(hyper["epsilon_decay_end"]),
+                float(hyper["exploration_final_eps"]),
+            )
+            for hyper in hypers
+        ],
         random_p=random_p,
-        learning_starts=int(h["learning_starts"]),
-        target_update_interval=int(h["target_update_interval"]),
+        learning_starts=np.array([int(hyper["learning_starts"]) for hyper in hypers]),
+        target_update_interval=np.array([int(hyper["target_update_interval"]) for hyper in hypers]),
         batch_size=int(h["batch_size"]),
         rngs=[np.random.default_rng([s, 0]) for s in member_seeds],
         num_timesteps=np.zeros(k, dtype=np.int64),
@@ -223,4 +260,4 @@ def build_learners(
     )
 
 
-__all__ = ["Learners", "build_learners", "member_dqn"]
+__all__ = ["STACK_KEYS", "Learners", "build_learners", "member_dqn", "stack_key"]

@@ -39,6 +39,8 @@ ADAM_BETAS = (0.9, 0.999)
 ADAM_EPS = 1e-8
 #: torch.nn.utils.clip_grad_norm_'s guard in clip_coef = max_norm / (norm + 1e-6).
 CLIP_EPS = 1e-6
+#: Hyperparameters that shape a stack's networks and update: its members share them.
+NETWORK_KEYS = ("net_arch", "dueling", "double_q", "huber_delta")
 #: Elements per member that let torch's fused Adam take several members' slices of a tensor
 #: in one piece and still round each member as it rounds one alone (a multiple of the CPU
 #: kernel's vector width, 16 floats with AVX-512, with room to spare).
@@ -76,18 +78,44 @@ def flushed_denormals(enabled: bool = True) -> Iterator[None]:
         th.set_flush_denormal(False)
 
 
-def _equal_runs(learns: np.ndarray, steps: np.ndarray) -> list[tuple[int, int]]:
+def _equal_runs(
+    learns: np.ndarray, steps: np.ndarray, rates: np.ndarray | None = None
+) -> list[tuple[int, int]]:
     """Maximal ranges ``[first, stop)`` of consecutive members that all learn and share one
-    step count: the pieces of one fused Adam call."""
+    step count (and learning rate, where ``rates`` are given): the pieces of fused Adam calls."""
     runs: list[tuple[int, int]] = []
     first = None
     for k in range(len(learns) + 1):
-        if first is not None and (k == len(learns) or not learns[k] or steps[k] != steps[first]):
+        if first is not None and (
+            k == len(learns)
+            or not learns[k]
+            or steps[k] != steps[first]
+            or (rates is not None and rates[k] != rates[first])
+        ):
             runs.append((first, k))
             first = None
         if k < len(learns) and learns[k] and first is None:
             first = k
     return runs
+
+
+def _same(value: Any) -> Any:
+    """A stack key's value as compared across members: a number (a huber_delta) only as
+    "a number", None and the other keys as they are."""
+    is_number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    return "number" if is_number else value
+
+
+def value_groups(values: np.ndarray) -> list[tuple[float, np.ndarray]]:
+    """The rows of ``values`` [M] by distinct value, in first-seen order: [(value, rows)].
+
+    A per-member hyperparameter is applied group by group, each with the scalar arithmetic of
+    a stack where every member has that value, so that a member learns bit for bit as it
+    would alone."""
+    groups: dict[float, list[int]] = {}
+    for row, value in enumerate(values.tolist()):
+        groups.setdefault(value, []).append(row)
+    return [(value, np.asarray(rows, dtype=np.int64)) for value, rows in groups.items()]
 
 
 def _parameters(q_net: nn.Module, dueling: bool) -> list[th.Tensor]:
@@ -131,8 +159,11 @@ class StackedDQN:
     :param members: K.
     :param obs_dim: observation length (10).
     :param n_actions: actions of the agent (AV 6, pedestrian 2).
-    :param hyper: resolved hyperparameters, fleet-wide
-        (:func:`~highway_crosswalk.agents.hyperparams.resolve_hyperparams`).
+    :param hyper: resolved hyperparameters
+        (:func:`~highway_crosswalk.agents.hyperparams.resolve_hyperparams`): one set for every
+        member, or one per member. Members may differ in ``learning_rate``, ``max_grad_norm``,
+        ``tau`` and ``huber_delta`` (a number for all, or None for all); the keys of
+        :data:`NETWORK_KEYS` shape the stack and must be the same.
     :param device: torch device ('cpu' or 'cuda').
     """
 
@@ -144,20 +175,34 @@ class StackedDQN:
         members: int,
         obs_dim: int,
         n_actions: int,
-        hyper: Mapping[str, Any],
+        hyper: Mapping[str, Any] | Sequence[Mapping[str, Any]],
         device: str | th.device = "cpu",
     ) -> None:
         self.members = int(members)
         self.obs_dim = int(obs_dim)
         self.n_actions = int(n_actions)
         self.device = th.device(device)
-        self.net_arch = [int(h) for h in hyper["net_arch"]]
-        self.dueling = bool(hyper["dueling"])
-        self.double_q = bool(hyper["double_q"])
-        self.huber_delta = None if hyper["huber_delta"] is None else float(hyper["huber_delta"])
-        self.learning_rate = float(hyper["learning_rate"])
-        self.max_grad_norm = float(hyper["max_grad_norm"])
-        self.tau = float(hyper["tau"])
+        hypers = [hyper] * self.members if isinstance(hyper, Mapping) else list(hyper)
+        if len(hypers) != self.members:
+            raise ValueError(f"{len(hypers)} hyperparameter sets for {self.members} members.")
+        first = hypers[0]
+        for key in NETWORK_KEYS:
+            if any(_same(h[key]) != _same(first[key]) for h in hypers):
+                raise ValueError(
+                    f"The members of one stack share {key}; got {[h[key] for h in hypers]}."
+                )
+        self.net_arch = [int(h) for h in first["net_arch"]]
+        self.dueling = bool(first["dueling"])
+        self.double_q = bool(first["double_q"])
+        # per member: None (squared error) for all, or each member's delta
+        self.huber_deltas = (
+            None
+            if first["huber_delta"] is None
+            else np.array([float(h["huber_delta"]) for h in hypers])
+        )
+        self.learning_rates = np.array([float(h["learning_rate"]) for h in hypers])
+        self.max_grad_norms = np.array([float(h["max_grad_norm"]) for h in hypers])
+        self.taus = np.array([float(h["tau"]) for h in hypers])
         sizes = [self.obs_dim, *self.net_arch]
         self.head_outputs = self.n_actions + 1 if self.dueling else self.n_actions
         self.layer_shapes = [
@@ -342,6 +387,7 @@ class StackedDQN:
             )
         learns = np.zeros(k, dtype=bool)
         learns[members] = True
+        rows = members if gathered else np.arange(k)  # the members of the computed rows
         dev = self.device
         obs = th.as_tensor(batch.observations, device=dev)
         next_obs = th.as_tensor(batch.next_observations, device=dev)
@@ -363,23 +409,41 @@ class StackedDQN:
                 next_q = next_q_target.max(dim=2, keepdim=True).values
             target_q = rewards + (1 - dones) * discounts * next_q
             current_q = th.gather(online_q[:, :n], dim=2, index=actions)
-            if self.huber_delta is None:
-                elementwise = F.mse_loss(current_q, target_q, reduction="none")
-            else:
-                elementwise = F.huber_loss(
-                    current_q, target_q, reduction="none", delta=self.huber_delta
-                )
+            deltas = None if self.huber_deltas is None else self.huber_deltas[rows]
+            elementwise = self._elementwise_loss(current_q, target_q, deltas)
             losses = elementwise.mean(dim=(1, 2))  # the batch mean of each member computed
             weights = (
                 None if everyone or gathered else th.as_tensor(learns, dtype=obs.dtype, device=dev)
             )
-            self._backward(online, grads, inputs, n, actions, current_q - target_q, weights)
-            self._clip(grads)
+            self._backward(online, grads, inputs, n, actions, current_q - target_q, weights, deltas)
+            self._clip(grads, self.max_grad_norms[rows])
             if gathered:
                 for full, part in zip(self.grads, grads, strict=True):
                     full.index_copy_(0, index, part)
             self._adam(learns)
         return losses.cpu().numpy() if gathered else losses.cpu().numpy()[members]
+
+    def _by_value(self, values: np.ndarray) -> list[tuple[float, th.Tensor | None]]:
+        """:func:`value_groups` of ``values`` with the rows as an index tensor (None: all)."""
+        groups = value_groups(values)
+        if len(groups) == 1:
+            return [(groups[0][0], None)]
+        return [(value, th.as_tensor(rows, device=self.device)) for value, rows in groups]
+
+    def _elementwise_loss(
+        self, current_q: th.Tensor, target_q: th.Tensor, deltas: np.ndarray | None
+    ) -> th.Tensor:
+        """Each row's loss terms: Huber with its member's delta, or the squared error."""
+        if deltas is None:
+            return F.mse_loss(current_q, target_q, reduction="none")
+        out = th.empty_like(current_q)
+        for delta, index in self._by_value(deltas):
+            if index is None:
+                return F.huber_loss(current_q, target_q, reduction="none", delta=delta)
+            out[index] = F.huber_loss(
+                current_q[index], target_q[index], reduction="none", delta=delta
+            )
+        return out
 
     def _gather(self, tensors: Sequence[th.Tensor], index: th.Tensor, tag: str) -> list[th.Tensor]:
         """Members ``index`` of ``tensors`` (a parameter set), copied into kept work arrays."""
@@ -397,6 +461,7 @@ class StackedDQN:
         actions: th.Tensor,
         error: th.Tensor,
         weights: th.Tensor | None,
+        deltas: np.ndarray | None = None,
     ) -> None:
         """Gradients of each member's batch-mean loss (times ``weights`` [M]; None: 1) into
         ``grads``: the loss derivative at the taken action, through the head, then back through
@@ -408,11 +473,17 @@ class StackedDQN:
         :param n: the batch size.
         :param actions: taken actions [M, n, 1].
         :param error: Q(s, a) - target [M, n, 1].
+        :param deltas: each row's Huber delta [M] (None: the squared error).
         """
-        if self.huber_delta is None:
+        if deltas is None:
             d_q = error * (2.0 / n)  # d/dq of mean((q - y)^2)
         else:
-            d_q = error.clamp(-self.huber_delta, self.huber_delta) / n  # torch's Huber backward
+            d_q = th.empty_like(error)
+            for limit, index in self._by_value(deltas):  # torch's Huber backward
+                if index is None:
+                    d_q = error.clamp(-limit, limit) / n
+                else:
+                    d_q[index] = error[index].clamp(-limit, limit) / n
         if weights is not None:
             d_q = d_q * weights[:, None, None]
         d_head = th.zeros(d_q.shape[0], n, self.head_outputs, dtype=d_q.dtype, device=d_q.device)
@@ -439,12 +510,18 @@ class StackedDQN:
         out[members] = values
         return out
 
-    def _clip(self, grads: Sequence[th.Tensor]) -> None:
+    def _clip(self, grads: Sequence[th.Tensor], max_norms: np.ndarray) -> None:
         """Scale each member's ``grads`` (tensors [M, ...]) as clip_grad_norm_ does with its own
-        global norm (the 2-norm of the per-tensor 2-norms)."""
+        global norm (the 2-norm of the per-tensor 2-norms) and its own ``max_norms`` [M]."""
         norms = th.stack([th.linalg.vector_norm(g, 2, dim=(1, 2)) for g in grads], dim=1)
         total = th.linalg.vector_norm(norms, 2, dim=1)  # [M]
-        coef = th.clamp(self.max_grad_norm / (total + CLIP_EPS), max=1.0)[:, None, None]
+        groups = self._by_value(max_norms)
+        if len(groups) == 1:
+            scale = groups[0][0] / (total + CLIP_EPS)
+        else:  # a float / tensor is reciprocal-then-multiply in torch: the same per member
+            limits = th.as_tensor(max_norms, dtype=total.dtype, device=total.device)
+            scale = (total + CLIP_EPS).reciprocal() * limits
+        coef = th.clamp(scale, max=1.0)[:, None, None]
         for g in grads:
             g.mul_(coef)
 
@@ -483,24 +560,29 @@ class StackedDQN:
         beta1, beta2 = ADAM_BETAS
         self.adam_steps[learns] += 1
         if self.fused_adam:
-            runs = tuple(_equal_runs(learns, self.adam_steps))
+            runs = tuple(_equal_runs(learns, self.adam_steps, self.learning_rates))
             if runs not in self._adam_calls:  # mostly the same ranges step after step: kept
                 if len(self._adam_calls) >= 16:  # (not where they change every step)
                     self._adam_calls.clear()
-                self._adam_calls[runs] = self._adam_call(runs)
-            tensor_lists, run_steps = self._adam_calls[runs]
-            for (first, _), step in zip(runs, run_steps, strict=True):
-                step.fill_(float(self.adam_steps[first]))
-            th._fused_adam_(
-                *tensor_lists,
-                lr=self.learning_rate,
-                beta1=beta1,
-                beta2=beta2,
-                weight_decay=0.0,
-                eps=ADAM_EPS,
-                amsgrad=False,
-                maximize=False,
-            )
+                by_rate: dict[float, list[tuple[int, int]]] = {}
+                for run in runs:  # one call per learning rate (the kernel takes one)
+                    by_rate.setdefault(float(self.learning_rates[run[0]]), []).append(run)
+                self._adam_calls[runs] = [
+                    (rate, part, *self._adam_call(tuple(part))) for rate, part in by_rate.items()
+                ]
+            for rate, part, tensor_lists, run_steps in self._adam_calls[runs]:
+                for (first, _), step in zip(part, run_steps, strict=True):
+                    step.fill_(float(self.adam_steps[first]))
+                th._fused_adam_(
+                    *tensor_lists,
+                    lr=rate,
+                    beta1=beta1,
+                    beta2=beta2,
+                    weight_decay=0.0,
+                    eps=ADAM_EPS,
+                    amsgrad=False,
+                    maximize=False,
+                )
             return
         steps_done = self.adam_steps.astype(np.float64)
         bias_correction1 = 1 - beta1**steps_done
@@ -509,7 +591,7 @@ class StackedDQN:
         lerp_weight = np.where(learns, 1 - beta1, 0.0)
         decay = np.where(learns, beta2, 1.0)
         step_size = np.where(
-            learns, self.learning_rate / np.where(learns, bias_correction1, 1.0), 0.0
+            learns, self.learning_rates / np.where(learns, bias_correction1, 1.0), 0.0
         )
         bc2_sqrt = np.where(learns, np.sqrt(np.where(learns, bias_correction2, 1.0)), 1.0)
 
@@ -526,16 +608,18 @@ class StackedDQN:
 
     def update_target(self, members: np.ndarray) -> None:
         """SB3's polyak update of the target nets of ``members``: target = (1 - tau) target
-        + tau online (tau = 1: a hard copy)."""
+        + tau online, with each member's tau (tau = 1: a hard copy)."""
         if len(members) == 0:
             return
-        idx = th.as_tensor(np.asarray(members, dtype=np.int64), device=self.device)
+        members = np.asarray(members, dtype=np.int64)
         with th.no_grad():
-            for online, target in zip(self.online, self.target, strict=True):
-                if self.tau == 1.0:
-                    target[idx] = online[idx]
-                else:
-                    target[idx] = target[idx] * (1 - self.tau) + self.tau * online[idx]
+            for tau, rows in value_groups(self.taus[members]):
+                idx = th.as_tensor(members[rows], device=self.device)
+                for online, target in zip(self.online, self.target, strict=True):
+                    if tau == 1.0:
+                        target[idx] = online[idx]
+                    else:
+                        target[idx] = target[idx] * (1 - tau) + tau * online[idx]
 
 
 __all__ = ["ADAM_BETAS", "ADAM_EPS", "CLIP_EPS", "StackedDQN", "flushed_denormals"]

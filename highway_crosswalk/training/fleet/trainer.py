@@ -32,7 +32,6 @@ import contextlib
 import os
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -41,100 +40,35 @@ import torch as th
 from tqdm.auto import tqdm
 
 from highway_crosswalk.agents.dqn import CrosswalkDQN
-from highway_crosswalk.agents.hyperparams import resolve_hyperparams
 from highway_crosswalk.common.checks import check_int, check_positive_int
 from highway_crosswalk.common.interrupts import deferred_interrupt
-from highway_crosswalk.common.rundir import EpisodeLog, EpisodeRecord, RunDir
+from highway_crosswalk.common.rundir import EpisodeRecord, RunDir
 from highway_crosswalk.envs.actions import AGENT_INDEX
-from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
 from highway_crosswalk.envs.settings import (
-    PAPER_AV_NOISE,
     PAPER_EVAL_EPISODES,
     PAPER_TRAIN_EPISODES,
-    Setting,
     get_setting,
 )
 from highway_crosswalk.training.common import (
     TrainingResult,
-    check_run_arguments,
     final_evaluation,
     learner_spaces,
     make_training_env,
     run_config,
-    run_seeds,
 )
 from highway_crosswalk.training.fleet import checkpoint as fleet_checkpoint
 from highway_crosswalk.training.fleet.checkpoint import CheckpointMismatch
-from highway_crosswalk.training.fleet.learners import Learners, build_learners, member_dqn
+from highway_crosswalk.training.fleet.learners import (
+    Learners,
+    build_learners,
+    member_dqn,
+    stack_key,
+)
 from highway_crosswalk.training.fleet.networks import flushed_denormals
+from highway_crosswalk.training.fleet.runs import FleetRun, RunState, checked_hyper, checked_run
 
 #: Devices the fleet runs on.
 DEVICES = ("cpu", "cuda")
-#: Hyperparameters the fleet needs at these values (they shape the batched computation).
-_FIXED_ONE = {"train_freq": 1, "gradient_steps": 1}
-
-
-@dataclass(frozen=True)
-class FleetRun:
-    """One run of a fleet: what :func:`~highway_crosswalk.training.sb3.train` would get as
-    arguments.
-
-    :param setting: '1' (the AV learns against the rule pedestrian) or '2' (both learn).
-    :param ped_noise: alpha_ped (training and evaluation).
-    :param av_noise: alpha_AV (default 0.05, the paper's).
-    :param seed: the run's seed, used as ``train`` uses it
-        (:func:`~highway_crosswalk.training.common.run_seeds`: env, AV model seed, pedestrian
-        seed + 10,000, evaluation seed + 1,000,000).
-    :param out: the run directory.
-    :param episodes: training episodes of this run (None: the fleet's ``episodes``).
-    """
-
-    setting: str
-    ped_noise: float
-    av_noise: float = PAPER_AV_NOISE
-    seed: int = 0
-    out: str | os.PathLike[str] = "run"
-    episodes: int | None = None
-
-
-@dataclass
-class _RunState:
-    """One run inside a fleet: its environment, its members, and its episode in progress."""
-
-    run: FleetRun
-    setting: Setting
-    env: CrosswalkEnv
-    agents: tuple[str, ...]
-    members: dict[str, int]
-    episodes: int
-    rundir: RunDir
-    done: int = 0
-    obs: dict[str, np.ndarray] = field(default_factory=dict)
-    active: dict[str, bool] = field(default_factory=dict)
-    stats: dict[str, dict[str, float]] = field(default_factory=dict)
-    logs: dict[str, EpisodeLog] = field(default_factory=dict)
-    start_episode: bool = True
-
-    def __getstate__(self) -> dict[str, Any]:
-        """Pickled (fleet checkpoints) without the open log files."""
-        return {**self.__dict__, "logs": {}}
-
-    @property
-    def seeds(self) -> dict[str, int]:
-        """The run's seeds by use (:func:`~highway_crosswalk.training.common.run_seeds`)."""
-        return run_seeds(int(self.run.seed))
-
-
-def _checked_run(i: int, spec: FleetRun | Mapping[str, Any]) -> FleetRun:
-    """Run ``i`` of a fleet as a :class:`FleetRun`, its noises, seed and episodes checked."""
-    run = spec if isinstance(spec, FleetRun) else FleetRun(**dict(spec))
-    try:
-        check_run_arguments(run.ped_noise, run.av_noise, run.seed)
-        if run.episodes is not None:
-            check_positive_int("episodes", run.episodes)
-    except ValueError as error:
-        raise ValueError(f"FleetRun {i}: {error}") from None
-    return run
 
 
 class FleetTrainer:
@@ -201,17 +135,7 @@ class FleetTrainer:
             )
         episodes = check_positive_int("episodes", episodes)
         eval_episodes = check_int("eval_episodes", eval_episodes, 0)
-        hyper = resolve_hyperparams(hyperparams)
-        for key, wanted in _FIXED_ONE.items():
-            if hyper[key] != wanted:
-                raise ValueError(
-                    f"The fleet takes one gradient step per env step: {key} must be "
-                    f"{wanted}; got {hyper[key]!r}."
-                )
-        rate = hyper["learning_rate"]
-        if isinstance(rate, bool) or not isinstance(rate, (int, float)):
-            raise ValueError(f"The fleet needs a constant learning_rate (a number); got {rate!r}.")
-        self.hyper = hyper
+        self.hyper = checked_hyper(hyperparams)
         self.episodes = episodes
         self.eval_episodes = eval_episodes
         self.device = str(device)
@@ -241,12 +165,12 @@ class FleetTrainer:
         if torch_threads is not None:
             th.set_num_threads(int(torch_threads))
         self.torch_threads = torch_threads
-        self.runs: list[_RunState] = []
-        seeds: dict[str, list[int]] = {"av": [], "pedestrian": []}
-        spaces: dict[str, list[tuple[Any, Any]]] = {"av": [], "pedestrian": []}
+        self.runs: list[RunState] = []
+        # the learners by stack: (agent, stack key) -> (run index, agent) of its members
+        stacks: dict[tuple[str, tuple[Any, ...]], list[tuple[int, str]]] = {}
         seen_dirs: set[Path] = set()
         for i, spec in enumerate(runs):
-            run = _checked_run(i, spec)
+            run = checked_run(i, spec)
             setting = get_setting(str(run.setting))
             if not setting.learners:
                 raise ValueError(
@@ -258,27 +182,46 @@ class FleetTrainer:
             if resolved in seen_dirs:
                 raise ValueError(f"Two fleet runs write to the same directory {str(run.out)!r}.")
             seen_dirs.add(resolved)
-            env = make_training_env(setting, float(run.ped_noise), float(run.av_noise))
-            state = _RunState(
+            try:
+                hyper = checked_hyper({**self.hyper, **run.hyperparams})
+            except ValueError as error:
+                raise ValueError(f"FleetRun {i}: {error}") from None
+            state = RunState(
                 run=run,
                 setting=setting,
-                env=env,
+                env=make_training_env(setting, float(run.ped_noise), float(run.av_noise)),
                 agents=tuple(setting.learners),
                 members={},
+                stacks={},
+                hyper=hyper,
                 episodes=run.episodes or episodes,
                 rundir=rundir,
             )
             for agent in state.agents:
-                state.members[agent] = len(seeds[agent])
-                seeds[agent].append(state.seeds[agent])
-                spaces[agent].append(learner_spaces(env, agent))
+                stacks.setdefault((agent, stack_key(hyper)), []).append((i, agent))
             self.runs.append(state)
         self.fleets: dict[str, Learners] = {}
-        for agent in seeds:
-            if seeds[agent]:
-                self.fleets[agent] = build_learners(
-                    agent, seeds[agent], spaces[agent], hyper, self.device
-                )
+        for (agent, _), entries in stacks.items():
+            # the first stack of an agent kind is named after it, the others numbered
+            name = (
+                agent
+                if agent not in self.fleets
+                else f"{agent}#{sum(n.startswith(agent) for n in self.fleets)}"
+            )
+            states = [self.runs[i] for i, _ in entries]
+            for member, state in enumerate(states):
+                state.members[agent], state.stacks[agent] = member, name
+            self.fleets[name] = build_learners(
+                agent,
+                [s.seeds[agent] for s in states],
+                [learner_spaces(s.env, agent) for s in states],
+                [s.hyper for s in states],
+                self.device,
+            )
+
+    def _learner(self, state: RunState, agent: str) -> tuple[Learners, int]:
+        """The stack of ``state``'s learner ``agent`` and its index there."""
+        return self.fleets[state.stacks[agent]], state.members[agent]
 
     # ------------------------------------------------------------ run directories
 
@@ -287,7 +230,7 @@ class FleetTrainer:
         status.json and CSV log headers; :meth:`train` calls it, :meth:`step` needs it."""
         for state in self.runs:  # every directory checked before any is written
             state.rundir.prepare(resume=False, overwrite=self.overwrite)
-        members = {agent: fleet.net.members for agent, fleet in self.fleets.items()}
+        members = {name: fleet.net.members for name, fleet in self.fleets.items()}
         for state in self.runs:
             run = state.run
             state.rundir.write_config(
@@ -298,7 +241,7 @@ class FleetTrainer:
                     float(run.av_noise),
                     int(run.seed),
                     state.episodes,
-                    self.hyper,
+                    state.hyper,
                     self.eval_episodes,
                     self.torch_threads,
                     "fleet",
@@ -318,25 +261,25 @@ class FleetTrainer:
 
     # ------------------------------------------------------------ the loop
 
-    def _start_episode(self, state: _RunState) -> None:
+    def _start_episode(self, state: RunState) -> None:
         env = state.env
         env.reset(seed=state.seeds["env"] if state.done == 0 else None)
         for agent in state.agents:
-            fleet, k = self.fleets[agent], state.members[agent]
+            fleet, k = self._learner(state, agent)
             state.obs[agent] = env.observe_agent(agent)
             state.active[agent] = True
             state.stats[agent] = {
                 "ret": 0.0,
                 "length": 0,
-                "epsilon": fleet.schedule(int(fleet.episode_num[k])),
+                "epsilon": fleet.epsilon(k),
             }
             fleet.losses[k] = []
         state.start_episode = False
 
-    def _end_episode(self, state: _RunState, truncated: bool) -> None:
+    def _end_episode(self, state: RunState, truncated: bool) -> None:
         env = state.env
         for agent in state.agents:
-            fleet, k = self.fleets[agent], state.members[agent]
+            fleet, k = self._learner(state, agent)
             fleet.episode_num[k] += 1
             losses = fleet.losses[k]
             state.logs[agent].write(
@@ -362,7 +305,7 @@ class FleetTrainer:
             for agent in state.agents:
                 path = state.rundir.snapshot_path(agent, state.done)
                 path.parent.mkdir(exist_ok=True)
-                self.member_model(agent, state.members[agent]).save(path)
+                self.run_model(state, agent).save(path)
 
     def step(self) -> int:
         """One joint step of every unfinished run; returns how many episodes ended."""
@@ -375,8 +318,13 @@ class FleetTrainer:
             if state.start_episode:
                 self._start_episode(state)
         actions: dict[tuple[int, str], int] = {}
-        for agent, fleet in self.fleets.items():
-            acting = [(i, s) for i, s in enumerate(live) if agent in s.agents and s.active[agent]]
+        for name, fleet in self.fleets.items():
+            agent = fleet.agent
+            acting = [
+                (i, s)
+                for i, s in enumerate(live)
+                if s.stacks.get(agent) == name and s.active[agent]
+            ]
             if not acting:
                 continue
             members = [s.members[agent] for _, s in acting]
@@ -384,7 +332,7 @@ class FleetTrainer:
             chosen = fleet.act(members, obs)
             for (i, _), a in zip(acting, chosen, strict=True):
                 actions[(i, agent)] = int(a)
-        transitions: dict[str, list[tuple[Any, ...]]] = {agent: [] for agent in self.fleets}
+        transitions: dict[str, list[tuple[Any, ...]]] = {name: [] for name in self.fleets}
         ended = []
         for i, state in enumerate(live):
             both = state.env.config["controlled"] == "both"
@@ -401,7 +349,7 @@ class FleetTrainer:
                 agent_terminal = bool(info["agents_terminated"][index])
                 agent_truncated = bool(truncated) and not agent_terminal
                 next_obs = state.env.observe_agent(agent)
-                transitions[agent].append(
+                transitions[state.stacks[agent]].append(
                     (
                         state.members[agent],
                         state.obs[agent],
@@ -419,13 +367,13 @@ class FleetTrainer:
                     state.active[agent] = False
             if terminated or truncated:
                 ended.append((state, bool(truncated)))
-        for agent, rows in transitions.items():
+        for name, rows in transitions.items():
             if not rows:
                 continue
             cols = list(
                 zip(*rows, strict=True)
             )  # member, obs, next_obs, action, reward, done, timeout
-            self.fleets[agent].step(
+            self.fleets[name].step(
                 [int(m) for m in cols[0]],
                 np.stack(cols[1]).astype(np.float32),
                 np.stack(cols[2]).astype(np.float32),
@@ -517,29 +465,38 @@ class FleetTrainer:
     # ------------------------------------------------------------ finishing
 
     def member_model(
-        self, agent: str, member: int, spaces: tuple[Any, Any] | None = None
+        self, stack: str, member: int, spaces: tuple[Any, Any] | None = None
     ) -> CrosswalkDQN:
-        """Member ``member`` of the ``agent`` fleet as a :class:`CrosswalkDQN` (weights, Adam
-        state, counters and generator states copied in; the replay buffer is not).
+        """Member ``member`` of the stack ``stack`` (a key of :attr:`fleets`: with one stack
+        per agent kind, 'av' or 'pedestrian') as a :class:`CrosswalkDQN`: weights, Adam state,
+        counters and generator states copied in; the replay buffer is not.
 
-        :param agent: 'av' or 'pedestrian'.
-        :param member: the member's index in that fleet.
+        :param stack: the stack.
+        :param member: the member's index in that stack.
         :param spaces: (observation space, action space); None: its run's env's.
         """
-        fleet = self.fleets[agent]
+        fleet = self.fleets[stack]
+        agent = fleet.agent
+        state = next(
+            s for s in self.runs if s.stacks.get(agent) == stack and s.members[agent] == member
+        )
         if spaces is None:
-            state = next(s for s in self.runs if s.members.get(agent) == member)
             spaces = learner_spaces(state.env, agent)
-        model = member_dqn(agent, fleet.seeds[member], spaces, self.hyper)
+        model = member_dqn(agent, fleet.seeds[member], spaces, state.hyper)
         fleet.export_member(member, model)
         return model
 
-    def _finish(self, state: _RunState, session: float, until: float) -> TrainingResult:
+    def run_model(self, state: RunState, agent: str) -> CrosswalkDQN:
+        """The learner ``agent`` of the run ``state`` as a :class:`CrosswalkDQN`
+        (:meth:`member_model`)."""
+        return self.member_model(state.stacks[agent], state.members[agent])
+
+    def _finish(self, state: RunState, session: float, until: float) -> TrainingResult:
         """Save the run's models, evaluate them and mark it finished."""
         rundir, run = state.rundir, state.run
         paths = {}
         for agent in state.agents:
-            model = self.member_model(agent, state.members[agent])
+            model = self.run_model(state, agent)
             paths[agent] = rundir.model_path(agent)
             model.save(paths[agent])
         evaluation = None
@@ -560,7 +517,8 @@ class FleetTrainer:
             True,
             trainer="fleet",
             timesteps={
-                a: int(self.fleets[a].num_timesteps[state.members[a]]) for a in state.agents
+                a: int(self._learner(state, a)[0].num_timesteps[state.members[a]])
+                for a in state.agents
             },
             last_session_seconds=round(session, 3),
             # the whole fleet's training time, over all its sessions, and when it ended
