@@ -107,6 +107,9 @@ def test_evaluate_table_prints_every_metric(capsys) -> None:
             "nowhere.zip",
         ),
         (["evaluate", "--setting", "X", "--ped-noise", "0.1", "--av-model", "m.zip"], "must not"),
+        (["sweep", "--out", "o", "--seeds", "5-3"], "A <= B"),
+        (["sweep", "--out", "o", "--seeds", "0"], "--seeds"),
+        (["sweep", "--out", "o", "--seeds", "a-b"], "--seeds"),
         (["no-such-command"], "invalid choice"),
         ([], "required"),
     ],
@@ -137,3 +140,18 @@ def test_subcommands_are_registered() -> None:
     parser = build_parser()
     choices = parser._subparsers._group_actions[0].choices  # type: ignore[union-attr]
     assert {"evaluate", "demo"} <= set(choices)
+
+
+def test_sweep_seeds_take_a_count_or_an_inclusive_range() -> None:
+    parser = build_parser()
+    assert parser.parse_args(["sweep", "--out", "o", "--seeds", "3"]).seeds == 3
+    assert parser.parse_args(["sweep", "--out", "o", "--seeds", "100-103"]).seeds == [
+        100,
+        101,
+        102,
+        103,
+    ]
+    from highway_crosswalk.experiments.specs import make_specs
+
+    specs = make_specs(["1"], [0.1], [100, 101, 102, 103])
+    assert [spec.seed for spec in specs] == [100, 101, 102, 103]

@@ -1,14 +1,20 @@
 """Train runs as one fleet and keep each learner's model every few hundred episodes, then
 evaluate every snapshot: when in training does a run learn, and does a good policy degrade?
+And how far apart are a final policy's Q-values where it decides?
 
     python tools/training_snapshots.py train --out DIR --run 1:0.1:7 --run 2:0.4:6 [--every 500]
     python tools/training_snapshots.py evaluate --out DIR [--episodes 1000]
+    python tools/training_snapshots.py qgaps --out DIR [--episodes 300]
 
 ``--run SETTING:ALPHA_PED:SEED`` (repeatable). ``train`` writes the usual run directory per run
 (DIR/<setting>_<alpha>_<seed>/: config.json, logs, final models, eval.json) plus
 ``snapshots/ep<N>_<agent>.zip``. ``evaluate`` writes DIR/snapshots.csv: one row per run and
 snapshot with the evaluation's collision, timeout and arrival rates (eta = 0.5 m, fresh
-episodes from the run's evaluation seed).
+episodes from the run's evaluation seed). ``qgaps`` plays greedy evaluation episodes with
+each run's final models and writes DIR/qgaps.json: per agent, the gap between its best and
+second-best Q-value (the margin by which observation noise must move them to flip the
+action), over all its decisions, in the episodes that timed out (their last 5 s) and in the
+2 s before a collision; with the share of decisions that changed from one step to the next.
 """
 
 from __future__ import annotations
@@ -18,7 +24,19 @@ import csv
 import json
 from pathlib import Path
 
-from highway_crosswalk.evaluation.evaluator import evaluate
+import numpy as np
+import torch as th
+
+from highway_crosswalk.agents import load_agent
+from highway_crosswalk.envs.actions import AGENTS
+from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
+from highway_crosswalk.envs.settings import get_setting
+from highway_crosswalk.evaluation.evaluator import (
+    episode_seed,
+    evaluate,
+    evaluation_config,
+    resolve_policies,
+)
 from highway_crosswalk.training.fleet import FleetRun, train_fleet
 
 COLUMNS = (
@@ -95,6 +113,92 @@ def evaluate_snapshots(out: Path, episodes: int) -> None:
         writer.writerows(rows)
 
 
+def _gap(model, obs: np.ndarray) -> tuple[int, float]:
+    """The greedy action for ``obs`` and the gap between the best and second-best Q-value."""
+    with th.no_grad():
+        q = model.q_net(th.as_tensor(obs[None], dtype=th.float32))[0].numpy()
+    top = np.sort(q)
+    return int(np.argmax(q)), float(top[-1] - top[-2])
+
+
+def q_gaps(out: Path, episodes: int) -> None:
+    summary = {}
+    for config_path in sorted(out.glob("*/config.json")):
+        run_dir = config_path.parent
+        config = json.loads(config_path.read_text(encoding="utf-8"))
+        setting = get_setting(config["setting"])
+        models = {a: load_agent(run_dir / f"{a}.zip", agent=a) for a in setting.learners}
+        env = CrosswalkEnv(
+            config=evaluation_config(
+                setting, config["ped_noise"], config["av_noise"], None, "q_gaps"
+            )
+        )
+        policies = dict(
+            zip(
+                AGENTS,
+                resolve_policies(setting, models.get("av"), models.get("pedestrian"), env.config),
+                strict=True,
+            )
+        )
+        gaps: dict[str, dict[str, list[float]]] = {
+            a: {"all": [], "timeout": [], "collision": []} for a in models
+        }
+        flips = {a: [0, 0] for a in models}
+        outcomes = {"collision": 0, "timeout": 0, "episodes": episodes}
+        for episode in range(episodes):
+            env.reset(seed=episode_seed(config["seeds"]["evaluation"] + 7, episode))
+            trace: dict[str, list[float]] = {a: [] for a in models}
+            last = dict.fromkeys(models)
+            done = truncated = False
+            while not done:
+                actions = []
+                for agent in AGENTS:
+                    obs = env.observe_agent(agent)
+                    if agent in models:
+                        action, gap = _gap(models[agent], obs)
+                        active = not (env.av.arrived if agent == "av" else env.pedestrian.arrived)
+                        if active:
+                            trace[agent].append(gap)
+                            if last[agent] is not None:
+                                flips[agent][0] += int(action != last[agent])
+                                flips[agent][1] += 1
+                            last[agent] = action
+                    else:
+                        action = int(
+                            np.asarray(policies[agent].predict(obs, deterministic=True)[0]).reshape(
+                                -1
+                            )[0]
+                        )
+                    actions.append(action)
+                _, _, terminated, truncated, _ = env.step(tuple(actions))
+                done = terminated or truncated
+            for agent in models:
+                gaps[agent]["all"] += trace[agent]
+                if truncated:
+                    gaps[agent]["timeout"] += trace[agent][-50:]
+                if env.collision:
+                    gaps[agent]["collision"] += trace[agent][-20:]
+            outcomes["timeout"] += int(truncated)
+            outcomes["collision"] += int(env.collision)
+        summary[run_dir.name] = {
+            "outcomes": outcomes,
+            **{
+                agent: {
+                    **{f"gap_median_{k}": float(np.median(v)) if v else None for k, v in g.items()},
+                    **{
+                        f"gap_q10_{k}": float(np.quantile(v, 0.1)) if v else None
+                        for k, v in g.items()
+                    },
+                    "decisions": len(g["all"]),
+                    "action_changes": flips[agent][0] / max(flips[agent][1], 1),
+                }
+                for agent, g in gaps.items()
+            },
+        }
+        print(run_dir.name, json.dumps(summary[run_dir.name]), flush=True)
+    (out / "qgaps.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -108,11 +212,16 @@ def main() -> None:
     e = sub.add_parser("evaluate")
     e.add_argument("--out", type=Path, required=True)
     e.add_argument("--episodes", type=int, default=1000)
+    g = sub.add_parser("qgaps")
+    g.add_argument("--out", type=Path, required=True)
+    g.add_argument("--episodes", type=int, default=300)
     args = parser.parse_args()
     if args.command == "train":
         train(args.out, args.runs, args.episodes, args.every)
-    else:
+    elif args.command == "evaluate":
         evaluate_snapshots(args.out, args.episodes)
+    else:
+        q_gaps(args.out, args.episodes)
 
 
 if __name__ == "__main__":

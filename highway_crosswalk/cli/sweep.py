@@ -10,6 +10,7 @@ from highway_crosswalk.cli.common import (
     add_av_noise,
     input_errors,
     non_negative_float,
+    non_negative_int,
     positive_int,
     setting_name,
 )
@@ -23,6 +24,17 @@ from highway_crosswalk.envs.settings import (
 from highway_crosswalk.experiments.backends import BACKENDS
 from highway_crosswalk.experiments.specs import TRAINERS, make_specs
 from highway_crosswalk.experiments.sweep import FLEET_DEVICES, default_fleet_device, run_sweep
+
+
+def seeds(text: str) -> int | list[int]:
+    """argparse type: a count of seeds ``N`` (0 .. N-1) or an inclusive range ``A-B``."""
+    first, dash, last = text.partition("-")
+    if not dash:
+        return positive_int(text)
+    low, high = non_negative_int(first), non_negative_int(last)
+    if high < low:
+        raise argparse.ArgumentTypeError(f"expected a range A-B with A <= B, got {text!r}")
+    return list(range(low, high + 1))
 
 
 def add(subparsers: argparse._SubParsersAction) -> None:
@@ -62,9 +74,10 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     add_av_noise(parser)
     parser.add_argument(
         "--seeds",
-        type=positive_int,
+        type=seeds,
         default=PAPER_SEEDS,
-        help="seeds per (setting, alpha_ped): 0 .. SEEDS-1 (default: %(default)s, the paper's)",
+        help="seeds per (setting, alpha_ped): a count N for 0 .. N-1, or an inclusive range "
+        "A-B (default: %(default)s, the paper's)",
     )
     parser.add_argument(
         "--episodes",
