@@ -383,3 +383,10 @@ def test_old_fleet_records_get_their_training_end_from_the_logs(tmp_path):
         "train_seconds": 30.0,
         "trained_until": None,
     }  # an SB3 run
+
+
+def test_runs_that_differ_only_in_their_options_get_their_own_directories():
+    plain = RunSpec("1", 0.1, seed=3)
+    assert plain.run_id == "setting-1_ped-0.10_av-0.05_seed-3"
+    ids = {RunSpec("1", 0.1, seed=3, train_options=(("gamma", g),)).run_id for g in (0.9, 0.99)}
+    assert len(ids) == 2 and all(i.startswith(plain.run_id + "_opt-") for i in ids)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -50,11 +52,17 @@ class RunSpec:
 
     @property
     def run_id(self) -> str:
-        """The run's directory name, e.g. ``setting-1_ped-0.30_av-0.05_seed-3``."""
-        return (
+        """The run's directory name, e.g. ``setting-1_ped-0.30_av-0.05_seed-3``; runs with
+        train options add a digest of them (``..._seed-3_opt-1a2b3c``), so that two runs that
+        differ only in their hyperparameters never share a directory."""
+        name = (
             f"setting-{self.setting}_ped-{self.ped_noise:.2f}"
             f"_av-{self.av_noise:.2f}_seed-{self.seed}"
         )
+        if not self.train_options:
+            return name
+        digest = hashlib.sha1(json.dumps(self.train_options, default=repr).encode()).hexdigest()
+        return f"{name}_opt-{digest[:6]}"
 
     @property
     def trains(self) -> bool:
