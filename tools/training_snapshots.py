@@ -4,14 +4,15 @@ And how far apart are a final policy's Q-values where it decides?
 
     python tools/training_snapshots.py train --out DIR --run 1:0.1:7 --run 2:0.4:6 [--every 500]
     python tools/training_snapshots.py evaluate --out DIR [--episodes 1000]
-    python tools/training_snapshots.py qgaps --out DIR [--episodes 300]
+    python tools/training_snapshots.py qgaps --out DIR [--episodes 300] [--snapshot N]
 
 ``--run SETTING:ALPHA_PED:SEED`` (repeatable). ``train`` writes the usual run directory per run
 (DIR/<setting>_<alpha>_<seed>/: config.json, logs, final models, eval.json) plus
 ``snapshots/ep<N>_<agent>.zip``. ``evaluate`` writes DIR/snapshots.csv: one row per run and
 snapshot with the evaluation's collision, timeout and arrival rates (eta = 0.5 m, fresh
 episodes from the run's evaluation seed). ``qgaps`` plays greedy evaluation episodes with
-each run's final models and writes DIR/qgaps.json: per agent, the gap between its best and
+each run's final models (or its snapshot after N episodes: DIR/qgaps_epN.json) and writes
+DIR/qgaps.json: per agent, the gap between its best and
 second-best Q-value (the margin by which observation noise must move them to flip the
 action), over all its decisions, in the episodes that timed out (their last 5 s) and in the
 2 s before a collision; with the share of decisions that changed from one step to the next.
@@ -121,13 +122,19 @@ def _gap(model, obs: np.ndarray) -> tuple[int, float]:
     return int(np.argmax(q)), float(top[-1] - top[-2])
 
 
-def q_gaps(out: Path, episodes: int) -> None:
+def q_gaps(out: Path, episodes: int, snapshot: int | None = None) -> None:
     summary = {}
     for config_path in sorted(out.glob("*/config.json")):
         run_dir = config_path.parent
         config = json.loads(config_path.read_text(encoding="utf-8"))
         setting = get_setting(config["setting"])
-        models = {a: load_agent(run_dir / f"{a}.zip", agent=a) for a in setting.learners}
+        files = {
+            a: run_dir / (f"{a}.zip" if snapshot is None else f"snapshots/ep{snapshot}_{a}.zip")
+            for a in setting.learners
+        }
+        if not all(path.is_file() for path in files.values()):
+            continue
+        models = {a: load_agent(path, agent=a) for a, path in files.items()}
         env = CrosswalkEnv(
             config=evaluation_config(
                 setting, config["ped_noise"], config["av_noise"], None, "q_gaps"
@@ -196,7 +203,8 @@ def q_gaps(out: Path, episodes: int) -> None:
             },
         }
         print(run_dir.name, json.dumps(summary[run_dir.name]), flush=True)
-    (out / "qgaps.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    name = "qgaps.json" if snapshot is None else f"qgaps_ep{snapshot}.json"
+    (out / name).write_text(json.dumps(summary, indent=2), encoding="utf-8")
 
 
 def main() -> None:
@@ -215,13 +223,14 @@ def main() -> None:
     g = sub.add_parser("qgaps")
     g.add_argument("--out", type=Path, required=True)
     g.add_argument("--episodes", type=int, default=300)
+    g.add_argument("--snapshot", type=int, default=None, help="a snapshot's episode, not the final")
     args = parser.parse_args()
     if args.command == "train":
         train(args.out, args.runs, args.episodes, args.every)
     elif args.command == "evaluate":
         evaluate_snapshots(args.out, args.episodes)
     else:
-        q_gaps(args.out, args.episodes)
+        q_gaps(args.out, args.episodes, args.snapshot)
 
 
 if __name__ == "__main__":
