@@ -563,6 +563,47 @@ def test_members_that_differ_in_shape_form_their_own_stack(tmp_path) -> None:
         FleetTrainer([FleetRun("1", 0.0, out=tmp_path / "bad", hyperparams={"gama": 1})])
 
 
+def test_select_best_keeps_the_best_validated_models(tmp_path) -> None:
+    run = FleetRun("2", 0.1, seed=3, out=tmp_path / "best")
+    train_fleet([run], episodes=6, eval_episodes=5, progress=False, select="best",
+                validate_every=2, validation_episodes=6, **TINY)  # fmt: skip
+    run_dir = tmp_path / "best"
+    with open(run_dir / "validation.csv", newline="", encoding="utf-8") as handle:
+        rows = list(csv.DictReader(handle))
+    assert [int(r["episode"]) for r in rows] == [2, 4, 6] and rows[0]["best"] == "1"
+    chosen = max(int(r["episode"]) for r in rows if r["best"] == "1")
+    status = json.loads((run_dir / "status.json").read_text())
+    assert status["selected"] == {"select": "best", "episode": chosen}
+    for agent in ("av", "pedestrian"):
+        assert (run_dir / f"{agent}.zip").read_bytes() == (
+            run_dir / "best" / f"{agent}.zip"
+        ).read_bytes()
+        final = load_agent(run_dir / "final" / f"{agent}.zip", agent=agent)
+        assert final._episode_num == 6
+        assert load_agent(run_dir / f"{agent}.zip", agent=agent)._episode_num == chosen
+    # the validations are scored as documented, on episodes of their own
+    from highway_crosswalk.training.common import run_seeds, validation_score
+
+    scores = [validation_score({k: float(r[k]) if r[k] else None for k in r if k != "best"})
+              for r in rows]  # fmt: skip
+    assert chosen == [2, 4, 6][min(range(3), key=scores.__getitem__)]
+    assert len({run_seeds(3)["validation"], run_seeds(3)["evaluation"], run_seeds(3)["env"]}) == 3
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["seeds"]["validation"] == run_seeds(3)["validation"]
+
+
+def test_select_final_validates_without_choosing(tmp_path) -> None:
+    run = FleetRun("1", 0.1, seed=3, out=tmp_path / "final")
+    train_fleet([run], episodes=4, eval_episodes=0, progress=False, validate_every=2,
+                validation_episodes=4, **TINY)  # fmt: skip
+    assert (tmp_path / "final" / "validation.csv").is_file()
+    assert not (tmp_path / "final" / "final").exists()
+    status = json.loads((tmp_path / "final" / "status.json").read_text())
+    assert status["selected"] == {"select": "final", "episode": 4}
+    with pytest.raises(ValueError, match=r"Unknown select 'worst'; allowed: \['final', 'best'\]"):
+        FleetTrainer([run], select="worst")
+
+
 def test_bad_arguments_raise_clear_errors(tmp_path) -> None:
     run = FleetRun("1", 0.0, out=tmp_path / "r")
     with pytest.raises(ValueError, match="device must be one of"):
@@ -610,6 +651,21 @@ def test_sweep_trains_runs_of_other_hyperparameters_in_one_fleet(tmp_path) -> No
             json.loads((run_dir / "config.json").read_text())["hyperparameters"]["gamma"] == gamma
         )
         assert "trained in a fleet of 2 runs" in (run_dir / "run.log").read_text()
+
+
+def test_sweep_select_best_through_the_command_line(tmp_path) -> None:
+    from highway_crosswalk.cli import main
+    from highway_crosswalk.experiments.specs import make_specs
+
+    argv = ["sweep", "--settings", "1", "--ped-noise", "0.1", "--seeds", "1", "--episodes", "4",
+            "--eval-episodes", "3", "--out", str(tmp_path), "--workers", "1"]  # fmt: skip
+    assert main([*argv, "--select", "best", "--validate-every", "2"]) == 0
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    assert run_dir.name.startswith("setting-1_ped-0.10_av-0.05_seed-0_opt-")
+    assert json.loads((run_dir / "status.json").read_text())["selected"]["select"] == "best"
+    assert (run_dir / "best" / "av.zip").is_file() and (run_dir / "final" / "av.zip").is_file()
+    with pytest.raises(ValueError, match="need the fleet trainer"):
+        make_specs(["1"], [0.1], 1, trainer="sb3", train_options={"select": "best"})
 
 
 def test_sweep_with_the_fleet_trainer(tmp_path) -> None:

@@ -24,6 +24,7 @@ from highway_crosswalk.envs.settings import (
 from highway_crosswalk.experiments.backends import BACKENDS
 from highway_crosswalk.experiments.specs import TRAINERS, make_specs
 from highway_crosswalk.experiments.sweep import FLEET_DEVICES, default_fleet_device, run_sweep
+from highway_crosswalk.training.common import DEFAULT_VALIDATE_EVERY, SELECTIONS
 
 
 def seeds(text: str) -> int | list[int]:
@@ -126,6 +127,21 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="torch device of the fleet trainer (default: cuda where torch sees a GPU, else cpu)",
     )
+    parser.add_argument(
+        "--select",
+        choices=list(SELECTIONS),
+        default="final",
+        help="which models each run keeps and evaluates: final (the paper's) or best (the best "
+        "of a validation every --validate-every episodes; fleet trainer; its runs go to their "
+        "own directories) (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--validate-every",
+        type=positive_int,
+        default=DEFAULT_VALIDATE_EVERY,
+        metavar="EPISODES",
+        help="training episodes between validations with --select best (default: %(default)s)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -141,6 +157,11 @@ def run(args: argparse.Namespace) -> int:
                 episodes=args.episodes,
                 eval_episodes=args.eval_episodes,
                 trainer=args.trainer or ("sb3" if args.backend == "ray" else "fleet"),
+                train_options=(
+                    {"select": "best", "validate_every": args.validate_every}
+                    if args.select == "best"
+                    else None
+                ),
             )
             outcome = run_sweep(
                 specs,

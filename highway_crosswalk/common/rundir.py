@@ -11,6 +11,8 @@ agent) is a directory::
     tensorboard/<agent>/    TensorBoard event files (SB3 trainer)
     checkpoints/            the SB3 trainer's latest checkpoint
     snapshots/              models saved during training, where asked (``ep<N>_<agent>.zip``)
+    validation.csv          with model selection: each periodic validation (VALIDATION_COLUMNS)
+    best/, final/           with ``select="best"``: the best validated models, the final ones
     eval.json               the final evaluation (eta = 0.5 m), the schema of ``evaluate --json``
     run.log, result.json    in a sweep: everything the run printed, and its record
 
@@ -58,6 +60,18 @@ TRAINING_ENTRIES = (
     "checkpoints.tmp",
     "checkpoints.old",
     "snapshots",
+    "best",
+    "final",
+    "validation.csv",
+)
+#: Columns of a run's validation log (model selection).
+VALIDATION_COLUMNS = (
+    "episode",
+    "collision_rate",
+    "timeout_rate",
+    "av_duration_mean",
+    "ped_duration_mean",
+    "best",
 )
 
 
@@ -161,6 +175,27 @@ class RunDir:
     def snapshot_path(self, agent: str, episodes: int) -> Path:
         """``snapshots/ep<episodes>_<agent>.zip``: a learner's model after ``episodes``."""
         return self.path / "snapshots" / f"ep{episodes}_{agent}.zip"
+
+    def best_model_path(self, agent: str) -> Path:
+        """``best/<agent>.zip``: the learner's best validated model so far."""
+        return self.path / "best" / f"{agent}.zip"
+
+    def final_model_path(self, agent: str) -> Path:
+        """``final/<agent>.zip``: the learner's final model, where the best was selected."""
+        return self.path / "final" / f"{agent}.zip"
+
+    def append_validation(self, episode: int, metrics: Mapping[str, Any], best: bool) -> None:
+        """Add a row to validation.csv (its header first)."""
+        path = self.path / "validation.csv"
+        new = not path.is_file()
+        with path.open("a", newline="", encoding="utf-8") as handle:
+            writer = csv.writer(handle)
+            if new:
+                writer.writerow(VALIDATION_COLUMNS)
+            values = [metrics.get(column) for column in VALIDATION_COLUMNS[1:-1]]
+            writer.writerow(
+                [episode, *("" if v is None else repr(float(v)) for v in values), int(best)]
+            )
 
     def episode_log_path(self, agent: str) -> Path:
         """``<agent>_log.csv``: a learner's per-episode log."""
@@ -374,7 +409,11 @@ def training_config(
         "ped_noise": float(ped_noise),
         "av_noise": float(av_noise),
         "seed": int(seed),
-        "seeds": {k: int(v) for k, v in seeds.items() if k in ("env", "evaluation", *learners)},
+        "seeds": {
+            k: int(v)
+            for k, v in seeds.items()
+            if k in ("env", "evaluation", "validation", *learners)
+        },
         "episodes": int(episodes),
         "learners": list(learners),
         "hyperparameters": dict(hyperparameters),

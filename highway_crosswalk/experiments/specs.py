@@ -24,6 +24,8 @@ from highway_crosswalk.envs.settings import (
 #: The trainers of settings 1 and 2: the fleet (:mod:`highway_crosswalk.training.fleet`, many
 #: runs batched in one process) and SB3 (:mod:`highway_crosswalk.training.sb3`, one run each).
 TRAINERS = ("fleet", "sb3")
+#: Train options only the fleet trainer takes (model selection, snapshots).
+FLEET_ONLY_OPTIONS = ("select", "validate_every", "validation_episodes", "snapshot_every")
 
 
 @dataclass(frozen=True)
@@ -109,6 +111,11 @@ def make_specs(
     names = [get_setting(s).name for s in settings]
     check_choice("trainer", trainer, TRAINERS)
     options = tuple(sorted((train_options or {}).items()))
+    if trainer != "fleet" and any(key in dict(options) for key in FLEET_ONLY_OPTIONS):
+        raise ValueError(
+            f"The train options {sorted(FLEET_ONLY_OPTIONS)} need the fleet trainer; got "
+            f"trainer {trainer!r}."
+        )
     return [
         RunSpec(name, noise, av_noise, seed, episodes, eval_episodes, trainer, options)
         for name in dict.fromkeys(names)

@@ -25,6 +25,13 @@ DEFAULT_CHECKPOINT_EVERY = 250
 PEDESTRIAN_SEED_OFFSET = 10_000
 #: Offset added to the training seed for the final evaluation, so it sees fresh episodes.
 EVAL_SEED_OFFSET = 1_000_000
+#: Offset for the periodic validations of model selection: episodes disjoint from both the
+#: training's and the final evaluation's.
+VALIDATION_SEED_OFFSET = 3_000_000
+#: How a run's trained models are chosen: its final ones (the paper's) or the best validated.
+SELECTIONS = ("final", "best")
+#: Training episodes between validations where the best models are selected, by default.
+DEFAULT_VALIDATE_EVERY = 500
 
 
 @dataclass
@@ -50,6 +57,7 @@ def run_seeds(seed: int) -> dict[str, int]:
         "av": seed,
         "pedestrian": seed + PEDESTRIAN_SEED_OFFSET,
         "evaluation": seed + EVAL_SEED_OFFSET,
+        "validation": seed + VALIDATION_SEED_OFFSET,
     }
 
 
@@ -125,6 +133,40 @@ def run_config(
         sys.argv,
         **extra,
     )
+
+
+def validation_score(metrics: Mapping[str, Any]) -> tuple[float, float, float]:
+    """How good a validated policy is, smaller being better: its share of failed episodes
+    (collisions and timeouts), then its collision rate, then the AV's time to goal."""
+    duration = metrics.get("av_duration_mean")
+    failed = float(metrics["collision_rate"]) + float(metrics["timeout_rate"])
+    return (
+        failed,
+        float(metrics["collision_rate"]),
+        float("inf") if duration is None else float(duration),
+    )
+
+
+def validate(
+    setting: Setting,
+    ped_noise: float,
+    av_noise: float,
+    seed: int,
+    models: Mapping[str, Any],
+    episodes: int,
+) -> dict[str, Any]:
+    """Evaluate ``models`` (policies in memory) on the run's validation episodes (eta =
+    0.5 m); ``EvaluationResult.to_dict()``."""
+    return evaluate(
+        setting.name,
+        ped_noise=ped_noise,
+        av_noise=av_noise,
+        episodes=episodes,
+        seed=run_seeds(seed)["validation"],
+        av_model=models["av"],
+        ped_model=models.get("pedestrian"),
+        progress=False,
+    ).to_dict()
 
 
 def final_evaluation(

@@ -29,7 +29,16 @@ if TYPE_CHECKING:
 #: Version of the fleet checkpoint's layout (what :func:`load_checkpoint` reads).
 CHECKPOINT_FORMAT = 2
 #: What a run takes over from the checkpoint's copy of it.
-_RUN_FIELDS = ("env", "done", "obs", "active", "stats", "start_episode")
+_RUN_FIELDS = (
+    "env",
+    "done",
+    "obs",
+    "active",
+    "stats",
+    "start_episode",
+    "best_score",
+    "best_episode",
+)
 
 
 class CheckpointMismatch(ValueError):
@@ -61,6 +70,7 @@ def fingerprint(trainer: FleetTrainer) -> dict[str, Any]:
                 for s in trainer.runs
             ],
             "eval_episodes": trainer.eval_episodes,
+            "selection": [trainer.select, trainer.validate_every, trainer.validation_episodes],
         }
     )
 
@@ -169,7 +179,7 @@ def load_checkpoint(trainer: FleetTrainer, path: str | os.PathLike[str]) -> None
         fleet.net.device = th.device(trainer.device)
     for state, saved in zip(trainer.runs, payload["runs"], strict=True):
         for name in _RUN_FIELDS:
-            setattr(state, name, getattr(saved, name))
+            setattr(state, name, getattr(saved, name, getattr(state, name)))
         state.logs = state.rundir.open_episode_logs(state.agents, keep=state.done)
     trainer.seconds_before = float(payload["seconds"])
 

@@ -71,6 +71,10 @@ class RunState:
     stats: dict[str, dict[str, float]] = field(default_factory=dict)
     logs: dict[str, EpisodeLog] = field(default_factory=dict)
     start_episode: bool = True
+    best_score: list[float] | None = None
+    """The best validation's score so far (model selection), None before the first."""
+    best_episode: int | None = None
+    """The run's episodes at that validation."""
 
     def __getstate__(self) -> dict[str, Any]:
         """Pickled (fleet checkpoints) without the open log files."""

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -40,7 +41,7 @@ import torch as th
 from tqdm.auto import tqdm
 
 from highway_crosswalk.agents.dqn import CrosswalkDQN
-from highway_crosswalk.common.checks import check_int, check_positive_int
+from highway_crosswalk.common.checks import check_choice, check_int, check_positive_int
 from highway_crosswalk.common.interrupts import deferred_interrupt
 from highway_crosswalk.common.rundir import EpisodeRecord, RunDir
 from highway_crosswalk.envs.actions import AGENT_INDEX
@@ -50,11 +51,15 @@ from highway_crosswalk.envs.settings import (
     get_setting,
 )
 from highway_crosswalk.training.common import (
+    DEFAULT_VALIDATE_EVERY,
+    SELECTIONS,
     TrainingResult,
     final_evaluation,
     learner_spaces,
     make_training_env,
     run_config,
+    validate,
+    validation_score,
 )
 from highway_crosswalk.training.fleet import checkpoint as fleet_checkpoint
 from highway_crosswalk.training.fleet.checkpoint import CheckpointMismatch
@@ -103,6 +108,16 @@ class FleetTrainer:
     :param snapshot_every: also save each learner's model every this many episodes of its run,
         as ``RUN/snapshots/ep<episodes>_<agent>.zip`` (default None: no snapshots), to see when
         in training a run learns or degrades.
+    :param select: which models a run keeps as ``av.zip`` / ``pedestrian.zip`` and evaluates:
+        'final' (default, the paper's: the models after the last episode) or 'best' (the
+        models of the best periodic validation, :func:`~highway_crosswalk.training.common.
+        validation_score`; the final ones go to ``RUN/final/``).
+    :param validate_every: validate each run every this many of its episodes, and after its
+        last (default None: never; 500 where ``select="best"``), on ``validation_episodes``
+        episodes from the run's validation seed, disjoint from the final evaluation's; each
+        validation is a row of ``RUN/validation.csv`` and the best models so far are kept in
+        ``RUN/best/``.
+    :param validation_episodes: episodes of each validation (default 500).
     :param hyperparams: :class:`CrosswalkDQN` arguments for every learner (fleet-wide).
     :raises ValueError: for a bad run, setting, device or hyperparameter, or a run directory
         that already holds a run (without ``overwrite``).
@@ -123,6 +138,9 @@ class FleetTrainer:
         checkpoint_every: float = 600.0,
         resume: bool = False,
         snapshot_every: int | None = None,
+        select: str = "final",
+        validate_every: int | None = None,
+        validation_episodes: int = 500,
         **hyperparams: Any,
     ) -> None:
         if not runs:
@@ -161,6 +179,13 @@ class FleetTrainer:
         self.snapshot_every = (
             None if snapshot_every is None else check_positive_int("snapshot_every", snapshot_every)
         )
+        self.select = check_choice("select", select, SELECTIONS)
+        if validate_every is None and select == "best":
+            validate_every = DEFAULT_VALIDATE_EVERY
+        self.validate_every = (
+            None if validate_every is None else check_positive_int("validate_every", validate_every)
+        )
+        self.validation_episodes = check_positive_int("validation_episodes", validation_episodes)
         self.overwrite = overwrite
         if torch_threads is not None:
             th.set_num_threads(int(torch_threads))
@@ -306,6 +331,33 @@ class FleetTrainer:
                 path = state.rundir.snapshot_path(agent, state.done)
                 path.parent.mkdir(exist_ok=True)
                 self.run_model(state, agent).save(path)
+        if self.validate_every and (
+            state.done % self.validate_every == 0 or state.done == state.episodes
+        ):
+            self._validate(state)
+
+    def _validate(self, state: RunState) -> None:
+        """Validate the run's learners as they are now; keep them in RUN/best/ if they are
+        the best so far."""
+        run = state.run
+        models = {agent: self.run_model(state, agent) for agent in state.agents}
+        metrics = validate(
+            state.setting,
+            float(run.ped_noise),
+            float(run.av_noise),
+            int(run.seed),
+            models,
+            self.validation_episodes,
+        )
+        score = validation_score(metrics)
+        best = state.best_score is None or score < tuple(state.best_score)
+        if best:
+            state.best_score, state.best_episode = list(score), state.done
+            for agent, model in models.items():
+                path = state.rundir.best_model_path(agent)
+                path.parent.mkdir(exist_ok=True)
+                model.save(path)
+        state.rundir.append_validation(state.done, metrics, best)
 
     def step(self) -> int:
         """One joint step of every unfinished run; returns how many episodes ended."""
@@ -498,7 +550,12 @@ class FleetTrainer:
         for agent in state.agents:
             model = self.run_model(state, agent)
             paths[agent] = rundir.model_path(agent)
-            model.save(paths[agent])
+            if self.select == "best" and state.best_episode is not None:
+                rundir.final_model_path(agent).parent.mkdir(exist_ok=True)
+                model.save(rundir.final_model_path(agent))
+                shutil.copyfile(rundir.best_model_path(agent), paths[agent])
+            else:
+                model.save(paths[agent])
         evaluation = None
         if self.eval_episodes > 0:
             evaluation = final_evaluation(
@@ -516,6 +573,10 @@ class FleetTrainer:
             state.episodes,
             True,
             trainer="fleet",
+            selected={
+                "select": self.select,
+                "episode": state.best_episode if self.select == "best" else state.done,
+            },  # fmt: skip
             timesteps={
                 a: int(self._learner(state, a)[0].num_timesteps[state.members[a]])
                 for a in state.agents
