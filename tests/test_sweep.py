@@ -390,3 +390,13 @@ def test_runs_that_differ_only_in_their_options_get_their_own_directories():
     assert plain.run_id == "setting-1_ped-0.10_av-0.05_seed-3"
     ids = {RunSpec("1", 0.1, seed=3, train_options=(("gamma", g),)).run_id for g in (0.9, 0.99)}
     assert len(ids) == 2 and all(i.startswith(plain.run_id + "_opt-") for i in ids)
+
+
+def test_execute_run_records_a_failing_fleet_run(tmp_path):
+    from highway_crosswalk.experiments.runs import execute_run
+
+    spec = RunSpec("1", 0.1, episodes=2, eval_episodes=2, train_options=(("gama", 0.9),))
+    record = execute_run(spec, tmp_path / spec.run_id)
+    assert record["status"] == "failed" and "gama" in record["error"]
+    assert json.loads((tmp_path / spec.run_id / "result.json").read_text())["status"] == "failed"
+    assert "Traceback" in (tmp_path / spec.run_id / "run.log").read_text()

@@ -49,18 +49,6 @@ def check_positive_int(name: str, value: Any) -> int:
     return check_int(name, value, 1)
 
 
-def check_positive_number(name: str, value: Any) -> float:
-    """A finite number > 0 (a duration, a rate)."""
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, _NUMBER_TYPES)
-        or not math.isfinite(value)
-        or not value > 0
-    ):
-        raise ValueError(f"{name} must be a finite number > 0; got {value!r}.")
-    return float(value)
-
-
 def check_choice(name: str, value: Any, allowed: Any) -> Any:
     """One of ``allowed``."""
     if value not in allowed:

@@ -18,6 +18,7 @@ from highway_crosswalk.agents.hyperparams import DEFAULTS
 from highway_crosswalk.common.files import package_versions
 from highway_crosswalk.common.rundir import RunDir
 from highway_crosswalk.evaluation.evaluator import evaluate
+from highway_crosswalk.experiments.results import failed_record
 from highway_crosswalk.experiments.specs import RunSpec, spec_from_dict
 
 logger = logging.getLogger(__name__)
@@ -108,7 +109,14 @@ def execute_run(spec: RunSpec, run_dir: str | os.PathLike[str]) -> dict[str, Any
     """
     run = RunDir(run_dir)
     if spec.trains and spec.trainer == "fleet":
-        return train_fleet_job([asdict(spec)], [str(run.path)], "cpu", False, 0)[0]
+        try:
+            return train_fleet_job([asdict(spec)], [str(run.path)], "cpu", False, 0)[0]
+        except Exception as caught:  # noqa: BLE001 - recorded as the sweep records a fleet's
+            with _run_log(run) as log:
+                traceback.print_exc(file=log)
+            record = failed_record(asdict(spec), f"fleet failed: {type(caught).__name__}: {caught}")
+            run.write_result(record)
+            return record
     start = time.perf_counter()
     metrics, error = None, ""
     with _run_log(run) as log:
