@@ -1034,3 +1034,16 @@ def test_interrupt_checkpoints_between_joint_steps_and_resume_finishes(
             assert _log(tmp_path / "cut" / run / f"{agent}_log.csv") == _log(
                 tmp_path / "whole" / run / f"{agent}_log.csv"
             )
+
+
+def test_a_fingerprint_without_model_selection_is_that_of_the_final_models(tmp_path) -> None:
+    from highway_crosswalk.training.fleet.checkpoint import _by_name, fingerprint
+
+    trainer = FleetTrainer([FleetRun("1", 0.0, out=tmp_path / "a")], progress=False, **TINY)
+    ours = fingerprint(trainer)
+    older = {key: value for key, value in ours.items() if key != "selection"}
+    assert _by_name(older) == ours
+    best = FleetTrainer(
+        [FleetRun("1", 0.0, out=tmp_path / "b")], progress=False, select="best", **TINY
+    )
+    assert _by_name(older)["selection"] != fingerprint(best)["selection"]

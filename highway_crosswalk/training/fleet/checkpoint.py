@@ -75,12 +75,17 @@ def fingerprint(trainer: FleetTrainer) -> dict[str, Any]:
     )
 
 
+#: The model selection of a fleet whose fingerprint names none: the final models.
+_NO_SELECTION = ["final", None, 500]
+
+
 def _by_name(fingerprint: Mapping[str, Any]) -> dict[str, Any]:
     """``fingerprint`` with each run's directory reduced to its name (a fingerprint may name
-    it by its whole path)."""
+    it by its whole path), and its model selection the final models where it names none."""
+    fingerprint = {"selection": _NO_SELECTION, **fingerprint}
     runs = fingerprint.get("runs")
     if not isinstance(runs, list):
-        return dict(fingerprint)
+        return fingerprint
     return {
         **fingerprint,
         "runs": [
