@@ -96,31 +96,18 @@ class Learners:
             out[greedy_rows] = self.net.greedy(full)[chosen]
         return out
 
-    def step(
-        self,
-        members: list[int],
-        obs: np.ndarray,
-        next_obs: np.ndarray,
-        actions: np.ndarray,
-        rewards: np.ndarray,
-        dones: np.ndarray,
-        timeouts: np.ndarray,
-    ) -> None:
+    def step(self, members: list[int], *transition: np.ndarray) -> None:
         """Store one transition per member, count it, update targets that are due and take
         one gradient step for each member past ``learning_starts`` (run_episode's order).
 
         :param members: member indices [M].
-        :param obs: observations [M, obs_dim] the actions were taken in.
-        :param next_obs: observations [M, obs_dim] after the step.
-        :param actions: actions taken [M].
-        :param rewards: rewards [M].
-        :param dones: 1 where the member's trajectory ended (terminal or time-out) [M].
-        :param timeouts: 1 where it ended at the timeout [M].
+        :param transition: their transitions as :meth:`FleetReplayBuffer.add` takes them
+            (observations, next observations, actions, rewards, dones, time-outs; [M] each).
         """
         if not members:
             return
         index = np.asarray(members, dtype=np.int64)
-        self.buffer.add(index, obs, next_obs, actions, rewards, dones, timeouts)
+        self.buffer.add(index, *transition)
         self.num_timesteps[index] += 1
         intervals = np.maximum(self.target_update_interval[index], 1)
         due = index[self.num_timesteps[index] % intervals == 0]
