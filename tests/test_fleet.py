@@ -665,7 +665,7 @@ def test_sweep_select_best_through_the_command_line(tmp_path) -> None:
     assert json.loads((run_dir / "status.json").read_text())["selected"]["select"] == "best"
     assert (run_dir / "best" / "av.zip").is_file() and (run_dir / "final" / "av.zip").is_file()
     with pytest.raises(ValueError, match="need the fleet trainer"):
-        make_specs(["1"], [0.1], 1, trainer="sb3", train_options={"select": "best"})
+        make_specs(["1"], [0.1], 1, trainer="sb3", train_options={"snapshot_every": 2})
 
 
 def test_sweep_with_the_fleet_trainer(tmp_path) -> None:

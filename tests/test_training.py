@@ -308,3 +308,23 @@ def test_setting_1_learns_to_avoid_the_rule_pedestrian(tmp_path):
     assert early > 0.1
     assert result.evaluation["collision_rate"] < 0.02
     assert result.evaluation["timeout_rate"] < 0.05
+
+
+def test_train_select_best_keeps_the_best_validation(tmp_path):
+    import csv
+
+    from highway_crosswalk.cli import main
+
+    out = tmp_path / "run"
+    argv = ["train", "--setting", "1", "--ped-noise", "0.1", "--seed", "2", "--episodes", "6",
+            "--out", str(out), "--eval-episodes", "3", "--no-progress", "--no-tensorboard",
+            "--learning-starts", "40", "--select", "best", "--validate-every", "2"]  # fmt: skip
+    assert main(argv) == 0
+    with open(out / "validation.csv", newline="", encoding="utf-8") as handle:
+        rows = list(csv.DictReader(handle))
+    assert [int(r["episode"]) for r in rows] == [2, 4, 6]
+    chosen = max(int(r["episode"]) for r in rows if r["best"] == "1")
+    status = json.loads((out / "status.json").read_text())
+    assert status["selected"] == {"select": "best", "episode": chosen}
+    assert (out / "av.zip").read_bytes() == (out / "best" / "av.zip").read_bytes()
+    assert (out / "final" / "av.zip").is_file()

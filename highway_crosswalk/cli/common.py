@@ -8,6 +8,7 @@ import argparse
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Any
 
 from highway_crosswalk.agents.pretrained import pretrained_path
 from highway_crosswalk.common.checks import (
@@ -18,6 +19,7 @@ from highway_crosswalk.common.checks import (
 )
 from highway_crosswalk.common.rundir import read_run
 from highway_crosswalk.envs.settings import PAPER_AV_NOISE, SETTINGS
+from highway_crosswalk.training.common import DEFAULT_VALIDATE_EVERY, SELECTIONS
 
 #: Errors of the API that are the user's input (a bad value, a missing file) and become
 #: ``<prog> <command>: error: ...`` with exit code 2.
@@ -74,6 +76,32 @@ def add_av_noise(parser: argparse.ArgumentParser) -> None:
         metavar="ALPHA",
         help="alpha_AV (default: %(default)s)",
     )
+
+
+def add_selection(parser: argparse.ArgumentParser) -> None:
+    """``--select final|best`` and ``--validate-every``: which models a run keeps."""
+    parser.add_argument(
+        "--select",
+        choices=list(SELECTIONS),
+        default="final",
+        help="which models each run keeps and evaluates: final (the paper's) or best (the best "
+        "of a validation every --validate-every episodes, on validation episodes of its own) "
+        "(default: %(default)s)",
+    )
+    parser.add_argument(
+        "--validate-every",
+        type=positive_int,
+        default=DEFAULT_VALIDATE_EVERY,
+        metavar="EPISODES",
+        help="training episodes between validations with --select best (default: %(default)s)",
+    )
+
+
+def selection_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The trainer's keyword arguments for :func:`add_selection`'s options (none for final)."""
+    if args.select == "final":
+        return {}
+    return {"select": args.select, "validate_every": args.validate_every}
 
 
 def add_agent_source(parser: argparse.ArgumentParser, with_run: bool) -> None:

@@ -8,10 +8,12 @@ import sys
 
 from highway_crosswalk.cli.common import (
     add_av_noise,
+    add_selection,
     input_errors,
     non_negative_float,
     non_negative_int,
     positive_int,
+    selection_options,
     setting_name,
 )
 from highway_crosswalk.envs.settings import (
@@ -24,7 +26,6 @@ from highway_crosswalk.envs.settings import (
 from highway_crosswalk.experiments.backends import BACKENDS
 from highway_crosswalk.experiments.specs import TRAINERS, make_specs
 from highway_crosswalk.experiments.sweep import FLEET_DEVICES, default_fleet_device, run_sweep
-from highway_crosswalk.training.common import DEFAULT_VALIDATE_EVERY, SELECTIONS
 
 
 def seeds(text: str) -> int | list[int]:
@@ -127,21 +128,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="torch device of the fleet trainer (default: cuda where torch sees a GPU, else cpu)",
     )
-    parser.add_argument(
-        "--select",
-        choices=list(SELECTIONS),
-        default="final",
-        help="which models each run keeps and evaluates: final (the paper's) or best (the best "
-        "of a validation every --validate-every episodes; fleet trainer; its runs go to their "
-        "own directories) (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--validate-every",
-        type=positive_int,
-        default=DEFAULT_VALIDATE_EVERY,
-        metavar="EPISODES",
-        help="training episodes between validations with --select best (default: %(default)s)",
-    )
+    add_selection(parser)
     parser.set_defaults(func=run)
 
 
@@ -157,11 +144,7 @@ def run(args: argparse.Namespace) -> int:
                 episodes=args.episodes,
                 eval_episodes=args.eval_episodes,
                 trainer=args.trainer or ("sb3" if args.backend == "ray" else "fleet"),
-                train_options=(
-                    {"select": "best", "validate_every": args.validate_every}
-                    if args.select == "best"
-                    else None
-                ),
+                train_options=selection_options(args),
             )
             outcome = run_sweep(
                 specs,

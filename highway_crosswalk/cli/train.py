@@ -12,10 +12,12 @@ from typing import Any
 from highway_crosswalk.agents import hyperparams as hp
 from highway_crosswalk.cli.common import (
     add_av_noise,
+    add_selection,
     input_errors,
     non_negative_float,
     non_negative_int,
     positive_int,
+    selection_options,
 )
 from highway_crosswalk.common.checks import argparse_type, check_int
 from highway_crosswalk.envs.settings import (
@@ -140,6 +142,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard logs")
+    add_selection(parser)
 
     hyper = parser.add_argument_group(
         "hyperparameters", "CrosswalkDQN arguments for every learner (see docs/agents.md)"
@@ -187,6 +190,7 @@ def run(args: argparse.Namespace) -> int:
             checkpoint_every=args.checkpoint_every,
             eval_episodes=args.eval_episodes,
             tensorboard=not args.no_tensorboard,
+            **selection_options(args),
             **hyperparameters_from_args(args),
         )
     models = ", ".join(str(path) for path in result.models.values())

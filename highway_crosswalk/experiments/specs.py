@@ -24,8 +24,8 @@ from highway_crosswalk.envs.settings import (
 #: The trainers of settings 1 and 2: the fleet (:mod:`highway_crosswalk.training.fleet`, many
 #: runs batched in one process) and SB3 (:mod:`highway_crosswalk.training.sb3`, one run each).
 TRAINERS = ("fleet", "sb3")
-#: Train options only the fleet trainer takes (model selection, snapshots).
-FLEET_ONLY_OPTIONS = ("select", "validate_every", "validation_episodes", "snapshot_every")
+#: Train options only the fleet trainer takes.
+FLEET_ONLY_OPTIONS = ("snapshot_every",)
 
 
 @dataclass(frozen=True)

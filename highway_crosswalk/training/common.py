@@ -3,6 +3,7 @@ what a training returns."""
 
 from __future__ import annotations
 
+import shutil
 import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -13,7 +14,7 @@ from gymnasium import spaces
 
 from highway_crosswalk.common.checks import check_noise, check_seed
 from highway_crosswalk.common.files import json_safe
-from highway_crosswalk.common.rundir import training_config
+from highway_crosswalk.common.rundir import RunDir, training_config
 from highway_crosswalk.envs.actions import AGENT_INDEX
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
 from highway_crosswalk.envs.settings import Setting
@@ -167,6 +168,48 @@ def validate(
         ped_model=models.get("pedestrian"),
         progress=False,
     ).to_dict()
+
+
+def validate_and_keep(
+    rundir: RunDir,
+    setting: Setting,
+    ped_noise: float,
+    av_noise: float,
+    seed: int,
+    models: Mapping[str, Any],
+    episodes: int,
+    done: int,
+    best: tuple[list[float], int] | None,
+) -> tuple[list[float], int] | None:
+    """Validate a run's ``models`` after ``done`` episodes (:func:`validate`), log it in
+    validation.csv and keep the models in RUN/best/ if they beat ``best`` (score, episode);
+    returns the best so far."""
+    metrics = validate(setting, ped_noise, av_noise, seed, models, episodes)
+    score = list(validation_score(metrics))
+    better = best is None or score < best[0]
+    if better:
+        for agent, model in models.items():
+            path = rundir.best_model_path(agent)
+            path.parent.mkdir(exist_ok=True)
+            model.save(path)
+    rundir.append_validation(done, metrics, better)
+    return (score, done) if better else best
+
+
+def save_selected(
+    rundir: RunDir, agent: str, model: Any, select: str, best_episode: int | None
+) -> Path:
+    """Save a learner's final ``model`` as the run's model (``select="final"``), or, with
+    ``select="best"`` and a validation done, keep it in RUN/final/ and the best as the run's
+    model; returns the run's model path."""
+    path = rundir.model_path(agent)
+    if select == "best" and best_episode is not None:
+        rundir.final_model_path(agent).parent.mkdir(exist_ok=True)
+        model.save(rundir.final_model_path(agent))
+        shutil.copyfile(rundir.best_model_path(agent), path)
+    else:
+        model.save(path)
+    return path
 
 
 def final_evaluation(

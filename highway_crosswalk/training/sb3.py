@@ -37,7 +37,7 @@ from tqdm.auto import tqdm
 
 from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.agents.hyperparams import resolve_hyperparams
-from highway_crosswalk.common.checks import check_int, check_positive_int
+from highway_crosswalk.common.checks import check_choice, check_int, check_positive_int
 from highway_crosswalk.common.files import write_json
 from highway_crosswalk.common.rundir import EpisodeRecord, RunDir
 from highway_crosswalk.envs.actions import AGENT_INDEX
@@ -51,6 +51,8 @@ from highway_crosswalk.envs.settings import (
 )
 from highway_crosswalk.training.common import (
     DEFAULT_CHECKPOINT_EVERY,
+    DEFAULT_VALIDATE_EVERY,
+    SELECTIONS,
     TrainingResult,
     check_run_arguments,
     final_evaluation,
@@ -58,6 +60,8 @@ from highway_crosswalk.training.common import (
     make_training_env,
     run_config,
     run_seeds,
+    save_selected,
+    validate_and_keep,
 )
 
 #: config.json keys a resumed run must share with the run it continues.
@@ -186,6 +190,9 @@ def train(
     torch_threads: int | None = 1,
     tensorboard: bool = True,
     callback: Callable[[int, dict[str, EpisodeRecord]], bool | None] | None = None,
+    select: str = "final",
+    validate_every: int | None = None,
+    validation_episodes: int = 500,
     **hyperparams: Any,
 ) -> TrainingResult:
     """Train the level-2 agent(s) of ``setting`` and write the run directory ``out``.
@@ -211,6 +218,13 @@ def train(
     :param tensorboard: write TensorBoard logs to RUN/tensorboard (default True).
     :param callback: called after every episode with (episodes done, records by agent);
         returning False stops the run there without a final checkpoint, like an interruption.
+    :param select: which models the run keeps and evaluates: 'final' (default, the paper's)
+        or 'best' (the best periodic validation's; the final ones go to RUN/final/), as the
+        fleet's :class:`~highway_crosswalk.training.fleet.trainer.FleetTrainer`.
+    :param validate_every: episodes between validations (default None: none; 500 where
+        ``select="best"``); each is a row of RUN/validation.csv.
+    :param validation_episodes: episodes of each validation (default 500), from the run's
+        validation seed.
     :param hyperparams: :class:`CrosswalkDQN` arguments for every learner (e.g. ``gamma=0.95``);
         see :data:`highway_crosswalk.agents.hyperparams.DEFAULTS`.
     :raises ValueError: for a bad argument or a run directory that must not be touched.
@@ -220,6 +234,12 @@ def train(
     episodes = check_positive_int("episodes", episodes)
     checkpoint_every = check_positive_int("checkpoint_every", checkpoint_every)
     eval_episodes = check_int("eval_episodes", eval_episodes, 0)
+    check_choice("select", select, SELECTIONS)
+    if validate_every is None and select == "best":
+        validate_every = DEFAULT_VALIDATE_EVERY
+    if validate_every is not None:
+        validate_every = check_positive_int("validate_every", validate_every)
+    validation_episodes = check_positive_int("validation_episodes", validation_episodes)
     hyper = resolve_hyperparams(hyperparams)
     env = make_training_env(setting, ped_noise, av_noise)
     agents = tuple(setting.learners)
@@ -261,6 +281,7 @@ def train(
         env.reset(seed=seeds["env"])  # creates the generator; its state comes from the checkpoint
         env.np_random.bit_generator.state = state["env_rng"]
         recent = deque(state["recent_collisions"], maxlen=100)
+        best = None if state.get("best") is None else (state["best"][0], int(state["best"][1]))
     else:
         models = {}
         for agent in agents:
@@ -274,6 +295,7 @@ def train(
             )
         done = 0
         recent = deque(maxlen=100)
+        best = None
     logs = run.open_episode_logs(agents, keep=done if resuming else None)
     run.write_config(config)
     run.write_status(done, episodes, finished=False, trainer="sb3")
@@ -293,6 +315,7 @@ def train(
                 "episodes_done": episodes_done,
                 "env_rng": env.np_random.bit_generator.state,
                 "recent_collisions": list(recent),
+                "best": None if best is None else list(best),
                 "timesteps": {a: m.num_timesteps for a, m in models.items()},
                 "epsilon": {a: m.current_epsilon() for a, m in models.items()},
             },
@@ -328,6 +351,10 @@ def train(
                 eps=f"{records[agents[0]].epsilon:.3f}",
                 refresh=False,
             )
+            if validate_every and (done % validate_every == 0 or done == episodes):
+                best = validate_and_keep(
+                    run, setting, ped_noise, av_noise, seed, models, validation_episodes, done, best
+                )
             if done % checkpoint_every == 0 or done == episodes:
                 for log in logs.values():
                     log.flush()
@@ -345,10 +372,11 @@ def train(
     if stopped:
         return TrainingResult(run.path, done, {}, None, finished=False)
 
-    paths = {}
-    for agent, model in models.items():
-        paths[agent] = run.model_path(agent)
-        model.save(paths[agent])
+    best_episode = None if best is None else best[1]
+    paths = {
+        agent: save_selected(run, agent, model, select, best_episode)
+        for agent, model in models.items()
+    }
     evaluation = None
     if eval_episodes > 0:
         evaluation = final_evaluation(
@@ -360,6 +388,7 @@ def train(
         episodes,
         finished=True,
         trainer="sb3",
+        selected={"select": select, "episode": best_episode if select == "best" else done},
         timesteps={a: m.num_timesteps for a, m in models.items()},
         last_session_seconds=round(elapsed, 3),
     )

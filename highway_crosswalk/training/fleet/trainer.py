@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import shutil
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -58,8 +57,8 @@ from highway_crosswalk.training.common import (
     learner_spaces,
     make_training_env,
     run_config,
-    validate,
-    validation_score,
+    save_selected,
+    validate_and_keep,
 )
 from highway_crosswalk.training.fleet import checkpoint as fleet_checkpoint
 from highway_crosswalk.training.fleet.checkpoint import CheckpointMismatch
@@ -340,24 +339,22 @@ class FleetTrainer:
         """Validate the run's learners as they are now; keep them in RUN/best/ if they are
         the best so far."""
         run = state.run
-        models = {agent: self.run_model(state, agent) for agent in state.agents}
-        metrics = validate(
+        best = (
+            None if state.best_score is None else (state.best_score, int(state.best_episode or 0))
+        )
+        best = validate_and_keep(
+            state.rundir,
             state.setting,
             float(run.ped_noise),
             float(run.av_noise),
             int(run.seed),
-            models,
+            {agent: self.run_model(state, agent) for agent in state.agents},
             self.validation_episodes,
+            state.done,
+            best,
         )
-        score = validation_score(metrics)
-        best = state.best_score is None or score < tuple(state.best_score)
-        if best:
-            state.best_score, state.best_episode = list(score), state.done
-            for agent, model in models.items():
-                path = state.rundir.best_model_path(agent)
-                path.parent.mkdir(exist_ok=True)
-                model.save(path)
-        state.rundir.append_validation(state.done, metrics, best)
+        if best is not None:
+            state.best_score, state.best_episode = best
 
     def step(self) -> int:
         """One joint step of every unfinished run; returns how many episodes ended."""
@@ -546,16 +543,12 @@ class FleetTrainer:
     def _finish(self, state: RunState, session: float, until: float) -> TrainingResult:
         """Save the run's models, evaluate them and mark it finished."""
         rundir, run = state.rundir, state.run
-        paths = {}
-        for agent in state.agents:
-            model = self.run_model(state, agent)
-            paths[agent] = rundir.model_path(agent)
-            if self.select == "best" and state.best_episode is not None:
-                rundir.final_model_path(agent).parent.mkdir(exist_ok=True)
-                model.save(rundir.final_model_path(agent))
-                shutil.copyfile(rundir.best_model_path(agent), paths[agent])
-            else:
-                model.save(paths[agent])
+        paths = {
+            agent: save_selected(
+                rundir, agent, self.run_model(state, agent), self.select, state.best_episode
+            )
+            for agent in state.agents
+        }
         evaluation = None
         if self.eval_episodes > 0:
             evaluation = final_evaluation(
