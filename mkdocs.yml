@@ -36,6 +36,7 @@ nav:
       - Train setting 2: tutorials/train-setting-2.md
       - Record a video: tutorials/record-a-video.md
       - Run a sweep (local and Ray): tutorials/sweep.md
+      - Search the hyperparameters: tutorials/tune.md
       - The PettingZoo API: tutorials/pettingzoo.md
       - Your own pedestrian policy: tutorials/custom-pedestrian.md
   - Reproduction: reproduction.md

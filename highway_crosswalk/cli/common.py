@@ -15,6 +15,7 @@ from highway_crosswalk.common.checks import (
     argparse_type,
     check_noise,
     check_positive_int,
+    check_positive_number,
     check_seed,
 )
 from highway_crosswalk.common.rundir import read_run
@@ -49,10 +50,23 @@ def input_errors(kinds: tuple[type[Exception], ...] = INPUT_ERRORS) -> Iterator[
 
 #: argparse type: a noise level, a finite number >= 0.
 non_negative_float = argparse_type(check_noise)
+#: argparse type: a finite number > 0 (seconds).
+positive_float = argparse_type(check_positive_number)
 #: argparse type: a count, an integer >= 1.
 positive_int = argparse_type(check_positive_int, int)
 #: argparse type: a seed, an integer >= 0.
 non_negative_int = argparse_type(check_seed, int)
+
+
+def seeds(text: str) -> int | list[int]:
+    """argparse type: a count of seeds ``N`` (0 .. N-1) or an inclusive range ``A-B``."""
+    first, dash, last = text.partition("-")
+    if not dash:
+        return positive_int(text)
+    low, high = non_negative_int(first), non_negative_int(last)
+    if high < low:
+        raise argparse.ArgumentTypeError(f"expected a range A-B with A <= B, got {text!r}")
+    return list(range(low, high + 1))
 
 
 def setting_name(text: str) -> str:

@@ -15,7 +15,7 @@ import sys
 from collections.abc import Sequence
 
 from highway_crosswalk import __version__
-from highway_crosswalk.cli import analyse, demo, evaluate, plot, report, sweep, train, video
+from highway_crosswalk.cli import analyse, demo, evaluate, plot, report, sweep, train, tune, video
 from highway_crosswalk.cli.common import AddCommand, Parser, UsageError
 
 #: The commands' ``add`` functions, in the order ``--help`` lists them.
@@ -25,6 +25,7 @@ COMMANDS: list[AddCommand] = [
     train.add,
     video.add,
     sweep.add,
+    tune.add,
     plot.add,
     analyse.add,
     report.add,

@@ -11,8 +11,8 @@ from highway_crosswalk.cli.common import (
     add_selection,
     input_errors,
     non_negative_float,
-    non_negative_int,
     positive_int,
+    seeds,
     selection_options,
     setting_name,
 )
@@ -26,17 +26,6 @@ from highway_crosswalk.envs.settings import (
 from highway_crosswalk.experiments.backends import BACKENDS
 from highway_crosswalk.experiments.specs import TRAINERS, make_specs
 from highway_crosswalk.experiments.sweep import FLEET_DEVICES, default_fleet_device, run_sweep
-
-
-def seeds(text: str) -> int | list[int]:
-    """argparse type: a count of seeds ``N`` (0 .. N-1) or an inclusive range ``A-B``."""
-    first, dash, last = text.partition("-")
-    if not dash:
-        return positive_int(text)
-    low, high = non_negative_int(first), non_negative_int(last)
-    if high < low:
-        raise argparse.ArgumentTypeError(f"expected a range A-B with A <= B, got {text!r}")
-    return list(range(low, high + 1))
 
 
 def add(subparsers: argparse._SubParsersAction) -> None:

@@ -31,6 +31,18 @@ def check_noise(name: str, value: Any) -> float:
     return float(value)
 
 
+def check_positive_number(name: str, value: Any) -> float:
+    """A finite number > 0 (a duration, a rate)."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, _NUMBER_TYPES)
+        or not math.isfinite(value)
+        or value <= 0
+    ):
+        raise ValueError(f"{name} must be a finite number > 0; got {value!r}.")
+    return float(value)
+
+
 def check_int(name: str, value: Any, low: int = 0) -> int:
     """An integer >= ``low`` (0 for seeds, 1 for counts); booleans are refused."""
     if isinstance(value, bool) or not isinstance(value, _INTEGER_TYPES) or value < low:

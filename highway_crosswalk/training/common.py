@@ -180,10 +180,10 @@ def validate_and_keep(
     episodes: int,
     done: int,
     best: tuple[list[float], int] | None,
-) -> tuple[list[float], int] | None:
+) -> tuple[tuple[list[float], int] | None, dict[str, Any]]:
     """Validate a run's ``models`` after ``done`` episodes (:func:`validate`), log it in
     validation.csv and keep the models in RUN/best/ if they beat ``best`` (score, episode);
-    returns the best so far."""
+    returns the best so far and the validation's metrics."""
     metrics = validate(setting, ped_noise, av_noise, seed, models, episodes)
     score = list(validation_score(metrics))
     better = best is None or score < best[0]
@@ -193,7 +193,7 @@ def validate_and_keep(
             path.parent.mkdir(exist_ok=True)
             model.save(path)
     rundir.append_validation(done, metrics, better)
-    return (score, done) if better else best
+    return ((score, done) if better else best), metrics
 
 
 def save_selected(

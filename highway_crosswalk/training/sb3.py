@@ -352,7 +352,7 @@ def train(
                 refresh=False,
             )
             if validate_every and (done % validate_every == 0 or done == episodes):
-                best = validate_and_keep(
+                best, _ = validate_and_keep(
                     run, setting, ped_noise, av_noise, seed, models, validation_episodes, done, best
                 )
             if done % checkpoint_every == 0 or done == episodes:

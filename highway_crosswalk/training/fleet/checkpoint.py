@@ -38,6 +38,7 @@ _RUN_FIELDS = (
     "start_episode",
     "best_score",
     "best_episode",
+    "stopped",
 )
 
 

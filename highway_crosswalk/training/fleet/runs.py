@@ -75,6 +75,13 @@ class RunState:
     """The best validation's score so far (model selection), None before the first."""
     best_episode: int | None = None
     """The run's episodes at that validation."""
+    stopped: bool = False
+    """Stopped before its episodes (:meth:`FleetTrainer.stop_run`, e.g. a pruned trial)."""
+
+    @property
+    def training(self) -> bool:
+        """Whether the run still has episodes to train."""
+        return not self.stopped and self.done < self.episodes
 
     def __getstate__(self) -> dict[str, Any]:
         """Pickled (fleet checkpoints) without the open log files."""

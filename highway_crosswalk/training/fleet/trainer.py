@@ -31,7 +31,7 @@ from __future__ import annotations
 import contextlib
 import os
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -117,6 +117,10 @@ class FleetTrainer:
         validation is a row of ``RUN/validation.csv`` and the best models so far are kept in
         ``RUN/best/``.
     :param validation_episodes: episodes of each validation (default 500).
+    :param on_validation: called after each validation as ``on_validation(run, episodes,
+        metrics)`` (the run's index in ``runs``, its episodes so far, the validation's
+        ``EvaluationResult.to_dict()``), e.g. to report a trial's intermediate value; it may
+        call :meth:`stop_run`. Default None.
     :param hyperparams: :class:`CrosswalkDQN` arguments for every learner (fleet-wide).
     :raises ValueError: for a bad run, setting, device or hyperparameter, or a run directory
         that already holds a run (without ``overwrite``).
@@ -140,6 +144,7 @@ class FleetTrainer:
         select: str = "final",
         validate_every: int | None = None,
         validation_episodes: int = 500,
+        on_validation: Callable[[int, int, dict[str, Any]], None] | None = None,
         **hyperparams: Any,
     ) -> None:
         if not runs:
@@ -185,6 +190,7 @@ class FleetTrainer:
             None if validate_every is None else check_positive_int("validate_every", validate_every)
         )
         self.validation_episodes = check_positive_int("validation_episodes", validation_episodes)
+        self.on_validation = on_validation
         self.overwrite = overwrite
         if torch_threads is not None:
             th.set_num_threads(int(torch_threads))
@@ -321,11 +327,7 @@ class FleetTrainer:
             )
         state.done += 1
         state.start_episode = True
-        if (
-            self.snapshot_every
-            and state.done % self.snapshot_every == 0
-            and state.done < state.episodes
-        ):
+        if self.snapshot_every and state.done % self.snapshot_every == 0 and state.training:
             for agent in state.agents:
                 path = state.rundir.snapshot_path(agent, state.done)
                 path.parent.mkdir(exist_ok=True)
@@ -342,7 +344,7 @@ class FleetTrainer:
         best = (
             None if state.best_score is None else (state.best_score, int(state.best_episode or 0))
         )
-        best = validate_and_keep(
+        best, metrics = validate_and_keep(
             state.rundir,
             state.setting,
             float(run.ped_noise),
@@ -355,6 +357,17 @@ class FleetTrainer:
         )
         if best is not None:
             state.best_score, state.best_episode = best
+        if self.on_validation is not None:
+            self.on_validation(self.runs.index(state), state.done, metrics)
+
+    def stop_run(self, index: int) -> None:
+        """Stop run ``index`` (of ``runs``) where it is: it trains no more episodes (an
+        episode in progress is dropped), and :meth:`train` saves its models as they are,
+        skips its final evaluation and marks it unfinished. Between joint steps, or from
+        ``on_validation``."""
+        state = self.runs[index]
+        state.stopped = True
+        state.start_episode = True
 
     def step(self) -> int:
         """One joint step of every unfinished run; returns how many episodes ended."""
@@ -362,7 +375,7 @@ class FleetTrainer:
             return self._joint_step()
 
     def _joint_step(self) -> int:
-        live = [s for s in self.runs if s.done < s.episodes]
+        live = [s for s in self.runs if s.training]
         for state in live:
             if state.start_episode:
                 self._start_episode(state)
@@ -474,7 +487,7 @@ class FleetTrainer:
         """Joint steps until every run is done; checkpoints when due and on an interrupt."""
         last_checkpoint = start
         try:
-            while any(s.done < s.episodes for s in self.runs):
+            while any(s.training for s in self.runs):
                 ended = self.step()
                 if ended:
                     bar.update(ended)
@@ -550,7 +563,7 @@ class FleetTrainer:
             for agent in state.agents
         }
         evaluation = None
-        if self.eval_episodes > 0:
+        if self.eval_episodes > 0 and not state.stopped:
             evaluation = final_evaluation(
                 state.setting,
                 float(run.ped_noise),
@@ -564,8 +577,9 @@ class FleetTrainer:
         rundir.write_status(
             state.done,
             state.episodes,
-            True,
+            not state.stopped,
             trainer="fleet",
+            stopped=state.stopped,
             selected={
                 "select": self.select,
                 "episode": state.best_episode if self.select == "best" else state.done,
@@ -579,7 +593,9 @@ class FleetTrainer:
             train_seconds=round(self.seconds_before + session, 3),
             trained_until=round(until, 1),
         )
-        return TrainingResult(rundir.path, state.done, paths, evaluation, finished=True)
+        return TrainingResult(
+            rundir.path, state.done, paths, evaluation, finished=not state.stopped
+        )
 
 
 def train_fleet(

@@ -1,0 +1,287 @@
+"""``highway-crosswalk tune``: the hyperparameter search on Optuna, and ``tune report``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from highway_crosswalk.cli.common import (
+    UsageError,
+    add_av_noise,
+    input_errors,
+    non_negative_float,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    seeds,
+    setting_name,
+)
+
+#: The defaults of the search (those of :class:`~highway_crosswalk.experiments.tune.TuneConfig`),
+#: spelled out here so that ``--help`` shows them without importing Optuna.
+DEFAULT_SETTINGS = ["1", "2"]
+DEFAULT_PED_NOISES = [0.1, 0.3]
+DEFAULT_SEEDS = 2
+
+
+def add(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``highway-crosswalk tune`` and ``tune report``."""
+    parser = subparsers.add_parser(
+        "tune",
+        help="hyperparameter search on Optuna: trials trained as fleets, worst seed counted",
+        description=(
+            "Search the DQN hyperparameters with Optuna. Trials are asked for in batches; each "
+            "batch's trials (every setting x alpha_ped x seed of each) train as one fleet, each "
+            "with its own hyperparameters. A trial's value counts the worst seed of each "
+            "(setting, alpha_ped): failure rate (collisions + timeouts) first, the AV's time "
+            "to goal second, compute per learner step last; smaller is better. Validations "
+            "every --validate-every episodes are its intermediate values, from which the "
+            "pruner stops hopeless trials. The study lives in --storage (default "
+            "sqlite:///OUT/tune.db): Ctrl-C or a kill, then the same command, continues it; "
+            "processes sharing one storage (and, on one machine, one OUT) share the study. "
+            "'tune report' writes its tables and figures."
+        ),
+    )
+    _add_study_options(parser)
+    parser.add_argument(
+        "--trials",
+        type=positive_int,
+        default=20,
+        help="trials the study is to hold, finished, pruned or running; a rerun adds only "
+        "the missing ones (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--settings",
+        nargs="+",
+        type=setting_name,
+        choices=["1", "2"],
+        default=DEFAULT_SETTINGS,
+        help="settings every trial trains (default: 1 2)",
+    )
+    parser.add_argument(
+        "--ped-noise",
+        nargs="+",
+        type=non_negative_float,
+        metavar="ALPHA",
+        default=DEFAULT_PED_NOISES,
+        help="alpha_ped levels every trial trains (default: 0.1 0.3)",
+    )
+    add_av_noise(parser)
+    parser.add_argument(
+        "--seeds",
+        type=seeds,
+        default=DEFAULT_SEEDS,
+        help="seeds per (setting, alpha_ped): a count N for 0 .. N-1, or an inclusive range "
+        "A-B (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--episodes",
+        type=positive_int,
+        default=3000,
+        help="training episodes of each trial run (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--eval-episodes",
+        type=positive_int,
+        default=1000,
+        help="final evaluation episodes of each trial run, eta = 0.5 m (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--validate-every",
+        type=positive_int,
+        default=500,
+        metavar="EPISODES",
+        help="episodes between validations, the pruner's intermediate values "
+        "(default: %(default)s)",
+    )
+    parser.add_argument(
+        "--validation-episodes",
+        type=positive_int,
+        default=200,
+        help="episodes of each validation (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--select",
+        choices=["final", "best"],
+        default="final",
+        help="which models each run keeps and is scored on: final (the paper's) or best "
+        "(its best validation) (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--space",
+        metavar="FILE",
+        default=None,
+        help="search space as JSON: {name: {low, high[, log, step, type]} or {choices: [...]} "
+        "to search, or a value to fix} (default: the built-in space; --print-space shows it)",
+    )
+    parser.add_argument(
+        "--print-space",
+        action="store_true",
+        help="print the search space as JSON (a template for --space) and exit",
+    )
+    parser.add_argument(
+        "--batch",
+        type=positive_int,
+        default=4,
+        help="trials trained together as one fleet (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--workers",
+        type=positive_int,
+        default=1,
+        help="worker processes, one fleet and one core each (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--pruner",
+        choices=["median", "none"],
+        default="median",
+        help="median: stop a trial whose intermediate value is worse than the median of the "
+        "finished trials' at the same episode (after 4 finished trials, from a third of the "
+        "training on); none: never (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--seed",
+        type=non_negative_int,
+        default=0,
+        help="the sampler's seed (each batch's TPE sampler is seeded from it and the number "
+        "of trials so far) (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--checkpoint-every",
+        type=positive_float,
+        default=300.0,
+        metavar="SECONDS",
+        help="seconds of training between a batch's fleet checkpoints (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--device",
+        choices=["cpu", "cuda"],
+        default="cpu",
+        help="torch device of the fleets (default: %(default)s)",
+    )
+    parser.set_defaults(func=run)
+    actions = parser.add_subparsers(dest="tune_action", metavar="ACTION")
+    report = actions.add_parser(
+        "report",
+        help="a study's trials table, best trial and figures",
+        description="Write REPORT/trials.csv (one row per trial), REPORT/best.json (the best "
+        "trial, its hyperparameters and runs) and the history, intermediate-value and "
+        "parameter-importance figures.",
+    )
+    _add_study_options(report)
+    report.add_argument(
+        "--report",
+        metavar="DIR",
+        default=None,
+        help="where the report goes (default: OUT/report)",
+    )
+    report.set_defaults(func=run_report)
+
+
+def _add_study_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--out",
+        metavar="DIR",
+        default=None,
+        help="the search's directory: trial runs, batch checkpoints, tune.db (required)",
+    )
+    parser.add_argument(
+        "--study", default="crosswalk", metavar="NAME", help="study name (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--storage",
+        default=None,
+        metavar="URL",
+        help="Optuna storage URL, e.g. sqlite:///tune.db or postgresql://... "
+        "(default: sqlite:///OUT/tune.db)",
+    )
+
+
+def _space(args: argparse.Namespace) -> dict:
+    from highway_crosswalk.experiments.search_space import DEFAULT_SPACE, load_space, space_json
+
+    if args.space is None:
+        return space_json(DEFAULT_SPACE, {})
+    return space_json(*load_space(args.space))
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run or continue the search; exit code 0, 130 after Ctrl-C."""
+    with input_errors((ValueError, RuntimeError)):
+        space = _space(args)
+        if args.print_space:
+            print(json.dumps(space, indent=2))
+            return 0
+        if args.out is None:
+            raise UsageError("--out DIR is required: the search's runs and checkpoints go there")
+        import optuna
+
+        from highway_crosswalk.experiments.tune import TuneConfig, run_tune
+
+        optuna.logging.set_verbosity(optuna.logging.WARNING)  # our bars say what happens
+
+        config = TuneConfig(
+            settings=tuple(args.settings),
+            ped_noises=tuple(args.ped_noise),
+            seeds=tuple(range(args.seeds)) if isinstance(args.seeds, int) else tuple(args.seeds),
+            av_noise=args.av_noise,
+            episodes=args.episodes,
+            eval_episodes=args.eval_episodes,
+            validate_every=args.validate_every,
+            validation_episodes=args.validation_episodes,
+            select=args.select,
+            space=space,
+        )
+        try:
+            outcome = run_tune(
+                config,
+                study_name=args.study,
+                storage=args.storage,
+                trials=args.trials,
+                out=args.out,
+                batch=args.batch,
+                workers=args.workers,
+                pruner=args.pruner,
+                seed=args.seed,
+                device=args.device,
+                checkpoint_every=args.checkpoint_every,
+            )
+        except KeyboardInterrupt:
+            print(
+                "interrupted: the running batches kept their checkpoints; the same command "
+                "continues the study",
+                file=sys.stderr,
+            )
+            return 130
+    print(
+        f"study {outcome.study_name} ({outcome.storage}): {outcome.trials} trial(s) finished, "
+        f"{len(outcome.finished_here)} of them now"
+    )
+    if outcome.best is not None:
+        best = outcome.best
+        print(f"best: trial {best['number']}, value {best['value']:.4f}, {best['params']}")
+    print(f"report: highway-crosswalk tune report --out {args.out} --study {args.study}")
+    return 0
+
+
+def run_report(args: argparse.Namespace) -> int:
+    """Write the report of a study."""
+    if args.out is None and args.storage is None:
+        raise UsageError("give --out DIR (the search's directory) or --storage URL")
+    with input_errors((ValueError, RuntimeError)):
+        from highway_crosswalk.experiments.study import default_storage, load_study
+        from highway_crosswalk.experiments.tune_report import write_tune_report
+
+        storage = args.storage or default_storage(args.out)
+        study = load_study(args.study, storage)
+        where = Path(args.report) if args.report else Path(args.out or ".") / "report"
+        report = write_tune_report(study, where, tune_out=args.out)
+    print(f"{report['trials']} trial(s): {where / 'trials.csv'}")
+    if report["best"] is not None:
+        best = report["best"]
+        print(f"best: trial {best['number']}, value {best['value']:.4f} ({where / 'best.json'})")
+    for why in report["skipped"]:
+        print(f"  not drawn: {why}")
+    return 0
