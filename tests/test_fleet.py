@@ -19,7 +19,8 @@ from highway_crosswalk.agents.hyperparams import resolve_hyperparams
 from highway_crosswalk.common.rundir import LOG_COLUMNS
 from highway_crosswalk.training.fleet import CheckpointMismatch, FleetRun, FleetTrainer, train_fleet
 from highway_crosswalk.training.fleet.buffer import FleetReplayBuffer
-from highway_crosswalk.training.fleet.networks import StackedDQN, _equal_runs
+from highway_crosswalk.training.fleet.networks import StackedDQN
+from highway_crosswalk.training.fleet.numerics import equal_runs
 from highway_crosswalk.training.sb3 import train
 
 OBS_SPACE = spaces.Box(-np.inf, np.inf, (10,), np.float32)
@@ -247,6 +248,53 @@ def test_update_of_all_members_at_once_equals_one_by_one() -> None:
             np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
 
 
+@pytest.mark.parametrize("learning", [[0, 1, 2], [1]])  # everyone / one member (gathered)
+def test_bf16_products_give_the_fp32_update_to_bfloat16_rounding(learning: list[int]) -> None:
+    hyper = resolve_hyperparams({"net_arch": [64, 64]})
+    models = [_model(seed, net_arch=[64, 64]) for seed in (1, 2, 3)]  # type: ignore[arg-type]
+    nets = {p: StackedDQN(3, 10, 6, hyper, precision=p) for p in ("fp32", "bf16")}
+    for net in nets.values():
+        for k, model in enumerate(models):
+            net.load_member(k, model)
+    start = _member_params(nets["fp32"], 0)
+    rng = np.random.default_rng(0)
+    buffer = FleetReplayBuffer(3, CAPACITY, 10, 3, [0.99] * 3, [1, 2, 3])
+    for _ in range(40):
+        buffer.add(
+            np.arange(3), rng.normal(size=(3, 10)), rng.normal(size=(3, 10)),
+            rng.integers(6, size=3), rng.normal(size=3),
+            (rng.random(3) < 0.1).astype(np.float32), np.zeros(3),
+        )  # fmt: skip
+    members = np.array(learning)
+    for step in range(10):
+        inds = rng.integers(0, 40, size=(len(members), BATCH))
+        losses = {
+            p: net.update(members, buffer.get_samples(members, inds)) for p, net in nets.items()
+        }
+        np.testing.assert_allclose(losses["bf16"], losses["fp32"], rtol=3e-2)
+        if step == 0:  # the same weights: the gradients agree in direction and size
+            for a, b in zip(nets["fp32"].grads, nets["bf16"].grads, strict=True):
+                a, b = a[members].flatten(), b[members].flatten()
+                assert th.dot(a, b) / (a.norm() * b.norm()) > 0.98  # a ReLU may flip
+                assert (b.norm() / a.norm()).item() == pytest.approx(1.0, rel=3e-2)
+    low = nets["bf16"]
+    assert all(t.dtype == th.float32 for t in (*low.online, *low.exp_avg, *low.grads))
+    for k in members:  # each learner moved as the fp32 one did, to bfloat16 rounding
+        moved = [b - a for a, b in zip(start, _member_params(nets["fp32"], k), strict=True)]
+        error = [
+            c - b for b, c in
+            zip(_member_params(nets["fp32"], k), _member_params(low, k), strict=True)
+        ]  # fmt: skip
+        assert np.linalg.norm(np.concatenate([e.ravel() for e in error])) < 0.05 * np.linalg.norm(
+            np.concatenate([m.ravel() for m in moved])
+        )
+    for k in set(range(3)) - set(learning):  # the idle members stay bit for bit
+        for a, b in zip(_member_params(low, k), _model_params(models[k], low), strict=True):
+            np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="precision"):
+        StackedDQN(1, 10, 6, hyper, precision="fp16")
+
+
 @pytest.mark.parametrize(
     "gather_share", [0.0, 1.0]
 )  # the idle members computed along / not computed
@@ -298,8 +346,8 @@ def test_members_learning_alone_update_as_a_fleet_of_just_them(
 def test_equal_runs_split_members_by_learning_and_step_count() -> None:
     learns = np.array([True, True, False, True, True, True, True])
     steps = np.array([3, 3, 0, 2, 2, 5, 5])
-    assert _equal_runs(learns, steps) == [(0, 2), (3, 5), (5, 7)]
-    assert _equal_runs(np.zeros(3, dtype=bool), np.zeros(3)) == []
+    assert equal_runs(learns, steps) == [(0, 2), (3, 5), (5, 7)]
+    assert equal_runs(np.zeros(3, dtype=bool), np.zeros(3)) == []
 
 
 @pytest.mark.parametrize(
@@ -714,7 +762,7 @@ def test_sweep_records_a_failed_fleet(tmp_path) -> None:
 
 
 def test_flushed_denormals_is_scoped_and_leaves_the_setting() -> None:
-    from highway_crosswalk.training.fleet.networks import _flushes_denormals, flushed_denormals
+    from highway_crosswalk.training.fleet.numerics import _flushes_denormals, flushed_denormals
 
     if not th.set_flush_denormal(False):
         pytest.skip("this CPU cannot flush denormals")
@@ -938,6 +986,27 @@ def test_checkpoint_of_another_fleet_is_refused(tmp_path) -> None:
         FleetTrainer(
             _fleet_runs(tmp_path), checkpoint=checkpoint, checkpoint_every=0, progress=False
         )
+
+
+def test_bf16_fleet_trains_and_its_checkpoint_resumes_only_in_bf16(tmp_path) -> None:
+    checkpoint = tmp_path / "fleet.ckpt"
+    options = dict(episodes=6, eval_episodes=0, progress=False, checkpoint=checkpoint, **TINY)
+    trainer = FleetTrainer(_fleet_runs(tmp_path), precision="bf16", **options)
+    assert {fleet.net.precision for fleet in trainer.fleets.values()} == {"bf16"}
+    trainer.open_runs()
+    for _ in range(60):  # past learning_starts: bf16 updates
+        trainer.step()
+    assert trainer.fleets["av"].n_updates.sum() > 0
+    trainer.save_checkpoint(checkpoint)
+    trainer._close_logs()
+    config = json.loads((tmp_path / "f2" / "config.json").read_text())
+    assert config["fleet"]["precision"] == "bf16"
+    with pytest.raises(ValueError, match="different fleet.*precision"):
+        FleetTrainer(_fleet_runs(tmp_path), resume=True, **options).train()
+    results = FleetTrainer(_fleet_runs(tmp_path), resume=True, precision="bf16", **options).train()
+    assert all(result.finished for result in results)
+    with pytest.raises(ValueError, match="precision"):
+        FleetTrainer(_fleet_runs(tmp_path), precision="half", progress=False)
 
 
 def test_sweep_resumes_an_interrupted_fleet_from_its_checkpoint(tmp_path) -> None:

@@ -111,6 +111,17 @@ def add_selection(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_precision(parser: argparse.ArgumentParser) -> None:
+    """``--precision fp32|bf16``: the fleet update's matrix products."""
+    parser.add_argument(
+        "--precision",
+        choices=["fp32", "bf16"],
+        default="fp32",
+        help="the fleet update's matrix products: fp32, or bf16 on the CPU's bfloat16 matrix "
+        "units (or a GPU's) with weights, gradients and Adam in float32 (default: %(default)s)",
+    )
+
+
 def selection_options(args: argparse.Namespace) -> dict[str, Any]:
     """The trainer's keyword arguments for :func:`add_selection`'s options (none for final)."""
     if args.select == "final":

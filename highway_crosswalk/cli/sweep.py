@@ -8,6 +8,7 @@ import sys
 
 from highway_crosswalk.cli.common import (
     add_av_noise,
+    add_precision,
     add_selection,
     input_errors,
     non_negative_float,
@@ -118,6 +119,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         help="torch device of the fleet trainer (default: cuda where torch sees a GPU, else cpu)",
     )
     add_selection(parser)
+    add_precision(parser)
     parser.set_defaults(func=run)
 
 
@@ -133,7 +135,11 @@ def run(args: argparse.Namespace) -> int:
                 episodes=args.episodes,
                 eval_episodes=args.eval_episodes,
                 trainer=args.trainer or ("sb3" if args.backend == "ray" else "fleet"),
-                train_options=selection_options(args),
+                train_options={
+                    **selection_options(args),
+                    # named only where not the default, so that fp32 runs keep their names
+                    **({"precision": args.precision} if args.precision != "fp32" else {}),
+                },
             )
             outcome = run_sweep(
                 specs,

@@ -10,6 +10,7 @@ from pathlib import Path
 from highway_crosswalk.cli.common import (
     UsageError,
     add_av_noise,
+    add_precision,
     input_errors,
     non_negative_float,
     non_negative_int,
@@ -109,6 +110,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         help="which models each run keeps and is scored on: final (the paper's) or best "
         "(its best validation) (default: %(default)s)",
     )
+    add_precision(parser)
     parser.add_argument(
         "--space",
         metavar="FILE",
@@ -232,6 +234,7 @@ def run(args: argparse.Namespace) -> int:
             validate_every=args.validate_every,
             validation_episodes=args.validation_episodes,
             select=args.select,
+            precision=args.precision,
             space=space,
         )
         try:

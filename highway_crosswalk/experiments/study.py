@@ -4,7 +4,7 @@ Optuna storage, its pruner, and queries of its trials (for ``tune`` and ``tune r
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +43,8 @@ class TuneConfig:
     :param validation_episodes: episodes of each validation (default 200).
     :param select: which models a run keeps and evaluates: 'final' (default) or 'best'
         (:class:`~highway_crosswalk.training.fleet.FleetTrainer`'s ``select``).
+    :param precision: the fleets' update products, 'fp32' (default) or 'bf16'
+        (:class:`~highway_crosswalk.training.fleet.FleetTrainer`'s ``precision``).
     :param space: the search space in its JSON form
         (:func:`~highway_crosswalk.experiments.search_space.parse_space`; default
         :data:`~highway_crosswalk.experiments.search_space.DEFAULT_SPACE`).
@@ -58,6 +60,7 @@ class TuneConfig:
     validate_every: int = 500
     validation_episodes: int = 200
     select: str = "final"
+    precision: str = "fp32"
     space: Mapping[str, Any] = field(default_factory=lambda: space_json(DEFAULT_SPACE, {}))
 
     def __post_init__(self) -> None:
@@ -76,6 +79,7 @@ class TuneConfig:
         for name in ("episodes", "eval_episodes", "validate_every", "validation_episodes"):
             set_(self, name, check_positive_int(name, getattr(self, name)))
         check_choice("select", self.select, ("final", "best"))
+        check_choice("precision", self.precision, ("fp32", "bf16"))
         parse_space(self.space)
 
     def distributions(self) -> tuple[dict[str, optuna.distributions.BaseDistribution], dict]:
@@ -141,13 +145,16 @@ def open_study(
     )
     wanted = config.to_json()
     stored = study.user_attrs.get("tune_config")
+    if stored is not None:  # a field added since the study was created: its default then
+        added = {f.name: f.default for f in fields(TuneConfig) if f.default is not MISSING}
+        stored = {**added, **stored}
     if stored is None:
         study.set_user_attr("tune_config", wanted)
     elif stored != wanted:
-        fields = sorted(key for key in wanted if stored.get(key) != wanted[key])
+        differ = sorted(key for key in wanted if stored.get(key) != wanted[key])
         raise ValueError(
             f"Study {study_name!r} in {storage} was created with another config "
-            f"({', '.join(fields)} differ: stored {[stored.get(k) for k in fields]}); "
+            f"({', '.join(differ)} differ: stored {[stored.get(k) for k in differ]}); "
             "use its settings or another --study name."
         )
     return study

@@ -241,6 +241,7 @@ class _Batch:
                 select=self.config.select,
                 validate_every=self.config.validate_every,
                 validation_episodes=self.config.validation_episodes,
+                precision=self.config.precision,
                 on_validation=self.on_validation,
             )
 

@@ -72,6 +72,7 @@ def fingerprint(trainer: FleetTrainer) -> dict[str, Any]:
             ],
             "eval_episodes": trainer.eval_episodes,
             "selection": [trainer.select, trainer.validate_every, trainer.validation_episodes],
+            "precision": trainer.precision,
         }
     )
 
@@ -82,8 +83,9 @@ _NO_SELECTION = ["final", None, 500]
 
 def _by_name(fingerprint: Mapping[str, Any]) -> dict[str, Any]:
     """``fingerprint`` with each run's directory reduced to its name (a fingerprint may name
-    it by its whole path), and its model selection the final models where it names none."""
-    fingerprint = {"selection": _NO_SELECTION, **fingerprint}
+    it by its whole path), its model selection the final models and its precision fp32
+    where it names none."""
+    fingerprint = {"selection": _NO_SELECTION, "precision": "fp32", **fingerprint}
     runs = fingerprint.get("runs")
     if not isinstance(runs, list):
         return fingerprint

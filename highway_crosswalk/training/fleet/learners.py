@@ -183,6 +183,7 @@ def build_learners(
     spaces: Sequence[tuple[Any, Any]],
     hypers: Sequence[Mapping[str, Any]],
     device: str,
+    precision: str = "fp32",
 ) -> Learners:
     """The stack of one agent kind's learners, each member starting as the run trained alone
     would.
@@ -192,6 +193,7 @@ def build_learners(
     :param spaces: each member's (observation space, action space); all of one shape.
     :param hypers: each member's resolved hyperparameters, equal in :data:`STACK_KEYS`.
     :param device: torch device of the networks.
+    :param precision: the update products' precision (:class:`StackedDQN`'s).
     :raises ValueError: where the members differ in a key of :data:`STACK_KEYS`.
     """
     k = len(seeds)
@@ -200,7 +202,7 @@ def build_learners(
     h = hypers[0]
     obs_space, act_space = spaces[0]
     n_actions = int(act_space.n)
-    net = StackedDQN(k, int(np.prod(obs_space.shape)), n_actions, hypers, device)
+    net = StackedDQN(k, int(np.prod(obs_space.shape)), n_actions, hypers, device, precision)
     member_seeds = [int(seed) for seed in seeds]
     for member, (seed, member_spaces, hyper) in enumerate(
         zip(member_seeds, spaces, hypers, strict=True)

@@ -22,8 +22,7 @@ matrix products differs (about 1e-7).
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -33,12 +32,16 @@ from torch.nn import functional as F
 
 from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.training.fleet.buffer import FleetSamples
+from highway_crosswalk.training.fleet.numerics import equal_runs, value_groups
 
 #: Adam's constants as SB3 builds DQN's optimizer (torch defaults; SB3 passes only lr).
 ADAM_BETAS = (0.9, 0.999)
 ADAM_EPS = 1e-8
 #: torch.nn.utils.clip_grad_norm_'s guard in clip_coef = max_norm / (norm + 1e-6).
 CLIP_EPS = 1e-6
+#: Precisions of a stack's update products: float32 throughout, or the matrix products in
+#: bfloat16 (weights, gradients, Adam moments and the loss in float32; see StackedDQN).
+PRECISIONS = ("fp32", "bf16")
 #: Hyperparameters that shape a stack's networks and update: its members share them.
 NETWORK_KEYS = ("net_arch", "dueling", "double_q", "huber_delta")
 #: Elements per member that let torch's fused Adam take several members' slices of a tensor
@@ -51,71 +54,11 @@ _ADAM_BLOCK = 64
 _GATHER_SHARE = 0.5
 
 
-def _flushes_denormals() -> bool:
-    """Whether this thread's CPU float unit now flushes subnormal numbers to zero (torch can
-    set it, :func:`torch.set_flush_denormal`, but not report it)."""
-    return float((th.tensor([1e-39]) * 2.0).item()) == 0.0
-
-
-@contextmanager
-def flushed_denormals(enabled: bool = True) -> Iterator[None]:
-    """Flush subnormal floats to zero on this thread's CPU while inside (where the CPU can),
-    and leave the setting as it was after.
-
-    Why the fleet wants it: Adam's first moment of a parameter whose gradient is exactly zero
-    (a dead ReLU unit) decays by 0.9 per step into subnormal floats within about 800 steps,
-    and x86 CPUs compute on subnormals some 20 times slower; in a fleet they made the Adam
-    step about 2.5 times slower. Flushing changes only values below 1.2e-38 (to zero), far
-    below the float rounding of the weights they would move.
-    """
-    if not enabled or _flushes_denormals():
-        yield
-        return
-    th.set_flush_denormal(True)
-    try:
-        yield
-    finally:
-        th.set_flush_denormal(False)
-
-
-def _equal_runs(
-    learns: np.ndarray, steps: np.ndarray, rates: np.ndarray | None = None
-) -> list[tuple[int, int]]:
-    """Maximal ranges ``[first, stop)`` of consecutive members that all learn and share one
-    step count (and learning rate, where ``rates`` are given): the pieces of fused Adam calls."""
-    runs: list[tuple[int, int]] = []
-    first = None
-    for k in range(len(learns) + 1):
-        if first is not None and (
-            k == len(learns)
-            or not learns[k]
-            or steps[k] != steps[first]
-            or (rates is not None and rates[k] != rates[first])
-        ):
-            runs.append((first, k))
-            first = None
-        if k < len(learns) and learns[k] and first is None:
-            first = k
-    return runs
-
-
 def _same(value: Any) -> Any:
     """A stack key's value as compared across members: a number (a huber_delta) only as
     "a number", None and the other keys as they are."""
     is_number = isinstance(value, (int, float)) and not isinstance(value, bool)
     return "number" if is_number else value
-
-
-def value_groups(values: np.ndarray) -> list[tuple[float, np.ndarray]]:
-    """The rows of ``values`` [M] by distinct value, in first-seen order: [(value, rows)].
-
-    A per-member hyperparameter is applied group by group, each with the scalar arithmetic of
-    a stack where every member has that value, so that a member learns bit for bit as it
-    would alone."""
-    groups: dict[float, list[int]] = {}
-    for row, value in enumerate(values.tolist()):
-        groups.setdefault(value, []).append(row)
-    return [(value, np.asarray(rows, dtype=np.int64)) for value, rows in groups.items()]
 
 
 def _parameters(q_net: nn.Module, dueling: bool) -> list[th.Tensor]:
@@ -165,10 +108,19 @@ class StackedDQN:
         ``tau`` and ``huber_delta`` (a number for all, or None for all); the keys of
         :data:`NETWORK_KEYS` shape the stack and must be the same.
     :param device: torch device ('cpu' or 'cuda').
+    :param precision: 'fp32' (default: every product in float32, a member's update that of a
+        ``CrosswalkDQN`` up to float rounding) or 'bf16': the update's matrix products (the
+        forward passes of the online and target networks and the backward pass) take
+        bfloat16 copies of the weights and activations, for the CPU's bfloat16 matrix units
+        (AMX, AVX512-BF16) or a GPU's; the products accumulate in float32 inside the kernels,
+        and the master weights, gradients, the loss, the norm clip and Adam stay float32.
+        Acting (:meth:`greedy`) is float32 in both.
     """
 
     #: Use torch's fused Adam kernel where it exists (else the vectorised single-tensor formula).
     fused_adam: bool = True
+    #: The update's precision (the class value: stacks pickled before precision existed).
+    precision: str = "fp32"
 
     def __init__(
         self,
@@ -177,7 +129,11 @@ class StackedDQN:
         n_actions: int,
         hyper: Mapping[str, Any] | Sequence[Mapping[str, Any]],
         device: str | th.device = "cpu",
+        precision: str = "fp32",
     ) -> None:
+        if precision not in PRECISIONS:
+            raise ValueError(f"Unknown precision {precision!r}; allowed: {list(PRECISIONS)}.")
+        self.precision = precision
         self.members = int(members)
         self.obs_dim = int(obs_dim)
         self.n_actions = int(n_actions)
@@ -299,15 +255,32 @@ class StackedDQN:
 
     # ------------------------------------------------------------ forward
 
-    def _scratch(self, tag: str, shape: tuple[int, ...]) -> th.Tensor:
+    def _scratch(self, tag: str, shape: tuple[int, ...], dtype: th.dtype = th.float32) -> th.Tensor:
         """A kept work array of ``shape`` named ``tag`` (reused from update to update, rather
         than allocating the large activations afresh each time)."""
         buffer = self._scratches.get(tag)
-        if buffer is None or buffer.shape[1:] != shape[1:] or buffer.shape[0] < shape[0]:
+        if (
+            buffer is None
+            or buffer.dtype != dtype
+            or buffer.shape[1:] != shape[1:]
+            or buffer.shape[0] < shape[0]
+        ):
             # room for every member: the leading rows serve any subset of them
             rows = max(shape[0], self.members)
-            buffer = self._scratches[tag] = th.empty((rows, *shape[1:]), device=self.device)
+            buffer = self._scratches[tag] = th.empty(
+                (rows, *shape[1:]), dtype=dtype, device=self.device
+            )
         return buffer[: shape[0]]
+
+    def _low(self, tensors: Sequence[th.Tensor], tag: str) -> list[th.Tensor]:
+        """``tensors`` in the products' precision: themselves in fp32, bfloat16 copies in
+        kept work arrays in bf16."""
+        if self.precision == "fp32":
+            return list(tensors)
+        return [
+            self._scratch(f"{tag}{i}", tuple(t.shape), th.bfloat16).copy_(t)
+            for i, t in enumerate(tensors)
+        ]
 
     def _forward(
         self, params: Sequence[th.Tensor], obs: th.Tensor, tag: str | None = None
@@ -320,7 +293,7 @@ class StackedDQN:
         h = obs
         m, rows = obs.shape[:2]
         for i, width in enumerate(self.net_arch):
-            out = None if tag is None else self._scratch(f"{tag}{i}", (m, rows, width))
+            out = None if tag is None else self._scratch(f"{tag}{i}", (m, rows, width), h.dtype)
             h = th.baddbmm(params[2 * i + 1], h, params[2 * i], out=out).relu_()
             inputs.append(h)
         return th.baddbmm(params[-1], h, params[-2]), inputs
@@ -391,6 +364,7 @@ class StackedDQN:
         dev = self.device
         obs = th.as_tensor(batch.observations, device=dev)
         next_obs = th.as_tensor(batch.next_observations, device=dev)
+        low = th.bfloat16 if self.precision == "bf16" else obs.dtype  # the products' dtype
         actions = th.as_tensor(batch.actions, device=dev)[:, :, None]
         rewards = th.as_tensor(batch.rewards, device=dev)[:, :, None]
         dones = th.as_tensor(batch.dones, device=dev)[:, :, None]
@@ -398,10 +372,12 @@ class StackedDQN:
         n = obs.shape[1]
         with th.no_grad():
             # the online network on the batch and (double DQN) its next observations at once
-            online_in = th.cat([obs, next_obs], dim=1) if self.double_q else obs
-            head, inputs = self._forward(online, online_in, "online")
-            online_q = self._combine(head)  # each row on its own: both halves in one pass
-            next_q_target = self._combine(self._forward(target, next_obs, "target")[0])
+            online_in = (th.cat([obs, next_obs], dim=1) if self.double_q else obs).to(low)
+            online_low = self._low(online, "online_low")
+            head, inputs = self._forward(online_low, online_in, "online")
+            online_q = self._combine(head.float())  # each row on its own: both halves at once
+            target_head = self._forward(self._low(target, "target_low"), next_obs.to(low), "target")
+            next_q_target = self._combine(target_head[0].float())
             if self.double_q:
                 best = online_q[:, n:].argmax(dim=2, keepdim=True)
                 next_q = th.gather(next_q_target, dim=2, index=best)
@@ -415,7 +391,9 @@ class StackedDQN:
             weights = (
                 None if everyone or gathered else th.as_tensor(learns, dtype=obs.dtype, device=dev)
             )
-            self._backward(online, grads, inputs, n, actions, current_q - target_q, weights, deltas)
+            self._backward(
+                online_low, grads, inputs, n, actions, current_q - target_q, weights, deltas
+            )
             self._clip(grads, self.max_grad_norms[rows])
             if gathered:
                 for full, part in zip(self.grads, grads, strict=True):
@@ -497,10 +475,16 @@ class StackedDQN:
         delta = d_head
         for i in range(len(self.net_arch), -1, -1):
             x = inputs[i][:, :n]
-            th.bmm(x.transpose(1, 2), delta, out=grads[2 * i])
-            th.sum(delta, dim=1, keepdim=True, out=grads[2 * i + 1])
+            if x.dtype == th.float32:
+                th.bmm(x.transpose(1, 2), delta, out=grads[2 * i])
+                th.sum(delta, dim=1, keepdim=True, out=grads[2 * i + 1])
+            else:  # bf16: the product in bfloat16, the gradients kept in float32
+                grads[2 * i + 1].copy_(delta.sum(dim=1, keepdim=True, dtype=th.float32))
+                delta = delta.to(x.dtype)
+                product = self._scratch(f"grad_low{i}", tuple(grads[2 * i].shape), x.dtype)
+                grads[2 * i].copy_(th.bmm(x.transpose(1, 2), delta, out=product))
             if i > 0:  # back through layer i and the ReLU that made its input (in place)
-                out = self._scratch(f"delta{i}", x.shape)
+                out = self._scratch(f"delta{i}", x.shape, x.dtype)
                 th.bmm(delta, params[2 * i].transpose(1, 2), out=out)
                 delta = th.ops.aten.threshold_backward.grad_input(out, x, 0.0, grad_input=out)
 
@@ -560,7 +544,7 @@ class StackedDQN:
         beta1, beta2 = ADAM_BETAS
         self.adam_steps[learns] += 1
         if self.fused_adam:
-            runs = tuple(_equal_runs(learns, self.adam_steps, self.learning_rates))
+            runs = tuple(equal_runs(learns, self.adam_steps, self.learning_rates))
             if runs not in self._adam_calls:  # mostly the same ranges step after step: kept
                 if len(self._adam_calls) >= 16:  # (not where they change every step)
                     self._adam_calls.clear()
@@ -622,4 +606,4 @@ class StackedDQN:
                         target[idx] = target[idx] * (1 - tau) + tau * online[idx]
 
 
-__all__ = ["ADAM_BETAS", "ADAM_EPS", "CLIP_EPS", "StackedDQN", "flushed_denormals"]
+__all__ = ["ADAM_BETAS", "ADAM_EPS", "CLIP_EPS", "PRECISIONS", "StackedDQN"]

@@ -68,7 +68,8 @@ from highway_crosswalk.training.fleet.learners import (
     member_dqn,
     stack_key,
 )
-from highway_crosswalk.training.fleet.networks import flushed_denormals
+from highway_crosswalk.training.fleet.networks import PRECISIONS
+from highway_crosswalk.training.fleet.numerics import flushed_denormals
 from highway_crosswalk.training.fleet.runs import FleetRun, RunState, checked_hyper, checked_run
 
 #: Devices the fleet runs on.
@@ -91,7 +92,7 @@ class FleetTrainer:
     :param torch_threads: ``torch.set_num_threads`` (default 1); None leaves it.
     :param flush_denormals: flush subnormal floats to zero during each joint step (default
         True, the fleet's own choice: see
-        :func:`~highway_crosswalk.training.fleet.networks.flushed_denormals`; SB3 and
+        :func:`~highway_crosswalk.training.fleet.numerics.flushed_denormals`; SB3 and
         ``train()`` do not). It changes no result above 1.2e-38; False leaves the CPU as it is.
     :param checkpoint: a file to keep the whole fleet's state in (default None: none). While
         :meth:`train` runs it is rewritten every ``checkpoint_every`` seconds (networks, Adam
@@ -117,6 +118,10 @@ class FleetTrainer:
         validation is a row of ``RUN/validation.csv`` and the best models so far are kept in
         ``RUN/best/``.
     :param validation_episodes: episodes of each validation (default 500).
+    :param precision: 'fp32' (default) or 'bf16': the update's matrix products in bfloat16,
+        weights, gradients, Adam and the loss in float32
+        (:class:`~highway_crosswalk.training.fleet.networks.StackedDQN`); bf16 results are
+        not bit for bit those of a run alone.
     :param on_validation: called after each validation as ``on_validation(run, episodes,
         metrics)`` (the run's index in ``runs``, its episodes so far, the validation's
         ``EvaluationResult.to_dict()``), e.g. to report a trial's intermediate value; it may
@@ -144,6 +149,7 @@ class FleetTrainer:
         select: str = "final",
         validate_every: int | None = None,
         validation_episodes: int = 500,
+        precision: str = "fp32",
         on_validation: Callable[[int, int, dict[str, Any]], None] | None = None,
         **hyperparams: Any,
     ) -> None:
@@ -191,6 +197,7 @@ class FleetTrainer:
         )
         self.validation_episodes = check_positive_int("validation_episodes", validation_episodes)
         self.on_validation = on_validation
+        self.precision = check_choice("precision", precision, PRECISIONS)
         self.overwrite = overwrite
         if torch_threads is not None:
             th.set_num_threads(int(torch_threads))
@@ -247,6 +254,7 @@ class FleetTrainer:
                 [learner_spaces(s.env, agent) for s in states],
                 [s.hyper for s in states],
                 self.device,
+                self.precision,
             )
 
     def _learner(self, state: RunState, agent: str) -> tuple[Learners, int]:
@@ -276,7 +284,12 @@ class FleetTrainer:
                     self.torch_threads,
                     "fleet",
                     checkpoint_every=None,
-                    fleet={"runs": len(self.runs), "device": self.device, "members": members},
+                    fleet={
+                        "runs": len(self.runs),
+                        "device": self.device,
+                        "members": members,
+                        "precision": self.precision,
+                    },
                 )
             )
             state.rundir.write_status(0, state.episodes, False, trainer="fleet")
