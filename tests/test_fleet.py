@@ -277,8 +277,14 @@ def test_bf16_products_give_the_fp32_update_to_bfloat16_rounding(learning: list[
                 a, b = a[members].flatten(), b[members].flatten()
                 assert th.dot(a, b) / (a.norm() * b.norm()) > 0.98  # a ReLU may flip
                 assert (b.norm() / a.norm()).item() == pytest.approx(1.0, rel=3e-2)
+        if step == 4:  # a target copy: the kept bf16 copy of the target follows it
+            for net in nets.values():
+                net.update_target(members)
     low = nets["bf16"]
     assert all(t.dtype == th.float32 for t in (*low.online, *low.exp_avg, *low.grads))
+    for kept, target in zip(low._target_low(None), low.target, strict=True):
+        assert th.equal(kept, target.to(th.bfloat16))
+        assert not th.equal(target, low.target[0].new_zeros(target.shape))
     for k in members:  # each learner moved as the fp32 one did, to bfloat16 rounding
         moved = [b - a for a, b in zip(start, _member_params(nets["fp32"], k), strict=True)]
         error = [

@@ -121,6 +121,8 @@ class StackedDQN:
     fused_adam: bool = True
     #: The update's precision (the class value: stacks pickled before precision existed).
     precision: str = "fp32"
+    #: Whether the bfloat16 copy of the target weights (bf16) is that of ``target`` now.
+    _target_low_fresh: bool = False
 
     def __init__(
         self,
@@ -184,6 +186,7 @@ class StackedDQN:
         """Pickled (fleet checkpoints) without the work arrays and cached Adam calls."""
         state = self.__dict__.copy()
         state["_scratches"], state["_adam_calls"] = {}, {}
+        state["_target_low_fresh"] = False
         return state
 
     def _zeros(self) -> list[th.Tensor]:
@@ -198,6 +201,7 @@ class StackedDQN:
 
     def load_member(self, k: int, model: CrosswalkDQN) -> None:
         """Copy ``model`` 's online and target weights into member ``k``."""
+        self._target_low_fresh = False
         shapes = [
             tuple(weight.shape[::-1]) for weight, _ in _layers(model.policy.q_net, self.dueling)
         ]
@@ -282,6 +286,17 @@ class StackedDQN:
             for i, t in enumerate(tensors)
         ]
 
+    def _target_low(self, index: th.Tensor | None) -> list[th.Tensor]:
+        """The target weights in bfloat16 (of the members ``index``; None: all), from a copy
+        of the whole target kept until the target changes (every ``target_update_interval``
+        steps with a hard copy), rather than converted at every update."""
+        if not self._target_low_fresh:
+            for i, t in enumerate(self.target):
+                self._scratch(f"target_low_all{i}", tuple(t.shape), th.bfloat16).copy_(t)
+            self._target_low_fresh = True
+        whole = [self._scratches[f"target_low_all{i}"] for i in range(len(self.target))]
+        return whole if index is None else self._gather(whole, index, "target_low_rows")
+
     def _forward(
         self, params: Sequence[th.Tensor], obs: th.Tensor, tag: str | None = None
     ) -> tuple[th.Tensor, list[th.Tensor]]:
@@ -336,7 +351,8 @@ class StackedDQN:
             # put back after; the others' parameters and moments stay exactly as they are.
             index = th.as_tensor(members, device=self.device)
             online = self._gather(self.online, index, "online_params")
-            target = self._gather(self.target, index, "target_params")
+            if self.precision == "fp32":  # (bf16: gathered from the kept bf16 copy)
+                target = self._gather(self.target, index, "target_params")
             grads = [
                 self._scratch(f"grads{i}", (len(members), *g.shape[1:]))
                 for i, g in enumerate(self.grads)
@@ -376,7 +392,12 @@ class StackedDQN:
             online_low = self._low(online, "online_low")
             head, inputs = self._forward(online_low, online_in, "online")
             online_q = self._combine(head.float())  # each row on its own: both halves at once
-            target_head = self._forward(self._low(target, "target_low"), next_obs.to(low), "target")
+            target_low = (
+                target
+                if self.precision == "fp32"
+                else self._target_low(index if gathered else None)
+            )
+            target_head = self._forward(target_low, next_obs.to(low), "target")
             next_q_target = self._combine(target_head[0].float())
             if self.double_q:
                 best = online_q[:, n:].argmax(dim=2, keepdim=True)
@@ -426,7 +447,9 @@ class StackedDQN:
     def _gather(self, tensors: Sequence[th.Tensor], index: th.Tensor, tag: str) -> list[th.Tensor]:
         """Members ``index`` of ``tensors`` (a parameter set), copied into kept work arrays."""
         return [
-            th.index_select(t, 0, index, out=self._scratch(f"{tag}{i}", (len(index), *t.shape[1:])))
+            th.index_select(
+                t, 0, index, out=self._scratch(f"{tag}{i}", (len(index), *t.shape[1:]), t.dtype)
+            )
             for i, t in enumerate(tensors)
         ]
 
@@ -596,6 +619,7 @@ class StackedDQN:
         if len(members) == 0:
             return
         members = np.asarray(members, dtype=np.int64)
+        self._target_low_fresh = False
         with th.no_grad():
             for tau, rows in value_groups(self.taus[members]):
                 idx = th.as_tensor(members[rows], device=self.device)
