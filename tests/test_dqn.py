@@ -384,3 +384,49 @@ def test_hyperparameter_defaults_are_the_models_signature():
     assert resolve_hyperparams({})["net_arch"] == list(DEFAULTS["net_arch"])
     with pytest.raises(ValueError, match=r"Unknown hyperparameter\(s\) \['gama'\]"):
         resolve_hyperparams({"gama": 0.5})
+
+
+@pytest.mark.parametrize(
+    "name, value, words",
+    [
+        ("gamma", 2.0, r"gamma must be a number in \(0, 1\]"),
+        ("tau", 0.0, r"tau must be a number in \(0, 1\]"),
+        ("target_update_interval", 0, "target_update_interval must be an integer >= 1"),
+        ("max_grad_norm", -1.0, "max_grad_norm must be a finite number > 0"),
+        ("learning_rate", 1e9, "learning_rate must be a number in"),
+        ("learning_starts", -5, "learning_starts must be an integer >= 0"),
+        ("batch_size", 0, "batch_size must be an integer >= 1"),
+        ("buffer_size", 0, "buffer_size must be an integer >= 1"),
+        ("n_steps", 0, "n_steps must be an integer >= 1"),
+        ("exploration_final_eps", 1.5, "exploration_final_eps must be a number in"),
+        ("net_arch", [], "net_arch must be a non-empty list"),
+        ("epsilon_decay_end", 100, "epsilon_decay_end .* must be >= random_episodes"),
+    ],
+)
+def test_hyperparameters_out_of_range_are_refused_by_api_and_cli(
+    name: str, value: object, words: str, tmp_path, capsys: pytest.CaptureFixture
+) -> None:
+    from highway_crosswalk.agents.hyperparams import resolve_hyperparams
+    from highway_crosswalk.cli import main
+
+    with pytest.raises(ValueError, match=words):
+        resolve_hyperparams({name: value})
+    env = gym.make("crosswalk-v0")
+    with pytest.raises(ValueError, match=words):
+        CrosswalkDQN("MlpPolicy", env, **{name: value})  # type: ignore[arg-type]
+    if name == "net_arch":
+        return  # the flag takes comma-separated sizes
+    flag = "--" + name.replace("_", "-")
+    code = main(["train", "--setting", "1", "--ped-noise", "0", "--seed", "0",
+                 "--out", str(tmp_path / "run"), "--episodes", "2", flag, str(value)])  # fmt: skip
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and name in err
+    assert not (tmp_path / "run").exists()  # refused before anything was written
+
+
+def test_numpy_scalars_are_valid_hyperparameters() -> None:
+    from highway_crosswalk.agents.hyperparams import resolve_hyperparams
+
+    hyper = resolve_hyperparams({"gamma": np.float32(0.95), "n_steps": np.int64(2)})
+    assert hyper["n_steps"] == 2

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
+import sqlite3
 import subprocess
 import sys
 import time
@@ -80,6 +82,9 @@ def test_space_entries_are_typed_and_fixed_values_kept() -> None:
         ({"gamma": {"low": 0.9, "high": 0.99, "lg": True}}, "lg"),
         ({"net_arch": {"choices": ["big"]}}, "net_arch"),
         ({"gamma": 0.99}, "searches nothing"),
+        ({"gamma": {"low": 0.9, "high": 1.5}}, r"gamma.*\(0, 1\]"),
+        ({"batch_size": {"choices": [0, 64]}}, "batch_size must be an integer >= 1"),
+        ({"n_steps": {"low": 1, "high": 3}, "tau": 0}, "tau"),
         ([1, 2], "JSON object"),
     ],
 )
@@ -183,14 +188,14 @@ def _tune_process(out: Path, trials: int, *extra: str) -> subprocess.Popen:
     return subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 
-def _states(out: Path) -> list[TrialState]:
-    if not (out / "tune.db").is_file():
-        return []
+def _completed(out: Path) -> int:
+    """Completed trials, read straight from the SQLite file (an Optuna storage opened here
+    could race the process creating the schema)."""
     try:
-        study = optuna.load_study(study_name="crosswalk", storage=f"sqlite:///{out / 'tune.db'}")
-    except KeyError:  # not created yet
-        return []
-    return [t.state for t in study.get_trials()]
+        with contextlib.closing(sqlite3.connect(out / "tune.db", timeout=30)) as db:
+            return db.execute("SELECT COUNT(*) FROM trials WHERE state = 'COMPLETE'").fetchone()[0]
+    except sqlite3.OperationalError:  # no file or no table yet
+        return 0
 
 
 def test_a_killed_tune_continues_the_same_study(tmp_path: Path) -> None:
@@ -198,7 +203,7 @@ def test_a_killed_tune_continues_the_same_study(tmp_path: Path) -> None:
     longer = ["--episodes", "200", "--checkpoint-every", "0.2"]
     process = _tune_process(out, 3, *longer)
     deadline = time.time() + 120
-    while time.time() < deadline and _states(out).count(TrialState.COMPLETE) < 1:
+    while time.time() < deadline and _completed(out) < 1:
         time.sleep(0.2)
     time.sleep(1.0)  # into the next trial's training, past a checkpoint
     process.send_signal(signal.SIGKILL)

@@ -289,12 +289,30 @@ class CrosswalkDQN(DQN):
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
-        if int(n_steps) < 1:
-            raise ValueError(f"n_steps must be a positive integer; got {n_steps!r}.")
-        if huber_delta is not None and not huber_delta > 0:
-            raise ValueError(
-                f"huber_delta must be positive or None (squared error); got {huber_delta!r}."
-            )
+        hp.check_hyperparams(
+            {
+                "learning_rate": learning_rate,
+                "buffer_size": buffer_size,
+                "learning_starts": learning_starts,
+                "batch_size": batch_size,
+                "tau": tau,
+                "gamma": gamma,
+                "train_freq": train_freq,
+                "gradient_steps": gradient_steps,
+                "target_update_interval": target_update_interval,
+                "max_grad_norm": max_grad_norm,
+                "n_steps": n_steps,
+                "double_q": double_q,
+                "dueling": dueling,
+                "combined_replay": combined_replay,
+                "huber_delta": huber_delta,
+                "net_arch": list(net_arch),
+                "random_episodes": random_episodes,
+                "epsilon_decay_end": epsilon_decay_end,
+                "exploration_final_eps": exploration_final_eps,
+                "random_action_probabilities": random_action_probabilities,
+            }
+        )
         if agent is not None and agent not in AGENT_BY_ACTIONS.values():
             raise ValueError(f"agent must be 'av', 'pedestrian' or None; got {agent!r}.")
         policy_kwargs = dict(kwargs.pop("policy_kwargs", None) or {})

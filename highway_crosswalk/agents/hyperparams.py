@@ -8,7 +8,9 @@ command shows them in its ``--help``.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+import numbers
+from collections.abc import Callable, Mapping
 from typing import Any
 
 LEARNING_RATE = 5e-4  # Adam step size
@@ -57,17 +59,109 @@ DEFAULTS: dict[str, object] = {
 }
 
 
+def _is_int(value: Any) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _interval(low: float, high: float, low_open: bool) -> Callable[[Any], bool]:
+    return lambda v: _is_real(v) and (low < v if low_open else low <= v) and v <= high
+
+
+def _int_at_least(low: int) -> Callable[[Any], bool]:
+    return lambda v: _is_int(v) and v >= low
+
+
+def _positive_real(value: Any) -> bool:
+    return _is_real(value) and value > 0
+
+
+def _layer_sizes(value: Any) -> bool:
+    return (
+        isinstance(value, (list, tuple))
+        and len(value) > 0
+        and all(_is_int(size) and size >= 1 for size in value)
+    )
+
+
+def _train_freq(value: Any) -> bool:  # SB3 also takes (n, "step" | "episode")
+    if isinstance(value, (list, tuple)) and len(value) == 2:
+        return _is_int(value[0]) and value[0] >= 1 and value[1] in ("step", "episode")
+    return _is_int(value) and value >= 1
+
+
+#: What each hyperparameter may be, by its meaning: (test, the words of the error).
+RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
+    # a schedule (a callable of the remaining progress) is SB3's other form of a rate
+    "learning_rate": (
+        lambda v: callable(v) or (_positive_real(v) and v <= 1),
+        "a number in (0, 1] or a schedule",
+    ),
+    "buffer_size": (_int_at_least(1), "an integer >= 1"),
+    "learning_starts": (_int_at_least(0), "an integer >= 0"),
+    "batch_size": (_int_at_least(1), "an integer >= 1"),
+    "tau": (_interval(0.0, 1.0, low_open=True), "a number in (0, 1]"),
+    "gamma": (_interval(0.0, 1.0, low_open=True), "a number in (0, 1]"),
+    "train_freq": (_train_freq, "an integer >= 1 or (n, 'step' | 'episode')"),
+    "gradient_steps": (lambda v: _is_int(v) and (v >= 1 or v == -1), "an integer >= 1 or -1"),
+    "target_update_interval": (_int_at_least(1), "an integer >= 1"),
+    "max_grad_norm": (_positive_real, "a finite number > 0"),
+    "n_steps": (_int_at_least(1), "an integer >= 1"),
+    "double_q": (lambda v: isinstance(v, bool), "True or False"),
+    "dueling": (lambda v: isinstance(v, bool), "True or False"),
+    "combined_replay": (lambda v: isinstance(v, bool), "True or False"),
+    "huber_delta": (lambda v: v is None or _positive_real(v), "a finite number > 0 or None"),
+    "net_arch": (_layer_sizes, "a non-empty list of layer sizes >= 1"),
+    "random_episodes": (_int_at_least(0), "an integer >= 0"),
+    "epsilon_decay_end": (_int_at_least(0), "an integer >= 0"),
+    "exploration_final_eps": (_interval(0.0, 1.0, low_open=False), "a number in [0, 1]"),
+    "random_action_probabilities": (
+        lambda v: (
+            v is None
+            or (isinstance(v, (list, tuple)) and len(v) > 0 and all(_is_real(p) for p in v))
+        ),
+        "None or a list of probabilities",
+    ),
+}
+
+
+def check_hyperparams(hyperparams: Mapping[str, Any]) -> None:
+    """Check hyperparameters by their meaning (:data:`RANGES`): the one check the API, the
+    command line and ``tune`` share.
+
+    :param hyperparams: by :class:`~highway_crosswalk.agents.dqn.CrosswalkDQN` argument name,
+        any subset.
+    :raises ValueError: naming an unknown name (and the allowed ones), or the first value
+        out of its range (and the range).
+    """
+    unknown = sorted(set(hyperparams) - set(DEFAULTS))
+    if unknown:
+        raise ValueError(f"Unknown hyperparameter(s) {unknown}; allowed: {sorted(DEFAULTS)}.")
+    for name, value in hyperparams.items():
+        test, words = RANGES[name]
+        if not test(value):
+            raise ValueError(f"{name} must be {words}; got {value!r}.")
+    random, decay = hyperparams.get("random_episodes"), hyperparams.get("epsilon_decay_end")
+    if random is not None and decay is not None and decay < random:
+        raise ValueError(
+            f"epsilon_decay_end ({decay}) must be >= random_episodes ({random}): epsilon "
+            "decays after the random episodes."
+        )
+
+
 def resolve_hyperparams(overrides: Mapping[str, Any]) -> dict[str, Any]:
-    """:data:`DEFAULTS` updated by ``overrides``, JSON-friendly (tuples as lists).
+    """:data:`DEFAULTS` updated by ``overrides``, checked (:func:`check_hyperparams`) and
+    JSON-friendly (tuples as lists).
 
     :param overrides: by :class:`~highway_crosswalk.agents.dqn.CrosswalkDQN` argument name
         (e.g. ``gamma``).
-    :raises ValueError: naming unknown names and the allowed ones.
+    :raises ValueError: naming unknown names and the allowed ones, or a value out of range.
     """
-    unknown = sorted(set(overrides) - set(DEFAULTS))
-    if unknown:
-        raise ValueError(f"Unknown hyperparameter(s) {unknown}; allowed: {sorted(DEFAULTS)}.")
     resolved = {**DEFAULTS, **overrides}
+    check_hyperparams(resolved)
     return {
         key: list(value) if isinstance(value, tuple) else value for key, value in resolved.items()
     }

@@ -29,7 +29,7 @@ from optuna.distributions import (
     IntDistribution,
 )
 
-from highway_crosswalk.agents.hyperparams import DEFAULTS, NET_ARCH
+from highway_crosswalk.agents.hyperparams import DEFAULTS, NET_ARCH, check_hyperparams
 from highway_crosswalk.envs.actions import ACTIONS_BY_AGENT
 from highway_crosswalk.envs.observations import OBSERVATION_SIZE
 
@@ -153,7 +153,18 @@ def parse_space(data: Mapping[str, Any]) -> tuple[dict[str, BaseDistribution], d
             space[name] = _distribution(name, entry)
         else:
             fixed[name] = entry
-    hyperparams_of(fixed)  # a fixed net_arch must be layer sizes
+    check_hyperparams(hyperparams_of(fixed))
+    for name, dist in space.items():  # every value a range can give must be a valid one
+        ends = (
+            list(dist.choices)
+            if isinstance(dist, CategoricalDistribution)
+            else [dist.low, dist.high]  # type: ignore[attr-defined]
+        )
+        for value in ends:
+            try:
+                check_hyperparams(hyperparams_of({name: value}))
+            except ValueError as error:
+                raise ValueError(f"Search space entry {name!r}: {error}") from None
     if not space:
         raise ValueError("The search space searches nothing: give at least one range.")
     return space, fixed
