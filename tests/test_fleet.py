@@ -958,7 +958,8 @@ def test_checkpoint_of_the_earlier_layout_is_refused_as_a_mismatch(
         "start the fleet afresh",
     ):
         trainer.train()
-    assert not (tmp_path / "f1").exists()  # nothing written for a refused checkpoint
+    # nothing written for a refused checkpoint (only the directory's lock was taken)
+    assert [p.name for p in (tmp_path / "f1").iterdir()] == [".lock"]
 
 
 def test_checkpoint_of_another_fleet_is_refused(tmp_path) -> None:

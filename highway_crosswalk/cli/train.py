@@ -174,9 +174,10 @@ def hyperparameters_from_args(args: argparse.Namespace) -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     """Train for parsed ``args``; prints where the run went and its evaluation."""
+    from highway_crosswalk.common.locks import DirectoryInUse
     from highway_crosswalk.training.sb3 import train
 
-    with input_errors((ValueError, FileNotFoundError)):
+    with input_errors((ValueError, FileNotFoundError, DirectoryInUse)):
         result = train(
             args.setting,
             ped_noise=args.ped_noise,

@@ -37,6 +37,7 @@ from tqdm.auto import tqdm
 
 from highway_crosswalk.common.checks import check_choice, check_positive_int
 from highway_crosswalk.common.files import package_versions, write_json
+from highway_crosswalk.common.locks import exclusive
 from highway_crosswalk.common.rundir import RunDir
 from highway_crosswalk.experiments.backends import BACKENDS, Job, on_pool, run_on_pool, run_on_ray
 from highway_crosswalk.experiments.results import INTERRUPTED, failed_record, write_tables
@@ -251,6 +252,21 @@ def run_sweep(
     check_choice("device", device, FLEET_DEVICES)
     workers = check_positive_int("workers", workers if workers is not None else os.cpu_count() or 1)
     out = Path(out)
+    with exclusive(out, "a sweep"):  # one process per sweep directory
+        return _sweep(specs, out, workers, backend, ray_address, progress, run, device)
+
+
+def _sweep(
+    specs: Sequence[RunSpec],
+    out: Path,
+    workers: int,
+    backend: str,
+    ray_address: str | None,
+    progress: bool,
+    run: Callable[[dict[str, Any], str], dict[str, Any]],
+    device: str,
+) -> SweepOutcome:
+    """:func:`run_sweep` in its locked directory."""
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     write_json(

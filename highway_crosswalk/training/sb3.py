@@ -39,6 +39,7 @@ from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.agents.hyperparams import resolve_hyperparams
 from highway_crosswalk.common.checks import check_choice, check_int, check_positive_int
 from highway_crosswalk.common.files import write_json
+from highway_crosswalk.common.locks import exclusive
 from highway_crosswalk.common.rundir import EpisodeRecord, RunDir
 from highway_crosswalk.envs.actions import AGENT_INDEX
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
@@ -244,155 +245,170 @@ def train(
     env = make_training_env(setting, ped_noise, av_noise)
     agents = tuple(setting.learners)
     run = RunDir(out)
-    resuming = run.prepare(resume, overwrite)
-    if torch_threads is not None:
-        th.set_num_threads(int(torch_threads))
+    with exclusive(run.path, "train"):  # one process per run directory
+        resuming = run.prepare(resume, overwrite)
+        if torch_threads is not None:
+            th.set_num_threads(int(torch_threads))
 
-    seeds = run_seeds(seed)
-    config = run_config(
-        setting,
-        env,
-        ped_noise,
-        av_noise,
-        seed,
-        episodes,
-        hyper,
-        eval_episodes,
-        torch_threads,
-        "sb3",
-        checkpoint_every=checkpoint_every,
-    )
-    if resuming:
-        previous = run.read_config() or {}
-        changed = [k for k in _RESUME_KEYS if previous.get(k) != config[k]]
-        if changed:
-            raise ValueError(
-                f"Cannot resume {str(run.path)!r} with a different configuration: {changed} differ "
-                "from its config.json. Resume with the same arguments, or pass overwrite."
-            )
-        models, state = _load_checkpoint(run, agents)
-        done = int(state["episodes_done"])
-        status = run.read_status() or {}
-        if status.get("finished") and done >= episodes:
-            raise ValueError(
-                f"{str(run.path)!r} already finished its {done} episodes; pass a larger "
-                "episodes (--episodes) to extend it."
-            )
-        env.reset(seed=seeds["env"])  # creates the generator; its state comes from the checkpoint
-        env.np_random.bit_generator.state = state["env_rng"]
-        recent = deque(state["recent_collisions"], maxlen=100)
-        best = None if state.get("best") is None else (state["best"][0], int(state["best"][1]))
-    else:
-        models = {}
-        for agent in agents:
-            obs_space, act_space = learner_spaces(env, agent)
-            models[agent] = CrosswalkDQN(
-                observation_space=obs_space,
-                action_space=act_space,
-                agent=agent,
-                seed=seeds[agent],
-                **hyper,
-            )
-        done = 0
-        recent = deque(maxlen=100)
-        best = None
-    logs = run.open_episode_logs(agents, keep=done if resuming else None)
-    run.write_config(config)
-    run.write_status(done, episodes, finished=False, trainer="sb3")
-
-    loggers = {}
-    for agent, model in models.items():
-        formats = ["tensorboard"] if tensorboard else []
-        logger = configure(str(run.path / "tensorboard" / agent) if tensorboard else None, formats)
-        model.set_logger(logger)
-        loggers[agent] = logger
-
-    def checkpoint(episodes_done: int) -> None:
-        _save_checkpoint(
-            run,
-            models,
-            {
-                "episodes_done": episodes_done,
-                "env_rng": env.np_random.bit_generator.state,
-                "recent_collisions": list(recent),
-                "best": None if best is None else list(best),
-                "timesteps": {a: m.num_timesteps for a, m in models.items()},
-                "epsilon": {a: m.current_epsilon() for a, m in models.items()},
-            },
+        seeds = run_seeds(seed)
+        config = run_config(
+            setting,
+            env,
+            ped_noise,
+            av_noise,
+            seed,
+            episodes,
+            hyper,
+            eval_episodes,
+            torch_threads,
+            "sb3",
+            checkpoint_every=checkpoint_every,
         )
-        run.write_status(episodes_done, episodes, finished=False, trainer="sb3")
-
-    bar = tqdm(
-        total=episodes,
-        initial=done,
-        disable=not progress,
-        unit="ep",
-        desc=f"train setting {setting.name}",
-        dynamic_ncols=True,
-    )
-    stopped = False
-    start = time.perf_counter()
-    try:
-        while done < episodes:
-            records = run_episode(env, models, done, seed=seeds["env"] if done == 0 else None)
-            done += 1
-            recent.append(int(records[agents[0]].collision))
-            for agent, record in records.items():
-                logs[agent].write(record)
-                logger = loggers[agent]
-                for key in ("ret", "length", "collision", "arrived", "timeout", "epsilon"):
-                    logger.record(
-                        f"episode/{key if key != 'ret' else 'return'}", float(getattr(record, key))
-                    )
-                logger.dump(step=record.timesteps)
-            bar.update(1)
-            bar.set_postfix(
-                collisions100=f"{np.mean(recent):.2f}",
-                eps=f"{records[agents[0]].epsilon:.3f}",
-                refresh=False,
-            )
-            if validate_every and (done % validate_every == 0 or done == episodes):
-                best, _ = validate_and_keep(
-                    run, setting, ped_noise, av_noise, seed, models, validation_episodes, done, best
+        if resuming:
+            previous = run.read_config() or {}
+            changed = [k for k in _RESUME_KEYS if previous.get(k) != config[k]]
+            if changed:
+                raise ValueError(
+                    f"Cannot resume {str(run.path)!r} with a different configuration: "
+                    f"{changed} differ from its config.json. Resume with the same arguments, "
+                    "or pass overwrite."
                 )
-            if done % checkpoint_every == 0 or done == episodes:
-                for log in logs.values():
-                    log.flush()
-                checkpoint(done)
-            if callback is not None and callback(done, records) is False:
-                stopped = done < episodes
-                break
-    finally:
-        bar.close()
-        for log in logs.values():
-            log.close()
-        for logger in loggers.values():
-            logger.close()
-    elapsed = time.perf_counter() - start
-    if stopped:
-        return TrainingResult(run.path, done, {}, None, finished=False)
+            models, state = _load_checkpoint(run, agents)
+            done = int(state["episodes_done"])
+            status = run.read_status() or {}
+            if status.get("finished") and done >= episodes:
+                raise ValueError(
+                    f"{str(run.path)!r} already finished its {done} episodes; pass a larger "
+                    "episodes (--episodes) to extend it."
+                )
+            env.reset(
+                seed=seeds["env"]
+            )  # creates the generator; its state comes from the checkpoint
+            env.np_random.bit_generator.state = state["env_rng"]
+            recent = deque(state["recent_collisions"], maxlen=100)
+            best = None if state.get("best") is None else (state["best"][0], int(state["best"][1]))
+        else:
+            models = {}
+            for agent in agents:
+                obs_space, act_space = learner_spaces(env, agent)
+                models[agent] = CrosswalkDQN(
+                    observation_space=obs_space,
+                    action_space=act_space,
+                    agent=agent,
+                    seed=seeds[agent],
+                    **hyper,
+                )
+            done = 0
+            recent = deque(maxlen=100)
+            best = None
+        logs = run.open_episode_logs(agents, keep=done if resuming else None)
+        run.write_config(config)
+        run.write_status(done, episodes, finished=False, trainer="sb3")
 
-    best_episode = None if best is None else best[1]
-    paths = {
-        agent: save_selected(run, agent, model, select, best_episode)
-        for agent, model in models.items()
-    }
-    evaluation = None
-    if eval_episodes > 0:
-        evaluation = final_evaluation(
-            setting, ped_noise, av_noise, seed, paths, eval_episodes, progress
+        loggers = {}
+        for agent, model in models.items():
+            formats = ["tensorboard"] if tensorboard else []
+            logger = configure(
+                str(run.path / "tensorboard" / agent) if tensorboard else None, formats
+            )
+            model.set_logger(logger)
+            loggers[agent] = logger
+
+        def checkpoint(episodes_done: int) -> None:
+            _save_checkpoint(
+                run,
+                models,
+                {
+                    "episodes_done": episodes_done,
+                    "env_rng": env.np_random.bit_generator.state,
+                    "recent_collisions": list(recent),
+                    "best": None if best is None else list(best),
+                    "timesteps": {a: m.num_timesteps for a, m in models.items()},
+                    "epsilon": {a: m.current_epsilon() for a, m in models.items()},
+                },
+            )
+            run.write_status(episodes_done, episodes, finished=False, trainer="sb3")
+
+        bar = tqdm(
+            total=episodes,
+            initial=done,
+            disable=not progress,
+            unit="ep",
+            desc=f"train setting {setting.name}",
+            dynamic_ncols=True,
         )
-        run.write_eval(evaluation)
-    run.write_status(
-        done,
-        episodes,
-        finished=True,
-        trainer="sb3",
-        selected={"select": select, "episode": best_episode if select == "best" else done},
-        timesteps={a: m.num_timesteps for a, m in models.items()},
-        last_session_seconds=round(elapsed, 3),
-    )
-    return TrainingResult(run.path, done, paths, evaluation, finished=True)
+        stopped = False
+        start = time.perf_counter()
+        try:
+            while done < episodes:
+                records = run_episode(env, models, done, seed=seeds["env"] if done == 0 else None)
+                done += 1
+                recent.append(int(records[agents[0]].collision))
+                for agent, record in records.items():
+                    logs[agent].write(record)
+                    logger = loggers[agent]
+                    for key in ("ret", "length", "collision", "arrived", "timeout", "epsilon"):
+                        logger.record(
+                            f"episode/{key if key != 'ret' else 'return'}",
+                            float(getattr(record, key)),
+                        )
+                    logger.dump(step=record.timesteps)
+                bar.update(1)
+                bar.set_postfix(
+                    collisions100=f"{np.mean(recent):.2f}",
+                    eps=f"{records[agents[0]].epsilon:.3f}",
+                    refresh=False,
+                )
+                if validate_every and (done % validate_every == 0 or done == episodes):
+                    best, _ = validate_and_keep(
+                        run,
+                        setting,
+                        ped_noise,
+                        av_noise,
+                        seed,
+                        models,
+                        validation_episodes,
+                        done,
+                        best,
+                    )
+                if done % checkpoint_every == 0 or done == episodes:
+                    for log in logs.values():
+                        log.flush()
+                    checkpoint(done)
+                if callback is not None and callback(done, records) is False:
+                    stopped = done < episodes
+                    break
+        finally:
+            bar.close()
+            for log in logs.values():
+                log.close()
+            for logger in loggers.values():
+                logger.close()
+        elapsed = time.perf_counter() - start
+        if stopped:
+            return TrainingResult(run.path, done, {}, None, finished=False)
+
+        best_episode = None if best is None else best[1]
+        paths = {
+            agent: save_selected(run, agent, model, select, best_episode)
+            for agent, model in models.items()
+        }
+        evaluation = None
+        if eval_episodes > 0:
+            evaluation = final_evaluation(
+                setting, ped_noise, av_noise, seed, paths, eval_episodes, progress
+            )
+            run.write_eval(evaluation)
+        run.write_status(
+            done,
+            episodes,
+            finished=True,
+            trainer="sb3",
+            selected={"select": select, "episode": best_episode if select == "best" else done},
+            timesteps={a: m.num_timesteps for a, m in models.items()},
+            last_session_seconds=round(elapsed, 3),
+        )
+        return TrainingResult(run.path, done, paths, evaluation, finished=True)
 
 
 __all__ = ["TrainingResult", "run_episode", "train"]

@@ -42,6 +42,7 @@ from tqdm.auto import tqdm
 from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.common.checks import check_choice, check_int, check_positive_int
 from highway_crosswalk.common.interrupts import deferred_interrupt
+from highway_crosswalk.common.locks import exclusive
 from highway_crosswalk.common.rundir import EpisodeRecord, RunDir
 from highway_crosswalk.envs.actions import AGENT_INDEX
 from highway_crosswalk.envs.settings import (
@@ -469,6 +470,12 @@ class FleetTrainer:
 
         :raises CheckpointMismatch: if the checkpoint to resume is another fleet's.
         """
+        with contextlib.ExitStack() as held:  # one process per run directory
+            for state in self.runs:
+                held.enter_context(exclusive(state.rundir.path, "a fleet"))
+            return self._train()
+
+    def _train(self) -> list[TrainingResult]:
         if self.resume and self.checkpoint is not None and self.checkpoint.is_file():
             self.load_checkpoint(self.checkpoint)
         else:
