@@ -328,3 +328,66 @@ def test_train_select_best_keeps_the_best_validation(tmp_path):
     assert status["selected"] == {"select": "best", "episode": chosen}
     assert (out / "av.zip").read_bytes() == (out / "best" / "av.zip").read_bytes()
     assert (out / "final" / "av.zip").is_file()
+
+
+class _Killed(BaseException):
+    """A process's death at a file operation (not an Exception: nothing handles it)."""
+
+
+class _Dying:
+    """``os`` or ``shutil`` for the run directory's code, whose ``replace`` / ``rmtree``
+    counts its calls and dies at call number ``at`` (before doing it)."""
+
+    def __init__(self, module: object, name: str, counter: list[int], at: int | None) -> None:
+        self._module, self._name, self._counter, self._at = module, name, counter, at
+
+    def __getattr__(self, attr: str) -> object:
+        real = getattr(self._module, attr)
+        if attr != self._name:
+            return real
+
+        def operation(*args: object, **kwargs: object) -> object:
+            self._counter[0] += 1
+            if self._counter[0] == self._at:
+                raise _Killed
+            return real(*args, **kwargs)
+
+        return operation
+
+
+def test_a_training_killed_at_any_checkpoint_file_operation_resumes_exactly(
+    tmp_path, monkeypatch
+):
+    import os
+    import shutil
+
+    from highway_crosswalk.common import rundir
+
+    common = dict(seed=4, episodes=5, checkpoint_every=2, **FAST)
+    full = train("1", 0.1, out=tmp_path / "full", **common)
+
+    def patch(counter: list[int], at: int | None) -> None:
+        monkeypatch.setattr(rundir, "os", _Dying(os, "replace", counter, at))
+        monkeypatch.setattr(rundir, "shutil", _Dying(shutil, "rmtree", counter, at))
+
+    counter = [0]
+    patch(counter, None)
+    train("1", 0.1, out=tmp_path / "count", **common)
+    operations = counter[0]
+    assert operations >= 6  # two rotations at least: rmtree and two replaces each
+    for at in range(1, operations + 1):
+        out = tmp_path / f"killed-{at}"
+        patch([0], at)
+        with pytest.raises(_Killed):
+            train("1", 0.1, out=out, **common)
+        monkeypatch.setattr(rundir, "os", os)
+        monkeypatch.setattr(rundir, "shutil", shutil)
+        try:
+            resumed = train("1", 0.1, out=out, resume=True, **common)
+        except ValueError as error:  # killed before its first checkpoint was complete
+            assert "no checkpoint yet" in str(error), (at, error)
+            resumed = train("1", 0.1, out=out, overwrite=True, **common)
+        assert resumed.finished, at
+        assert read_log(out / "av_log.csv") == read_log(tmp_path / "full" / "av_log.csv"), at
+        assert resumed.evaluation["collisions"] == full.evaluation["collisions"], at
+        assert not (out / "checkpoints.old").exists() and not (out / "checkpoints.tmp").exists()

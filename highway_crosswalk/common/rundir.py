@@ -283,8 +283,29 @@ class RunDir:
         return self.status_path.is_file() or self.config_path.exists()
 
     def has_checkpoint(self) -> bool:
-        """Whether the SB3 trainer's checkpoint is complete here."""
-        return (self.checkpoint_dir / "state.json").is_file()
+        """Whether the SB3 trainer's checkpoint is complete here (or, after a rotation that
+        was cut short, in one of the rotation's folders: :meth:`recover_checkpoint`)."""
+        return any((folder / "state.json").is_file() for folder in self._checkpoint_folders())
+
+    def _checkpoint_folders(self) -> list[Path]:
+        """Where a complete checkpoint may lie, newest first: a rotation writes
+        checkpoints.tmp, moves checkpoints to checkpoints.old, then checkpoints.tmp to
+        checkpoints (state.json is written last, so a folder with it is complete)."""
+        return [self.path / "checkpoints.tmp", self.checkpoint_dir, self.path / "checkpoints.old"]
+
+    def recover_checkpoint(self) -> None:
+        """Put the newest complete checkpoint in ``checkpoints/`` and remove the rotation's
+        leftovers, whatever moment a process died at during :meth:`replace_checkpoint`."""
+        complete = [f for f in self._checkpoint_folders() if (f / "state.json").is_file()]
+        if not complete:
+            return
+        if complete[0] != self.checkpoint_dir:
+            if self.checkpoint_dir.exists():
+                shutil.rmtree(self.checkpoint_dir)
+            os.replace(complete[0], self.checkpoint_dir)
+        for leftover in (self.path / "checkpoints.tmp", self.path / "checkpoints.old"):
+            if leftover.exists():
+                shutil.rmtree(leftover)
 
     def prepare(self, resume: bool, overwrite: bool) -> bool:
         """Create the directory and check what it holds against ``resume`` / ``overwrite``;
@@ -311,6 +332,7 @@ class RunDir:
                     entry.unlink()
             return False
         if resume:
+            self.recover_checkpoint()
             if not self.has_checkpoint():
                 raise ValueError(
                     f"Cannot resume {str(self.path)!r}: it has no checkpoint yet; "
