@@ -400,3 +400,45 @@ def test_execute_run_records_a_failing_fleet_run(tmp_path):
     assert record["status"] == "failed" and "gama" in record["error"]
     assert json.loads((tmp_path / spec.run_id / "result.json").read_text())["status"] == "failed"
     assert "Traceback" in (tmp_path / spec.run_id / "run.log").read_text()
+
+
+def _sleep_writing_pid(path: str) -> None:
+    """A pool call that writes its worker's pid and sleeps."""
+    import os
+    import time
+
+    with open(path, "w") as handle:
+        handle.write(str(os.getpid()))
+    time.sleep(120)
+
+
+def test_pool_workers_exit_when_the_pool_process_is_killed(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    pid_file = tmp_path / "worker.pid"
+    parent = subprocess.Popen(
+        [sys.executable, "-c",
+         "import sys; sys.path.insert(0, 'tests')\n"
+         "from test_sweep import _sleep_writing_pid\n"
+         "from highway_crosswalk.experiments.backends import on_pool\n"
+         f"on_pool([(_sleep_writing_pid, ({str(pid_file)!r},))], 1, lambda *a: None)\n"],
+    )  # fmt: skip
+    deadline = time.time() + 60
+    while not (pid_file.is_file() and pid_file.read_text()) and time.time() < deadline:
+        time.sleep(0.1)
+    worker = int(pid_file.read_text())
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    deadline = time.time() + 15
+    while time.time() < deadline:
+        try:
+            os.kill(worker, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.2)
+    os.kill(worker, signal.SIGKILL)
+    raise AssertionError("the pool worker outlived its parent by 15 s")

@@ -355,9 +355,7 @@ class _Dying:
         return operation
 
 
-def test_a_training_killed_at_any_checkpoint_file_operation_resumes_exactly(
-    tmp_path, monkeypatch
-):
+def test_a_training_killed_at_any_checkpoint_file_operation_resumes_exactly(tmp_path, monkeypatch):
     import os
     import shutil
 

@@ -7,6 +7,9 @@ process, so that the sweep writes its tables after every run.
 from __future__ import annotations
 
 import multiprocessing
+import os
+import threading
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any
@@ -21,6 +24,22 @@ BACKENDS = ("local", "ray")
 Job = tuple[dict[str, Any], str]
 #: Runs one job and returns the run's record.
 RunFunction = Callable[[dict[str, Any], str], dict[str, Any]]
+
+
+#: Seconds between a pool worker's checks that its parent is alive.
+PARENT_CHECK_SECONDS = 1.0
+
+
+def _exit_with_parent(parent: int) -> None:
+    """Pool worker initializer: end this worker once the process that started the pool has
+    gone (``kill -9`` of a sweep would otherwise leave its workers training on)."""
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_CHECK_SECONDS)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 def on_pool(
@@ -44,7 +63,10 @@ def on_pool(
     with (
         deferred_interrupt() as interrupted,
         ProcessPoolExecutor(
-            max_workers=max(1, min(workers, len(calls))), mp_context=context
+            max_workers=max(1, min(workers, len(calls))),
+            mp_context=context,
+            initializer=_exit_with_parent,
+            initargs=(os.getpid(),),
         ) as pool,
     ):
         while waiting or running:
