@@ -228,3 +228,22 @@ def test_human_mode_smoke(make_env):
     assert isinstance(env.viewer, CrosswalkViewer)
     assert not env.viewer.offscreen
     assert env.viewer.get_image().shape == (200, 600, 3)
+
+
+def test_offscreen_rendering_prints_nothing_without_a_screen() -> None:
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER", "XDG_RUNTIME_DIR")}  # fmt: skip
+    code = (
+        "import gymnasium as gym, highway_crosswalk\n"
+        "env = gym.make('crosswalk-v0', render_mode='rgb_array')\n"
+        "env.reset(seed=0)\n"
+        "frame = env.render()\n"
+        "assert frame.shape == (200, 600, 3) and frame.std() > 10, frame.std()\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert "XDG_RUNTIME_DIR" not in done.stderr and "error" not in done.stderr.lower()

@@ -18,6 +18,7 @@ episode.
 from __future__ import annotations
 
 import math
+import os
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -119,10 +120,23 @@ class _AVGraphics(VehicleGraphics):
         return color
 
 
+#: Environment variables that name a screen, or the video driver SDL is to use.
+_DISPLAY_VARIABLES = ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER")
+
+
 class CrosswalkViewer(EnvViewer):
     """highway-env's viewer for the crosswalk scene (see the module docstring)."""
 
     def __init__(self, env: CrosswalkEnv, config: dict | None = None) -> None:
+        if (
+            (config or env.config)["offscreen_rendering"]
+            and not any(os.environ.get(key) for key in _DISPLAY_VARIABLES)
+            and not pygame.display.get_init()
+        ):
+            # No screen and no driver asked for: SDL's own offscreen driver, rather than SDL
+            # probing X11 and Wayland and printing "XDG_RUNTIME_DIR is invalid or not set"
+            # on every offscreen render (the viewer draws on plain surfaces either way).
+            os.environ["SDL_VIDEODRIVER"] = "offscreen"
         super().__init__(env, config)
         self.env: CrosswalkEnv = env
         # highway-env disables all drawing when SDL's video driver is the dummy one, which
