@@ -442,3 +442,15 @@ def test_pool_workers_exit_when_the_pool_process_is_killed(tmp_path):
         time.sleep(0.2)
     os.kill(worker, signal.SIGKILL)
     raise AssertionError("the pool worker outlived its parent by 15 s")
+
+
+def test_a_rerun_with_another_specification_is_refused_naming_it(tmp_path):
+    specs = make_specs(["X"], [0.0], 1, eval_episodes=3)
+    run_sweep(specs, tmp_path, workers=1, progress=False)
+    other = make_specs(["X"], [0.0], 1, eval_episodes=5)
+    with pytest.raises(ValueError, match=r"eval_episodes 3 -> 5"):
+        run_sweep(other, tmp_path, workers=1, progress=False)
+    # the same specification, or more runs beside the finished ones, go on
+    assert run_sweep(specs, tmp_path, workers=1, progress=False).skipped
+    more = make_specs(["X"], [0.0, 0.1], 1, eval_episodes=3)
+    assert len(run_sweep(more, tmp_path, workers=1, progress=False).executed) == 1

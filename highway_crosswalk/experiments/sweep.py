@@ -256,6 +256,26 @@ def run_sweep(
         return _sweep(specs, out, workers, backend, ray_address, progress, run, device)
 
 
+#: Fields of a run's specification that its directory name does not carry, compared on a
+#: rerun (the training ones only where the run trains).
+_RECORDED_FIELDS = ("eval_episodes",)
+_TRAINING_FIELDS = ("episodes", "trainer", "train_options")
+
+
+def _changed(spec: RunSpec, record: Mapping[str, Any] | None) -> list[tuple[str, Any, Any]]:
+    """How a finished run's recorded specification differs from ``spec``: (field, recorded,
+    asked) for each field; none where the run is not finished."""
+    if record is None or record.get("status") != "ok":
+        return []
+    asked = {**asdict(spec), "train_options": dict(spec.train_options)}
+    fields = _RECORDED_FIELDS + (_TRAINING_FIELDS if spec.trains else ())
+    return [
+        (name, record.get(name), asked[name])
+        for name in fields
+        if name in record and record.get(name) != asked[name]
+    ]
+
+
 def _sweep(
     specs: Sequence[RunSpec],
     out: Path,
@@ -269,6 +289,22 @@ def _sweep(
     """:func:`run_sweep` in its locked directory."""
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
+    changed = {
+        spec.run_id: differences
+        for spec in specs
+        if (differences := _changed(spec, RunDir(runs_dir / spec.run_id).read_result()))
+    }
+    if changed:
+        shown = "; ".join(
+            f"{run_id}: {', '.join(f'{k} {old!r} -> {new!r}' for k, old, new in found)}"
+            for run_id, found in list(changed.items())[:3]
+        )
+        more = f" (and {len(changed) - 3} more)" if len(changed) > 3 else ""
+        raise ValueError(
+            f"{len(changed)} finished run(s) in {str(out)!r} were made with another "
+            f"specification: {shown}{more}. Use another directory, or remove those runs to "
+            "make them again."
+        )
     write_json(
         out / "sweep.json",
         {"runs": [asdict(s) | {"run_id": s.run_id} for s in specs], "versions": package_versions()},
