@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -146,3 +147,52 @@ def test_rules_in_the_env(make_env, ttc_init):
         assert -started_at[Obs.DX] >= 4.0 and not slowed
     else:
         assert started_at[Obs.TTC] >= 3.0 and slowed
+
+
+class _Returns:
+    """A policy answering every observation with ``value``."""
+
+    def __init__(self, value: object, action_space: object = None) -> None:
+        self.value = value
+        if action_space is not None:
+            self.action_space = action_space
+
+    def predict(self, obs: object, deterministic: bool = True) -> tuple[object, None]:
+        n = len(obs) if getattr(obs, "ndim", 1) > 1 else 1  # type: ignore[arg-type]
+        value = self.value(n) if callable(self.value) else self.value
+        return value, None
+
+
+@pytest.mark.parametrize(
+    "value",
+    [
+        0.7,  # a float is not rounded to 0
+        1.9,
+        lambda n: [0] * (n + 1),  # more actions than observations: not the first
+        7,  # out of the AV's range
+        -1,
+        "go",
+        None,
+    ],
+)
+def test_bad_policy_outputs_are_refused_naming_the_policy(value: object) -> None:
+    from highway_crosswalk.evaluation.evaluator import evaluate
+
+    with pytest.raises(ValueError, match=r"The av policy _Returns returned .* integer action"):
+        evaluate("1", ped_noise=0.0, episodes=3, av_model=_Returns(value), progress=False)
+    env = gym.make("crosswalk-pedestrian-v0", config={"av_policy": _Returns(value)})
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="The av policy _Returns returned"):
+        env.step(0)
+
+
+def test_a_model_of_the_other_agent_is_refused() -> None:
+    from gymnasium import spaces
+
+    from highway_crosswalk.evaluation.evaluator import evaluate
+
+    pedestrian_model = _Returns(0, action_space=spaces.Discrete(2))
+    with pytest.raises(ValueError, match="acts in 2 actions; the av has 6"):
+        evaluate("1", ped_noise=0.0, episodes=3, av_model=pedestrian_model, progress=False)
+    with pytest.raises(ValueError, match="acts in 2 actions; the av has 6"):
+        gym.make("crosswalk-pedestrian-v0", config={"av_policy": pedestrian_model}).reset(seed=0)

@@ -235,8 +235,8 @@ def test_offscreen_rendering_prints_nothing_without_a_screen() -> None:
     import subprocess
     import sys
 
-    env = {k: v for k, v in os.environ.items()
-           if k not in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER", "XDG_RUNTIME_DIR")}  # fmt: skip
+    screen = ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER", "XDG_RUNTIME_DIR")
+    env = {k: v for k, v in os.environ.items() if k not in screen}
     code = (
         "import gymnasium as gym, highway_crosswalk\n"
         "env = gym.make('crosswalk-v0', render_mode='rgb_array')\n"

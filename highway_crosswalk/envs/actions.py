@@ -55,6 +55,43 @@ def check_agent(name: str, agent: object) -> str:
     return str(agent)
 
 
+def policy_name(policy: object) -> str:
+    """How errors name a policy: its class."""
+    return type(policy).__name__
+
+
+def check_policy_space(agent: str, policy: object) -> None:
+    """Refuse a policy (a model with an ``action_space``) made for another agent: e.g. a
+    pedestrian model (2 actions) given as the AV's policy (6)."""
+    space = getattr(policy, "action_space", None)
+    n = getattr(space, "n", None)
+    if n is not None and int(n) != ACTIONS_BY_AGENT[agent]:
+        raise ValueError(
+            f"The {agent} policy {policy_name(policy)} acts in {int(n)} actions; the {agent} "
+            f"has {ACTIONS_BY_AGENT[agent]} (is it the other agent's model?)."
+        )
+
+
+def check_policy_actions(agent: str, policy: object, actions: object, count: int) -> np.ndarray:
+    """The actions a policy returned for ``count`` observations, as integers, if they are
+    ``count`` integer actions of ``agent``; else ``ValueError`` naming the policy and what it
+    returned (no rounding of 0.7 to 0, no first element of a longer array)."""
+    n = ACTIONS_BY_AGENT[agent]
+    array = np.asarray(actions)
+    valid = (
+        array.size == count
+        and np.issubdtype(array.dtype, np.integer)
+        and bool(np.all((array >= 0) & (array < n)))
+    )
+    if not valid:
+        shown = repr(actions) if array.size <= 8 else f"an array of shape {array.shape}"
+        raise ValueError(
+            f"The {agent} policy {policy_name(policy)} returned {shown} for {count} "
+            f"observation(s); expected {count} integer action(s) in [0, {n})."
+        )
+    return array.reshape(-1).astype(np.int64)
+
+
 class AVAccelerationAction(ActionType):
     """highway-env action type of the AV: ``Discrete(6)``, one acceleration per index."""
 

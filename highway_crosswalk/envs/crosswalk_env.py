@@ -16,6 +16,8 @@ from highway_crosswalk.envs.actions import (
     CrosswalkMultiAgentAction,
     PedestrianAction,
     PedestrianWalkAction,
+    check_policy_actions,
+    check_policy_space,
 )
 from highway_crosswalk.envs.config import check_keys, validate_config
 from highway_crosswalk.envs.config import default_config as crosswalk_default_config
@@ -285,7 +287,10 @@ class CrosswalkEnv(AbstractEnv):
     def _resolve_policy(self, agent: str, policy: Any) -> Any:
         if agent in self._controlled_agents():
             return None
-        return make_rule(agent, policy, self.config) if isinstance(policy, str) else policy
+        if isinstance(policy, str):
+            return make_rule(agent, policy, self.config)
+        check_policy_space(agent, policy)
+        return policy
 
     def _controlled_agents(self) -> tuple[str, ...]:
         controlled = self.config["controlled"]
@@ -433,7 +438,7 @@ class CrosswalkEnv(AbstractEnv):
         if isinstance(policy, RulePolicy):
             return policy.act_one(self._observations[agent])
         action, _ = policy.predict(self._observations[agent], deterministic=True)
-        return int(np.asarray(action).reshape(-1)[0])
+        return int(check_policy_actions(agent, policy, action, 1)[0])
 
     @staticmethod
     def _checked_action(action: Any, n: int, who: str) -> int:

@@ -24,7 +24,13 @@ from tqdm.auto import tqdm
 
 from highway_crosswalk.agents import load_agent
 from highway_crosswalk.common.checks import check_noise, check_positive_int
-from highway_crosswalk.envs.actions import AGENTS, PedestrianAction, check_agent
+from highway_crosswalk.envs.actions import (
+    AGENTS,
+    PedestrianAction,
+    check_agent,
+    check_policy_actions,
+    check_policy_space,
+)
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
 from highway_crosswalk.envs.observations import OBSERVATION_SIZE, Obs
 from highway_crosswalk.envs.rules import make_rule
@@ -217,6 +223,7 @@ def resolve_policies(
             if isinstance(model, (str, os.PathLike)):
                 resolved[agent] = load_policy(model, agent)
             elif callable(getattr(model, "predict", None)):
+                check_policy_space(agent, model)
                 resolved[agent] = model
             else:
                 raise ValueError(
@@ -440,8 +447,9 @@ def _run_batched(
             av_actions, _ = av_policy.predict(batch_av, deterministic=True)
             ped_actions, _ = ped_policy.predict(batch_ped, deterministic=True)
             out.env_steps += len(active)
-            av_list = np.asarray(av_actions).reshape(-1).tolist()
-            ped_list = np.asarray(ped_actions).reshape(-1).tolist()
+            count = len(active)
+            av_list = check_policy_actions("av", av_policy, av_actions, count).tolist()
+            ped_list = check_policy_actions("pedestrian", ped_policy, ped_actions, count).tolist()
             still_active = []
             finished = 0
             for slot, av_action, ped_action in zip(active, av_list, ped_list, strict=True):

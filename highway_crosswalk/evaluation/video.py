@@ -30,6 +30,7 @@ import numpy as np
 from tqdm import tqdm
 
 from highway_crosswalk.common.checks import check_noise, check_positive_int
+from highway_crosswalk.envs.actions import check_policy_actions
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
 from highway_crosswalk.envs.settings import PAPER_AV_NOISE, Setting, get_setting
 from highway_crosswalk.evaluation.evaluator import (
@@ -208,11 +209,12 @@ class _Writer:
         self._gif_frames = []
 
 
-def _act(policy: Any, obs: np.ndarray) -> int:
-    """One greedy action of ``policy`` (SB3's ``predict``) on one observation, given as a batch
-    of one so that rules and SB3 models answer alike."""
+def _act(agent: str, policy: Any, obs: np.ndarray) -> int:
+    """One greedy action of ``agent``'s ``policy`` (SB3's ``predict``) on one observation,
+    given as a batch of one so that rules and SB3 models answer alike; checked
+    (:func:`~highway_crosswalk.envs.actions.check_policy_actions`)."""
     action, _ = policy.predict(obs[None, :], deterministic=True)
-    return int(np.asarray(action).reshape(-1)[0])
+    return int(check_policy_actions(agent, policy, action, 1)[0])
 
 
 def _frame(env: CrosswalkEnv) -> np.ndarray:
@@ -301,8 +303,8 @@ def record_video(
             frames, terminated, truncated = 1, False, False
             while not (terminated or truncated):
                 actions = (
-                    _act(av_policy, env.observe_agent("av")),
-                    _act(ped_policy, env.observe_agent("pedestrian")),
+                    _act("av", av_policy, env.observe_agent("av")),
+                    _act("pedestrian", ped_policy, env.observe_agent("pedestrian")),
                 )
                 _, _, terminated, truncated, _ = env.step(actions)
                 writer.append(_frame(env))
