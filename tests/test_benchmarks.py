@@ -119,3 +119,15 @@ def test_fleet_breakdown_of_setting_2_counts_both_learners() -> None:
         result["setting"] == "2"
         and 0 < result["learner_steps_per_second"] <= 4e3 / parts["joint step"] * 1.0001
     )
+
+
+def test_fleet_arithmetic_compares_the_precisions_in_one_run() -> None:
+    result = _last_json(
+        [str(BENCHMARKS / "fleet_arithmetic.py"), "--members", "2", "--repeats", "1",
+         "--precision", "both"]
+    )  # fmt: skip
+    assert result["precision"] == "fp32"
+    assert result["bf16_update_speedup"] == pytest.approx(
+        result["update_ms"] / result["bf16_update_ms"]
+    )
+    assert result["bf16_products_ms"] > 0
