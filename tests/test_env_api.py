@@ -219,3 +219,39 @@ def test_action_space_seed_survives_reset():
     env.action_space.seed(5)
     env.reset(seed=1)
     assert [env.action_space.sample() for _ in range(10)] == first
+
+
+def _info_types(info: dict) -> dict[str, type]:
+    return {key: type(value) for key, value in info.items()}
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_infos_keep_their_types_through_whole_episodes(env_id):
+    env = gym.make(env_id)
+    _, first = env.reset(seed=0)
+    types = _info_types(first)
+    assert first["av_time_to_goal"] == -1.0 and first["av_action"] == -1
+    env.action_space.seed(0)
+    for _ in range(400):  # several episodes: arrivals, collisions, timeouts
+        _, _, terminated, truncated, info = env.step(env.action_space.sample())
+        assert _info_types(info) == types, env_id
+        if terminated or truncated:
+            if info["av_arrived"]:
+                assert info["av_time_to_goal"] > 0
+            env.reset()
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_gymnasium_vector_envs_run_every_id(env_id, mode):
+    envs = gym.make_vec(env_id, num_envs=3, vectorization_mode=mode)
+    try:
+        envs.reset(seed=0)
+        envs.action_space.seed(0)
+        for _ in range(120):  # past arrivals and autoresets
+            _, rewards, _, _, infos = envs.step(envs.action_space.sample())
+            assert rewards.shape == (3,) and np.isfinite(rewards).all()
+        assert infos["av_action"].dtype.kind == "i"
+        assert infos["av_time_to_goal"].dtype.kind == "f"
+    finally:
+        envs.close()

@@ -44,6 +44,8 @@ class PedestrianAction(IntEnum):
 AGENTS = ("av", "pedestrian")
 #: Each agent's position in joint actions, observations, rewards and ``info["agents_*"]``.
 AGENT_INDEX = {agent: index for index, agent in enumerate(AGENTS)}
+#: What infos report as an agent's action where it took none (arrived, or at reset).
+NO_ACTION = -1
 #: Number of actions of each agent.
 ACTIONS_BY_AGENT = {"av": len(AVAction), "pedestrian": len(PedestrianAction)}
 

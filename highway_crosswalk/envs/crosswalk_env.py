@@ -11,6 +11,7 @@ from highway_env.envs.common.abstract import AbstractEnv
 
 from highway_crosswalk.envs.actions import (
     AGENTS,
+    NO_ACTION,
     AVAccelerationAction,
     AVAction,
     CrosswalkMultiAgentAction,
@@ -42,6 +43,10 @@ _UNUSED_PARENT_KEYS = (
     "show_trajectories",
     "neighbour_vehicles_connected_lanes",
 )
+
+
+#: What infos report as a time to goal not known yet [s] (the agent has not arrived).
+UNKNOWN_TIME = -1.0
 
 
 class CrosswalkEnv(AbstractEnv):
@@ -109,9 +114,11 @@ class CrosswalkEnv(AbstractEnv):
 
     ## Info
     ``collision``, ``av_arrived``, ``pedestrian_arrived``, ``ttc`` (true TTC, s), ``time`` (s),
-    ``av_time_to_goal`` and ``pedestrian_time_to_goal`` (s, ``None`` until known), ``av_speed``
-    (m/s), ``av_acceleration`` (m/s^2), ``av_action``, ``pedestrian_action``, ``agents_rewards``,
-    ``agents_terminated``, and highway-env's ``speed``, ``crashed``, ``action``.
+    ``av_time_to_goal`` and ``pedestrian_time_to_goal`` (s, -1.0 until known), ``av_speed``
+    (m/s), ``av_acceleration`` (m/s^2), ``av_action``, ``pedestrian_action`` (-1 where the agent
+    did not act: arrived, or at reset), ``agents_rewards``, ``agents_terminated``, and
+    highway-env's ``speed``, ``crashed``, ``action`` (as the env took it). Each key keeps its
+    type from step to step, so that ``gymnasium.make_vec`` stacks them.
 
     ## Arguments
     ``gymnasium.make("crosswalk-v0", config={...}, render_mode=None | "rgb_array" | "human")``.
@@ -120,7 +127,7 @@ class CrosswalkEnv(AbstractEnv):
     reconfigures, like highway-env.
 
     ## Version history
-    * v0: initial release.
+    * v0: initial release (infos of fixed types: -1.0 and -1 where earlier builds gave None).
     """
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
@@ -484,24 +491,41 @@ class CrosswalkEnv(AbstractEnv):
         return self.steps >= self._timeout_steps
 
     def _info(self, obs: Any, action: Any = None) -> dict[str, Any]:
+        """The step's info; every key keeps one type from step to step (-1.0 for a time not
+        known yet, -1 for an agent that did not act), as Gymnasium's vector envs need to stack
+        infos."""
         av = self.av
+
+        def acted(agent: str) -> int:
+            taken = self.last_actions[agent]
+            return NO_ACTION if taken is None else int(taken)
+
+        def known(time: float | None) -> float:
+            # -1, not NaN: Gymnasium's and PettingZoo's checkers compare infos with ==
+            return UNKNOWN_TIME if time is None else float(time)
+
+        controlled = self.config["controlled"]
+        # the action as the env took it (checked; -1 for an agent that did not act)
+        taken: Any = (
+            (acted("av"), acted("pedestrian")) if controlled == "both" else acted(controlled)
+        )
         return {
-            "collision": self.collision,
-            "av_arrived": av.arrived,
-            "pedestrian_arrived": self.pedestrian.arrived,
+            "collision": bool(self.collision),
+            "av_arrived": bool(av.arrived),
+            "pedestrian_arrived": bool(self.pedestrian.arrived),
             "ttc": float(self._state[Obs.TTC]),
             "time": self.time,
-            "av_time_to_goal": self.av_time_to_goal,
-            "pedestrian_time_to_goal": self.pedestrian_time_to_goal,
+            "av_time_to_goal": known(self.av_time_to_goal),
+            "pedestrian_time_to_goal": known(self.pedestrian_time_to_goal),
             "av_speed": av.speed,
             "av_acceleration": av.acceleration,
-            "av_action": self.last_actions["av"],
-            "pedestrian_action": self.last_actions["pedestrian"],
+            "av_action": acted("av"),
+            "pedestrian_action": acted("pedestrian"),
             "agents_rewards": self._last_rewards,
             "agents_terminated": self._agents_terminated(),
             "speed": av.speed,
-            "crashed": self.collision,
-            "action": action,
+            "crashed": bool(self.collision),
+            "action": taken,
         }
 
     # ----------------------------------------------------------------- rendering
