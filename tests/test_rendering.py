@@ -174,6 +174,17 @@ def test_hud_text(make_env):
     assert "a_AV -5.8 m/s^2" in line1
     assert f"AV {env.av.speed * 3.6:5.1f} km/h" in line1
     assert ("pedestrian: wait" in line2) != ("pedestrian: walk" in line2)
+    assert "TTC +" in line1  # approaching the crossing: a time
+    past = 0
+    for _ in range(150):  # full speed ahead, past the crossing
+        _, _, terminated, truncated, _ = env.step(int(AVAction.ACCELERATE))
+        line1, _ = env.viewer.hud_lines()
+        if env.av.position[0] > env.street.crossing_x:
+            assert line1.endswith("TTC -"), line1  # not a clipped -ttc_max
+            past += 1
+        if terminated or truncated:
+            break
+    assert past > 0 and not env.collision
 
 
 def test_collision_banner(make_env):

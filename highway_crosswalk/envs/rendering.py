@@ -364,9 +364,11 @@ class CrosswalkViewer(EnvViewer):
             "pedestrian": env.config["pedestrian_noise"],
         }
         av_state = " (arrived)" if av.arrived else ""
+        # past the crossing the TTC means nothing (the env clips it at -ttc_max): a dash
+        ttc_text = "-" if av.arrived or ttc < 0 else f"{ttc:+5.2f} s"
         line1 = (
             f"t {env.time:4.1f} s   AV {av.speed * 3.6:5.1f} km/h{av_state}   "
-            f"a_AV {accel}   TTC {ttc:+5.2f} s"
+            f"a_AV {accel}   TTC {ttc_text}"
         )
         line2 = (
             f"pedestrian: {walk}   v_walk {ped.walking_speed:.2f} m/s   "
