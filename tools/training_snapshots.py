@@ -3,7 +3,7 @@ evaluate every snapshot: when in training does a run learn, and does a good poli
 And how far apart are a final policy's Q-values where it decides?
 
     python tools/training_snapshots.py train --out DIR --run 1:0.1:7 --run 2:0.4:6 [--every 500]
-    python tools/training_snapshots.py evaluate --out DIR [--episodes 1000]
+    python tools/training_snapshots.py evaluate --out DIR [--episodes 1000] [--workers 2]
     python tools/training_snapshots.py qgaps --out DIR [--episodes 300] [--snapshot N]
 
 ``--run SETTING:ALPHA_PED:SEED`` (repeatable). ``train`` writes the usual run directory per run
@@ -23,6 +23,8 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -70,44 +72,55 @@ def train(out: Path, runs: list[tuple[str, float, int]], episodes: int, every: i
     train_fleet(fleet, episodes=episodes, eval_episodes=1000, snapshot_every=every)
 
 
-def evaluate_snapshots(out: Path, episodes: int) -> None:
+def _run_snapshot_rows(run_dir: Path, episodes: int) -> list[dict]:
+    """Every snapshot of one run evaluated on ``episodes`` episodes (its evaluation seed)."""
+    config = json.loads((run_dir / "config.json").read_text(encoding="utf-8"))
+    points = sorted(
+        {int(p.name[2:].split("_")[0]) for p in (run_dir / "snapshots").glob("ep*_av.zip")}
+    )
     rows = []
-    for config_path in sorted(out.glob("*/config.json")):
-        run_dir = config_path.parent
-        config = json.loads(config_path.read_text(encoding="utf-8"))
-        points = sorted(
-            {int(p.name[2:].split("_")[0]) for p in (run_dir / "snapshots").glob("ep*_av.zip")}
+    for episode in points:
+        ped_model = run_dir / "snapshots" / f"ep{episode}_pedestrian.zip"
+        result = evaluate(
+            config["setting"],
+            ped_noise=config["ped_noise"],
+            av_noise=config["av_noise"],
+            episodes=episodes,
+            seed=config["seeds"]["evaluation"],
+            av_model=str(run_dir / "snapshots" / f"ep{episode}_av.zip"),
+            ped_model=str(ped_model) if ped_model.is_file() else None,
+            progress=False,
         )
-        for episode in points:
-            ped_model = run_dir / "snapshots" / f"ep{episode}_pedestrian.zip"
-            result = evaluate(
-                config["setting"],
-                ped_noise=config["ped_noise"],
-                av_noise=config["av_noise"],
-                episodes=episodes,
-                seed=config["seeds"]["evaluation"],
-                av_model=str(run_dir / "snapshots" / f"ep{episode}_av.zip"),
-                ped_model=str(ped_model) if ped_model.is_file() else None,
-                progress=False,
-            )
-            data = result.to_dict()
-            rows.append(
-                {
-                    "run": run_dir.name,
-                    "setting": config["setting"],
-                    "ped_noise": config["ped_noise"],
-                    "seed": config["seed"],
-                    "episode": episode,
-                    **{key: data[key] for key in COLUMNS[5:]},
-                }
-            )
-            print(
-                run_dir.name,
-                episode,
-                f"collisions {100 * data['collision_rate']:.2f} %",
-                f"timeouts {100 * data['timeout_rate']:.2f} %",
-                flush=True,
-            )
+        data = result.to_dict()
+        rows.append(
+            {
+                "run": run_dir.name,
+                "setting": config["setting"],
+                "ped_noise": config["ped_noise"],
+                "seed": config["seed"],
+                "episode": episode,
+                **{key: data[key] for key in COLUMNS[5:]},
+            }
+        )
+        print(
+            run_dir.name,
+            episode,
+            f"collisions {100 * data['collision_rate']:.2f} %",
+            f"timeouts {100 * data['timeout_rate']:.2f} %",
+            flush=True,
+        )
+    return rows
+
+
+def evaluate_snapshots(out: Path, episodes: int, workers: int = 1) -> None:
+    runs = [path.parent for path in sorted(out.glob("*/config.json"))]
+    if workers > 1:
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(workers, mp_context=context) as pool:
+            per_run = list(pool.map(_run_snapshot_rows, runs, [episodes] * len(runs)))
+    else:
+        per_run = [_run_snapshot_rows(run, episodes) for run in runs]
+    rows = [row for run_rows in per_run for row in run_rows]
     with (out / "snapshots.csv").open("w", newline="", encoding="utf-8") as handle:
         writer = csv.DictWriter(handle, fieldnames=COLUMNS)
         writer.writeheader()
@@ -220,6 +233,7 @@ def main() -> None:
     e = sub.add_parser("evaluate")
     e.add_argument("--out", type=Path, required=True)
     e.add_argument("--episodes", type=int, default=1000)
+    e.add_argument("--workers", type=int, default=1, help="processes, one run each at a time")
     g = sub.add_parser("qgaps")
     g.add_argument("--out", type=Path, required=True)
     g.add_argument("--episodes", type=int, default=300)
@@ -228,7 +242,7 @@ def main() -> None:
     if args.command == "train":
         train(args.out, args.runs, args.episodes, args.every)
     elif args.command == "evaluate":
-        evaluate_snapshots(args.out, args.episodes)
+        evaluate_snapshots(args.out, args.episodes, args.workers)
     else:
         q_gaps(args.out, args.episodes, args.snapshot)
 
