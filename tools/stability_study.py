@@ -9,11 +9,23 @@ is over training, not only where it ends. Running the same command again resumes
 sweep's fleet checkpoints).
 
     python tools/stability_study.py --out /work/sweeps/stability [--workers 2]
+    python tools/training_snapshots.py evaluate --out /work/sweeps/stability/runs --workers 2
+    python tools/stability_study.py --out /work/sweeps/stability --report [--baseline DIR]
+
+``--report`` writes OUT/stability.csv and prints a markdown table: per run and variant (and
+the defaults, from ``--baseline``: the diagnosis's snapshots.csv and final_evaluations.json,
+default results/diagnosis), the snapshots from episode 1,500 on that meet the bounds
+(<= 0.1 % collisions, <= 1 % timeouts), their median collision and timeout rates, and the
+final evaluation's rates (10,000 episodes for the variants, 1,000 for the defaults).
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
+import json
+import statistics
+from pathlib import Path
 
 from highway_crosswalk.experiments.specs import RunSpec
 from highway_crosswalk.experiments.sweep import run_sweep
@@ -41,6 +53,74 @@ def specs(episodes: int, eval_episodes: int) -> list[RunSpec]:
     ]  # fmt: skip
 
 
+#: A snapshot "meets the bounds" at or under these rates, from this episode on.
+GOOD_COLLISIONS, GOOD_TIMEOUTS, FROM_EPISODE = 0.001, 0.01, 1500
+
+
+def _variant_of(config: dict) -> str:
+    hyper = config["hyperparameters"]
+    for name, changes in VARIANTS.items():
+        if all(hyper.get(key) == value for key, value in changes.items()):
+            return name
+    return "defaults"
+
+
+def _summary(rows: list[dict], final: dict) -> dict:
+    late = [r for r in rows if int(r["episode"]) >= FROM_EPISODE]
+    good = [
+        r
+        for r in late
+        if float(r["collision_rate"]) <= GOOD_COLLISIONS
+        and float(r["timeout_rate"]) <= GOOD_TIMEOUTS
+    ]
+    return {
+        "good_snapshots": len(good),
+        "snapshots": len(late),
+        "median_collision": statistics.median(float(r["collision_rate"]) for r in late),
+        "median_timeout": statistics.median(float(r["timeout_rate"]) for r in late),
+        "final_collision": final["collision_rate"],
+        "final_timeout": final["timeout_rate"],
+        "final_episodes": final["episodes"],
+    }
+
+
+def report(out: Path, baseline: Path) -> list[dict]:
+    """The comparison table (see the module docstring); written to OUT/stability.csv."""
+    table = []
+    base_rows = list(csv.DictReader((baseline / "snapshots.csv").open(encoding="utf-8")))
+    finals = json.loads((baseline / "final_evaluations.json").read_text(encoding="utf-8"))
+    for name, final in finals.items():
+        rows = [r for r in base_rows if r["run"] == name]
+        run = (str(final["setting"]), float(final["ped_noise"]), int(final["seed"]))
+        table.append({"run": run, "variant": "defaults",
+                      **_summary(rows, final["final_evaluation"])})  # fmt: skip
+    study_rows = list(csv.DictReader((out / "runs" / "snapshots.csv").open(encoding="utf-8")))
+    for config_path in sorted((out / "runs").glob("*/config.json")):
+        config = json.loads(config_path.read_text(encoding="utf-8"))
+        evaluation = json.loads((config_path.parent / "eval.json").read_text(encoding="utf-8"))
+        rows = [r for r in study_rows if r["run"] == config_path.parent.name]
+        run = (str(config["setting"]), float(config["ped_noise"]), int(config["seed"]))
+        table.append({"run": run, "variant": _variant_of(config), **_summary(rows, evaluation)})
+    order = ["defaults", *VARIANTS]
+    table.sort(key=lambda row: (row["run"], order.index(row["variant"])))
+    with (out / "stability.csv").open("w", newline="", encoding="utf-8") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(table[0]))
+        writer.writeheader()
+        writer.writerows(table)
+    print("| run | variant | snapshots meeting the bounds | median collisions | median timeouts "
+          "| final collisions | final timeouts |")  # fmt: skip
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    for row in table:
+        setting, noise, seed = row["run"]
+        print(
+            f"| setting {setting}, α_ped {noise:g}, seed {seed} | {row['variant']} "
+            f"| {row['good_snapshots']} of {row['snapshots']} "
+            f"| {100 * row['median_collision']:.2f} % | {100 * row['median_timeout']:.2f} % "
+            f"| {100 * row['final_collision']:.2f} % | {100 * row['final_timeout']:.2f} % |"
+        )
+    return table
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -49,7 +129,12 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--episodes", type=int, default=8000)
     parser.add_argument("--eval-episodes", type=int, default=10_000)
+    parser.add_argument("--report", action="store_true", help="compare the variants (above)")
+    parser.add_argument("--baseline", type=Path, default=Path("results/diagnosis"))
     args = parser.parse_args()
+    if args.report:
+        report(Path(args.out), args.baseline)
+        return
     outcome = run_sweep(specs(args.episodes, args.eval_episodes), args.out, workers=args.workers)
     executed, skipped, failed = (
         len(x) for x in (outcome.executed, outcome.skipped, outcome.failed)
