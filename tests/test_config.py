@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import gymnasium as gym
+import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from highway_crosswalk import CrosswalkEnv
 from highway_crosswalk.envs.config import CONFIG_BY_NAME, CONFIG_KEYS, default_config
@@ -50,7 +53,7 @@ def test_unknown_key_in_configure():
         ("initial_speed_range", (50.0, 30.0), "low <= high"),
         ("initial_ttc_range", (1.0,), "pair"),
         ("street_widths", (), "non-empty"),
-        ("walking_speeds", (1.0, -1.0), "positive"),
+        ("walking_speeds", (1.0, -1.0), r"each in \(0.0, 5.0\]"),
         ("sides", ("up",), "left"),
         ("observation_scale", (1.0,) * 9, "10 positive"),
         ("timeout", 0, "finite number"),
@@ -100,3 +103,65 @@ def test_docs_config_table_is_current():
         text=True,
     )
     assert result.returncode == 0, result.stderr
+
+
+_NUMERIC_KEYS = (
+    "av_noise", "pedestrian_noise", "ttc_max", "collision_margin", "initial_speed_range",
+    "initial_ttc_range", "street_widths", "walking_speeds", "pedestrian_curb_distance",
+    "av_goal_distance", "speed_limit", "timeout", "av_step_penalty", "av_collision_penalty",
+    "av_speeding_penalty", "pedestrian_step_penalty", "pedestrian_collision_penalty",
+)  # fmt: skip
+_ANY_NUMBER = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.floats(-1e3, 1e3),
+    st.integers(-(10**6), 10**6),
+    st.sampled_from([np.float32(0.2), np.int64(3), np.float64(1e300)]),
+)
+_VALUES = st.one_of(
+    _ANY_NUMBER,
+    st.tuples(_ANY_NUMBER, _ANY_NUMBER),
+    st.lists(_ANY_NUMBER, min_size=0, max_size=3).map(tuple),
+    st.sampled_from(["abc", None, True, [1, 2]]),
+)
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(key=st.sampled_from(_NUMERIC_KEYS), value=_VALUES, seed=st.integers(0, 1000))
+def test_any_configuration_runs_finite_episodes_or_is_refused_naming_its_key(key, value, seed):
+    env = CrosswalkEnv(config={"controlled": "both"})
+    try:
+        env.configure({key: value})
+    except (ValueError, TypeError) as error:
+        assert key in str(error)
+        return
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    limit = int(round(env.config["timeout"] * env.config["policy_frequency"]))
+    steps = 0
+    for _ in range(limit + 1):
+        steps += 1
+        obs, reward, terminated, truncated, _ = env.step(
+            (int(rng.integers(6)), int(rng.integers(2)))
+        )
+        assert all(np.isfinite(o).all() for o in obs) and np.isfinite(reward), (key, value)
+        if terminated or truncated:
+            break
+    assert terminated or truncated, (key, value)
+    assert steps <= limit
+
+
+def test_configuration_edge_cases_are_refused_or_taken_as_python_numbers():
+    env = CrosswalkEnv()
+    env.configure({"pedestrian_noise": np.float32(0.25), "policy_frequency": np.int64(10)})
+    assert type(env.config["pedestrian_noise"]) is float and env.config["pedestrian_noise"] == 0.25
+    for bad, words in [
+        ({"street_widths": (1e300,)}, "street_widths"),
+        ({"street_widths": (0.001,)}, "street_widths"),
+        ({"timeout": 0.01}, "at least one decision step"),
+        ({"av_collision_penalty": -10.0}, "av_collision_penalty"),
+        ({"ttc_max": 1e300}, "ttc_max"),
+    ]:
+        with pytest.raises(ValueError, match=words):
+            env.configure(bad)
+    with pytest.raises(ValueError, match="A configuration is a mapping"):
+        env.reset(options={"config": "abc"})

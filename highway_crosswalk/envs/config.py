@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import numbers
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -48,7 +49,8 @@ class ConfigKey:
 
 
 def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    """A finite real number, numpy scalars included (``np.float32(0.2)``)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def _number(low: float = -math.inf, high: float = math.inf, *, low_open: bool = False):
@@ -63,7 +65,7 @@ def _number(low: float = -math.inf, high: float = math.inf, *, low_open: bool = 
 
 
 def _positive_int(value: Any) -> str | None:
-    if isinstance(value, int) and not isinstance(value, bool) and value > 0:
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool) and int(value) > 0:
         return None
     return "a positive integer"
 
@@ -83,15 +85,23 @@ def _range(low: float, high: float = math.inf):
     return check
 
 
-def _positive_numbers(value: Any) -> str | None:
-    if (
-        isinstance(value, Sequence)
-        and not isinstance(value, str)
-        and len(value) > 0
-        and all(_is_number(v) and v > 0 for v in value)
-    ):
-        return None
-    return "a non-empty sequence of positive numbers"
+def _numbers_in(low: float, high: float, *, low_open: bool = False):
+    """A non-empty sequence of numbers, each in [low, high] (or (low, high])."""
+
+    def check(value: Any) -> str | None:
+        if (
+            isinstance(value, Sequence)
+            and not isinstance(value, str)
+            and len(value) > 0
+            and all(
+                _is_number(v) and (v > low if low_open else v >= low) and v <= high for v in value
+            )
+        ):
+            return None
+        bracket = "(" if low_open else "["
+        return f"a non-empty sequence of numbers, each in {bracket}{low}, {high}]"
+
+    return check
 
 
 def _sides(value: Any) -> str | None:
@@ -225,7 +235,7 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         10.0,
         "s",
         "TTC_max: the TTC observation is clipped to [-TTC_max, TTC_max].",
-        _number(0.0, low_open=True),
+        _number(0.0, 60.0, low_open=True),
     ),
     # Collision.
     ConfigKey(
@@ -255,15 +265,16 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "street_widths",
         (6.0, 7.5),
         "m",
-        "b: street width, drawn uniformly from these values.",
-        _positive_numbers,
+        "b: street width, drawn uniformly from these values (one lane to a wide avenue).",
+        _numbers_in(2.0, 50.0),
     ),
     ConfigKey(
         "walking_speeds",
         (1.16, 1.38, 1.47, 1.53, 1.55),
         "m/s",
-        "v_walk: the pedestrian's walking speed, drawn uniformly from these values.",
-        _positive_numbers,
+        "v_walk: the pedestrian's walking speed, drawn uniformly from these values (a walk, "
+        "not a sprint).",
+        _numbers_in(0.0, 5.0, low_open=True),
     ),
     ConfigKey("sides", SIDES, "-", "Sidewalks the pedestrian starts on, drawn uniformly.", _sides),
     ConfigKey(
@@ -301,25 +312,35 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         0.01,
         "-",
         "tau_AV: subtracted from the AV's reward every step until it arrives.",
-        _number(),
+        _number(0.0, 1000.0),
     ),
-    ConfigKey("av_collision_penalty", 10.0, "-", "beta_AV: subtracted on a collision.", _number()),
+    ConfigKey(
+        "av_collision_penalty",
+        10.0,
+        "-",
+        "beta_AV: subtracted on a collision.",
+        _number(0.0, 1000.0),
+    ),
     ConfigKey(
         "av_speeding_penalty",
         0.05,
         "-",
         "psi_AV: subtracted on a step that starts above the speed limit.",
-        _number(),
+        _number(0.0, 1000.0),
     ),
     ConfigKey(
         "pedestrian_step_penalty",
         0.01,
         "-",
         "tau_ped: subtracted from the pedestrian's reward every step until it arrives.",
-        _number(),
+        _number(0.0, 1000.0),
     ),
     ConfigKey(
-        "pedestrian_collision_penalty", 10.0, "-", "beta_ped: subtracted on a collision.", _number()
+        "pedestrian_collision_penalty",
+        10.0,
+        "-",
+        "beta_ped: subtracted on a collision.",
+        _number(0.0, 1000.0),
     ),
     # Simulation and rendering (keys of highway-env's AbstractEnv).
     ConfigKey(
@@ -408,6 +429,13 @@ def validate_config(config: Mapping[str, Any]) -> None:
         problem = CONFIG_BY_NAME[name].check(value)
         if problem is not None:
             raise ValueError(f"Configuration key {name!r} got {value!r}; expected {problem}.")
+    if "timeout" in config and "policy_frequency" in config:
+        if config["timeout"] * config["policy_frequency"] < 1:
+            raise ValueError(
+                f"Configuration key 'timeout' got {config['timeout']!r}; expected at least one "
+                f"decision step, {1 / config['policy_frequency']:g} s at policy_frequency "
+                f"{config['policy_frequency']}."
+            )
     if "simulation_frequency" in config and "policy_frequency" in config:
         if config["simulation_frequency"] != config["policy_frequency"]:
             raise ValueError(
@@ -417,15 +445,21 @@ def validate_config(config: Mapping[str, Any]) -> None:
             )
 
 
+#: A value no check accepts: asked, a check says what it allows.
+_NOTHING = object()
+
+
 def config_table_markdown() -> str:
     """The configuration keys as a Markdown table (key, default, unit, meaning), for the docs."""
 
     def show(value: Any) -> str:
         return f"`{value!r}`".replace("|", "\\|")
 
-    rows = ["| key | default | unit | meaning |", "| --- | --- | --- | --- |"]
+    rows = ["| key | default | unit | allowed | meaning |", "| --- | --- | --- | --- | --- |"]
     for key in CONFIG_KEYS:
+        allowed = (key.check(_NOTHING) or "").replace("|", "/")  # what the check asks for
         rows.append(
-            f"| `{key.name}` | {show(key.default)} | {key.unit} | {key.doc.replace('|', '/')} |"
+            f"| `{key.name}` | {show(key.default)} | {key.unit} | {allowed} "
+            f"| {key.doc.replace('|', '/')} |"
         )
     return "\n".join(rows)

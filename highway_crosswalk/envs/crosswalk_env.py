@@ -172,8 +172,15 @@ class CrosswalkEnv(AbstractEnv):
 
     def configure(self, config: Mapping[str, Any] | None) -> None:
         """Update the configuration, validating it first; takes effect at the next reset."""
+        if config is not None and not isinstance(config, Mapping):
+            raise ValueError(
+                "A configuration is a mapping of configuration keys to values (e.g. "
+                f"{{'pedestrian_noise': 0.1}}); got {config!r}."
+            )
         if config:
             validate_config(config)
+            # numpy scalars (np.float32(0.2)) are kept as Python numbers
+            config = {k: v.item() if isinstance(v, np.generic) else v for k, v in config.items()}
             candidate = {**self.config, **config}
             validate_config(candidate)
             self.config = candidate
