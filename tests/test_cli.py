@@ -155,3 +155,31 @@ def test_sweep_seeds_take_a_count_or_an_inclusive_range() -> None:
 
     specs = make_specs(["1"], [0.1], [100, 101, 102, 103])
     assert [spec.seed for spec in specs] == [100, 101, 102, 103]
+
+
+def test_output_paths_the_system_refuses_are_one_line_errors(tmp_path, capsys) -> None:
+    taken = tmp_path / "a-file"
+    taken.write_text("not a directory")
+    code = main(["train", "--setting", "1", "--ped-noise", "0", "--seed", "0",
+                 "--out", str(taken), "--episodes", "2"])  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "File exists" in err[0] and str(taken) in err[0]
+
+
+@pytest.mark.parametrize("raised, code, words", [
+    (KeyboardInterrupt(), 130, "interrupted"),
+    (ZeroDivisionError("a bug"), 1, "unexpected error: ZeroDivisionError: a bug (traceback: "),
+])  # fmt: skip
+def test_interrupts_and_bugs_end_with_one_line(monkeypatch, capsys, raised, code, words) -> None:
+    from highway_crosswalk.cli import evaluate as evaluate_command
+
+    def boom(args):
+        raise raised
+
+    monkeypatch.setattr(evaluate_command, "run", boom)
+    assert main(["evaluate", "--setting", "X", "--ped-noise", "0"]) == code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and words in err[0]
+    if code == 1:  # the whole traceback is in the file named
+        log = err[0].rsplit("(traceback: ", 1)[1].rstrip(")")
+        assert "ZeroDivisionError: a bug" in open(log, encoding="utf-8").read()

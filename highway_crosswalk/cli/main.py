@@ -56,9 +56,36 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exit_:  # --help, --version, or argparse's usage error (code 2)
         return exit_.code if isinstance(exit_.code, int) else 0 if exit_.code is None else 2
+    where = f"{parser.prog} {args.command}"
     try:
         return int(args.func(args))
     except UsageError as err:
         message = " ".join(str(err).split())  # one line, whatever the message held
-        print(f"{parser.prog} {args.command}: error: {message}", file=sys.stderr)
+        print(f"{where}: error: {message}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"{where}: interrupted", file=sys.stderr)
+        return 130
+    except OSError as err:  # an output or input path the system refused: the user's to fix
+        target = f": {err.filename!r}" if err.filename else ""
+        reason = err.strerror or type(err).__name__
+        print(f"{where}: error: {reason}{target}", file=sys.stderr)
+        return 2
+    except Exception as err:  # a bug: one line here, the whole traceback in a file
+        log = _write_traceback()
+        message = " ".join(f"{type(err).__name__}: {err}".split())
+        print(f"{where}: unexpected error: {message} (traceback: {log})", file=sys.stderr)
+        return 1
+
+
+def _write_traceback() -> str:
+    """The current exception's traceback, written to a new file in the temporary directory;
+    returns its path."""
+    import tempfile
+    import traceback
+
+    with tempfile.NamedTemporaryFile(
+        "w", prefix="highway-crosswalk-", suffix=".log", delete=False, encoding="utf-8"
+    ) as handle:
+        traceback.print_exc(file=handle)
+    return handle.name
