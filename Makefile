@@ -27,8 +27,8 @@ demo: $(STAMP)
 	$(BIN)/highway-crosswalk demo
 
 lint: $(STAMP)
-	$(BIN)/ruff format --check highway_crosswalk tests benchmarks examples tools
-	$(BIN)/ruff check highway_crosswalk tests benchmarks examples tools
+	$(BIN)/ruff format --check highway_crosswalk tests benchmarks examples tools docs/hooks
+	$(BIN)/ruff check highway_crosswalk tests benchmarks examples tools docs/hooks
 	$(BIN)/mypy
 
 bench: $(STAMP)

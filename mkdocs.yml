@@ -7,6 +7,9 @@ strict: true
 # docs/gen_config_table.py is a helper script of the environment page, not a page.
 exclude_docs: |
   *.py
+# The docstrings' Sphinx roles (:class:`...`) as cross-references.
+hooks:
+  - docs/hooks/sphinx_roles.py
 
 theme:
   name: material

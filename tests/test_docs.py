@@ -77,6 +77,11 @@ def test_mkdocs_build_strict(tmp_path) -> None:
     # generated from the docstrings, not written by hand
     for name in ("record_video", "CrosswalkEnv", "evaluate", "AVBestResponse", "CrosswalkDQN"):
         assert name in api, f"{name} missing from the API reference"
+    # the docstrings' Sphinx roles are links (docs/hooks/sphinx_roles.py), never raw text
+    role = re.compile(r":(?:py:)?(?:class|func|meth|mod|data|attr|exc|obj|const):<code>")
+    for page in site.rglob("*.html"):
+        assert not role.search(page.read_text(encoding="utf-8")), f"a raw role in {page}"
+    assert api.count("autorefs-internal") > 50
     for page in (
         "train-setting-1",
         "train-setting-2",
