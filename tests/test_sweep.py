@@ -454,3 +454,31 @@ def test_a_rerun_with_another_specification_is_refused_naming_it(tmp_path):
     assert run_sweep(specs, tmp_path, workers=1, progress=False).skipped
     more = make_specs(["X"], [0.0, 0.1], 1, eval_episodes=3)
     assert len(run_sweep(more, tmp_path, workers=1, progress=False).executed) == 1
+
+
+def test_runs_of_other_options_are_summarised_and_drawn_apart(tmp_path):
+    from highway_crosswalk.experiments.plotting import plot_summary
+    from highway_crosswalk.experiments.results import options_label, result_row
+
+    def record(seed, options, collision_rate):
+        return {
+            "run_id": f"r{seed}{options}", "setting": "1", "av_noise": 0.05, "ped_noise": 0.1,
+            "seed": seed, "episodes": 10, "eval_episodes": 10, "trainer": "fleet",
+            "train_options": options, "status": "ok",
+            "metrics": {"collision_rate": collision_rate, "timeout_rate": 0.0,
+                        "av_duration_mean": 5.0, "ped_duration_mean": 6.0,
+                        "av_arrival_rate": 1.0, "ped_arrival_rate": 1.0},
+        }  # fmt: skip
+
+    best = {"select": "best", "validate_every": 500}
+    rows = [result_row(record(s, {}, 0.1)) for s in range(2)]
+    rows += [result_row(record(s, best, 0.0)) for s in range(2)]
+    assert options_label(best) == "select=best validate_every=500"
+    summary = summarise(rows)
+    assert [(r["options"], r["runs"], r["collision_rate_median"]) for r in summary] == [
+        ("", 2, 0.1),
+        ("select=best validate_every=500", 2, 0.0),
+    ]
+    names = {p.name for p in plot_summary(summary, tmp_path)}
+    assert "collision_rate_setting-1.png" in names
+    assert "collision_rate_setting-1_select-best-validate-every-500.png" in names

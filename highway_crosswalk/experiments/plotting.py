@@ -29,6 +29,15 @@ SETTING_LABELS = {
 }
 
 
+#: Bar hatches of the train-option variants in the settings' bar chart (the defaults: none).
+_HATCHES = ("", "//", "..", "xx", "\\\\", "++")
+
+
+def _slug(text: str) -> str:
+    """``text`` as a piece of a file name."""
+    return "".join(c if c.isalnum() or c in ".-" else "-" for c in text).strip("-")
+
+
 def read_summary(sweep_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
     """summary.csv as a list of rows with numbers parsed (empty cells become NaN)."""
     path = Path(sweep_dir) / "summary.csv"
@@ -39,9 +48,13 @@ def read_summary(sweep_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
     rows = []
     with open(path, newline="", encoding="utf-8") as file:
         for row in csv.DictReader(file):
-            parsed: dict[str, Any] = {"setting": row["setting"]}
+            # a summary from before the options column: the defaults
+            parsed: dict[str, Any] = {
+                "setting": row["setting"],
+                "options": row.get("options") or "",
+            }
             for key, value in row.items():
-                if key != "setting":
+                if key not in ("setting", "options"):
                     parsed[key] = float(value) if value not in ("", None) else float("nan")
             rows.append(parsed)
     if not rows:
@@ -67,8 +80,17 @@ def caption(sweep_dir: str | os.PathLike[str]) -> str:
     return "; ".join(parts)
 
 
-def _series(rows: Sequence[Mapping[str, Any]], setting: str, metric: str, scale: float = 1.0):
-    chosen = sorted((r for r in rows if r["setting"] == setting), key=lambda r: r["ped_noise"])
+def _series(
+    rows: Sequence[Mapping[str, Any]],
+    setting: str,
+    metric: str,
+    scale: float = 1.0,
+    options: str = "",
+):
+    chosen = sorted(
+        (r for r in rows if r["setting"] == setting and r.get("options", "") == options),
+        key=lambda r: r["ped_noise"],
+    )
     x = np.array([r["ped_noise"] for r in chosen])
     get = lambda suffix: np.array([r[f"{metric}_{suffix}"] for r in chosen]) * scale  # noqa: E731
     return x, get("median"), get("q10"), get("q90")
@@ -105,73 +127,74 @@ def plot_summary(rows: Sequence[Mapping[str, Any]], out_dir: Path, note: str = "
     """Write the figures of summary rows (as :func:`read_summary` gives them) into ``out_dir``,
     with ``note`` as the caption line; returns the paths."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    settings = [s for s in ("1", "2", "X") if any(r["setting"] == s for r in rows)]
+    order = {"1": 0, "2": 1, "X": 2}
+    # one series per setting and train options (the defaults' options are "")
+    series = sorted(
+        {(r["setting"], r.get("options", "")) for r in rows},
+        key=lambda item: (order[item[0]], item[1]),
+    )
     written: list[Path] = []
-    for setting in settings:
+    for setting, options in series:
         colour = SETTING_COLOURS[setting]
+        tag = f"setting-{setting}" + (f"_{_slug(options)}" if options else "")
+        label = SETTING_LABELS[setting] + (f" [{options}]" if options else "")
         fig, ax = plt.subplots(figsize=(5, 3.4))
-        x, median, low, high = _series(rows, setting, "collision_rate", 100.0)
+        x, median, low, high = _series(rows, setting, "collision_rate", 100.0, options)
         ax.fill_between(x, low, high, color=colour, alpha=0.25, label="10-90 % band")
         ax.plot(x, median, "o-", color=colour, label="median")
         ax.set(
             xlabel="pedestrian noise alpha_ped",
             ylabel="collision rate [%]",
-            title=f"Collision rate, {SETTING_LABELS[setting]}",
+            title=f"Collision rate, {label}",
         )
         ax.set_ylim(bottom=0)
         ax.title.set_fontsize(9)
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
-        written += _save(fig, out_dir, f"collision_rate_setting-{setting}", note)
+        written += _save(fig, out_dir, f"collision_rate_{tag}", note)
 
         fig, ax = plt.subplots(figsize=(5, 3.4))
-        for metric, label, style in (
+        for metric, who, style in (
             ("av_duration_mean", "AV", "o-"),
             ("ped_duration_mean", "pedestrian", "s--"),
         ):
-            x, median, low, high = _series(rows, setting, metric)
-            ax.fill_between(x, low, high, color=colour, alpha=0.15 if label == "AV" else 0.3)
-            ax.plot(x, median, style, color=colour, label=f"{label} time to goal (median)")
+            x, median, low, high = _series(rows, setting, metric, 1.0, options)
+            ax.fill_between(x, low, high, color=colour, alpha=0.15 if who == "AV" else 0.3)
+            ax.plot(x, median, style, color=colour, label=f"{who} time to goal (median)")
         ax.set(
             xlabel="pedestrian noise alpha_ped",
             ylabel="time to goal [s]",
-            title=f"Durations, {SETTING_LABELS[setting]}",
+            title=f"Durations, {label}",
         )
         ax.title.set_fontsize(9)
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
-        written += _save(fig, out_dir, f"durations_setting-{setting}", note)
+        written += _save(fig, out_dir, f"durations_{tag}", note)
 
     noises = sorted({r["ped_noise"] for r in rows})
     fig, ax = plt.subplots(figsize=(7, 3.6))
-    width = 0.8 / max(len(settings), 1)
-    for i, setting in enumerate(settings):
-        by_noise = {r["ped_noise"]: r for r in rows if r["setting"] == setting}
-        median = (
-            np.array(
-                [by_noise[n]["collision_rate_median"] if n in by_noise else np.nan for n in noises]
-            )
-            * 100
-        )
-        low = (
-            np.array(
-                [by_noise[n]["collision_rate_q10"] if n in by_noise else np.nan for n in noises]
-            )
-            * 100
-        )
-        high = (
-            np.array(
-                [by_noise[n]["collision_rate_q90"] if n in by_noise else np.nan for n in noises]
-            )
-            * 100
-        )
-        positions = np.arange(len(noises)) + (i - (len(settings) - 1) / 2) * width
+    width = 0.8 / max(len(series), 1)
+    variants = sorted({options for _, options in series})
+    for i, (setting, options) in enumerate(series):
+        by_noise = {
+            r["ped_noise"]: r
+            for r in rows
+            if r["setting"] == setting and r.get("options", "") == options
+        }
+
+        def column(key: str, by_noise: dict = by_noise) -> np.ndarray:
+            return np.array([by_noise[n][key] if n in by_noise else np.nan for n in noises]) * 100
+
+        median = column("collision_rate_median")
+        low, high = column("collision_rate_q10"), column("collision_rate_q90")
+        positions = np.arange(len(noises)) + (i - (len(series) - 1) / 2) * width
         ax.bar(
             positions,
             median,
             width,
             color=SETTING_COLOURS[setting],
-            label=f"setting {setting}",
+            hatch=_HATCHES[variants.index(options) % len(_HATCHES)],
+            label=f"setting {setting}" + (f" [{options}]" if options else ""),
             yerr=np.vstack([median - low, high - median]),
             capsize=3,
             error_kw={"elinewidth": 1},

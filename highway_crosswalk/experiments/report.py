@@ -123,10 +123,12 @@ def write_report(
         sweep = Path(sweep)
         summary = read_summary(sweep)
         for row in summary:
-            key = (row["setting"], row["av_noise"], row["ped_noise"])
+            key = (row["setting"], row["av_noise"], row["ped_noise"], row.get("options", ""))
             if key in seen:
+                variant = f" with options {key[3]!r}" if key[3] else ""
                 raise ValueError(
-                    f"Setting {key[0]} at alpha_ped={key[2]:g} is in both {seen[key]} and {sweep}."
+                    f"Setting {key[0]} at alpha_ped={key[2]:g}{variant} is in both {seen[key]} "
+                    f"and {sweep}."
                 )
             seen[key] = str(sweep)
         rows += summary
@@ -161,19 +163,28 @@ def write_report(
             f"- run time: {run_time}\n"
             f"- versions: {', '.join(f'{k} {v}' for k, v in versions.items())}\n"
         )
-    rows.sort(key=lambda r: ({"1": 0, "2": 1, "X": 2}[r["setting"]], r["ped_noise"]))
+    rows.sort(
+        key=lambda r: ({"1": 0, "2": 1, "X": 2}[r["setting"]], r.get("options", ""), r["ped_noise"])
+    )
+    # an options column only where some runs were made with other options (e.g. select=best)
+    with_options = any(r.get("options") for r in rows)
     figure_caption = " | ".join(f"{Path(s).name}: {caption(s)}" for s in sweeps)
     paths = [p for p in plot_summary(rows, figures_dir, figure_caption) if p.suffix == ".png"]
 
     table = [
-        "| setting | alpha_ped | runs | collision rate [%] | timeout rate [%] "
+        "| setting | "
+        + ("options | " if with_options else "")
+        + "alpha_ped | runs | collision rate [%] | timeout rate [%] "
         "| AV time to goal [s] | pedestrian time to goal [s] "
         "| AV arrived [%] | pedestrian arrived [%] |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| --- | "
+        + ("--- | " if with_options else "")
+        + "--- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for row in rows:
+        shown = (f"{row.get('options') or 'defaults'} | ") if with_options else ""
         table.append(
-            f"| {row['setting']} | {row['ped_noise']:g} | {int(row['runs'])} | "
+            f"| {row['setting']} | {shown}{row['ped_noise']:g} | {int(row['runs'])} | "
             f"{_percent(row, 'collision_rate')} | "
             f"{_percent(row, 'timeout_rate')} | {_seconds(row, 'av_duration_mean')} | "
             f"{_seconds(row, 'ped_duration_mean')} | {_percent(row, 'av_arrival_rate')} | "

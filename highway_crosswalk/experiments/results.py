@@ -39,6 +39,7 @@ RESULT_COLUMNS = (
     "episodes",
     "eval_episodes",
     "trainer",
+    "options",
     "status",
     *METRICS,
     "collisions",
@@ -67,10 +68,19 @@ def failed_record(spec: Mapping[str, Any], error: str) -> dict[str, Any]:
     }
 
 
+def options_label(train_options: Mapping[str, Any] | Sequence[Any] | None) -> str:
+    """A run's train options as results.csv and summary.csv show them: ``"gamma=0.995
+    n_steps=5"`` (sorted), ``""`` for the defaults. Runs that differ in them are summarised
+    apart."""
+    items = dict(train_options or {})
+    return " ".join(f"{key}={items[key]}" for key in sorted(items))
+
+
 def result_row(record: Mapping[str, Any]) -> dict[str, Any]:
     """The results.csv row of a run's record."""
     metrics = record.get("metrics") or {}
     row = {column: record.get(column, "") for column in RESULT_COLUMNS}
+    row["options"] = options_label(record.get("train_options"))
     for metric in METRICS:
         value = metrics.get(metric)
         if value is None and metric.endswith("_arrival_rate") and metrics.get("episodes"):
@@ -96,28 +106,35 @@ def write_results(out: Path, records: Iterable[Mapping[str, Any]]) -> list[dict[
     """Write results.csv (one row per run, sorted by setting, alpha_ped, seed); returns the rows."""
     rows = sorted(
         (result_row(r) for r in records),
-        key=lambda r: (str(r["setting"]), float(r["ped_noise"]), int(r["seed"])),
+        key=lambda r: (str(r["setting"]), r["options"], float(r["ped_noise"]), int(r["seed"])),
     )
     _write_csv(out / "results.csv", RESULT_COLUMNS, rows)
     return rows
 
 
 def summarise(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """Per (setting, alpha_AV, alpha_ped): the median and 10 % / 90 % quantiles of each metric
-    over the runs with status ``ok`` (numpy's default linear interpolation; durations that a run
-    could not measure are left out)."""
-    groups: dict[tuple[str, float, float], list[Mapping[str, Any]]] = {}
+    """Per (setting, alpha_AV, alpha_ped, train options): the median and 10 % / 90 % quantiles
+    of each metric over the runs with status ``ok`` (numpy's default linear interpolation;
+    durations that a run could not measure are left out). Runs with other options (other
+    hyperparameters, ``select=best``) are never pooled with the defaults."""
+    groups: dict[tuple[str, float, float, str], list[Mapping[str, Any]]] = {}
     for row in rows:
         if row["status"] != "ok":
             continue
-        key = (str(row["setting"]), float(row["av_noise"]), float(row["ped_noise"]))
+        key = (
+            str(row["setting"]),
+            float(row["av_noise"]),
+            float(row["ped_noise"]),
+            str(row.get("options") or ""),
+        )
         groups.setdefault(key, []).append(row)
     summary = []
-    for (setting, av_noise, ped_noise), members in sorted(groups.items()):
+    for (setting, av_noise, ped_noise, options), members in sorted(groups.items()):
         entry: dict[str, Any] = {
             "setting": setting,
             "av_noise": av_noise,
             "ped_noise": ped_noise,
+            "options": options,
             "runs": len(members),
         }
         for metric in METRICS:
@@ -132,7 +149,7 @@ def summarise(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
 
 def write_summary(out: Path, summary: Sequence[Mapping[str, Any]]) -> None:
     """Write summary.csv from :func:`summarise`'s rows."""
-    columns = ["setting", "av_noise", "ped_noise", "runs"] + [
+    columns = ["setting", "av_noise", "ped_noise", "options", "runs"] + [
         f"{metric}_{suffix}" for metric in METRICS for suffix in QUANTILES
     ]
     _write_csv(out / "summary.csv", columns, summary)
