@@ -182,6 +182,25 @@ def test_pruned_trials_stop_their_runs(tmp_path: Path, monkeypatch: pytest.Monke
     assert not (pruned / "eval.json").exists()
 
 
+@pytest.fixture(autouse=True)
+def _no_process_left(monkeypatch: pytest.MonkeyPatch):
+    """Every tune process a test starts is killed when the test ends, failed or not."""
+    started: list[subprocess.Popen] = []
+    real = subprocess.Popen
+
+    def popen(*args, **kwargs):
+        process = real(*args, **kwargs)
+        started.append(process)
+        return process
+
+    monkeypatch.setattr(subprocess, "Popen", popen)
+    yield
+    for process in started:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+
+
 def _tune_process(out: Path, trials: int, *extra: str) -> subprocess.Popen:
     command = [sys.executable, "-m", "highway_crosswalk.cli", "tune", "--out", str(out),
                "--trials", str(trials), "--batch", "1", *TINY, *extra]  # fmt: skip
