@@ -125,7 +125,7 @@ def _ask_batch(
     if size <= 0:
         return None
     space, fixed = config.distributions()
-    asked = counted_trials(study) + len(study.get_trials(deepcopy=False, states=(TrialState.FAIL,)))
+    asked = len(study.get_trials(deepcopy=False))  # every trial so far, failed ones too
     batch_seed = int(np.random.SeedSequence([seed, asked]).generate_state(1)[0])
     study.sampler = optuna.samplers.TPESampler(seed=batch_seed, constant_liar=True)
     batch_id = uuid.uuid4().hex[:10]
