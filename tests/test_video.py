@@ -299,3 +299,16 @@ def test_run_without_models_is_a_clear_error(setting2_run, tmp_path) -> None:
     (run / "av.zip").write_bytes((setting2_run / "av.zip").read_bytes())
     with pytest.raises(ValueError, match="without pedestrian.zip"):
         read_run(run)
+
+
+def test_cli_refuses_to_replace_an_existing_video_without_force(tmp_path, capsys) -> None:
+    from highway_crosswalk.cli import main
+
+    out = tmp_path / "taken.gif"
+    out.write_bytes(b"someone's video")
+    argv = ["video", "--setting", "X", "--episodes", "1", "--out", str(out), "--no-progress"]
+    assert main(argv) == 2
+    assert "--force" in capsys.readouterr().err and out.read_bytes() == b"someone's video"
+    assert main([*argv, "--force"]) == 0 and read_gif(out).shape[0] > 1
+    assert main([*argv[:-3], "--out", str(tmp_path), "--force"]) == 2  # a directory: never
+    assert "not a file" in capsys.readouterr().err

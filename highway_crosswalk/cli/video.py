@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import os
 
 from highway_crosswalk.cli.common import (
+    UsageError,
     add_agent_source,
     agent_source,
     input_errors,
@@ -61,6 +63,9 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="the video to write: FILE.mp4 (H.264) or FILE.gif",
     )
+    parser.add_argument(
+        "--force", action="store_true", help="replace FILE where it exists (default: refuse)"
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -69,6 +74,10 @@ def run(args: argparse.Namespace) -> int:
     """Run the command for parsed ``args``; returns the exit code."""
     from highway_crosswalk.evaluation.video import record_video
 
+    if os.path.exists(args.out) and not (args.force and os.path.isfile(args.out)):
+        what = "a file" if os.path.isfile(args.out) else "not a file"
+        hint = "; pass --force to replace it" if os.path.isfile(args.out) else ""
+        raise UsageError(f"--out {args.out!r} exists ({what}){hint}")
     with input_errors():
         agents = agent_source(args)
         result = record_video(
