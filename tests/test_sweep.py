@@ -482,3 +482,22 @@ def test_runs_of_other_options_are_summarised_and_drawn_apart(tmp_path):
     names = {p.name for p in plot_summary(summary, tmp_path)}
     assert "collision_rate_setting-1.png" in names
     assert "collision_rate_setting-1_select-best-validate-every-500.png" in names
+
+
+def test_a_fleet_record_without_a_checkpoint_is_dropped_silently(tmp_path, caplog):
+    import logging
+
+    from highway_crosswalk.experiments.sweep import _plan_fleets
+
+    specs = make_specs(["1"], [0.1], 2, episodes=5, eval_episodes=2)
+    fleets = tmp_path / "fleets"
+    fleets.mkdir()
+    (fleets / "gone.json").write_text(json.dumps({"runs": ["no-such-run"]}))
+    (fleets / "kept.json").write_text(json.dumps({"runs": ["other-run"]}))
+    (fleets / "kept.ckpt").write_bytes(b"a checkpoint of other runs")
+    with caplog.at_level(logging.WARNING):
+        plans = _plan_fleets({"all": specs}, fleets, 2)
+    assert sorted(spec.seed for plan in plans for spec in plan) == [0, 1]
+    warned = [r.getMessage() for r in caplog.records]
+    assert len(warned) == 1 and "kept" in warned[0]  # only the checkpoint that existed
+    assert not list(fleets.iterdir())

@@ -103,9 +103,10 @@ def _plan_fleets(
                 left[key] = [spec for spec in members if spec.run_id not in set(ids)]
                 break
         else:
-            logger.warning(
-                "dropping fleet checkpoint %s: its runs are no longer all pending", meta.stem
-            )
+            if checkpoint.is_file():  # (a fleet killed before its first checkpoint has none)
+                logger.warning(
+                    "dropping fleet checkpoint %s: its runs are no longer all pending", meta.stem
+                )
             checkpoint.unlink(missing_ok=True)
             meta.unlink()
     for members in left.values():
