@@ -19,12 +19,7 @@ from highway_crosswalk.cli.common import (
     seeds,
     setting_name,
 )
-
-#: The defaults of the search (those of :class:`~highway_crosswalk.experiments.tune.TuneConfig`),
-#: spelled out here so that ``--help`` shows them without importing Optuna.
-DEFAULT_SETTINGS = ["1", "2"]
-DEFAULT_PED_NOISES = [0.1, 0.3]
-DEFAULT_SEEDS = 2
+from highway_crosswalk.experiments import tune_defaults as defaults
 
 
 def add(subparsers: argparse._SubParsersAction) -> None:
@@ -49,7 +44,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--trials",
         type=positive_int,
-        default=20,
+        default=defaults.TRIALS,
         help="trials the study is to hold, finished, pruned or running; a rerun adds only "
         "the missing ones (default: %(default)s)",
     )
@@ -58,41 +53,43 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         nargs="+",
         type=setting_name,
         choices=["1", "2"],
-        default=DEFAULT_SETTINGS,
-        help="settings every trial trains (default: 1 2)",
+        default=list(defaults.SETTINGS),
+        help=f"settings every trial trains (default: {' '.join(defaults.SETTINGS)})",
     )
     parser.add_argument(
         "--ped-noise",
         nargs="+",
         type=non_negative_float,
         metavar="ALPHA",
-        default=DEFAULT_PED_NOISES,
-        help="alpha_ped levels every trial trains (default: 0.1 0.3)",
+        default=list(defaults.PED_NOISES),
+        help="alpha_ped levels every trial trains (default: "
+        + " ".join(f"{n:g}" for n in defaults.PED_NOISES)
+        + ")",
     )
     add_av_noise(parser)
     parser.add_argument(
         "--seeds",
         type=seeds,
-        default=DEFAULT_SEEDS,
+        default=defaults.SEEDS,
         help="seeds per (setting, alpha_ped): a count N for 0 .. N-1, or an inclusive range "
         "A-B (default: %(default)s)",
     )
     parser.add_argument(
         "--episodes",
         type=positive_int,
-        default=3000,
+        default=defaults.EPISODES,
         help="training episodes of each trial run (default: %(default)s)",
     )
     parser.add_argument(
         "--eval-episodes",
         type=positive_int,
-        default=1000,
+        default=defaults.EVAL_EPISODES,
         help="final evaluation episodes of each trial run, eta = 0.5 m (default: %(default)s)",
     )
     parser.add_argument(
         "--validate-every",
         type=positive_int,
-        default=500,
+        default=defaults.VALIDATE_EVERY,
         metavar="EPISODES",
         help="episodes between validations, the pruner's intermediate values "
         "(default: %(default)s)",
@@ -100,7 +97,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--validation-episodes",
         type=positive_int,
-        default=200,
+        default=defaults.VALIDATION_EPISODES,
         help="episodes of each validation (default: %(default)s)",
     )
     parser.add_argument(
@@ -126,7 +123,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--batch",
         type=positive_int,
-        default=4,
+        default=defaults.BATCH,
         help="trials trained together as one fleet (default: %(default)s)",
     )
     parser.add_argument(
@@ -137,11 +134,11 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--pruner",
-        choices=["median", "none"],
-        default="median",
+        choices=list(defaults.PRUNERS),
+        default=defaults.PRUNERS[0],
         help="median: stop a trial whose intermediate value is worse than the median of the "
-        "finished trials' at the same episode (after 4 finished trials, from a third of the "
-        "training on); none: never (default: %(default)s)",
+        f"finished trials' at the same episode (after {defaults.PRUNER_STARTUP_TRIALS} finished "
+        "trials, from a third of the training on); none: never (default: %(default)s)",
     )
     parser.add_argument(
         "--seed",
@@ -153,7 +150,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--checkpoint-every",
         type=positive_float,
-        default=300.0,
+        default=defaults.CHECKPOINT_SECONDS,
         metavar="SECONDS",
         help="seconds of training between a batch's fleet checkpoints (default: %(default)s)",
     )

@@ -18,12 +18,10 @@ from highway_crosswalk.common.checks import (
     check_seed,
 )
 from highway_crosswalk.envs.settings import PAPER_AV_NOISE, get_setting
+from highway_crosswalk.experiments import tune_defaults as defaults
 from highway_crosswalk.experiments.search_space import DEFAULT_SPACE, parse_space, space_json
+from highway_crosswalk.experiments.tune_defaults import PRUNER_STARTUP_TRIALS, PRUNERS
 
-#: Pruners ``tune`` offers: Optuna's median pruner, or none.
-PRUNERS = ("median", "none")
-#: The median pruner prunes only once this many trials have finished.
-PRUNER_STARTUP_TRIALS = 4
 #: Trial states that count towards ``trials`` (a failed trial does not).
 _COUNTED = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.RUNNING, TrialState.WAITING)
 
@@ -51,14 +49,14 @@ class TuneConfig:
     :raises ValueError: naming the bad field.
     """
 
-    settings: tuple[str, ...] = ("1", "2")
-    ped_noises: tuple[float, ...] = (0.1, 0.3)
-    seeds: tuple[int, ...] = (0, 1)
+    settings: tuple[str, ...] = defaults.SETTINGS
+    ped_noises: tuple[float, ...] = defaults.PED_NOISES
+    seeds: tuple[int, ...] = tuple(range(defaults.SEEDS))
     av_noise: float = PAPER_AV_NOISE
-    episodes: int = 3_000
-    eval_episodes: int = 1_000
-    validate_every: int = 500
-    validation_episodes: int = 200
+    episodes: int = defaults.EPISODES
+    eval_episodes: int = defaults.EVAL_EPISODES
+    validate_every: int = defaults.VALIDATE_EVERY
+    validation_episodes: int = defaults.VALIDATION_EPISODES
     select: str = "final"
     precision: str = "fp32"
     space: Mapping[str, Any] = field(default_factory=lambda: space_json(DEFAULT_SPACE, {}))

@@ -48,10 +48,10 @@ from highway_crosswalk.common.checks import (
     check_seed,
 )
 from highway_crosswalk.common.files import read_json, write_json
+from highway_crosswalk.experiments import tune_defaults as defaults
 from highway_crosswalk.experiments.search_space import hyperparams_of, relative_cost, score
 from highway_crosswalk.experiments.specs import RunSpec
 from highway_crosswalk.experiments.study import (
-    PRUNERS,
     TuneConfig,
     best_trial,
     config_from_json,
@@ -61,11 +61,10 @@ from highway_crosswalk.experiments.study import (
     open_study,
     trial_dir,
 )
+from highway_crosswalk.experiments.tune_defaults import CHECKPOINT_SECONDS, PRUNERS
 
 logger = logging.getLogger(__name__)
 
-#: Seconds of training between a batch fleet's checkpoints, by default.
-CHECKPOINT_SECONDS = 300.0
 #: Batches in a row that fail before building their fleet, after which a worker gives up.
 MAX_FAILED_BATCHES = 3
 
@@ -151,6 +150,7 @@ class _Batch:
     def __init__(self, study: optuna.Study, config: TuneConfig, out: Path, record: dict) -> None:
         self.study, self.config, self.out, self.record = study, config, out, record
         self.trials = record["trials"]
+        self.hyperparams = {t["number"]: t["hyperparams"] for t in self.trials}
         frozen = {t.number: t for t in study.get_trials(deepcopy=False)}
         self.state = {t["number"]: frozen[t["number"]].state for t in self.trials}
         self.reported = {
@@ -199,7 +199,7 @@ class _Batch:
         got[run] = metrics
         if len(got) < len(self.runs_of(number)):
             return
-        hyper = self.trials_by_number[number]["hyperparams"]
+        hyper = self.hyperparams[number]
         value = score(
             [(self.cells[i][0], self.cells[i][1], got[i]) for i in sorted(got)],
             relative_cost(hyper),
@@ -212,10 +212,6 @@ class _Batch:
             self.study.tell(number, state=TrialState.PRUNED)
             self.state[number] = TrialState.PRUNED
             self._stop(number)
-
-    @property
-    def trials_by_number(self) -> dict[int, dict[str, Any]]:
-        return {t["number"]: t for t in self.trials}
 
     def train(
         self, device: str, progress: bool, position: int, checkpoint_every: float
@@ -388,9 +384,9 @@ def run_tune(
     config: TuneConfig | None = None,
     study_name: str = "crosswalk",
     storage: str | None = None,
-    trials: int = 20,
+    trials: int = defaults.TRIALS,
     out: str | Path = "tune",
-    batch: int = 4,
+    batch: int = defaults.BATCH,
     workers: int = 1,
     pruner: str = "median",
     seed: int = 0,
