@@ -1,7 +1,8 @@
 """Level-2 agents: the paper's DQN on stable-baselines3, loading trained and pretrained models.
 
 ``load_agent(path, agent="av")`` is what evaluation, videos and the environment's
-``av_policy`` / ``pedestrian_policy`` use to turn a saved model into a policy.
+``av_policy`` / ``pedestrian_policy`` use to turn a saved model into a policy. It unpickles
+nothing in the file (:mod:`highway_crosswalk.agents.safe_load`) unless ``trust=True``.
 
 torch and stable-baselines3 are imported on first use (``CrosswalkDQN``, ``load_agent``), so
 that importing this package, e.g. to build the command line, stays fast.
@@ -43,15 +44,26 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-def load_agent(path: str | os.PathLike[str], agent: str = "av") -> CrosswalkDQN:
+def load_agent(
+    path: str | os.PathLike[str], agent: str = "av", trust: bool = False
+) -> CrosswalkDQN:
     """Load a saved :class:`~highway_crosswalk.agents.dqn.CrosswalkDQN` zip as ``agent`` 's
     policy (on CPU; call ``predict(obs, deterministic=True)`` for its greedy actions).
+
+    By default nothing in the file is unpickled: every pickled entry of the zip's ``data`` is
+    rebuilt by the project (:mod:`highway_crosswalk.agents.safe_load`), and a zip holding any
+    other pickled entry, or spaces that are not the project's, is refused. The model is the
+    same as SB3's own loading gives.
 
     :param path: the model file (``av.zip`` / ``pedestrian.zip`` of a training run; the
         ``.zip`` suffix may be left out, as in SB3).
     :param agent: 'av' (the model must have 6 actions) or 'pedestrian' (2 actions).
+    :param trust: load the file the SB3 way, unpickling whatever it holds (default False).
+        Unsafe: a crafted zip runs its own code. Only for files you made or trust, e.g. an
+        SB3 zip from elsewhere that the safe loading refuses.
     :raises ValueError: naming the file and what was expected when it is missing, not an SB3
-        model zip, or a model of the other agent.
+        model zip, or a model of the other agent; without ``trust``, also for a zip holding
+        pickled entries the project does not rebuild or spaces that are not the project's.
     """
     check_agent("agent", agent)
     file = Path(path)
@@ -66,9 +78,19 @@ def load_agent(path: str | os.PathLike[str], agent: str = "av") -> CrosswalkDQN:
     if not zipfile.is_zipfile(file):
         raise ValueError(f"Model file {str(file)!r} is not a zip archive; expected {expected}.")
     from highway_crosswalk.agents.dqn import CrosswalkDQN
+    from highway_crosswalk.agents.safe_load import NotAModelZipError, safe_custom_objects
 
+    custom_objects = None
+    if not trust:
+        try:
+            custom_objects = safe_custom_objects(file)
+        except NotAModelZipError as error:
+            raise ValueError(
+                f"Model file {str(file)!r} could not be loaded as a CrosswalkDQN ({error}); "
+                f"expected {expected}."
+            ) from None
     try:
-        model = CrosswalkDQN.load(file, device="cpu")
+        model = CrosswalkDQN.load(file, device="cpu", custom_objects=custom_objects)
     except Exception as error:  # SB3 / torch / pickle errors of a damaged or foreign file
         raise ValueError(
             f"Model file {str(file)!r} could not be loaded as a CrosswalkDQN "

@@ -132,8 +132,9 @@ def selection_options(args: argparse.Namespace) -> dict[str, Any]:
 def add_agent_source(parser: argparse.ArgumentParser, with_run: bool) -> None:
     """The options that choose the agents: ``--setting`` (its rules, plus ``--av-model`` /
     ``--ped-model`` for its learners), ``--pretrained NAME`` or, ``with_run``, ``--run RUN``
-    (the run's setting, models and noise levels); and ``--ped-noise`` / ``--av-noise``, which
-    default to the run's where there is one."""
+    (the run's setting, models and noise levels); ``--trust-model`` (load them unpickling what
+    they hold); and ``--ped-noise`` / ``--av-noise``, which default to the run's where there
+    is one."""
     source = parser.add_mutually_exclusive_group(required=True)
     if with_run:
         source.add_argument(
@@ -161,6 +162,13 @@ def add_agent_source(parser: argparse.ArgumentParser, with_run: bool) -> None:
         "--ped-model", metavar="PATH", help="trained pedestrian model (with --setting 2)"
     )
     parser.add_argument(
+        "--trust-model",
+        action="store_true",
+        help="load the models the SB3 way, unpickling what they hold: UNSAFE, a crafted zip "
+        "runs its own code; only for files you trust (default: models saved by this project "
+        "load without unpickling, any other zip is refused)",
+    )
+    parser.add_argument(
         "--ped-noise",
         type=non_negative_float,
         default=None,
@@ -186,6 +194,8 @@ class AgentSource:
     ped_noise: float | None
     """None where neither ``--ped-noise`` nor a run gave it."""
     av_noise: float
+    trust_models: bool = False
+    """``--trust-model``: load the models the SB3 way, unpickling what they hold."""
 
 
 def agent_source(args: argparse.Namespace) -> AgentSource:
@@ -195,9 +205,12 @@ def agent_source(args: argparse.Namespace) -> AgentSource:
     :raises ValueError: for a run directory or pretrained name that cannot be read.
     """
     run_dir = getattr(args, "run", None)
+    trust = bool(getattr(args, "trust_model", False))
     if run_dir is None and args.pretrained is None:
         av_noise = PAPER_AV_NOISE if args.av_noise is None else args.av_noise
-        return AgentSource(args.setting, args.av_model, args.ped_model, args.ped_noise, av_noise)
+        return AgentSource(
+            args.setting, args.av_model, args.ped_model, args.ped_noise, av_noise, trust
+        )
     if args.av_model is not None or args.ped_model is not None:
         raise UsageError(
             "--av-model and --ped-model go with --setting; a run or a pretrained agent "
@@ -210,4 +223,5 @@ def agent_source(args: argparse.Namespace) -> AgentSource:
         None if info.ped_model is None else str(info.ped_model),
         info.ped_noise if args.ped_noise is None else args.ped_noise,
         info.av_noise if args.av_noise is None else args.av_noise,
+        trust,
     )

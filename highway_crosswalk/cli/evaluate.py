@@ -103,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
             seed=args.seed,
             av_model=agents.av_model,
             ped_model=agents.ped_model,
+            trust_models=agents.trust_models,
             progress=True,
         )
     if args.json:

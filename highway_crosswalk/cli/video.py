@@ -85,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
             setting=agents.setting,
             av_model=agents.av_model,
             ped_model=agents.ped_model,
+            trust_models=agents.trust_models,
             ped_noise=0.0 if agents.ped_noise is None else agents.ped_noise,
             av_noise=agents.av_noise,
             episodes=args.episodes,

@@ -57,6 +57,12 @@ def check_agent(name: str, agent: object) -> str:
     return str(agent)
 
 
+def action_space(agent: str) -> spaces.Discrete:
+    """The space of ``agent`` 's actions: ``Discrete(6)`` for the AV, ``Discrete(2)`` for the
+    pedestrian."""
+    return spaces.Discrete(ACTIONS_BY_AGENT[check_agent("agent", agent)])
+
+
 def policy_name(policy: object) -> str:
     """How errors name a policy: its class."""
     return type(policy).__name__
@@ -99,7 +105,7 @@ class AVAccelerationAction(ActionType):
 
     def __init__(self, env: CrosswalkEnv) -> None:
         super().__init__(env)
-        self._space = spaces.Discrete(len(AVAction))
+        self._space = action_space("av")
 
     def space(self) -> spaces.Discrete:
         return self._space
@@ -122,7 +128,7 @@ class PedestrianWalkAction(ActionType):
 
     def __init__(self, env: CrosswalkEnv) -> None:
         super().__init__(env)
-        self._space = spaces.Discrete(len(PedestrianAction))
+        self._space = action_space("pedestrian")
 
     def space(self) -> spaces.Discrete:
         return self._space
@@ -145,9 +151,7 @@ class CrosswalkMultiAgentAction(ActionType):
 
     def __init__(self, env: CrosswalkEnv) -> None:
         super().__init__(env)
-        self._space = spaces.Tuple(
-            (spaces.Discrete(len(AVAction)), spaces.Discrete(len(PedestrianAction)))
-        )
+        self._space = spaces.Tuple((action_space("av"), action_space("pedestrian")))
 
     def space(self) -> spaces.Tuple:
         return self._space

@@ -186,12 +186,14 @@ def episode_seed(seed: int, episode: int) -> int:
     return int(state[0]) << 32 | int(state[1])
 
 
-def load_policy(path: str | os.PathLike, agent: str) -> Policy:
+def load_policy(path: str | os.PathLike, agent: str, trust: bool = False) -> Policy:
     """Load a trained model of ``agent`` ('av' or 'pedestrian') from ``path``
-    (:func:`highway_crosswalk.agents.load_agent`).
+    (:func:`highway_crosswalk.agents.load_agent`: nothing in the file is unpickled).
 
     :param path: the saved model (as written by the training command).
     :param agent: which agent the model drives: 'av' or 'pedestrian'.
+    :param trust: load it the SB3 way, unpickling what it holds (default False; unsafe for
+        a file you did not make).
     :raises ValueError: for an unknown agent, or a file that is not a model of ``agent``.
     :raises FileNotFoundError: when ``path`` (or ``path`` + '.zip') does not exist.
     """
@@ -199,7 +201,7 @@ def load_policy(path: str | os.PathLike, agent: str) -> Policy:
     path_str = os.fspath(path)
     if not (os.path.exists(path_str) or os.path.exists(path_str + ".zip")):
         raise FileNotFoundError(f"No {agent} model at {path_str!r} (nor {path_str + '.zip'!r}).")
-    return load_agent(path, agent=agent)
+    return load_agent(path, agent=agent, trust=trust)
 
 
 def resolve_policies(
@@ -207,8 +209,13 @@ def resolve_policies(
     av_model: PolicyLike | None,
     ped_model: PolicyLike | None,
     config: Mapping[str, Any],
+    trust_models: bool = False,
 ) -> tuple[Policy, Policy]:
-    """(AV policy, pedestrian policy) of ``setting``: its rules, or the given models."""
+    """(AV policy, pedestrian policy) of ``setting``: its rules, or the given models.
+
+    :param trust_models: load model paths the SB3 way, unpickling what they hold
+        (:func:`load_policy`'s ``trust``; default False).
+    """
     models = {"av": av_model, "pedestrian": ped_model}
     flags = {"av": "av_model (--av-model)", "pedestrian": "ped_model (--ped-model)"}
     resolved: dict[str, Policy] = {}
@@ -221,7 +228,7 @@ def resolve_policies(
                     f"its {agent} is a level-2 learner ({setting.description})."
                 )
             if isinstance(model, (str, os.PathLike)):
-                resolved[agent] = load_policy(model, agent)
+                resolved[agent] = load_policy(model, agent, trust=trust_models)
             elif callable(getattr(model, "predict", None)):
                 check_policy_space(agent, model)
                 resolved[agent] = model
@@ -284,6 +291,7 @@ def evaluate(
     progress: bool = True,
     env_config: Mapping[str, Any] | None = None,
     torch_threads: int | None = 1,
+    trust_models: bool = False,
 ) -> EvaluationResult:
     """Run ``episodes`` episodes of ``setting`` and measure collisions, timeouts and durations.
 
@@ -309,6 +317,9 @@ def evaluate(
         (default 1: a small MLP's forward pass on one batch is fastest on one thread, and
         several threads slow it down by an order of magnitude on a busy machine); None leaves
         torch's setting. Only applies when torch is already imported (by a model).
+    :param trust_models: load ``av_model`` / ``ped_model`` paths the SB3 way, unpickling what
+        they hold (default False: nothing is unpickled, and a zip the project would not have
+        saved is refused). Unsafe for files you did not make.
     :raises ValueError: for a bad argument, naming it and what is allowed.
     """
     setting = setting if isinstance(setting, Setting) else get_setting(setting)
@@ -326,7 +337,9 @@ def evaluate(
     # The first env validates the configuration and gives the rules their constants.
     envs = [CrosswalkEnv(config=config)]
     env_config_resolved = envs[0].config
-    av_policy, ped_policy = resolve_policies(setting, av_model, ped_model, env_config_resolved)
+    av_policy, ped_policy = resolve_policies(
+        setting, av_model, ped_model, env_config_resolved, trust_models
+    )
     envs += [CrosswalkEnv(config=config) for _ in range(min(batch_size, episodes) - 1)]
 
     torch = sys.modules.get("torch") if torch_threads is not None else None

@@ -236,6 +236,7 @@ def record_video(
     fps: float = DEFAULT_FPS,
     env_config: Mapping[str, Any] | None = None,
     progress: bool = True,
+    trust_models: bool = False,
 ) -> VideoResult:
     """Record ``episodes`` episodes of ``setting`` into one MP4 or GIF file ``out``.
 
@@ -263,6 +264,8 @@ def record_video(
         evaluation margin (0.5 m). The keys this function sets (controlled, noises, policies)
         are not allowed.
     :param progress: show a tqdm bar over the episodes on stderr (default True).
+    :param trust_models: load ``av_model`` / ``ped_model`` paths the SB3 way, unpickling what
+        they hold (default False: nothing is unpickled). Unsafe for files you did not make.
     :returns: a :class:`VideoResult`: the path, the frame size, each episode's outcome and
         frame count.
     :raises ValueError: for a bad suffix or argument, naming it and what is allowed.
@@ -286,7 +289,9 @@ def record_video(
     writer: _Writer | None = None
     outcomes: list[EpisodeOutcome] = []
     try:
-        av_policy, ped_policy = resolve_policies(setting, av_model, ped_model, env.config)
+        av_policy, ped_policy = resolve_policies(
+            setting, av_model, ped_model, env.config, trust_models
+        )
         path.parent.mkdir(parents=True, exist_ok=True)
         writer = _Writer(path, suffix, float(fps))
         bar = tqdm(

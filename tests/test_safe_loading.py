@@ -1,0 +1,339 @@
+"""Loading a model zip never unpickles: project zips are rebuilt, anything else is refused,
+``trust=True`` / ``--trust-model`` load the SB3 way (highway_crosswalk.agents.safe_load)."""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import pickle
+import subprocess
+import sys
+import zipfile
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import cloudpickle
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+
+from highway_crosswalk.agents import load_agent
+from highway_crosswalk.agents.dqn import CrosswalkDQN
+from highway_crosswalk.agents.pretrained import list_pretrained, pretrained_path
+from highway_crosswalk.agents.static_pickle import UnsafePickleError, rebuild, scan
+from highway_crosswalk.cli import main
+
+PRETRAINED_MODELS = [
+    (name, agent)
+    for name in list_pretrained()
+    for agent in ("av", "pedestrian")
+    if (pretrained_path(name) / f"{agent}.zip").is_file()
+]
+PROJECT_ZIP = pretrained_path("setting-1_ped-0.0") / "av.zip"
+OBS = np.random.default_rng(0).normal(size=(256, 10)).astype(np.float32)
+
+
+class Payload:
+    """Unpickling it writes ``marker``: what a crafted zip could do instead."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return exec, (f"open({str(self.marker)!r}, 'w').write('payload ran')",)
+
+
+def _rewrite(source: Path, target: Path, edit_data: Any = None, files: dict | None = None) -> Path:
+    """A copy of the zip ``source`` with its data JSON edited and members replaced."""
+    with zipfile.ZipFile(source) as archive:
+        members = {name: archive.read(name) for name in archive.namelist()}
+    if edit_data is not None:
+        data = json.loads(members["data"])
+        edit_data(data)
+        members["data"] = json.dumps(data, indent=4).encode()
+    members.update(files or {})
+    with zipfile.ZipFile(target, "w") as archive:
+        for name, content in members.items():
+            archive.writestr(name, content)
+    return target
+
+
+def _pickled(obj: object) -> dict[str, str]:
+    return {
+        ":type:": str(type(obj)),
+        ":serialized:": base64.b64encode(cloudpickle.dumps(obj)).decode(),
+    }
+
+
+def _crafted(tmp_path: Path, key: str = "payload") -> tuple[Path, Path]:
+    """A real project zip plus a pickled ``key`` that writes a marker file when unpickled."""
+    marker = tmp_path / "marker.txt"
+
+    def add(data: dict) -> None:
+        data[key] = _pickled(Payload(marker))
+
+    return _rewrite(PROJECT_ZIP, tmp_path / "crafted.zip", add), marker
+
+
+def _forbidden(*args: object, **kwargs: object) -> None:
+    raise AssertionError("something was unpickled")
+
+
+def _load_safely(monkeypatch: pytest.MonkeyPatch, path: Path, agent: str) -> CrosswalkDQN:
+    """``load_agent(path, agent)``, failing if anything calls (cloud)pickle's loads."""
+    with monkeypatch.context() as patch:
+        for module in (cloudpickle, pickle):
+            patch.setattr(module, "loads", _forbidden)
+        return load_agent(path, agent=agent)
+
+
+def _assert_same_model(safe: CrosswalkDQN, trusted: CrosswalkDQN) -> None:
+    """The safely loaded model is the one SB3's unpickling gives."""
+    obs = th.as_tensor(OBS)
+    with th.no_grad():
+        assert th.equal(safe.q_net(obs), trusted.q_net(obs))
+        assert th.equal(safe.q_net_target(obs), trusted.q_net_target(obs))
+    assert type(safe.policy) is type(trusted.policy)
+    assert type(safe.replay_buffer) is type(trusted.replay_buffer)
+    assert safe.observation_space == trusted.observation_space
+    assert safe.action_space == trusted.action_space
+    for a, b in [
+        (safe.exploration_rng, trusted.exploration_rng),
+        (safe.action_space.np_random, trusted.action_space.np_random),
+    ]:
+        assert a.bit_generator.state == b.bit_generator.state
+        assert a.bit_generator.seed_seq.state == b.bit_generator.seed_seq.state
+    assert safe.train_freq == trusted.train_freq
+    assert safe.epsilon_schedule == trusted.epsilon_schedule
+    np.testing.assert_array_equal(safe.random_action_p, trusted.random_action_p)
+    assert [safe.lr_schedule(p) for p in (1.0, 0.3)] == [trusted.lr_schedule(p) for p in (1.0, 0.3)]
+    assert safe.exploration_schedule(0.05) == trusted.exploration_schedule(0.05)
+    for name in ("agent", "seed", "num_timesteps", "_episode_num", "_n_updates", "gamma"):
+        assert getattr(safe, name) == getattr(trusted, name), name
+    assert set(safe.__dict__) == set(trusted.__dict__)
+    # The same greedy and exploring actions from here on.
+    np.testing.assert_array_equal(
+        safe.predict(OBS, deterministic=True)[0], trusted.predict(OBS, deterministic=True)[0]
+    )
+    np.testing.assert_array_equal(safe.predict(OBS)[0], trusted.predict(OBS)[0])
+
+
+# ----------------------------------------------------------------- refused without running
+
+
+def test_a_crafted_zip_is_refused_without_running_its_payload(tmp_path: Path) -> None:
+    crafted, marker = _crafted(tmp_path)
+    with pytest.raises(ValueError) as error:
+        load_agent(crafted, agent="av")
+    message = str(error.value)
+    assert "crafted.zip" in message and "'payload' (pickled)" in message
+    assert "trust=True" in message
+    assert "\n" not in message
+    assert not marker.exists()
+
+
+def test_the_command_line_refuses_it_in_one_line(tmp_path: Path) -> None:
+    crafted, marker = _crafted(tmp_path)
+    env = {**os.environ, "SDL_VIDEODRIVER": os.environ.get("SDL_VIDEODRIVER", "offscreen")}
+    proc = subprocess.run(
+        [sys.executable, "-m", "highway_crosswalk.cli", "evaluate", "--setting", "1"]
+        + ["--ped-noise", "0", "--episodes", "1", "--av-model", str(crafted)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
+    assert proc.returncode != 0
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert "crafted.zip" in lines[0] and "'payload'" in lines[0] and "--trust-model" in lines[0]
+    assert "Traceback" not in proc.stderr
+    assert not marker.exists()
+
+
+def test_an_environment_to_make_is_refused(tmp_path: Path) -> None:
+    def add(data: dict) -> None:
+        data["env"] = "some_module:CrosswalkEnv-v0"  # gym.make would import some_module
+
+    path = _rewrite(PROJECT_ZIP, tmp_path / "env.zip", add)
+    with pytest.raises(ValueError, match=r"env\.zip.*'env' \(an environment"):
+        load_agent(path, agent="av")
+
+
+@pytest.mark.parametrize("key", ["train_freq", "exploration_rng", "policy_class"])
+def test_a_payload_under_a_known_key_is_refused_too(tmp_path: Path, key: str) -> None:
+    crafted, marker = _crafted(tmp_path, key)
+    with pytest.raises(ValueError, match=rf"crafted\.zip.*pickled '{key}'.*builtins\.exec"):
+        load_agent(crafted, agent="av")
+    assert not marker.exists()
+
+
+def test_a_policy_class_from_elsewhere_is_refused(tmp_path: Path) -> None:
+    def swap(data: dict) -> None:
+        data["policy_class"] = _pickled(Path)  # a class by reference, but not ours
+
+    crafted = _rewrite(PROJECT_ZIP, tmp_path / "other.zip", swap)
+    with pytest.raises(ValueError, match=r"other\.zip.*'policy_class'.*pathlib.*DuelingDQNPolicy"):
+        load_agent(crafted, agent="av")
+
+
+def test_weights_are_read_without_unpickling_objects(tmp_path: Path) -> None:
+    marker = tmp_path / "marker.txt"
+    buffer = tmp_path / "policy.pth"
+    th.save({"q_net.weight": Payload(marker)}, buffer)
+    weights = {"policy.pth": buffer.read_bytes()}
+    crafted = _rewrite(PROJECT_ZIP, tmp_path / "weights.zip", files=weights)
+    with pytest.raises(ValueError, match=r"weights\.zip.*could not be loaded"):
+        load_agent(crafted, agent="av")
+    assert not marker.exists()
+
+
+# ----------------------------------------------------------------- trust
+
+
+def test_trust_loads_it_the_sb3_way(tmp_path: Path) -> None:
+    crafted, marker = _crafted(tmp_path)
+    model = load_agent(crafted, agent="av", trust=True)
+    assert marker.exists()  # exactly why trust is for files you made
+    assert model.payload is None  # what exec returned
+    with th.no_grad():
+        q_values = model.q_net(th.as_tensor(OBS))
+        assert th.equal(q_values, load_agent(PROJECT_ZIP, agent="av").q_net(th.as_tensor(OBS)))
+
+
+def test_the_command_line_loads_it_with_trust_model(tmp_path: Path, capsys) -> None:
+    crafted, marker = _crafted(tmp_path)
+    args = ["evaluate", "--setting", "1", "--ped-noise", "0", "--episodes", "2", "--json"]
+    assert main([*args, "--av-model", str(crafted)]) == 2
+    assert not marker.exists()
+    assert main([*args, "--av-model", str(crafted), "--trust-model"]) == 0
+    assert marker.exists()
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["episodes"] == 2
+
+
+# ----------------------------------------------------------------- project zips load the same
+
+
+@pytest.mark.parametrize(("name", "agent"), PRETRAINED_MODELS)
+def test_pretrained_agents_load_safely_and_identically(name: str, agent: str, monkeypatch) -> None:
+    path = pretrained_path(name) / f"{agent}.zip"
+    trusted = load_agent(path, agent=agent, trust=True)
+    _assert_same_model(_load_safely(monkeypatch, path, agent), trusted)
+
+
+def test_a_freshly_trained_model_loads_safely_and_identically(tmp_path: Path, monkeypatch) -> None:
+    env = gym.make("crosswalk-v0", config={"collision_margin": 1.5})
+    model = CrosswalkDQN(
+        env=env, seed=0, learning_starts=50, random_episodes=2, epsilon_decay_end=5
+    )
+    model.learn(120)  # SB3's own loop: the zip also holds its last step and episode buffers
+    path = tmp_path / "av.zip"
+    model.save(path)
+    trusted = load_agent(path, agent="av", trust=True)
+    safe = _load_safely(monkeypatch, path, "av")
+    _assert_same_model(safe, trusted)
+    np.testing.assert_array_equal(safe._last_obs, trusted._last_obs)
+    np.testing.assert_array_equal(safe._last_episode_starts, trusted._last_episode_starts)
+    assert list(safe.ep_info_buffer) == list(trusted.ep_info_buffer)
+    assert safe.ep_info_buffer.maxlen == trusted.ep_info_buffer.maxlen
+    assert list(safe.ep_success_buffer) == list(trusted.ep_success_buffer)
+
+
+def test_an_unseeded_model_keeps_its_generator(tmp_path: Path, monkeypatch) -> None:
+    space = spaces.Box(-np.inf, np.inf, (10,), np.float32)
+    model = CrosswalkDQN(observation_space=space, action_space=spaces.Discrete(2))
+    path = tmp_path / "pedestrian.zip"
+    model.save(path)
+    safe = _load_safely(monkeypatch, path, "pedestrian")
+    assert safe.exploration_rng.bit_generator.state == model.exploration_rng.bit_generator.state
+    assert safe.exploration_rng.random() == model.exploration_rng.random()
+
+
+# ----------------------------------------------------------------- spaces must be the project's
+
+
+@pytest.mark.parametrize(
+    ("observation_space", "n_actions", "refused"),
+    [
+        (spaces.Box(-np.inf, np.inf, (11,), np.float32), 6, r"'observation_space'.*_shape"),
+        (spaces.Box(-1.0, 1.0, (10,), np.float32), 6, r"'observation_space'.*low"),
+        (spaces.Box(-np.inf, np.inf, (10,), np.float64), 6, r"'observation_space'.*dtype"),
+        (spaces.Box(-np.inf, np.inf, (10,), np.float32), 3, r"'action_space'.*n is '3'"),
+    ],
+)
+def test_a_zip_whose_stored_space_does_not_match_is_refused(
+    tmp_path: Path, observation_space: spaces.Box, n_actions: int, refused: str
+) -> None:
+    model = CrosswalkDQN(
+        observation_space=observation_space,
+        action_space=spaces.Discrete(n_actions),
+        random_action_probabilities=[1 / n_actions] * n_actions,
+        agent="av",
+        seed=0,
+    )
+    path = tmp_path / "other_env.zip"
+    model.save(path)
+    with pytest.raises(ValueError, match=rf"other_env\.zip.*{refused}.*another environment"):
+        load_agent(path, agent="av")
+    assert CrosswalkDQN.load(path).observation_space == observation_space  # a valid SB3 zip
+
+
+def test_an_edited_space_description_is_refused(tmp_path: Path) -> None:
+    def edit(data: dict) -> None:
+        data["observation_space"]["_shape"] = [12]
+
+    path = _rewrite(PROJECT_ZIP, tmp_path / "edited.zip", edit)
+    with pytest.raises(ValueError, match=r"edited\.zip.*'observation_space'.*_shape is \[12\]"):
+        load_agent(path, agent="av")
+
+
+# ----------------------------------------------------------------- the static pickle reader
+
+
+@pytest.mark.parametrize(
+    "value",
+    [
+        np.arange(6, dtype=np.float32).reshape(2, 3),
+        np.asfortranarray(np.arange(6, dtype=">i8").reshape(2, 3)),
+        np.array([True, False]),
+        np.int64(7),
+        deque([{"r": 1.0, "l": 3}], maxlen=5),
+        {"a": [1, 2.5, "x", b"y", None, (True,)]},
+    ],
+    ids=["float32", "fortran-big-endian", "bool", "scalar", "deque", "plain"],
+)
+def test_static_reading_rebuilds_plain_data(value: object) -> None:
+    rebuilt = rebuild(scan(cloudpickle.dumps(value)))
+    assert type(rebuilt) is type(value)
+    if isinstance(value, np.ndarray):
+        assert rebuilt.dtype == value.dtype and rebuilt.flags.writeable
+        np.testing.assert_array_equal(rebuilt, value)
+    else:
+        assert rebuilt == value
+
+
+@pytest.mark.parametrize("bit_generator", ["PCG64", "PCG64DXSM", "MT19937", "Philox", "SFC64"])
+def test_static_reading_rebuilds_numpy_generators(bit_generator: str) -> None:
+    generator = np.random.Generator(getattr(np.random, bit_generator)(np.random.SeedSequence(3)))
+    generator.random(5)
+    rebuilt = rebuild(scan(cloudpickle.dumps(generator)))
+    assert rebuilt.bit_generator.seed_seq.state == generator.bit_generator.seed_seq.state
+    np.testing.assert_array_equal(rebuilt.random(4), generator.random(4))
+
+
+@pytest.mark.parametrize(
+    ("value", "refused"),
+    [
+        (Payload(Path("never")), "builtins.exec"),
+        (np.array([object()], dtype=object), "numpy"),
+        (zipfile.ZipInfo("x"), "zipfile"),
+    ],
+    ids=["exec", "object-array", "other-class"],
+)
+def test_static_reading_refuses_every_other_call(value: object, refused: str) -> None:
+    with pytest.raises(UnsafePickleError, match=refused):
+        rebuild(scan(cloudpickle.dumps(value)))
