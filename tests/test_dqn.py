@@ -19,7 +19,11 @@ from highway_crosswalk.agents import (
     load_agent,
 )
 from highway_crosswalk.agents.dqn import CombinedNStepReplayBuffer, CrosswalkDQN, DuelingQNetwork
-from highway_crosswalk.agents.exploration import expected_random_acceleration
+from highway_crosswalk.agents.exploration import (
+    MAX_HELD_DECISIONS,
+    HeldRandomAction,
+    expected_random_acceleration,
+)
 from highway_crosswalk.envs.actions import AV_ACCELERATIONS
 
 OBS_SPACE = spaces.Box(-np.inf, np.inf, (10,), np.float32)
@@ -299,6 +303,69 @@ def test_predict_batches_flip_one_coin_per_observation():
 def test_bad_random_action_probabilities_are_rejected():
     with pytest.raises(ValueError, match="random_action_probabilities"):
         make_model(6, random_action_probabilities=(0.5, 0.5))
+
+
+def _run_lengths(actions: np.ndarray) -> np.ndarray:
+    """Lengths of the runs of equal consecutive actions."""
+    edges = np.flatnonzero(np.diff(actions)) + 1
+    return np.diff(np.concatenate([[0], edges, [len(actions)]]))
+
+
+def test_held_random_actions_come_in_zeta_distributed_runs():
+    """With exploration_zeta, a random action is kept for n ~ Zeta(mu) decisions (at most
+    MAX_HELD_DECISIONS); without it, consecutive random actions are independent."""
+    obs = np.zeros(10, dtype=np.float32)
+    held = make_model(6, exploration_zeta=2.0)
+    fresh = make_model(6)
+    held_actions = np.array([int(held.predict(obs)[0]) for _ in range(20_000)])
+    fresh_actions = np.array([int(fresh.predict(obs)[0]) for _ in range(20_000)])
+    # independent draws repeat with probability sum(p^2) = 0.25; held ones far more often
+    assert np.mean(fresh_actions[1:] == fresh_actions[:-1]) == pytest.approx(0.25, abs=0.02)
+    assert np.mean(held_actions[1:] == held_actions[:-1]) > 0.6
+    assert _run_lengths(held_actions).max() <= 2 * MAX_HELD_DECISIONS  # two holds may match
+    # the actions still follow the agent's distribution
+    np.testing.assert_allclose(
+        np.bincount(held_actions, minlength=6) / 20_000, AV_RANDOM_ACTION_PROBABILITIES, atol=0.04
+    )
+
+
+def test_hold_decides_as_documented():
+    """HeldRandomAction: the coin, the action and the length drawn in that order; the held
+    action repeated without a draw; a new episode ends the hold; a greedy decision draws the
+    coin only."""
+    rng, twin = np.random.default_rng(3), np.random.default_rng(3)
+    hold = HeldRandomAction(2.0)
+    action = hold.decide(rng, 1.0, 0, lambda: int(rng.integers(6)))
+    assert twin.random() < 1.0
+    assert action == int(twin.integers(6))
+    length = min(int(twin.zipf(2.0)), MAX_HELD_DECISIONS)
+    assert hold.left == length - 1
+    for _ in range(length - 1):  # repeated, nothing drawn
+        assert hold.decide(rng, 1.0, 0, lambda: 99) == action
+    assert rng.random() == twin.random()
+    hold.left = 5
+    assert hold.decide(rng, 0.0, 1, lambda: 99) is None  # a new episode: coin flip, greedy
+    assert hold.left == 0
+    assert rng.random() == (twin.random(), twin.random())[1]
+
+
+def test_held_actions_are_not_saved_and_exploration_zeta_is(tmp_path):
+    model = make_model(6, exploration_zeta=1.5)
+    for _ in range(10):
+        model.predict(np.zeros(10, dtype=np.float32))
+    model.save(tmp_path / "m.zip")
+    with zipfile.ZipFile(tmp_path / "m.zip") as archive:
+        data = archive.read("data").decode()
+    assert "_held_actions" not in data
+    loaded = load_agent(tmp_path / "m.zip", agent="av")
+    assert loaded.exploration_zeta == 1.5
+    assert int(loaded.predict(np.zeros(10, dtype=np.float32))[0]) in range(6)
+
+
+@pytest.mark.parametrize("zeta", [1.0, 0.5, -2, float("inf"), "2", True])
+def test_bad_exploration_zeta_is_refused(zeta):
+    with pytest.raises(ValueError, match="exploration_zeta"):
+        make_model(6, exploration_zeta=zeta)
 
 
 # ----------------------------------------------------------------- learning, save, load

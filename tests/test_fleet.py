@@ -435,15 +435,18 @@ def _assert_logs_match(fleet_log: list[list[str]], train_log: list[list[str]]) -
             assert ours[loss] == ""
 
 
-def test_fleet_runs_follow_train_step_for_step(tmp_path) -> None:
+@pytest.mark.parametrize("zeta", [None, 2.0])
+def test_fleet_runs_follow_train_step_for_step(tmp_path, zeta) -> None:
     """A fleet of a setting-1 run and a setting-2 run plays the very episodes train() plays
-    (same actions: exploration draws, greedy choices after episode 2, same returns and
-    counts), with the same losses up to float rounding."""
+    (same actions: exploration draws, held random actions where ``exploration_zeta`` is set,
+    greedy choices after episode 2, same returns and counts), with the same losses up to
+    float rounding."""
     runs = [
         FleetRun("1", 0.1, seed=0, out=tmp_path / "f1"),
         FleetRun("2", 0.2, seed=1, out=tmp_path / "f2"),
     ]
-    train_fleet(runs, episodes=5, eval_episodes=0, progress=False, **TINY)
+    tiny = {**TINY, "exploration_zeta": zeta}
+    train_fleet(runs, episodes=5, eval_episodes=0, progress=False, **tiny)
     train(
         "1",
         0.1,
@@ -453,7 +456,7 @@ def test_fleet_runs_follow_train_step_for_step(tmp_path) -> None:
         progress=False,
         eval_episodes=0,
         tensorboard=False,
-        **TINY,
+        **tiny,
     )
     train(
         "2",
@@ -464,13 +467,16 @@ def test_fleet_runs_follow_train_step_for_step(tmp_path) -> None:
         progress=False,
         eval_episodes=0,
         tensorboard=False,
-        **TINY,
+        **tiny,
     )
     _assert_logs_match(_log(tmp_path / "f1" / "av_log.csv"), _log(tmp_path / "t1" / "av_log.csv"))
     for agent in ("av", "pedestrian"):
         _assert_logs_match(
             _log(tmp_path / "f2" / f"{agent}_log.csv"), _log(tmp_path / "t2" / f"{agent}_log.csv")
         )
+    for run in ("f2", "t2"):  # the setting reached both trainers
+        config = json.loads((tmp_path / run / "config.json").read_text())
+        assert config["hyperparameters"]["exploration_zeta"] == zeta
     # the fleet did learn: losses were logged once past learning_starts
     assert any(
         row[LOG_COLUMNS.index("mean_loss")] for row in _log(tmp_path / "f1" / "av_log.csv")[1:]
@@ -562,7 +568,8 @@ MEMBER_HYPERPARAMETERS = (
      "learning_starts": 25, "max_grad_norm": 0.5, "huber_delta": 0.3, "random_episodes": 1,
      "epsilon_decay_end": 3, "exploration_final_eps": 0.2},
     {},
-    {"gamma": 0.999, "learning_rate": 2e-4, "max_grad_norm": 3.0, "huber_delta": 2.0},
+    {"gamma": 0.999, "learning_rate": 2e-4, "max_grad_norm": 3.0, "huber_delta": 2.0,
+     "exploration_zeta": 2.0},
 )  # fmt: skip
 
 

@@ -38,18 +38,30 @@ VARIANTS = {
     "horizon": {"gamma": 0.995, "n_steps": 5},  # a longer horizon and return
     "soft-target": {"tau": 0.005, "target_update_interval": 1},  # Polyak target every step
     "slow": {"learning_rate": 1e-4},  # smaller steps
+    # the second round, for setting 2 (whose timeouts are agents left standing, see docs):
+    "long-horizon": {"gamma": 0.998, "n_steps": 8},  # standing still costs more
+    "horizon-slow": {"gamma": 0.995, "n_steps": 5, "learning_rate": 2.5e-4},
 }
+#: The variants trained unless ``--variants`` names others (the first round).
+FIRST_ROUND = ("horizon", "soft-target", "slow")
 SNAPSHOT_EVERY = 500
 
 
-def specs(episodes: int, eval_episodes: int) -> list[RunSpec]:
-    """Every failing run (same seed) with every variant; the variants' run ids differ by the
-    digest of their options."""
+def specs(
+    episodes: int,
+    eval_episodes: int,
+    variants: tuple[str, ...] = FIRST_ROUND,
+    settings: tuple[str, ...] = ("1", "2"),
+) -> list[RunSpec]:
+    """Every failing run of ``settings`` (same seed) with every one of ``variants``; the
+    variants' run ids differ by the digest of their options."""
     return [
         RunSpec(setting, noise, seed=seed, episodes=episodes, eval_episodes=eval_episodes,
-                train_options=tuple(sorted({**hyper, "snapshot_every": SNAPSHOT_EVERY}.items())))
-        for hyper in VARIANTS.values()
+                train_options=tuple(sorted({**VARIANTS[name],
+                                            "snapshot_every": SNAPSHOT_EVERY}.items())))
+        for name in variants
         for setting, noise, seed in FAILING_RUNS
+        if setting in settings
     ]  # fmt: skip
 
 
@@ -58,11 +70,15 @@ GOOD_COLLISIONS, GOOD_TIMEOUTS, FROM_EPISODE = 0.001, 0.01, 1500
 
 
 def _variant_of(config: dict) -> str:
+    """The variant whose changes the run's hyperparameters carry (the one changing the most
+    of them, as one variant's changes may contain another's)."""
     hyper = config["hyperparameters"]
-    for name, changes in VARIANTS.items():
-        if all(hyper.get(key) == value for key, value in changes.items()):
-            return name
-    return "defaults"
+    matching = [
+        name
+        for name, changes in VARIANTS.items()
+        if all(hyper.get(key) == value for key, value in changes.items())
+    ]
+    return max(matching, key=lambda name: len(VARIANTS[name]), default="defaults")
 
 
 def _summary(rows: list[dict], final: dict) -> dict:
@@ -129,13 +145,25 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--episodes", type=int, default=8000)
     parser.add_argument("--eval-episodes", type=int, default=10_000)
+    parser.add_argument(
+        "--variants",
+        nargs="+",
+        choices=list(VARIANTS),
+        default=list(FIRST_ROUND),
+        help="the variants to train (default: the first round)",
+    )
+    parser.add_argument("--settings", nargs="+", choices=["1", "2"], default=["1", "2"])
     parser.add_argument("--report", action="store_true", help="compare the variants (above)")
     parser.add_argument("--baseline", type=Path, default=Path("results/diagnosis"))
     args = parser.parse_args()
     if args.report:
         report(Path(args.out), args.baseline)
         return
-    outcome = run_sweep(specs(args.episodes, args.eval_episodes), args.out, workers=args.workers)
+    outcome = run_sweep(
+        specs(args.episodes, args.eval_episodes, tuple(args.variants), tuple(args.settings)),
+        args.out,
+        workers=args.workers,
+    )
     executed, skipped, failed = (
         len(x) for x in (outcome.executed, outcome.skipped, outcome.failed)
     )

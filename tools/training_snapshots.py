@@ -5,6 +5,9 @@ And how far apart are a final policy's Q-values where it decides?
     python tools/training_snapshots.py train --out DIR --run 1:0.1:7 --run 2:0.4:6 [--every 500]
     python tools/training_snapshots.py evaluate --out DIR [--episodes 1000] [--workers 2]
     python tools/training_snapshots.py qgaps --out DIR [--episodes 300] [--snapshot N]
+    python tools/training_snapshots.py timeouts --out DIR [--episodes 300] [--snapshot N]
+    python tools/training_snapshots.py train-timeouts --out DIR [--last 2000]
+    python tools/training_snapshots.py average --out DIR --snapshots 6000 6500 7000 7500 8000
 
 ``--run SETTING:ALPHA_PED:SEED`` (repeatable). ``train`` writes the usual run directory per run
 (DIR/<setting>_<alpha>_<seed>/: config.json, logs, final models, eval.json) plus
@@ -16,6 +19,12 @@ DIR/qgaps.json: per agent, the gap between its best and
 second-best Q-value (the margin by which observation noise must move them to flip the
 action), over all its decisions, in the episodes that timed out (their last 5 s) and in the
 2 s before a collision; with the share of decisions that changed from one step to the next.
+``timeouts`` plays the same greedy episodes and writes DIR/timeouts.json: per run, how its
+timed-out episodes end (the AV left after the pedestrian arrived, the pedestrian left on the
+street after the AV arrived, ...; the left AV's speed and position); ``train-timeouts`` counts
+the same from the training logs (DIR/train_timeouts.json). ``average`` evaluates
+each run with its learners' weights averaged over the named snapshots (weight averaging, as
+SWA), beside the last of them alone: DIR/averaged.csv.
 """
 
 from __future__ import annotations
@@ -24,6 +33,8 @@ import argparse
 import csv
 import json
 import multiprocessing
+from collections import Counter
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -135,19 +146,49 @@ def _gap(model, obs: np.ndarray) -> tuple[int, float]:
     return int(np.argmax(q)), float(top[-1] - top[-2])
 
 
+def _model_file(run_dir: Path, agent: str, snapshot: int | None) -> Path:
+    """The learner's final model (``snapshot`` None) or its snapshot after ``snapshot``
+    episodes (the final model where the run ended there without a snapshot file)."""
+    if snapshot is not None:
+        path = run_dir / "snapshots" / f"ep{snapshot}_{agent}.zip"
+        config = json.loads((run_dir / "config.json").read_text(encoding="utf-8"))
+        if path.is_file() or snapshot != config["episodes"]:
+            return path
+    return run_dir / f"{agent}.zip"
+
+
+def _run_models(run_dir: Path, snapshots: Sequence[int | None]) -> dict | None:
+    """The run's learners from ``snapshots`` (None: the final model); several snapshots give
+    each learner the mean of their online weights (weight averaging, as SWA). None where a
+    file is missing."""
+    setting = get_setting(
+        json.loads((run_dir / "config.json").read_text(encoding="utf-8"))["setting"]
+    )
+    models = {}
+    for agent in setting.learners:
+        files = [_model_file(run_dir, agent, snapshot) for snapshot in snapshots]
+        if not all(path.is_file() for path in files):
+            return None
+        loaded = [load_agent(path, agent=agent) for path in files]
+        model = loaded[-1]
+        if len(loaded) > 1:
+            states = [m.q_net.state_dict() for m in loaded]
+            mean = {key: sum(state[key] for state in states) / len(states) for key in states[0]}
+            model.q_net.load_state_dict(mean)
+            model.q_net_target.load_state_dict(mean)
+        models[agent] = model
+    return models
+
+
 def q_gaps(out: Path, episodes: int, snapshot: int | None = None) -> None:
     summary = {}
     for config_path in sorted(out.glob("*/config.json")):
         run_dir = config_path.parent
         config = json.loads(config_path.read_text(encoding="utf-8"))
         setting = get_setting(config["setting"])
-        files = {
-            a: run_dir / (f"{a}.zip" if snapshot is None else f"snapshots/ep{snapshot}_{a}.zip")
-            for a in setting.learners
-        }
-        if not all(path.is_file() for path in files.values()):
+        models = _run_models(run_dir, [snapshot])
+        if models is None:
             continue
-        models = {a: load_agent(path, agent=a) for a, path in files.items()}
         env = CrosswalkEnv(
             config=evaluation_config(
                 setting, config["ped_noise"], config["av_noise"], None, "q_gaps"
@@ -220,6 +261,164 @@ def q_gaps(out: Path, episodes: int, snapshot: int | None = None) -> None:
     (out / name).write_text(json.dumps(summary, indent=2), encoding="utf-8")
 
 
+def _greedy_actions(env: CrosswalkEnv, models: dict) -> tuple[int, ...]:
+    """Both agents' greedy actions on their current observations (setting-1 runs: the rule
+    pedestrian through the setting's policy)."""
+    actions = []
+    for agent in AGENTS:
+        policy = models[agent]
+        action = policy.predict(env.observe_agent(agent), deterministic=True)[0]
+        actions.append(int(np.asarray(action).reshape(-1)[0]))
+    return tuple(actions)
+
+
+#: How a timed-out episode ended: which agent was left, and where.
+TIMEOUT_KINDS = (
+    "av left after the pedestrian arrived",
+    "pedestrian left on the street after the av arrived",
+    "pedestrian never started, the av arrived",
+    "both on the way",
+)
+
+
+def _timeout_kind(env: CrosswalkEnv) -> str:
+    pedestrian, av = env.pedestrian, env.av
+    if pedestrian.arrived:
+        return TIMEOUT_KINDS[0]
+    if av.arrived:
+        started = pedestrian.remaining_distance < env.street.crossing_distance - 1e-6
+        return TIMEOUT_KINDS[1] if started else TIMEOUT_KINDS[2]
+    return TIMEOUT_KINDS[3]
+
+
+def timeouts(out: Path, episodes: int, snapshot: int | None = None) -> None:
+    """DIR/timeouts.json (or timeouts_epN.json): per run, how its timed-out greedy evaluation
+    episodes end (:data:`TIMEOUT_KINDS`), and for those where the AV is left: its speed and
+    where it stands relative to the crossing line at the timeout."""
+    summary = {}
+    for config_path in sorted(out.glob("*/config.json")):
+        run_dir = config_path.parent
+        config = json.loads(config_path.read_text(encoding="utf-8"))
+        setting = get_setting(config["setting"])
+        models = _run_models(run_dir, [snapshot])
+        if models is None:
+            continue
+        env = CrosswalkEnv(
+            config=evaluation_config(
+                setting, config["ped_noise"], config["av_noise"], None, "timeouts"
+            )
+        )
+        rules = resolve_policies(setting, models.get("av"), models.get("pedestrian"), env.config)
+        players = {
+            agent: models.get(agent, rule) for agent, rule in zip(AGENTS, rules, strict=True)
+        }
+        kinds: Counter[str] = Counter()
+        av_left: list[tuple[float, float]] = []  # (speed [m/s], x - crossing line [m])
+        collisions = 0
+        for episode in range(episodes):
+            env.reset(seed=episode_seed(config["seeds"]["evaluation"] + 11, episode))
+            terminated = truncated = False
+            while not (terminated or truncated):
+                _, _, terminated, truncated, _ = env.step(_greedy_actions(env, players))
+            collisions += int(env.collision)
+            if truncated:
+                kind = _timeout_kind(env)
+                kinds[kind] += 1
+                if not env.av.arrived:
+                    av_left.append(
+                        (float(env.av.speed), float(env.av.position[0] - env.street.crossing_x))
+                    )
+        speeds = np.array([v for v, _ in av_left])
+        offsets = np.array([x for _, x in av_left])
+        summary[run_dir.name] = {
+            "episodes": episodes,
+            "collisions": collisions,
+            "timeouts": sum(kinds.values()),
+            "by_kind": {kind: kinds[kind] for kind in TIMEOUT_KINDS},
+            "av_left_standing": int(np.sum(speeds < 0.05)) if av_left else 0,
+            "av_left_speed_median": float(np.median(speeds)) if av_left else None,
+            "av_left_before_line": int(np.sum(offsets < 0)) if av_left else 0,
+            "av_left_x_median": float(np.median(offsets)) if av_left else None,
+            "av_left_x_range": [float(offsets.min()), float(offsets.max())] if av_left else None,
+        }
+        print(run_dir.name, json.dumps(summary[run_dir.name]), flush=True)
+    name = "timeouts.json" if snapshot is None else f"timeouts_ep{snapshot}.json"
+    (out / name).write_text(json.dumps(summary, indent=2), encoding="utf-8")
+
+
+def training_timeouts(out: Path, last: int) -> None:
+    """DIR/train_timeouts.json: per run, its timed-out training episodes among the last
+    ``last`` (from the episode logs), by which agent was left (:data:`TIMEOUT_KINDS`; a log
+    does not say whether a pedestrian had started, so "the AV arrived" counts both)."""
+    summary = {}
+    for config_path in sorted(out.glob("*/config.json")):
+        run_dir = config_path.parent
+        logs = {}
+        for agent in AGENTS:
+            path = run_dir / f"{agent}_log.csv"
+            if path.is_file():
+                with path.open(encoding="utf-8") as handle:
+                    logs[agent] = list(csv.DictReader(handle))[-last:]
+        kinds: Counter[str] = Counter()
+        for i, av in enumerate(logs["av"]):
+            if av["timeout"] != "1":
+                continue
+            pedestrian = logs.get("pedestrian")
+            if pedestrian is not None and pedestrian[i]["arrived"] == "1":
+                kinds["av left after the pedestrian arrived"] += 1
+            elif av["arrived"] == "1":
+                kinds["pedestrian left after the av arrived"] += 1
+            elif pedestrian is None:
+                kinds["av left (rule pedestrian)"] += 1
+            else:
+                kinds["both on the way"] += 1
+        summary[run_dir.name] = {"episodes": len(logs["av"]), "timeouts": dict(kinds)}
+        print(run_dir.name, json.dumps(summary[run_dir.name]), flush=True)
+    (out / "train_timeouts.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+
+
+def averaged(out: Path, snapshots: Sequence[int], episodes: int) -> None:
+    """DIR/averaged.csv: each run evaluated with its learners' online weights averaged over
+    ``snapshots`` (their episodes; the run's last episode means its final model), beside the
+    last of them alone, on the same ``episodes`` evaluation episodes."""
+    rows = []
+    for config_path in sorted(out.glob("*/config.json")):
+        run_dir = config_path.parent
+        config = json.loads(config_path.read_text(encoding="utf-8"))
+        for label, points in (("last", [snapshots[-1]]), ("average", list(snapshots))):
+            models = _run_models(run_dir, points)
+            if models is None:
+                break
+            result = evaluate(
+                config["setting"],
+                ped_noise=config["ped_noise"],
+                av_noise=config["av_noise"],
+                episodes=episodes,
+                seed=config["seeds"]["evaluation"],
+                av_model=models.get("av"),
+                ped_model=models.get("pedestrian"),
+                progress=False,
+            ).to_dict()
+            rows.append(
+                {
+                    "run": run_dir.name,
+                    "setting": config["setting"],
+                    "ped_noise": config["ped_noise"],
+                    "seed": config["seed"],
+                    "models": label,
+                    "snapshots": " ".join(str(p) for p in points),
+                    "collision_rate": result["collision_rate"],
+                    "timeout_rate": result["timeout_rate"],
+                }
+            )
+            print(run_dir.name, label, points, f"collisions {100 * result['collision_rate']:.2f} %",
+                  f"timeouts {100 * result['timeout_rate']:.2f} %", flush=True)  # fmt: skip
+    with (out / "averaged.csv").open("w", newline="", encoding="utf-8") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -238,11 +437,34 @@ def main() -> None:
     g.add_argument("--out", type=Path, required=True)
     g.add_argument("--episodes", type=int, default=300)
     g.add_argument("--snapshot", type=int, default=None, help="a snapshot's episode, not the final")
+    o = sub.add_parser("timeouts")
+    o.add_argument("--out", type=Path, required=True)
+    o.add_argument("--episodes", type=int, default=300)
+    o.add_argument("--snapshot", type=int, default=None, help="a snapshot's episode, not the final")
+    t2 = sub.add_parser("train-timeouts")
+    t2.add_argument("--out", type=Path, required=True)
+    t2.add_argument("--last", type=int, default=2000, help="the last episodes of each log")
+    w = sub.add_parser("average")
+    w.add_argument("--out", type=Path, required=True)
+    w.add_argument(
+        "--snapshots",
+        type=int,
+        nargs="+",
+        required=True,
+        help="the snapshots' episodes to average (the run's last: its final model)",
+    )
+    w.add_argument("--episodes", type=int, default=1000)
     args = parser.parse_args()
     if args.command == "train":
         train(args.out, args.runs, args.episodes, args.every)
     elif args.command == "evaluate":
         evaluate_snapshots(args.out, args.episodes, args.workers)
+    elif args.command == "timeouts":
+        timeouts(args.out, args.episodes, args.snapshot)
+    elif args.command == "train-timeouts":
+        training_timeouts(args.out, args.last)
+    elif args.command == "average":
+        averaged(args.out, args.snapshots, args.episodes)
     else:
         q_gaps(args.out, args.episodes, args.snapshot)
 

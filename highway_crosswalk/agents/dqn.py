@@ -20,6 +20,7 @@ update every step      ``train_freq=1``,           SB3
 episode-counted eps    ``random_episodes=250``,    :class:`~.exploration.EpisodeEpsilonSchedule`
                        ``epsilon_decay_end=800``
 biased random actions  ``random_action_probabilities``  :meth:`CrosswalkDQN.random_actions`
+held random actions    ``exploration_zeta=None``   :class:`~.exploration.HeldRandomAction`
 =====================  ==========================  ===================================
 
 All randomness of exploration (the epsilon coin flip, the random actions) and of replay
@@ -54,6 +55,7 @@ from highway_crosswalk.agents import hyperparams as hp
 from highway_crosswalk.agents.exploration import (
     RANDOM_ACTION_PROBABILITIES,
     EpisodeEpsilonSchedule,
+    HeldRandomAction,
     check_probabilities,
 )
 from highway_crosswalk.envs.actions import ACTIONS_BY_AGENT
@@ -240,6 +242,11 @@ class CrosswalkDQN(DQN):
     :param exploration_final_eps: the epsilon floor (project: 0.01).
     :param random_action_probabilities: distribution of random actions, one probability per
         action; None takes the agent's (see :mod:`highway_crosswalk.agents.exploration`).
+    :param exploration_zeta: hold each random action for n ~ Zeta(exploration_zeta) decisions
+        (epsilon-z-greedy, :class:`~highway_crosswalk.agents.exploration.HeldRandomAction`;
+        a number > 1, 2 in its paper); None (project default) draws every decision afresh,
+        the classic epsilon-greedy. It holds in :meth:`predict`; SB3's warm-up actions of
+        ``learn()`` (before ``learning_starts``) stay one decision each.
     :param agent: 'av' or 'pedestrian', saved with the model; None infers it from the action
         space size (6: AV, 2: pedestrian).
     :param observation_space: observation space when ``env`` is None.
@@ -281,6 +288,7 @@ class CrosswalkDQN(DQN):
         epsilon_decay_end: int = hp.EPSILON_DECAY_END,
         exploration_final_eps: float = hp.EXPLORATION_FINAL_EPS,
         random_action_probabilities: Sequence[float] | None = None,
+        exploration_zeta: float | None = hp.EXPLORATION_ZETA,
         agent: str | None = None,
         observation_space: spaces.Space | None = None,
         action_space: spaces.Space | None = None,
@@ -311,6 +319,7 @@ class CrosswalkDQN(DQN):
                 "epsilon_decay_end": epsilon_decay_end,
                 "exploration_final_eps": exploration_final_eps,
                 "random_action_probabilities": random_action_probabilities,
+                "exploration_zeta": exploration_zeta,
             }
         )
         if agent is not None and agent not in AGENT_BY_ACTIONS.values():
@@ -368,6 +377,9 @@ class CrosswalkDQN(DQN):
             int(random_episodes), int(epsilon_decay_end), float(exploration_final_eps)
         )
         self.agent = agent
+        self.exploration_zeta = None if exploration_zeta is None else float(exploration_zeta)
+        # the random action each observation row holds (exploration state, not saved)
+        self._held_actions: list[HeldRandomAction] = []
         self._random_action_probabilities = (
             None if random_action_probabilities is None else tuple(random_action_probabilities)
         )
@@ -435,6 +447,8 @@ class CrosswalkDQN(DQN):
         epsilon = self.current_epsilon()
         vectorized = self.policy.is_vectorized_observation(observation)
         n = np.asarray(observation).shape[0] if vectorized else 1
+        if self.exploration_zeta is not None:
+            return self._predict_held(observation, state, episode_start, epsilon, n, vectorized)
         explore = self.exploration_rng.random(n) < epsilon
         if explore.all():
             actions = self.random_actions(n)
@@ -443,6 +457,36 @@ class CrosswalkDQN(DQN):
             actions = np.array(actions).reshape(n)
             if explore.any():
                 actions[explore] = self.random_actions(int(explore.sum()))
+        return (actions if vectorized else np.array(actions[0])), state
+
+    def _predict_held(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None,
+        episode_start: np.ndarray | None,
+        epsilon: float,
+        n: int,
+        vectorized: bool,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """:meth:`predict` with held random actions: row by row, the draws of
+        :meth:`HeldRandomAction.decide`; the greedy actions of the rows that need one."""
+        zeta = self.exploration_zeta
+        assert zeta is not None  # predict() comes here only with held random actions
+        if len(getattr(self, "_held_actions", [])) != n:  # a loaded model has none yet
+            self._held_actions = [HeldRandomAction(zeta) for _ in range(n)]
+        decided = [
+            held.decide(
+                self.exploration_rng, epsilon, self._episode_num, lambda: self.random_actions(1)[0]
+            )
+            for held in self._held_actions
+        ]
+        actions = np.zeros(n, dtype=np.int64)
+        if any(action is None for action in decided):
+            greedy, state = self.policy.predict(observation, state, episode_start, True)
+            actions[:] = np.array(greedy).reshape(n)
+        for row, action in enumerate(decided):
+            if action is not None:
+                actions[row] = action
         return (actions if vectorized else np.array(actions[0])), state
 
     def _sample_action(
@@ -521,4 +565,4 @@ class CrosswalkDQN(DQN):
         self.logger.record("train/loss", float(np.mean(losses)))
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "recent_losses"]
+        return [*super()._excluded_save_params(), "recent_losses", "_held_actions"]

@@ -10,11 +10,19 @@ the two acceleration actions and keeps the expected acceleration slightly positi
 (+0.14 m/s^2). The pedestrian's random actions are uniform over {wait, walk}: the paper asks for
 a bias only for the AV, and a uniform pedestrian still crosses within the 15 s timeout on most
 episodes (it walks half the time, about 11 s for the widest street at the slowest pace).
+
+Random actions may also be *held* (``exploration_zeta``, off by default): epsilon-z-greedy
+(Dabney, Ostrovski and Barreto, "Temporally-Extended epsilon-Greedy Exploration", ICLR 2021)
+keeps a random action for n ~ Zeta(mu) decisions, with no coin flip in between, instead of one
+decision. At 10 decisions per second one random step moves a standing AV by at most 0.3 m/s
+and the greedy policy brakes it back; a held acceleration takes it away from the standstill,
+so that the learner sees what driving on from there is worth (:class:`HeldRandomAction`).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,6 +67,57 @@ def check_probabilities(probabilities: tuple[float, ...] | np.ndarray | None, n:
             f"(one per action); got {probabilities!r}."
         )
     return p
+
+
+#: The longest a random action is held [decisions]: 10 s, two thirds of the 15 s timeout.
+MAX_HELD_DECISIONS = 100
+
+
+@dataclass
+class HeldRandomAction:
+    """A learner's random action being held (epsilon-z-greedy), and for how long.
+
+    The learner's :meth:`decide` is the whole epsilon-greedy step with holding: while a held
+    action has decisions left in the same episode it is repeated without drawing anything;
+    otherwise one coin flip, and on exploring one random action and one hold length
+    n = min(Zeta(zeta), :data:`MAX_HELD_DECISIONS`) (this decision and n - 1 more), all from
+    the learner's own generator, in that order. :class:`~highway_crosswalk.agents.dqn.
+    CrosswalkDQN` and the fleet's learners both decide through it, so that their draws agree.
+
+    :param zeta: mu of the Zeta distribution (> 1; 2 in the paper that proposed it).
+    """
+
+    zeta: float
+    action: int = 0
+    left: int = 0
+    """Decisions the held action still covers."""
+    episode: int = -1
+    """The episode it was drawn in: a new episode ends the hold."""
+
+    def decide(
+        self,
+        rng: np.random.Generator,
+        epsilon: float,
+        episode: int,
+        random_action: Callable[[], int],
+    ) -> int | None:
+        """The held or a newly drawn random action, or None where the greedy action is due.
+
+        :param rng: the learner's exploration generator.
+        :param epsilon: this episode's epsilon.
+        :param episode: the learner's finished episodes (the current episode's index).
+        :param random_action: draws one random action from ``rng``.
+        """
+        if self.left > 0 and self.episode == episode:
+            self.left -= 1
+            return self.action
+        if rng.random() >= epsilon:
+            self.left = 0
+            return None
+        self.action = int(random_action())
+        self.left = int(min(rng.zipf(self.zeta), MAX_HELD_DECISIONS)) - 1
+        self.episode = episode
+        return self.action
 
 
 @dataclass(frozen=True)

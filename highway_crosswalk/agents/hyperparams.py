@@ -32,6 +32,7 @@ NET_ARCH = (128, 128)  # hidden layer sizes of the MLP
 RANDOM_EPISODES = 250  # [episodes] fully random at the start, paper
 EPSILON_DECAY_END = 800  # [episodes] epsilon reaches its floor here, paper
 EXPLORATION_FINAL_EPS = 0.01  # epsilon floor
+EXPLORATION_ZETA = None  # hold random actions n ~ Zeta(mu) decisions; None: one decision each
 
 #: Every default by :class:`~highway_crosswalk.agents.dqn.CrosswalkDQN` argument name.
 DEFAULTS: dict[str, object] = {
@@ -54,6 +55,7 @@ DEFAULTS: dict[str, object] = {
     "random_episodes": RANDOM_EPISODES,
     "epsilon_decay_end": EPSILON_DECAY_END,
     "exploration_final_eps": EXPLORATION_FINAL_EPS,
+    "exploration_zeta": EXPLORATION_ZETA,
     # None: the agent's own distribution (agents.exploration.RANDOM_ACTION_PROBABILITIES)
     "random_action_probabilities": None,
 }
@@ -118,6 +120,10 @@ RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "random_episodes": (_int_at_least(0), "an integer >= 0"),
     "epsilon_decay_end": (_int_at_least(0), "an integer >= 0"),
     "exploration_final_eps": (_interval(0.0, 1.0, low_open=False), "a number in [0, 1]"),
+    "exploration_zeta": (
+        lambda v: v is None or (_is_real(v) and v > 1),
+        "None or a finite number > 1",
+    ),
     "random_action_probabilities": (
         lambda v: (
             v is None

@@ -44,6 +44,12 @@ _HYPERPARAMETER_FLAGS: tuple[tuple[str, str, Any, str], ...] = (
     ("--net-arch", "net_arch", None, "hidden layer sizes, comma-separated"),
     ("--exploration-final-eps", "exploration_final_eps", float, "epsilon floor"),
     (
+        "--exploration-zeta",
+        "exploration_zeta",
+        float,
+        "hold each random action n ~ Zeta(mu) decisions (epsilon-z-greedy; mu > 1, e.g. 2)",
+    ),
+    (
         "--random-episodes",
         "random_episodes",
         int,

@@ -77,6 +77,9 @@ def fingerprint(trainer: FleetTrainer) -> dict[str, Any]:
     )
 
 
+#: Hyperparameters added after checkpoints were written without them, with their defaults.
+_ADDED_SINCE = {"exploration_zeta": None}
+
 #: The model selection of a fleet whose fingerprint names none: the final models.
 _NO_SELECTION = ["final", None, 500]
 
@@ -92,10 +95,19 @@ def _by_name(fingerprint: Mapping[str, Any]) -> dict[str, Any]:
     return {
         **fingerprint,
         "runs": [
-            {**run, "out": Path(str(run.get("out", ""))).name} if isinstance(run, dict) else run
+            {**run, "out": Path(str(run.get("out", ""))).name, "hyperparams": _hyper(run)}
+            if isinstance(run, dict)
+            else run
             for run in runs
         ],
     }
+
+
+def _hyper(run: Mapping[str, Any]) -> Any:
+    """A fingerprint run's hyperparameters, with the defaults of those added since (the
+    checkpoint was written when they did not exist, i.e. as their defaults)."""
+    hyper = run.get("hyperparams")
+    return {**_ADDED_SINCE, **hyper} if isinstance(hyper, dict) else hyper
 
 
 def save_checkpoint(

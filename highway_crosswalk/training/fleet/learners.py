@@ -2,11 +2,13 @@
 and the order in which each joint step stores, counts and learns.
 
 Exploration is per member: the episode-counted epsilon
-(:class:`~highway_crosswalk.agents.exploration.EpisodeEpsilonSchedule`) and the agent's
-random-action distribution, drawn from each member's own generator with the same calls as
-:meth:`~highway_crosswalk.agents.dqn.CrosswalkDQN.predict`. Each step follows the hand-driven
-:func:`~highway_crosswalk.training.sb3.run_episode` loop: store the transition, count it,
-update the target network where due, then one gradient step once past ``learning_starts``.
+(:class:`~highway_crosswalk.agents.exploration.EpisodeEpsilonSchedule`), the agent's
+random-action distribution and, where ``exploration_zeta`` is set, the random action it holds
+(:class:`~highway_crosswalk.agents.exploration.HeldRandomAction`), drawn from each member's
+own generator with the same calls as :meth:`~highway_crosswalk.agents.dqn.CrosswalkDQN.predict`.
+Each step follows the hand-driven :func:`~highway_crosswalk.training.sb3.run_episode` loop:
+store the transition, count it, update the target network where due, then one gradient step
+once past ``learning_starts``.
 Nothing is shared between members: each has its own seeds, generators, counters and buffer.
 """
 
@@ -23,6 +25,7 @@ from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.agents.exploration import (
     RANDOM_ACTION_PROBABILITIES,
     EpisodeEpsilonSchedule,
+    HeldRandomAction,
     check_probabilities,
 )
 from highway_crosswalk.training.fleet.buffer import FleetReplayBuffer
@@ -47,6 +50,7 @@ class Learners:
     :param episode_num: each member's finished episodes.
     :param n_updates: each member's gradient steps.
     :param losses: each member's losses in its current episode.
+    :param held: each member's held random action (None: its random actions are not held).
     """
 
     agent: str
@@ -63,6 +67,7 @@ class Learners:
     episode_num: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     n_updates: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     losses: list[list[float]] = field(default_factory=list)
+    held: list[HeldRandomAction | None] = field(default_factory=list)
 
     def epsilon(self, k: int) -> float:
         """Member ``k``'s epsilon in its current episode."""
@@ -83,9 +88,22 @@ class Learners:
         # 'right': the same draw and the same action, without its per-call checks
         cdf = np.cumsum(self.random_p)
         cdf = (cdf / cdf[-1]).tolist()
+        # a fleet from a checkpoint of before held actions holds none
+        held = getattr(self, "held", None) or [None] * len(self.rngs)
         for row, k in enumerate(members):
             rng = self.rngs[k]
-            if rng.random() < self.epsilon(k):
+            if held[k] is not None:
+                action = held[k].decide(
+                    rng,
+                    self.epsilon(k),
+                    int(self.episode_num[k]),
+                    lambda rng=rng: bisect.bisect_right(cdf, rng.random()),
+                )
+                if action is None:
+                    greedy_rows.append(row)
+                else:
+                    out[row] = action
+            elif rng.random() < self.epsilon(k):
                 out[row] = bisect.bisect_right(cdf, rng.random())
             else:
                 greedy_rows.append(row)
@@ -246,6 +264,12 @@ def build_learners(
         episode_num=np.zeros(k, dtype=np.int64),
         n_updates=np.zeros(k, dtype=np.int64),
         losses=[[] for _ in range(k)],
+        held=[
+            None
+            if hyper["exploration_zeta"] is None
+            else HeldRandomAction(hyper["exploration_zeta"])
+            for hyper in hypers
+        ],
     )
 
 
