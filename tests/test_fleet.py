@@ -653,6 +653,50 @@ def test_select_best_keeps_the_best_validated_models(tmp_path) -> None:
     assert config["seeds"]["validation"] == run_seeds(3)["validation"]
 
 
+def _mean_q_weights(paths, agent):
+    states = [load_agent(p, agent=agent).q_net.state_dict() for p in paths]
+    return {k: sum(s[k] for s in states) / len(states) for k in states[0]}
+
+
+@pytest.mark.parametrize("trainer", ["fleet", "sb3"])
+def test_select_average_keeps_the_weight_average_of_the_last_models(
+    tmp_path, monkeypatch, trainer
+) -> None:
+    """select='average': the run's models are the mean of the online weights of its models
+    after the averaged episodes (here 2, 4 and the final 6), the final ones in RUN/final/."""
+    import highway_crosswalk.training.common as common
+
+    monkeypatch.setattr(common, "AVERAGE_EVERY", 2)
+    monkeypatch.setattr(common, "AVERAGED_MODELS", 3)
+    assert common.averaged_episodes(6) == [2, 4, 6] and common.averaged_episodes(3) == [1, 3]
+    run_dir = tmp_path / "avg"
+    if trainer == "fleet":
+        train_fleet([FleetRun("2", 0.1, seed=3, out=run_dir)], episodes=6, eval_episodes=3,
+                    progress=False, select="average", **TINY)  # fmt: skip
+    else:
+        train("2", 0.1, seed=3, episodes=6, out=run_dir, progress=False, eval_episodes=3,
+              tensorboard=False, select="average", **TINY)  # fmt: skip
+    status = json.loads((run_dir / "status.json").read_text())
+    assert status["selected"] == {"select": "average", "episode": 6}
+    assert (run_dir / "eval.json").is_file()
+    for agent in ("av", "pedestrian"):
+        kept = [run_dir / "average" / f"ep{e}_{agent}.zip" for e in (2, 4)]
+        assert sorted(p.name for p in (run_dir / "average").glob(f"*_{agent}.zip")) == sorted(
+            p.name for p in kept
+        )
+        final = run_dir / "final" / f"{agent}.zip"
+        assert load_agent(final, agent=agent)._episode_num == 6
+        mean = _mean_q_weights([*kept, final], agent)
+        model = load_agent(run_dir / f"{agent}.zip", agent=agent)
+        for key, value in model.q_net.state_dict().items():
+            assert th.allclose(value, mean[key], atol=1e-7), (agent, key)
+        for key, value in model.q_net_target.state_dict().items():
+            assert th.allclose(value, mean[key], atol=1e-7), (agent, key)
+        # the average is not one of its models
+        alone = load_agent(final, agent=agent).q_net.state_dict()
+        assert any(not th.equal(alone[k], v) for k, v in model.q_net.state_dict().items())
+
+
 def test_select_final_validates_without_choosing(tmp_path) -> None:
     run = FleetRun("1", 0.1, seed=3, out=tmp_path / "final")
     train_fleet([run], episodes=4, eval_episodes=0, progress=False, validate_every=2,
@@ -661,7 +705,8 @@ def test_select_final_validates_without_choosing(tmp_path) -> None:
     assert not (tmp_path / "final" / "final").exists()
     status = json.loads((tmp_path / "final" / "status.json").read_text())
     assert status["selected"] == {"select": "final", "episode": 4}
-    with pytest.raises(ValueError, match=r"Unknown select 'worst'; allowed: \['final', 'best'\]"):
+    allowed = r"\['final', 'best', 'average'\]"
+    with pytest.raises(ValueError, match=rf"Unknown select 'worst'; allowed: {allowed}"):
         FleetTrainer([run], select="worst")
 
 

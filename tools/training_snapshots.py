@@ -314,6 +314,7 @@ def timeouts(out: Path, episodes: int, snapshot: int | None = None) -> None:
         }
         kinds: Counter[str] = Counter()
         av_left: list[tuple[float, float]] = []  # (speed [m/s], x - crossing line [m])
+        example = None  # the AV's Q-values at the end of the first episode it was left in
         collisions = 0
         for episode in range(episodes):
             env.reset(seed=episode_seed(config["seeds"]["evaluation"] + 11, episode))
@@ -328,6 +329,17 @@ def timeouts(out: Path, episodes: int, snapshot: int | None = None) -> None:
                     av_left.append(
                         (float(env.av.speed), float(env.av.position[0] - env.street.crossing_x))
                     )
+                if kind == TIMEOUT_KINDS[0] and example is None and "av" in models:
+                    obs = env.observe_agent("av")
+                    with th.no_grad():
+                        q = models["av"].q_net(th.as_tensor(obs[None], dtype=th.float32))[0]
+                    example = {
+                        "episode": episode,
+                        "av_x": av_left[-1][1],
+                        "av_speed": av_left[-1][0],
+                        "q_values": [round(float(v), 4) for v in q],
+                        "greedy_action": int(q.argmax()),
+                    }
         speeds = np.array([v for v, _ in av_left])
         offsets = np.array([x for _, x in av_left])
         summary[run_dir.name] = {
@@ -340,6 +352,7 @@ def timeouts(out: Path, episodes: int, snapshot: int | None = None) -> None:
             "av_left_before_line": int(np.sum(offsets < 0)) if av_left else 0,
             "av_left_x_median": float(np.median(offsets)) if av_left else None,
             "av_left_x_range": [float(offsets.min()), float(offsets.max())] if av_left else None,
+            "av_left_example": example,
         }
         print(run_dir.name, json.dumps(summary[run_dir.name]), flush=True)
     name = "timeouts.json" if snapshot is None else f"timeouts_ep{snapshot}.json"

@@ -93,14 +93,15 @@ def add_av_noise(parser: argparse.ArgumentParser) -> None:
 
 
 def add_selection(parser: argparse.ArgumentParser) -> None:
-    """``--select final|best`` and ``--validate-every``: which models a run keeps."""
+    """``--select final|best|average`` and ``--validate-every``: which models a run keeps."""
     parser.add_argument(
         "--select",
         choices=list(SELECTIONS),
         default="final",
-        help="which models each run keeps and evaluates: final (the paper's) or best (the best "
+        help="which models each run keeps and evaluates: final (the paper's), best (the best "
         "of a validation every --validate-every episodes, on validation episodes of its own) "
-        "(default: %(default)s)",
+        "or average (each learner's weights averaged over its models after the last 2,000 "
+        "episodes, every 500) (default: %(default)s)",
     )
     parser.add_argument(
         "--validate-every",
@@ -126,6 +127,8 @@ def selection_options(args: argparse.Namespace) -> dict[str, Any]:
     """The trainer's keyword arguments for :func:`add_selection`'s options (none for final)."""
     if args.select == "final":
         return {}
+    if args.select == "average":  # nothing to validate
+        return {"select": "average"}
     return {"select": args.select, "validate_every": args.validate_every}
 
 

@@ -13,6 +13,7 @@ agent) is a directory::
     snapshots/              models saved during training, where asked (``ep<N>_<agent>.zip``)
     validation.csv          with model selection: each periodic validation (VALIDATION_COLUMNS)
     best/, final/           with ``select="best"``: the best validated models, the final ones
+    average/                with ``select="average"``: the models whose weights are averaged
     eval.json               the final evaluation (eta = 0.5 m), the schema of ``evaluate --json``
     run.log, result.json    in a sweep: everything the run printed, and its record
 
@@ -62,6 +63,7 @@ TRAINING_ENTRIES = (
     "snapshots",
     "best",
     "final",
+    "average",
     "validation.csv",
 )
 #: Columns of a run's validation log (model selection).
@@ -180,8 +182,13 @@ class RunDir:
         """``best/<agent>.zip``: the learner's best validated model so far."""
         return self.path / "best" / f"{agent}.zip"
 
+    def average_model_path(self, agent: str, episodes: int) -> Path:
+        """``average/ep<episodes>_<agent>.zip``: a learner's model after ``episodes``, kept to
+        be averaged (``select="average"``)."""
+        return self.path / "average" / f"ep{episodes}_{agent}.zip"
+
     def final_model_path(self, agent: str) -> Path:
-        """``final/<agent>.zip``: the learner's final model, where the best was selected."""
+        """``final/<agent>.zip``: the learner's final model, where another was selected."""
         return self.path / "final" / f"{agent}.zip"
 
     def append_validation(self, episode: int, metrics: Mapping[str, Any], best: bool) -> None:

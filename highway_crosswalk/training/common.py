@@ -30,7 +30,10 @@ EVAL_SEED_OFFSET = 1_000_000
 #: training's and the final evaluation's.
 VALIDATION_SEED_OFFSET = 3_000_000
 #: How a run's trained models are chosen: its final ones (the paper's) or the best validated.
-SELECTIONS = ("final", "best")
+SELECTIONS = ("final", "best", "average")
+#: With ``select="average"``: how many models are averaged, and the episodes between them.
+AVERAGED_MODELS = 5
+AVERAGE_EVERY = 500  # [episodes]
 #: Training episodes between validations where the best models are selected, by default.
 DEFAULT_VALIDATE_EVERY = 500
 
@@ -196,17 +199,73 @@ def validate_and_keep(
     return ((score, done) if better else best), metrics
 
 
+def averaged_episodes(episodes: int) -> list[int]:
+    """The episodes after which a run of ``episodes`` keeps its models to average them
+    (``select="average"``): the last :data:`AVERAGED_MODELS`, :data:`AVERAGE_EVERY` apart,
+    ending with the final one (fewer in a run shorter than that)."""
+    return [
+        episodes - i * AVERAGE_EVERY
+        for i in reversed(range(AVERAGED_MODELS))
+        if episodes - i * AVERAGE_EVERY > 0
+    ]
+
+
+def average_due(done: int, episodes: int) -> bool:
+    """Whether a run of ``episodes`` keeps its models after ``done`` episodes to average them:
+    one of the :func:`averaged_episodes` before the last (the last is the final model)."""
+    return done < episodes and done in averaged_episodes(episodes)
+
+
+def keep_for_average(rundir: RunDir, done: int, models: Mapping[str, Any]) -> None:
+    """Save each learner's model after ``done`` episodes into RUN/average/ (where
+    :func:`average_due`). Files, not memory, so that a resumed run averages the same models."""
+    for agent, model in models.items():
+        path = rundir.average_model_path(agent, done)
+        path.parent.mkdir(exist_ok=True)
+        model.save(path)
+
+
+def averaged_model(rundir: RunDir, agent: str, episodes: int) -> Any:
+    """The learner's final model (RUN/final/) with its Q-network, online and target, holding
+    the mean of the online weights of the kept models (:func:`keep_for_average`) and the
+    final one: weight averaging along the end of training, as in SWA (Izmailov et al., 2018).
+    """
+    from highway_crosswalk.agents import load_agent
+
+    kept = [rundir.average_model_path(agent, e) for e in averaged_episodes(episodes)[:-1]]
+    models = [load_agent(path, agent=agent) for path in [*kept, rundir.final_model_path(agent)]]
+    states = [m.q_net.state_dict() for m in models]
+    mean = {key: sum(state[key] for state in states) / len(states) for key in states[0]}
+    model = models[-1]
+    model.q_net.load_state_dict(mean)
+    model.q_net_target.load_state_dict(mean)
+    return model
+
+
 def save_selected(
-    rundir: RunDir, agent: str, model: Any, select: str, best_episode: int | None
+    rundir: RunDir,
+    agent: str,
+    model: Any,
+    select: str,
+    best_episode: int | None,
+    episodes: int | None = None,
 ) -> Path:
-    """Save a learner's final ``model`` as the run's model (``select="final"``), or, with
+    """Save a learner's final ``model`` as the run's model (``select="final"``); with
     ``select="best"`` and a validation done, keep it in RUN/final/ and the best as the run's
-    model; returns the run's model path."""
+    model; with ``select="average"``, keep it in RUN/final/ and the weight average of the
+    run's last models (:func:`averaged_model`, ``episodes`` the run's) as the run's model.
+    Returns the run's model path."""
     path = rundir.model_path(agent)
     if select == "best" and best_episode is not None:
         rundir.final_model_path(agent).parent.mkdir(exist_ok=True)
         model.save(rundir.final_model_path(agent))
         shutil.copyfile(rundir.best_model_path(agent), path)
+    elif select == "average":
+        if episodes is None:
+            raise ValueError("select='average' needs the run's episodes.")
+        rundir.final_model_path(agent).parent.mkdir(exist_ok=True)
+        model.save(rundir.final_model_path(agent))
+        averaged_model(rundir, agent, episodes).save(path)
     else:
         model.save(path)
     return path

@@ -55,8 +55,10 @@ from highway_crosswalk.training.common import (
     DEFAULT_VALIDATE_EVERY,
     SELECTIONS,
     TrainingResult,
+    average_due,
     check_run_arguments,
     final_evaluation,
+    keep_for_average,
     learner_spaces,
     make_training_env,
     run_config,
@@ -219,9 +221,11 @@ def train(
     :param tensorboard: write TensorBoard logs to RUN/tensorboard (default True).
     :param callback: called after every episode with (episodes done, records by agent);
         returning False stops the run there without a final checkpoint, like an interruption.
-    :param select: which models the run keeps and evaluates: 'final' (default, the paper's)
-        or 'best' (the best periodic validation's; the final ones go to RUN/final/), as the
-        fleet's :class:`~highway_crosswalk.training.fleet.trainer.FleetTrainer`.
+    :param select: which models the run keeps and evaluates: 'final' (default, the paper's),
+        'best' (the best periodic validation's) or 'average' (the weight average of the
+        models after the last 2,000 episodes, every 500); with 'best' and 'average' the final
+        ones go to RUN/final/; as the fleet's
+        :class:`~highway_crosswalk.training.fleet.trainer.FleetTrainer`.
     :param validate_every: episodes between validations (default None: none; 500 where
         ``select="best"``); each is a row of RUN/validation.csv.
     :param validation_episodes: episodes of each validation (default 500), from the run's
@@ -371,6 +375,8 @@ def train(
                         done,
                         best,
                     )
+                if select == "average" and average_due(done, episodes):
+                    keep_for_average(run, done, models)
                 if done % checkpoint_every == 0 or done == episodes:
                     for log in logs.values():
                         log.flush()
@@ -390,7 +396,7 @@ def train(
 
         best_episode = None if best is None else best[1]
         paths = {
-            agent: save_selected(run, agent, model, select, best_episode)
+            agent: save_selected(run, agent, model, select, best_episode, episodes)
             for agent, model in models.items()
         }
         evaluation = None

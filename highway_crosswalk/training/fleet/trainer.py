@@ -54,7 +54,9 @@ from highway_crosswalk.training.common import (
     DEFAULT_VALIDATE_EVERY,
     SELECTIONS,
     TrainingResult,
+    average_due,
     final_evaluation,
+    keep_for_average,
     learner_spaces,
     make_training_env,
     run_config,
@@ -110,9 +112,12 @@ class FleetTrainer:
         as ``RUN/snapshots/ep<episodes>_<agent>.zip`` (default None: no snapshots), to see when
         in training a run learns or degrades.
     :param select: which models a run keeps as ``av.zip`` / ``pedestrian.zip`` and evaluates:
-        'final' (default, the paper's: the models after the last episode) or 'best' (the
+        'final' (default, the paper's: the models after the last episode), 'best' (the
         models of the best periodic validation, :func:`~highway_crosswalk.training.common.
-        validation_score`; the final ones go to ``RUN/final/``).
+        validation_score`) or 'average' (each learner's online weights averaged over its
+        models after the last 2,000 episodes, every 500:
+        :func:`~highway_crosswalk.training.common.averaged_model`); with 'best' and
+        'average' the final ones go to ``RUN/final/``.
     :param validate_every: validate each run every this many of its episodes, and after its
         last (default None: never; 500 where ``select="best"``), on ``validation_episodes``
         episodes from the run's validation seed, disjoint from the final evaluation's; each
@@ -346,6 +351,10 @@ class FleetTrainer:
                 path = state.rundir.snapshot_path(agent, state.done)
                 path.parent.mkdir(exist_ok=True)
                 self.run_model(state, agent).save(path)
+        if self.select == "average" and state.training and average_due(state.done, state.episodes):
+            keep_for_average(
+                state.rundir, state.done, {a: self.run_model(state, a) for a in state.agents}
+            )
         if self.validate_every and (
             state.done % self.validate_every == 0 or state.done == state.episodes
         ):
@@ -576,9 +585,16 @@ class FleetTrainer:
     def _finish(self, state: RunState, session: float, until: float) -> TrainingResult:
         """Save the run's models, evaluate them and mark it finished."""
         rundir, run = state.rundir, state.run
+        # a stopped run has not reached the models it would average: its final ones
+        select = "final" if state.stopped and self.select == "average" else self.select
         paths = {
             agent: save_selected(
-                rundir, agent, self.run_model(state, agent), self.select, state.best_episode
+                rundir,
+                agent,
+                self.run_model(state, agent),
+                select,
+                state.best_episode,
+                state.episodes,
             )
             for agent in state.agents
         }
