@@ -41,6 +41,9 @@ VARIANTS = {
     # the second round, for setting 2 (whose timeouts are agents left standing, see docs):
     "long-horizon": {"gamma": 0.998, "n_steps": 8},  # standing still costs more
     "horizon-slow": {"gamma": 0.995, "n_steps": 5, "learning_rate": 2.5e-4},
+    # held random actions (epsilon-z-greedy), alone and with the longer horizon
+    "held": {"exploration_zeta": 2.0},
+    "held-horizon": {"exploration_zeta": 2.0, "gamma": 0.995, "n_steps": 5},
 }
 #: The variants trained unless ``--variants`` names others (the first round).
 FIRST_ROUND = ("horizon", "soft-target", "slow")
