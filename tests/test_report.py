@@ -136,3 +136,24 @@ def test_fleet_wall_time_is_the_union_of_the_fleets_intervals() -> None:
         )
         == 15
     )
+
+
+def test_report_figures_get_captions_of_their_own_setting(two_sweeps, tmp_path, monkeypatch):
+    from highway_crosswalk.experiments import report
+
+    captured = {}
+
+    def plot_summary(rows, out_dir, note="", notes=None):
+        captured.update(notes or {}, note=note)
+        return []
+
+    monkeypatch.setattr(report, "plot_summary", plot_summary)
+    text = write_report(two_sweeps, tmp_path / "page.md").read_text()
+    # both sweeps ran setting X alike: one caption, with the symbols in mathtext
+    nbsp = "\u00a0"  # a symbol and its value stay on one line of the caption
+    assert captured == {
+        "X": f"2 seeds; 12 evaluation episodes per run; $\\alpha_\\mathrm{{AV}}${nbsp}={nbsp}0.05, "
+        f"$\\eta${nbsp}={nbsp}0.5{nbsp}m",
+        "note": "",
+    }
+    assert "alpha_AV = 0.05" in text  # the page's own text keeps plain names

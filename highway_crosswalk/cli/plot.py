@@ -13,8 +13,9 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         "plot",
         help="the paper's figures (PNG and SVG) from a sweep directory",
         description=(
-            "Per setting: the collision rate against alpha_ped (median, 10-90 % band) and the AV "
-            "and pedestrian times to goal; and the settings' collision rates side by side."
+            "Per setting: the collision and timeout rates against alpha_ped (median over seeds, "
+            "10-90 % band) and the AV and pedestrian times to goal; and the settings' collision "
+            "and timeout rates side by side. Each figure has its own caption."
         ),
     )
     parser.add_argument(

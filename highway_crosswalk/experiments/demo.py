@@ -3,21 +3,37 @@
 Evaluates, at alpha_ped 0.0 and 0.3, the level-1 rules (setting X), the pretrained setting-1 AV
 against the rule pedestrian and the pretrained setting-2 AV and pedestrian, prints a comparison
 table, and writes into the output folder: ``comparison.json``, ``comparison.png`` (collision
-rate and times to goal side by side) and ``episode.mp4`` (episodes of the setting-2 agents at
-alpha_ped 0.3, every step, with the heads-up display).
+and timeout rates with their 95 % Wilson intervals, and the times to goal) and ``episode.mp4``
+(episodes of the setting-2 agents at alpha_ped 0.3, every step, with the heads-up display).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from matplotlib.figure import Figure
+
 from highway_crosswalk.agents.pretrained import list_pretrained, pretrained_path
 from highway_crosswalk.envs.settings import PAPER_AV_NOISE
 from highway_crosswalk.evaluation.evaluator import EvaluationResult, evaluate
+from highway_crosswalk.experiments.plotting import (
+    ALPHA_AV,
+    ALPHA_PED,
+    ETA,
+    SETTING_COLOURS,
+    label_zero_bars,
+    layout,
+    scale_note,
+    set_rate_scale,
+    wilson_interval,
+)
 
 #: The noise levels the demo compares.
 DEMO_PED_NOISES = (0.0, 0.3)
@@ -165,49 +181,110 @@ def format_comparison(entries: list[DemoEntry]) -> str:
     return "\n".join(lines)
 
 
-def plot_comparison(entries: list[DemoEntry], path: Path) -> Path:
-    """Bars of collision rate, AV and pedestrian time to goal per policy pair and noise level."""
-    import matplotlib
+def _mean_interval(durations: np.ndarray) -> tuple[float, float, float]:
+    """Mean of the finite ``durations`` and its 95 % normal interval (NaN where undefined)."""
+    arrived = durations[np.isfinite(durations)]
+    if arrived.size == 0:
+        return math.nan, math.nan, math.nan
+    mean = float(arrived.mean())
+    if arrived.size < 2:
+        return mean, math.nan, math.nan
+    half = 1.96 * float(arrived.std(ddof=1)) / math.sqrt(arrived.size)
+    return mean, mean - half, mean + half
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
+
+def comparison_figure(entries: list[DemoEntry]) -> Figure:
+    """The comparison as a figure: per policy pair and noise level, bars of the collision and
+    timeout rates with their 95 % Wilson intervals, and of the AV's and pedestrian's mean times to
+    goal with their 95 % intervals."""
+    import matplotlib.pyplot as plt  # after plotting's import: the Agg backend
 
     labels = list(dict.fromkeys(e.label for e in entries))
+    setting_of = {e.label: e.setting for e in entries}
     noises = list(dict.fromkeys(e.ped_noise for e in entries))
-    panels = (
-        ("collision rate [%]", lambda r: 100 * r.collision_rate),
-        ("AV time to goal [s]", lambda r: r.av_duration_mean),
-        ("pedestrian time to goal [s]", lambda r: r.ped_duration_mean),
+
+    def rate(count: str) -> Callable[[EvaluationResult], tuple[float, float, float]]:
+        def get(r: EvaluationResult) -> tuple[float, float, float]:
+            low, high = wilson_interval(getattr(r, count), r.episodes)
+            return 100 * getattr(r, count) / r.episodes, 100 * low, 100 * high
+
+        return get
+
+    panels: tuple[tuple[str, Callable[[EvaluationResult], tuple[float, float, float]]], ...] = (
+        ("collision rate [%]", rate("collisions")),
+        ("timeout rate [%]", rate("timeouts")),
+        ("AV time to goal [s]", lambda r: _mean_interval(r.av_durations)),
+        ("pedestrian time to goal [s]", lambda r: _mean_interval(r.ped_durations)),
     )
-    fig, axes = plt.subplots(1, 3, figsize=(11, 3.6))
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6.4), sharex=True)
     width = 0.8 / max(len(labels), 1)
-    colours = ("#2ca02c", "#1f77b4", "#d62728")
-    for ax, (ylabel, get) in zip(axes, panels, strict=True):
+    thresholds: dict[str, float | None] = {}
+    for ax, (ylabel, get) in zip(axes.ravel(), panels, strict=True):
+        drawn = []
         for i, label in enumerate(labels):
             by_noise = {e.ped_noise: e.result for e in entries if e.label == label}
-            values = [
-                get(by_noise[n]) if n in by_noise and get(by_noise[n]) is not None else np.nan
-                for n in noises
-            ]
+            values = np.array(
+                [get(by_noise[n]) if n in by_noise else (np.nan,) * 3 for n in noises], dtype=float
+            ).reshape(len(noises), 3)
+            value, low, high = values.T
+            positions = np.arange(len(noises)) + (i - (len(labels) - 1) / 2) * width
             ax.bar(
-                np.arange(len(noises)) + (i - (len(labels) - 1) / 2) * width,
-                values,
+                positions,
+                value,
                 width,
                 label=label,
-                color=colours[i % len(colours)],
+                color=SETTING_COLOURS.get(setting_of[label], "#7f7f7f"),
+                yerr=np.vstack([value - low, high - value]),
+                capsize=2.5,
+                error_kw={"elinewidth": 0.9, "ecolor": "#222222"},
             )
-        ax.set_xticks(np.arange(len(noises)), [f"alpha_ped = {n:g}" for n in noises])
+            drawn.append((positions, value, low, high))
+        if ylabel.endswith("[%]"):
+            rates = np.concatenate([d[1] for d in drawn])
+            uppers = np.concatenate([d[3] for d in drawn])
+            thresholds[ylabel.split(" [")[0]] = set_rate_scale(ax, rates, extent=uppers)
+            for positions, value, _low, high in drawn:
+                label_zero_bars(ax, positions, value, high)
+        else:
+            for positions, value, _low, _high in drawn:
+                for x in positions[~np.isfinite(value)]:  # the agent never arrived
+                    ax.annotate(
+                        "n/a",
+                        (x, 0),
+                        xytext=(0, 1.5),
+                        textcoords="offset points",
+                        ha="center",
+                        va="bottom",
+                        fontsize=7,
+                    )
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3, axis="y")
-    episodes = entries[0].result.episodes if entries else 0
-    fig.suptitle(
-        f"Pretrained agents against the rules ({episodes:,} evaluation episodes each, eta = 0.5 m)",
-        fontsize=10,
+    for ax in axes[-1]:
+        ax.set_xticks(np.arange(len(noises)), [f"{ALPHA_PED} = {n:g}" for n in noises])
+    episodes = sorted({e.result.episodes for e in entries})
+    margins = sorted({e.result.collision_margin for e in entries})
+    handles, names = axes[0, 0].get_legend_handles_labels()
+    legend = fig.legend(handles, names, ncol=len(labels), fontsize=8, frameon=False)
+    scales = scale_note(thresholds)
+    layout(
+        fig,
+        f"Each bar: one evaluation of {'/'.join(f'{n:,}' for n in episodes)} episodes, "
+        f"{ALPHA_AV}\u00a0=\u00a0{PAPER_AV_NOISE:g}, "
+        f"{ETA}\u00a0=\u00a0{'/'.join(f'{m:g}' for m in margins)}\u00a0m. Rates: share of "
+        'the episodes, error bars 95 % Wilson intervals; "0": none in any episode. Times to '
+        "goal: mean over the episodes in which that agent arrived, error bars its 95 % interval "
+        "(1.96 standard errors)." + (f" {scales}." if scales else ""),
+        legend,
+        "Pretrained agents against the rules",
     )
-    handles, names = axes[0].get_legend_handles_labels()
-    fig.legend(handles, names, loc="lower center", ncol=len(labels), fontsize=8)
-    fig.tight_layout(rect=(0, 0.1, 1, 1))
+    return fig
+
+
+def plot_comparison(entries: list[DemoEntry], path: Path) -> Path:
+    """Write :func:`comparison_figure` of ``entries`` to ``path`` (PNG); returns ``path``."""
+    import matplotlib.pyplot as plt
+
+    fig = comparison_figure(entries)
     fig.savefig(path, dpi=130)
     plt.close(fig)
     return path

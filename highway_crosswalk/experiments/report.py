@@ -119,6 +119,7 @@ def write_report(
     rows: list[dict[str, Any]] = []
     seen: dict[tuple, str] = {}
     sections = []
+    notes: dict[str, list[str]] = {}  # each figure's caption names the runs of its own setting
     for sweep in sweeps:
         sweep = Path(sweep)
         summary = read_summary(sweep)
@@ -132,6 +133,8 @@ def write_report(
                 )
             seen[key] = str(sweep)
         rows += summary
+        for setting in dict.fromkeys(r["setting"] for r in summary):
+            notes.setdefault(setting, []).append(caption(sweep, for_figure=True))
         runs = json.loads((sweep / "sweep.json").read_text(encoding="utf-8"))["runs"]
         with open(sweep / "results.csv", newline="", encoding="utf-8") as file:
             results = list(csv.DictReader(file))
@@ -168,8 +171,8 @@ def write_report(
     )
     # an options column only where some runs were made with other options (e.g. select=best)
     with_options = any(r.get("options") for r in rows)
-    figure_caption = " | ".join(f"{Path(s).name}: {caption(s)}" for s in sweeps)
-    paths = [p for p in plot_summary(rows, figures_dir, figure_caption) if p.suffix == ".png"]
+    joined = {s: " | ".join(dict.fromkeys(texts)) for s, texts in notes.items()}
+    paths = [p for p in plot_summary(rows, figures_dir, notes=joined) if p.suffix == ".png"]
 
     table = [
         "| setting | "

@@ -587,16 +587,10 @@ class FleetTrainer:
         rundir, run = state.rundir, state.run
         # a stopped run has not reached the models it would average: its final ones
         select = "final" if state.stopped and self.select == "average" else self.select
+        best, episodes = state.best_episode, state.episodes
         paths = {
-            agent: save_selected(
-                rundir,
-                agent,
-                self.run_model(state, agent),
-                select,
-                state.best_episode,
-                state.episodes,
-            )
-            for agent in state.agents
+            a: save_selected(rundir, a, self.run_model(state, a), select, best, episodes)
+            for a in state.agents
         }
         evaluation = None
         if self.eval_episodes > 0 and not state.stopped:
