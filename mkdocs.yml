@@ -38,6 +38,7 @@ nav:
       - Train setting 1: tutorials/train-setting-1.md
       - Train setting 2: tutorials/train-setting-2.md
       - Record a video: tutorials/record-a-video.md
+      - Play an agent yourself: tutorials/play.md
       - Run a sweep (local and Ray): tutorials/sweep.md
       - Search the hyperparameters: tutorials/tune.md
       - The PettingZoo API: tutorials/pettingzoo.md

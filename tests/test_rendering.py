@@ -241,6 +241,24 @@ def test_human_mode_smoke(make_env):
     assert env.viewer.get_image().shape == (200, 600, 3)
 
 
+def test_human_mode_plays_in_real_time(make_env):
+    import time
+
+    # Gymnasium's render_fps: one frame per 0.1 s step in a window, as fast as it can offscreen
+    assert make_env(render_mode="rgb_array").config["real_time_rendering"] is False
+    assert (
+        make_env(render_mode="human", real_time_rendering=False).config["real_time_rendering"]
+        is False
+    )
+    env = make_env(render_mode="human")
+    assert env.config["real_time_rendering"] is True
+    env.reset(seed=0)
+    start = time.perf_counter()
+    for _ in range(3):
+        env.step(int(AVAction.COAST))
+    assert time.perf_counter() - start >= 0.25
+
+
 def test_offscreen_rendering_prints_nothing_without_a_screen() -> None:
     import os
     import subprocess

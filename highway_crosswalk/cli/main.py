@@ -15,7 +15,18 @@ import sys
 from collections.abc import Sequence
 
 from highway_crosswalk import __version__
-from highway_crosswalk.cli import analyse, demo, evaluate, plot, report, sweep, train, tune, video
+from highway_crosswalk.cli import (
+    analyse,
+    demo,
+    evaluate,
+    play,
+    plot,
+    report,
+    sweep,
+    train,
+    tune,
+    video,
+)
 from highway_crosswalk.cli.common import AddCommand, Parser, UsageError
 
 #: The commands' ``add`` functions, in the order ``--help`` lists them.
@@ -24,6 +35,7 @@ COMMANDS: list[AddCommand] = [
     demo.add,
     train.add,
     video.add,
+    play.add,
     sweep.add,
     tune.add,
     plot.add,
@@ -37,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = Parser(
         prog="highway-crosswalk",
         description="An AV and a pedestrian at an unmarked crosswalk (Trumpp, Bayerlein, "
-        "Gesbert, IEEE IV 2022): evaluation, training, sweeps, figures and videos.",
+        "Gesbert, IEEE IV 2022): evaluation, training, sweeps, figures, videos, play.",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)

@@ -379,10 +379,11 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
     ),
     ConfigKey(
         "real_time_rendering",
-        False,
+        None,
         "-",
-        "With render_mode='human', wait so that the window plays in real time.",
-        _bool,
+        "With render_mode='human', wait so that the window plays in real time; None derives "
+        "it from render_mode (True for 'human', as Gymnasium's render_fps asks).",
+        _optional_bool,
     ),
     ConfigKey(
         "render_agent",

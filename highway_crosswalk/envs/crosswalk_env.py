@@ -186,6 +186,9 @@ class CrosswalkEnv(AbstractEnv):
             self.config = candidate
         if self.config["offscreen_rendering"] is None:
             self.config["offscreen_rendering"] = self.render_mode != "human"
+        if self.config["real_time_rendering"] is None:
+            # a window plays at render_fps, one frame per 0.1 s step, as Gymnasium expects
+            self.config["real_time_rendering"] = self.render_mode == "human"
 
     def update_metadata(self, video_real_time_ratio: int = 1) -> None:
         # Real time by default: one rendered frame per 0.1 s step.
