@@ -1144,10 +1144,12 @@ def test_interrupt_checkpoints_between_joint_steps_and_resume_finishes(
         return joint_step()
 
     monkeypatch.setattr(trainer, "_joint_step", step_then_ctrl_c)
+    # the handler train() found (Python's default; SIG_IGN under a shell's background job)
+    before = signal.getsignal(signal.SIGINT)
     with pytest.raises(KeyboardInterrupt):
         trainer.train()
     assert len(calls) == 150 and checkpoint.is_file()  # the step finished, then it stopped
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before  # restored
     FleetTrainer(
         _fleet_runs(tmp_path / "cut"),
         episodes=5,
