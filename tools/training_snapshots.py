@@ -180,8 +180,10 @@ def _run_models(run_dir: Path, snapshots: Sequence[int | None]) -> dict | None:
     return models
 
 
-def q_gaps(out: Path, episodes: int, snapshot: int | None = None) -> None:
-    summary = {}
+def _evaluated_runs(out: Path, snapshot: int | None, caller: str):
+    """Each run of ``out`` with its learners (final or ``snapshot``): (run directory, config,
+    learners by agent, an evaluation env, every agent's policy: the learners, or the
+    setting's rule). Runs without those models are skipped."""
     for config_path in sorted(out.glob("*/config.json")):
         run_dir = config_path.parent
         config = json.loads(config_path.read_text(encoding="utf-8"))
@@ -190,17 +192,18 @@ def q_gaps(out: Path, episodes: int, snapshot: int | None = None) -> None:
         if models is None:
             continue
         env = CrosswalkEnv(
-            config=evaluation_config(
-                setting, config["ped_noise"], config["av_noise"], None, "q_gaps"
-            )
+            config=evaluation_config(setting, config["ped_noise"], config["av_noise"], None, caller)
         )
-        policies = dict(
-            zip(
-                AGENTS,
-                resolve_policies(setting, models.get("av"), models.get("pedestrian"), env.config),
-                strict=True,
-            )
-        )
+        rules = resolve_policies(setting, models.get("av"), models.get("pedestrian"), env.config)
+        policies = {
+            agent: models.get(agent, rule) for agent, rule in zip(AGENTS, rules, strict=True)
+        }
+        yield run_dir, config, models, env, policies
+
+
+def q_gaps(out: Path, episodes: int, snapshot: int | None = None) -> None:
+    summary = {}
+    for run_dir, config, models, env, policies in _evaluated_runs(out, snapshot, "q_gaps"):
         gaps: dict[str, dict[str, list[float]]] = {
             a: {"all": [], "timeout": [], "collision": []} for a in models
         }
@@ -296,22 +299,7 @@ def timeouts(out: Path, episodes: int, snapshot: int | None = None) -> None:
     episodes end (:data:`TIMEOUT_KINDS`), and for those where the AV is left: its speed and
     where it stands relative to the crossing line at the timeout."""
     summary = {}
-    for config_path in sorted(out.glob("*/config.json")):
-        run_dir = config_path.parent
-        config = json.loads(config_path.read_text(encoding="utf-8"))
-        setting = get_setting(config["setting"])
-        models = _run_models(run_dir, [snapshot])
-        if models is None:
-            continue
-        env = CrosswalkEnv(
-            config=evaluation_config(
-                setting, config["ped_noise"], config["av_noise"], None, "timeouts"
-            )
-        )
-        rules = resolve_policies(setting, models.get("av"), models.get("pedestrian"), env.config)
-        players = {
-            agent: models.get(agent, rule) for agent, rule in zip(AGENTS, rules, strict=True)
-        }
+    for run_dir, config, models, env, players in _evaluated_runs(out, snapshot, "timeouts"):
         kinds: Counter[str] = Counter()
         av_left: list[tuple[float, float]] = []  # (speed [m/s], x - crossing line [m])
         example = None  # the AV's Q-values at the end of the first episode it was left in

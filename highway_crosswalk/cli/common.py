@@ -132,6 +132,17 @@ def selection_options(args: argparse.Namespace) -> dict[str, Any]:
     return {"select": args.select, "validate_every": args.validate_every}
 
 
+def add_trust_model(parser: argparse.ArgumentParser) -> None:
+    """``--trust-model``: load model files the SB3 way (unpickling), for files one trusts."""
+    parser.add_argument(
+        "--trust-model",
+        action="store_true",
+        help="load the models the SB3 way, unpickling what they hold: UNSAFE, a crafted zip "
+        "runs its own code; only for files you trust (default: models saved by this project "
+        "load without unpickling, any other zip is refused)",
+    )
+
+
 def add_agent_source(parser: argparse.ArgumentParser, with_run: bool) -> None:
     """The options that choose the agents: ``--setting`` (its rules, plus ``--av-model`` /
     ``--ped-model`` for its learners), ``--pretrained NAME`` or, ``with_run``, ``--run RUN``
@@ -164,13 +175,7 @@ def add_agent_source(parser: argparse.ArgumentParser, with_run: bool) -> None:
     parser.add_argument(
         "--ped-model", metavar="PATH", help="trained pedestrian model (with --setting 2)"
     )
-    parser.add_argument(
-        "--trust-model",
-        action="store_true",
-        help="load the models the SB3 way, unpickling what they hold: UNSAFE, a crafted zip "
-        "runs its own code; only for files you trust (default: models saved by this project "
-        "load without unpickling, any other zip is refused)",
-    )
+    add_trust_model(parser)
     parser.add_argument(
         "--ped-noise",
         type=non_negative_float,

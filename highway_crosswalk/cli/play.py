@@ -7,6 +7,7 @@ import argparse
 from highway_crosswalk.agents.pretrained import pretrained_path
 from highway_crosswalk.cli.common import (
     UsageError,
+    add_trust_model,
     input_errors,
     non_negative_float,
     non_negative_int,
@@ -57,12 +58,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--ped-model", metavar="PATH", help="a trained pedestrian model to play against (--as av)"
     )
-    parser.add_argument(
-        "--trust-model",
-        action="store_true",
-        help="load the model the SB3 way, unpickling what it holds: UNSAFE, only for files "
-        "you trust (default: nothing is unpickled)",
-    )
+    add_trust_model(parser)
     parser.add_argument(
         "--ped-noise",
         type=non_negative_float,
