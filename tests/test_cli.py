@@ -166,6 +166,38 @@ def test_output_paths_the_system_refuses_are_one_line_errors(tmp_path, capsys) -
     assert code == 2 and len(err) == 1 and "File exists" in err[0] and str(taken) in err[0]
 
 
+def test_train_ctrl_c_is_one_line_and_resume_continues(tmp_path) -> None:
+    """A real SIGINT to `train`: exit 130 with one line naming --resume, a checkpoint of the
+    last finished episode, and the same command with --resume finishes the run."""
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    command = [sys.executable, "-m", "highway_crosswalk.cli", "train", "--setting", "1",
+               "--ped-noise", "0", "--seed", "0", "--episodes", "100000", "--out", str(out),
+               "--no-progress", "--no-tensorboard", "--eval-episodes", "0"]  # fmt: skip
+    process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True)
+    log = out / "av_log.csv"
+    deadline = time.monotonic() + 120
+    while not (log.is_file() and len(log.read_text().splitlines()) > 5):
+        assert time.monotonic() < deadline and process.poll() is None
+        time.sleep(0.2)
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 130
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "--resume" in lines[0]
+    state = json.loads((out / "checkpoints" / "state.json").read_text())
+    logged = len((out / "av_log.csv").read_text().splitlines()) - 1
+    assert state["episodes_done"] == logged > 5  # the last finished episode was checkpointed
+    episodes = str(state["episodes_done"] + 2)
+    resumed = subprocess.run([*command[:command.index("100000")], episodes,
+                              *command[command.index("100000") + 1:], "--resume"],
+                             capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert resumed.returncode == 0, resumed.stderr
+    assert len((out / "av_log.csv").read_text().splitlines()) - 1 == int(episodes)
+
+
 @pytest.mark.parametrize("raised, code, words", [
     (KeyboardInterrupt(), 130, "interrupted"),
     (ZeroDivisionError("a bug"), 1, "unexpected error: ZeroDivisionError: a bug (traceback: "),

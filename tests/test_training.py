@@ -279,6 +279,42 @@ def test_resume_continues_from_the_checkpoint(tmp_path):
         train("2", 0.0, out=tmp_path / "cut", resume=True, **common)
 
 
+def test_ctrl_c_checkpoints_the_finished_episode_and_resume_finishes(tmp_path, monkeypatch):
+    """Ctrl-C in the middle of an episode: the episode ends, is checkpointed (not only the
+    last periodic checkpoint), KeyboardInterrupt follows, SIGINT's handler is restored; the
+    resumed run ends as the uninterrupted one."""
+    import os
+    import signal
+
+    import highway_crosswalk.training.sb3 as sb3
+
+    common = dict(seed=2, episodes=6, checkpoint_every=4, **FAST)
+    train("2", 0.0, out=tmp_path / "full", **common)
+    played = sb3.run_episode
+    count = []
+
+    def episode_with_ctrl_c(*args, **kwargs):
+        count.append(1)
+        if len(count) == 3:  # in the middle of episode index 2
+            os.kill(os.getpid(), signal.SIGINT)
+        return played(*args, **kwargs)
+
+    monkeypatch.setattr(sb3, "run_episode", episode_with_ctrl_c)
+    before = signal.getsignal(signal.SIGINT)
+    with pytest.raises(KeyboardInterrupt):
+        train("2", 0.0, out=tmp_path / "cut", **common)
+    assert signal.getsignal(signal.SIGINT) is before
+    state = json.loads((tmp_path / "cut" / "checkpoints" / "state.json").read_text())
+    assert state["episodes_done"] == 3  # the interrupted episode was finished and kept
+    monkeypatch.setattr(sb3, "run_episode", played)
+    resumed = train("2", 0.0, out=tmp_path / "cut", resume=True, **common)
+    assert resumed.finished and resumed.episodes == 6
+    for agent in ("av", "pedestrian"):
+        assert read_log(tmp_path / "cut" / f"{agent}_log.csv") == read_log(
+            tmp_path / "full" / f"{agent}_log.csv"
+        )
+
+
 def test_resume_needs_a_run(tmp_path):
     with pytest.raises(ValueError, match="holds no training run"):
         train("1", 0.0, out=tmp_path / "nothing", resume=True, **FAST)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from typing import Any
 
 from highway_crosswalk.agents import hyperparams as hp
@@ -183,23 +184,31 @@ def run(args: argparse.Namespace) -> int:
     from highway_crosswalk.common.locks import DirectoryInUse
     from highway_crosswalk.training.sb3 import train
 
-    with input_errors((ValueError, FileNotFoundError, DirectoryInUse)):
-        result = train(
-            args.setting,
-            ped_noise=args.ped_noise,
-            av_noise=args.av_noise,
-            seed=args.seed,
-            episodes=args.episodes,
-            out=args.out,
-            resume=args.resume,
-            overwrite=args.overwrite,
-            progress=not args.no_progress,
-            checkpoint_every=args.checkpoint_every,
-            eval_episodes=args.eval_episodes,
-            tensorboard=not args.no_tensorboard,
-            **selection_options(args),
-            **hyperparameters_from_args(args),
+    try:
+        with input_errors((ValueError, FileNotFoundError, DirectoryInUse)):
+            result = train(
+                args.setting,
+                ped_noise=args.ped_noise,
+                av_noise=args.av_noise,
+                seed=args.seed,
+                episodes=args.episodes,
+                out=args.out,
+                resume=args.resume,
+                overwrite=args.overwrite,
+                progress=not args.no_progress,
+                checkpoint_every=args.checkpoint_every,
+                eval_episodes=args.eval_episodes,
+                tensorboard=not args.no_tensorboard,
+                **selection_options(args),
+                **hyperparameters_from_args(args),
+            )
+    except KeyboardInterrupt:  # train() checkpointed the episode it was in
+        print(
+            "highway-crosswalk train: interrupted: checkpointed after the last finished "
+            "episode; the same command with --resume continues it",
+            file=sys.stderr,
         )
+        return 130
     models = ", ".join(str(path) for path in result.models.values())
     print(f"Trained setting {args.setting} for {result.episodes} episodes: {models}")
     if result.evaluation is not None:

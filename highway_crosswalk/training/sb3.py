@@ -22,6 +22,7 @@ checkpoint (``checkpoints/``: models, replay buffers, counters, the env's genera
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -39,6 +40,7 @@ from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.agents.hyperparams import resolve_hyperparams
 from highway_crosswalk.common.checks import check_choice, check_int, check_positive_int
 from highway_crosswalk.common.files import write_json
+from highway_crosswalk.common.interrupts import deferred_interrupt
 from highway_crosswalk.common.locks import exclusive
 from highway_crosswalk.common.rundir import EpisodeRecord, RunDir
 from highway_crosswalk.envs.actions import AGENT_INDEX
@@ -343,6 +345,10 @@ def train(
         )
         stopped = False
         start = time.perf_counter()
+        # Ctrl-C waits for the episode to end, which is then checkpointed: the resumed run
+        # continues from there rather than from the last periodic checkpoint
+        stack = contextlib.ExitStack()
+        interrupted = stack.enter_context(deferred_interrupt())
         try:
             while done < episodes:
                 records = run_episode(env, models, done, seed=seeds["env"] if done == 0 else None)
@@ -377,14 +383,17 @@ def train(
                     )
                 if select == "average" and average_due(done, episodes):
                     keep_for_average(run, done, models)
-                if done % checkpoint_every == 0 or done == episodes:
+                if done % checkpoint_every == 0 or done == episodes or interrupted[0]:
                     for log in logs.values():
                         log.flush()
                     checkpoint(done)
+                if interrupted[0]:
+                    raise KeyboardInterrupt
                 if callback is not None and callback(done, records) is False:
                     stopped = done < episodes
                     break
         finally:
+            stack.close()
             bar.close()
             for log in logs.values():
                 log.close()
