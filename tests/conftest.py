@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import os
+import tempfile
+from pathlib import Path
+
+# Checkpoints signed with a key of the test session's own, not the user's
+os.environ["HIGHWAY_CROSSWALK_KEY"] = str(Path(tempfile.mkdtemp()) / "signing.key")
 
 # Offscreen SDL for the 'human' render mode that gymnasium's check_env opens; never 'dummy',
 # under which highway-env draws black frames.

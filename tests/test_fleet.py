@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import shutil
@@ -16,6 +17,7 @@ from stable_baselines3.common.utils import polyak_update
 from highway_crosswalk.agents import load_agent
 from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.agents.hyperparams import resolve_hyperparams
+from highway_crosswalk.common import signing
 from highway_crosswalk.common.rundir import LOG_COLUMNS
 from highway_crosswalk.training.fleet import CheckpointMismatch, FleetRun, FleetTrainer, train_fleet
 from highway_crosswalk.training.fleet.buffer import FleetReplayBuffer
@@ -911,6 +913,18 @@ def test_resumed_fleet_plays_on_exactly_as_the_uninterrupted_one(tmp_path, moved
     )
 
 
+def _read_checkpoint(path) -> dict:
+    """A checkpoint's payload (our own file: its signature checked, then unpickled)."""
+    return th.load(io.BytesIO(signing.verified(path.read_bytes(), str(path))), weights_only=False)
+
+
+def _write_checkpoint(path, payload: dict) -> None:
+    """``payload`` as a checkpoint signed with the suite's key."""
+    buffer = io.BytesIO()
+    th.save(payload, buffer)
+    path.write_bytes(signing.sign(buffer.getvalue()))
+
+
 def test_checkpoint_naming_its_runs_by_path_resumes_where_the_names_match(tmp_path) -> None:
     """A checkpoint whose fingerprint names each run by its whole directory path resumes
     where the directories' names match."""
@@ -927,11 +941,11 @@ def test_checkpoint_naming_its_runs_by_path_resumes_where_the_names_match(tmp_pa
     trainer.step()
     trainer.save_checkpoint(checkpoint)
     trainer._close_logs()
-    payload = th.load(checkpoint, weights_only=False)
+    payload = _read_checkpoint(checkpoint)
     payload["fingerprint"]["runs"] = [
         {**run, "out": f"/somewhere/else/{run['out']}"} for run in payload["fingerprint"]["runs"]
     ]
-    th.save(payload, checkpoint)
+    _write_checkpoint(checkpoint, payload)
     FleetTrainer(
         _fleet_runs(tmp_path / "sweep"),
         episodes=6,
@@ -984,7 +998,8 @@ def test_checkpoint_of_the_earlier_layout_is_refused_as_a_mismatch(
     monkeypatch.setattr(_OldLayoutObject, "__module__", name)
     monkeypatch.setattr(holder, "_OldLayoutObject", _OldLayoutObject, raising=False)
     checkpoint = tmp_path / "fleet.ckpt"
-    th.save(
+    _write_checkpoint(
+        checkpoint,
         {
             "format": 1,
             "fingerprint": {},
@@ -992,7 +1007,6 @@ def test_checkpoint_of_the_earlier_layout_is_refused_as_a_mismatch(
             "runs": [],
             "seconds": 0.0,
         },
-        checkpoint,
     )
     monkeypatch.undo()  # the module (or the class) is gone, as after an upgrade
     trainer = FleetTrainer(

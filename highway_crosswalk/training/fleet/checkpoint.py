@@ -7,13 +7,17 @@ their episodes, the hyperparameters, the evaluation episodes). A resumed fleet p
 exactly as the interrupted one would have: same logs, same weights, bit for bit; each run's
 log is cut back to the episodes the checkpoint has seen.
 
-A checkpoint of another fleet, of another format, or one whose pickled objects this version
-of the package no longer has is refused with :class:`CheckpointMismatch`, so that a caller
-(the sweep) can start the fleet afresh. The file is a pickle: load only your own.
+The file is a pickle, signed with this user's key (:mod:`highway_crosswalk.common.signing`):
+it is unpickled only where that key verifies its signature. A checkpoint that is not signed
+by this user (someone else's, changed since, or written before checkpoints were signed: see
+:func:`sign_checkpoint`), of another fleet, of another format, or one whose pickled objects
+this version of the package no longer has is refused with :class:`CheckpointMismatch`, so
+that a caller (the sweep) can start the fleet afresh.
 """
 
 from __future__ import annotations
 
+import io
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -22,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 import torch as th
 
 from highway_crosswalk.common.files import atomic_path, json_safe
+from highway_crosswalk.common.signing import MAGIC, UntrustedFile, sign, verified
 
 if TYPE_CHECKING:
     from highway_crosswalk.training.fleet.trainer import FleetTrainer
@@ -133,8 +138,10 @@ def save_checkpoint(
         "runs": trainer.runs,
         "seconds": float(seconds),
     }
+    buffer = io.BytesIO()
+    th.save(payload, buffer)
     with atomic_path(path) as tmp:
-        th.save(payload, tmp)
+        tmp.write_bytes(sign(buffer.getvalue()))
     for state in trainer.runs:
         state.rundir.write_status(
             state.done, state.episodes, False, trainer="fleet", checkpoint=str(path.resolve())
@@ -174,8 +181,13 @@ def load_checkpoint(trainer: FleetTrainer, path: str | os.PathLike[str]) -> None
     :raises ValueError: if a run's log holds fewer episodes than the checkpoint has seen.
     """
     path = Path(path)
+    try:  # nothing is unpickled unless this user's key signed the file
+        body = verified(path.read_bytes(), repr(str(path)))
+    except UntrustedFile as error:
+        raise CheckpointMismatch(str(error)) from None
     try:
-        payload = th.load(path, map_location=trainer.device, weights_only=False)
+        # a pickle of the fleet's own objects, signed by this user: see sign_checkpoint
+        payload = th.load(io.BytesIO(body), map_location=trainer.device, weights_only=False)
     except (ImportError, AttributeError) as error:
         # the pickle names modules or classes of the package's format-1 layout
         raise CheckpointMismatch(_earlier(path, 1, f"{type(error).__name__}: {error}")) from error
@@ -204,10 +216,27 @@ def load_checkpoint(trainer: FleetTrainer, path: str | os.PathLike[str]) -> None
     trainer.seconds_before = float(payload["seconds"])
 
 
+def sign_checkpoint(path: str | os.PathLike[str]) -> bool:
+    """Sign, with this user's key, a fleet checkpoint written before checkpoints were signed
+    (True), so that it resumes; an already signed one is left as it is (False). Only for
+    checkpoints you wrote yourself: signing a file vouches for the code it may run.
+
+    :param path: the checkpoint file.
+    """
+    path = Path(path)
+    data = path.read_bytes()
+    if data.startswith(MAGIC):
+        return False
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(sign(data))
+    return True
+
+
 __all__ = [
     "CHECKPOINT_FORMAT",
     "CheckpointMismatch",
     "fingerprint",
     "load_checkpoint",
     "save_checkpoint",
+    "sign_checkpoint",
 ]

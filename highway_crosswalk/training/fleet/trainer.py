@@ -106,8 +106,9 @@ class FleetTrainer:
     :param resume: continue from ``checkpoint`` if that file exists (else start afresh). The
         resumed fleet plays on exactly as the interrupted one would have (same logs, same
         weights); the runs, episodes and hyperparameters must be those the checkpoint was
-        written with. The checkpoint is a pickle of the fleet's objects: resume it with the
-        same version of this package, and load only your own.
+        written with. The checkpoint is a pickle of the fleet's objects, signed with this
+        user's key and loaded only where that key verifies it
+        (:mod:`~highway_crosswalk.training.fleet.checkpoint`).
     :param snapshot_every: also save each learner's model every this many episodes of its run,
         as ``RUN/snapshots/ep<episodes>_<agent>.zip`` (default None: no snapshots), to see when
         in training a run learns or degrades.
