@@ -44,6 +44,13 @@ VARIANTS = {
     # held random actions (epsilon-z-greedy), alone and with the longer horizon
     "held": {"exploration_zeta": 2.0},
     "held-horizon": {"exploration_zeta": 2.0, "gamma": 0.995, "n_steps": 5},
+    # the three levers at once: held random actions, the horizon, the averaged final policy
+    "held-horizon-average": {
+        "exploration_zeta": 2.0,
+        "gamma": 0.995,
+        "n_steps": 5,
+        "select": "average",
+    },
 }
 #: The variants trained unless ``--variants`` names others (the first round).
 FIRST_ROUND = ("horizon", "soft-target", "slow")
@@ -72,14 +79,16 @@ def specs(
 GOOD_COLLISIONS, GOOD_TIMEOUTS, FROM_EPISODE = 0.001, 0.01, 1500
 
 
-def _variant_of(config: dict) -> str:
-    """The variant whose changes the run's hyperparameters carry (the one changing the most
-    of them, as one variant's changes may contain another's)."""
-    hyper = config["hyperparameters"]
+def _variant_of(config: dict, selected: str = "final") -> str:
+    """The variant whose changes the run carries: its hyperparameters, and the model selection
+    (``selected``, from status.json) for a variant that sets ``select``; the one changing the
+    most, as one variant's changes may contain another's."""
+    carried = {**config["hyperparameters"], "select": selected}
     matching = [
         name
         for name, changes in VARIANTS.items()
-        if all(hyper.get(key) == value for key, value in changes.items())
+        if all(carried.get(key) == value for key, value in changes.items())
+        and ("select" in changes or selected == "final")
     ]
     return max(matching, key=lambda name: len(VARIANTS[name]), default="defaults")
 
@@ -119,7 +128,10 @@ def report(out: Path, baseline: Path) -> list[dict]:
         evaluation = json.loads((config_path.parent / "eval.json").read_text(encoding="utf-8"))
         rows = [r for r in study_rows if r["run"] == config_path.parent.name]
         run = (str(config["setting"]), float(config["ped_noise"]), int(config["seed"]))
-        table.append({"run": run, "variant": _variant_of(config), **_summary(rows, evaluation)})
+        status = json.loads((config_path.parent / "status.json").read_text(encoding="utf-8"))
+        selected = (status.get("selected") or {}).get("select", "final")
+        variant = _variant_of(config, selected)
+        table.append({"run": run, "variant": variant, **_summary(rows, evaluation)})
     order = ["defaults", *VARIANTS]
     table.sort(key=lambda row: (row["run"], order.index(row["variant"])))
     with (out / "stability.csv").open("w", newline="", encoding="utf-8") as handle:
