@@ -243,6 +243,35 @@ def test_a_killed_tune_continues_the_same_study(tmp_path: Path) -> None:
         assert episodes == [str(e) for e in range(200)], log
 
 
+def test_a_resumed_batch_recalls_the_validations_made_before_its_checkpoint(
+    tmp_path: Path,
+) -> None:
+    """A trial of two runs, one of which validated at episode 10 before the fleet was
+    interrupted (its validation.csv): when the other validates at 10 after the resume, the
+    trial gets its intermediate value at 10 from both."""
+    from highway_crosswalk.common.rundir import RunDir
+    from highway_crosswalk.experiments.study import open_study
+    from highway_crosswalk.experiments.tune import _ask_batch, _Batch
+
+    config = tiny_config(seeds=(0, 1))
+    study = open_study("crosswalk", f"sqlite:///{tmp_path / 'tune.db'}", config)
+    record, lock = _ask_batch(study, config, tmp_path, 1, seed=0)
+    lock.release()
+    batch = _Batch(study, config, tmp_path, record)
+    number = record["trials"][0]["number"]
+    assert batch.runs_of(number) == [0, 1]
+    first, second = metrics(0.0, 0.2, 5.0), metrics(0.1, 0.0, 6.0)
+    Path(batch.runs[0].out).mkdir(parents=True)
+    RunDir(batch.runs[0].out).append_validation(10, first, best=True)
+    batch._recall_validations()
+    batch.on_validation(1, 10, second)
+    trial = study.get_trials()[number]
+    expected = score(
+        [("1", 0.1, first), ("1", 0.1, second)], relative_cost(batch.hyperparams[number])
+    )
+    assert trial.intermediate_values == {10: pytest.approx(expected["value"])}
+
+
 def test_two_tune_processes_share_one_study(tmp_path: Path) -> None:
     out = tmp_path / "tune"
     processes = [_tune_process(out, 4) for _ in range(2)]

@@ -27,6 +27,7 @@
 
 from __future__ import annotations
 
+import csv
 import logging
 import threading
 import time
@@ -188,6 +189,25 @@ class _Batch:
         for i in self.runs_of(number):
             self.trainer.stop_run(i)
 
+    def _recall_validations(self) -> None:
+        """The validations the runs made before the fleet was interrupted, from their
+        validation.csv: a resumed run does not validate again at the episodes its checkpoint
+        has passed, and without them its trial would never have all runs at those episodes
+        (so no intermediate value, no pruning)."""
+        for i, run in enumerate(self.runs):
+            path = Path(run.out) / "validation.csv"
+            if not path.is_file():
+                continue
+            with path.open(newline="", encoding="utf-8") as handle:
+                for row in csv.DictReader(handle):
+                    metrics = {
+                        key: None if value == "" else float(value)
+                        for key, value in row.items()
+                        if key not in ("episode", "best")
+                    }
+                    got = self.validations.setdefault((self.owner[i], int(row["episode"])), {})
+                    got[i] = metrics
+
     def on_validation(self, run: int, episodes: int, metrics: dict[str, Any]) -> None:
         """A run's validation: once all runs of its trial have one at ``episodes``, report
         the trial's score and stop its runs if the pruner says so."""
@@ -246,8 +266,10 @@ class _Batch:
         if checkpoint.is_file():
             try:
                 self.trainer = trainer(resume=True)
+                self._recall_validations()
                 results = self.trainer.train()
             except CheckpointMismatch as error:
+                self.validations.clear()
                 logger.warning("batch %s starts over: %s", self.record["id"], error)
         if results is None:
             self.trainer = trainer(resume=False)
