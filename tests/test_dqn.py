@@ -70,6 +70,35 @@ def test_double_dqn_target_equals_its_formula():
     assert th.allclose(plain, th.tensor([[1.0 + 0.9 * 20.0], [-0.5 + 0.81 * 30.0], [2.0]]))
 
 
+def test_advantage_learning_target_subtracts_alpha_times_the_action_gap():
+    model = make_model(n_actions=3, gamma=0.9, advantage_learning=0.75)
+    model.q_net = Table([[0.0, 1.0, 5.0], [9.0, 1.0, 2.0]])
+    model.q_net_target = Table([[10.0, 20.0, 3.0], [4.0, 30.0, 6.0]])
+    obs = th.zeros(2, 10)
+    obs[1, 0] = 1.0  # the first transition from state 0, the second from state 1
+    next_obs = th.zeros(2, 10)
+    actions = th.tensor([[1], [2]])
+    rewards = th.tensor([[1.0], [-0.5]])
+    dones = th.tensor([[0.0], [1.0]])
+    target = model.td_target(rewards, dones, 0.9, next_obs, obs, actions)
+    # double DQN from s' = 0 (online argmax 2: target value 3), then minus alpha times
+    # max_b Q_target(s, b) - Q_target(s, a): 20 - 20 = 0 and 30 - 6 = 24
+    expected = th.tensor([[1.0 + 0.9 * 3.0 - 0.0], [-0.5 - 0.75 * 24.0]])
+    assert th.allclose(target, expected)
+    with pytest.raises(ValueError, match="observations and actions"):
+        model.td_target(rewards, dones, 0.9, next_obs)
+    model.advantage_learning = 0.0  # the paper's target: no observations needed
+    assert th.allclose(
+        model.td_target(rewards, dones, 0.9, next_obs), th.tensor([[1.0 + 0.9 * 3.0], [-0.5]])
+    )
+
+
+@pytest.mark.parametrize("alpha", [-0.1, 1.0, 1.5, float("nan"), True, "0.5"])
+def test_bad_advantage_learning_is_refused(alpha):
+    with pytest.raises(ValueError, match="advantage_learning must be a number in"):
+        make_model(6, advantage_learning=alpha)
+
+
 def test_double_q_is_the_default_and_an_argument():
     assert make_model().double_q is True
     assert make_model(double_q=False).double_q is False

@@ -169,6 +169,7 @@ def test_buffer_add_wraps_like_sb3() -> None:
 @pytest.mark.parametrize(
     "fused_adam", [True, False]
 )  # torch's fused kernel, or the vectorised formula
+@pytest.mark.parametrize("advantage_learning", [0.0, 0.6])
 def test_update_equals_crosswalk_dqn_train(
     double_q: bool,
     dueling: bool,
@@ -176,10 +177,12 @@ def test_update_equals_crosswalk_dqn_train(
     combined_replay: bool,
     huber_delta: float | None,
     fused_adam: bool,
+    advantage_learning: float,
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     monkeypatch.setattr(StackedDQN, "fused_adam", fused_adam)
     hyper = {
+        "advantage_learning": advantage_learning,
         "double_q": double_q,
         "dueling": dueling,
         "n_steps": n_steps,
@@ -571,7 +574,7 @@ MEMBER_HYPERPARAMETERS = (
      "epsilon_decay_end": 3, "exploration_final_eps": 0.2},
     {},
     {"gamma": 0.999, "learning_rate": 2e-4, "max_grad_norm": 3.0, "huber_delta": 2.0,
-     "exploration_zeta": 2.0},
+     "exploration_zeta": 2.0, "advantage_learning": 0.8},
 )  # fmt: skip
 
 

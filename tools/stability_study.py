@@ -51,6 +51,9 @@ VARIANTS = {
         "n_steps": 5,
         "select": "average",
     },
+    # advantage learning (a wider action gap), alone and with the longer horizon
+    "advantage": {"advantage_learning": 0.9},
+    "advantage-horizon": {"advantage_learning": 0.9, "gamma": 0.995, "n_steps": 5},
 }
 #: The variants trained unless ``--variants`` names others (the first round).
 FIRST_ROUND = ("horizon", "soft-target", "slow")

@@ -21,6 +21,7 @@ episode-counted eps    ``random_episodes=250``,    :class:`~.exploration.Episode
                        ``epsilon_decay_end=800``
 biased random actions  ``random_action_probabilities``  :meth:`CrosswalkDQN.random_actions`
 held random actions    ``exploration_zeta=None``   :class:`~.exploration.HeldRandomAction`
+advantage learning     ``advantage_learning=0``    :meth:`CrosswalkDQN.td_target`
 =====================  ==========================  ===================================
 
 All randomness of exploration (the epsilon coin flip, the random actions) and of replay
@@ -247,6 +248,12 @@ class CrosswalkDQN(DQN):
         a number > 1, 2 in its paper); None (project default) draws every decision afresh,
         the classic epsilon-greedy. It holds in :meth:`predict`; SB3's warm-up actions of
         ``learn()`` (before ``learning_starts``) stay one decision each.
+    :param advantage_learning: alpha of advantage learning (Bellemare, Ostrovski, Guez, Thomas
+        and Munos, "Increasing the Action Gap", AAAI 2016), in [0, 1): the TD target subtracts
+        alpha * (max_b Q_target(s, b) - Q_target(s, a)), which keeps the greedy policy of the
+        fixed point and widens the gap to every other action by a factor 1 / (1 - alpha), so
+        that actions a step's cost apart are not swamped by the network's error. 0 (project
+        default) is the paper's target.
     :param agent: 'av' or 'pedestrian', saved with the model; None infers it from the action
         space size (6: AV, 2: pedestrian).
     :param observation_space: observation space when ``env`` is None.
@@ -289,6 +296,7 @@ class CrosswalkDQN(DQN):
         exploration_final_eps: float = hp.EXPLORATION_FINAL_EPS,
         random_action_probabilities: Sequence[float] | None = None,
         exploration_zeta: float | None = hp.EXPLORATION_ZETA,
+        advantage_learning: float = hp.ADVANTAGE_LEARNING,
         agent: str | None = None,
         observation_space: spaces.Space | None = None,
         action_space: spaces.Space | None = None,
@@ -320,6 +328,7 @@ class CrosswalkDQN(DQN):
                 "exploration_final_eps": exploration_final_eps,
                 "random_action_probabilities": random_action_probabilities,
                 "exploration_zeta": exploration_zeta,
+                "advantage_learning": advantage_learning,
             }
         )
         if agent is not None and agent not in AGENT_BY_ACTIONS.values():
@@ -378,6 +387,7 @@ class CrosswalkDQN(DQN):
         )
         self.agent = agent
         self.exploration_zeta = None if exploration_zeta is None else float(exploration_zeta)
+        self.advantage_learning = float(advantage_learning)
         # the random action each observation row holds (exploration state, not saved)
         self._held_actions: list[HeldRandomAction] = []
         self._random_action_probabilities = (
@@ -512,16 +522,23 @@ class CrosswalkDQN(DQN):
         dones: th.Tensor,
         discounts: th.Tensor | float,
         next_observations: th.Tensor,
+        observations: th.Tensor | None = None,
+        actions: th.Tensor | None = None,
     ) -> th.Tensor:
         """The (n-step) TD target, shape (batch, 1).
 
         Double DQN: y = r + (1 - done) * discount * Q_target(s', argmax_a Q_online(s', a));
-        without it: y = r + (1 - done) * discount * max_a Q_target(s', a).
+        without it: y = r + (1 - done) * discount * max_a Q_target(s', a). With
+        ``advantage_learning`` alpha > 0, y - alpha * (max_b Q_target(s, b) - Q_target(s, a)).
 
         :param rewards: (n-step discounted) rewards, shape (batch, 1).
         :param dones: 1 for a terminal end of the n steps (not a time-out), shape (batch, 1).
         :param discounts: gamma ** (steps bootstrapped over), shape (batch, 1), or a float.
         :param next_observations: the observation to bootstrap from.
+        :param observations: the observations the actions were taken in (needed with
+            ``advantage_learning``).
+        :param actions: the actions taken, shape (batch, 1) (needed with
+            ``advantage_learning``).
         """
         with th.no_grad():
             next_q_target = self.q_net_target(next_observations)
@@ -530,7 +547,15 @@ class CrosswalkDQN(DQN):
                 next_q = th.gather(next_q_target, dim=1, index=best)
             else:
                 next_q = next_q_target.max(dim=1, keepdim=True).values
-            return rewards + (1 - dones) * discounts * next_q
+            target = rewards + (1 - dones) * discounts * next_q
+            alpha = getattr(self, "advantage_learning", 0.0)  # (models saved before it: 0)
+            if alpha:
+                if observations is None or actions is None:
+                    raise ValueError("advantage_learning needs the observations and actions.")
+                q_target = self.q_net_target(observations)
+                taken = th.gather(q_target, dim=1, index=actions.long())
+                target = target - alpha * (q_target.max(dim=1, keepdim=True).values - taken)
+            return target
 
     def loss(self, current_q: th.Tensor, target_q: th.Tensor) -> th.Tensor:
         """Huber loss with ``huber_delta`` (squared error when None), averaged over the batch."""
@@ -548,7 +573,12 @@ class CrosswalkDQN(DQN):
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
             target_q = self.td_target(
-                replay_data.rewards, replay_data.dones, discounts, replay_data.next_observations
+                replay_data.rewards,
+                replay_data.dones,
+                discounts,
+                replay_data.next_observations,
+                replay_data.observations,
+                replay_data.actions,
             )
             current_q = th.gather(
                 self.q_net(replay_data.observations), dim=1, index=replay_data.actions.long()

@@ -33,6 +33,7 @@ RANDOM_EPISODES = 250  # [episodes] fully random at the start, paper
 EPSILON_DECAY_END = 800  # [episodes] epsilon reaches its floor here, paper
 EXPLORATION_FINAL_EPS = 0.01  # epsilon floor
 EXPLORATION_ZETA = None  # hold random actions n ~ Zeta(mu) decisions; None: one decision each
+ADVANTAGE_LEARNING = 0.0  # alpha of advantage learning's target; 0: the paper's DQN target
 
 #: Every default by :class:`~highway_crosswalk.agents.dqn.CrosswalkDQN` argument name.
 DEFAULTS: dict[str, object] = {
@@ -56,6 +57,7 @@ DEFAULTS: dict[str, object] = {
     "epsilon_decay_end": EPSILON_DECAY_END,
     "exploration_final_eps": EXPLORATION_FINAL_EPS,
     "exploration_zeta": EXPLORATION_ZETA,
+    "advantage_learning": ADVANTAGE_LEARNING,
     # None: the agent's own distribution (agents.exploration.RANDOM_ACTION_PROBABILITIES)
     "random_action_probabilities": None,
 }
@@ -123,6 +125,10 @@ RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "exploration_zeta": (
         lambda v: v is None or (_is_real(v) and v > 1),
         "None or a finite number > 1",
+    ),
+    "advantage_learning": (
+        lambda v: _is_real(v) and 0.0 <= v < 1.0,
+        "a number in [0, 1)",
     ),
     "random_action_probabilities": (
         lambda v: (

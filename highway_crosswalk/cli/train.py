@@ -51,6 +51,13 @@ _HYPERPARAMETER_FLAGS: tuple[tuple[str, str, Any, str], ...] = (
         "hold each random action n ~ Zeta(mu) decisions (epsilon-z-greedy; mu > 1, e.g. 2)",
     ),
     (
+        "--advantage-learning",
+        "advantage_learning",
+        float,
+        "alpha in [0, 1) of advantage learning's TD target, which widens the action gap "
+        "(0: the paper's target)",
+    ),
+    (
         "--random-episodes",
         "random_episodes",
         int,

@@ -83,7 +83,7 @@ def fingerprint(trainer: FleetTrainer) -> dict[str, Any]:
 
 
 #: Hyperparameters added after checkpoints were written without them, with their defaults.
-_ADDED_SINCE = {"exploration_zeta": None}
+_ADDED_SINCE = {"exploration_zeta": None, "advantage_learning": 0.0}
 
 #: The model selection of a fleet whose fingerprint names none: the final models.
 _NO_SELECTION = ["final", None, 500]

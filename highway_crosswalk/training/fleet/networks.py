@@ -105,7 +105,8 @@ class StackedDQN:
     :param hyper: resolved hyperparameters
         (:func:`~highway_crosswalk.agents.hyperparams.resolve_hyperparams`): one set for every
         member, or one per member. Members may differ in ``learning_rate``, ``max_grad_norm``,
-        ``tau`` and ``huber_delta`` (a number for all, or None for all); the keys of
+        ``tau``, ``advantage_learning`` and ``huber_delta`` (a number for all, or None for
+        all); the keys of
         :data:`NETWORK_KEYS` shape the stack and must be the same.
     :param device: torch device ('cpu' or 'cuda').
     :param precision: 'fp32' (default: every product in float32, a member's update that of a
@@ -123,6 +124,9 @@ class StackedDQN:
     precision: str = "fp32"
     #: Whether the bfloat16 copy of the target weights (bf16) is that of ``target`` now.
     _target_low_fresh: bool = False
+    #: Each member's advantage-learning alpha, or None where every member's is 0 (the class
+    #: value: stacks pickled before advantage learning existed).
+    advantage_alphas: np.ndarray | None = None
 
     def __init__(
         self,
@@ -161,6 +165,8 @@ class StackedDQN:
         self.learning_rates = np.array([float(h["learning_rate"]) for h in hypers])
         self.max_grad_norms = np.array([float(h["max_grad_norm"]) for h in hypers])
         self.taus = np.array([float(h["tau"]) for h in hypers])
+        alphas = np.array([float(h.get("advantage_learning", 0.0)) for h in hypers])
+        self.advantage_alphas = alphas if alphas.any() else None
         sizes = [self.obs_dim, *self.net_arch]
         self.head_outputs = self.n_actions + 1 if self.dueling else self.n_actions
         self.layer_shapes = [
@@ -397,14 +403,25 @@ class StackedDQN:
                 if self.precision == "fp32"
                 else self._target_low(index if gathered else None)
             )
-            target_head = self._forward(target_low, next_obs.to(low), "target")
-            next_q_target = self._combine(target_head[0].float())
+            alphas = None if self.advantage_alphas is None else self.advantage_alphas[rows]
+            # advantage learning: the target network on the batch too, beside the next states
+            target_in = next_obs if alphas is None else th.cat([next_obs, obs], dim=1)
+            target_head = self._forward(target_low, target_in.to(low), "target")
+            target_all = self._combine(target_head[0].float())
+            next_q_target = target_all if alphas is None else target_all[:, :n]
             if self.double_q:
                 best = online_q[:, n:].argmax(dim=2, keepdim=True)
                 next_q = th.gather(next_q_target, dim=2, index=best)
             else:
                 next_q = next_q_target.max(dim=2, keepdim=True).values
             target_q = rewards + (1 - dones) * discounts * next_q
+            if alphas is not None:  # minus alpha * (max_b Q_target(s, b) - Q_target(s, a))
+                q_here = target_all[:, n:]
+                gap = q_here.max(dim=2, keepdim=True).values - th.gather(q_here, 2, actions)
+                target_q = (
+                    target_q
+                    - th.as_tensor(alphas, dtype=gap.dtype, device=dev)[:, None, None] * gap
+                )
             current_q = th.gather(online_q[:, :n], dim=2, index=actions)
             deltas = None if self.huber_deltas is None else self.huber_deltas[rows]
             elementwise = self._elementwise_loss(current_q, target_q, deltas)
