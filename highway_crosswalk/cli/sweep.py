@@ -118,6 +118,16 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="torch device of the fleet trainer (default: cuda where torch sees a GPU, else cpu)",
     )
+    parser.add_argument(
+        "--slots",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="with the fleet trainer: train at most N runs of each fleet at a time, the "
+        "fleet's next pending run taking the place of one that finishes, so that the fleet "
+        "stays full to its end (same results; a setting-2 run counts once). Default: all of "
+        "a fleet's runs at once",
+    )
     add_selection(parser)
     add_precision(parser)
     parser.set_defaults(func=run)
@@ -148,6 +158,7 @@ def run(args: argparse.Namespace) -> int:
                 backend=args.backend,
                 ray_address=args.ray_address,
                 device=args.device or default_fleet_device(),
+                slots=args.slots,
             )
     except KeyboardInterrupt:
         print(

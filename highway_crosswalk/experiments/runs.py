@@ -158,6 +158,7 @@ def train_fleet_job(
     progress: bool,
     position: int,
     checkpoint: str | None = None,
+    slots: int | None = None,
 ) -> list[dict[str, Any]]:
     """Train one fleet of a sweep's runs and record each run (result.json); returns the
     records, in order. Picklable, for a worker process.
@@ -172,6 +173,7 @@ def train_fleet_job(
     :param device: torch device.
     :param progress: the fleet's progress bar, on line ``position``.
     :param checkpoint: the fleet's checkpoint file (None: none).
+    :param slots: the fleet's runs training at once (FleetTrainer's ``slots``; None: all).
     """
     from highway_crosswalk.training.fleet import CheckpointMismatch, FleetRun, train_fleet
 
@@ -190,10 +192,12 @@ def train_fleet_job(
         for spec, run in zip(members, runs, strict=True)
     ]
     start = time.perf_counter()
+    at_once = "" if slots is None or slots >= len(members) else f", {slots} at a time"
     for run, spec in zip(runs, members, strict=True):
         with _run_log(run):
             print(
-                f"--- {_stamp()} run {spec.run_id}: trained in a fleet of {len(members)} runs",
+                f"--- {_stamp()} run {spec.run_id}: trained in a fleet of {len(members)} runs"
+                f"{at_once}",
                 flush=True,
             )
 
@@ -209,6 +213,7 @@ def train_fleet_job(
             checkpoint=checkpoint,
             checkpoint_every=FLEET_CHECKPOINT_SECONDS,
             resume=resume,
+            slots=slots,
             **trainer_options(members[0]),
         )
 

@@ -9,7 +9,8 @@ runs' records), then executes the other runs one job each
 
     sweep.json                 the sweep's parameters (its runs) and package versions
     fleets/<fleet id>.ckpt     while the fleet trainer runs: each fleet's checkpoint (.json:
-                               its runs), so that an interrupted fleet resumes where it was
+                               its runs and slots), so that an interrupted fleet resumes
+                               where it was
     runs/<run id>/             one run directory each (:mod:`highway_crosswalk.common.rundir`):
                                its training files, run.log and result.json
     results.csv                one row per run: parameters, metrics, wall time, versions, status
@@ -28,7 +29,7 @@ import logging
 import os
 import time
 import traceback
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -36,7 +37,7 @@ from typing import Any
 from tqdm.auto import tqdm
 
 from highway_crosswalk.common.checks import check_choice, check_positive_int
-from highway_crosswalk.common.files import package_versions, write_json
+from highway_crosswalk.common.files import package_versions, read_json, write_json
 from highway_crosswalk.common.locks import exclusive
 from highway_crosswalk.common.rundir import RunDir
 from highway_crosswalk.experiments.backends import BACKENDS, Job, on_pool, run_on_pool, run_on_ray
@@ -83,21 +84,31 @@ def fleet_id(specs: Sequence[RunSpec]) -> str:
 
 
 def _plan_fleets(
-    groups: Mapping[Any, list[RunSpec]], fleets_dir: Path, workers: int
+    groups: Mapping[Any, list[RunSpec]],
+    fleets_dir: Path,
+    workers: int,
+    evaluated: Collection[str] = (),
 ) -> list[list[RunSpec]]:
     """The fleets to train: first each checkpointed fleet whose runs are all still pending in
     one group (resumed as it was), then the group's other runs split into ``workers`` fleets
     (:func:`shard_runs`). A checkpoint no longer matching the pending runs is deleted.
 
     The other runs get ``workers`` fleets even beside resumed ones: the pool starts them as
-    resumed fleets end, and one fleet for all would train them on a single core."""
+    resumed fleets end, and one fleet for all would train them on a single core.
+
+    :param evaluated: ids of runs of ``groups`` trained and evaluated, but not recorded: a
+        checkpointed fleet with slots takes them back (it finished them before its
+        checkpoint and resumes with all its runs); they are in no other fleet (the caller
+        records them), and a checkpointed fleet without slots holding one is dropped."""
     plans: list[list[RunSpec]] = []
     left = {key: list(members) for key, members in groups.items()}
     for meta in sorted(fleets_dir.glob("*.json")) if fleets_dir.is_dir() else []:
-        ids = json.loads(meta.read_text(encoding="utf-8")).get("runs", [])
+        record = json.loads(meta.read_text(encoding="utf-8"))
+        ids = record.get("runs", [])
+        pending = set(ids) if "slots" in record else set(ids) - set(evaluated)
         checkpoint = meta.with_suffix(".ckpt")
         for key, members in left.items():
-            by_id = {spec.run_id: spec for spec in members}
+            by_id = {spec.run_id: spec for spec in members if spec.run_id in pending}
             if checkpoint.is_file() and ids and all(run_id in by_id for run_id in ids):
                 plans.append([by_id[run_id] for run_id in ids])
                 left[key] = [spec for spec in members if spec.run_id not in set(ids)]
@@ -110,6 +121,7 @@ def _plan_fleets(
             checkpoint.unlink(missing_ok=True)
             meta.unlink()
     for members in left.values():
+        members = [spec for spec in members if spec.run_id not in evaluated]
         if members:
             plans += shard_runs(members, workers)
     return plans
@@ -122,6 +134,7 @@ def _train_fleets(
     progress: bool,
     workers: int,
     finished: Callable[[dict[str, Any]], None],
+    slots: int | None = None,
 ) -> bool:
     """Train the pending fleet runs of a sweep, one set of fleets per (trainer options,
     eval_episodes), and hand every run's record to ``finished`` (a failed fleet's runs as
@@ -130,25 +143,43 @@ def _train_fleets(
 
     On the CPU the runs of a set are split into ``workers`` fleets (:func:`shard_runs`) trained
     side by side in worker processes, one core each; on CUDA a set is one fleet in this process.
-    Each fleet keeps a checkpoint in OUT/fleets/, so that a sweep started again resumes an
-    interrupted fleet where it was.
+    Each new fleet trains at most ``slots`` of its runs at a time (None: all at once). Each
+    fleet keeps a checkpoint in OUT/fleets/, so that a sweep started again resumes an
+    interrupted fleet where it was, with the slots it was started with.
     """
     groups: dict[tuple[str, int], list[RunSpec]] = {}  # options may hold lists: keyed by repr
+    evaluations: dict[str, dict[str, Any]] = {}
     for spec in specs:
-        run = RunDir(runs_dir / spec.run_id)
-        evaluation = run.finished_eval()
+        evaluation = RunDir(runs_dir / spec.run_id).finished_eval()
         if evaluation is not None:  # trained and evaluated, stopped before its record was written
-            record = run_record(spec, run, evaluation, "", 0.0)
-            run.write_result(record)
-            finished(record)
-            continue
+            evaluations[spec.run_id] = evaluation
         groups.setdefault((repr(trainer_options(spec)), spec.eval_episodes), []).append(spec)
     fleets_dir = runs_dir.parent / "fleets"
-    fleets = _plan_fleets(groups, fleets_dir, workers if device == "cpu" else 1)
+    fleets = _plan_fleets(groups, fleets_dir, workers if device == "cpu" else 1, evaluations)
+    planned = {spec.run_id for shard in fleets for spec in shard}
+    for spec in specs:  # the evaluated runs no resumed fleet takes back: recorded as they are
+        if spec.run_id in evaluations and spec.run_id not in planned:
+            run = RunDir(runs_dir / spec.run_id)
+            record = run_record(spec, run, evaluations[spec.run_id], "", 0.0)
+            run.write_result(record)
+            finished(record)
     jobs = []
     for i, shard in enumerate(fleets):
         name = fleet_id(shard)
-        write_json(fleets_dir / f"{name}.json", {"runs": [spec.run_id for spec in shard]})
+        # a resumed fleet keeps the slots of its checkpoint (none: written without slots); a
+        # new one has them where it has more runs (else it trains them all at once anyway)
+        meta = read_json(fleets_dir / f"{name}.json")
+        if isinstance(meta, dict):
+            shard_slots = meta.get("slots")
+        else:
+            shard_slots = slots if slots is not None and slots < len(shard) else None
+        write_json(
+            fleets_dir / f"{name}.json",
+            {
+                "runs": [spec.run_id for spec in shard],
+                **({} if shard_slots is None else {"slots": shard_slots}),
+            },
+        )
         run_dirs = [str(runs_dir / spec.run_id) for spec in shard]
         jobs.append(
             (
@@ -158,6 +189,7 @@ def _train_fleets(
                 progress,
                 i % workers,
                 str(fleets_dir / f"{name}.ckpt"),
+                shard_slots,
             )
         )
 
@@ -228,6 +260,7 @@ def run_sweep(
     progress: bool = True,
     run: Callable[[dict[str, Any], str], dict[str, Any]] = execute_run_from_dict,
     device: str = "cpu",
+    slots: int | None = None,
 ) -> SweepOutcome:
     """Execute the runs of ``specs`` that are not finished in ``out``, in parallel, and write
     results.csv and summary.csv (after every finished run, so a killed sweep keeps its rows).
@@ -246,15 +279,22 @@ def run_sweep(
     :param device: torch device of the fleet trainer (``trainer="fleet"``; default 'cpu'). Its
         pending setting-1/2 runs are trained first: on the CPU as ``workers`` fleets side by side
         (one process and core each, :func:`shard_runs`), on CUDA as one fleet in this process.
+    :param slots: with the fleet trainer, train at most this many runs of each fleet at a time
+        (default None: all its runs at once): as a run finishes, the fleet's next pending run
+        takes its place, so that the fleet stays full rather than running half-empty toward
+        its end (:class:`~highway_crosswalk.training.fleet.FleetTrainer`'s ``slots``; the
+        results are the same). A fleet resumed from its checkpoint keeps the slots it was
+        started with.
     :raises KeyboardInterrupt: after Ctrl-C, once the running jobs have checkpointed and the
         interrupted runs are recorded.
     """
     check_choice("backend", backend, BACKENDS)
     check_choice("device", device, FLEET_DEVICES)
     workers = check_positive_int("workers", workers if workers is not None else os.cpu_count() or 1)
+    slots = None if slots is None else check_positive_int("slots", slots)
     out = Path(out)
     with exclusive(out, "a sweep"):  # one process per sweep directory
-        return _sweep(specs, out, workers, backend, ray_address, progress, run, device)
+        return _sweep(specs, out, workers, backend, ray_address, progress, run, device, slots)
 
 
 #: Fields of a run's specification that its directory name does not carry, compared on a
@@ -286,6 +326,7 @@ def _sweep(
     progress: bool,
     run: Callable[[dict[str, Any], str], dict[str, Any]],
     device: str,
+    slots: int | None = None,
 ) -> SweepOutcome:
     """:func:`run_sweep` in its locked directory."""
     runs_dir = out / "runs"
@@ -333,7 +374,7 @@ def _sweep(
     jobs: list[Job] = [(asdict(s), str(runs_dir / s.run_id)) for s in todo if s not in fleet_specs]
     try:
         if fleet_specs and _train_fleets(
-            fleet_specs, runs_dir, device, progress, workers, finished
+            fleet_specs, runs_dir, device, progress, workers, finished, slots
         ):
             raise KeyboardInterrupt  # the fleets kept their checkpoints; the other runs wait
         if not jobs:

@@ -5,7 +5,9 @@ counts, replay buffers, generators and counters, each run's environment mid-epis
 training time so far, and a *fingerprint* of what the fleet was asked to train (its runs,
 their episodes, the hyperparameters, the evaluation episodes). A resumed fleet plays on
 exactly as the interrupted one would have: same logs, same weights, bit for bit; each run's
-log is cut back to the episodes the checkpoint has seen.
+log is cut back to the episodes the checkpoint has seen. In a fleet with slots
+(:mod:`~highway_crosswalk.training.fleet.slots`) each run's state also says which member of
+each stack it occupies (none while pending) and whether it has finished.
 
 The file is a pickle, signed with this user's key (:mod:`highway_crosswalk.common.signing`):
 it is unpickled only where that key verifies its signature. A checkpoint that is not signed
@@ -44,6 +46,8 @@ _RUN_FIELDS = (
     "best_score",
     "best_episode",
     "stopped",
+    "members",
+    "finished",
 )
 
 
@@ -78,6 +82,7 @@ def fingerprint(trainer: FleetTrainer) -> dict[str, Any]:
             "eval_episodes": trainer.eval_episodes,
             "selection": [trainer.select, trainer.validate_every, trainer.validation_episodes],
             "precision": trainer.precision,
+            "slots": trainer.slots,
         }
     )
 
@@ -91,9 +96,9 @@ _NO_SELECTION = ["final", None, 500]
 
 def _by_name(fingerprint: Mapping[str, Any]) -> dict[str, Any]:
     """``fingerprint`` with each run's directory reduced to its name (a fingerprint may name
-    it by its whole path), its model selection the final models and its precision fp32
-    where it names none."""
-    fingerprint = {"selection": _NO_SELECTION, "precision": "fp32", **fingerprint}
+    it by its whole path), its model selection the final models, its precision fp32 and
+    its slots None (all runs at once) where it names none."""
+    fingerprint = {"selection": _NO_SELECTION, "precision": "fp32", "slots": None, **fingerprint}
     runs = fingerprint.get("runs")
     if not isinstance(runs, list):
         return fingerprint
@@ -143,6 +148,8 @@ def save_checkpoint(
     with atomic_path(path) as tmp:
         tmp.write_bytes(sign(buffer.getvalue()))
     for state in trainer.runs:
+        if state.finished:  # (with slots: its final status written)
+            continue
         state.rundir.write_status(
             state.done, state.episodes, False, trainer="fleet", checkpoint=str(path.resolve())
         )
@@ -212,7 +219,8 @@ def load_checkpoint(trainer: FleetTrainer, path: str | os.PathLike[str]) -> None
     for state, saved in zip(trainer.runs, payload["runs"], strict=True):
         for name in _RUN_FIELDS:
             setattr(state, name, getattr(saved, name, getattr(state, name)))
-        state.logs = state.rundir.open_episode_logs(state.agents, keep=state.done)
+        if state.members:  # (not a pending or finished run of a fleet with slots)
+            state.logs = state.rundir.open_episode_logs(state.agents, keep=state.done)
     trainer.seconds_before = float(payload["seconds"])
 
 

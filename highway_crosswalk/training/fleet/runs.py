@@ -58,7 +58,8 @@ class RunState:
     env: CrosswalkEnv
     agents: tuple[str, ...]
     members: dict[str, int]
-    """Each learner's index in its stack."""
+    """Each learner's index in its stack (none while the run waits for a slot, and once it
+    has finished in a fleet with slots)."""
     stacks: dict[str, str]
     """Each learner's stack (a key of ``FleetTrainer.fleets``)."""
     hyper: dict[str, Any]
@@ -77,6 +78,9 @@ class RunState:
     """The run's episodes at that validation."""
     stopped: bool = False
     """Stopped before its episodes (:meth:`FleetTrainer.stop_run`, e.g. a pruned trial)."""
+    finished: bool = False
+    """Its models saved and evaluated, its members freed for a pending run (a fleet with
+    slots, :mod:`~highway_crosswalk.training.fleet.slots`, finishes each run as it ends)."""
 
     @property
     def training(self) -> bool:

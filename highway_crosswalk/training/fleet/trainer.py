@@ -23,7 +23,8 @@ Each run is saved through :class:`~highway_crosswalk.common.rundir.RunDir` in th
 fleet writes no TensorBoard logs. It keeps one checkpoint file for the whole fleet where asked
 (``checkpoint=``, rewritten every ``checkpoint_every`` seconds;
 :mod:`~highway_crosswalk.training.fleet.checkpoint`), and ``resume=True`` continues from it
-exactly where it was.
+exactly where it was. With ``slots=N`` at most N runs train at a time, a pending run taking
+the members of one that has finished (:mod:`~highway_crosswalk.training.fleet.slots`).
 """
 
 from __future__ import annotations
@@ -64,13 +65,9 @@ from highway_crosswalk.training.common import (
     validate_and_keep,
 )
 from highway_crosswalk.training.fleet import checkpoint as fleet_checkpoint
+from highway_crosswalk.training.fleet import slots as fleet_slots
 from highway_crosswalk.training.fleet.checkpoint import CheckpointMismatch
-from highway_crosswalk.training.fleet.learners import (
-    Learners,
-    build_learners,
-    member_dqn,
-    stack_key,
-)
+from highway_crosswalk.training.fleet.learners import Learners, member_dqn
 from highway_crosswalk.training.fleet.networks import PRECISIONS
 from highway_crosswalk.training.fleet.numerics import flushed_denormals
 from highway_crosswalk.training.fleet.runs import FleetRun, RunState, checked_hyper, checked_run
@@ -133,9 +130,14 @@ class FleetTrainer:
         metrics)`` (the run's index in ``runs``, its episodes so far, the validation's
         ``EvaluationResult.to_dict()``), e.g. to report a trial's intermediate value; it may
         call :meth:`stop_run`. Default None.
+    :param slots: train at most this many runs at a time (runs, not learners: a setting-2
+        run counts once), the first ones of ``runs``; as one ends (trained, saved, evaluated)
+        the next pending run takes over its members, started as in a fleet of its own, so it
+        trains exactly as it would there (:mod:`~highway_crosswalk.training.fleet.slots`).
+        Default None: all runs at once (also where ``slots`` is no fewer than the runs).
     :param hyperparams: :class:`CrosswalkDQN` arguments for every learner (fleet-wide).
-    :raises ValueError: for a bad run, setting, device or hyperparameter, or a run directory
-        that already holds a run (without ``overwrite``).
+    :raises ValueError: for a bad run, setting, device, slots or hyperparameter, or a run
+        directory that already holds a run (without ``overwrite``).
     """
 
     def __init__(
@@ -158,10 +160,12 @@ class FleetTrainer:
         validation_episodes: int = 500,
         precision: str = "fp32",
         on_validation: Callable[[int, int, dict[str, Any]], None] | None = None,
+        slots: int | None = None,
         **hyperparams: Any,
     ) -> None:
         if not runs:
             raise ValueError("A fleet needs at least one run.")
+        self.slots = fleet_slots.checked_slots(slots, len(runs))
         if device not in DEVICES and not str(device).startswith("cuda:"):
             raise ValueError(f"device must be one of {list(DEVICES)}; got {device!r}.")
         if str(device).startswith("cuda") and not th.cuda.is_available():
@@ -193,6 +197,7 @@ class FleetTrainer:
         self.checkpoint_every = float(checkpoint_every)
         self.resume = bool(resume)
         self.seconds_before = 0.0  # training time of the sessions before a resumed checkpoint
+        self.session_start = time.perf_counter()  # (train() sets it as it starts)
         self.snapshot_every = (
             None if snapshot_every is None else check_positive_int("snapshot_every", snapshot_every)
         )
@@ -210,8 +215,6 @@ class FleetTrainer:
             th.set_num_threads(int(torch_threads))
         self.torch_threads = torch_threads
         self.runs: list[RunState] = []
-        # the learners by stack: (agent, stack key) -> (run index, agent) of its members
-        stacks: dict[tuple[str, tuple[Any, ...]], list[tuple[int, str]]] = {}
         seen_dirs: set[Path] = set()
         for i, spec in enumerate(runs):
             run = checked_run(i, spec)
@@ -241,28 +244,10 @@ class FleetTrainer:
                 episodes=run.episodes or episodes,
                 rundir=rundir,
             )
-            for agent in state.agents:
-                stacks.setdefault((agent, stack_key(hyper)), []).append((i, agent))
             self.runs.append(state)
-        self.fleets: dict[str, Learners] = {}
-        for (agent, _), entries in stacks.items():
-            # the first stack of an agent kind is named after it, the others numbered
-            name = (
-                agent
-                if agent not in self.fleets
-                else f"{agent}#{sum(n.startswith(agent) for n in self.fleets)}"
-            )
-            states = [self.runs[i] for i, _ in entries]
-            for member, state in enumerate(states):
-                state.members[agent], state.stacks[agent] = member, name
-            self.fleets[name] = build_learners(
-                agent,
-                [s.seeds[agent] for s in states],
-                [learner_spaces(s.env, agent) for s in states],
-                [s.hyper for s in states],
-                self.device,
-                self.precision,
-            )
+        self.fleets: dict[str, Learners] = fleet_slots.build_stacks(
+            self.runs, self.slots, self.device, self.precision
+        )
 
     def _learner(self, state: RunState, agent: str) -> tuple[Learners, int]:
         """The stack of ``state``'s learner ``agent`` and its index there."""
@@ -275,31 +260,39 @@ class FleetTrainer:
         status.json and CSV log headers; :meth:`train` calls it, :meth:`step` needs it."""
         for state in self.runs:  # every directory checked before any is written
             state.rundir.prepare(resume=False, overwrite=self.overwrite)
-        members = {name: fleet.net.members for name, fleet in self.fleets.items()}
         for state in self.runs:
-            run = state.run
-            state.rundir.write_config(
-                run_config(
-                    state.setting,
-                    state.env,
-                    float(run.ped_noise),
-                    float(run.av_noise),
-                    int(run.seed),
-                    state.episodes,
-                    state.hyper,
-                    self.eval_episodes,
-                    self.torch_threads,
-                    "fleet",
-                    checkpoint_every=None,
-                    fleet={
-                        "runs": len(self.runs),
-                        "device": self.device,
-                        "members": members,
-                        "precision": self.precision,
-                    },
-                )
+            self.open_run(state)
+
+    def open_run(self, state: RunState) -> None:
+        """Write the run's config.json and status.json, and open its CSV logs where it holds
+        members (a pending run of a fleet with slots opens them once it takes its place)."""
+        members = {name: fleet.net.members for name, fleet in self.fleets.items()}
+        slots = {} if self.slots is None else {"slots": self.slots}
+        run = state.run
+        state.rundir.write_config(
+            run_config(
+                state.setting,
+                state.env,
+                float(run.ped_noise),
+                float(run.av_noise),
+                int(run.seed),
+                state.episodes,
+                state.hyper,
+                self.eval_episodes,
+                self.torch_threads,
+                "fleet",
+                checkpoint_every=None,
+                fleet={
+                    "runs": len(self.runs),
+                    "device": self.device,
+                    "members": members,
+                    "precision": self.precision,
+                    **slots,
+                },
             )
-            state.rundir.write_status(0, state.episodes, False, trainer="fleet")
+        )
+        state.rundir.write_status(0, state.episodes, False, trainer="fleet")
+        if state.members:
             state.logs = state.rundir.open_episode_logs(state.agents)
 
     def _close_logs(self) -> None:
@@ -394,12 +387,16 @@ class FleetTrainer:
         state.start_episode = True
 
     def step(self) -> int:
-        """One joint step of every unfinished run; returns how many episodes ended."""
+        """One joint step of every unfinished run; returns how many episodes ended. With
+        ``slots``, the runs that ended are then finished and pending ones take their places
+        (:func:`~highway_crosswalk.training.fleet.slots.refill`)."""
         with flushed_denormals(self.flush_denormals):
-            return self._joint_step()
+            ended = self._joint_step()
+        fleet_slots.refill(self)  # (unflushed: new members start as in a fleet of their own)
+        return ended
 
     def _joint_step(self) -> int:
-        live = [s for s in self.runs if s.training]
+        live = [s for s in self.runs if s.training and s.members]
         for state in live:
             if state.start_episode:
                 self._start_episode(state)
@@ -490,6 +487,7 @@ class FleetTrainer:
             self.load_checkpoint(self.checkpoint)
         else:
             self.open_runs()
+        fleet_slots.refill(self)  # (with slots: runs stopped before any step are finished)
         total = sum(s.episodes for s in self.runs)
         bar = tqdm(
             total=total,
@@ -500,7 +498,7 @@ class FleetTrainer:
             position=self.progress_position,
             desc=f"fleet of {sum(f.net.members for f in self.fleets.values())} learners",
         )
-        start = time.perf_counter()
+        start = self.session_start = time.perf_counter()
         with contextlib.ExitStack() as stack:
             # with a checkpoint, an interrupt waits for the joint step to end (a checkpoint of
             # a half-done step could not be resumed exactly)
@@ -508,7 +506,10 @@ class FleetTrainer:
             self._train_loop(bar, start, interrupted)
         session = time.perf_counter() - start
         until = time.time()  # when the training ended (before the evaluations)
-        results = [self._finish(state, session, until) for state in self.runs]
+        results = [  # (with slots, each run was finished as it ended)
+            fleet_slots.finished_result(s) if s.finished else self._finish(s, session, until)
+            for s in self.runs
+        ]
         if self.checkpoint is not None:
             self.checkpoint.unlink(missing_ok=True)
         return results
@@ -570,7 +571,7 @@ class FleetTrainer:
         fleet = self.fleets[stack]
         agent = fleet.agent
         state = next(
-            s for s in self.runs if s.stacks.get(agent) == stack and s.members[agent] == member
+            s for s in self.runs if s.stacks.get(agent) == stack and s.members.get(agent) == member
         )
         if spaces is None:
             spaces = learner_spaces(state.env, agent)
