@@ -801,8 +801,15 @@ def test_sweep_with_the_fleet_trainer(tmp_path) -> None:
     with open(tmp_path / "results.csv", newline="", encoding="utf-8") as handle:
         rows = list(csv.DictReader(handle))
     assert [r["status"] for r in rows] == ["ok"] * 3 and {r["trainer"] for r in rows} == {"fleet"}
+    record = json.loads((tmp_path / "sweep.json").read_text())
+    (interval,) = record["training_intervals"]  # the one fleet of settings 1 and 2
+    assert record["training_wall_seconds"] > 0
+    assert record["training_wall_seconds"] == pytest.approx(interval[1] - interval[0], abs=1e-3)
+    assert [r["run_id"] for r in record["runs"]] == [s.run_id for s in specs]
     again = run_sweep(specs, tmp_path, workers=1, progress=False)
     assert again.executed == [] and len(again.skipped) == 3
+    # a session that trains nothing keeps the earlier sessions' time
+    assert json.loads((tmp_path / "sweep.json").read_text())["training_intervals"] == [interval]
 
 
 def test_sweep_records_a_failed_fleet(tmp_path) -> None:
@@ -1131,6 +1138,50 @@ def test_sweep_resumes_an_interrupted_fleet_from_its_checkpoint(tmp_path) -> Non
             assert _log(out / "runs" / spec.run_id / f"{agent}_log.csv") == _log(
                 tmp_path / "whole" / "runs" / spec.run_id / f"{agent}_log.csv"
             )
+
+
+def test_a_resumed_sweep_keeps_the_training_interval_of_its_interrupted_session(
+    tmp_path, monkeypatch
+) -> None:
+    import os
+    import signal
+    import time
+
+    from highway_crosswalk.experiments.results import INTERRUPTED
+    from highway_crosswalk.experiments.specs import make_specs
+    from highway_crosswalk.experiments.sweep import run_sweep, union_seconds
+
+    specs = make_specs(
+        ["1", "2"], [0.1], [0], episodes=5, eval_episodes=2, trainer="fleet", train_options=TINY
+    )
+    joint_step = FleetTrainer._joint_step
+    calls = []
+
+    def step_then_ctrl_c(self: FleetTrainer) -> int:
+        calls.append(1)
+        if len(calls) == 30:  # Ctrl-C, once, in the first session
+            os.kill(os.getpid(), signal.SIGINT)
+        return joint_step(self)
+
+    monkeypatch.setattr(FleetTrainer, "_joint_step", step_then_ctrl_c)
+    before = time.time()
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(specs, tmp_path, workers=1, progress=False)
+    after = time.time()
+    first = json.loads((tmp_path / "sweep.json").read_text())
+    (cut,) = first["training_intervals"]  # the fleet's time up to its interruption
+    assert before - 1e-3 <= cut[0] < cut[1] <= after + 1e-3
+    assert first["training_wall_seconds"] > 0
+    assert first["training_wall_seconds"] == pytest.approx(cut[1] - cut[0], abs=1e-3)
+    result = json.loads((tmp_path / "runs" / specs[0].run_id / "result.json").read_text())
+    assert result["error"] == INTERRUPTED
+    outcome = run_sweep(specs, tmp_path, workers=1, progress=False)
+    assert outcome.failed == [] and len(calls) > 30
+    second = json.loads((tmp_path / "sweep.json").read_text())
+    intervals = second["training_intervals"]
+    assert intervals[0] == cut and len(intervals) == 2 and intervals[1][0] >= after - 1e-3
+    assert second["training_wall_seconds"] == pytest.approx(union_seconds(intervals), abs=1e-3)
+    assert second["training_wall_seconds"] > first["training_wall_seconds"]
 
 
 def test_interrupt_checkpoints_between_joint_steps_and_resume_finishes(

@@ -8,12 +8,14 @@ import os
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from highway_crosswalk.envs.settings import get_setting
 from highway_crosswalk.experiments.plotting import plot_sweep
 from highway_crosswalk.experiments.results import METRICS, summarise
 from highway_crosswalk.experiments.specs import RunSpec, make_specs
-from highway_crosswalk.experiments.sweep import run_sweep
+from highway_crosswalk.experiments.sweep import run_sweep, union_seconds
 
 
 def _read_csv(path):
@@ -501,3 +503,43 @@ def test_a_fleet_record_without_a_checkpoint_is_dropped_silently(tmp_path, caplo
     warned = [r.getMessage() for r in caplog.records]
     assert len(warned) == 1 and "kept" in warned[0]  # only the checkpoint that existed
     assert not list(fleets.iterdir())
+
+
+def test_union_seconds_merges_overlapping_and_nested_intervals():
+    assert union_seconds([]) == 0.0
+    assert union_seconds([(0.0, 10.0), (2.0, 3.0), (5.0, 12.0), (20.0, 21.5)]) == 13.5
+    assert union_seconds([[5, 12], [0, 10]]) == 12.0  # any order, lists as sweep.json has them
+    assert union_seconds([(0, 1), (1, 2)]) == 2.0  # touching
+    assert union_seconds([(3, 3), (4, 2)]) == 0.0  # empty, and a clock set back
+    assert union_seconds([(1e9, 1e9 + 60), (1e9 + 30, 1e9 + 90)]) == pytest.approx(90.0)
+
+
+@given(st.lists(st.tuples(st.integers(-20, 40), st.integers(-20, 40)), max_size=12))
+def test_union_seconds_is_the_length_covered(intervals):
+    # brute force: the unit cells [t, t + 1) that some interval covers
+    covered = {t for start, end in intervals for t in range(start, end)}
+    assert union_seconds(intervals) == len(covered)
+
+
+def test_failed_fleets_in_worker_processes_record_their_intervals(tmp_path):
+    import time
+
+    specs = make_specs(
+        ["1"],
+        [0.0, 0.1],
+        [0],
+        episodes=1,
+        eval_episodes=1,
+        trainer="fleet",
+        train_options={"not_a_parameter": 1},
+    )
+    before = time.time()
+    outcome = run_sweep(specs, tmp_path, workers=2, progress=False)  # two fleets, on a pool
+    assert sorted(outcome.failed) == sorted(s.run_id for s in specs)
+    record = json.loads((tmp_path / "sweep.json").read_text())
+    # each fleet's interval came back with the exception it raised in its worker
+    intervals = record["training_intervals"]
+    assert len(intervals) == 2
+    assert all(before - 1e-3 <= start <= end <= time.time() for start, end in intervals)
+    assert record["training_wall_seconds"] == pytest.approx(union_seconds(intervals), abs=1e-3)
+    assert [r["run_id"] for r in record["runs"]] == [s.run_id for s in specs]

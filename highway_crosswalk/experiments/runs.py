@@ -1,6 +1,7 @@
 """The jobs of a sweep, each run in a worker process (or a Ray task): one run trained by the
 SB3 trainer or evaluated with the rules (:func:`execute_run`), or one fleet of runs
-(:func:`train_fleet_job`). Each job writes and returns its runs' records (result.json)."""
+(:func:`train_fleet_job`, timed by :func:`timed_fleet_job`). Each job writes and returns its
+runs' records (result.json)."""
 
 from __future__ import annotations
 
@@ -25,6 +26,15 @@ logger = logging.getLogger(__name__)
 
 #: Seconds of training between a sweep fleet's checkpoints (OUT/fleets/<fleet id>.ckpt).
 FLEET_CHECKPOINT_SECONDS = 600.0
+
+#: A wall-clock interval: (start, end), ``time.time()`` seconds since the epoch.
+Interval = tuple[float, float]
+#: The arguments of :func:`train_fleet_job`, in order: specs, run dirs, device, progress,
+#: position, checkpoint, slots.
+FleetJob = tuple[Sequence[Mapping[str, Any]], Sequence[str], str, bool, int, str | None, int | None]
+#: The attribute of an exception raised by :func:`timed_fleet_job` that holds its interval: set
+#: on the exception itself, it keeps its type and is pickled with it back from a worker process.
+_INTERVAL_ATTRIBUTE = "training_interval"
 
 
 def run_record(
@@ -236,3 +246,34 @@ def train_fleet_job(
         run.write_result(record)
         records.append(record)
     return records
+
+
+def timed_fleet_job(job: FleetJob) -> tuple[list[dict[str, Any]], Interval]:
+    """:func:`train_fleet_job` of ``job``, and the wall-clock interval it ran in: its runs'
+    records and (start, end). Picklable, for a worker process.
+
+    The interval spans the whole job: building the fleet, loading its checkpoint, training,
+    the final evaluations (with slots a run is evaluated while the others train on, so they
+    could not be told apart) and writing the records; it is the time the fleet held its core.
+    An exception the job raises (KeyboardInterrupt after Ctrl-C, once the fleet has
+    checkpointed, or a failure) carries the interval up to then: :func:`raised_interval`.
+
+    :param job: the arguments of :func:`train_fleet_job`.
+    """
+    start = time.time()
+    try:
+        records = train_fleet_job(*job)
+    except BaseException as error:
+        setattr(error, _INTERVAL_ATTRIBUTE, (start, time.time()))
+        raise
+    return records, (start, time.time())
+
+
+def raised_interval(error: BaseException) -> Interval | None:
+    """The interval that :func:`timed_fleet_job` ran in until it raised ``error``; None where
+    ``error`` did not come from it (e.g. a worker that died).
+
+    :param error: the exception.
+    """
+    interval = getattr(error, _INTERVAL_ATTRIBUTE, None)
+    return None if interval is None else (float(interval[0]), float(interval[1]))

@@ -7,7 +7,9 @@ runs' records), then executes the other runs one job each
 (:func:`~highway_crosswalk.experiments.runs.execute_run`), on a local process pool or Ray
 (:mod:`~highway_crosswalk.experiments.backends`). A sweep directory holds::
 
-    sweep.json                 the sweep's parameters (its runs) and package versions
+    sweep.json                 the sweep's parameters (its runs), package versions, and the
+                               wall time its fleets trained in, over all its sessions
+                               (training_wall_seconds, the union of training_intervals)
     fleets/<fleet id>.ckpt     while the fleet trainer runs: each fleet's checkpoint (.json:
                                its runs and slots), so that an interrupted fleet resumes
                                where it was
@@ -29,7 +31,7 @@ import logging
 import os
 import time
 import traceback
-from collections.abc import Callable, Collection, Mapping, Sequence
+from collections.abc import Callable, Collection, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -43,9 +45,12 @@ from highway_crosswalk.common.rundir import RunDir
 from highway_crosswalk.experiments.backends import BACKENDS, Job, on_pool, run_on_pool, run_on_ray
 from highway_crosswalk.experiments.results import INTERRUPTED, failed_record, write_tables
 from highway_crosswalk.experiments.runs import (
+    FleetJob,
+    Interval,
     execute_run_from_dict,
+    raised_interval,
     run_record,
-    train_fleet_job,
+    timed_fleet_job,
     trainer_options,
 )
 from highway_crosswalk.experiments.specs import RunSpec
@@ -62,6 +67,38 @@ def default_fleet_device() -> str:
     import torch
 
     return "cuda" if torch.cuda.is_available() else "cpu"
+
+
+def union_seconds(intervals: Iterable[Sequence[float]]) -> float:
+    """The length of the union of ``intervals`` ((start, end) pairs): overlapping and nested
+    ones counted once, so that fleets trained side by side add up to the wall time they took.
+    An interval whose end is not after its start is empty (a clock set back).
+
+    :param intervals: the intervals, in any order.
+    """
+    total = 0.0
+    merged: list[float] | None = None  # [start, end] of the union's current piece
+    for start, end in sorted((float(s), float(e)) for s, e in intervals if e > s):
+        if merged is not None and start <= merged[1]:
+            merged[1] = max(merged[1], end)
+            continue
+        if merged is not None:
+            total += merged[1] - merged[0]
+        merged = [start, end]
+    return total + (merged[1] - merged[0] if merged is not None else 0.0)
+
+
+def _recorded_intervals(record: Any) -> list[Interval]:
+    """The training intervals of an earlier session's sweep.json (none where it has none, e.g.
+    one written before they were recorded)."""
+    found = record.get("training_intervals") if isinstance(record, dict) else None
+    return [
+        (float(pair[0]), float(pair[1]))
+        for pair in found or []
+        if isinstance(pair, list | tuple)
+        and len(pair) == 2
+        and all(isinstance(x, int | float) for x in pair)
+    ]
 
 
 def shard_runs(specs: Sequence[RunSpec], shards: int) -> list[list[RunSpec]]:
@@ -135,11 +172,16 @@ def _train_fleets(
     workers: int,
     finished: Callable[[dict[str, Any]], None],
     slots: int | None = None,
+    trained: Callable[[Interval], None] | None = None,
 ) -> bool:
     """Train the pending fleet runs of a sweep, one set of fleets per (trainer options,
     eval_episodes), and hand every run's record to ``finished`` (a failed fleet's runs as
     failed); returns whether the sweep was interrupted (Ctrl-C). Runs that differ only in
     their hyperparameters share fleets, each member with its own.
+
+    As each fleet ends (finished, failed or interrupted), the wall-clock interval it ran in
+    (:func:`~highway_crosswalk.experiments.runs.timed_fleet_job`) goes to ``trained`` (default
+    None: nowhere); a fleet whose worker died has none.
 
     On the CPU the runs of a set are split into ``workers`` fleets (:func:`shard_runs`) trained
     side by side in worker processes, one core each; on CUDA a set is one fleet in this process.
@@ -163,7 +205,7 @@ def _train_fleets(
             record = run_record(spec, run, evaluations[spec.run_id], "", 0.0)
             run.write_result(record)
             finished(record)
-    jobs = []
+    jobs: list[FleetJob] = []
     for i, shard in enumerate(fleets):
         name = fleet_id(shard)
         # a resumed fleet keeps the slots of its checkpoint (none: written without slots); a
@@ -193,9 +235,13 @@ def _train_fleets(
             )
         )
 
-    def ended(index: int, records: Any, error: BaseException | None) -> None:
+    def ended(index: int, outcome: Any, error: BaseException | None) -> None:
         shard = fleets[index]
+        interval = raised_interval(error) if error is not None else outcome[1]
+        if interval is not None and trained is not None:
+            trained(interval)
         if error is None:
+            records = outcome[0]
             (fleets_dir / f"{fleet_id(shard)}.json").unlink(missing_ok=True)
             for record in records:
                 finished(record)
@@ -220,17 +266,17 @@ def _train_fleets(
             finished(record)
 
     if len(jobs) > 1 and workers > 1:
-        return on_pool([(train_fleet_job, job) for job in jobs], workers, ended)
+        return on_pool([(timed_fleet_job, (job,)) for job in jobs], workers, ended)
     for index, job in enumerate(jobs):
         try:
-            records = train_fleet_job(*job)
+            outcome = timed_fleet_job(job)
         except KeyboardInterrupt as error:
             ended(index, None, error)
             return True
         except Exception as error:  # noqa: BLE001 - recorded per run, the other fleets go on
             ended(index, None, error)
         else:
-            ended(index, records, None)
+            ended(index, outcome, None)
     return False
 
 
@@ -264,6 +310,17 @@ def run_sweep(
 ) -> SweepOutcome:
     """Execute the runs of ``specs`` that are not finished in ``out``, in parallel, and write
     results.csv and summary.csv (after every finished run, so a killed sweep keeps its rows).
+
+    sweep.json records, besides the runs and package versions, how long the sweep's fleets
+    trained on the machine: ``training_intervals``, the wall-clock interval ([start, end],
+    ``time.time()`` seconds) of every fleet of every session of ``out``, each from its job's
+    start to its end, final evaluations included
+    (:func:`~highway_crosswalk.experiments.runs.timed_fleet_job`; an interrupted or failed
+    fleet's up to then), and ``training_wall_seconds``, the length of their union
+    (:func:`union_seconds`: fleets side by side count once). It is rewritten as each fleet
+    ends and when the sweep ends. Runs of the SB3 trainer and the evaluations of setting X
+    are not timed there (their wall time is in results.csv), nor a fleet whose process was
+    killed (``kill -9``) or died.
 
     :param specs: the runs (see :func:`~highway_crosswalk.experiments.specs.make_specs`).
     :param out: the sweep directory.
@@ -347,10 +404,26 @@ def _sweep(
             f"specification: {shown}{more}. Use another directory, or remove those runs to "
             "make them again."
         )
-    write_json(
-        out / "sweep.json",
-        {"runs": [asdict(s) | {"run_id": s.run_id} for s in specs], "versions": package_versions()},
-    )
+    # an earlier session's intervals are kept: a resumed sweep's wall time is that of all of them
+    intervals = _recorded_intervals(read_json(out / "sweep.json"))
+    runs, versions = [asdict(s) | {"run_id": s.run_id} for s in specs], package_versions()
+
+    def write_sweep_json() -> None:
+        write_json(
+            out / "sweep.json",
+            {
+                "runs": runs,
+                "versions": versions,
+                "training_wall_seconds": round(union_seconds(intervals), 3),
+                "training_intervals": [list(pair) for pair in sorted(intervals)],
+            },
+        )
+
+    def trained(interval: Interval) -> None:
+        intervals.append((round(interval[0], 3), round(interval[1], 3)))
+        write_sweep_json()
+
+    write_sweep_json()
     records: dict[str, dict[str, Any]] = {}
     todo: list[RunSpec] = []
     for spec in specs:
@@ -374,7 +447,7 @@ def _sweep(
     jobs: list[Job] = [(asdict(s), str(runs_dir / s.run_id)) for s in todo if s not in fleet_specs]
     try:
         if fleet_specs and _train_fleets(
-            fleet_specs, runs_dir, device, progress, workers, finished, slots
+            fleet_specs, runs_dir, device, progress, workers, finished, slots, trained
         ):
             raise KeyboardInterrupt  # the fleets kept their checkpoints; the other runs wait
         if not jobs:
@@ -388,6 +461,7 @@ def _sweep(
             run_on_pool(jobs, workers, run, finished)
     finally:
         bar.close()
+        write_sweep_json()
     write_tables(out, records.values())
     return SweepOutcome(
         records=[records[s.run_id] for s in specs if s.run_id in records],
