@@ -7,6 +7,7 @@ And how far apart are a final policy's Q-values where it decides?
     python tools/training_snapshots.py qgaps --out DIR [--episodes 300] [--snapshot N]
     python tools/training_snapshots.py timeouts --out DIR [--episodes 300] [--snapshot N]
     python tools/training_snapshots.py train-timeouts --out DIR [--last 2000]
+    python tools/training_snapshots.py collisions --out DIR [--episodes 2000] [--snapshot N]
     python tools/training_snapshots.py average --out DIR --snapshots 6000 6500 7000 7500 8000
 
 ``--run SETTING:ALPHA_PED:SEED`` (repeatable). ``train`` writes the usual run directory per run
