@@ -7,7 +7,7 @@ And how far apart are a final policy's Q-values where it decides?
     python tools/training_snapshots.py qgaps --out DIR [--episodes 300] [--snapshot N]
     python tools/training_snapshots.py timeouts --out DIR [--episodes 300] [--snapshot N]
     python tools/training_snapshots.py train-timeouts --out DIR [--last 2000]
-    python tools/training_snapshots.py collisions --out DIR [--episodes 2000] [--snapshot N]
+    python tools/training_snapshots.py collisions --out DIR [--episodes 10000]
     python tools/training_snapshots.py average --out DIR --snapshots 6000 6500 7000 7500 8000
 
 ``--run SETTING:ALPHA_PED:SEED`` (repeatable). ``train`` writes the usual run directory per run
@@ -348,68 +348,50 @@ def timeouts(out: Path, episodes: int, snapshot: int | None = None) -> None:
     (out / name).write_text(json.dumps(summary, indent=2), encoding="utf-8")
 
 
-#: How a collision came about (:func:`_collision_kind`).
-COLLISION_KINDS = (
-    "pedestrian started when the av could no longer stop",
-    "pedestrian stopped on the street, then hit",
-    "av could have stopped",
-)
-#: The AV's hardest brake [m/s^2] and the decision delay [s], for "could it still stop".
-_HARDEST_BRAKE, _DELAY = 9.8, 0.1
+#: Bins of the true TTC [s] at which the pedestrian first chose to walk, for the collisions.
+#: Under about 1 s an AV at 30-50 km/h can no longer stop before the crossing line (its
+#: hardest brake, -9.8 m/s^2, after one 0.1 s decision); 3 s is the rule pedestrian's gap.
+WALK_TTC_BINS = (("under 1 s", -np.inf, 1.0), ("1-3 s", 1.0, 3.0), ("3 s or more", 3.0, np.inf))
 
 
-def _stopping_margin(env: CrosswalkEnv) -> float:
-    """How far [m] the AV's front would stop short of the pedestrian's collision box (the
-    crossing line less the margin) if it braked its hardest from the next decision on;
-    negative: it cannot stop before it."""
-    av = env.av
-    front = float(av.position[0]) + av.LENGTH / 2
-    reach = av.speed * _DELAY + av.speed**2 / (2 * _HARDEST_BRAKE)
-    return env.street.crossing_x - env.pedestrian.LENGTH / 2 - front - reach
-
-
-def collisions(out: Path, episodes: int, snapshot: int | None = None) -> None:
-    """DIR/collisions.json (or collisions_epN.json): per run, how its greedy evaluation
-    episodes' collisions came about (:data:`COLLISION_KINDS`): whether the AV could still
-    stop (its hardest brake, after one decision) when the pedestrian stepped onto the street,
-    and whether the pedestrian stood still on the street before it was hit; with the AV's
-    speed and the pedestrian's at the collision."""
+def collisions(out: Path, episodes: int) -> None:
+    """DIR/collisions.json: per run, its greedy evaluation (``episodes`` episodes from the
+    run's evaluation seed, eta = 0.5 m, as the final evaluation) and how its collisions came
+    about: the true TTC at which the pedestrian first chose to walk (:data:`WALK_TTC_BINS`;
+    under 1 s the AV could no longer stop), and from which side it started."""
     summary = {}
-    for run_dir, config, _, env, players in _evaluated_runs(out, snapshot, "collisions"):
-        kinds: Counter[str] = Counter()
-        speeds: list[tuple[float, float]] = []  # (AV, pedestrian) at the collision [m/s]
-        for episode in range(episodes):
-            env.reset(seed=episode_seed(config["seeds"]["evaluation"] + 13, episode))
-            terminated = truncated = False
-            margin_at_start = None  # the AV's stopping margin when the pedestrian set off
-            stood = False  # the pedestrian stood on the carriageway after it had set off
-            while not (terminated or truncated):
-                _, _, terminated, truncated, _ = env.step(_greedy_actions(env, players))
-                ped = env.pedestrian
-                started = ped.remaining_distance < env.street.crossing_distance - 1e-6
-                if started and margin_at_start is None:
-                    margin_at_start = _stopping_margin(env)
-                if started and not ped.arrived and not ped.walking:
-                    stood = stood or env.street.on_carriageway(float(ped.position[1]))
-            if not env.collision:
-                continue
-            if stood:
-                kinds[COLLISION_KINDS[1]] += 1
-            elif margin_at_start is not None and margin_at_start < 0:
-                kinds[COLLISION_KINDS[0]] += 1
-            else:
-                kinds[COLLISION_KINDS[2]] += 1
-            speeds.append((float(env.av.speed), float(env.pedestrian.speed)))
+    for config_path in sorted(out.glob("*/config.json")):
+        run_dir = config_path.parent
+        config = json.loads(config_path.read_text(encoding="utf-8"))
+        models = _run_models(run_dir, [None])
+        if models is None:
+            continue
+        result = evaluate(
+            config["setting"],
+            ped_noise=config["ped_noise"],
+            av_noise=config["av_noise"],
+            episodes=episodes,
+            seed=config["seeds"]["evaluation"],
+            av_model=models.get("av"),
+            ped_model=models.get("pedestrian"),
+            progress=False,
+        )
+        hit = np.asarray(result.collided, dtype=bool)
+        ttc = np.asarray(result.walk_ttc)[hit]
+        sides = np.asarray(result.sides)[hit]
         summary[run_dir.name] = {
             "episodes": episodes,
-            "collisions": sum(kinds.values()),
-            "by_kind": {kind: kinds[kind] for kind in COLLISION_KINDS},
-            "av_speed_median": float(np.median([v for v, _ in speeds])) if speeds else None,
-            "pedestrian_walking": int(sum(p > 0 for _, p in speeds)),
+            "collisions": int(hit.sum()),
+            "timeouts": int(result.timeouts),
+            "walk_ttc": {
+                name: int(np.sum((ttc >= low) & (ttc < high))) for name, low, high in WALK_TTC_BINS
+            },
+            "walk_ttc_median": float(np.nanmedian(ttc)) if hit.any() else None,
+            "by_side": {side: int(np.sum(sides == side)) for side in sorted(set(sides.tolist()))},
+            "walk_ttc_all_median": float(np.nanmedian(result.walk_ttc)),
         }
         print(run_dir.name, json.dumps(summary[run_dir.name]), flush=True)
-    name = "collisions.json" if snapshot is None else f"collisions_ep{snapshot}.json"
-    (out / name).write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    (out / "collisions.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
 
 
 def training_timeouts(out: Path, last: int) -> None:
@@ -509,8 +491,7 @@ def main() -> None:
     o.add_argument("--snapshot", type=int, default=None, help="a snapshot's episode, not the final")
     c = sub.add_parser("collisions")
     c.add_argument("--out", type=Path, required=True)
-    c.add_argument("--episodes", type=int, default=2000)
-    c.add_argument("--snapshot", type=int, default=None, help="a snapshot's episode, not the final")
+    c.add_argument("--episodes", type=int, default=10_000)
     t2 = sub.add_parser("train-timeouts")
     t2.add_argument("--out", type=Path, required=True)
     t2.add_argument("--last", type=int, default=2000, help="the last episodes of each log")
@@ -532,7 +513,7 @@ def main() -> None:
     elif args.command == "timeouts":
         timeouts(args.out, args.episodes, args.snapshot)
     elif args.command == "collisions":
-        collisions(args.out, args.episodes, args.snapshot)
+        collisions(args.out, args.episodes)
     elif args.command == "train-timeouts":
         training_timeouts(args.out, args.last)
     elif args.command == "average":
