@@ -39,8 +39,8 @@ def test_unknown_key_names_key_and_suggests():
 
 def test_unknown_key_in_configure():
     env = gym.make("crosswalk-v0").unwrapped
-    with pytest.raises(ValueError, match="duration"):
-        env.configure({"duration": 20})
+    with pytest.raises(ValueError, match="manual_control"):
+        env.configure({"manual_control": True})
 
 
 @pytest.mark.parametrize(
@@ -69,10 +69,11 @@ def test_bad_values_raise(key, value, message):
     assert repr(key) in str(error.value)
 
 
-def test_frequencies_must_match():
-    with pytest.raises(ValueError, match="simulation_frequency"):
+def test_simulation_frequency_is_a_multiple_of_policy_frequency():
+    with pytest.raises(ValueError, match="integer multiple"):
         CrosswalkEnv(config={"simulation_frequency": 15})
     CrosswalkEnv(config={"simulation_frequency": 20, "policy_frequency": 20})
+    CrosswalkEnv(config={"simulation_frequency": 30})
 
 
 def test_bad_render_mode():

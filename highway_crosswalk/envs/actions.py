@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from enum import IntEnum
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from gymnasium import spaces
-from highway_env.envs.common.action import ActionType
+from highway_env.envs.common.action import ActionType, action_factory
+
+from highway_crosswalk.envs.config import ACCELERATION_RANGE, ACTION_TYPES, CROSSWALK_ACTION
 
 if TYPE_CHECKING:
     from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
@@ -169,3 +172,41 @@ class CrosswalkMultiAgentAction(ActionType):
 
     def get_available_actions(self) -> list[tuple[int, int]]:
         return [(a, p) for a in range(len(AVAction)) for p in range(len(PedestrianAction))]
+
+
+def make_action_type(env: CrosswalkEnv, controlled: str, config: Mapping[str, Any]) -> ActionType:
+    """The action type that ``config`` (the ``action`` key) names.
+
+    The paper's discrete actions for any ``controlled``; highway-env's ``ContinuousAction``
+    through its ``action_factory`` for the AV (``controlled='av'``), acceleration only, on the
+    paper's range unless ``acceleration_range`` narrows it.
+    """
+    kind = config.get("type")
+    if kind == CROSSWALK_ACTION:
+        if controlled == "av":
+            return AVAccelerationAction(env)
+        if controlled == "pedestrian":
+            return PedestrianWalkAction(env)
+        return CrosswalkMultiAgentAction(env)
+    if kind not in ACTION_TYPES:
+        raise ValueError(f"Unknown action type {kind!r}; allowed: {list(ACTION_TYPES)}.")
+    if controlled != "av":
+        raise ValueError(f"Action type {kind!r} needs controlled='av'; got {controlled!r}.")
+    return action_factory(
+        env, {"acceleration_range": ACCELERATION_RANGE, "lateral": False, **config}
+    )
+
+
+def checked_continuous_action(action: Any) -> np.ndarray:
+    """A ``ContinuousAction`` of the AV as a float array of shape (1,), if ``action`` is one
+    finite number (a scalar or a one-element array); else ``ValueError``."""
+    try:
+        array = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        array = np.asarray([])
+    if array.size != 1 or not np.all(np.isfinite(array)):
+        raise ValueError(
+            f"Invalid AV action {action!r}; expected one finite number in [-1, 1] "
+            "(ContinuousAction, mapped onto the acceleration range)."
+        )
+    return array.reshape(1)

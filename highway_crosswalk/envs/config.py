@@ -8,6 +8,7 @@ so that a typo in any key raises instead of being silently ignored.
 
 from __future__ import annotations
 
+import copy
 import difflib
 import math
 import numbers
@@ -29,6 +30,26 @@ AV_RULES = (BEST_RESPONSE,)
 PEDESTRIAN_RULES = (TTC_RULE,)
 #: Sidewalks a pedestrian can start on, as seen by the AV driving along +x.
 SIDES = ("left", "right")
+
+#: The paper's observation (10 numbers per controlled agent): the default ``observation`` type.
+CROSSWALK_OBSERVATION = "CrosswalkObservation"
+#: Observation types of the ``observation`` key: the paper's, then highway-env's own
+#: (``observation_factory``) that make sense for the AV; these need ``controlled='av'``.
+OBSERVATION_TYPES = (
+    CROSSWALK_OBSERVATION,
+    "Kinematics",
+    "OccupancyGrid",
+    "GrayscaleObservation",
+    "TimeToCollision",
+)
+#: The paper's discrete actions (the AV's six accelerations, the pedestrian's wait / walk):
+#: the default ``action`` type.
+CROSSWALK_ACTION = "CrosswalkAction"
+#: Action types of the ``action`` key: the paper's, then highway-env's ``ContinuousAction``
+#: (acceleration only, within the paper's range; needs ``controlled='av'``).
+ACTION_TYPES = (CROSSWALK_ACTION, "ContinuousAction")
+#: The paper's acceleration range [m/s^2]: the AV's hardest braking and strongest acceleration.
+ACCELERATION_RANGE = (-9.8, 3.0)
 
 #: Fixed constants that scale each observation component to about [-1, 1]:
 #: TTC [s], |v_ped| [m/s], |v_walk| [m/s], |v_AV| [m/s], |a_AV| [m/s^2], dx [m], dy [m],
@@ -169,6 +190,29 @@ def _pair_of_numbers(value: Any) -> str | None:
     return "a pair of numbers"
 
 
+def _typed(types: Sequence[str]):
+    """A dict with a ``"type"`` in ``types`` (highway-env's ``observation`` / ``action`` keys)."""
+
+    def check(value: Any) -> str | None:
+        if isinstance(value, Mapping) and value.get("type") in types:
+            return None
+        return f"a dict with a 'type' in {tuple(types)}"
+
+    return check
+
+
+def _action_problem(action: Mapping[str, Any]) -> str | None:
+    """What is wrong with a ``ContinuousAction`` config for the scenario's AV, or None."""
+    if action.get("lateral", False) or not action.get("longitudinal", True):
+        return "'lateral': False and 'longitudinal': True (the AV never steers)"
+    if action.get("dynamical", False) or action.get("speed_range") is not None:
+        return "no 'dynamical' or 'speed_range' (they change the AV's dynamics)"
+    low, high = ACCELERATION_RANGE
+    if _range(low, high)(action.get("acceleration_range", ACCELERATION_RANGE)) is not None:
+        return f"an 'acceleration_range' (low, high) within the paper's [{low}, {high}] m/s^2"
+    return None
+
+
 _noise = _number(0.0, 10.0)
 
 #: Every key of the crosswalk configuration, in documentation order.
@@ -199,6 +243,26 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         _policy(PEDESTRIAN_RULES),
     ),
     # Perception.
+    ConfigKey(
+        "observation",
+        {"type": CROSSWALK_OBSERVATION},
+        "-",
+        "highway-env's observation config: 'CrosswalkObservation' is the paper's (every id); "
+        "with controlled='av', 'Kinematics', 'OccupancyGrid', 'GrayscaleObservation' and "
+        "'TimeToCollision' are highway-env's types, built by its `observation_factory` with "
+        "the other entries of the dict as arguments.",
+        _typed(OBSERVATION_TYPES),
+    ),
+    ConfigKey(
+        "action",
+        {"type": CROSSWALK_ACTION},
+        "-",
+        "highway-env's action config: 'CrosswalkAction' is the paper's discrete actions (every "
+        "id); with controlled='av', 'ContinuousAction' is highway-env's Box(-1, 1, (1,)) mapped "
+        "linearly onto `acceleration_range` (default and bound: the paper's [-9.8, 3] m/s^2), "
+        "with 'lateral': False (no steering).",
+        _typed(ACTION_TYPES),
+    ),
     ConfigKey(
         "av_noise",
         0.05,
@@ -306,6 +370,14 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "nu: the episode is truncated (not terminated) at this time.",
         _number(0.0, 3600.0, low_open=True),
     ),
+    ConfigKey(
+        "duration",
+        15.0,
+        "s",
+        "highway-env's name for `timeout` (its episode length in seconds): setting either "
+        "sets both.",
+        _number(0.0, 3600.0, low_open=True),
+    ),
     # Rewards.
     ConfigKey(
         "av_step_penalty",
@@ -347,11 +419,20 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "simulation_frequency",
         10,
         "Hz",
-        "Integration steps per second (1 / delta_t). Must "
-        "equal `policy_frequency`: one decision and one integration step per delta_t.",
+        "Integration steps per second: an integer multiple of `policy_frequency` (the paper's: "
+        "equal, one integration step per decision); a multiple k integrates k steps per "
+        "decision, checking collisions and arrivals after each.",
         _positive_int,
     ),
     ConfigKey("policy_frequency", 10, "Hz", "Decisions per second.", _positive_int),
+    ConfigKey(
+        "show_trajectories",
+        False,
+        "-",
+        "Draw the road users' recent positions (highway-env's history: the last 2 s, 3 a "
+        "second) on rendered frames.",
+        _bool,
+    ),
     ConfigKey("screen_width", 600, "px", "Width of rendered frames.", _positive_int),
     ConfigKey("screen_height", 200, "px", "Height of rendered frames.", _positive_int),
     ConfigKey(
@@ -406,7 +487,7 @@ CONFIG_BY_NAME: dict[str, ConfigKey] = {key.name: key for key in CONFIG_KEYS}
 
 def default_config() -> dict[str, Any]:
     """A fresh copy of the default configuration (tuples stay tuples)."""
-    return {key.name: key.default for key in CONFIG_KEYS}
+    return {key.name: copy.deepcopy(key.default) for key in CONFIG_KEYS}
 
 
 def check_keys(config: Mapping[str, Any]) -> None:
@@ -438,11 +519,30 @@ def validate_config(config: Mapping[str, Any]) -> None:
                 f"{config['policy_frequency']}."
             )
     if "simulation_frequency" in config and "policy_frequency" in config:
-        if config["simulation_frequency"] != config["policy_frequency"]:
+        if config["simulation_frequency"] % config["policy_frequency"]:
             raise ValueError(
-                "Configuration keys 'simulation_frequency' and 'policy_frequency' must be equal "
-                "(the scenario takes one integration step per decision); got "
+                "Configuration key 'simulation_frequency' must be an integer multiple of "
+                "'policy_frequency' (whole integration steps per decision); got "
                 f"{config['simulation_frequency']} and {config['policy_frequency']}."
+            )
+    controlled = config.get("controlled", "av")
+    observation, action = config.get("observation"), config.get("action")
+    for name, value, default in (
+        ("observation", observation, CROSSWALK_OBSERVATION),
+        ("action", action, CROSSWALK_ACTION),
+    ):
+        if value is not None and value["type"] != default and controlled != "av":
+            raise ValueError(
+                f"Configuration key {name!r} got type {value['type']!r}, which only "
+                f"crosswalk-v0 (controlled='av') supports; controlled={controlled!r} takes "
+                f"{default!r}."
+            )
+    if action is not None and action["type"] == "ContinuousAction":
+        problem = _action_problem(action)
+        if problem is not None:
+            raise ValueError(
+                f"Configuration key 'action' got {dict(action)!r}; ContinuousAction needs "
+                f"{problem}."
             )
 
 

@@ -8,39 +8,38 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from highway_env.envs.common.abstract import AbstractEnv
+from highway_env.envs.common.action import ContinuousAction
 
 from highway_crosswalk.envs.actions import (
     AGENTS,
     NO_ACTION,
     AVAccelerationAction,
     AVAction,
-    CrosswalkMultiAgentAction,
     PedestrianAction,
     PedestrianWalkAction,
     check_policy_actions,
     check_policy_space,
+    checked_continuous_action,
+    make_action_type,
 )
-from highway_crosswalk.envs.config import check_keys, validate_config
+from highway_crosswalk.envs.config import CROSSWALK_OBSERVATION, check_keys, validate_config
 from highway_crosswalk.envs.config import default_config as crosswalk_default_config
 from highway_crosswalk.envs.geometry import StreetGeometry
 from highway_crosswalk.envs.observations import (
-    CrosswalkMultiAgentObservation,
-    CrosswalkObservation,
     Obs,
     add_noise_inplace,
+    make_observation_type,
+    reset_observation_type,
     time_to_collision,
 )
 from highway_crosswalk.envs.road_users import AutonomousVehicle, Pedestrian, is_collision
 from highway_crosswalk.envs.rules import RulePolicy, make_rule
 
-# Keys of AbstractEnv.default_config() that this scenario does not use: its spaces come from
-# its own keys, and it has no other traffic and no keyboard control.
+# Keys of AbstractEnv.default_config() that this scenario does not use: it has no other
+# traffic and no keyboard control.
 _UNUSED_PARENT_KEYS = (
-    "observation",
-    "action",
     "other_vehicles_type",
     "manual_control",
-    "show_trajectories",
     "neighbour_vehicles_connected_lanes",
 )
 
@@ -124,7 +123,11 @@ class CrosswalkEnv(AbstractEnv):
     ``gymnasium.make("crosswalk-v0", config={...}, render_mode=None | "rgb_array" | "human")``.
     Every configuration key, with unit and default, is in :mod:`highway_crosswalk.envs.config`; an
     unknown key or a bad value raises ``ValueError``. ``reset(options={"config": {...}})``
-    reconfigures, like highway-env.
+    reconfigures, like highway-env. highway-env's ``observation`` and ``action`` dicts choose
+    the types (the paper's by default; in ``crosswalk-v0`` also highway-env's ``Kinematics``,
+    ``OccupancyGrid``, ``GrayscaleObservation``, ``TimeToCollision`` and ``ContinuousAction``
+    with ``lateral: False``); ``duration`` is ``timeout``; ``simulation_frequency`` is an
+    integer multiple of ``policy_frequency``.
 
     ## Version history
     * v0: initial release (infos of fixed types: -1.0 and -1 where earlier builds gave None).
@@ -154,7 +157,7 @@ class CrosswalkEnv(AbstractEnv):
             )
         merged = {**(defaults or {}), **(config or {})}
         check_keys(merged)
-        self._spaces_for: str | None = None
+        self._spaces_for: tuple[str, str, str] | None = None
         self.av: AutonomousVehicle
         self.pedestrian: Pedestrian
         self.street: StreetGeometry
@@ -181,6 +184,7 @@ class CrosswalkEnv(AbstractEnv):
             validate_config(config)
             # numpy scalars (np.float32(0.2)) are kept as Python numbers
             config = {k: v.item() if isinstance(v, np.generic) else v for k, v in config.items()}
+            config = self._same_duration(config)
             candidate = {**self.config, **config}
             validate_config(candidate)
             self.config = candidate
@@ -190,6 +194,23 @@ class CrosswalkEnv(AbstractEnv):
             # a window plays at render_fps, one frame per 0.1 s step, as Gymnasium expects
             self.config["real_time_rendering"] = self.render_mode == "human"
 
+    def _same_duration(self, config: dict[str, Any]) -> dict[str, Any]:
+        """``duration`` (highway-env's name) and ``timeout`` are one key: set either, both
+        change. Given both, the one that differs from the current value wins; both changed
+        to different values is an error."""
+        if "duration" not in config and "timeout" not in config:
+            return config
+        duration = config.get("duration", config.get("timeout"))
+        timeout = config.get("timeout", duration)
+        if duration != timeout:
+            if duration != self.config["duration"] and timeout != self.config["timeout"]:
+                raise ValueError(
+                    "Configuration keys 'duration' and 'timeout' are one key (highway-env's "
+                    f"name and the scenario's); got {duration!r} and {timeout!r}."
+                )
+            timeout = duration if duration != self.config["duration"] else timeout
+        return {**config, "duration": timeout, "timeout": timeout}
+
     def update_metadata(self, video_real_time_ratio: int = 1) -> None:
         # Real time by default: one rendered frame per 0.1 s step.
         self.metadata = {
@@ -198,29 +219,27 @@ class CrosswalkEnv(AbstractEnv):
         }
 
     def define_spaces(self) -> None:
-        """Set the action and observation types of the controlled agent(s).
+        """Set the action and observation types of the controlled agent(s), from the
+        ``observation`` and ``action`` keys (highway-env's contract).
 
-        The spaces are rebuilt only when ``controlled`` changes, so a seeded
-        ``action_space`` keeps its generator across resets.
+        The spaces are rebuilt only when ``controlled``, ``observation`` or ``action``
+        changes, so a seeded ``action_space`` keeps its generator across resets.
         """
-        controlled = self.config["controlled"]
-        if controlled == self._spaces_for:
+        config = self.config
+        controlled = config["controlled"]
+        key = (controlled, repr(config["observation"]), repr(config["action"]))
+        if key == self._spaces_for:
             return
         # Both agents' action types exist whoever is controlled: step() applies the rule
         # policies' actions through them too.
         self._action_types = (AVAccelerationAction(self), PedestrianWalkAction(self))
-        if controlled == "av":
-            self.action_type = AVAccelerationAction(self)
-            self.observation_type = CrosswalkObservation(self, "av")
-        elif controlled == "pedestrian":
-            self.action_type = PedestrianWalkAction(self)
-            self.observation_type = CrosswalkObservation(self, "pedestrian")
-        else:
-            self.action_type = CrosswalkMultiAgentAction(self)
-            self.observation_type = CrosswalkMultiAgentObservation(self)
+        self.action_type = make_action_type(self, controlled, config["action"])
+        self.observation_type = make_observation_type(self, controlled, config["observation"])
+        self._continuous = isinstance(self.action_type, ContinuousAction)
+        self._paper_observation = config["observation"]["type"] == CROSSWALK_OBSERVATION
         self.action_space = self.action_type.space()
         self.observation_space = self.observation_type.space()
-        self._spaces_for = controlled
+        self._spaces_for = key
 
     # ----------------------------------------------------------------- episode
 
@@ -243,6 +262,7 @@ class CrosswalkEnv(AbstractEnv):
         self.steps = 0
         self.done = False
         self._reset()
+        reset_observation_type(self.observation_type)
         obs = self.observation_type.observe()
         info = self._info(obs, None)
         if self.render_mode == "human":
@@ -265,6 +285,7 @@ class CrosswalkEnv(AbstractEnv):
             av_goal_distance=config["av_goal_distance"],
         )
         self.road = self.street.make_road(np_random=rng)
+        self.road.record_history = config["show_trajectories"]
         self.side = side
         self.av = AutonomousVehicle(
             self.road, [self.street.crossing_x - ttc_init * speed, self.street.av_lane_y], speed
@@ -285,6 +306,8 @@ class CrosswalkEnv(AbstractEnv):
         }[config["controlled"]]
 
         self._dt = 1.0 / config["policy_frequency"]
+        self._sim_dt = 1.0 / config["simulation_frequency"]
+        self._frames = config["simulation_frequency"] // config["policy_frequency"]
         self._timeout_steps = int(round(config["timeout"] * config["policy_frequency"]))
         self._speed_limit = config["speed_limit"] / 3.6
         self._scale = np.asarray(config["observation_scale"], dtype=np.float64)
@@ -297,7 +320,8 @@ class CrosswalkEnv(AbstractEnv):
         self.collision = False
         self.av_time_to_goal: float | None = None
         self.pedestrian_time_to_goal: float | None = None
-        self.last_actions: dict[str, int | None] = {"av": None, "pedestrian": None}
+        # an AVAction index, or a ContinuousAction's acceleration [m/s^2]
+        self.last_actions: dict[str, int | float | None] = {"av": None, "pedestrian": None}
         self._last_rewards = (0.0, 0.0)
         self._observe_all()
 
@@ -357,7 +381,8 @@ class CrosswalkEnv(AbstractEnv):
     # ----------------------------------------------------------------- dynamics
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        """Advance 0.1 s: both agents act, highway-env's road integrates, then the checks."""
+        """Advance one decision (0.1 s): both agents act, then highway-env's road integrates
+        ``simulation_frequency / policy_frequency`` steps, each followed by the checks."""
         if self.road is None:
             raise RuntimeError("Call reset() before step().")
         if self.done:
@@ -365,31 +390,28 @@ class CrosswalkEnv(AbstractEnv):
         av_action, ped_action = self._joint_action(action)
         av, ped = self.av, self.pedestrian
         av_active, ped_active = not av.arrived, not ped.arrived
-        self.last_actions = {"av": av_action, "pedestrian": ped_action}
-        if av_action is not None:
+        self.last_actions = {"av": None, "pedestrian": ped_action}
+        if isinstance(av_action, np.ndarray):  # a ContinuousAction
+            self.action_type.act(av_action)  # highway-env's mapping onto the range
+            self.last_actions["av"] = float(av.action["acceleration"])
+        elif av_action is not None:
             self._av_action_type.act(av_action)
+            self.last_actions["av"] = av_action
         if ped_action is not None:
             self._ped_action_type.act(ped_action)
         speeding = av_active and av.speed > self._speed_limit
 
-        self.road.step(self._dt)
         self.steps += 1
         self.time = self.steps * self._dt
-
-        self.collision = self.street.on_carriageway(ped.position[1]) and is_collision(
-            av.position, ped.position, self.config["collision_margin"], av.LENGTH, av.WIDTH
-        )
-        if self.collision:
-            av.crashed = ped.crashed = True
-        else:
-            if av_active and av.position[0] >= self.street.av_goal_x:
-                av.arrived = True
-                av.speed = 0.0
-                self.av_time_to_goal = self.time
-            if ped_active and ped.crossing_direction * (ped.position[1] - ped.goal_y) >= 0.0:
-                ped.arrived = True
-                ped.set_walking(False)
-                self.pedestrian_time_to_goal = self.time
+        for _ in range(self._frames):
+            self.road.step(self._sim_dt)
+            self._check_events()
+            if self.collision:
+                break
+        if not self._paper_observation:
+            # highway-env's TTC grid reads the lane each road user is in
+            lane = int(ped.position[1] >= self.street.lane_width)  # lane 1: the AV's
+            ped.lane_index = (*av.lane_index[:2], lane)
 
         config = self.config
         av_reward = ped_reward = 0.0
@@ -416,6 +438,25 @@ class CrosswalkEnv(AbstractEnv):
             self.render()
         return obs, self._reward(action), terminated, truncated, info
 
+    def _check_events(self) -> None:
+        """After an integration step: the collision test, else the arrivals (an arrival's
+        time is that of the decision step it happens in)."""
+        av, ped = self.av, self.pedestrian
+        self.collision = self.street.on_carriageway(ped.position[1]) and is_collision(
+            av.position, ped.position, self.config["collision_margin"], av.LENGTH, av.WIDTH
+        )
+        if self.collision:
+            av.crashed = ped.crashed = True
+            return
+        if not av.arrived and av.position[0] >= self.street.av_goal_x:
+            av.arrived = True
+            av.speed = 0.0
+            self.av_time_to_goal = self.time
+        if not ped.arrived and ped.crossing_direction * (ped.position[1] - ped.goal_y) >= 0.0:
+            ped.arrived = True
+            ped.set_walking(False)
+            self.pedestrian_time_to_goal = self.time
+
     @property
     def _av_action_type(self) -> AVAccelerationAction:
         return self._action_types[0]
@@ -424,7 +465,7 @@ class CrosswalkEnv(AbstractEnv):
     def _ped_action_type(self) -> PedestrianWalkAction:
         return self._action_types[1]
 
-    def _joint_action(self, action: Any) -> tuple[int | None, int | None]:
+    def _joint_action(self, action: Any) -> tuple[int | np.ndarray | None, int | None]:
         """(AV action, pedestrian action): the controlled agents' from ``action``, the others'
         from their policies, which act on their own observation of the current state."""
         controlled = self.config["controlled"]
@@ -440,8 +481,15 @@ class CrosswalkEnv(AbstractEnv):
         else:
             ped_action = action
             av_action = self._policy_action("av")
+        checked_av: int | np.ndarray | None = None
+        if not self.av.arrived:
+            checked_av = (
+                checked_continuous_action(av_action)
+                if self._continuous
+                else self._checked_action(av_action, len(AVAction), "AV")
+            )
         return (
-            self._checked_action(av_action, len(AVAction), "AV") if not self.av.arrived else None,
+            checked_av,
             self._checked_action(ped_action, len(PedestrianAction), "pedestrian")
             if not self.pedestrian.arrived
             else None,
@@ -506,9 +554,13 @@ class CrosswalkEnv(AbstractEnv):
         infos."""
         av = self.av
 
-        def acted(agent: str) -> int:
+        def acted(agent: str) -> int | float:
             taken = self.last_actions[agent]
-            return NO_ACTION if taken is None else int(taken)
+            if isinstance(taken, float):  # a ContinuousAction's acceleration
+                return taken
+            if taken is None:  # NaN for a ContinuousAction, whose -1 is an acceleration
+                return float("nan") if agent == "av" and self._continuous else NO_ACTION
+            return int(taken)
 
         def known(time: float | None) -> float:
             # -1, not NaN: Gymnasium's and PettingZoo's checkers compare infos with ==

@@ -12,12 +12,19 @@ noised); learners get z divided by fixed constants (``observation_scale`` in the
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from enum import IntEnum
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from gymnasium import spaces
-from highway_env.envs.common.observation import ObservationType
+from highway_env.envs.common.observation import (
+    GrayscaleObservation,
+    ObservationType,
+    observation_factory,
+)
+
+from highway_crosswalk.envs.config import CROSSWALK_OBSERVATION, OBSERVATION_TYPES
 
 if TYPE_CHECKING:
     from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
@@ -110,3 +117,49 @@ class CrosswalkMultiAgentObservation(ObservationType):
 
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
         return self.env.observe_agent("av"), self.env.observe_agent("pedestrian")
+
+
+#: What the scenario gives highway-env's ``GrayscaleObservation`` where its config is silent:
+#: it has no defaults of its own, and the scene's ``scaling = None`` (fit the crossing) means
+#: nothing to highway-env's viewer. 128 x 64 px at 2 px/m shows 64 m x 32 m around the AV.
+GRAYSCALE_DEFAULTS: dict[str, Any] = {
+    "observation_shape": (128, 64),
+    "stack_size": 4,
+    "weights": (0.2989, 0.5870, 0.1140),
+    "scaling": 2.0,
+}
+
+
+def make_observation_type(
+    env: CrosswalkEnv, controlled: str, config: Mapping[str, Any]
+) -> ObservationType:
+    """The observation type that ``config`` (the ``observation`` key) names.
+
+    The paper's for any ``controlled``; highway-env's own types through its
+    ``observation_factory``, observed by the AV (``controlled='av'``).
+    """
+    kind = config.get("type")
+    if kind == CROSSWALK_OBSERVATION:
+        if controlled == "both":
+            return CrosswalkMultiAgentObservation(env)
+        return CrosswalkObservation(env, controlled)
+    if kind not in OBSERVATION_TYPES:
+        raise ValueError(f"Unknown observation type {kind!r}; allowed: {list(OBSERVATION_TYPES)}.")
+    if controlled != "av":
+        raise ValueError(f"Observation type {kind!r} needs controlled='av'; got {controlled!r}.")
+    arguments = dict(config)
+    if kind == "GrayscaleObservation":
+        from highway_crosswalk.envs.rendering import use_offscreen_driver
+
+        use_offscreen_driver()
+        arguments = {**GRAYSCALE_DEFAULTS, **arguments}
+        if arguments["scaling"] is None:
+            arguments["scaling"] = env.config["scaling"] or GRAYSCALE_DEFAULTS["scaling"]
+    return observation_factory(env, arguments)
+
+
+def reset_observation_type(observation_type: ObservationType) -> None:
+    """Forget what an observation type carries over from the last episode (its frame stack),
+    as highway-env's own reset, which builds the type anew, does."""
+    if isinstance(observation_type, GrayscaleObservation):
+        observation_type.obs = np.zeros_like(observation_type.obs)  # never the one returned

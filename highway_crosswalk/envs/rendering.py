@@ -124,19 +124,20 @@ class _AVGraphics(VehicleGraphics):
 _DISPLAY_VARIABLES = ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER")
 
 
+def use_offscreen_driver() -> None:
+    """With no screen and no driver asked for, use SDL's own offscreen driver, rather than SDL
+    probing X11 and Wayland and printing "XDG_RUNTIME_DIR is invalid or not set" on every
+    offscreen render (offscreen viewers draw on plain surfaces either way)."""
+    if not any(os.environ.get(key) for key in _DISPLAY_VARIABLES) and not pygame.display.get_init():
+        os.environ["SDL_VIDEODRIVER"] = "offscreen"
+
+
 class CrosswalkViewer(EnvViewer):
     """highway-env's viewer for the crosswalk scene (see the module docstring)."""
 
     def __init__(self, env: CrosswalkEnv, config: dict | None = None) -> None:
-        if (
-            (config or env.config)["offscreen_rendering"]
-            and not any(os.environ.get(key) for key in _DISPLAY_VARIABLES)
-            and not pygame.display.get_init()
-        ):
-            # No screen and no driver asked for: SDL's own offscreen driver, rather than SDL
-            # probing X11 and Wayland and printing "XDG_RUNTIME_DIR is invalid or not set"
-            # on every offscreen render (the viewer draws on plain surfaces either way).
-            os.environ["SDL_VIDEODRIVER"] = "offscreen"
+        if (config or env.config)["offscreen_rendering"]:
+            use_offscreen_driver()
         super().__init__(env, config)
         self.env: CrosswalkEnv = env
         # highway-env disables all drawing when SDL's video driver is the dummy one, which
@@ -329,6 +330,24 @@ class CrosswalkViewer(EnvViewer):
         if ped.crashed:
             pygame.draw.circle(surface, CRASH_COLOR, (cx, cy), round(0.8 * shoulders), 2)
 
+    def _draw_trajectories(self, surface: WorldSurface) -> None:
+        """The road users' recent states, as highway-env's ``show_trajectories`` draws them:
+        3 a second over the last 2 s, the AV as faded cars, the pedestrian as dots."""
+        env = self.env
+        frequency = env.config["simulation_frequency"]
+        every = max(1, round(frequency / 3))
+        for vehicle in env.road.vehicles:
+            if isinstance(vehicle, Pedestrian):
+                radius = max(2, surface.pix(0.2))
+                for past in list(vehicle.history)[: 2 * frequency : every]:
+                    pygame.draw.circle(
+                        surface, PEDESTRIAN_COLOR, surface.vec2pix(past.position), radius, 1
+                    )
+            else:
+                _AVGraphics.display_history(
+                    vehicle, surface, simulation=frequency, offscreen=self.offscreen
+                )
+
     # ----------------------------------------------------------------- HUD
 
     def _ensure_fonts(self) -> tuple[pygame.font.Font, pygame.font.Font]:
@@ -352,7 +371,11 @@ class CrosswalkViewer(EnvViewer):
         ttc = time_to_collision(street.crossing_x, av.position[0], av.speed, env.config["ttc_max"])
         av_action = env.last_actions.get("av")
         ped_action = env.last_actions.get("pedestrian")
-        accel = "-" if av_action is None else f"{AV_ACCELERATIONS[int(av_action)]:+.1f} m/s^2"
+        if av_action is None:
+            accel = "-"
+        else:  # an AVAction index, or a continuous action's acceleration
+            value = AV_ACCELERATIONS[av_action] if isinstance(av_action, int) else av_action
+            accel = f"{value:+.1f} m/s^2"
         if ped.arrived:
             walk = "arrived"
         elif ped_action is None:
@@ -416,6 +439,8 @@ class CrosswalkViewer(EnvViewer):
 
         for obj in env.road.objects:
             RoadObjectGraphics.display(obj, surface, offscreen=self.offscreen)
+        if env.config["show_trajectories"]:
+            self._draw_trajectories(surface)
         pedestrians = []
         for vehicle in env.road.vehicles:
             if isinstance(vehicle, Pedestrian):
@@ -435,7 +460,7 @@ class CrosswalkViewer(EnvViewer):
         if not self.offscreen:
             self.screen.blit(surface, (0, 0))
             if env.config["real_time_rendering"]:
-                self.clock.tick(env.config["simulation_frequency"])
+                self.clock.tick(env.config["policy_frequency"])  # one frame per decision
             pygame.display.flip()
         if self.SAVE_IMAGES and self.directory:
             pygame.image.save(surface, str(self.directory / f"highway-env_{self.frame}.png"))

@@ -8,6 +8,8 @@ off for both (``check_collisions = False``).
 
 from __future__ import annotations
 
+import copy
+from collections import deque
 from collections.abc import Sequence
 
 import numpy as np
@@ -26,6 +28,12 @@ class AutonomousVehicle(Vehicle):
     LENGTH = 5.0  # [m] highway-env's default car length
     WIDTH = 2.0  # [m] highway-env's default car width
     speed: float  # [m/s]
+    #: Speeds at which highway-env's ``TimeToCollision`` observation evaluates the AV [m/s]:
+    #: 0 to 15 m/s (54 km/h, above the speed limit), 2.5 m/s apart. Only that observation
+    #: reads them (as it reads an ``MDPVehicle``'s); the AV's dynamics ignore them.
+    target_speeds = np.linspace(0.0, 15.0, 7)
+    #: No planned route: the AV drives one straight road (highway-env's TTC grid reads it).
+    route = None
 
     def __init__(self, road: Road, position: Sequence[float], speed: float) -> None:
         super().__init__(road, position, heading=0.0, speed=speed)
@@ -53,7 +61,17 @@ class AutonomousVehicle(Vehicle):
     def on_state_update(self) -> None:
         # The street is straight and the AV never steers: it stays in its lane, so
         # highway-env's closest-lane search (3/4 of the step's cost) is skipped.
-        pass
+        if self.road.record_history:
+            self.history.appendleft(Vehicle.create_from(self))
+
+    @property
+    def speed_index(self) -> int:
+        """Index of the entry of :attr:`target_speeds` closest to the current speed."""
+        return int(np.argmin(np.abs(self.target_speeds - self.speed)))
+
+    def index_to_speed(self, index: int) -> float:
+        """The entry ``index`` of :attr:`target_speeds` [m/s]."""
+        return float(self.target_speeds[index])
 
 
 class Pedestrian(RoadObject):
@@ -87,6 +105,8 @@ class Pedestrian(RoadObject):
         """Whether the last action was ``walk``."""
         self.arrived = False
         """Whether the pedestrian has reached the far sidewalk; it then stands still."""
+        self.history: deque[Pedestrian] = deque(maxlen=Vehicle.HISTORY_SIZE)
+        """Past states, most recent first, recorded while ``road.record_history`` is set."""
 
     def set_walking(self, walking: bool) -> None:
         """``walk`` sets the speed to v_walk for the next step, ``wait`` sets it to 0."""
@@ -101,6 +121,11 @@ class Pedestrian(RoadObject):
         if self.arrived:
             return
         self.position[1] += self.crossing_direction * self.speed * dt
+        if self.road.record_history:
+            past = copy.copy(self)
+            past.position = self.position.copy()
+            past.history = deque(maxlen=0)
+            self.history.appendleft(past)
 
     @property
     def remaining_distance(self) -> float:
