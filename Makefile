@@ -12,6 +12,7 @@ $(STAMP): pyproject.toml
 	# torch first and pinned: 2.13.0 is the CPU build on this project's machines;
 	# an unpinned torch would pull a CUDA build of several GB.
 	$(BIN)/python -m pip install --quiet torch==2.13.0
+	# dev: the test and docs tools and the extras the demo and tests use (see pyproject.toml)
 	$(BIN)/python -m pip install --quiet -e ".[dev]"
 	touch $(STAMP)
 

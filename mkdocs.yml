@@ -41,6 +41,7 @@ nav:
       - Play an agent yourself: tutorials/play.md
       - Run a sweep (local and Ray): tutorials/sweep.md
       - Search the hyperparameters: tutorials/tune.md
+      - Train with rl-zoo3: tutorials/rl-zoo3.md
       - The PettingZoo API: tutorials/pettingzoo.md
       - Your own pedestrian policy: tutorials/custom-pedestrian.md
   - Reproduction: reproduction.md

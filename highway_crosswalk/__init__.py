@@ -58,7 +58,12 @@ def parallel_env(**config):  # noqa: ANN201 - the PettingZoo factory convention
 
     Keyword arguments are configuration keys (see :mod:`highway_crosswalk.envs.config`), plus
     ``render_mode``.
+
+    :raises MissingExtra: where PettingZoo is not installed (the ``marl`` extra).
     """
+    from highway_crosswalk.common.extras import require
+
+    require("pettingzoo", "marl", "the PettingZoo multi-agent env")
     from highway_crosswalk.envs.parallel_env import CrosswalkParallelEnv
 
     render_mode = config.pop("render_mode", None)

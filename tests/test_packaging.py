@@ -1,4 +1,4 @@
-"""The wheel: its license, metadata and package data."""
+"""The wheel: its license, metadata (the core dependencies and the extras) and package data."""
 
 from __future__ import annotations
 
@@ -28,5 +28,11 @@ def test_the_wheel_carries_its_license_and_metadata(tmp_path: Path) -> None:
         line.startswith("Classifier: Programming Language :: Python :: 3.11") for line in lines
     )
     assert "highway_crosswalk/py.typed" in names
+    assert "highway_crosswalk/agents/rl_zoo3_dqn.yml" in names  # rl-zoo3's -conf file
+    extras = {line.split(": ", 1)[1] for line in lines if line.startswith("Provides-Extra: ")}
+    assert {"marl", "plots", "tensorboard", "tune", "ray", "zoo", "all", "dev"} <= extras
+    core = [line for line in lines if line.startswith("Requires-Dist: ") and "extra ==" not in line]
+    for optional in ("pettingzoo", "tensorboard", "optuna", "ray", "rl-zoo3", "matplotlib"):
+        assert not any(line.split()[1].startswith(optional) for line in core), optional
     assert any(n.startswith("highway_crosswalk/agents/pretrained_runs/") and n.endswith(".zip")
                for n in names)  # fmt: skip

@@ -5,7 +5,8 @@ and sets ``func``, the function that runs it and returns the exit code; :data:`C
 them in the order ``--help`` shows. A new command is a new module and one entry in the list.
 
 Bad input (a negative noise, an unknown setting, a missing model) ends with a one-line error on
-stderr and exit code 2, argparse's convention, never with a traceback.
+stderr and exit code 2, argparse's convention, never with a traceback; so does a command whose
+optional dependency is not installed (the message names the extra to install).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from highway_crosswalk.cli import (
     video,
 )
 from highway_crosswalk.cli.common import AddCommand, Parser, UsageError
+from highway_crosswalk.common.extras import MissingExtra
 
 #: The commands' ``add`` functions, in the order ``--help`` lists them.
 COMMANDS: list[AddCommand] = [
@@ -71,7 +73,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     where = f"{parser.prog} {args.command}"
     try:
         return int(args.func(args))
-    except UsageError as err:
+    except (UsageError, MissingExtra) as err:  # bad input, or a feature's extra not installed
         message = " ".join(str(err).split())  # one line, whatever the message held
         print(f"{where}: error: {message}", file=sys.stderr)
         return 2

@@ -188,9 +188,12 @@ def hyperparameters_from_args(args: argparse.Namespace) -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     """Train for parsed ``args``; prints where the run went and its evaluation."""
+    from highway_crosswalk.common.extras import require
     from highway_crosswalk.common.locks import DirectoryInUse
     from highway_crosswalk.training.sb3 import train
 
+    if not args.no_tensorboard:
+        require("tensorboard", "tensorboard", "TensorBoard logs", "or pass --no-tensorboard")
     try:
         with input_errors((ValueError, FileNotFoundError, DirectoryInUse)):
             result = train(

@@ -20,7 +20,12 @@ import os
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+from highway_crosswalk.common.extras import missing
+
+try:
+    import matplotlib
+except ModuleNotFoundError as error:
+    raise missing("plots", "the analysis figures") from error
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402

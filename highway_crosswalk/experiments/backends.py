@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any
 
+from highway_crosswalk.common.extras import require
 from highway_crosswalk.common.interrupts import deferred_interrupt
 from highway_crosswalk.experiments.results import INTERRUPTED, failed_record
 
@@ -113,14 +114,9 @@ def run_on_ray(
     """Run each job with ``run`` as a Ray task of one CPU; a lost task fails its run only.
 
     :param ray_address: the cluster to join; None starts a local Ray with ``workers`` CPUs.
-    :raises RuntimeError: where Ray is not installed.
+    :raises MissingExtra: where Ray is not installed (the ``ray`` extra).
     """
-    try:
-        import ray
-    except ImportError as error:
-        raise RuntimeError(
-            "The Ray backend needs Ray: pip install 'highway-crosswalk[ray]'."
-        ) from error
+    ray = require("ray", "ray", "the sweep's Ray backend (--backend ray)")
     started_here = not ray.is_initialized()
     if started_here:
         if ray_address:

@@ -15,10 +15,9 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from highway_crosswalk.agents.pretrained import list_pretrained, pretrained_path
 from highway_crosswalk.envs.settings import PAPER_AV_NOISE
@@ -34,6 +33,9 @@ from highway_crosswalk.experiments.plotting import (
     set_rate_scale,
     wilson_interval,
 )
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 #: The noise levels the demo compares.
 DEMO_PED_NOISES = (0.0, 0.3)

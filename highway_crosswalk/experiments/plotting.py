@@ -22,7 +22,12 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+from highway_crosswalk.common.extras import missing
+
+try:
+    import matplotlib
+except ModuleNotFoundError as error:
+    raise missing("plots", "figures") from error
 
 matplotlib.use("Agg")  # files only: no display needed, and no GUI backend in workers
 import matplotlib.pyplot as plt  # noqa: E402

@@ -22,12 +22,17 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from optuna.distributions import (
-    BaseDistribution,
-    CategoricalDistribution,
-    FloatDistribution,
-    IntDistribution,
-)
+from highway_crosswalk.common.extras import missing
+
+try:
+    from optuna.distributions import (
+        BaseDistribution,
+        CategoricalDistribution,
+        FloatDistribution,
+        IntDistribution,
+    )
+except ModuleNotFoundError as error:
+    raise missing("tune", "the hyperparameter search (highway-crosswalk tune)") from error
 
 from highway_crosswalk.agents.hyperparams import DEFAULTS, NET_ARCH, check_hyperparams
 from highway_crosswalk.envs.actions import ACTIONS_BY_AGENT

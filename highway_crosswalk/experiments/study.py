@@ -8,8 +8,13 @@ from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-import optuna
-from optuna.trial import TrialState
+from highway_crosswalk.common.extras import missing
+
+try:
+    import optuna
+    from optuna.trial import TrialState
+except ModuleNotFoundError as error:
+    raise missing("tune", "the hyperparameter search (highway-crosswalk tune)") from error
 
 from highway_crosswalk.common.checks import (
     check_choice,

@@ -39,6 +39,7 @@ from typing import Any
 from tqdm.auto import tqdm
 
 from highway_crosswalk.common.checks import check_choice, check_positive_int
+from highway_crosswalk.common.extras import require
 from highway_crosswalk.common.files import package_versions, read_json, write_json
 from highway_crosswalk.common.locks import exclusive
 from highway_crosswalk.common.rundir import RunDir
@@ -344,11 +345,21 @@ def run_sweep(
         started with.
     :raises KeyboardInterrupt: after Ctrl-C, once the running jobs have checkpointed and the
         interrupted runs are recorded.
+    :raises MissingExtra: for the Ray backend without Ray, or SB3 runs without TensorBoard.
     """
     check_choice("backend", backend, BACKENDS)
     check_choice("device", device, FLEET_DEVICES)
     workers = check_positive_int("workers", workers if workers is not None else os.cpu_count() or 1)
     slots = None if slots is None else check_positive_int("slots", slots)
+    # the extras the runs need, before the sweep directory is touched
+    if backend == "ray":
+        require("ray", "ray", "the sweep's Ray backend (--backend ray)")
+    sb3_logs = any(
+        s.trains and s.trainer == "sb3" and dict(s.train_options).get("tensorboard", True)
+        for s in specs
+    )
+    if sb3_logs:
+        require("tensorboard", "tensorboard", "the SB3 trainer's TensorBoard logs")
     out = Path(out)
     with exclusive(out, "a sweep"):  # one process per sweep directory
         return _sweep(specs, out, workers, backend, ray_address, progress, run, device, slots)

@@ -37,10 +37,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import optuna
 from filelock import FileLock, Timeout
-from optuna.trial import TrialState
 from tqdm.auto import tqdm
+
+from highway_crosswalk.common.extras import missing
+
+try:
+    import optuna
+    from optuna.trial import TrialState
+except ModuleNotFoundError as error:
+    raise missing("tune", "the hyperparameter search (highway-crosswalk tune)") from error
 
 from highway_crosswalk.common.checks import (
     check_choice,

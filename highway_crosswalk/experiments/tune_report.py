@@ -16,8 +16,13 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-import optuna
-from optuna.trial import TrialState
+from highway_crosswalk.common.extras import missing, require
+
+try:
+    import optuna
+    from optuna.trial import TrialState
+except ModuleNotFoundError as error:
+    raise missing("tune", "the hyperparameter search (highway-crosswalk tune)") from error
 
 from highway_crosswalk.common.files import atomic_path, read_json, write_json
 from highway_crosswalk.experiments.study import best_trial, trial_dir
@@ -51,8 +56,7 @@ def trial_rows(study: optuna.Study) -> list[dict[str, Any]]:
 
 def _figure(path: Path, plot: Any, study: optuna.Study) -> str | None:
     """Save one Optuna matplotlib plot; returns why not, or None."""
-    import matplotlib
-
+    matplotlib = require("matplotlib", "plots", "the study's figures")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 

@@ -39,6 +39,7 @@ from tqdm.auto import tqdm
 from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.agents.hyperparams import resolve_hyperparams
 from highway_crosswalk.common.checks import check_choice, check_int, check_positive_int
+from highway_crosswalk.common.extras import require
 from highway_crosswalk.common.files import write_json
 from highway_crosswalk.common.interrupts import deferred_interrupt
 from highway_crosswalk.common.locks import exclusive
@@ -220,7 +221,8 @@ def train(
         0 skips it and writes no eval.json).
     :param torch_threads: ``torch.set_num_threads`` for the run (default 1: small MLPs are not
         faster on more threads, and one thread makes runs reproducible); None leaves it.
-    :param tensorboard: write TensorBoard logs to RUN/tensorboard (default True).
+    :param tensorboard: write TensorBoard logs to RUN/tensorboard (default True; needs the
+        ``tensorboard`` extra).
     :param callback: called after every episode with (episodes done, records by agent);
         returning False stops the run there without a final checkpoint, like an interruption.
     :param select: which models the run keeps and evaluates: 'final' (default, the paper's),
@@ -235,7 +237,10 @@ def train(
     :param hyperparams: :class:`CrosswalkDQN` arguments for every learner (e.g. ``gamma=0.95``);
         see :data:`highway_crosswalk.agents.hyperparams.DEFAULTS`.
     :raises ValueError: for a bad argument or a run directory that must not be touched.
+    :raises MissingExtra: with ``tensorboard=True`` where TensorBoard is not installed.
     """
+    if tensorboard:
+        require("tensorboard", "tensorboard", "TensorBoard logs", "or pass tensorboard=False")
     setting = setting if isinstance(setting, Setting) else get_setting(setting)
     ped_noise, av_noise, seed = check_run_arguments(ped_noise, av_noise, seed)
     episodes = check_positive_int("episodes", episodes)
