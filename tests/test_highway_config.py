@@ -213,3 +213,35 @@ def test_show_trajectories_draws_the_history():
         assert len(env.unwrapped.av.history) == (15 if show else 0)
         assert frames[show].std() > 0  # not blank
     assert not np.array_equal(frames[False], frames[True])
+
+
+#: What an env pickled before highway-env's configuration keys lacked (a fleet checkpoint of
+#: that version holds its envs mid-episode).
+_NEW_CONFIG_KEYS = ("observation", "action", "duration", "show_trajectories")
+_NEW_STATE = ("_continuous", "_paper_observation", "_sim_dt", "_frames")
+
+
+@pytest.mark.parametrize("controlled", ["av", "both"])
+def test_an_env_pickled_before_the_configuration_keys_plays_on_as_it_would(controlled) -> None:
+    import pickle
+
+    env = CrosswalkEnv(config={"controlled": controlled, "pedestrian_noise": 0.2})
+    env.reset(seed=3)
+    action = AVAction.ACCELERATE_SOFT if controlled == "av" else (AVAction.ACCELERATE_SOFT, 0)
+    for _ in range(5):
+        env.step(action)
+    current = pickle.loads(pickle.dumps(env))
+    old = pickle.loads(pickle.dumps(env))
+    for key in _NEW_CONFIG_KEYS:
+        del old.config[key]
+    for name in _NEW_STATE:
+        del old.__dict__[name]
+    old._spaces_for = controlled  # the earlier key: `controlled` alone
+    upgraded = pickle.loads(pickle.dumps(old))
+    assert set(_NEW_CONFIG_KEYS) <= set(upgraded.config)
+    for _ in range(200):  # on past the episode's end and through a reset
+        a, b = current.step(action), upgraded.step(action)
+        np.testing.assert_array_equal(a[0], b[0])
+        assert a[1:4] == b[1:4]
+        if a[2] or a[3]:
+            np.testing.assert_array_equal(current.reset(seed=4)[0], upgraded.reset(seed=4)[0])

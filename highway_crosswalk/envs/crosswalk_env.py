@@ -218,6 +218,29 @@ class CrosswalkEnv(AbstractEnv):
             "render_fps": video_real_time_ratio * self.config["policy_frequency"],
         }
 
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Unpickle; an env pickled before highway-env's observation, action, duration and
+        simulation-frequency keys (a fleet checkpoint's env, mid-episode) gets their defaults,
+        which are what it ran with."""
+        self.__dict__.update(state)
+        config = self.config
+        for key, value in self.default_config().items():
+            config.setdefault(key, value)
+        if isinstance(self._spaces_for, str):  # keyed by `controlled` alone then
+            self._spaces_for = (
+                self._spaces_for,
+                repr(config["observation"]),
+                repr(config["action"]),
+            )
+        state_defaults = {
+            "_continuous": False,
+            "_paper_observation": True,
+            "_sim_dt": 1.0 / config["policy_frequency"],
+            "_frames": 1,
+        }
+        for name, value in state_defaults.items():
+            self.__dict__.setdefault(name, value)
+
     def define_spaces(self) -> None:
         """Set the action and observation types of the controlled agent(s), from the
         ``observation`` and ``action`` keys (highway-env's contract).
