@@ -348,6 +348,21 @@ def timeouts(out: Path, episodes: int, snapshot: int | None = None) -> None:
     (out / name).write_text(json.dumps(summary, indent=2), encoding="utf-8")
 
 
+def _evaluated_like_the_run(config: dict, models: dict, episodes: int):
+    """``models`` (learners by agent) evaluated as the run's final evaluation is: its
+    setting and noises, ``episodes`` episodes from its evaluation seed, eta = 0.5 m."""
+    return evaluate(
+        config["setting"],
+        ped_noise=config["ped_noise"],
+        av_noise=config["av_noise"],
+        episodes=episodes,
+        seed=config["seeds"]["evaluation"],
+        av_model=models.get("av"),
+        ped_model=models.get("pedestrian"),
+        progress=False,
+    )
+
+
 #: Bins of the true TTC [s] at which the pedestrian first chose to walk, for the collisions.
 #: Under about 1 s an AV at 30-50 km/h can no longer stop before the crossing line (its
 #: hardest brake, -9.8 m/s^2, after one 0.1 s decision); 3 s is the rule pedestrian's gap.
@@ -366,16 +381,7 @@ def collisions(out: Path, episodes: int) -> None:
         models = _run_models(run_dir, [None])
         if models is None:
             continue
-        result = evaluate(
-            config["setting"],
-            ped_noise=config["ped_noise"],
-            av_noise=config["av_noise"],
-            episodes=episodes,
-            seed=config["seeds"]["evaluation"],
-            av_model=models.get("av"),
-            ped_model=models.get("pedestrian"),
-            progress=False,
-        )
+        result = _evaluated_like_the_run(config, models, episodes)
         hit = np.asarray(result.collided, dtype=bool)
         ttc = np.asarray(result.walk_ttc)[hit]
         sides = np.asarray(result.sides)[hit]
@@ -437,16 +443,7 @@ def averaged(out: Path, snapshots: Sequence[int], episodes: int) -> None:
             models = _run_models(run_dir, points)
             if models is None:
                 break
-            result = evaluate(
-                config["setting"],
-                ped_noise=config["ped_noise"],
-                av_noise=config["av_noise"],
-                episodes=episodes,
-                seed=config["seeds"]["evaluation"],
-                av_model=models.get("av"),
-                ped_model=models.get("pedestrian"),
-                progress=False,
-            ).to_dict()
+            result = _evaluated_like_the_run(config, models, episodes).to_dict()
             rows.append(
                 {
                     "run": run_dir.name,
