@@ -5,12 +5,12 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
 import shutil
 
 import numpy as np
 import pytest
 import torch as th
+from fleet_helpers import TINY, assert_logs_match, read_log
 from gymnasium import spaces
 from stable_baselines3.common.utils import polyak_update
 
@@ -28,16 +28,6 @@ from highway_crosswalk.training.sb3 import train
 OBS_SPACE = spaces.Box(-np.inf, np.inf, (10,), np.float32)
 CAPACITY = 40
 BATCH = 8
-#: Small, fast hyperparameters for the end-to-end runs (the same for fleet and train()).
-TINY = {
-    "learning_starts": 40,
-    "buffer_size": 400,
-    "batch_size": 16,
-    "random_episodes": 2,
-    "epsilon_decay_end": 4,
-    "target_update_interval": 60,
-    "net_arch": [32, 32],
-}
 
 
 def _model(seed: int, n_actions: int = 6, **hyper: object) -> CrosswalkDQN:
@@ -423,23 +413,6 @@ def test_target_update_equals_polyak(tau: float) -> None:
         np.testing.assert_array_equal(ours, theirs)
 
 
-def _log(path: object) -> list[list[str]]:
-    with open(path, newline="", encoding="utf-8") as handle:  # type: ignore[call-overload]
-        return list(csv.reader(handle))
-
-
-def _assert_logs_match(fleet_log: list[list[str]], train_log: list[list[str]]) -> None:
-    assert fleet_log[0] == train_log[0] == list(LOG_COLUMNS)
-    assert len(fleet_log) == len(train_log)
-    loss = LOG_COLUMNS.index("mean_loss")
-    for ours, theirs in zip(fleet_log[1:], train_log[1:], strict=True):
-        assert ours[:loss] + ours[loss + 1 :] == theirs[:loss] + theirs[loss + 1 :]
-        if theirs[loss]:
-            assert math.isclose(float(ours[loss]), float(theirs[loss]), rel_tol=1e-5, abs_tol=1e-8)
-        else:
-            assert ours[loss] == ""
-
-
 @pytest.mark.parametrize("zeta", [None, 2.0])
 def test_fleet_runs_follow_train_step_for_step(tmp_path, zeta) -> None:
     """A fleet of a setting-1 run and a setting-2 run plays the very episodes train() plays
@@ -474,17 +447,20 @@ def test_fleet_runs_follow_train_step_for_step(tmp_path, zeta) -> None:
         tensorboard=False,
         **tiny,
     )
-    _assert_logs_match(_log(tmp_path / "f1" / "av_log.csv"), _log(tmp_path / "t1" / "av_log.csv"))
+    assert_logs_match(
+        read_log(tmp_path / "f1" / "av_log.csv"), read_log(tmp_path / "t1" / "av_log.csv")
+    )
     for agent in ("av", "pedestrian"):
-        _assert_logs_match(
-            _log(tmp_path / "f2" / f"{agent}_log.csv"), _log(tmp_path / "t2" / f"{agent}_log.csv")
+        assert_logs_match(
+            read_log(tmp_path / "f2" / f"{agent}_log.csv"),
+            read_log(tmp_path / "t2" / f"{agent}_log.csv"),
         )
     for run in ("f2", "t2"):  # the setting reached both trainers
         config = json.loads((tmp_path / run / "config.json").read_text())
         assert config["hyperparameters"]["exploration_zeta"] == zeta
     # the fleet did learn: losses were logged once past learning_starts
     assert any(
-        row[LOG_COLUMNS.index("mean_loss")] for row in _log(tmp_path / "f1" / "av_log.csv")[1:]
+        row[LOG_COLUMNS.index("mean_loss")] for row in read_log(tmp_path / "f1" / "av_log.csv")[1:]
     )
 
 
@@ -495,9 +471,9 @@ def test_same_seed_members_have_identical_logs(tmp_path) -> None:
         FleetRun("1", 0.2, seed=4, out=tmp_path / "b"),
     ]
     train_fleet(runs, episodes=4, eval_episodes=0, progress=False, **TINY)
-    a, b = _log(tmp_path / "a" / "av_log.csv"), _log(tmp_path / "b" / "av_log.csv")
+    a, b = read_log(tmp_path / "a" / "av_log.csv"), read_log(tmp_path / "b" / "av_log.csv")
     assert a == b and len(a) == 5
-    assert a != _log(tmp_path / "other" / "av_log.csv")
+    assert a != read_log(tmp_path / "other" / "av_log.csv")
 
 
 def test_saved_members_load_and_act_in_the_run_layout(tmp_path) -> None:
@@ -517,7 +493,7 @@ def test_saved_members_load_and_act_in_the_run_layout(tmp_path) -> None:
         evaluation = json.loads((run_dir / "eval.json").read_text())
         assert evaluation["episodes"] == 4
         for agent in agents:
-            log = _log(run_dir / f"{agent}_log.csv")
+            log = read_log(run_dir / f"{agent}_log.csv")
             assert log[0] == list(LOG_COLUMNS) and len(log) == status["episodes_done"] + 1
             model = load_agent(run_dir / f"{agent}.zip", agent=agent)
             assert model.num_timesteps == status["timesteps"][agent] == int(log[-1][-1])
@@ -583,7 +559,7 @@ def _run_files(run_dir, agents):
     weights = {
         a: {k: v.clone() for k, v in m.policy.state_dict().items()} for a, m in models.items()
     }
-    return {a: _log(run_dir / f"{a}_log.csv") for a in agents}, weights
+    return {a: read_log(run_dir / f"{a}_log.csv") for a in agents}, weights
 
 
 @pytest.mark.parametrize("setting", ["1", "2"])
@@ -737,7 +713,7 @@ def test_existing_run_is_not_overwritten_without_overwrite(tmp_path) -> None:
     with pytest.raises(ValueError, match="finished training run"):
         train_fleet([run], episodes=1, eval_episodes=0, progress=False, **TINY)
     train_fleet([run], episodes=2, eval_episodes=0, progress=False, overwrite=True, **TINY)
-    assert len(_log(tmp_path / "r" / "av_log.csv")) == 3
+    assert len(read_log(tmp_path / "r" / "av_log.csv")) == 3
 
 
 def test_sweep_trains_runs_of_other_hyperparameters_in_one_fleet(tmp_path) -> None:
@@ -908,7 +884,7 @@ def test_resumed_fleet_plays_on_exactly_as_the_uninterrupted_one(tmp_path, moved
     assert not checkpoint.exists() and all(r.finished for r in results)
     for run, agents in (("f1", ("av",)), ("f2", ("av", "pedestrian"))):
         for agent in agents:
-            assert _log(cut / run / f"{agent}_log.csv") == _log(
+            assert read_log(cut / run / f"{agent}_log.csv") == read_log(
                 tmp_path / "whole" / run / f"{agent}_log.csv"
             )
             ours, theirs = (
@@ -1135,7 +1111,7 @@ def test_sweep_resumes_an_interrupted_fleet_from_its_checkpoint(tmp_path) -> Non
         status = json.loads((out / "runs" / spec.run_id / "status.json").read_text())
         assert status["finished"] and status["train_seconds"] >= 1000.0
         for agent in ("av", "pedestrian") if spec.setting == "2" else ("av",):
-            assert _log(out / "runs" / spec.run_id / f"{agent}_log.csv") == _log(
+            assert read_log(out / "runs" / spec.run_id / f"{agent}_log.csv") == read_log(
                 tmp_path / "whole" / "runs" / spec.run_id / f"{agent}_log.csv"
             )
 
@@ -1229,7 +1205,7 @@ def test_interrupt_checkpoints_between_joint_steps_and_resume_finishes(
     ).train()
     for run, agents in (("f1", ("av",)), ("f2", ("av", "pedestrian"))):
         for agent in agents:
-            assert _log(tmp_path / "cut" / run / f"{agent}_log.csv") == _log(
+            assert read_log(tmp_path / "cut" / run / f"{agent}_log.csv") == read_log(
                 tmp_path / "whole" / run / f"{agent}_log.csv"
             )
 

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import csv
 import io
 import json
 
 import numpy as np
 import pytest
 import torch as th
+from fleet_helpers import TINY, read_log
 
 from highway_crosswalk.agents import load_agent
 from highway_crosswalk.agents.hyperparams import DEFAULTS
@@ -19,16 +19,6 @@ from highway_crosswalk.training.fleet import slots as fleet_slots
 from highway_crosswalk.training.fleet.learners import build_learners
 from highway_crosswalk.training.fleet.slots import occupants
 
-#: Small, fast hyperparameters (as tests/test_fleet.py's).
-TINY = {
-    "learning_starts": 40,
-    "buffer_size": 400,
-    "batch_size": 16,
-    "random_episodes": 2,
-    "epsilon_decay_end": 4,
-    "target_update_interval": 60,
-    "net_arch": [32, 32],
-}
 #: Per-member hyperparameters, so that a refilled member differs from the one it replaces.
 OTHER = {
     "gamma": 0.95,
@@ -49,14 +39,9 @@ def _agents(setting: str) -> tuple[str, ...]:
     return ("av",) if setting == "1" else ("av", "pedestrian")
 
 
-def _log(path) -> list[list[str]]:
-    with open(path, newline="", encoding="utf-8") as handle:
-        return list(csv.reader(handle))
-
-
 def _run_files(run_dir, agents) -> tuple[dict, dict, dict | None]:
     """A run's logs, final weights and evaluation (without its wall time)."""
-    logs = {a: _log(run_dir / f"{a}_log.csv") for a in agents}
+    logs = {a: read_log(run_dir / f"{a}_log.csv") for a in agents}
     weights = {a: load_agent(run_dir / f"{a}.zip", agent=a).policy.state_dict() for a in agents}
     path = run_dir / "eval.json"
     evaluation = json.loads(path.read_text()) if path.is_file() else None
@@ -247,7 +232,7 @@ def test_mixed_settings_with_slots_train_as_without(tmp_path) -> None:
     assert [r.finished for r in results] == [True] * 5 + [False]
     assert results[5].episodes == 0 and results[5].evaluation is None
     assert not (tmp_path / "slots" / "f" / "eval.json").exists()
-    assert _log(tmp_path / "slots" / "f" / "av_log.csv")[1:] == []
+    assert read_log(tmp_path / "slots" / "f" / "av_log.csv")[1:] == []
     train_fleet(runs(tmp_path / "all"), **options)
     for run in runs(tmp_path)[:5]:
         name = run.out.name  # type: ignore[union-attr]

@@ -54,6 +54,17 @@ VARIANTS = {
     # advantage learning (a wider action gap), alone and with the longer horizon
     "advantage": {"advantage_learning": 0.9},
     "advantage-horizon": {"advantage_learning": 0.9, "gamma": 0.995, "n_steps": 5},
+    # setting 2 only: the learners in turns of 2,000 episodes, the AV's last (6,000-8,000),
+    # so that its averaged models all learned against the one final pedestrian; alone and
+    # with the three levers
+    "turns-average": {"turns": 2000, "select": "average"},
+    "turns-held-horizon-average": {
+        "turns": 2000,
+        "exploration_zeta": 2.0,
+        "gamma": 0.995,
+        "n_steps": 5,
+        "select": "average",
+    },
 }
 #: The variants trained unless ``--variants`` names others (the first round).
 FIRST_ROUND = ("horizon", "soft-target", "slow")
@@ -67,14 +78,15 @@ def specs(
     settings: tuple[str, ...] = ("1", "2"),
 ) -> list[RunSpec]:
     """Every failing run of ``settings`` (same seed) with every one of ``variants``; the
-    variants' run ids differ by the digest of their options."""
+    variants' run ids differ by the digest of their options. A variant with ``turns`` trains
+    the setting-2 runs only (a setting-1 run has one learner)."""
     return [
         RunSpec(setting, noise, seed=seed, episodes=episodes, eval_episodes=eval_episodes,
                 train_options=tuple(sorted({**VARIANTS[name],
                                             "snapshot_every": SNAPSHOT_EVERY}.items())))
         for name in variants
         for setting, noise, seed in FAILING_RUNS
-        if setting in settings
+        if setting in settings and (setting == "2" or "turns" not in VARIANTS[name])
     ]  # fmt: skip
 
 
@@ -83,15 +95,16 @@ GOOD_COLLISIONS, GOOD_TIMEOUTS, FROM_EPISODE = 0.001, 0.01, 1500
 
 
 def _variant_of(config: dict, selected: str = "final") -> str:
-    """The variant whose changes the run carries: its hyperparameters, and the model selection
-    (``selected``, from status.json) for a variant that sets ``select``; the one changing the
-    most, as one variant's changes may contain another's."""
-    carried = {**config["hyperparameters"], "select": selected}
+    """The variant whose changes the run carries: its hyperparameters, its turns and the model
+    selection (``selected``, from status.json); the one changing the most, as one variant's
+    changes may contain another's."""
+    carried = {**config["hyperparameters"], "select": selected, "turns": config.get("turns")}
     matching = [
         name
         for name, changes in VARIANTS.items()
         if all(carried.get(key) == value for key, value in changes.items())
         and ("select" in changes or selected == "final")
+        and ("turns" in changes or carried["turns"] is None)
     ]
     return max(matching, key=lambda name: len(VARIANTS[name]), default="defaults")
 

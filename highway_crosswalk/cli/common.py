@@ -112,6 +112,20 @@ def add_selection(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_turns(parser: argparse.ArgumentParser) -> None:
+    """``--turns EPISODES``: setting-2 learners learning in turns."""
+    parser.add_argument(
+        "--turns",
+        type=positive_int,
+        default=None,
+        metavar="EPISODES",
+        help="setting 2: after the first epsilon_decay_end episodes (both learn), the AV and "
+        "the pedestrian learn in turns of EPISODES episodes, the other frozen (it acts and "
+        "stores its transitions, but takes no gradient step), the AV's turn last. Default: "
+        "both learn at every step (the paper's independent learners)",
+    )
+
+
 def add_precision(parser: argparse.ArgumentParser) -> None:
     """``--precision fp32|bf16``: the fleet update's matrix products."""
     parser.add_argument(

@@ -10,6 +10,7 @@ from highway_crosswalk.cli.common import (
     add_av_noise,
     add_precision,
     add_selection,
+    add_turns,
     input_errors,
     non_negative_float,
     positive_int,
@@ -129,6 +130,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         "a fleet's runs at once",
     )
     add_selection(parser)
+    add_turns(parser)
     add_precision(parser)
     parser.set_defaults(func=run)
 
@@ -150,6 +152,8 @@ def run(args: argparse.Namespace) -> int:
                     # named only where not the default, so that fp32 runs keep their names
                     **({"precision": args.precision} if args.precision != "fp32" else {}),
                 },
+                # only setting 2 has two learners to take turns
+                setting_options={"2": {"turns": args.turns}} if args.turns else None,
             )
             outcome = run_sweep(
                 specs,

@@ -14,6 +14,7 @@ from highway_crosswalk.agents import hyperparams as hp
 from highway_crosswalk.cli.common import (
     add_av_noise,
     add_selection,
+    add_turns,
     input_errors,
     non_negative_float,
     non_negative_int,
@@ -157,6 +158,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard logs")
     add_selection(parser)
+    add_turns(parser)
 
     hyper = parser.add_argument_group(
         "hyperparameters", "CrosswalkDQN arguments for every learner (see docs/agents.md)"
@@ -210,6 +212,7 @@ def run(args: argparse.Namespace) -> int:
                 eval_episodes=args.eval_episodes,
                 tensorboard=not args.no_tensorboard,
                 **selection_options(args),
+                **({"turns": args.turns} if args.turns else {}),
                 **hyperparameters_from_args(args),
             )
     except KeyboardInterrupt:  # train() checkpointed the episode it was in

@@ -93,10 +93,15 @@ def make_specs(
     eval_episodes: int = PAPER_EVAL_EPISODES,
     trainer: str = "fleet",
     train_options: Mapping[str, Any] | None = None,
+    setting_options: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> list[RunSpec]:
     """The runs of a sweep: every setting x alpha_ped x seed (``seeds``: a count or a list).
 
-    :raises ValueError: naming the bad argument (a setting, noise level, seed, count or trainer).
+    :param train_options: the trainer's options for every run (hyperparameters, ``select``).
+    :param setting_options: more of them for the runs of one setting, by setting name (e.g.
+        ``{"2": {"turns": 1000}}``: only setting 2 has two learners to alternate).
+    :raises ValueError: naming the bad argument (a setting, noise level, seed, count or
+        trainer), or a setting of ``setting_options`` that the sweep does not run.
     """
     seed_list = (
         list(range(check_positive_int("seeds", seeds))) if isinstance(seeds, int) else list(seeds)
@@ -110,14 +115,25 @@ def make_specs(
     eval_episodes = check_positive_int("eval_episodes", eval_episodes)
     names = [get_setting(s).name for s in settings]
     check_choice("trainer", trainer, TRAINERS)
-    options = tuple(sorted((train_options or {}).items()))
-    if trainer != "fleet" and any(key in dict(options) for key in FLEET_ONLY_OPTIONS):
+    per_setting = {get_setting(s).name: dict(o) for s, o in (setting_options or {}).items()}
+    missing = sorted(set(per_setting) - set(names))
+    if missing:
+        raise ValueError(
+            f"Options were given for setting(s) {missing}, which the sweep does not run "
+            f"(settings: {names})."
+        )
+    options_of = {
+        name: tuple(sorted({**(train_options or {}), **per_setting.get(name, {})}.items()))
+        for name in names
+    }
+    every_option = {key for options in options_of.values() for key, _ in options}
+    if trainer != "fleet" and every_option & set(FLEET_ONLY_OPTIONS):
         raise ValueError(
             f"The train options {sorted(FLEET_ONLY_OPTIONS)} need the fleet trainer; got "
             f"trainer {trainer!r}."
         )
     return [
-        RunSpec(name, noise, av_noise, seed, episodes, eval_episodes, trainer, options)
+        RunSpec(name, noise, av_noise, seed, episodes, eval_episodes, trainer, options_of[name])
         for name in dict.fromkeys(names)
         for noise in dict.fromkeys(noises)
         for seed in seed_list

@@ -12,7 +12,7 @@ from typing import Any
 
 from gymnasium import spaces
 
-from highway_crosswalk.common.checks import check_noise, check_seed
+from highway_crosswalk.common.checks import check_noise, check_positive_int, check_seed
 from highway_crosswalk.common.files import json_safe
 from highway_crosswalk.common.rundir import RunDir, training_config
 from highway_crosswalk.envs.actions import AGENT_INDEX
@@ -36,6 +36,8 @@ AVERAGED_MODELS = 5
 AVERAGE_EVERY = 500  # [episodes]
 #: Training episodes between validations where the best models are selected, by default.
 DEFAULT_VALIDATE_EVERY = 500
+#: With ``turns``: the learner that learns in a run's last turn.
+LAST_TURN = "av"
 
 
 @dataclass
@@ -72,6 +74,49 @@ def check_run_arguments(ped_noise: Any, av_noise: Any, seed: Any) -> tuple[float
         check_noise("av_noise", av_noise),
         check_seed("seed", seed),
     )
+
+
+def check_turns(turns: Any, setting: Setting) -> int | None:
+    """``turns`` (episodes per turn, or None) checked for ``setting``: turns need two learners.
+
+    :raises ValueError: for a value that is not None or an integer >= 1, or a setting with
+        one learner.
+    """
+    if turns is None:
+        return None
+    turns = check_positive_int("turns", turns)
+    if len(setting.learners) < 2:
+        raise ValueError(
+            f"turns alternates two learners; setting {setting.name} trains one "
+            f"({', '.join(setting.learners)}). Use setting 2, or turns=None."
+        )
+    return turns
+
+
+def learning_agents(
+    agents: tuple[str, ...], episode: int, episodes: int, turns: int | None, together: int
+) -> tuple[str, ...]:
+    """The learners that take gradient steps in episode ``episode`` (0-based) of a run.
+
+    Without ``turns`` all of them. With ``turns`` (setting 2): all of them in the first
+    ``together`` episodes (the exploration phase, ``epsilon_decay_end``), then one at a time
+    in turns of ``turns`` episodes, counted back from the run's last episode so that the last
+    turn is :data:`LAST_TURN`'s: the final AV has learned against the very pedestrian it is
+    evaluated with. A learner out of its turn still acts (epsilon-greedily, by its schedule)
+    and stores its transitions, so its buffer holds its partner's newest behaviour when its
+    turn comes; it takes no gradient step.
+
+    :param agents: the run's learners.
+    :param episode: the episode about to be played.
+    :param episodes: the run's training episodes.
+    :param turns: episodes per turn, or None.
+    :param together: episodes at the start in which all learn.
+    """
+    if turns is None or len(agents) < 2 or episode < together:
+        return agents
+    order = (LAST_TURN, *(a for a in agents if a != LAST_TURN))
+    turns_to_end = (episodes - 1 - episode) // turns
+    return (order[turns_to_end % len(order)],)
 
 
 def make_training_env(setting: Setting, ped_noise: float, av_noise: float) -> CrosswalkEnv:

@@ -27,7 +27,7 @@ import json
 import os
 import time
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -60,9 +60,11 @@ from highway_crosswalk.training.common import (
     TrainingResult,
     average_due,
     check_run_arguments,
+    check_turns,
     final_evaluation,
     keep_for_average,
     learner_spaces,
+    learning_agents,
     make_training_env,
     run_config,
     run_seeds,
@@ -71,7 +73,15 @@ from highway_crosswalk.training.common import (
 )
 
 #: config.json keys a resumed run must share with the run it continues.
-_RESUME_KEYS = ("setting", "ped_noise", "av_noise", "seed", "hyperparameters", "env_config")
+_RESUME_KEYS = (
+    "setting",
+    "ped_noise",
+    "av_noise",
+    "seed",
+    "hyperparameters",
+    "env_config",
+    "turns",
+)
 
 
 # ----------------------------------------------------------------- checkpoints
@@ -108,7 +118,11 @@ def _load_checkpoint(
 
 
 def run_episode(
-    env: CrosswalkEnv, models: Mapping[str, CrosswalkDQN], episode: int, seed: int | None = None
+    env: CrosswalkEnv,
+    models: Mapping[str, CrosswalkDQN],
+    episode: int,
+    seed: int | None = None,
+    learning: Collection[str] | None = None,
 ) -> dict[str, EpisodeRecord]:
     """Play one training episode with every learner of ``models`` acting, storing and learning.
 
@@ -116,8 +130,12 @@ def run_episode(
     :param models: the learners by agent name ('av', 'pedestrian').
     :param episode: the episode's index (for the records).
     :param seed: seed for ``env.reset`` (only the first episode of a run passes one).
+    :param learning: the learners that take gradient steps (default None: all); the others
+        act and store their transitions only
+        (:func:`~highway_crosswalk.training.common.learning_agents`).
     :returns: one record per learner.
     """
+    learning = tuple(models) if learning is None else tuple(learning)
     env.reset(seed=seed)
     agents = tuple(models)
     obs = {a: env.observe_agent(a) for a in agents}
@@ -153,7 +171,7 @@ def run_episode(
             )
             model.num_timesteps += 1
             model._on_step()
-            if model.num_timesteps > model.learning_starts:
+            if a in learning and model.num_timesteps > model.learning_starts:
                 model.train(gradient_steps=model.gradient_steps, batch_size=model.batch_size)
             stats[a]["ret"] += reward
             stats[a]["length"] += 1
@@ -199,6 +217,7 @@ def train(
     select: str = "final",
     validate_every: int | None = None,
     validation_episodes: int = 500,
+    turns: int | None = None,
     **hyperparams: Any,
 ) -> TrainingResult:
     """Train the level-2 agent(s) of ``setting`` and write the run directory ``out``.
@@ -234,6 +253,11 @@ def train(
         ``select="best"``); each is a row of RUN/validation.csv.
     :param validation_episodes: episodes of each validation (default 500), from the run's
         validation seed.
+    :param turns: setting 2 only: after the first ``epsilon_decay_end`` episodes (both
+        learn), the two learners learn in turns of this many episodes, the other frozen (it
+        acts and stores, but takes no gradient step), the AV's turn last
+        (:func:`~highway_crosswalk.training.common.learning_agents`). Default None: both
+        learn at every step, the paper's independent learners.
     :param hyperparams: :class:`CrosswalkDQN` arguments for every learner (e.g. ``gamma=0.95``);
         see :data:`highway_crosswalk.agents.hyperparams.DEFAULTS`.
     :raises ValueError: for a bad argument or a run directory that must not be touched.
@@ -252,6 +276,7 @@ def train(
     if validate_every is not None:
         validate_every = check_positive_int("validate_every", validate_every)
     validation_episodes = check_positive_int("validation_episodes", validation_episodes)
+    turns = check_turns(turns, setting)
     hyper = resolve_hyperparams(hyperparams)
     env = make_training_env(setting, ped_noise, av_noise)
     agents = tuple(setting.learners)
@@ -274,6 +299,7 @@ def train(
             torch_threads,
             "sb3",
             checkpoint_every=checkpoint_every,
+            turns=turns,
         )
         if resuming:
             previous = run.read_config() or {}
@@ -356,7 +382,12 @@ def train(
         interrupted = stack.enter_context(deferred_interrupt())
         try:
             while done < episodes:
-                records = run_episode(env, models, done, seed=seeds["env"] if done == 0 else None)
+                learning = learning_agents(
+                    agents, done, episodes, turns, int(hyper["epsilon_decay_end"])
+                )
+                records = run_episode(
+                    env, models, done, seed=seeds["env"] if done == 0 else None, learning=learning
+                )
                 done += 1
                 recent.append(int(records[agents[0]].collision))
                 for agent, record in records.items():

@@ -83,6 +83,7 @@ def fingerprint(trainer: FleetTrainer) -> dict[str, Any]:
             "selection": [trainer.select, trainer.validate_every, trainer.validation_episodes],
             "precision": trainer.precision,
             "slots": trainer.slots,
+            "turns": trainer.turns,
         }
     )
 
@@ -96,9 +97,15 @@ _NO_SELECTION = ["final", None, 500]
 
 def _by_name(fingerprint: Mapping[str, Any]) -> dict[str, Any]:
     """``fingerprint`` with each run's directory reduced to its name (a fingerprint may name
-    it by its whole path), its model selection the final models, its precision fp32 and
-    its slots None (all runs at once) where it names none."""
-    fingerprint = {"selection": _NO_SELECTION, "precision": "fp32", "slots": None, **fingerprint}
+    it by its whole path), its model selection the final models, its precision fp32, its
+    slots None (all runs at once) and its turns None (no turns) where it names none."""
+    fingerprint = {
+        "selection": _NO_SELECTION,
+        "precision": "fp32",
+        "slots": None,
+        "turns": None,
+        **fingerprint,
+    }
     runs = fingerprint.get("runs")
     if not isinstance(runs, list):
         return fingerprint

@@ -114,23 +114,29 @@ class Learners:
             out[greedy_rows] = self.net.greedy(full)[chosen]
         return out
 
-    def step(self, members: list[int], *transition: np.ndarray) -> None:
+    def step(
+        self, members: list[int], *transition: np.ndarray, learns: np.ndarray | None = None
+    ) -> None:
         """Store one transition per member, count it, update targets that are due and take
         one gradient step for each member past ``learning_starts`` (run_episode's order).
 
         :param members: member indices [M].
         :param transition: their transitions as :meth:`FleetReplayBuffer.add` takes them
             (observations, next observations, actions, rewards, dones, time-outs; [M] each).
+        :param learns: which of them may take a gradient step [M] (default None: all); the
+            others only store and count (a learner out of its turn).
         """
         if not members:
             return
         index = np.asarray(members, dtype=np.int64)
+        may_learn = index if learns is None else index[np.asarray(learns, dtype=bool)]
         self.buffer.add(index, *transition)
         self.num_timesteps[index] += 1
         intervals = np.maximum(self.target_update_interval[index], 1)
         due = index[self.num_timesteps[index] % intervals == 0]
         self.net.update_target(due)
-        learning = np.sort(index[self.num_timesteps[index] > self.learning_starts[index]])
+        past_start = self.num_timesteps[may_learn] > self.learning_starts[may_learn]
+        learning = np.sort(may_learn[past_start])
         if len(learning):
             _, batch = self.buffer.sample(learning, self.batch_size)
             losses = self.net.update(learning, batch)

@@ -56,9 +56,11 @@ from highway_crosswalk.training.common import (
     SELECTIONS,
     TrainingResult,
     average_due,
+    check_turns,
     final_evaluation,
     keep_for_average,
     learner_spaces,
+    learning_agents,
     make_training_env,
     run_config,
     save_selected,
@@ -135,6 +137,12 @@ class FleetTrainer:
         the next pending run takes over its members, started as in a fleet of its own, so it
         trains exactly as it would there (:mod:`~highway_crosswalk.training.fleet.slots`).
         Default None: all runs at once (also where ``slots`` is no fewer than the runs).
+    :param turns: setting-2 runs learn in turns of this many episodes after their first
+        ``epsilon_decay_end`` (both learn there), one learner frozen (acting and storing, no
+        gradient step) while the other learns, the AV's turn last; as
+        :func:`~highway_crosswalk.training.sb3.train`'s ``turns``
+        (:func:`~highway_crosswalk.training.common.learning_agents`). Default None: both
+        learn at every step. A fleet with ``turns`` trains setting-2 runs only.
     :param hyperparams: :class:`CrosswalkDQN` arguments for every learner (fleet-wide).
     :raises ValueError: for a bad run, setting, device, slots or hyperparameter, or a run
         directory that already holds a run (without ``overwrite``).
@@ -161,6 +169,7 @@ class FleetTrainer:
         precision: str = "fp32",
         on_validation: Callable[[int, int, dict[str, Any]], None] | None = None,
         slots: int | None = None,
+        turns: int | None = None,
         **hyperparams: Any,
     ) -> None:
         if not runs:
@@ -214,6 +223,7 @@ class FleetTrainer:
         if torch_threads is not None:
             th.set_num_threads(int(torch_threads))
         self.torch_threads = torch_threads
+        self.turns: int | None = None
         self.runs: list[RunState] = []
         seen_dirs: set[Path] = set()
         for i, spec in enumerate(runs):
@@ -224,6 +234,10 @@ class FleetTrainer:
                     f"FleetRun {i}: setting {setting.name} has no learner; the fleet "
                     "trains settings 1 and 2."
                 )
+            try:
+                self.turns = check_turns(turns, setting)
+            except ValueError as error:
+                raise ValueError(f"FleetRun {i}: {error}") from None
             rundir = RunDir(run.out)
             resolved = rundir.path.resolve()
             if resolved in seen_dirs:
@@ -282,6 +296,7 @@ class FleetTrainer:
                 self.torch_threads,
                 "fleet",
                 checkpoint_every=None,
+                turns=self.turns,
                 fleet={
                     "runs": len(self.runs),
                     "device": self.device,
@@ -416,6 +431,13 @@ class FleetTrainer:
             for (i, _), a in zip(acting, chosen, strict=True):
                 actions[(i, agent)] = int(a)
         transitions: dict[str, list[tuple[Any, ...]]] = {name: [] for name in self.fleets}
+        # who takes gradient steps in each run's episode (all, unless the run learns in turns)
+        learning = [
+            learning_agents(
+                s.agents, s.done, s.episodes, self.turns, int(s.hyper["epsilon_decay_end"])
+            )
+            for s in live
+        ]
         ended = []
         for i, state in enumerate(live):
             both = state.env.config["controlled"] == "both"
@@ -434,6 +456,7 @@ class FleetTrainer:
                 next_obs = state.env.observe_agent(agent)
                 transitions[state.stacks[agent]].append(
                     (
+                        agent in learning[i],
                         state.members[agent],
                         state.obs[agent],
                         next_obs,
@@ -455,15 +478,16 @@ class FleetTrainer:
                 continue
             cols = list(
                 zip(*rows, strict=True)
-            )  # member, obs, next_obs, action, reward, done, timeout
+            )  # learns, member, obs, next_obs, action, reward, done, timeout
             self.fleets[name].step(
-                [int(m) for m in cols[0]],
-                np.stack(cols[1]).astype(np.float32),
+                [int(m) for m in cols[1]],
                 np.stack(cols[2]).astype(np.float32),
-                np.asarray(cols[3], dtype=np.int64),
-                np.asarray(cols[4], dtype=np.float32),
+                np.stack(cols[3]).astype(np.float32),
+                np.asarray(cols[4], dtype=np.int64),
                 np.asarray(cols[5], dtype=np.float32),
                 np.asarray(cols[6], dtype=np.float32),
+                np.asarray(cols[7], dtype=np.float32),
+                learns=np.asarray(cols[0], dtype=bool),
             )
         for state, truncated in ended:
             self._end_episode(state, truncated)

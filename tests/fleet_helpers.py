@@ -1,0 +1,38 @@
+"""What the fleet tests share: small hyperparameters and the reading of run logs."""
+
+from __future__ import annotations
+
+import csv
+import math
+
+from highway_crosswalk.common.rundir import LOG_COLUMNS
+
+#: Small, fast hyperparameters for the end-to-end runs (the same for fleet and train()).
+TINY = {
+    "learning_starts": 40,
+    "buffer_size": 400,
+    "batch_size": 16,
+    "random_episodes": 2,
+    "epsilon_decay_end": 4,
+    "target_update_interval": 60,
+    "net_arch": [32, 32],
+}
+
+
+def read_log(path: object) -> list[list[str]]:
+    """A run's CSV log (an agent's ``<agent>_log.csv``) as rows of strings, header first."""
+    with open(path, newline="", encoding="utf-8") as handle:  # type: ignore[call-overload]
+        return list(csv.reader(handle))
+
+
+def assert_logs_match(fleet_log: list[list[str]], train_log: list[list[str]]) -> None:
+    """Two logs equal in every column, the mean loss up to float rounding."""
+    assert fleet_log[0] == train_log[0] == list(LOG_COLUMNS)
+    assert len(fleet_log) == len(train_log)
+    loss = LOG_COLUMNS.index("mean_loss")
+    for ours, theirs in zip(fleet_log[1:], train_log[1:], strict=True):
+        assert ours[:loss] + ours[loss + 1 :] == theirs[:loss] + theirs[loss + 1 :]
+        if theirs[loss]:
+            assert math.isclose(float(ours[loss]), float(theirs[loss]), rel_tol=1e-5, abs_tol=1e-8)
+        else:
+            assert ours[loss] == ""
