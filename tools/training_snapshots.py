@@ -8,6 +8,7 @@ And how far apart are a final policy's Q-values where it decides?
     python tools/training_snapshots.py timeouts --out DIR [--episodes 300] [--snapshot N]
     python tools/training_snapshots.py train-timeouts --out DIR [--last 2000]
     python tools/training_snapshots.py collisions --out DIR [--episodes 10000]
+    python tools/training_snapshots.py traces --out DIR [--episodes 2000] [--keep 5]
     python tools/training_snapshots.py average --out DIR --snapshots 6000 6500 7000 7500 8000
 
 ``--run SETTING:ALPHA_PED:SEED`` (repeatable). ``train`` writes the usual run directory per run
@@ -25,7 +26,11 @@ timed-out episodes end (the AV left after the pedestrian arrived, the pedestrian
 street after the AV arrived, ...; the left AV's speed and position); ``train-timeouts`` counts
 the same from the training logs (DIR/train_timeouts.json). ``average`` evaluates
 each run with its learners' weights averaged over the named snapshots (weight averaging, as
-SWA), beside the last of them alone: DIR/averaged.csv.
+SWA), beside the last of them alone: DIR/averaged.csv. ``traces`` plays the greedy episodes
+again and writes DIR/traces.json: for the collisions, how often each agent reversed its
+decision (the AV between braking and accelerating, the pedestrian between waiting and walking)
+in the 2 s before, against the same 2 s before the AV passes the line in the other episodes,
+and a few collisions step by step.
 """
 
 from __future__ import annotations
@@ -43,7 +48,7 @@ import numpy as np
 import torch as th
 
 from highway_crosswalk.agents import load_agent
-from highway_crosswalk.envs.actions import AGENTS
+from highway_crosswalk.envs.actions import AGENTS, AV_ACCELERATIONS
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
 from highway_crosswalk.envs.settings import get_setting
 from highway_crosswalk.evaluation.evaluator import (
@@ -400,6 +405,77 @@ def collisions(out: Path, episodes: int) -> None:
     (out / "collisions.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
 
 
+def _reversals(signs: Sequence[int]) -> int:
+    """How often a sequence of signs (-1, 0, +1; zeros skipped) changes sign."""
+    nonzero = [x for x in signs if x != 0]
+    return sum(1 for a, b in zip(nonzero, nonzero[1:], strict=False) if a != b)
+
+
+def traces(out: Path, episodes: int, keep: int, last_seconds: float = 2.0) -> None:
+    """DIR/traces.json: per run, its greedy evaluation episodes (eta = 0.5 m, from the run's
+    evaluation seed as ``timeouts`` plays them) and, for the collisions, what each agent did
+    in the last ``last_seconds`` before it: how often the AV switched between braking and
+    accelerating, how often the pedestrian switched between waiting and walking, and whether
+    the pedestrian stood still on the carriageway; the same counts over the same stretch of
+    the episodes without a collision (their last ``last_seconds`` before the AV passed the
+    crossing line), and the step-by-step of the first ``keep`` collisions."""
+    steps_back = round(last_seconds / 0.1)
+    summary = {}
+    for run_dir, config, _, env, players in _evaluated_runs(out, None, "traces"):
+        hit, passed, examples = [], [], []
+        for episode in range(episodes):
+            env.reset(seed=episode_seed(config["seeds"]["evaluation"] + 11, episode))
+            rows: list[dict] = []
+            crossed_at = None
+            terminated = truncated = False
+            while not (terminated or truncated):
+                av_action, ped_action = _greedy_actions(env, players)
+                street, av, ped = env.street, env.av, env.pedestrian
+                y = float(ped.position[1])  # from its own curb (y = 0 or b), negative before it
+                into_road = y if ped.crossing_direction > 0 else street.width - y
+                rows.append(
+                    {
+                        "t": round(env.steps * 0.1, 1),
+                        "av_to_line": round(float(street.crossing_x - av.position[0]), 2),
+                        "av_speed": round(float(av.speed), 2),
+                        "av_acceleration": float(AV_ACCELERATIONS[av_action]),
+                        "ped_walks": bool(ped_action),
+                        "ped_into_road": round(into_road, 2),
+                        "ped_on_road": bool(street.on_carriageway(ped.position[1])),
+                    }
+                )
+                if crossed_at is None and av.position[0] >= street.crossing_x:
+                    crossed_at = len(rows)
+                _, _, terminated, truncated, _ = env.step((av_action, ped_action))
+            window = rows[-steps_back:] if env.collision else rows[:crossed_at][-steps_back:]
+            counts = {
+                "av_reversals": _reversals([int(np.sign(r["av_acceleration"])) for r in window]),
+                "ped_reversals": _reversals([1 if r["ped_walks"] else -1 for r in window]),
+                "ped_stood_on_road": any(r["ped_on_road"] and not r["ped_walks"] for r in window),
+            }
+            (hit if env.collision else passed).append(counts)
+            if env.collision and len(examples) < keep:
+                examples.append({"episode": episode, "width": env.street.width, "steps": window})
+
+        def mean(rows: list[dict], key: str) -> float | None:
+            return float(np.mean([r[key] for r in rows])) if rows else None
+
+        summary[run_dir.name] = {
+            "episodes": episodes,
+            "collisions": len(hit),
+            "last_seconds": last_seconds,
+            **{
+                f"{group}_{key}": mean(rows, key)
+                for group, rows in (("collisions", hit), ("others", passed))
+                for key in ("av_reversals", "ped_reversals", "ped_stood_on_road")
+            },
+            "examples": examples,
+        }
+        brief = {k: v for k, v in summary[run_dir.name].items() if k != "examples"}
+        print(run_dir.name, json.dumps(brief), flush=True)
+    (out / "traces.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+
+
 def training_timeouts(out: Path, last: int) -> None:
     """DIR/train_timeouts.json: per run, its timed-out training episodes among the last
     ``last`` (from the episode logs), by which agent was left (:data:`TIMEOUT_KINDS`; a log
@@ -489,6 +565,10 @@ def main() -> None:
     c = sub.add_parser("collisions")
     c.add_argument("--out", type=Path, required=True)
     c.add_argument("--episodes", type=int, default=10_000)
+    r = sub.add_parser("traces")
+    r.add_argument("--out", type=Path, required=True)
+    r.add_argument("--episodes", type=int, default=2000)
+    r.add_argument("--keep", type=int, default=5, help="collisions kept step by step")
     t2 = sub.add_parser("train-timeouts")
     t2.add_argument("--out", type=Path, required=True)
     t2.add_argument("--last", type=int, default=2000, help="the last episodes of each log")
@@ -511,6 +591,8 @@ def main() -> None:
         timeouts(args.out, args.episodes, args.snapshot)
     elif args.command == "collisions":
         collisions(args.out, args.episodes)
+    elif args.command == "traces":
+        traces(args.out, args.episodes, args.keep)
     elif args.command == "train-timeouts":
         training_timeouts(args.out, args.last)
     elif args.command == "average":

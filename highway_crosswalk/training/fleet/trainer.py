@@ -57,18 +57,17 @@ from highway_crosswalk.training.common import (
     TrainingResult,
     average_due,
     check_turns,
-    final_evaluation,
     keep_for_average,
     learner_spaces,
     learning_agents,
     make_training_env,
     run_config,
-    save_selected,
     validate_and_keep,
 )
 from highway_crosswalk.training.fleet import checkpoint as fleet_checkpoint
 from highway_crosswalk.training.fleet import slots as fleet_slots
 from highway_crosswalk.training.fleet.checkpoint import CheckpointMismatch
+from highway_crosswalk.training.fleet.finishing import finish_run
 from highway_crosswalk.training.fleet.learners import Learners, member_dqn
 from highway_crosswalk.training.fleet.networks import PRECISIONS
 from highway_crosswalk.training.fleet.numerics import flushed_denormals
@@ -609,49 +608,9 @@ class FleetTrainer:
         return self.member_model(state.stacks[agent], state.members[agent])
 
     def _finish(self, state: RunState, session: float, until: float) -> TrainingResult:
-        """Save the run's models, evaluate them and mark it finished."""
-        rundir, run = state.rundir, state.run
-        # a stopped run has not reached the models it would average: its final ones
-        select = "final" if state.stopped and self.select == "average" else self.select
-        best, episodes = state.best_episode, state.episodes
-        paths = {
-            a: save_selected(rundir, a, self.run_model(state, a), select, best, episodes)
-            for a in state.agents
-        }
-        evaluation = None
-        if self.eval_episodes > 0 and not state.stopped:
-            evaluation = final_evaluation(
-                state.setting,
-                float(run.ped_noise),
-                float(run.av_noise),
-                int(run.seed),
-                paths,
-                self.eval_episodes,
-                progress=False,
-            )
-            rundir.write_eval(evaluation)
-        rundir.write_status(
-            state.done,
-            state.episodes,
-            not state.stopped,
-            trainer="fleet",
-            stopped=state.stopped,
-            selected={
-                "select": self.select,
-                "episode": state.best_episode if self.select == "best" else state.done,
-            },  # fmt: skip
-            timesteps={
-                a: int(self._learner(state, a)[0].num_timesteps[state.members[a]])
-                for a in state.agents
-            },
-            last_session_seconds=round(session, 3),
-            # the whole fleet's training time, over all its sessions, and when it ended
-            train_seconds=round(self.seconds_before + session, 3),
-            trained_until=round(until, 1),
-        )
-        return TrainingResult(
-            rundir.path, state.done, paths, evaluation, finished=not state.stopped
-        )
+        """Save the run's models, evaluate them and mark it finished
+        (:func:`~highway_crosswalk.training.fleet.finishing.finish_run`)."""
+        return finish_run(self, state, session, until)
 
 
 def train_fleet(

@@ -1,0 +1,121 @@
+"""Check a sweep's results against the agents issue's per-run bounds (10,000 evaluation
+episodes, eta = 0.5 m), and print a Markdown table: each bound, what the runs give, met or not.
+
+    python tools/must_show.py --results results/setting-1/results.csv \\
+        [--results results/setting-2/results.csv] [--setting-x results/setting-x/results.csv]
+
+The bounds (issue 17, "Must show"):
+- setting 1: at alpha_ped <= 0.1 every seed collides in <= 0.05 % of the episodes; the median
+  collision rate is <= 0.05 % at 0.3 and <= 0.15 % at 0.5; every run times out in <= 0.5 %;
+  the median AV time to goal at alpha_ped 0 is <= 4.8 s;
+- setting 2: at alpha_ped <= 0.1 every seed <= 0.05 % collisions; the median collision rate
+  <= 0.15 % at every level; the median timeout rate <= 1 %, every run <= 5 %;
+- at alpha_ped 0.5 the median collision rate of settings 1 and 2 is below setting X's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import statistics
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+Row = dict[str, str]
+
+
+def _rows(paths: Sequence[Path]) -> list[Row]:
+    rows: list[Row] = []
+    for path in paths:
+        with path.open(newline="", encoding="utf-8") as handle:
+            rows += [row for row in csv.DictReader(handle) if row["status"] == "ok"]
+    return rows
+
+
+def _of(rows: list[Row], setting: str, noise: Callable[[float], bool]) -> list[Row]:
+    return [r for r in rows if r["setting"] == setting and noise(float(r["ped_noise"]))]
+
+
+def _pct(value: float) -> str:
+    return f"{100 * value:.3f} %"
+
+
+def checks(rows: list[Row]) -> list[tuple[str, str, bool]]:
+    """(bound, what the runs give, met) for each bound whose runs are in ``rows``."""
+    out: list[tuple[str, str, bool]] = []
+
+    def every(setting: str, noise, key: str, limit: float, words: str) -> None:
+        runs = _of(rows, setting, noise)
+        if runs:
+            worst = max(runs, key=lambda r: float(r[key]))
+            value = float(worst[key])
+            given = f"worst {_pct(value)} (α_ped {worst['ped_noise']}, seed {worst['seed']}; "
+            given += f"{sum(float(r[key]) <= limit for r in runs)} of {len(runs)} runs within)"
+            out.append((f"setting {setting}: {words}", given, value <= limit))
+
+    def median(setting: str, level: float, key: str, limit: float, words: str) -> None:
+        runs = _of(rows, setting, lambda a, level=level: abs(a - level) < 1e-9)
+        if runs:
+            value = statistics.median(float(r[key]) for r in runs)
+            shown = f"{value:.3f} s" if key == "av_duration_mean" else _pct(value)
+            out.append(
+                (f"setting {setting}: {words}", f"{shown} ({len(runs)} runs)", value <= limit)
+            )
+
+    every(
+        "1",
+        lambda a: a <= 0.1 + 1e-9,
+        "collision_rate",
+        0.0005,
+        "every run at α_ped ≤ 0.1 collides ≤ 0.05 %",
+    )
+    median("1", 0.3, "collision_rate", 0.0005, "median collisions at α_ped 0.3 ≤ 0.05 %")
+    median("1", 0.5, "collision_rate", 0.0015, "median collisions at α_ped 0.5 ≤ 0.15 %")
+    every("1", lambda a: True, "timeout_rate", 0.005, "every run times out ≤ 0.5 %")
+    median("1", 0.0, "av_duration_mean", 4.8, "median AV time to goal at α_ped 0 ≤ 4.8 s")
+    every(
+        "2",
+        lambda a: a <= 0.1 + 1e-9,
+        "collision_rate",
+        0.0005,
+        "every run at α_ped ≤ 0.1 collides ≤ 0.05 %",
+    )
+    levels = sorted({float(r["ped_noise"]) for r in _of(rows, "2", lambda a: True)})
+    for level in levels:
+        median(
+            "2", level, "collision_rate", 0.0015, f"median collisions at α_ped {level:g} ≤ 0.15 %"
+        )
+        median("2", level, "timeout_rate", 0.01, f"median timeouts at α_ped {level:g} ≤ 1 %")
+    every("2", lambda a: True, "timeout_rate", 0.05, "every run times out ≤ 5 %")
+    x = _of(rows, "X", lambda a: abs(a - 0.5) < 1e-9)
+    for setting in ("1", "2"):
+        runs = _of(rows, setting, lambda a: abs(a - 0.5) < 1e-9)
+        if runs and x:
+            ours = statistics.median(float(r["collision_rate"]) for r in runs)
+            theirs = statistics.median(float(r["collision_rate"]) for r in x)
+            out.append((
+                f"setting {setting}: median collisions at α_ped 0.5 below setting X's",
+                f"{_pct(ours)} against {_pct(theirs)}",
+                ours < theirs,
+            ))  # fmt: skip
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--results", type=Path, action="append", required=True,
+                        help="a sweep's results.csv (repeatable)")  # fmt: skip
+    parser.add_argument("--setting-x", type=Path, default=None,
+                        help="setting X results.csv (for α_ped 0.5)")  # fmt: skip
+    args = parser.parse_args()
+    rows = _rows([*args.results, *([args.setting_x] if args.setting_x else [])])
+    print("| bound | our runs | met |")
+    print("| --- | --- | --- |")
+    for bound, given, met in checks(rows):
+        print(f"| {bound} | {given} | {'yes' if met else 'no'} |")
+
+
+if __name__ == "__main__":
+    main()
