@@ -8,7 +8,7 @@ same fleets), with each learner's model kept every 500 episodes, so that
 is over training, not only where it ends. Running the same command again resumes it (the
 sweep's fleet checkpoints).
 
-    python tools/stability_study.py --out /work/sweeps/stability [--workers 2]
+    python tools/stability_study.py --out /work/sweeps/stability [--workers 2] [--run 1:0.4:7 ...]
     python tools/training_snapshots.py evaluate --out /work/sweeps/stability/runs --workers 2
     python tools/stability_study.py --out /work/sweeps/stability --report [--baseline DIR]
 
@@ -44,6 +44,9 @@ VARIANTS = {
     # held random actions (epsilon-z-greedy), alone and with the longer horizon
     "held": {"exploration_zeta": 2.0},
     "held-horizon": {"exploration_zeta": 2.0, "gamma": 0.995, "n_steps": 5},
+    # held random actions with the averaged policy (the setting-1 grid's choice, plus held
+    # actions: for the AVs it leaves standing in states rarely explored)
+    "held-average": {"exploration_zeta": 2.0, "select": "average"},
     # the three levers at once: held random actions, the horizon, the averaged final policy
     "held-horizon-average": {
         "exploration_zeta": 2.0,
@@ -71,11 +74,25 @@ FIRST_ROUND = ("horizon", "soft-target", "slow")
 SNAPSHOT_EVERY = 500
 
 
+def _parse_run(text: str) -> tuple[str, float, int]:
+    """SETTING:ALPHA_PED:SEED, e.g. 1:0.4:7."""
+    try:
+        setting, noise, seed = text.split(":")
+        if setting not in ("1", "2"):
+            raise ValueError
+        return setting, float(noise), int(seed)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected SETTING:ALPHA_PED:SEED with setting 1 or 2, e.g. 1:0.4:7; got {text!r}"
+        ) from None
+
+
 def specs(
     episodes: int,
     eval_episodes: int,
     variants: tuple[str, ...] = FIRST_ROUND,
     settings: tuple[str, ...] = ("1", "2"),
+    runs: tuple[tuple[str, float, int], ...] = FAILING_RUNS,
 ) -> list[RunSpec]:
     """Every failing run of ``settings`` (same seed) with every one of ``variants``; the
     variants' run ids differ by the digest of their options. A variant with ``turns`` trains
@@ -85,7 +102,7 @@ def specs(
                 train_options=tuple(sorted({**VARIANTS[name],
                                             "snapshot_every": SNAPSHOT_EVERY}.items())))
         for name in variants
-        for setting, noise, seed in FAILING_RUNS
+        for setting, noise, seed in runs
         if setting in settings and (setting == "2" or "turns" not in VARIANTS[name])
     ]  # fmt: skip
 
@@ -184,6 +201,14 @@ def main() -> None:
         help="the variants to train (default: the first round)",
     )
     parser.add_argument("--settings", nargs="+", choices=["1", "2"], default=["1", "2"])
+    parser.add_argument(
+        "--run",
+        dest="runs",
+        action="append",
+        type=_parse_run,
+        metavar="SETTING:ALPHA_PED:SEED",
+        help="a run to train instead of the seven failing ones (repeatable), e.g. 1:0.4:7",
+    )
     parser.add_argument("--report", action="store_true", help="compare the variants (above)")
     parser.add_argument("--baseline", type=Path, default=Path("results/diagnosis"))
     args = parser.parse_args()
@@ -191,7 +216,13 @@ def main() -> None:
         report(Path(args.out), args.baseline)
         return
     outcome = run_sweep(
-        specs(args.episodes, args.eval_episodes, tuple(args.variants), tuple(args.settings)),
+        specs(
+            args.episodes,
+            args.eval_episodes,
+            tuple(args.variants),
+            tuple(args.settings),
+            tuple(args.runs) if args.runs else FAILING_RUNS,
+        ),
         args.out,
         workers=args.workers,
     )
