@@ -755,6 +755,22 @@ def test_sweep_select_best_through_the_command_line(tmp_path) -> None:
         make_specs(["1"], [0.1], 1, trainer="sb3", train_options={"snapshot_every": 2})
 
 
+def test_sweep_takes_the_learners_hyperparameters_from_the_command_line(tmp_path, capsys) -> None:
+    from highway_crosswalk.cli import main
+
+    argv = ["sweep", "--settings", "1", "--ped-noise", "0.1", "--seeds", "1", "--episodes", "2",
+            "--eval-episodes", "3", "--out", str(tmp_path), "--workers", "1"]  # fmt: skip
+    assert main([*argv, "--exploration-zeta", "2", "--gamma", "0.995", "--no-dueling"]) == 0
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    assert run_dir.name.startswith("setting-1_ped-0.10_av-0.05_seed-0_opt-")
+    hyper = json.loads((run_dir / "config.json").read_text())["hyperparameters"]
+    assert (hyper["exploration_zeta"], hyper["gamma"], hyper["dueling"]) == (2.0, 0.995, False)
+    # a bad value is refused before any run starts
+    assert main([*argv[:-4], "--out", str(tmp_path / "bad"), "--gamma", "1.5"]) == 2
+    assert "gamma must be a number in (0, 1]; got 1.5" in capsys.readouterr().err
+    assert not (tmp_path / "bad" / "runs").exists()
+
+
 def test_sweep_with_the_fleet_trainer(tmp_path) -> None:
     from highway_crosswalk.experiments.specs import make_specs
     from highway_crosswalk.experiments.sweep import run_sweep

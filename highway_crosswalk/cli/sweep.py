@@ -6,6 +6,7 @@ import argparse
 import os
 import sys
 
+from highway_crosswalk.agents.hyperparams import check_hyperparams
 from highway_crosswalk.cli.common import (
     add_av_noise,
     add_precision,
@@ -18,6 +19,7 @@ from highway_crosswalk.cli.common import (
     selection_options,
     setting_name,
 )
+from highway_crosswalk.cli.hyperparameters import add_hyperparameters, hyperparameters_from_args
 from highway_crosswalk.envs.settings import (
     PAPER_EVAL_EPISODES,
     PAPER_PED_NOISES,
@@ -132,6 +134,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     add_selection(parser)
     add_turns(parser)
     add_precision(parser)
+    add_hyperparameters(parser)
     parser.set_defaults(func=run)
 
 
@@ -139,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the sweep; exit code 0, 1 when a run failed, 130 after Ctrl-C."""
     try:
         with input_errors((ValueError, RuntimeError)):
+            check_hyperparams(hyperparameters_from_args(args))  # before any run starts
             specs = make_specs(
                 args.settings,
                 args.ped_noise,
@@ -148,6 +152,7 @@ def run(args: argparse.Namespace) -> int:
                 eval_episodes=args.eval_episodes,
                 trainer=args.trainer or ("sb3" if args.backend == "ray" else "fleet"),
                 train_options={
+                    **hyperparameters_from_args(args),
                     **selection_options(args),
                     # named only where not the default, so that fp32 runs keep their names
                     **({"precision": args.precision} if args.precision != "fp32" else {}),

@@ -8,9 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from typing import Any
 
-from highway_crosswalk.agents import hyperparams as hp
 from highway_crosswalk.cli.common import (
     add_av_noise,
     add_selection,
@@ -21,83 +19,13 @@ from highway_crosswalk.cli.common import (
     positive_int,
     selection_options,
 )
+from highway_crosswalk.cli.hyperparameters import add_hyperparameters, hyperparameters_from_args
 from highway_crosswalk.common.checks import argparse_type, check_int
 from highway_crosswalk.envs.settings import (
     PAPER_EVAL_EPISODES,
     PAPER_TRAIN_EPISODES,
 )
 from highway_crosswalk.training.common import DEFAULT_CHECKPOINT_EVERY
-
-#: Hyperparameter flags: (flag, CrosswalkDQN argument, type, help).
-_HYPERPARAMETER_FLAGS: tuple[tuple[str, str, Any, str], ...] = (
-    ("--learning-rate", "learning_rate", float, "Adam step size"),
-    ("--gamma", "gamma", float, "discount per 0.1 s step"),
-    ("--batch-size", "batch_size", int, "minibatch size"),
-    ("--buffer-size", "buffer_size", int, "replay capacity in transitions (paper: 50,000)"),
-    ("--learning-starts", "learning_starts", int, "transitions before the first update"),
-    (
-        "--target-update-interval",
-        "target_update_interval",
-        int,
-        "env steps between target-network copies",
-    ),
-    ("--tau", "tau", float, "target update coefficient (1: hard copy)"),
-    ("--n-steps", "n_steps", int, "n of the n-step return (1 disables it)"),
-    ("--net-arch", "net_arch", None, "hidden layer sizes, comma-separated"),
-    ("--exploration-final-eps", "exploration_final_eps", float, "epsilon floor"),
-    (
-        "--exploration-zeta",
-        "exploration_zeta",
-        float,
-        "hold each random action n ~ Zeta(mu) decisions (epsilon-z-greedy; mu > 1, e.g. 2)",
-    ),
-    (
-        "--advantage-learning",
-        "advantage_learning",
-        float,
-        "alpha in [0, 1) of advantage learning's TD target, which widens the action gap "
-        "(0: the paper's target)",
-    ),
-    (
-        "--random-episodes",
-        "random_episodes",
-        int,
-        "fully random episodes at the start (paper: 250)",
-    ),
-    (
-        "--epsilon-decay-end",
-        "epsilon_decay_end",
-        int,
-        "episode where epsilon reaches its floor (paper: 800)",
-    ),
-    ("--max-grad-norm", "max_grad_norm", float, "gradient-norm clip (paper: 10)"),
-    ("--huber-delta", "huber_delta", float, "Huber loss delta (paper: 1)"),
-)
-#: Switches that turn one of the paper's extensions off (ablations).
-_ABLATION_FLAGS = (
-    ("--no-double-q", "double_q", "plain DQN target (max over the target net)"),
-    ("--no-dueling", "dueling", "plain Q-network head"),
-    (
-        "--no-combined-replay",
-        "combined_replay",
-        "uniform replay (the newest transition is not forced)",
-    ),
-)
-
-
-def _layer_sizes(text: str) -> list[int]:
-    """argparse type: comma-separated positive layer sizes, e.g. '128,128'."""
-    try:
-        sizes = [int(part) for part in text.split(",") if part.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated integers, got {text!r}"
-        ) from None
-    if not sizes or any(size < 1 for size in sizes):
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated positive integers, got {text!r}"
-        )
-    return sizes
 
 
 def add(subparsers: argparse._SubParsersAction) -> None:
@@ -160,32 +88,8 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     add_selection(parser)
     add_turns(parser)
 
-    hyper = parser.add_argument_group(
-        "hyperparameters", "CrosswalkDQN arguments for every learner (see docs/agents.md)"
-    )
-    for flag, name, kind, text in _HYPERPARAMETER_FLAGS:
-        default = hp.DEFAULTS[name]
-        shown = ",".join(str(v) for v in default) if isinstance(default, tuple) else default
-        hyper.add_argument(
-            flag,
-            dest=name,
-            type=_layer_sizes if kind is None else kind,
-            default=argparse.SUPPRESS,
-            help=f"{text} (default: {shown})",
-        )
-    for flag, name, text in _ABLATION_FLAGS:
-        hyper.add_argument(
-            flag, dest=name, action="store_false", default=argparse.SUPPRESS, help=text
-        )
+    add_hyperparameters(parser)
     parser.set_defaults(func=run)
-
-
-def hyperparameters_from_args(args: argparse.Namespace) -> dict[str, Any]:
-    """The hyperparameter overrides the command line gave (flags left out are absent)."""
-    names = [name for _, name, _, _ in _HYPERPARAMETER_FLAGS] + [
-        name for _, name, _ in _ABLATION_FLAGS
-    ]
-    return {name: getattr(args, name) for name in names if hasattr(args, name)}
 
 
 def run(args: argparse.Namespace) -> int:
