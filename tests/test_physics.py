@@ -92,6 +92,59 @@ def test_learning_pedestrian_may_stop_on_the_street(make_env):
     assert env.pedestrian.position[1] == y and env.pedestrian.speed == 0.0
 
 
+def _walk_then_wait(env, walk_steps: int, wait_steps: int) -> list[float]:
+    """The pedestrian's y after each step of ``walk_steps`` walks then ``wait_steps`` waits."""
+    ys = []
+    for step in range(walk_steps + wait_steps):
+        action = PedestrianAction.WALK if step < walk_steps else PedestrianAction.WAIT
+        _, _, terminated, truncated, _ = env.step(int(action))
+        ys.append(float(env.pedestrian.position[1]))
+        if terminated or truncated:
+            break
+    return ys
+
+
+@pytest.mark.parametrize("stops", ["sidewalk", "never"])
+def test_pedestrian_that_may_not_stop_on_the_street_walks_on_to_its_goal(make_env, stops):
+    # from the start 0.5 m behind the curb, 10 walks (1.16-1.55 m) reach the carriageway
+    env = make_env(
+        "crosswalk-pedestrian-v0",
+        av_policy=ConstantPolicy(int(AVAction.BRAKE_HARD)),
+        pedestrian_stops=stops,
+    )
+    env.reset(seed=0)
+    ys = _walk_then_wait(env, walk_steps=10, wait_steps=200)
+    assert env.street.on_carriageway(ys[9])
+    assert env.pedestrian.arrived and env.pedestrian.speed == 0.0
+    assert env.pedestrian_time_to_goal == pytest.approx(len(ys) * DT)
+    assert np.all(np.abs(np.diff(ys)) > 0.0)  # it never stood still on the way
+
+
+def test_pedestrian_may_stop_on_the_sidewalk_with_sidewalk_stops(make_env):
+    env = make_env(
+        "crosswalk-pedestrian-v0",
+        av_policy=ConstantPolicy(int(AVAction.BRAKE_HARD)),
+        pedestrian_stops="sidewalk",
+    )
+    env.reset(seed=0)
+    ys = _walk_then_wait(env, walk_steps=1, wait_steps=5)  # 0.12-0.16 m: still on the sidewalk
+    assert not env.street.on_carriageway(ys[0])
+    assert ys[1:] == [ys[0]] * 5 and env.pedestrian.speed == 0.0
+
+
+def test_pedestrian_that_never_stops_walks_on_from_the_sidewalk(make_env):
+    env = make_env(
+        "crosswalk-pedestrian-v0",
+        av_policy=ConstantPolicy(int(AVAction.BRAKE_HARD)),
+        pedestrian_stops="never",
+    )
+    env.reset(seed=0)
+    start = float(env.pedestrian.position[1])
+    ys = _walk_then_wait(env, walk_steps=1, wait_steps=3)
+    speed = env.pedestrian.walking_speed * env.pedestrian.crossing_direction
+    assert ys == pytest.approx([start + speed * DT * k for k in range(1, 5)])
+
+
 def test_av_goal_is_ten_metres_past_the_line(make_env):
     env = make_env("crosswalk-v0", pedestrian_policy=ConstantPolicy(0))
     env.reset(seed=2)

@@ -68,6 +68,14 @@ VARIANTS = {
         "n_steps": 5,
         "select": "average",
     },
+    # held random actions and the average, with a pedestrian that may stop only on its
+    # sidewalk (for the setting-2 collisions of a pedestrian creeping onto the street); an
+    # environment key, so its runs train and are evaluated with it
+    "held-average-sidewalk": {
+        "exploration_zeta": 2.0,
+        "select": "average",
+        "env_options": {"pedestrian_stops": "sidewalk"},
+    },
 }
 #: The variants trained unless ``--variants`` names others (the first round).
 FIRST_ROUND = ("horizon", "soft-target", "slow")
@@ -115,13 +123,19 @@ def _variant_of(config: dict, selected: str = "final") -> str:
     """The variant whose changes the run carries: its hyperparameters, its turns and the model
     selection (``selected``, from status.json); the one changing the most, as one variant's
     changes may contain another's."""
-    carried = {**config["hyperparameters"], "select": selected, "turns": config.get("turns")}
+    carried = {
+        **config["hyperparameters"],
+        "select": selected,
+        "turns": config.get("turns"),
+        "env_options": config.get("env_options") or {},
+    }
     matching = [
         name
         for name, changes in VARIANTS.items()
         if all(carried.get(key) == value for key, value in changes.items())
         and ("select" in changes or selected == "final")
         and ("turns" in changes or carried["turns"] is None)
+        and ("env_options" in changes or not carried["env_options"])
     ]
     return max(matching, key=lambda name: len(VARIANTS[name]), default="defaults")
 

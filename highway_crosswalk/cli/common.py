@@ -5,9 +5,10 @@ agents play."""
 from __future__ import annotations
 
 import argparse
+import json
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from highway_crosswalk.agents.pretrained import pretrained_path
@@ -20,7 +21,11 @@ from highway_crosswalk.common.checks import (
 )
 from highway_crosswalk.common.rundir import read_run
 from highway_crosswalk.envs.settings import PAPER_AV_NOISE, SETTINGS
-from highway_crosswalk.training.common import DEFAULT_VALIDATE_EVERY, SELECTIONS
+from highway_crosswalk.training.common import (
+    DEFAULT_VALIDATE_EVERY,
+    SELECTIONS,
+    check_env_options,
+)
 
 #: Errors of the API that are the user's input (a bad value, a missing file) and become
 #: ``<prog> <command>: error: ...`` with exit code 2.
@@ -126,6 +131,39 @@ def add_turns(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def env_option(text: str) -> tuple[str, Any]:
+    """argparse type of ``--env KEY=VALUE``: the value read as JSON (``1.5``, ``[6.0]``,
+    ``true``), or else as the string it is (``sidewalk``)."""
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE; got {text!r}")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
+def add_env_options(parser: argparse.ArgumentParser) -> None:
+    """``--env KEY=VALUE`` (repeatable): further environment keys of the training."""
+    parser.add_argument(
+        "--env",
+        dest="env_options",
+        action="append",
+        type=env_option,
+        default=None,
+        metavar="KEY=VALUE",
+        help="an environment key of the training, its validations and its final evaluation, "
+        "e.g. --env pedestrian_stops=sidewalk (repeatable; VALUE is read as JSON where it "
+        "parses, else as a string; not the keys the training sets itself: who learns, the "
+        "noises, eta). Default: the environment's defaults",
+    )
+
+
+def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``--env`` options as a dict (empty where none were given), checked."""
+    return check_env_options(dict(args.env_options or []))
+
+
 def add_precision(parser: argparse.ArgumentParser) -> None:
     """``--precision fp32|bf16``: the fleet update's matrix products."""
     parser.add_argument(
@@ -218,6 +256,8 @@ class AgentSource:
     av_noise: float
     trust_models: bool = False
     """``--trust-model``: load the models the SB3 way, unpickling what they hold."""
+    env_options: dict[str, Any] = field(default_factory=dict)
+    """The environment keys a run or pretrained agent was trained with (none otherwise)."""
 
 
 def agent_source(args: argparse.Namespace) -> AgentSource:
@@ -246,4 +286,5 @@ def agent_source(args: argparse.Namespace) -> AgentSource:
         info.ped_noise if args.ped_noise is None else args.ped_noise,
         info.av_noise if args.av_noise is None else args.av_noise,
         trust,
+        info.env_options,
     )

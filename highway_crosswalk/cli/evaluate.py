@@ -105,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
             ped_model=agents.ped_model,
             trust_models=agents.trust_models,
             progress=True,
+            env_config=agents.env_options or None,
         )
     if args.json:
         print(json.dumps(result.to_dict(), allow_nan=False))

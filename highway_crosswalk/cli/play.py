@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"{own_flag} is a model of the agent you play; give the opponent's")
     model = args.av_model if opponent == "av" else args.ped_model
     ped_noise, av_noise = 0.0, PAPER_AV_NOISE
-    label = None
+    label, env_options = None, {}
     with input_errors():
         if args.against != RULES:
             if model is not None:
@@ -121,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
                     f"{opponent} follows a rule): use --against {RULES} or a setting-2 agent"
                 )
             ped_noise, av_noise, label = info.ped_noise, info.av_noise, args.against
+            env_options = info.env_options
         result = play(
             args.agent,
             None if model is None else str(model),
@@ -132,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
             countdown=args.countdown,
             size=(args.width, args.height),
             trust_models=args.trust_model,
+            env_config=env_options,
         )
     print(result.summary())
     return 0

@@ -9,9 +9,11 @@ import sys
 from highway_crosswalk.agents.hyperparams import check_hyperparams
 from highway_crosswalk.cli.common import (
     add_av_noise,
+    add_env_options,
     add_precision,
     add_selection,
     add_turns,
+    env_options_from_args,
     input_errors,
     non_negative_float,
     positive_int,
@@ -133,6 +135,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     )
     add_selection(parser)
     add_turns(parser)
+    add_env_options(parser)
     add_precision(parser)
     add_hyperparameters(parser)
     parser.set_defaults(func=run)
@@ -143,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         with input_errors((ValueError, RuntimeError)):
             check_hyperparams(hyperparameters_from_args(args))  # before any run starts
+            env_options = env_options_from_args(args)
             specs = make_specs(
                 args.settings,
                 args.ped_noise,
@@ -156,6 +160,7 @@ def run(args: argparse.Namespace) -> int:
                     **selection_options(args),
                     # named only where not the default, so that fp32 runs keep their names
                     **({"precision": args.precision} if args.precision != "fp32" else {}),
+                    **({"env_options": env_options} if env_options else {}),
                 },
                 # only setting 2 has two learners to take turns
                 setting_options={"2": {"turns": args.turns}} if args.turns else None,

@@ -11,8 +11,10 @@ import sys
 
 from highway_crosswalk.cli.common import (
     add_av_noise,
+    add_env_options,
     add_selection,
     add_turns,
+    env_options_from_args,
     input_errors,
     non_negative_float,
     non_negative_int,
@@ -87,7 +89,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard logs")
     add_selection(parser)
     add_turns(parser)
-
+    add_env_options(parser)
     add_hyperparameters(parser)
     parser.set_defaults(func=run)
 
@@ -117,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
                 tensorboard=not args.no_tensorboard,
                 **selection_options(args),
                 **({"turns": args.turns} if args.turns else {}),
+                env_options=env_options_from_args(args),
                 **hyperparameters_from_args(args),
             )
     except KeyboardInterrupt:  # train() checkpointed the episode it was in

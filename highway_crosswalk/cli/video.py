@@ -91,7 +91,11 @@ def run(args: argparse.Namespace) -> int:
             episodes=args.episodes,
             seed=args.seed,
             fps=args.fps,
-            env_config={"screen_width": args.width, "screen_height": args.height},
+            env_config={
+                **agents.env_options,
+                "screen_width": args.width,
+                "screen_height": args.height,
+            },
             progress=not args.no_progress,
         )
     print(result.summary())

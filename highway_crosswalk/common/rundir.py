@@ -28,7 +28,7 @@ import csv
 import os
 import shutil
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
@@ -473,6 +473,9 @@ class RunInfo:
     """RUN/av.zip when the AV learns in the run's setting, else None (it follows its rule)."""
     ped_model: Path | None
     """RUN/pedestrian.zip in setting 2, else None."""
+    env_options: dict[str, Any] = field(default_factory=dict)
+    """The environment keys the run trained and was evaluated with beyond the defaults
+    (config.json's ``env_options``; none in a run written before it existed)."""
 
 
 def read_run(run_dir: str | os.PathLike[str]) -> RunInfo:
@@ -511,4 +514,18 @@ def read_run(run_dir: str | os.PathLike[str]) -> RunInfo:
                 "(a model is written when the training finishes)."
             )
         models[agent] = model
-    return RunInfo(run.path, setting, ped_noise, av_noise, seed, models["av"], models["pedestrian"])
+    env_options = data.get("env_options")
+    if env_options is None:  # a sweep run's result.json keeps them among its train options
+        env_options = (data.get("train_options") or {}).get("env_options") or {}
+    if not isinstance(env_options, dict):
+        raise ValueError(f"{str(source)!r}: env_options is not a JSON object.")
+    return RunInfo(
+        run.path,
+        setting,
+        ped_noise,
+        av_noise,
+        seed,
+        models["av"],
+        models["pedestrian"],
+        env_options,
+    )

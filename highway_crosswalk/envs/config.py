@@ -30,6 +30,9 @@ AV_RULES = (BEST_RESPONSE,)
 PEDESTRIAN_RULES = (TTC_RULE,)
 #: Sidewalks a pedestrian can start on, as seen by the AV driving along +x.
 SIDES = ("left", "right")
+#: Where a walking pedestrian may stop (``wait``): anywhere (the decided model), only before
+#: it has stepped onto the carriageway, or nowhere once it walks (as the rule pedestrian).
+PEDESTRIAN_STOPS = ("anywhere", "sidewalk", "never")
 
 #: The paper's observation (10 numbers per controlled agent): the default ``observation`` type.
 CROSSWALK_OBSERVATION = "CrosswalkObservation"
@@ -348,6 +351,15 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "zeta_ped: the pedestrian starts this far from "
         "its curb and arrives this far beyond the far curb.",
         _number(0.0, 50.0),
+    ),
+    ConfigKey(
+        "pedestrian_stops",
+        "anywhere",
+        "-",
+        "Where a walking pedestrian may stop (its `wait`): 'anywhere' (the model as decided), "
+        "'sidewalk' (once on the carriageway it walks on to its goal) or 'never' "
+        "(once it walks it walks on, as the paper's rule pedestrian does).",
+        _choice(PEDESTRIAN_STOPS),
     ),
     ConfigKey(
         "av_goal_distance",

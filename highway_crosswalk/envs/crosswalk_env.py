@@ -71,6 +71,9 @@ class CrosswalkEnv(AbstractEnv):
     | pedestrian | ``Discrete(2)`` | PedestrianAction: wait, walk |
     | multi-agent | ``Tuple(Discrete(6), Discrete(2))`` | (AV action, pedestrian action) |
 
+    A walking pedestrian stops on ``wait`` wherever it is, unless ``pedestrian_stops`` says
+    otherwise ('sidewalk': not on the carriageway; 'never': not once it walks).
+
     ## Observation space
     ``Box(-inf, inf, (10,), float32)`` per agent (a ``Tuple`` of two in the multi-agent variant),
     indexed by :class:`~highway_crosswalk.envs.observations.Obs`:
@@ -130,7 +133,8 @@ class CrosswalkEnv(AbstractEnv):
     integer multiple of ``policy_frequency``.
 
     ## Version history
-    * v0: initial release (infos of fixed types: -1.0 and -1 where earlier builds gave None).
+    * v0: initial release (infos of fixed types: -1.0 and -1 where earlier builds gave None);
+      the ``pedestrian_stops`` key (default 'anywhere', the behaviour before it) added.
     """
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
@@ -320,6 +324,8 @@ class CrosswalkEnv(AbstractEnv):
             direction=1 if side == "left" else -1,
             goal_y=self.street.pedestrian_goal_y(side),
             collision_margin=config["collision_margin"],
+            stops=config["pedestrian_stops"],
+            carriageway=(0.0, width),
         )
         self.road.vehicles = [self.av, self.pedestrian]
         self.controlled_vehicles = {

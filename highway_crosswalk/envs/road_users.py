@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 from collections import deque
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from highway_env.road.road import Road
@@ -90,6 +91,8 @@ class Pedestrian(RoadObject):
         direction: int,
         goal_y: float,
         collision_margin: float,
+        stops: str = "anywhere",
+        carriageway: tuple[float, float] = (0.0, 0.0),
     ) -> None:
         # Instance attributes, not class attributes: the margin differs between environments.
         self.LENGTH = self.WIDTH = 2.0 * collision_margin  # [m]
@@ -101,17 +104,39 @@ class Pedestrian(RoadObject):
         """+1 when crossing towards +y (from the left sidewalk), -1 otherwise."""
         self.goal_y = float(goal_y)
         """y at which the pedestrian arrives [m]."""
+        self.stops = stops
+        """Where a walking pedestrian may stop: 'anywhere', 'sidewalk' or 'never' (the
+        ``pedestrian_stops`` config key)."""
+        self.carriageway = (float(carriageway[0]), float(carriageway[1]))
+        """Lateral extent (y) of the carriageway, between the curbs [m]."""
         self.walking = False
-        """Whether the last action was ``walk``."""
+        """Whether it walks: its last action was ``walk``, or it may not stop where it is."""
         self.arrived = False
         """Whether the pedestrian has reached the far sidewalk; it then stands still."""
         self.history: deque[Pedestrian] = deque(maxlen=Vehicle.HISTORY_SIZE)
         """Past states, most recent first, recorded while ``road.record_history`` is set."""
 
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Unpickle; a pedestrian pickled before ``stops`` existed (a fleet checkpoint's, mid-
+        episode) could stop anywhere."""
+        self.__dict__.update({"stops": "anywhere", "carriageway": (0.0, 0.0), **state})
+
     def set_walking(self, walking: bool) -> None:
-        """``walk`` sets the speed to v_walk for the next step, ``wait`` sets it to 0."""
-        self.walking = bool(walking) and not self.arrived
+        """``walk`` sets the speed to v_walk for the next step, ``wait`` sets it to 0 where the
+        pedestrian may stop (:meth:`may_stop`); an arrived pedestrian stands still."""
+        keeps_walking = self.walking and not self.may_stop()
+        self.walking = (bool(walking) or keeps_walking) and not self.arrived
         self.speed = self.walking_speed if self.walking else 0.0
+
+    def may_stop(self) -> bool:
+        """Whether a ``wait`` stops the pedestrian where it is (see ``stops``)."""
+        if self.stops == "anywhere":
+            return True
+        if self.stops == "never":
+            return not self.walking
+        # 'sidewalk': until it reaches the curb it starts behind; from there on to its goal
+        near_curb = self.carriageway[0] if self.crossing_direction > 0 else self.carriageway[1]
+        return self.crossing_direction * (self.position[1] - near_curb) < 0.0
 
     def act(self, action: object = None) -> None:
         # Its action is set by the environment through set_walking (Road.act calls this).

@@ -49,7 +49,9 @@ def trace_episode(run: RunInfo, seed: int) -> dict[str, np.ndarray | str | bool]
     """One evaluation episode of ``run`` (eta = 0.5 m), step by step: time [s], AV speed
     [m/s], AV acceleration action [m/s^2], true TTC [s], pedestrian action (0 wait, 1 walk)."""
     env = CrosswalkEnv(
-        config=evaluation_config(run.setting, run.ped_noise, run.av_noise, None, "trace_episode()")
+        config=evaluation_config(
+            run.setting, run.ped_noise, run.av_noise, run.env_options, "trace_episode()"
+        )
     )
     av_policy, ped_policy = resolve_policies(run.setting, run.av_model, run.ped_model, env.config)
     policies = {"av": av_policy, "pedestrian": ped_policy}
@@ -206,6 +208,7 @@ def analyse_run(
         av_model=run.av_model,
         ped_model=run.ped_model,
         progress=progress,
+        env_config=run.env_options,
     )
     stats = chicken_statistics(result.walk_ttc, result.sides)
     files += _plot_walk_ttc(

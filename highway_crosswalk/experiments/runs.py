@@ -106,6 +106,8 @@ def _evaluate_rules(spec: RunSpec) -> dict[str, Any]:
         episodes=spec.eval_episodes,
         seed=spec.seed,
         progress=False,
+        # the sweep's environment keys, as its trained runs have them
+        env_config=dict(spec.train_options).get("env_options"),
     ).to_dict()
 
 

@@ -16,6 +16,7 @@ from highway_crosswalk.common.checks import check_noise, check_positive_int, che
 from highway_crosswalk.common.files import json_safe
 from highway_crosswalk.common.rundir import RunDir, training_config
 from highway_crosswalk.envs.actions import AGENT_INDEX
+from highway_crosswalk.envs.config import default_config, validate_config
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
 from highway_crosswalk.envs.settings import Setting
 from highway_crosswalk.evaluation.evaluator import evaluate
@@ -38,6 +39,18 @@ AVERAGE_EVERY = 500  # [episodes]
 DEFAULT_VALIDATE_EVERY = 500
 #: With ``turns``: the learner that learns in a run's last turn.
 LAST_TURN = "av"
+#: Environment keys a training sets itself (who learns, the noises, eta_train) or needs at
+#: the paper's values (the learners' spaces), which ``env_options`` must not set.
+TRAINING_ENV_KEYS = (
+    "controlled",
+    "av_policy",
+    "pedestrian_policy",
+    "av_noise",
+    "pedestrian_noise",
+    "collision_margin",
+    "observation",
+    "action",
+)
 
 
 @dataclass
@@ -119,14 +132,43 @@ def learning_agents(
     return (order[turns_to_end % len(order)],)
 
 
-def make_training_env(setting: Setting, ped_noise: float, av_noise: float) -> CrosswalkEnv:
+def check_env_options(env_options: Mapping[str, Any] | None) -> dict[str, Any]:
+    """A training's further environment keys (e.g. ``{"pedestrian_stops": "sidewalk"}``),
+    checked: known keys with allowed values, none of :data:`TRAINING_ENV_KEYS`.
+
+    :raises ValueError: naming the bad key (and what it allows).
+    """
+    if env_options is None:
+        return {}
+    if not isinstance(env_options, Mapping):
+        raise ValueError(f"env_options must be a mapping of environment keys; got {env_options!r}.")
+    options = dict(env_options)
+    reserved = sorted(set(options) & set(TRAINING_ENV_KEYS))
+    if reserved:
+        raise ValueError(
+            f"env_options must not set {reserved}: a training sets {list(TRAINING_ENV_KEYS)} "
+            "itself."
+        )
+    validate_config(options)
+    return options
+
+
+def make_training_env(
+    setting: Setting,
+    ped_noise: float,
+    av_noise: float,
+    env_options: Mapping[str, Any] | None = None,
+) -> CrosswalkEnv:
     """The env a setting trains on: margin eta_train, the learners controlled, rules for the rest.
 
     :param setting: setting 1 (AV learns, ``controlled="av"``, rule pedestrian) or 2 (both).
     :param ped_noise: alpha_ped.
     :param av_noise: alpha_AV.
+    :param env_options: further environment keys (:func:`check_env_options`), the same in the
+        run's validations and final evaluation.
     """
     config: dict[str, Any] = {
+        **check_env_options(env_options),
         "av_noise": av_noise,
         "pedestrian_noise": ped_noise,
         "collision_margin": setting.train_collision_margin,
@@ -184,6 +226,17 @@ def run_config(
     )
 
 
+def resumable_config(previous: Mapping[str, Any]) -> dict[str, Any]:
+    """A run's config.json as this version would write it, for the resume check: keys added
+    since it was written take their defaults (no ``env_options``; each new environment key at
+    its default value), so that an older run still resumes."""
+    config = dict(previous)
+    config.setdefault("env_options", {})
+    if isinstance(config.get("env_config"), Mapping):
+        config["env_config"] = {**json_safe(default_config()), **config["env_config"]}
+    return config
+
+
 def validation_score(metrics: Mapping[str, Any]) -> tuple[float, float, float]:
     """How good a validated policy is, smaller being better: its share of failed episodes
     (collisions and timeouts), then its collision rate, then the AV's time to goal."""
@@ -203,9 +256,10 @@ def validate(
     seed: int,
     models: Mapping[str, Any],
     episodes: int,
+    env_options: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Evaluate ``models`` (policies in memory) on the run's validation episodes (eta =
-    0.5 m); ``EvaluationResult.to_dict()``."""
+    0.5 m, the training's ``env_options``); ``EvaluationResult.to_dict()``."""
     return evaluate(
         setting.name,
         ped_noise=ped_noise,
@@ -215,6 +269,7 @@ def validate(
         av_model=models["av"],
         ped_model=models.get("pedestrian"),
         progress=False,
+        env_config=env_options,
     ).to_dict()
 
 
@@ -228,11 +283,12 @@ def validate_and_keep(
     episodes: int,
     done: int,
     best: tuple[list[float], int] | None,
+    env_options: Mapping[str, Any] | None = None,
 ) -> tuple[tuple[list[float], int] | None, dict[str, Any]]:
     """Validate a run's ``models`` after ``done`` episodes (:func:`validate`), log it in
     validation.csv and keep the models in RUN/best/ if they beat ``best`` (score, episode);
     returns the best so far and the validation's metrics."""
-    metrics = validate(setting, ped_noise, av_noise, seed, models, episodes)
+    metrics = validate(setting, ped_noise, av_noise, seed, models, episodes, env_options)
     score = list(validation_score(metrics))
     better = best is None or score < best[0]
     if better:
@@ -324,9 +380,10 @@ def final_evaluation(
     models: Mapping[str, Path],
     episodes: int,
     progress: bool,
+    env_options: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Evaluate a run's saved models as the paper does (eta = 0.5 m, fresh episodes from the
-    run's evaluation seed); ``EvaluationResult.to_dict()``."""
+    run's evaluation seed, the training's ``env_options``); ``EvaluationResult.to_dict()``."""
     result = evaluate(
         setting.name,
         ped_noise=ped_noise,
@@ -336,5 +393,6 @@ def final_evaluation(
         av_model=str(models["av"]),
         ped_model=str(models["pedestrian"]) if "pedestrian" in models else None,
         progress=progress,
+        env_config=env_options,
     )
     return result.to_dict()

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import time
 from collections import deque
@@ -40,7 +41,7 @@ from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.agents.hyperparams import resolve_hyperparams
 from highway_crosswalk.common.checks import check_choice, check_int, check_positive_int
 from highway_crosswalk.common.extras import require
-from highway_crosswalk.common.files import write_json
+from highway_crosswalk.common.files import json_safe, write_json
 from highway_crosswalk.common.interrupts import deferred_interrupt
 from highway_crosswalk.common.locks import exclusive
 from highway_crosswalk.common.rundir import EpisodeRecord, RunDir
@@ -59,6 +60,7 @@ from highway_crosswalk.training.common import (
     SELECTIONS,
     TrainingResult,
     average_due,
+    check_env_options,
     check_run_arguments,
     check_turns,
     final_evaluation,
@@ -66,6 +68,7 @@ from highway_crosswalk.training.common import (
     learner_spaces,
     learning_agents,
     make_training_env,
+    resumable_config,
     run_config,
     run_seeds,
     save_selected,
@@ -81,10 +84,24 @@ _RESUME_KEYS = (
     "hyperparameters",
     "env_config",
     "turns",
+    "env_options",
 )
 
 
 # ----------------------------------------------------------------- checkpoints
+
+
+def _best_to_json(best: tuple[list[float], int]) -> list[Any]:
+    """The best validation (score, episode) as JSON: a score's infinite time to goal (no AV
+    arrived) as null."""
+    score, episode = best
+    return [[None if math.isinf(x) else float(x) for x in score], int(episode)]
+
+
+def _best_from_json(best: list[Any]) -> tuple[list[float], int]:
+    """:func:`_best_to_json` read back."""
+    score, episode = best
+    return [math.inf if x is None else float(x) for x in score], int(episode)
 
 
 def _save_checkpoint(
@@ -218,6 +235,7 @@ def train(
     validate_every: int | None = None,
     validation_episodes: int = 500,
     turns: int | None = None,
+    env_options: Mapping[str, Any] | None = None,
     **hyperparams: Any,
 ) -> TrainingResult:
     """Train the level-2 agent(s) of ``setting`` and write the run directory ``out``.
@@ -258,6 +276,10 @@ def train(
         acts and stores, but takes no gradient step), the AV's turn last
         (:func:`~highway_crosswalk.training.common.learning_agents`). Default None: both
         learn at every step, the paper's independent learners.
+    :param env_options: further environment keys of the training, its validations and its
+        final evaluation, e.g. ``{"pedestrian_stops": "sidewalk"}``
+        (:func:`~highway_crosswalk.training.common.check_env_options`). Default None: the
+        environment as configured by default.
     :param hyperparams: :class:`CrosswalkDQN` arguments for every learner (e.g. ``gamma=0.95``);
         see :data:`highway_crosswalk.agents.hyperparams.DEFAULTS`.
     :raises ValueError: for a bad argument or a run directory that must not be touched.
@@ -278,7 +300,8 @@ def train(
     validation_episodes = check_positive_int("validation_episodes", validation_episodes)
     turns = check_turns(turns, setting)
     hyper = resolve_hyperparams(hyperparams)
-    env = make_training_env(setting, ped_noise, av_noise)
+    env_options = check_env_options(env_options)
+    env = make_training_env(setting, ped_noise, av_noise, env_options)
     agents = tuple(setting.learners)
     run = RunDir(out)
     with exclusive(run.path, "train"):  # one process per run directory
@@ -300,9 +323,10 @@ def train(
             "sb3",
             checkpoint_every=checkpoint_every,
             turns=turns,
+            env_options=json_safe(env_options),
         )
         if resuming:
-            previous = run.read_config() or {}
+            previous = resumable_config(run.read_config() or {})
             changed = [k for k in _RESUME_KEYS if previous.get(k) != config[k]]
             if changed:
                 raise ValueError(
@@ -323,7 +347,7 @@ def train(
             )  # creates the generator; its state comes from the checkpoint
             env.np_random.bit_generator.state = state["env_rng"]
             recent = deque(state["recent_collisions"], maxlen=100)
-            best = None if state.get("best") is None else (state["best"][0], int(state["best"][1]))
+            best = None if state.get("best") is None else _best_from_json(state["best"])
         else:
             models = {}
             for agent in agents:
@@ -359,7 +383,7 @@ def train(
                     "episodes_done": episodes_done,
                     "env_rng": env.np_random.bit_generator.state,
                     "recent_collisions": list(recent),
-                    "best": None if best is None else list(best),
+                    "best": None if best is None else _best_to_json(best),
                     "timesteps": {a: m.num_timesteps for a, m in models.items()},
                     "epsilon": {a: m.current_epsilon() for a, m in models.items()},
                 },
@@ -416,6 +440,7 @@ def train(
                         validation_episodes,
                         done,
                         best,
+                        env_options,
                     )
                 if select == "average" and average_due(done, episodes):
                     keep_for_average(run, done, models)
@@ -447,7 +472,7 @@ def train(
         evaluation = None
         if eval_episodes > 0:
             evaluation = final_evaluation(
-                setting, ped_noise, av_noise, seed, paths, eval_episodes, progress
+                setting, ped_noise, av_noise, seed, paths, eval_episodes, progress, env_options
             )
             run.write_eval(evaluation)
         run.write_status(

@@ -41,6 +41,7 @@ def finish_run(
             paths,
             trainer.eval_episodes,
             progress=False,
+            env_options=trainer.env_options,
         )
         rundir.write_eval(evaluation)
     rundir.write_status(

@@ -42,6 +42,7 @@ from tqdm.auto import tqdm
 
 from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.common.checks import check_choice, check_int, check_positive_int
+from highway_crosswalk.common.files import json_safe
 from highway_crosswalk.common.interrupts import deferred_interrupt
 from highway_crosswalk.common.locks import exclusive
 from highway_crosswalk.common.rundir import EpisodeRecord, RunDir
@@ -56,6 +57,7 @@ from highway_crosswalk.training.common import (
     SELECTIONS,
     TrainingResult,
     average_due,
+    check_env_options,
     check_turns,
     keep_for_average,
     learner_spaces,
@@ -142,6 +144,10 @@ class FleetTrainer:
         :func:`~highway_crosswalk.training.sb3.train`'s ``turns``
         (:func:`~highway_crosswalk.training.common.learning_agents`). Default None: both
         learn at every step. A fleet with ``turns`` trains setting-2 runs only.
+    :param env_options: further environment keys of every run's training, validations and
+        final evaluation, e.g. ``{"pedestrian_stops": "sidewalk"}``; as
+        :func:`~highway_crosswalk.training.sb3.train`'s ``env_options``
+        (:func:`~highway_crosswalk.training.common.check_env_options`). Default None.
     :param hyperparams: :class:`CrosswalkDQN` arguments for every learner (fleet-wide).
     :raises ValueError: for a bad run, setting, device, slots or hyperparameter, or a run
         directory that already holds a run (without ``overwrite``).
@@ -169,10 +175,12 @@ class FleetTrainer:
         on_validation: Callable[[int, int, dict[str, Any]], None] | None = None,
         slots: int | None = None,
         turns: int | None = None,
+        env_options: Mapping[str, Any] | None = None,
         **hyperparams: Any,
     ) -> None:
         if not runs:
             raise ValueError("A fleet needs at least one run.")
+        self.env_options = check_env_options(env_options)
         self.slots = fleet_slots.checked_slots(slots, len(runs))
         if device not in DEVICES and not str(device).startswith("cuda:"):
             raise ValueError(f"device must be one of {list(DEVICES)}; got {device!r}.")
@@ -249,7 +257,9 @@ class FleetTrainer:
             state = RunState(
                 run=run,
                 setting=setting,
-                env=make_training_env(setting, float(run.ped_noise), float(run.av_noise)),
+                env=make_training_env(
+                    setting, float(run.ped_noise), float(run.av_noise), self.env_options
+                ),
                 agents=tuple(setting.learners),
                 members={},
                 stacks={},
@@ -296,6 +306,7 @@ class FleetTrainer:
                 "fleet",
                 checkpoint_every=None,
                 turns=self.turns,
+                env_options=json_safe(self.env_options),
                 fleet={
                     "runs": len(self.runs),
                     "device": self.device,
@@ -385,6 +396,7 @@ class FleetTrainer:
             self.validation_episodes,
             state.done,
             best,
+            self.env_options,
         )
         if best is not None:
             state.best_score, state.best_episode = best

@@ -1,0 +1,176 @@
+"""A training's further environment keys (``env_options``, ``--env KEY=VALUE``): checked up
+front, the same in training, validation and final evaluation, in both trainers, recorded in
+config.json, kept by checkpoints, and read back by the commands that replay a run."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pickle
+
+import pytest
+from fleet_helpers import TINY, assert_logs_match, read_log
+
+from highway_crosswalk.cli.common import env_option
+from highway_crosswalk.cli.main import main
+from highway_crosswalk.common.rundir import read_run
+from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
+from highway_crosswalk.envs.settings import get_setting
+from highway_crosswalk.experiments import runs as experiment_runs
+from highway_crosswalk.experiments.specs import make_specs
+from highway_crosswalk.training import common
+from highway_crosswalk.training.common import check_env_options, make_training_env
+from highway_crosswalk.training.fleet import CheckpointMismatch, FleetRun, FleetTrainer, train_fleet
+from highway_crosswalk.training.sb3 import train
+
+NEVER = {"pedestrian_stops": "never"}
+
+
+def test_env_options_are_checked_up_front(tmp_path) -> None:
+    assert check_env_options(None) == {}
+    assert check_env_options(NEVER) == NEVER
+    with pytest.raises(ValueError, match=r"must not set \['collision_margin', 'controlled'\]"):
+        check_env_options({"controlled": "av", "collision_margin": 0.5})
+    with pytest.raises(ValueError, match="'pedestrian_stops' got 'curb'; expected one of"):
+        check_env_options({"pedestrian_stops": "curb"})
+    with pytest.raises(ValueError, match="Unknown configuration key 'pedestrian_stop'"):
+        check_env_options({"pedestrian_stop": "never"})
+    with pytest.raises(ValueError, match="mapping"):
+        check_env_options([("pedestrian_stops", "never")])
+    with pytest.raises(ValueError, match="pedestrian_stops"):
+        FleetTrainer([FleetRun("2", 0.0, out=tmp_path / "a")], env_options={"pedestrian_stops": 1})
+    with pytest.raises(ValueError, match="must not set"):
+        train("2", 0.0, out=tmp_path / "b", tensorboard=False, env_options={"av_noise": 0.1})
+    assert not (tmp_path / "b").exists()  # refused before the run directory is made
+
+
+def test_the_training_env_has_them_beside_what_the_setting_sets() -> None:
+    env = make_training_env(get_setting("2"), 0.1, 0.05, NEVER)
+    assert env.config["pedestrian_stops"] == "never"
+    assert env.config["controlled"] == "both" and env.config["collision_margin"] == 1.5
+
+
+def test_cli_env_option_reads_json_or_a_string() -> None:
+    assert env_option("pedestrian_stops=sidewalk") == ("pedestrian_stops", "sidewalk")
+    assert env_option("street_widths=[6.0]") == ("street_widths", [6.0])
+    assert env_option("timeout=20") == ("timeout", 20)
+    for bad in ("pedestrian_stops", "=never"):
+        with pytest.raises(argparse.ArgumentTypeError, match="KEY=VALUE"):
+            env_option(bad)
+
+
+def _capture_evaluations(monkeypatch) -> list[dict]:
+    """Record the env_config of every evaluation a training runs (validation, final)."""
+    seen: list[dict] = []
+    evaluate = common.evaluate
+
+    def recording(*args, **kwargs):
+        seen.append(dict(kwargs.get("env_config") or {}))
+        return evaluate(*args, **kwargs)
+
+    monkeypatch.setattr(common, "evaluate", recording)
+    return seen
+
+
+def test_both_trainers_train_validate_and_evaluate_with_them(tmp_path, monkeypatch) -> None:
+    seen = _capture_evaluations(monkeypatch)
+    options = {
+        "episodes": 8,
+        "eval_episodes": 20,
+        "progress": False,
+        "validate_every": 4,
+        "validation_episodes": 10,
+        "env_options": NEVER,
+    }
+    train_fleet([FleetRun("2", 0.1, seed=2, out=tmp_path / "fleet")], **options, **TINY)
+    train("2", 0.1, seed=2, out=tmp_path / "sb3", tensorboard=False, **options, **TINY)
+    assert seen == [NEVER] * 6  # two validations and the final evaluation, per trainer
+    for agent in ("av", "pedestrian"):
+        assert_logs_match(
+            read_log(tmp_path / "fleet" / f"{agent}_log.csv"),
+            read_log(tmp_path / "sb3" / f"{agent}_log.csv"),
+        )
+    for run in ("fleet", "sb3"):
+        config = json.loads((tmp_path / run / "config.json").read_text())
+        assert config["env_options"] == NEVER
+        assert config["env_config"]["pedestrian_stops"] == "never"
+        assert read_run(tmp_path / run).env_options == NEVER
+    # the same run without them is another run: its learning pedestrian may stop anywhere
+    del options["env_options"]
+    train_fleet([FleetRun("2", 0.1, seed=2, out=tmp_path / "plain")], **options, **TINY)
+    plain = json.loads((tmp_path / "plain" / "config.json").read_text())
+    assert plain["env_options"] == {} and plain["env_config"]["pedestrian_stops"] == "anywhere"
+    assert read_log(tmp_path / "plain" / "pedestrian_log.csv") != read_log(
+        tmp_path / "fleet" / "pedestrian_log.csv"
+    )
+
+
+def test_a_checkpoint_resumes_only_with_its_env_options(tmp_path) -> None:
+    def fleet(env_options, resume=False):
+        return FleetTrainer(
+            [FleetRun("2", 0.1, seed=1, out=tmp_path / "run")],
+            episodes=6,
+            eval_episodes=0,
+            progress=False,
+            checkpoint=tmp_path / "fleet.ckpt",
+            resume=resume,
+            env_options=env_options,
+            **TINY,
+        )
+
+    first = fleet(NEVER)
+    first.open_runs()
+    while first.runs[0].done < 2:
+        first.step()
+    first.save_checkpoint(tmp_path / "fleet.ckpt")
+    first._close_logs()
+    with pytest.raises(CheckpointMismatch, match="env_options"):
+        fleet(None, resume=True).train()
+    assert all(r.finished for r in fleet(NEVER, resume=True).train())
+
+
+def test_an_sb3_run_written_before_pedestrian_stops_still_resumes(tmp_path) -> None:
+    options = {"episodes": 4, "eval_episodes": 0, "progress": False, "tensorboard": False}
+    out = tmp_path / "run"
+    train("1", 0.0, out=out, checkpoint_every=2, callback=lambda done, _: done < 2, **options)
+    config_path = out / "config.json"
+    config = json.loads(config_path.read_text())
+    del config["env_options"], config["env_config"]["pedestrian_stops"]  # as written before
+    config_path.write_text(json.dumps(config))
+    assert train("1", 0.0, out=out, resume=True, **options).finished
+    with pytest.raises(ValueError, match=r"\['env_config', 'env_options'\] differ"):
+        train("1", 0.0, out=out, resume=True, env_options=NEVER, **{**options, "episodes": 6})
+
+
+def test_a_pedestrian_pickled_before_pedestrian_stops_may_stop_anywhere() -> None:
+    env = CrosswalkEnv(config={"controlled": "pedestrian"})
+    env.reset(seed=0)
+    old = env.pedestrian
+    del old.stops, old.carriageway  # a pedestrian of a checkpoint written before the key
+    restored = pickle.loads(pickle.dumps(old))
+    assert restored.stops == "anywhere" and restored.may_stop()
+
+
+def test_a_sweep_passes_them_to_its_runs_and_its_rules(tmp_path, monkeypatch, capsys) -> None:
+    seen: list = []
+    evaluate = experiment_runs.evaluate
+
+    def recording(*args, **kwargs):
+        seen.append(kwargs.get("env_config"))
+        return evaluate(*args, **kwargs)
+
+    monkeypatch.setattr(experiment_runs, "evaluate", recording)
+    out = tmp_path / "sweep"
+    argv = ["sweep", "--settings", "X", "--ped-noise", "0.1", "--seeds", "1", "--workers", "1"]
+    assert main([*argv, "--eval-episodes", "10", "--out", str(out), "--env",
+                 "pedestrian_stops=never"]) == 0  # fmt: skip
+    assert seen == [NEVER]
+    (result,) = out.glob("runs/*/result.json")
+    assert json.loads(result.read_text())["train_options"]["env_options"] == NEVER
+    assert read_run(result.parent).env_options == NEVER
+    assert main([*argv, "--out", str(tmp_path / "bad"), "--env", "controlled=av"]) == 2
+    assert "env_options must not set ['controlled']" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()
+    specs = make_specs(["1", "2"], [0.0], 1, train_options={"env_options": NEVER})
+    assert all(dict(s.train_options)["env_options"] == NEVER for s in specs)
+    assert len({s.run_id for s in specs}) == 2
