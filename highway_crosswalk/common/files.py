@@ -57,9 +57,15 @@ def write_atomic(path: str | os.PathLike[str], text: str) -> None:
         tmp.write_text(text, encoding="utf-8")
 
 
+def json_text(data: Any) -> str:
+    """``data`` as the indented JSON text :func:`write_json` writes; NaN and infinity are
+    refused."""
+    return json.dumps(data, indent=2, allow_nan=False) + "\n"
+
+
 def write_json(path: str | os.PathLike[str], data: Any) -> None:
     """Write ``data`` as indented JSON, atomically; NaN and infinity are refused."""
-    write_atomic(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
+    write_atomic(path, json_text(data))
 
 
 def read_json(path: str | os.PathLike[str]) -> Any | None:

@@ -1,5 +1,7 @@
 """Signed files: pickles that only their writer's key opens.
 
+(An SB3 run's checkpoint, a folder of files, is signed as one: :func:`sign_folder`.)
+
 A fleet checkpoint is a pickle of the fleet's objects (networks, replay buffers, environments
 mid-episode), and unpickling a file runs whatever it names. So the writer signs the file with
 an HMAC-SHA256 under a key only the user holds, and the reader refuses, before it unpickles
@@ -17,8 +19,10 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import json
 import os
 import secrets
+from collections.abc import Mapping
 from pathlib import Path
 
 #: Environment variable naming the key file.
@@ -84,4 +88,67 @@ def verified(data: bytes, source: str) -> bytes:
     return body
 
 
-__all__ = ["KEY_ENV", "MAGIC", "UntrustedFile", "key_path", "sign", "signing_key", "verified"]
+#: The signed manifest of a folder of files (:func:`sign_folder`).
+MANIFEST = "signature"
+
+
+def sign_folder(
+    folder: str | os.PathLike[str],
+    names: list[str],
+    pending: Mapping[str, bytes] | None = None,
+) -> None:
+    """Sign the files ``names`` of ``folder`` (an SB3 run's checkpoint: model zips, replay
+    buffer pickles, state.json) with one signed manifest of their SHA-256 digests, written to
+    ``folder/signature``; the files themselves stay as they are.
+
+    :param pending: files not written yet, by name: their contents (a checkpoint's state.json,
+        written last because it marks the folder complete).
+    """
+    folder = Path(folder)
+    contents = {name: (folder / name).read_bytes() for name in names}
+    contents.update(pending or {})
+    digests = {name: hashlib.sha256(body).hexdigest() for name, body in contents.items()}
+    (folder / MANIFEST).write_bytes(sign(json.dumps(digests, sort_keys=True).encode()))
+
+
+def verified_folder(folder: str | os.PathLike[str], source: str) -> dict[str, bytes]:
+    """The files of a folder signed by :func:`sign_folder`, read and checked against its
+    manifest, by name: load them from these bytes (not from the files, which could change
+    after the check).
+
+    :raises UntrustedFile: if the manifest is missing, not verified by this user's key, or a
+        file is missing or differs from its digest.
+    """
+    folder = Path(folder)
+    try:
+        data = (folder / MANIFEST).read_bytes()
+    except FileNotFoundError:
+        raise UntrustedFile(
+            f"{source} is not signed (written by someone else, or before checkpoints were "
+            "signed); it is not loaded, since loading it could run code from it."
+        ) from None
+    digests = json.loads(verified(data, source))
+    files = {}
+    for name, digest in digests.items():
+        path = folder / name
+        body = path.read_bytes() if path.is_file() else None
+        if body is None or not hmac.compare_digest(hashlib.sha256(body).hexdigest(), digest):
+            raise UntrustedFile(
+                f"{source}: {name} is missing or changed since it was signed; not loaded."
+            )
+        files[name] = body
+    return files
+
+
+__all__ = [
+    "KEY_ENV",
+    "MAGIC",
+    "MANIFEST",
+    "UntrustedFile",
+    "key_path",
+    "sign",
+    "sign_folder",
+    "signing_key",
+    "verified",
+    "verified_folder",
+]

@@ -23,6 +23,7 @@ checkpoint (``checkpoints/``: models, replay buffers, counters, the env's genera
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import math
 import os
@@ -41,10 +42,11 @@ from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.agents.hyperparams import resolve_hyperparams
 from highway_crosswalk.common.checks import check_choice, check_int, check_positive_int
 from highway_crosswalk.common.extras import require
-from highway_crosswalk.common.files import json_safe, write_json
+from highway_crosswalk.common.files import json_safe, json_text, write_atomic
 from highway_crosswalk.common.interrupts import deferred_interrupt
 from highway_crosswalk.common.locks import exclusive
 from highway_crosswalk.common.rundir import EpisodeRecord, RunDir
+from highway_crosswalk.common.signing import MANIFEST, UntrustedFile, sign_folder, verified_folder
 from highway_crosswalk.envs.actions import AGENT_INDEX
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
 from highway_crosswalk.envs.settings import (
@@ -111,22 +113,64 @@ def _save_checkpoint(
 
     def write(folder: Path) -> None:
         for agent, model in models.items():
-            model.save(folder / f"{agent}_model.zip")
-            model.save_replay_buffer(folder / f"{agent}_replay_buffer.pkl")
-        write_json(folder / "state.json", state)
+            model.save(folder / _model_file(agent))
+            model.save_replay_buffer(folder / _buffer_file(agent))
+        # the zips and pickles unpickle on resume: signed, so that only this user's load;
+        # state.json last, as it marks the checkpoint complete (RunDir.has_checkpoint)
+        names = [_model_file(a) for a in models] + [_buffer_file(a) for a in models]
+        state_json = json_text(state).encode("utf-8")
+        sign_folder(folder, names, pending={"state.json": state_json})
+        write_atomic(folder / "state.json", state_json.decode("utf-8"))
 
     run.replace_checkpoint(write)
+
+
+def _model_file(agent: str) -> str:
+    return f"{agent}_model.zip"
+
+
+def _buffer_file(agent: str) -> str:
+    return f"{agent}_replay_buffer.pkl"
+
+
+def sign_checkpoint(run_dir: str | os.PathLike[str]) -> bool:
+    """Sign, with this user's key, the checkpoint of an SB3 run written before checkpoints
+    were signed (True), so that ``--resume`` takes it; a signed one is left as it is (False).
+    Only for runs you trained yourself: signing vouches for the code its pickles may run.
+
+    :param run_dir: the run directory (its ``checkpoints/`` is signed).
+    """
+    folder = RunDir(run_dir).checkpoint_dir
+    if (folder / MANIFEST).exists():
+        return False
+    names = [p.name for p in folder.iterdir() if p.is_file()]
+    sign_folder(folder, names)
+    return True
 
 
 def _load_checkpoint(
     run: RunDir, agents: tuple[str, ...]
 ) -> tuple[dict[str, CrosswalkDQN], dict[str, Any]]:
-    folder = run.checkpoint_dir
-    state = json.loads((folder / "state.json").read_text(encoding="utf-8"))
+    source = repr(str(run.checkpoint_dir))
+    try:  # nothing is unpickled unless this user's key signed the checkpoint
+        files = verified_folder(run.checkpoint_dir, source)
+    except UntrustedFile as error:
+        raise ValueError(
+            f"{error} A checkpoint of your own written before checkpoints were signed "
+            "resumes once signed: highway_crosswalk.training.sb3.sign_checkpoint(RUN)."
+        ) from None
+    missing = [
+        name
+        for name in ("state.json", *(f(a) for a in agents for f in (_model_file, _buffer_file)))
+        if name not in files
+    ]
+    if missing:
+        raise ValueError(f"The checkpoint {source} lacks {missing}; it cannot be resumed.")
+    state = json.loads(files["state.json"].decode("utf-8"))
     models = {}
     for agent in agents:
-        model = CrosswalkDQN.load(folder / f"{agent}_model.zip", device="cpu")
-        model.load_replay_buffer(folder / f"{agent}_replay_buffer.pkl")
+        model = CrosswalkDQN.load(io.BytesIO(files[_model_file(agent)]), device="cpu")
+        model.load_replay_buffer(io.BytesIO(files[_buffer_file(agent)]))
         models[agent] = model
     return models, state
 
@@ -487,4 +531,4 @@ def train(
         return TrainingResult(run.path, done, paths, evaluation, finished=True)
 
 
-__all__ = ["TrainingResult", "run_episode", "train"]
+__all__ = ["TrainingResult", "run_episode", "sign_checkpoint", "train"]
