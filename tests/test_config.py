@@ -39,8 +39,8 @@ def test_unknown_key_names_key_and_suggests():
 
 def test_unknown_key_in_configure():
     env = gym.make("crosswalk-v0").unwrapped
-    with pytest.raises(ValueError, match="manual_control"):
-        env.configure({"manual_control": True})
+    with pytest.raises(ValueError, match="'other_vehicles_type'"):
+        env.configure({"other_vehicles_type": "x"})
 
 
 @pytest.mark.parametrize(

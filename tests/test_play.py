@@ -281,3 +281,54 @@ def test_without_a_display_it_is_a_one_line_error() -> None:
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "error" in lines[0] and "display" in lines[0], proc.stderr
+
+
+# ------------------------------------------------------------ highway-env's manual_control
+
+
+def _key_event(kind: int, key: int) -> None:
+    pygame.event.post(pygame.event.Event(kind, key=key, mod=0, unicode="", scancode=0))
+
+
+def test_manual_control_drives_the_av_from_the_keys_held(make_env) -> None:
+    env = make_env("crosswalk-v0", manual_control=True, render_mode="human")
+    env.reset(seed=0)
+    _key_event(pygame.KEYDOWN, pygame.K_LEFT)
+    _, _, _, _, info = env.step(int(AVAction.ACCELERATE))  # step's action is not used
+    assert info["av_action"] == AVAction.BRAKE
+    _, _, _, _, info = env.step(None)  # still held
+    assert info["av_action"] == AVAction.BRAKE
+    _key_event(pygame.KEYUP, pygame.K_LEFT)
+    _, _, _, _, info = env.step(None)
+    assert info["av_action"] == AVAction.COAST
+
+
+def test_manual_control_walks_the_pedestrian_to_its_goal(make_env) -> None:
+    env = make_env("crosswalk-pedestrian-v0", manual_control=True, render_mode="human",
+                   av_policy=_Brake())  # fmt: skip
+    env.reset(seed=0)
+    _key_event(pygame.KEYDOWN, pygame.K_SPACE)
+    terminated = truncated = False
+    while not (terminated or truncated):
+        _, _, terminated, truncated, info = env.step(int(PedestrianAction.WAIT))
+    assert terminated and info["pedestrian_arrived"] and not info["collision"]
+
+
+def test_manual_control_is_refused_where_it_cannot_work(make_env) -> None:
+    with pytest.raises(ValueError, match="manual_control' needs render_mode='human'"):
+        make_env("crosswalk-v0", manual_control=True, render_mode="rgb_array")
+    with pytest.raises(ValueError, match="manual_control' drives one agent"):
+        make_env("crosswalk-multi-agent-v0", manual_control=True, render_mode="human")
+    with pytest.raises(ValueError, match="manual_control' drives one agent"):
+        make_env("crosswalk-v0", manual_control=True, render_mode="human",
+                 action={"type": "ContinuousAction", "lateral": False})  # fmt: skip
+    env = make_env("crosswalk-v0")
+    with pytest.raises(ValueError, match="needs render_mode='human'"):
+        env.reset(options={"config": {"manual_control": True}})
+
+
+class _Brake:
+    """An AV policy that always brakes hard (SB3's predict signature)."""
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return np.asarray(int(AVAction.BRAKE_HARD)), state

@@ -438,6 +438,16 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
     ),
     ConfigKey("policy_frequency", 10, "Hz", "Decisions per second.", _positive_int),
     ConfigKey(
+        "manual_control",
+        False,
+        "-",
+        "highway-env's keyboard control: with render_mode='human', the controlled agent acts "
+        "from the keys held in the window, not from step()'s action (the AV: arrow keys, "
+        "SPACE = -9.8 m/s^2, or 1-6; the pedestrian: SPACE held = walk); crosswalk-v0 and "
+        "crosswalk-pedestrian-v0 with the paper's actions.",
+        _bool,
+    ),
+    ConfigKey(
         "show_trajectories",
         False,
         "-",
@@ -549,6 +559,14 @@ def validate_config(config: Mapping[str, Any]) -> None:
                 f"crosswalk-v0 (controlled='av') supports; controlled={controlled!r} takes "
                 f"{default!r}."
             )
+    if config.get("manual_control") and (
+        controlled == "both" or (action is not None and action["type"] != CROSSWALK_ACTION)
+    ):
+        raise ValueError(
+            "Configuration key 'manual_control' drives one agent with the paper's actions "
+            "(crosswalk-v0 or crosswalk-pedestrian-v0, action type 'CrosswalkAction'); got "
+            f"controlled={controlled!r}, action={action!r}. Two players: highway-crosswalk play."
+        )
     if action is not None and action["type"] == "ContinuousAction":
         problem = _action_problem(action)
         if problem is not None:

@@ -25,6 +25,7 @@ from highway_crosswalk.envs.actions import (
 from highway_crosswalk.envs.config import CROSSWALK_OBSERVATION, check_keys, validate_config
 from highway_crosswalk.envs.config import default_config as crosswalk_default_config
 from highway_crosswalk.envs.geometry import StreetGeometry
+from highway_crosswalk.envs.keyboard import HeldKeys, human_action
 from highway_crosswalk.envs.observations import (
     Obs,
     add_noise_inplace,
@@ -36,10 +37,9 @@ from highway_crosswalk.envs.road_users import AutonomousVehicle, Pedestrian, is_
 from highway_crosswalk.envs.rules import RulePolicy, make_rule
 
 # Keys of AbstractEnv.default_config() that this scenario does not use: it has no other
-# traffic and no keyboard control.
+# traffic.
 _UNUSED_PARENT_KEYS = (
     "other_vehicles_type",
-    "manual_control",
     "neighbour_vehicles_connected_lanes",
 )
 
@@ -165,7 +165,10 @@ class CrosswalkEnv(AbstractEnv):
         self.av: AutonomousVehicle
         self.pedestrian: Pedestrian
         self.street: StreetGeometry
+        self.keyboard = HeldKeys()
+        """The keys held in the window (``manual_control``), fed by the viewer's events."""
         super().__init__(merged, render_mode)
+        self._check_manual_control()
 
     # ----------------------------------------------------------------- configuration
 
@@ -197,6 +200,14 @@ class CrosswalkEnv(AbstractEnv):
         if self.config["real_time_rendering"] is None:
             # a window plays at render_fps, one frame per 0.1 s step, as Gymnasium expects
             self.config["real_time_rendering"] = self.render_mode == "human"
+
+    def _check_manual_control(self) -> None:
+        """``manual_control`` reads the keys of a window: it needs ``render_mode="human"``."""
+        if self.config["manual_control"] and self.render_mode != "human":
+            raise ValueError(
+                "Configuration key 'manual_control' needs render_mode='human' (the keys are "
+                f"read from its window); got render_mode={self.render_mode!r}."
+            )
 
     def _same_duration(self, config: dict[str, Any]) -> dict[str, Any]:
         """``duration`` (highway-env's name) and ``timeout`` are one key: set either, both
@@ -283,6 +294,7 @@ class CrosswalkEnv(AbstractEnv):
                     f"Ignoring unknown reset option(s) {sorted(unknown)}; known: ['config']."
                 )
             self.configure(options.get("config"))
+            self._check_manual_control()
         self.update_metadata()
         self.define_spaces()
         self.time = 0.0
@@ -416,6 +428,8 @@ class CrosswalkEnv(AbstractEnv):
             raise RuntimeError("Call reset() before step().")
         if self.done:
             raise RuntimeError("This episode is over; call reset() before step().")
+        if self.config["manual_control"]:
+            action = self._keyboard_action()
         av_action, ped_action = self._joint_action(action)
         av, ped = self.av, self.pedestrian
         av_active, ped_active = not av.arrived, not ped.arrived
@@ -493,6 +507,13 @@ class CrosswalkEnv(AbstractEnv):
     @property
     def _ped_action_type(self) -> PedestrianWalkAction:
         return self._action_types[1]
+
+    def _keyboard_action(self) -> int:
+        """highway-env's ``manual_control``: the controlled agent's action from the keys held
+        in the window (:mod:`~highway_crosswalk.envs.keyboard`), in place of ``step``'s."""
+        if self.viewer is not None:
+            self.viewer.handle_events()
+        return human_action(self.config["controlled"], self.keyboard.read())
 
     def _joint_action(self, action: Any) -> tuple[int | np.ndarray | None, int | None]:
         """(AV action, pedestrian action): the controlled agents' from ``action``, the others'

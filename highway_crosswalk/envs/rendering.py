@@ -155,6 +155,17 @@ class CrosswalkViewer(EnvViewer):
         self._hud_panel: pygame.Surface | None = None
         self._person_sprites: dict[tuple[int, int, int], pygame.Surface] = {}
 
+    def handle_events(self) -> None:
+        """pygame's events: closing the window closes the env; the keys go to the env's
+        keyboard (its ``manual_control``), the rest to highway-env's surface (zoom, pan).
+        Not to highway-env's action handler, which would act on the AV outside ``step``."""
+        for event in pygame.event.get():
+            if event.type == pygame.QUIT:
+                self.env.close()
+                return
+            self.sim_surface.handle_event(event)
+            self.env.keyboard.handle(event)
+
     # ----------------------------------------------------------------- camera
 
     def _new_episode(self) -> None:

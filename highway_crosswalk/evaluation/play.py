@@ -39,30 +39,17 @@ import pygame
 from highway_crosswalk.common.checks import check_noise, check_positive_int, check_seed
 from highway_crosswalk.envs.actions import (
     AGENTS,
-    AVAction,
-    PedestrianAction,
     check_agent,
     check_policy_actions,
     check_policy_space,
 )
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
+from highway_crosswalk.envs.keyboard import AV_KEYS, WALK_KEY, HeldKeys, human_action
 from highway_crosswalk.envs.rules import make_rule
 from highway_crosswalk.envs.settings import PAPER_AV_NOISE, get_setting
 from highway_crosswalk.evaluation.evaluator import Policy, PolicyLike, episode_seed, load_policy
 from highway_crosswalk.evaluation.video import EpisodeOutcome
 
-#: The AV's keys and the action each one holds.
-AV_KEYS: dict[int, AVAction] = {
-    pygame.K_UP: AVAction.ACCELERATE,
-    pygame.K_RIGHT: AVAction.ACCELERATE_SOFT,
-    pygame.K_DOWN: AVAction.BRAKE_SOFT,
-    pygame.K_LEFT: AVAction.BRAKE,
-    pygame.K_SPACE: AVAction.BRAKE_HARD,
-    **{getattr(pygame, f"K_{i + 1}"): action for i, action in enumerate(AVAction)},
-    **{getattr(pygame, f"K_KP{i + 1}"): action for i, action in enumerate(AVAction)},
-}
-#: The pedestrian's key: walk while it is held, wait otherwise.
-WALK_KEY = pygame.K_SPACE
 #: Restarts the episode in progress.
 RESTART_KEY = pygame.K_r
 #: Ends the session (closing the window does too).
@@ -91,16 +78,6 @@ _BANNER_FONT_SIZE = 44
 _PADDING = 4
 
 
-def human_action(agent: str, held: Collection[int]) -> int:
-    """The action of ``agent`` ('av' or 'pedestrian') while the keys ``held`` are down."""
-    if check_agent("agent", agent) == "pedestrian":
-        return int(PedestrianAction.WALK if WALK_KEY in held else PedestrianAction.WAIT)
-    chosen = [AV_KEYS[key] for key in held if key in AV_KEYS]
-    if not chosen:
-        return int(AVAction.COAST)
-    return int(min(chosen, key=lambda action: action.acceleration))
-
-
 @dataclass(frozen=True)
 class Controls:
     """The player's input during one tick.
@@ -125,27 +102,20 @@ class KeyboardControls:
     still counts as held for that tick."""
 
     def __init__(self) -> None:
-        self._held: set[int] = set()
+        self._keys = HeldKeys()
 
     def __call__(self) -> Controls:
-        pressed: set[int] = set()
         restart = quit_ = False
         for event in pygame.event.get():
             if event.type == pygame.QUIT:
                 quit_ = True
-            elif event.type == pygame.KEYDOWN:
-                if event.key == QUIT_KEY:
-                    quit_ = True
-                elif event.key == RESTART_KEY:
-                    restart = True
-                else:
-                    pressed.add(event.key)
-                    self._held.add(event.key)
-            elif event.type == pygame.KEYUP:
-                self._held.discard(event.key)
-            elif event.type == pygame.WINDOWFOCUSLOST:  # its KEYUPs go to another window
-                self._held.clear()
-        return Controls(frozenset(self._held | pressed), restart, quit_)
+            elif event.type == pygame.KEYDOWN and event.key == QUIT_KEY:
+                quit_ = True
+            elif event.type == pygame.KEYDOWN and event.key == RESTART_KEY:
+                restart = True
+            else:
+                self._keys.handle(event)
+        return Controls(self._keys.read(), restart, quit_)
 
 
 def scripted_controls(script: Iterable[Controls | Collection[int]]) -> ControlSource:
