@@ -446,6 +446,41 @@ def test_pool_workers_exit_when_the_pool_process_is_killed(tmp_path):
     raise AssertionError("the pool worker outlived its parent by 15 s")
 
 
+def test_a_sigint_to_the_pool_process_alone_stops_its_running_calls(tmp_path):
+    """``kill -INT PID`` of the sweep's main process (not its process group) reaches the
+    running calls; an idle worker prints no traceback."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    pid_file = tmp_path / "worker.pid"
+    parent = subprocess.Popen(
+        [sys.executable, "-c",
+         "import sys; sys.path.insert(0, 'tests')\n"
+         "from test_sweep import _sleep_writing_pid\n"
+         "from highway_crosswalk.experiments.backends import on_pool\n"
+         "ended = []\n"
+         f"stopped = on_pool([(_sleep_writing_pid, ({str(pid_file)!r},)), (print, ('idle',))],"
+         " 2, lambda i, r, e: ended.append((i, type(e).__name__)))\n"
+         "print('stopped', stopped, sorted(ended))\n"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )  # fmt: skip
+    try:
+        deadline = time.time() + 60
+        while not (pid_file.is_file() and pid_file.read_text()) and time.time() < deadline:
+            time.sleep(0.1)
+        time.sleep(1.0)  # the second call has ended: its worker is idle
+        parent.send_signal(signal.SIGINT)  # this process only, not its group
+        out, err = parent.communicate(timeout=30)  # the call sleeps 120 s unless interrupted
+    finally:
+        if parent.poll() is None:
+            os.killpg(parent.pid, signal.SIGKILL)
+            parent.communicate()
+    assert "stopped True [(0, 'KeyboardInterrupt'), (1, 'NoneType')]" in out, err
+    assert "Traceback" not in err
+
+
 def test_a_rerun_with_another_specification_is_refused_naming_it(tmp_path):
     specs = make_specs(["X"], [0.0], 1, eval_episodes=3)
     run_sweep(specs, tmp_path, workers=1, progress=False)

@@ -6,8 +6,10 @@ process, so that the sweep writes its tables after every run.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
+import signal
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -31,9 +33,33 @@ RunFunction = Callable[[dict[str, Any], str], dict[str, Any]]
 PARENT_CHECK_SECONDS = 1.0
 
 
-def _exit_with_parent(parent: int) -> None:
-    """Pool worker initializer: end this worker once the process that started the pool has
-    gone (``kill -9`` of a sweep would otherwise leave its workers training on)."""
+#: Whether this pool worker is running a call (:func:`_call`), for its SIGINT handler.
+_busy = False
+
+
+def _interrupt_if_busy(signum: int, frame: Any) -> None:
+    """A pool worker's SIGINT handler: a running call is interrupted (KeyboardInterrupt,
+    unless it defers it: a fleet or a training checkpoints first); an idle worker ignores it,
+    rather than printing a traceback."""
+    if _busy:
+        raise KeyboardInterrupt
+
+
+def _call(function: Callable[..., Any], *arguments: Any) -> Any:
+    """Run one pool call, marked busy for :func:`_interrupt_if_busy`."""
+    global _busy
+    _busy = True
+    try:
+        return function(*arguments)
+    finally:
+        _busy = False
+
+
+def _start_worker(parent: int) -> None:
+    """Pool worker initializer: its SIGINT handler (:func:`_interrupt_if_busy`), and its end
+    once the process that started the pool has gone (``kill -9`` of a sweep would otherwise
+    leave its workers training on)."""
+    signal.signal(signal.SIGINT, _interrupt_if_busy)
 
     def watch() -> None:
         while os.getppid() == parent:
@@ -41,6 +67,16 @@ def _exit_with_parent(parent: int) -> None:
         os._exit(1)
 
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+def _forward_interrupt(pool: ProcessPoolExecutor) -> None:
+    """Send SIGINT to the pool's workers: a SIGINT to this process alone (``kill -INT PID``
+    rather than a terminal's Ctrl-C, which reaches the whole process group) then stops the
+    running calls at their safe points too, instead of waiting for them to end."""
+    # the executor keeps its worker processes by pid (a private attribute, there since 3.2)
+    for pid in list(getattr(pool, "_processes", None) or {}):
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGINT)
 
 
 def on_pool(
@@ -52,10 +88,11 @@ def on_pool(
     ``workers`` at a time, calling ``ended(index, result, error)`` in this process as each
     ends. Returns whether the pool was interrupted.
 
-    Ctrl-C reaches the workers too (they share the terminal's process group): each running call
-    checkpoints and stops. Then no other call starts, which is why calls are handed to the pool
-    one per free worker (a pool's own queue would start the next ones). A call ending in
-    KeyboardInterrupt alone (its worker signalled) stops the pool the same way.
+    Ctrl-C reaches the workers too (they share the terminal's process group), and a SIGINT to
+    this process alone is forwarded to them: each running call checkpoints and stops. Then no
+    other call starts, which is why calls are handed to the pool one per free worker (a pool's
+    own queue would start the next ones). A call ending in KeyboardInterrupt alone (its worker
+    signalled) stops the pool the same way.
     """
     waiting = list(range(len(calls)))[::-1]
     running: dict[Future, int] = {}
@@ -66,17 +103,21 @@ def on_pool(
         ProcessPoolExecutor(
             max_workers=max(1, min(workers, len(calls))),
             mp_context=context,
-            initializer=_exit_with_parent,
+            initializer=_start_worker,
             initargs=(os.getpid(),),
         ) as pool,
     ):
+        forwarded = False
         while waiting or running:
             while waiting and len(running) < workers and not interrupted[0]:
                 index = waiting.pop()
                 function, arguments = calls[index]
-                running[pool.submit(function, *arguments)] = index
+                running[pool.submit(_call, function, *arguments)] = index
             if not running:
                 break
+            if interrupted[0] and not forwarded:
+                _forward_interrupt(pool)
+                forwarded = True
             done, _ = wait(running, timeout=0.5, return_when=FIRST_COMPLETED)
             for future in done:
                 error = future.exception()
