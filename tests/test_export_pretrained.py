@@ -19,13 +19,17 @@ def _row(seed: int, collisions: float, timeouts: float, noise: float = 0.1) -> d
             "status": "ok", "options": "select=average"}  # fmt: skip
 
 
-def test_median_run_is_the_lower_median_ties_by_timeouts_then_seed() -> None:
+def test_median_run_is_the_lower_median_ties_by_timeouts_then_time_then_seed() -> None:
     rows = [_row(s, c, t) for s, c, t in
             [(0, 0.0, 0.0), (1, 0.002, 0.0), (2, 0.0, 0.01), (3, 0.1, 0.0),
              (4, 0.0005, 0.0), (5, 0.0005, 0.0), (6, 0.3, 0.2), (7, 0.0, 0.0)]]  # fmt: skip
     # sorted: 0, 7 (0 / 0), 2 (0 / 1 %), then 4 and 5 (0.05 %), ...: the 4th is seed 4
     assert export_pretrained.median_run(rows)["seed"] == "4"
     assert export_pretrained.median_run(rows[:1])["seed"] == "0"
+    # equal rates: the AV's time to goal decides (the 2nd of 3 by time, not by seed)
+    timed = [{**_row(s, 0.0, 0.0), "av_duration_mean": str(t)} for s, t in [(0, 4.3), (1, 5.5),
+                                                                          (2, 4.6)]]  # fmt: skip
+    assert export_pretrained.median_run(timed)["seed"] == "2"
 
 
 def test_export_sweep_copies_each_levels_median_run(tmp_path, monkeypatch) -> None:

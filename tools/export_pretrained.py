@@ -8,8 +8,8 @@ The first copies RUN/av.zip (and RUN/pedestrian.zip), config.json and eval.json 
 highway_crosswalk/agents/pretrained_runs/NAME/; only a finished run (status.json says so) is
 accepted. The second exports, for each noise level of the sweep's runs of that setting, the
 run of the median seed (:func:`median_run`: the lower median of the collision rates, ties
-broken by the timeout rate, then the seed), as ``setting-S_ped-A``, and records the choice in
-its ``selection.json``.
+broken by the timeout rate, the AV's time to goal, then the seed), as ``setting-S_ped-A``,
+and records the choice in its ``selection.json``.
 """
 
 from __future__ import annotations
@@ -42,7 +42,8 @@ def _trained_with(name: str, config: dict) -> str:
     from highway_crosswalk.agents.hyperparams import DEFAULTS
 
     hyper = config.get("hyperparameters", {})
-    changed = [f"{k}={v}" for k, v in sorted(hyper.items()) if k in DEFAULTS and v != DEFAULTS[k]]
+    default = json.loads(json.dumps(DEFAULTS, default=repr))  # as config.json holds them
+    changed = [f"{k}={v}" for k, v in sorted(hyper.items()) if k in default and v != default[k]]
     return ", ".join(changed) or "today's defaults"
 
 
@@ -74,8 +75,8 @@ def write_table(path: Path) -> None:
             "chosen). Each comes from a grid sweep (`highway-crosswalk sweep`, 8 seeds per",
             "noise level, α_AV = 0.05): `python tools/export_pretrained.py --from-sweep SWEEP",
             "--setting S` takes, for each noise level, the run of the *median* seed (sorted by",
-            "collision rate, then timeout rate, then seed; the 4th of 8), so that a pretrained",
-            "agent is a typical run of its grid, not the luckiest. Load one with",
+            "collision rate, timeout rate, AV time to goal, seed; the 4th of 8), so that a",
+            "pretrained agent is a typical run of its grid, not the luckiest. Load one with",
             "`highway_crosswalk.agents.pretrained.load_pretrained(name, agent)`, or pass",
             "`--pretrained NAME` to `highway-crosswalk evaluate`, `video` and `play`. The numbers",
             "are each run's final evaluation: 10,000 episodes, η = 0.5 m, the run's evaluation",
@@ -90,11 +91,15 @@ def write_table(path: Path) -> None:
 
 def median_run(rows: list[dict]) -> dict:
     """The run of the median seed among ``rows`` (results.csv rows of one setting and noise
-    level): sorted by collision rate, then timeout rate, then seed, the lower median (the
-    4th of 8), so that a pretrained agent is a typical run, not the luckiest."""
-    ranked = sorted(
-        rows, key=lambda r: (float(r["collision_rate"]), float(r["timeout_rate"]), int(r["seed"]))
-    )
+    level): sorted by collision rate, then timeout rate, then the AV's time to goal (then the
+    seed), the lower median (the 4th of 8), so that a pretrained agent is a typical run, not
+    the luckiest."""
+
+    def rank(row: dict) -> tuple[float, float, float, int]:
+        duration = float(row.get("av_duration_mean") or "inf")
+        return float(row["collision_rate"]), float(row["timeout_rate"]), duration, int(row["seed"])
+
+    ranked = sorted(rows, key=rank)
     return ranked[(len(ranked) - 1) // 2]
 
 
@@ -132,9 +137,9 @@ def export_sweep(sweep: Path, setting: str) -> list[Path]:
     for noise, level in sorted(levels.items()):
         chosen = median_run(level)
         selection = {
-            "rule": "the median seed: sorted by collision rate, timeout rate, seed; the lower "
-            "median",
-            "sweep": str(sweep),
+            "rule": "the median seed: sorted by collision rate, timeout rate, AV time to goal, "
+            "seed; the lower median",
+            "sweep": sweep.name,
             "run_id": chosen["run_id"],
             "options": chosen["options"],
             "seeds": {

@@ -68,6 +68,13 @@ VARIANTS = {
         "n_steps": 5,
         "select": "average",
     },
+    # held random actions and the average with a higher epsilon floor: the AV left standing
+    # far from the line (the held grid's timeouts) tries a held acceleration five times as often
+    "held-floor-average": {
+        "exploration_zeta": 2.0,
+        "exploration_final_eps": 0.05,
+        "select": "average",
+    },
     # held random actions and the average, with a pedestrian that may stop only on its
     # sidewalk (for the setting-2 collisions of a pedestrian creeping onto the street); an
     # environment key, so its runs train and are evaluated with it
