@@ -678,6 +678,69 @@ def test_select_average_keeps_the_weight_average_of_the_last_models(
         assert any(not th.equal(alone[k], v) for k, v in model.q_net.state_dict().items())
 
 
+def test_validated_choice_keeps_the_average_unless_another_fails_clearly_less() -> None:
+    from highway_crosswalk.training.common import validated_choice
+
+    def m(collisions, timeouts, duration=5.0):
+        return {
+            "collision_rate": collisions,
+            "timeout_rate": timeouts,
+            "av_duration_mean": duration,
+        }
+
+    # the held grid's alpha_ped 0.2 seed 0: the average stands, its models do not
+    assert validated_choice({"average": m(0, 0.59), "ep7000": m(0, 0), "final": m(0, 0.014)},
+                            500) == "ep7000"  # fmt: skip
+    # within two standard errors (0.6 % against 0 % in 500 episodes): the average stays
+    assert validated_choice({"average": m(0.002, 0.004), "final": m(0, 0)}, 500) == "average"
+    assert validated_choice({"average": m(0.002, 0.004), "final": m(0, 0)}, 5000) == "final"
+    # a faster model that fails as often is no reason to leave the average
+    assert validated_choice({"average": m(0, 0, 6.0), "final": m(0, 0, 4.0)}, 500) == "average"
+    assert validated_choice({"average": m(0.5, 0)}, 500) == "average"
+
+
+@pytest.mark.parametrize("trainer", ["fleet", "sb3"])
+def test_select_validated_average_validates_every_candidate(tmp_path, monkeypatch, trainer):
+    """select='validated-average': the average of 'average' plus a validation of it and of
+    each averaged model, in selection.json; the run's model is the chosen one (forced here to
+    the final model by a z of 0 and a final model that validates better)."""
+    import highway_crosswalk.training.common as common
+
+    monkeypatch.setattr(common, "AVERAGE_EVERY", 2)
+    monkeypatch.setattr(common, "AVERAGED_MODELS", 3)
+    monkeypatch.setattr(common, "VALIDATED_AVERAGE_Z", -1.0)  # any better candidate wins
+    validate = common.validate
+    calls = []
+
+    def rigged(setting, ped_noise, av_noise, seed, models, episodes, env_options=None):
+        calls.append(episodes)
+        metrics = validate(setting, ped_noise, av_noise, seed, models, episodes, env_options)
+        # the candidates are validated in order: average, ep2, ep4, final; the last wins
+        return {**metrics, "collision_rate": 0.0, "timeout_rate": 0.4 - 0.1 * len(calls)}
+
+    monkeypatch.setattr(common, "validate", rigged)
+    run_dir = tmp_path / "run"
+    options = {"episodes": 6, "eval_episodes": 3, "progress": False,
+               "select": "validated-average", "validation_episodes": 7}  # fmt: skip
+    if trainer == "fleet":
+        train_fleet([FleetRun("2", 0.1, seed=3, out=run_dir)], **options, **TINY)
+    else:
+        train("2", 0.1, seed=3, out=run_dir, tensorboard=False, **options, **TINY)
+    assert calls == [7, 7, 7, 7]
+    selection = json.loads((run_dir / "selection.json").read_text())
+    assert list(selection["candidates"]) == ["average", "ep2", "ep4", "final"]
+    assert selection["chosen"] == "final"
+    for agent in ("av", "pedestrian"):
+        assert (run_dir / f"{agent}.zip").read_bytes() == (
+            run_dir / "final" / f"{agent}.zip"
+        ).read_bytes()
+        kept = [run_dir / "average" / f"ep{e}_{agent}.zip" for e in (2, 4)]
+        mean = _mean_q_weights([*kept, run_dir / "final" / f"{agent}.zip"], agent)
+        average = load_agent(run_dir / "average" / f"averaged_{agent}.zip", agent=agent)
+        for key, value in average.q_net.state_dict().items():
+            assert th.allclose(value, mean[key], atol=1e-7), (agent, key)
+
+
 def test_select_final_validates_without_choosing(tmp_path) -> None:
     run = FleetRun("1", 0.1, seed=3, out=tmp_path / "final")
     train_fleet([run], episodes=4, eval_episodes=0, progress=False, validate_every=2,
@@ -686,7 +749,7 @@ def test_select_final_validates_without_choosing(tmp_path) -> None:
     assert not (tmp_path / "final" / "final").exists()
     status = json.loads((tmp_path / "final" / "status.json").read_text())
     assert status["selected"] == {"select": "final", "episode": 4}
-    allowed = r"\['final', 'best', 'average'\]"
+    allowed = r"\['final', 'best', 'average', 'validated-average'\]"
     with pytest.raises(ValueError, match=rf"Unknown select 'worst'; allowed: {allowed}"):
         FleetTrainer([run], select="worst")
 

@@ -23,6 +23,7 @@ from highway_crosswalk.common.rundir import read_run
 from highway_crosswalk.envs.settings import PAPER_AV_NOISE, SETTINGS
 from highway_crosswalk.training.common import (
     DEFAULT_VALIDATE_EVERY,
+    DEFAULT_VALIDATION_EPISODES,
     SELECTIONS,
     check_env_options,
 )
@@ -105,8 +106,10 @@ def add_selection(parser: argparse.ArgumentParser) -> None:
         default="final",
         help="which models each run keeps and evaluates: final (the paper's), best (the best "
         "of a validation every --validate-every episodes, on validation episodes of its own) "
-        "or average (each learner's weights averaged over its models after the last 2,000 "
-        "episodes, every 500) (default: %(default)s)",
+        "average (each learner's weights averaged over its models after the last 2,000 "
+        "episodes, every 500) or validated-average (that average, unless one of the averaged "
+        "models fails in clearly fewer validation episodes: more than 2 standard errors) "
+        "(default: %(default)s)",
     )
     parser.add_argument(
         "--validate-every",
@@ -114,6 +117,14 @@ def add_selection(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_VALIDATE_EVERY,
         metavar="EPISODES",
         help="training episodes between validations with --select best (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--validation-episodes",
+        type=positive_int,
+        default=DEFAULT_VALIDATION_EPISODES,
+        metavar="EPISODES",
+        help="episodes of each validation (--select best, validated-average), from the run's "
+        "validation seed (default: %(default)s)",
     )
 
 
@@ -181,7 +192,21 @@ def selection_options(args: argparse.Namespace) -> dict[str, Any]:
         return {}
     if args.select == "average":  # nothing to validate
         return {"select": "average"}
-    return {"select": args.select, "validate_every": args.validate_every}
+    if args.select == "validated-average":  # validated once, at the end
+        return {"select": args.select, **validation_episodes(args)}
+    return {
+        "select": args.select,
+        "validate_every": args.validate_every,
+        **validation_episodes(args),
+    }
+
+
+def validation_episodes(args: argparse.Namespace) -> dict[str, Any]:
+    """``--validation-episodes``, named only where not the default (so that a sweep's run ids
+    stay those of runs made before the flag)."""
+    if args.validation_episodes == DEFAULT_VALIDATION_EPISODES:
+        return {}
+    return {"validation_episodes": args.validation_episodes}
 
 
 def add_trust_model(parser: argparse.ArgumentParser) -> None:

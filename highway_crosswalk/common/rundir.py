@@ -14,6 +14,7 @@ agent) is a directory::
     validation.csv          with model selection: each periodic validation (VALIDATION_COLUMNS)
     best/, final/           with ``select="best"``: the best validated models, the final ones
     average/                with ``select="average"``: the models whose weights are averaged
+    selection.json          with ``select="validated-average"``: each candidate's validation
     eval.json               the final evaluation (eta = 0.5 m), the schema of ``evaluate --json``
     run.log, result.json    in a sweep: everything the run printed, and its record
 
@@ -65,6 +66,7 @@ TRAINING_ENTRIES = (
     "final",
     "average",
     "validation.csv",
+    "selection.json",
 )
 #: Columns of a run's validation log (model selection).
 VALIDATION_COLUMNS = (
@@ -186,6 +188,16 @@ class RunDir:
         """``average/ep<episodes>_<agent>.zip``: a learner's model after ``episodes``, kept to
         be averaged (``select="average"``)."""
         return self.path / "average" / f"ep{episodes}_{agent}.zip"
+
+    def averaged_model_path(self, agent: str) -> Path:
+        """``average/averaged_<agent>.zip``: the weight average, kept there where
+        ``select="validated-average"`` chose another model as the run's."""
+        return self.path / "average" / f"averaged_{agent}.zip"
+
+    @property
+    def selection_path(self) -> Path:
+        """``selection.json``: how ``select="validated-average"`` chose the run's model."""
+        return self.path / "selection.json"
 
     def final_model_path(self, agent: str) -> Path:
         """``final/<agent>.zip``: the learner's final model, where another was selected."""

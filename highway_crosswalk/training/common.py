@@ -3,9 +3,10 @@ what a training returns."""
 
 from __future__ import annotations
 
+import math
 import shutil
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -13,7 +14,7 @@ from typing import Any
 from gymnasium import spaces
 
 from highway_crosswalk.common.checks import check_noise, check_positive_int, check_seed
-from highway_crosswalk.common.files import json_safe
+from highway_crosswalk.common.files import json_safe, write_json
 from highway_crosswalk.common.rundir import RunDir, training_config
 from highway_crosswalk.envs.actions import AGENT_INDEX
 from highway_crosswalk.envs.config import default_config, validate_config
@@ -31,12 +32,20 @@ EVAL_SEED_OFFSET = 1_000_000
 #: training's and the final evaluation's.
 VALIDATION_SEED_OFFSET = 3_000_000
 #: How a run's trained models are chosen: its final ones (the paper's) or the best validated.
-SELECTIONS = ("final", "best", "average")
+SELECTIONS = ("final", "best", "average", "validated-average")
+#: The selections that average a run's last models.
+AVERAGING = ("average", "validated-average")
+#: With ``select="validated-average"``: the average is replaced by one of its models only
+#: where that one fails (collides or times out) in fewer validation episodes by more than
+#: this many standard errors of the difference.
+VALIDATED_AVERAGE_Z = 2.0
 #: With ``select="average"``: how many models are averaged, and the episodes between them.
 AVERAGED_MODELS = 5
 AVERAGE_EVERY = 500  # [episodes]
 #: Training episodes between validations where the best models are selected, by default.
 DEFAULT_VALIDATE_EVERY = 500
+#: Episodes of each validation (model selection), by default.
+DEFAULT_VALIDATION_EPISODES = 500
 #: With ``turns``: the learner that learns in a run's last turn.
 LAST_TURN = "av"
 #: Environment keys a training sets itself (who learns, the noises, eta_train) or needs at
@@ -343,6 +352,92 @@ def averaged_model(rundir: RunDir, agent: str, episodes: int) -> Any:
     return model
 
 
+def average_candidates(
+    rundir: RunDir, agents: Sequence[str], episodes: int
+) -> dict[str, dict[str, Path]]:
+    """The models ``select="validated-average"`` chooses from, by name: 'average' (the run's
+    model, the weight average), then each averaged model ('ep6000', ..., 'final'), each a
+    path per learner."""
+    candidates = {"average": {a: rundir.model_path(a) for a in agents}}
+    for done in averaged_episodes(episodes):
+        if done == episodes:
+            candidates["final"] = {a: rundir.final_model_path(a) for a in agents}
+        else:
+            candidates[f"ep{done}"] = {a: rundir.average_model_path(a, done) for a in agents}
+    return candidates
+
+
+def failed_share(metrics: Mapping[str, Any]) -> float:
+    """The share of an evaluation's episodes that collided or timed out."""
+    return float(metrics["collision_rate"]) + float(metrics["timeout_rate"])
+
+
+def validated_choice(metrics: Mapping[str, Mapping[str, Any]], episodes: int) -> str:
+    """Which candidate ``select="validated-average"`` keeps, from each one's validation
+    ``metrics`` (the first, 'average', against the others): the average, unless the best
+    of the others (by :func:`validation_score`) fails in fewer of the ``episodes`` validation
+    episodes by more than :data:`VALIDATED_AVERAGE_Z` standard errors of the difference (a
+    two-proportion z-test), as where averaging the weights leaves an AV standing."""
+    names = list(metrics)
+    average, others = names[0], names[1:]
+    if not others:
+        return average
+    best = min(others, key=lambda name: validation_score(metrics[name]))
+    p, q = failed_share(metrics[average]), failed_share(metrics[best])
+    spread = math.sqrt((p * (1 - p) + q * (1 - q)) / episodes)
+    return best if p - q > VALIDATED_AVERAGE_Z * spread and p > q else average
+
+
+def keep_validated_average(
+    rundir: RunDir,
+    setting: Setting,
+    ped_noise: float,
+    av_noise: float,
+    seed: int,
+    episodes: int,
+    validation_episodes: int,
+    env_options: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """``select="validated-average"``, once the run's models are saved as for ``"average"``:
+    validate each candidate (:func:`average_candidates`) on the run's validation episodes
+    (disjoint from the final evaluation's), keep the one :func:`validated_choice` names as the
+    run's model (the average then goes to RUN/average/averaged_<agent>.zip), and write
+    RUN/selection.json (every candidate's validation, the choice). Returns that record."""
+    from highway_crosswalk.agents import load_agent
+
+    agents = tuple(setting.learners)
+    candidates = average_candidates(rundir, agents, episodes)
+    metrics = {
+        name: validate(
+            setting,
+            ped_noise,
+            av_noise,
+            seed,
+            {a: load_agent(path, agent=a) for a, path in paths.items()},
+            validation_episodes,
+            env_options,
+        )
+        for name, paths in candidates.items()
+    }
+    chosen = validated_choice(metrics, validation_episodes)
+    if chosen != "average":
+        for agent in agents:
+            shutil.copyfile(rundir.model_path(agent), rundir.averaged_model_path(agent))
+            shutil.copyfile(candidates[chosen][agent], rundir.model_path(agent))
+    record = {
+        "select": "validated-average",
+        "chosen": chosen,
+        "validation_episodes": validation_episodes,
+        "z": VALIDATED_AVERAGE_Z,
+        "candidates": {
+            name: {k: m[k] for k in ("collision_rate", "timeout_rate", "av_duration_mean")}
+            for name, m in metrics.items()
+        },
+    }
+    write_json(rundir.selection_path, json_safe(record))
+    return record
+
+
 def save_selected(
     rundir: RunDir,
     agent: str,
@@ -353,7 +448,8 @@ def save_selected(
 ) -> Path:
     """Save a learner's final ``model`` as the run's model (``select="final"``); with
     ``select="best"`` and a validation done, keep it in RUN/final/ and the best as the run's
-    model; with ``select="average"``, keep it in RUN/final/ and the weight average of the
+    model; with ``select="average"`` (or ``"validated-average"``, which then chooses:
+    :func:`keep_validated_average`), keep it in RUN/final/ and the weight average of the
     run's last models (:func:`averaged_model`, ``episodes`` the run's) as the run's model.
     Returns the run's model path."""
     path = rundir.model_path(agent)
@@ -361,9 +457,9 @@ def save_selected(
         rundir.final_model_path(agent).parent.mkdir(exist_ok=True)
         model.save(rundir.final_model_path(agent))
         shutil.copyfile(rundir.best_model_path(agent), path)
-    elif select == "average":
+    elif select in AVERAGING:
         if episodes is None:
-            raise ValueError("select='average' needs the run's episodes.")
+            raise ValueError(f"select={select!r} needs the run's episodes.")
         rundir.final_model_path(agent).parent.mkdir(exist_ok=True)
         model.save(rundir.final_model_path(agent))
         averaged_model(rundir, agent, episodes).save(path)

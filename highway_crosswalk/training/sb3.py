@@ -57,8 +57,10 @@ from highway_crosswalk.envs.settings import (
     get_setting,
 )
 from highway_crosswalk.training.common import (
+    AVERAGING,
     DEFAULT_CHECKPOINT_EVERY,
     DEFAULT_VALIDATE_EVERY,
+    DEFAULT_VALIDATION_EPISODES,
     SELECTIONS,
     TrainingResult,
     average_due,
@@ -67,6 +69,7 @@ from highway_crosswalk.training.common import (
     check_turns,
     final_evaluation,
     keep_for_average,
+    keep_validated_average,
     learner_spaces,
     learning_agents,
     make_training_env,
@@ -277,7 +280,7 @@ def train(
     callback: Callable[[int, dict[str, EpisodeRecord]], bool | None] | None = None,
     select: str = "final",
     validate_every: int | None = None,
-    validation_episodes: int = 500,
+    validation_episodes: int = DEFAULT_VALIDATION_EPISODES,
     turns: int | None = None,
     env_options: Mapping[str, Any] | None = None,
     **hyperparams: Any,
@@ -308,8 +311,11 @@ def train(
         returning False stops the run there without a final checkpoint, like an interruption.
     :param select: which models the run keeps and evaluates: 'final' (default, the paper's),
         'best' (the best periodic validation's) or 'average' (the weight average of the
-        models after the last 2,000 episodes, every 500); with 'best' and 'average' the final
-        ones go to RUN/final/; as the fleet's
+        models after the last 2,000 episodes, every 500) or 'validated-average' (that average,
+        unless one of the averaged models fails in clearly fewer of ``validation_episodes``
+        validation episodes: :func:`~highway_crosswalk.training.common.validated_choice`;
+        RUN/selection.json says which); with 'best' and the averages the final ones go to
+        RUN/final/; as the fleet's
         :class:`~highway_crosswalk.training.fleet.trainer.FleetTrainer`.
     :param validate_every: episodes between validations (default None: none; 500 where
         ``select="best"``); each is a row of RUN/validation.csv.
@@ -486,7 +492,7 @@ def train(
                         best,
                         env_options,
                     )
-                if select == "average" and average_due(done, episodes):
+                if select in AVERAGING and average_due(done, episodes):
                     keep_for_average(run, done, models)
                 if done % checkpoint_every == 0 or done == episodes or interrupted[0]:
                     for log in logs.values():
@@ -513,6 +519,10 @@ def train(
             agent: save_selected(run, agent, model, select, best_episode, episodes)
             for agent, model in models.items()
         }
+        if select == "validated-average":
+            keep_validated_average(
+                run, setting, ped_noise, av_noise, seed, episodes, validation_episodes, env_options
+            )
         evaluation = None
         if eval_episodes > 0:
             evaluation = final_evaluation(

@@ -6,7 +6,13 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from highway_crosswalk.training.common import TrainingResult, final_evaluation, save_selected
+from highway_crosswalk.training.common import (
+    AVERAGING,
+    TrainingResult,
+    final_evaluation,
+    keep_validated_average,
+    save_selected,
+)
 from highway_crosswalk.training.fleet.runs import RunState
 
 if TYPE_CHECKING:
@@ -25,12 +31,23 @@ def finish_run(
     """
     rundir, run = state.rundir, state.run
     # a stopped run has not reached the models it would average: its final ones
-    select = "final" if state.stopped and trainer.select == "average" else trainer.select
+    select = "final" if state.stopped and trainer.select in AVERAGING else trainer.select
     best, episodes = state.best_episode, state.episodes
     paths = {
         a: save_selected(rundir, a, trainer.run_model(state, a), select, best, episodes)
         for a in state.agents
     }
+    if select == "validated-average":
+        keep_validated_average(
+            rundir,
+            state.setting,
+            float(run.ped_noise),
+            float(run.av_noise),
+            int(run.seed),
+            episodes,
+            trainer.validation_episodes,
+            trainer.env_options,
+        )
     evaluation = None
     if trainer.eval_episodes > 0 and not state.stopped:
         evaluation = final_evaluation(

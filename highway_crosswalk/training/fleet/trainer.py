@@ -53,7 +53,9 @@ from highway_crosswalk.envs.settings import (
     get_setting,
 )
 from highway_crosswalk.training.common import (
+    AVERAGING,
     DEFAULT_VALIDATE_EVERY,
+    DEFAULT_VALIDATION_EPISODES,
     SELECTIONS,
     TrainingResult,
     average_due,
@@ -170,7 +172,7 @@ class FleetTrainer:
         snapshot_every: int | None = None,
         select: str = "final",
         validate_every: int | None = None,
-        validation_episodes: int = 500,
+        validation_episodes: int = DEFAULT_VALIDATION_EPISODES,
         precision: str = "fp32",
         on_validation: Callable[[int, int, dict[str, Any]], None] | None = None,
         slots: int | None = None,
@@ -370,7 +372,7 @@ class FleetTrainer:
                 path = state.rundir.snapshot_path(agent, state.done)
                 path.parent.mkdir(exist_ok=True)
                 self.run_model(state, agent).save(path)
-        if self.select == "average" and state.training and average_due(state.done, state.episodes):
+        if self.select in AVERAGING and state.training and average_due(state.done, state.episodes):
             keep_for_average(
                 state.rundir, state.done, {a: self.run_model(state, a) for a in state.agents}
             )
