@@ -197,6 +197,21 @@ def make_action_type(env: CrosswalkEnv, controlled: str, config: Mapping[str, An
     )
 
 
+def checked_discrete_action(action: Any, n: int, who: str) -> int:
+    """The action as an int in [0, n); also takes numpy integers and one-element integer
+    arrays (what SB3's ``predict`` returns). Anything else raises ``ValueError``."""
+    if isinstance(action, (int, np.integer)) and not isinstance(action, bool):
+        index = int(action)
+    else:
+        array = np.asarray(action) if action is not None else np.asarray([])
+        if array.size != 1 or not np.issubdtype(array.dtype, np.integer):
+            raise ValueError(f"Invalid {who} action {action!r}; expected an integer in [0, {n}).")
+        index = int(array.reshape(-1)[0])
+    if not 0 <= index < n:
+        raise ValueError(f"Invalid {who} action {action!r}; expected an integer in [0, {n}).")
+    return index
+
+
 def checked_continuous_action(action: Any) -> np.ndarray:
     """A ``ContinuousAction`` of the AV as a float array of shape (1,), if ``action`` is one
     finite number (a scalar or a one-element array); else ``ValueError``."""

@@ -20,6 +20,7 @@ from highway_crosswalk.envs.actions import (
     check_policy_actions,
     check_policy_space,
     checked_continuous_action,
+    checked_discrete_action,
     make_action_type,
 )
 from highway_crosswalk.envs.config import CROSSWALK_OBSERVATION, check_keys, validate_config
@@ -536,11 +537,11 @@ class CrosswalkEnv(AbstractEnv):
             checked_av = (
                 checked_continuous_action(av_action)
                 if self._continuous
-                else self._checked_action(av_action, len(AVAction), "AV")
+                else checked_discrete_action(av_action, len(AVAction), "AV")
             )
         return (
             checked_av,
-            self._checked_action(ped_action, len(PedestrianAction), "pedestrian")
+            checked_discrete_action(ped_action, len(PedestrianAction), "pedestrian")
             if not self.pedestrian.arrived
             else None,
         )
@@ -554,23 +555,6 @@ class CrosswalkEnv(AbstractEnv):
             return policy.act_one(self._observations[agent])
         action, _ = policy.predict(self._observations[agent], deterministic=True)
         return int(check_policy_actions(agent, policy, action, 1)[0])
-
-    @staticmethod
-    def _checked_action(action: Any, n: int, who: str) -> int:
-        """The action as an int in [0, n); also takes numpy integers and one-element integer
-        arrays (what SB3's ``predict`` returns). Anything else raises ``ValueError``."""
-        if isinstance(action, (int, np.integer)) and not isinstance(action, bool):
-            index = int(action)
-        else:
-            array = np.asarray(action) if action is not None else np.asarray([])
-            if array.size != 1 or not np.issubdtype(array.dtype, np.integer):
-                raise ValueError(
-                    f"Invalid {who} action {action!r}; expected an integer in [0, {n})."
-                )
-            index = int(array.reshape(-1)[0])
-        if not 0 <= index < n:
-            raise ValueError(f"Invalid {who} action {action!r}; expected an integer in [0, {n}).")
-        return index
 
     # ----------------------------------------------------------------- rewards and ends
 
