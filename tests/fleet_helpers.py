@@ -36,3 +36,23 @@ def assert_logs_match(fleet_log: list[list[str]], train_log: list[list[str]]) ->
             assert math.isclose(float(ours[loss]), float(theirs[loss]), rel_tol=1e-5, abs_tol=1e-8)
         else:
             assert ours[loss] == ""
+
+
+def setting2_fleet(tmp_path, resume: bool = False, **options):
+    """A fleet of one small setting-2 run (6 episodes) checkpointing to tmp_path/fleet.ckpt,
+    for the tests of what a checkpoint resumes with."""
+    from highway_crosswalk.training.fleet import FleetRun, FleetTrainer
+
+    return FleetTrainer([FleetRun("2", 0.1, seed=1, out=tmp_path / "run")], episodes=6,
+                        eval_episodes=0, progress=False, checkpoint=tmp_path / "fleet.ckpt",
+                        resume=resume, **options, **TINY)  # fmt: skip
+
+
+def checkpoint_after(trainer, episodes: int) -> None:
+    """Step ``trainer`` until its first run has played ``episodes``, then checkpoint it (to
+    its ``checkpoint`` path) and close its logs, as an interrupted fleet leaves them."""
+    trainer.open_runs()
+    while trainer.runs[0].done < episodes:
+        trainer.step()
+    trainer.save_checkpoint(trainer.checkpoint)
+    trainer._close_logs()

@@ -9,7 +9,7 @@ import json
 import pickle
 
 import pytest
-from fleet_helpers import TINY, assert_logs_match, read_log
+from fleet_helpers import TINY, assert_logs_match, checkpoint_after, read_log, setting2_fleet
 
 from highway_crosswalk.cli.common import env_option
 from highway_crosswalk.cli.main import main
@@ -106,27 +106,10 @@ def test_both_trainers_train_validate_and_evaluate_with_them(tmp_path, monkeypat
 
 
 def test_a_checkpoint_resumes_only_with_its_env_options(tmp_path) -> None:
-    def fleet(env_options, resume=False):
-        return FleetTrainer(
-            [FleetRun("2", 0.1, seed=1, out=tmp_path / "run")],
-            episodes=6,
-            eval_episodes=0,
-            progress=False,
-            checkpoint=tmp_path / "fleet.ckpt",
-            resume=resume,
-            env_options=env_options,
-            **TINY,
-        )
-
-    first = fleet(NEVER)
-    first.open_runs()
-    while first.runs[0].done < 2:
-        first.step()
-    first.save_checkpoint(tmp_path / "fleet.ckpt")
-    first._close_logs()
+    checkpoint_after(setting2_fleet(tmp_path, env_options=NEVER), episodes=2)
     with pytest.raises(CheckpointMismatch, match="env_options"):
-        fleet(None, resume=True).train()
-    assert all(r.finished for r in fleet(NEVER, resume=True).train())
+        setting2_fleet(tmp_path, resume=True, env_options=None).train()
+    assert all(r.finished for r in setting2_fleet(tmp_path, resume=True, env_options=NEVER).train())
 
 
 def test_an_sb3_run_written_before_pedestrian_stops_still_resumes(tmp_path) -> None:

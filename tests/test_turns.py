@@ -7,7 +7,7 @@ import json
 
 import pytest
 import torch as th
-from fleet_helpers import TINY, assert_logs_match, read_log
+from fleet_helpers import TINY, assert_logs_match, checkpoint_after, read_log, setting2_fleet
 
 from highway_crosswalk.agents import load_agent
 from highway_crosswalk.common.rundir import LOG_COLUMNS
@@ -104,24 +104,7 @@ def test_turns_are_checked_and_belong_to_setting_2(tmp_path) -> None:
 
 
 def test_a_checkpoint_resumes_only_with_its_turns(tmp_path) -> None:
-    def fleet(turns, resume=False):
-        return FleetTrainer(
-            [FleetRun("2", 0.1, seed=1, out=tmp_path / "run")],
-            episodes=6,
-            eval_episodes=0,
-            progress=False,
-            checkpoint=tmp_path / "fleet.ckpt",
-            resume=resume,
-            turns=turns,
-            **TINY,
-        )
-
-    first = fleet(2)
-    first.open_runs()
-    while first.runs[0].done < 2:
-        first.step()
-    first.save_checkpoint(tmp_path / "fleet.ckpt")
-    first._close_logs()
+    checkpoint_after(setting2_fleet(tmp_path, turns=2), episodes=2)
     with pytest.raises(CheckpointMismatch, match="turns"):
-        fleet(None, resume=True).train()
-    assert all(r.finished for r in fleet(2, resume=True).train())
+        setting2_fleet(tmp_path, resume=True, turns=None).train()
+    assert all(r.finished for r in setting2_fleet(tmp_path, resume=True, turns=2).train())
