@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import os
 import pickle
 import stat
@@ -147,3 +148,16 @@ def test_an_unsigned_sb3_checkpoint_resumes_once_its_owner_signs_it(tmp_path, mo
         _resume(out)  # someone else's key does not verify it
     monkeypatch.undo()
     assert _resume(out).finished
+
+
+def test_a_signed_checkpoint_still_unpickles_only_the_fleets_own_types(tmp_path) -> None:
+    """Even signed with this user's key, a checkpoint naming a global the fleet does not hold
+    (here: open) is refused by the weights-only unpickler, without running it."""
+    marker = tmp_path / "ran"
+    buffer = io.BytesIO()
+    th.save({"format": 2, "payload": _Payload(str(marker))}, buffer)
+    checkpoint = tmp_path / "signed.ckpt"
+    checkpoint.write_bytes(signing.sign(buffer.getvalue()))
+    with pytest.raises(CheckpointMismatch):
+        _trainer(tmp_path, checkpoint).load_checkpoint(checkpoint)
+    assert not marker.exists()

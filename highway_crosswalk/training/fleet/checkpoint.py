@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import io
 import os
+import pickle
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -49,6 +50,77 @@ _RUN_FIELDS = (
     "members",
     "finished",
 )
+
+
+#: The package's modules whose classes a fleet checkpoint holds (its runs' environments,
+#: road users, rules, exploration, buffers, networks and run states).
+_CHECKPOINT_MODULES = (
+    "highway_crosswalk.agents.exploration",
+    "highway_crosswalk.common.rundir",
+    "highway_crosswalk.envs.actions",
+    "highway_crosswalk.envs.crosswalk_env",
+    "highway_crosswalk.envs.geometry",
+    "highway_crosswalk.envs.keyboard",
+    "highway_crosswalk.envs.observations",
+    "highway_crosswalk.envs.road_users",
+    "highway_crosswalk.envs.rules",
+    "highway_crosswalk.envs.settings",
+    "highway_crosswalk.training.fleet.buffer",
+    "highway_crosswalk.training.fleet.learners",
+    "highway_crosswalk.training.fleet.networks",
+    "highway_crosswalk.training.fleet.runs",
+)
+
+
+def _allowed_globals() -> list[Any]:
+    """What torch's ``weights_only`` unpickler may build from a fleet checkpoint: the
+    package's own classes (:data:`_CHECKPOINT_MODULES`) and the few library types they hold
+    (numpy arrays, dtypes and generators, gymnasium spaces, highway-env's road, deque, paths).
+    No function that runs a command or imports a module is among them."""
+    import collections
+    import importlib
+    import inspect
+    import pathlib
+
+    import numpy as np
+    import numpy._core.multiarray as multiarray
+    import numpy.random._pickle as random_pickle
+    import numpy.random.bit_generator as bit_generator
+    from gymnasium import spaces
+    from highway_env.road.lane import LineType, StraightLane
+    from highway_env.road.road import Road, RoadNetwork
+
+    own = [
+        obj
+        for name in _CHECKPOINT_MODULES
+        for _, obj in inspect.getmembers(importlib.import_module(name), inspect.isclass)
+        if obj.__module__ == name
+    ]
+    dtypes = [getattr(np.dtypes, n) for n in dir(np.dtypes) if n.endswith("DType")]
+    return [
+        *own,
+        *dtypes,
+        collections.deque,
+        pathlib.PosixPath,
+        pathlib.WindowsPath,
+        spaces.Box,
+        spaces.Discrete,
+        spaces.Tuple,
+        LineType,
+        StraightLane,
+        Road,
+        RoadNetwork,
+        np.dtype,
+        np.ndarray,
+        np.random.Generator,
+        np.random.PCG64,
+        multiarray._reconstruct,
+        multiarray.scalar,
+        random_pickle.__bit_generator_ctor,
+        random_pickle.__generator_ctor,
+        bit_generator.SeedSequence,
+        bit_generator.__pyx_unpickle_SeedSequence,
+    ]
 
 
 class CheckpointMismatch(ValueError):
@@ -203,9 +275,11 @@ def load_checkpoint(trainer: FleetTrainer, path: str | os.PathLike[str]) -> None
     except UntrustedFile as error:
         raise CheckpointMismatch(str(error)) from None
     try:
-        # a pickle of the fleet's own objects, signed by this user: see sign_checkpoint
-        payload = th.load(io.BytesIO(body), map_location=trainer.device, weights_only=False)
-    except (ImportError, AttributeError) as error:
+        # signed by this user, and even so unpickled with torch's weights-only unpickler,
+        # allowed only the fleet's own classes and the library types they hold
+        with th.serialization.safe_globals(_allowed_globals()):
+            payload = th.load(io.BytesIO(body), map_location=trainer.device, weights_only=True)
+    except (ImportError, AttributeError, pickle.UnpicklingError) as error:
         # the pickle names modules or classes of the package's format-1 layout
         raise CheckpointMismatch(_earlier(path, 1, f"{type(error).__name__}: {error}")) from error
     found = payload.get("format") if isinstance(payload, dict) else None
