@@ -119,7 +119,7 @@ def _allowed_globals() -> list[Any]:
         random_pickle.__bit_generator_ctor,
         random_pickle.__generator_ctor,
         bit_generator.SeedSequence,
-        bit_generator.__pyx_unpickle_SeedSequence,
+        bit_generator.__pyx_unpickle_SeedSequence,  # type: ignore[attr-defined]
     ]
 
 
