@@ -47,6 +47,7 @@ nav:
   - Reproduction: reproduction.md
   - Performance: performance.md
   - Architecture: architecture.md
+  - Reliability: reliability.md
   - API reference: api.md
 
 markdown_extensions:

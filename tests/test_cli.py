@@ -215,3 +215,18 @@ def test_interrupts_and_bugs_end_with_one_line(monkeypatch, capsys, raised, code
     if code == 1:  # the whole traceback is in the file named
         log = err[0].rsplit("(traceback: ", 1)[1].rstrip(")")
         assert "ZeroDivisionError: a bug" in open(log, encoding="utf-8").read()
+
+
+def test_report_into_a_directory_is_one_line_naming_it_and_leaves_no_temporary_file(
+    tmp_path, capsys
+) -> None:
+    from highway_crosswalk.experiments.specs import make_specs
+    from highway_crosswalk.experiments.sweep import run_sweep
+
+    sweep, page = tmp_path / "sweep", tmp_path / "page"
+    run_sweep(make_specs(["X"], [0.0], 1, eval_episodes=2), sweep, workers=1, progress=False)
+    page.mkdir()
+    assert main(["report", str(sweep), "--out", str(page)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Is a directory" in err[0] and repr(str(page)) in err[0], err
+    assert not list(tmp_path.glob(".*.tmp")) and not list(page.iterdir())

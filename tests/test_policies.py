@@ -5,6 +5,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from highway_crosswalk import AVAction, AVBestResponse, Obs, PedestrianAction, PedestrianTTCRule
 from highway_crosswalk.envs.actions import AV_ACCELERATIONS
@@ -196,3 +198,33 @@ def test_a_model_of_the_other_agent_is_refused() -> None:
         evaluate("1", ped_noise=0.0, episodes=3, av_model=pedestrian_model, progress=False)
     with pytest.raises(ValueError, match="acts in 2 actions; the av has 6"):
         gym.make("crosswalk-pedestrian-v0", config={"av_policy": pedestrian_model}).reset(seed=0)
+
+
+_OUTPUTS = st.one_of(
+    st.integers(-3, 8),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.booleans(),
+    st.none(),
+    st.text(max_size=2),
+    st.lists(st.integers(-1, 6), max_size=3),
+    st.lists(st.floats(-1, 7), min_size=1, max_size=2).map(np.asarray),
+    st.integers(0, 5).map(np.int64),
+)
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(value=_OUTPUTS)
+def test_any_policy_output_runs_to_the_episode_end_or_is_refused_naming_the_policy(value):
+    env = gym.make("crosswalk-pedestrian-v0", config={"av_policy": _Returns(value)})
+    env.reset(seed=0)
+    limit = int(round(env.unwrapped.config["timeout"] * env.unwrapped.config["policy_frequency"]))
+    try:
+        for _ in range(limit):
+            obs, reward, terminated, truncated, _ = env.step(0)
+            assert np.isfinite(obs).all() and np.isfinite(reward)
+            if terminated or truncated:
+                break
+    except ValueError as error:
+        assert "The av policy _Returns returned" in str(error), error
+        return
+    assert terminated or truncated, value

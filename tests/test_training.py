@@ -425,3 +425,28 @@ def test_a_training_killed_at_any_checkpoint_file_operation_resumes_exactly(tmp_
         assert read_log(out / "av_log.csv") == read_log(tmp_path / "full" / "av_log.csv"), at
         assert resumed.evaluation["collisions"] == full.evaluation["collisions"], at
         assert not (out / "checkpoints.old").exists() and not (out / "checkpoints.tmp").exists()
+
+
+def test_overwrite_removes_the_leftovers_of_a_cut_rotation(tmp_path):
+    from highway_crosswalk.common.rundir import RunDir
+
+    run = RunDir(tmp_path / "run")
+    run.write_status(2, 4, finished=False)
+    folders = ("checkpoints", "checkpoints.tmp", "checkpoints.old")
+    for name in folders:
+        (run.path / name).mkdir()
+        (run.path / name / "state.json").write_text("{}")
+    assert run.prepare(resume=False, overwrite=True) is False
+    assert not [name for name in (*folders, "status.json") if (run.path / name).exists()]
+
+
+def test_numpy_scalars_are_taken_by_train_and_its_resume(tmp_path):
+    arguments = dict(seed=np.int64(1), checkpoint_every=np.int64(1), gamma=np.float32(0.95),
+                     n_steps=np.int64(2), **{**FAST, "eval_episodes": np.int64(2)})  # fmt: skip
+    out = tmp_path / "run"
+    train("1", np.float32(0.1), out=out, episodes=np.int64(1), **arguments)
+    config = json.loads((out / "config.json").read_text())
+    assert config["ped_noise"] == float(np.float32(0.1)) and config["seed"] == 1
+    assert config["hyperparameters"]["n_steps"] == 2
+    resumed = train("1", np.float32(0.1), out=out, episodes=np.int64(2), resume=True, **arguments)
+    assert resumed.finished and resumed.episodes == 2

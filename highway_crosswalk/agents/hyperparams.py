@@ -166,7 +166,7 @@ def check_hyperparams(hyperparams: Mapping[str, Any]) -> None:
 
 def resolve_hyperparams(overrides: Mapping[str, Any]) -> dict[str, Any]:
     """:data:`DEFAULTS` updated by ``overrides``, checked (:func:`check_hyperparams`) and
-    JSON-friendly (tuples as lists).
+    JSON-friendly (tuples as lists, numpy scalars as Python numbers).
 
     :param overrides: by :class:`~highway_crosswalk.agents.dqn.CrosswalkDQN` argument name
         (e.g. ``gamma``).
@@ -174,6 +174,14 @@ def resolve_hyperparams(overrides: Mapping[str, Any]) -> dict[str, Any]:
     """
     resolved = {**DEFAULTS, **overrides}
     check_hyperparams(resolved)
-    return {
-        key: list(value) if isinstance(value, tuple) else value for key, value in resolved.items()
-    }
+    return {key: _plain(value) for key, value in resolved.items()}
+
+
+def _plain(value: Any) -> Any:
+    """``value`` with numpy scalars as Python numbers and tuples as lists (SB3 saves a model's
+    numpy scalars as pickles, which :func:`~highway_crosswalk.agents.load_agent` refuses)."""
+    if isinstance(value, (list, tuple)):
+        return [_plain(item) for item in value]
+    if isinstance(value, (bool, int, float)) or not isinstance(value, numbers.Real):
+        return value
+    return int(value) if isinstance(value, numbers.Integral) else float(value)

@@ -3,6 +3,7 @@ names."""
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import platform
@@ -39,8 +40,14 @@ def package_versions() -> dict[str, str]:
 @contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """A temporary path beside ``path`` to write to; on leaving without an error it replaces
-    ``path`` in one step (:func:`os.replace`), on an error it is removed."""
+    ``path`` in one step (:func:`os.replace`), on an error it is removed.
+
+    :raises IsADirectoryError: naming ``path`` where it is a directory, before anything is
+        written.
+    """
     target = Path(path)
+    if target.is_dir():  # refused here: os.replace's own error would name the temporary file
+        raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(target))
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
     try:
