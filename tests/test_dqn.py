@@ -517,7 +517,7 @@ def test_hyperparameters_out_of_range_are_refused_by_api_and_cli(
                  "--out", str(tmp_path / "run"), "--episodes", "2", flag, str(value)])  # fmt: skip
     assert code == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and name in err
+    assert len(err.splitlines()) == 1 and name in err and f"{flag}:" in err  # names the flag
     assert not (tmp_path / "run").exists()  # refused before anything was written
 
 

@@ -103,11 +103,25 @@ def add_hyperparameters(parser: argparse.ArgumentParser) -> None:
 
 
 def hyperparameters_from_args(args: argparse.Namespace) -> dict[str, Any]:
-    """The hyperparameter overrides the command line gave (flags left out are absent)."""
-    names = [name for _, name, _, _ in _HYPERPARAMETER_FLAGS] + [
-        name for _, name, _ in _ABLATION_FLAGS
-    ]
-    return {name: getattr(args, name) for name in names if hasattr(args, name)}
+    """The hyperparameter overrides the command line gave (flags left out are absent), each
+    checked by its meaning (:func:`~highway_crosswalk.agents.hyperparams.check_hyperparams`).
+
+    :raises ValueError: naming the flag, e.g. ``--batch-size: batch_size must be an integer
+        >= 1; got 0.``
+    """
+    flags = {name: flag for flag, name, _, _ in _HYPERPARAMETER_FLAGS}
+    flags.update({name: flag for flag, name, _ in _ABLATION_FLAGS})
+    given = {name: getattr(args, name) for name in flags if hasattr(args, name)}
+    for name, value in given.items():
+        try:
+            hp.check_hyperparams({name: value})
+        except ValueError as error:
+            raise ValueError(f"{flags[name]}: {error}") from None
+    try:  # the checks between values (with the defaults of the flags left out)
+        hp.check_hyperparams({**hp.DEFAULTS, **given})
+    except ValueError as error:
+        raise ValueError(f"{' '.join(flags[name] for name in given)}: {error}") from None
+    return given
 
 
 __all__ = ["add_hyperparameters", "hyperparameters_from_args"]

@@ -88,10 +88,22 @@ def _number(low: float = -math.inf, high: float = math.inf, *, low_open: bool = 
     return check
 
 
-def _positive_int(value: Any) -> str | None:
-    if isinstance(value, numbers.Integral) and not isinstance(value, bool) and int(value) > 0:
-        return None
-    return "a positive integer"
+def _int_in(low: int, high: int):
+    """An integer in [low, high] (numpy integers included)."""
+
+    def check(value: Any) -> str | None:
+        if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+            if low <= int(value) <= high:
+                return None
+        return f"an integer in [{low}, {high}]"
+
+    return check
+
+
+#: The largest rendered frame side [px]: an 8K frame; larger ones exhaust memory in pygame.
+MAX_SCREEN_SIDE = 8192
+#: The highest simulation or decision frequency [Hz]: a 1 ms step.
+MAX_FREQUENCY = 1000
 
 
 def _range(low: float, high: float = math.inf):
@@ -434,9 +446,9 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "Integration steps per second: an integer multiple of `policy_frequency` (the paper's: "
         "equal, one integration step per decision); a multiple k integrates k steps per "
         "decision, checking collisions and arrivals after each.",
-        _positive_int,
+        _int_in(1, MAX_FREQUENCY),
     ),
-    ConfigKey("policy_frequency", 10, "Hz", "Decisions per second.", _positive_int),
+    ConfigKey("policy_frequency", 10, "Hz", "Decisions per second.", _int_in(1, MAX_FREQUENCY)),
     ConfigKey(
         "manual_control",
         False,
@@ -455,8 +467,10 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "second) on rendered frames.",
         _bool,
     ),
-    ConfigKey("screen_width", 600, "px", "Width of rendered frames.", _positive_int),
-    ConfigKey("screen_height", 200, "px", "Height of rendered frames.", _positive_int),
+    ConfigKey("screen_width", 600, "px", "Width of rendered frames.", _int_in(1, MAX_SCREEN_SIDE)),
+    ConfigKey(
+        "screen_height", 200, "px", "Height of rendered frames.", _int_in(1, MAX_SCREEN_SIDE)
+    ),
     ConfigKey(
         "scaling",
         None,
