@@ -106,6 +106,7 @@ def _run_snapshot_rows(run_dir: Path, episodes: int) -> list[dict]:
             seed=config["seeds"]["evaluation"],
             av_model=str(run_dir / "snapshots" / f"ep{episode}_av.zip"),
             ped_model=str(ped_model) if ped_model.is_file() else None,
+            env_config=config.get("env_options") or None,
             progress=False,
         )
         data = result.to_dict()
@@ -198,7 +199,13 @@ def _evaluated_runs(out: Path, snapshot: int | None, caller: str):
         if models is None:
             continue
         env = CrosswalkEnv(
-            config=evaluation_config(setting, config["ped_noise"], config["av_noise"], None, caller)
+            config=evaluation_config(
+                setting,
+                config["ped_noise"],
+                config["av_noise"],
+                config.get("env_options") or None,  # the run's own environment keys
+                caller,
+            )
         )
         rules = resolve_policies(setting, models.get("av"), models.get("pedestrian"), env.config)
         policies = {
@@ -355,7 +362,8 @@ def timeouts(out: Path, episodes: int, snapshot: int | None = None) -> None:
 
 def _evaluated_like_the_run(config: dict, models: dict, episodes: int):
     """``models`` (learners by agent) evaluated as the run's final evaluation is: its
-    setting and noises, ``episodes`` episodes from its evaluation seed, eta = 0.5 m."""
+    setting, noises and environment keys, ``episodes`` episodes from its evaluation seed,
+    eta = 0.5 m."""
     return evaluate(
         config["setting"],
         ped_noise=config["ped_noise"],
@@ -364,6 +372,7 @@ def _evaluated_like_the_run(config: dict, models: dict, episodes: int):
         seed=config["seeds"]["evaluation"],
         av_model=models.get("av"),
         ped_model=models.get("pedestrian"),
+        env_config=config.get("env_options") or None,
         progress=False,
     )
 
