@@ -59,7 +59,7 @@ def test_unknown_key_in_configure():
         ("timeout", 0, "finite number"),
         ("av_policy", "greedy", "best_response"),
         ("pedestrian_policy", 42, "predict"),
-        ("policy_frequency", 0, "positive integer"),
+        ("policy_frequency", 0, r"an integer in \[1, 1000\]"),
         ("normalize_observation", 1, "True or False"),
     ],
 )

@@ -157,3 +157,52 @@ def test_a_sweep_passes_them_to_its_runs_and_its_rules(tmp_path, monkeypatch, ca
     specs = make_specs(["1", "2"], [0.0], 1, train_options={"env_options": NEVER})
     assert all(dict(s.train_options)["env_options"] == NEVER for s in specs)
     assert len({s.run_id for s in specs}) == 2
+
+
+# --- exploring_starts: a training-only environment key ---------------------------------------
+
+
+def _av_starts(config: dict, seeds: range) -> list[tuple[float, float]]:
+    env = CrosswalkEnv(config=config)
+    starts = []
+    for seed in seeds:
+        env.reset(seed=seed)
+        starts.append((env.av.speed, env.street.crossing_x - env.av.position[0]))
+    return starts
+
+
+def test_exploring_starts_put_slow_avs_near_the_line_and_leave_the_paper_start_alone() -> None:
+    paper = _av_starts({}, range(200))
+    assert _av_starts({"exploring_starts": 0.0}, range(200)) == paper  # no extra draw
+    assert all(30 / 3.6 <= v <= 50 / 3.6 and d >= 1.0 * v for v, d in paper)
+    exploring = _av_starts({"exploring_starts": 1.0}, range(200))
+    speeds = [v for v, _ in exploring]
+    assert min(speeds) >= 0 and max(speeds) <= 50 / 3.6
+    assert sum(v < 30 / 3.6 for v in speeds) > 100  # U(0, 50) km/h: 60 % under 30
+    # the AV's front never starts past the crossing line, even at a standstill
+    assert min(d for _, d in exploring) >= CrosswalkEnv().av.LENGTH / 2
+    mixed = _av_starts({"exploring_starts": 0.25}, range(400))
+    slow = sum(v < 30 / 3.6 for v, _ in mixed) / len(mixed)
+    assert 0.08 < slow < 0.25  # about a quarter of the episodes explore, 60 % of those slow
+
+
+def test_a_run_trained_with_exploring_starts_is_validated_and_evaluated_from_the_paper_start(
+    tmp_path, monkeypatch
+) -> None:
+    seen = _capture_evaluations(monkeypatch)
+    options = {"exploring_starts": 0.5, "pedestrian_stops": "never"}
+    train_fleet(
+        [FleetRun("2", 0.1, seed=2, out=tmp_path / "fleet")],
+        episodes=8,
+        eval_episodes=20,
+        progress=False,
+        validate_every=4,
+        validation_episodes=10,
+        env_options=options,
+        **TINY,
+    )
+    assert seen == [NEVER] * 3  # the other keys stay; exploring_starts does not
+    config = json.loads((tmp_path / "fleet" / "config.json").read_text())
+    assert config["env_options"] == options and config["env_config"]["exploring_starts"] == 0.5
+    run = read_run(tmp_path / "fleet")
+    assert run.env_options == options and run.evaluation_options == NEVER

@@ -83,6 +83,15 @@ VARIANTS = {
         "select": "average",
         "env_options": {"pedestrian_stops": "sidewalk"},
     },
+    # held random actions and the average, with a quarter of the training episodes starting
+    # the AV slow and near the crossing (the low-speed negotiations after a mutual stop, where
+    # setting-2 pairs collide, and the standing AVs of the timeouts); a training-only key,
+    # so the validations and the final evaluation start as the paper
+    "held-average-explore": {
+        "exploration_zeta": 2.0,
+        "select": "average",
+        "env_options": {"exploring_starts": 0.25},
+    },
 }
 #: The variants trained unless ``--variants`` names others (the first round).
 FIRST_ROUND = ("horizon", "soft-target", "slow")

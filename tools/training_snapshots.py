@@ -49,6 +49,7 @@ import torch as th
 
 from highway_crosswalk.agents import load_agent
 from highway_crosswalk.envs.actions import AGENTS, AV_ACCELERATIONS
+from highway_crosswalk.envs.config import evaluation_options
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
 from highway_crosswalk.envs.settings import get_setting
 from highway_crosswalk.evaluation.evaluator import (
@@ -106,7 +107,7 @@ def _run_snapshot_rows(run_dir: Path, episodes: int) -> list[dict]:
             seed=config["seeds"]["evaluation"],
             av_model=str(run_dir / "snapshots" / f"ep{episode}_av.zip"),
             ped_model=str(ped_model) if ped_model.is_file() else None,
-            env_config=config.get("env_options") or None,
+            env_config=evaluation_options(config.get("env_options")) or None,
             progress=False,
         )
         data = result.to_dict()
@@ -203,7 +204,8 @@ def _evaluated_runs(out: Path, snapshot: int | None, caller: str):
                 setting,
                 config["ped_noise"],
                 config["av_noise"],
-                config.get("env_options") or None,  # the run's own environment keys
+                evaluation_options(config.get("env_options"))
+                or None,  # the run's own environment keys
                 caller,
             )
         )
@@ -372,7 +374,7 @@ def _evaluated_like_the_run(config: dict, models: dict, episodes: int):
         seed=config["seeds"]["evaluation"],
         av_model=models.get("av"),
         ped_model=models.get("pedestrian"),
-        env_config=config.get("env_options") or None,
+        env_config=evaluation_options(config.get("env_options")) or None,
         progress=False,
     )
 
@@ -383,11 +385,46 @@ def _evaluated_like_the_run(config: dict, models: dict, episodes: int):
 WALK_TTC_BINS = (("under 1 s", -np.inf, 1.0), ("1-3 s", 1.0, 3.0), ("3 s or more", 3.0, np.inf))
 
 
+#: Finer bins of the same set-off TTC [s] for the risk each set-off took (all episodes).
+SET_OFF_BINS = (
+    ("after the AV's centre passed", -np.inf, 0.0),
+    ("0-1 s", 0.0, 1.0),
+    ("1-1.5 s", 1.0, 1.5),
+    ("1.5-2 s", 1.5, 2.0),
+    ("2-3 s", 2.0, 3.0),
+    ("3 s or more", 3.0, np.inf),
+)
+
+
+def _risk_by_set_off(result) -> dict:
+    """Per side and :data:`SET_OFF_BINS` bin, over every episode: how many set off there,
+    how many of those collided, and their mean pedestrian time to goal [s] (the price of
+    waiting longer, against the risk of going)."""
+    walk_ttc = np.asarray(result.walk_ttc, dtype=float)
+    hit = np.asarray(result.collided, dtype=bool)
+    sides = np.asarray(result.sides)
+    durations = np.asarray(result.ped_durations, dtype=float)
+    table: dict = {}
+    for side in sorted(set(sides.tolist())):
+        rows = {}
+        for name, low, high in SET_OFF_BINS:
+            where = (sides == side) & (walk_ttc >= low) & (walk_ttc < high)
+            arrived = where & ~np.isnan(durations)
+            rows[name] = {
+                "episodes": int(where.sum()),
+                "collisions": int((where & hit).sum()),
+                "ped_duration_mean": float(durations[arrived].mean()) if arrived.any() else None,
+            }
+        table[side] = rows
+    return table
+
+
 def collisions(out: Path, episodes: int) -> None:
     """DIR/collisions.json: per run, its greedy evaluation (``episodes`` episodes from the
     run's evaluation seed, eta = 0.5 m, as the final evaluation) and how its collisions came
     about: the true TTC at which the pedestrian first chose to walk (:data:`WALK_TTC_BINS`;
-    under 1 s the AV could no longer stop), and from which side it started."""
+    under 1 s the AV could no longer stop), and from which side it started; and, over every
+    episode, the risk each set-off took (:func:`_risk_by_set_off`)."""
     summary = {}
     for config_path in sorted(out.glob("*/config.json")):
         run_dir = config_path.parent
@@ -409,6 +446,7 @@ def collisions(out: Path, episodes: int) -> None:
             "walk_ttc_median": float(np.nanmedian(ttc)) if hit.any() else None,
             "by_side": {side: int(np.sum(sides == side)) for side in sorted(set(sides.tolist()))},
             "walk_ttc_all_median": float(np.nanmedian(result.walk_ttc)),
+            "risk_by_set_off": _risk_by_set_off(result),
         }
         print(run_dir.name, json.dumps(summary[run_dir.name]), flush=True)
     (out / "collisions.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")

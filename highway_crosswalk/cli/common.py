@@ -282,7 +282,8 @@ class AgentSource:
     trust_models: bool = False
     """``--trust-model``: load the models the SB3 way, unpickling what they hold."""
     env_options: dict[str, Any] = field(default_factory=dict)
-    """The environment keys a run or pretrained agent was trained with (none otherwise)."""
+    """The environment keys a run or pretrained agent was trained with, as its evaluations
+    have them (none otherwise)."""
 
 
 def agent_source(args: argparse.Namespace) -> AgentSource:
@@ -311,5 +312,5 @@ def agent_source(args: argparse.Namespace) -> AgentSource:
         info.ped_noise if args.ped_noise is None else args.ped_noise,
         info.av_noise if args.av_noise is None else args.av_noise,
         trust,
-        info.env_options,
+        info.evaluation_options,
     )

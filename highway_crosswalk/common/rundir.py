@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from highway_crosswalk.common.files import package_versions, read_json, write_json
+from highway_crosswalk.envs.config import evaluation_options
 from highway_crosswalk.envs.settings import Setting, get_setting
 
 #: Columns of each learner's per-episode CSV log.
@@ -486,8 +487,14 @@ class RunInfo:
     ped_model: Path | None
     """RUN/pedestrian.zip in setting 2, else None."""
     env_options: dict[str, Any] = field(default_factory=dict)
-    """The environment keys the run trained and was evaluated with beyond the defaults
-    (config.json's ``env_options``; none in a run written before it existed)."""
+    """The environment keys the run trained with beyond the defaults (config.json's
+    ``env_options``; none in a run written before it existed)."""
+
+    @property
+    def evaluation_options(self) -> dict[str, Any]:
+        """:attr:`env_options` as the run's evaluations have them (without the keys that shape
+        a training only, :data:`~highway_crosswalk.envs.config.TRAINING_ONLY_KEYS`)."""
+        return evaluation_options(self.env_options)
 
 
 def read_run(run_dir: str | os.PathLike[str]) -> RunInfo:

@@ -341,6 +341,16 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         _range(0.0, 60.0),
     ),
     ConfigKey(
+        "exploring_starts",
+        0.0,
+        "-",
+        "A training device, not the paper's start: the probability that an episode starts the "
+        "AV at v_AV ~ U(0, high of initial_speed_range), TTC_init * v_AV before the line but "
+        "its front never past it, so that slow AVs near the crossing are not rare in training. "
+        "Validations and evaluations of a run always start as the paper (0).",
+        _number(0.0, 1.0),
+    ),
+    ConfigKey(
         "street_widths",
         (6.0, 7.5),
         "m",
@@ -535,6 +545,19 @@ def check_keys(config: Mapping[str, Any]) -> None:
             raise ValueError(
                 f"Unknown configuration key {name!r}.{hint} Allowed keys: {sorted(CONFIG_BY_NAME)}."
             )
+
+
+#: Environment keys that shape a training only: a run's validations and evaluations (and
+#: its videos and analyses) start from the paper's distributions whatever the run trained with.
+TRAINING_ONLY_KEYS = ("exploring_starts",)
+
+
+def evaluation_options(env_options: Mapping[str, Any] | None) -> dict[str, Any]:
+    """A run's environment keys as its evaluations have them: without
+    :data:`TRAINING_ONLY_KEYS`."""
+    return {
+        key: value for key, value in (env_options or {}).items() if key not in TRAINING_ONLY_KEYS
+    }
 
 
 def validate_config(config: Mapping[str, Any]) -> None:

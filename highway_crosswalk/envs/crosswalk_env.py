@@ -34,7 +34,12 @@ from highway_crosswalk.envs.observations import (
     reset_observation_type,
     time_to_collision,
 )
-from highway_crosswalk.envs.road_users import AutonomousVehicle, Pedestrian, is_collision
+from highway_crosswalk.envs.road_users import (
+    AutonomousVehicle,
+    Pedestrian,
+    draw_av_start,
+    is_collision,
+)
 from highway_crosswalk.envs.rules import RulePolicy, make_rule
 
 # Keys of AbstractEnv.default_config() that this scenario does not use: it has no other
@@ -316,8 +321,7 @@ class CrosswalkEnv(AbstractEnv):
         width = float(config["street_widths"][rng.integers(len(config["street_widths"]))])
         side = str(config["sides"][rng.integers(len(config["sides"]))])
         walking_speed = float(config["walking_speeds"][rng.integers(len(config["walking_speeds"]))])
-        speed = float(rng.uniform(*config["initial_speed_range"])) / 3.6
-        ttc_init = float(rng.uniform(*config["initial_ttc_range"]))
+        speed, distance = draw_av_start(config, rng)
 
         self.street = StreetGeometry(
             width=width,
@@ -328,7 +332,7 @@ class CrosswalkEnv(AbstractEnv):
         self.road.record_history = config["show_trajectories"]
         self.side = side
         self.av = AutonomousVehicle(
-            self.road, [self.street.crossing_x - ttc_init * speed, self.street.av_lane_y], speed
+            self.road, [self.street.crossing_x - distance, self.street.av_lane_y], speed
         )
         self.pedestrian = Pedestrian(
             self.road,

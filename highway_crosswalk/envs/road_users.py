@@ -158,6 +158,24 @@ class Pedestrian(RoadObject):
         return max(0.0, self.crossing_direction * (self.goal_y - self.position[1]))
 
 
+def draw_av_start(config: dict[str, Any], rng: np.random.Generator) -> tuple[float, float]:
+    """The AV's initial speed [m/s] and the distance of its centre before the crossing line
+    [m]: v_AV ~ U(initial_speed_range) [km/h] and TTC_init ~ U(initial_ttc_range), placed
+    TTC_init * v_AV before the line (the paper's start); with probability ``exploring_starts``
+    v_AV ~ U(0, high) instead, its front never past the line.
+
+    The draw order is part of the seeding contract: with ``exploring_starts`` 0 (the default)
+    no extra number is drawn, so a seed gives the paper's scene of earlier versions."""
+    low, high = config["initial_speed_range"]
+    exploring = config["exploring_starts"] > 0 and rng.random() < config["exploring_starts"]
+    speed = float(rng.uniform(0.0 if exploring else low, high)) / 3.6
+    ttc_init = float(rng.uniform(*config["initial_ttc_range"]))
+    distance = ttc_init * speed
+    if exploring:
+        distance = max(distance, AutonomousVehicle.LENGTH / 2)
+    return speed, distance
+
+
 def is_collision(
     av_position: np.ndarray,
     pedestrian_position: np.ndarray,

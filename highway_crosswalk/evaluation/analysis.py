@@ -50,7 +50,7 @@ def trace_episode(run: RunInfo, seed: int) -> dict[str, np.ndarray | str | bool]
     [m/s], AV acceleration action [m/s^2], true TTC [s], pedestrian action (0 wait, 1 walk)."""
     env = CrosswalkEnv(
         config=evaluation_config(
-            run.setting, run.ped_noise, run.av_noise, run.env_options, "trace_episode()"
+            run.setting, run.ped_noise, run.av_noise, run.evaluation_options, "trace_episode()"
         )
     )
     av_policy, ped_policy = resolve_policies(run.setting, run.av_model, run.ped_model, env.config)
@@ -208,7 +208,7 @@ def analyse_run(
         av_model=run.av_model,
         ped_model=run.ped_model,
         progress=progress,
-        env_config=run.env_options,
+        env_config=run.evaluation_options,
     )
     stats = chicken_statistics(result.walk_ttc, result.sides)
     files += _plot_walk_ttc(

@@ -18,6 +18,7 @@ from typing import IO, Any
 from highway_crosswalk.agents.hyperparams import DEFAULTS
 from highway_crosswalk.common.files import package_versions
 from highway_crosswalk.common.rundir import RunDir
+from highway_crosswalk.envs.config import evaluation_options
 from highway_crosswalk.evaluation.evaluator import evaluate
 from highway_crosswalk.experiments.results import failed_record
 from highway_crosswalk.experiments.specs import RunSpec, spec_from_dict
@@ -107,7 +108,7 @@ def _evaluate_rules(spec: RunSpec) -> dict[str, Any]:
         seed=spec.seed,
         progress=False,
         # the sweep's environment keys, as its trained runs have them
-        env_config=dict(spec.train_options).get("env_options"),
+        env_config=evaluation_options(dict(spec.train_options).get("env_options")),
     ).to_dict()
 
 

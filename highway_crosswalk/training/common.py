@@ -17,7 +17,7 @@ from highway_crosswalk.common.checks import check_noise, check_positive_int, che
 from highway_crosswalk.common.files import json_safe, write_json
 from highway_crosswalk.common.rundir import RunDir, training_config
 from highway_crosswalk.envs.actions import AGENT_INDEX
-from highway_crosswalk.envs.config import default_config, validate_config
+from highway_crosswalk.envs.config import default_config, evaluation_options, validate_config
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
 from highway_crosswalk.envs.settings import Setting
 from highway_crosswalk.evaluation.evaluator import evaluate
@@ -278,7 +278,7 @@ def validate(
         av_model=models["av"],
         ped_model=models.get("pedestrian"),
         progress=False,
-        env_config=env_options,
+        env_config=evaluation_options(env_options),
     ).to_dict()
 
 
@@ -489,6 +489,6 @@ def final_evaluation(
         av_model=str(models["av"]),
         ped_model=str(models["pedestrian"]) if "pedestrian" in models else None,
         progress=progress,
-        env_config=env_options,
+        env_config=evaluation_options(env_options),
     )
     return result.to_dict()
