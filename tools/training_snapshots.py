@@ -9,6 +9,7 @@ And how far apart are a final policy's Q-values where it decides?
     python tools/training_snapshots.py train-timeouts --out DIR [--last 2000]
     python tools/training_snapshots.py collisions --out DIR [--episodes 10000]
     python tools/training_snapshots.py traces --out DIR [--episodes 2000] [--keep 5]
+    python tools/training_snapshots.py replays --out DIR [--episodes 10000]
     python tools/training_snapshots.py average --out DIR --snapshots 6000 6500 7000 7500 8000
 
 ``--run SETTING:ALPHA_PED:SEED`` (repeatable). ``train`` writes the usual run directory per run
@@ -30,7 +31,8 @@ SWA), beside the last of them alone: DIR/averaged.csv. ``traces`` plays the gree
 again and writes DIR/traces.json: for the collisions, how often each agent reversed its
 decision (the AV between braking and accelerating, the pedestrian between waiting and walking)
 in the 2 s before, against the same 2 s before the AV passes the line in the other episodes,
-and a few collisions step by step.
+and a few collisions step by step. ``replays`` replays every collision of the final evaluation
+step by step (DIR/replays.json): whether it came after the AV had stopped, or on its approach.
 """
 
 from __future__ import annotations
@@ -452,6 +454,66 @@ def collisions(out: Path, episodes: int) -> None:
     (out / "collisions.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
 
 
+#: Below this AV speed [m/s] an AV has stopped, or nearly (a crawl of 3.6 km/h).
+STOPPED_SPEED = 1.0
+#: One letter per AV action in a replay's action string (-9.8, -5.8, -3.8, 0, 1, 3 m/s^2).
+AV_ACTION_LETTERS = "Bbd0+A"
+
+
+def replays(out: Path, episodes: int) -> None:
+    """DIR/replays.json: per run, its collisions in its greedy evaluation (as ``collisions``),
+    each replayed step by step from its episode seed: the AV's start (speed, TTC_init), side
+    and street width, the step the pedestrian first walked, the AV's lowest speed before the
+    collision and its speed at it, and both agents' actions as strings (the AV's by
+    :data:`AV_ACTION_LETTERS`, the pedestrian's 1 = walk). A collision is "after a stop" when
+    the AV had slowed below :data:`STOPPED_SPEED` first (a low-speed negotiation), else "on
+    the approach"."""
+    summary = {}
+    for run_dir, config, models, env, players in _evaluated_runs(out, None, "replays"):
+        result = _evaluated_like_the_run(config, models, episodes)
+        collided = np.flatnonzero(np.asarray(result.collided, dtype=bool))
+        rows = []
+        for episode in collided.tolist():
+            env.reset(seed=episode_seed(config["seeds"]["evaluation"], episode))
+            speed0 = float(env.av.speed)
+            ttc0 = float(env.street.crossing_x - env.av.position[0]) / max(speed0, 1e-9)
+            av_actions, ped_actions, speeds = [], [], []
+            terminated = truncated = False
+            while not (terminated or truncated):
+                av_action, ped_action = _greedy_actions(env, players)
+                av_actions.append(av_action)
+                ped_actions.append(ped_action)
+                speeds.append(float(env.av.speed))
+                _, _, terminated, truncated, _ = env.step((av_action, ped_action))
+            lowest = min(speeds)
+            rows.append(
+                {
+                    "episode": episode,
+                    "replayed_collision": bool(env.collision),
+                    "side": env.side,
+                    "width": env.street.width,
+                    "av_speed_start_kmh": round(3.6 * speed0, 1),
+                    "ttc_start": round(ttc0, 2),
+                    "first_walk_step": ped_actions.index(1) if 1 in ped_actions else None,
+                    "av_lowest_speed": round(lowest, 2),
+                    "av_speed_at_collision": round(float(env.av.speed), 2),
+                    "kind": "after a stop" if lowest < STOPPED_SPEED else "on the approach",
+                    "av_actions": "".join(AV_ACTION_LETTERS[a] for a in av_actions),
+                    "ped_actions": "".join(str(a) for a in ped_actions),
+                }
+            )
+        kinds = [row["kind"] for row in rows]
+        summary[run_dir.name] = {
+            "episodes": episodes,
+            "collisions": len(rows),
+            "replayed": sum(row["replayed_collision"] for row in rows),
+            "by_kind": {kind: kinds.count(kind) for kind in ("after a stop", "on the approach")},
+            "collisions_replayed": rows,
+        }
+        print(run_dir.name, len(rows), summary[run_dir.name]["by_kind"], flush=True)
+    (out / "replays.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+
+
 def _reversals(signs: Sequence[int]) -> int:
     """How often a sequence of signs (-1, 0, +1; zeros skipped) changes sign."""
     nonzero = [x for x in signs if x != 0]
@@ -616,6 +678,9 @@ def main() -> None:
     r.add_argument("--out", type=Path, required=True)
     r.add_argument("--episodes", type=int, default=2000)
     r.add_argument("--keep", type=int, default=5, help="collisions kept step by step")
+    p = sub.add_parser("replays")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--episodes", type=int, default=10_000)
     t2 = sub.add_parser("train-timeouts")
     t2.add_argument("--out", type=Path, required=True)
     t2.add_argument("--last", type=int, default=2000, help="the last episodes of each log")
@@ -638,6 +703,8 @@ def main() -> None:
         timeouts(args.out, args.episodes, args.snapshot)
     elif args.command == "collisions":
         collisions(args.out, args.episodes)
+    elif args.command == "replays":
+        replays(args.out, args.episodes)
     elif args.command == "traces":
         traces(args.out, args.episodes, args.keep)
     elif args.command == "train-timeouts":
