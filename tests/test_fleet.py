@@ -5,7 +5,9 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -976,6 +978,77 @@ def test_resumed_fleet_plays_on_exactly_as_the_uninterrupted_one(tmp_path, moved
         status["finished"]
         and status["train_seconds"] >= 12.5 + status["last_session_seconds"] - 0.1
     )
+
+
+class _Killed(BaseException):
+    """The process dying at a file operation (a BaseException: nothing may catch it)."""
+
+
+def test_a_fleet_killed_at_any_file_operation_of_its_checkpoint_resumes_exactly(
+    tmp_path, monkeypatch
+) -> None:
+    """Fault injection: a fleet checkpoints after 2 and after 4 of its runs' episodes; the
+    second checkpoint dies at each of its file operations in turn (halfway through each write,
+    or before each replace, of the checkpoint and of the runs' status.json). The resumed fleet
+    continues from
+    whichever checkpoint is complete and ends with the uninterrupted fleet's logs."""
+    train_fleet(
+        _fleet_runs(tmp_path / "whole"), episodes=6, eval_episodes=0, progress=False, **TINY
+    )
+    operations = {"write_bytes": Path.write_bytes, "write_text": Path.write_text}
+    real_replace = os.replace
+
+    def interrupted_at(at: int | None, root) -> int:
+        """Run the fleet into ``root``, killed at its ``at``-th file operation of the second
+        checkpoint (None: never); the number of operations that checkpoint made."""
+        checkpoint = root / "fleet.ckpt"
+        trainer = FleetTrainer(_fleet_runs(root), episodes=6, eval_episodes=0, progress=False,
+                               checkpoint=checkpoint, **TINY)  # fmt: skip
+        trainer.open_runs()
+        while sum(s.done for s in trainer.runs) < 2:
+            trainer.step()
+        trainer.save_checkpoint(checkpoint)
+        while sum(s.done for s in trainer.runs) < 4:
+            trainer.step()
+        count = 0
+
+        def counted(operation, torn: bool):
+            def run(*args, **kwargs):
+                nonlocal count
+                count += 1
+                if count == at:
+                    if torn:  # dies halfway through the write: half the data on disk
+                        target, data = args[:2]
+                        operation(target, data[: len(data) // 2])
+                    raise _Killed
+                return operation(*args, **kwargs)
+
+            return run
+
+        with monkeypatch.context() as patch:
+            for name, operation in operations.items():
+                patch.setattr(Path, name, counted(operation, torn=True))
+            patch.setattr(os, "replace", counted(real_replace, torn=False))
+            try:
+                trainer.save_checkpoint(checkpoint)
+            except _Killed:
+                pass
+        trainer._close_logs()  # the process dies here
+        return count
+
+    operations_made = interrupted_at(None, tmp_path / "counting")
+    assert operations_made >= 6  # the checkpoint's write and replace, two status.json each
+    for at in range(1, operations_made + 1):
+        root = tmp_path / f"killed-{at}"
+        interrupted_at(at, root)
+        resumed = FleetTrainer(_fleet_runs(root), episodes=6, eval_episodes=0, progress=False,
+                               checkpoint=root / "fleet.ckpt", resume=True, **TINY)  # fmt: skip
+        assert all(r.finished for r in resumed.train())
+        for run, agents in (("f1", ("av",)), ("f2", ("av", "pedestrian"))):
+            for agent in agents:
+                assert read_log(root / run / f"{agent}_log.csv") == read_log(
+                    tmp_path / "whole" / run / f"{agent}_log.csv"
+                ), (at, run, agent)
 
 
 def _read_checkpoint(path) -> dict:
