@@ -181,6 +181,10 @@ def test_exploring_starts_put_slow_avs_near_the_line_and_leave_the_paper_start_a
     assert sum(v < 30 / 3.6 for v in speeds) > 100  # U(0, 50) km/h: 60 % under 30
     # the AV's front never starts past the crossing line, even at a standstill
     assert min(d for _, d in exploring) >= CrosswalkEnv().av.LENGTH / 2
+    uniform = _av_starts({"exploring_starts": 1.0, "exploring_positions": "uniform"}, range(400))
+    distances = [d for _, d in uniform]
+    assert min(distances) >= -10.0 and max(distances) <= 5 * 50 / 3.6  # goal .. farthest start
+    assert sum(d < 0 for d in distances) > 20  # some start past the line, before their goal
     mixed = _av_starts({"exploring_starts": 0.25}, range(400))
     slow = sum(v < 30 / 3.6 for v, _ in mixed) / len(mixed)
     assert 0.08 < slow < 0.25  # about a quarter of the episodes explore, 60 % of those slow

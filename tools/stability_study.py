@@ -92,6 +92,13 @@ VARIANTS = {
         "select": "average",
         "env_options": {"exploring_starts": 0.25},
     },
+    # the same, the exploring AV placed anywhere between the farthest start and its goal (also
+    # standing past the line, where the averaged AVs of held-average-explore were left)
+    "held-average-explore-uniform": {
+        "exploration_zeta": 2.0,
+        "select": "average",
+        "env_options": {"exploring_starts": 0.25, "exploring_positions": "uniform"},
+    },
 }
 #: The variants trained unless ``--variants`` names others (the first round).
 FIRST_ROUND = ("horizon", "soft-target", "slow")

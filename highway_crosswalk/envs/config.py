@@ -100,6 +100,8 @@ def _int_in(low: int, high: int):
     return check
 
 
+#: Where an exploring start puts the AV (``exploring_positions``).
+EXPLORING_POSITIONS = ("ttc", "uniform")
 #: The largest rendered frame side [px]: an 8K frame; larger ones exhaust memory in pygame.
 MAX_SCREEN_SIDE = 8192
 #: The highest simulation or decision frequency [Hz]: a 1 ms step.
@@ -349,6 +351,15 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "its front never past it, so that slow AVs near the crossing are not rare in training. "
         "Validations and evaluations of a run always start as the paper (0).",
         _number(0.0, 1.0),
+    ),
+    ConfigKey(
+        "exploring_positions",
+        "ttc",
+        "-",
+        "Where an exploring start puts the AV: 'ttc' (TTC_init * v_AV before the line, its "
+        "front never past it) or 'uniform' (its centre uniformly between the paper's farthest "
+        "start, high TTC_init * high v_AV before the line, and its goal past it).",
+        _choice(EXPLORING_POSITIONS),
     ),
     ConfigKey(
         "street_widths",

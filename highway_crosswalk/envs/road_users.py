@@ -162,7 +162,9 @@ def draw_av_start(config: dict[str, Any], rng: np.random.Generator) -> tuple[flo
     """The AV's initial speed [m/s] and the distance of its centre before the crossing line
     [m]: v_AV ~ U(initial_speed_range) [km/h] and TTC_init ~ U(initial_ttc_range), placed
     TTC_init * v_AV before the line (the paper's start); with probability ``exploring_starts``
-    v_AV ~ U(0, high) instead, its front never past the line.
+    v_AV ~ U(0, high) instead, its front never past the line (``exploring_positions``
+    'ttc'), or its centre uniformly between the paper's farthest start and its goal
+    ('uniform').
 
     The draw order is part of the seeding contract: with ``exploring_starts`` 0 (the default)
     no extra number is drawn, so a seed gives the paper's scene of earlier versions."""
@@ -171,7 +173,10 @@ def draw_av_start(config: dict[str, Any], rng: np.random.Generator) -> tuple[flo
     speed = float(rng.uniform(0.0 if exploring else low, high)) / 3.6
     ttc_init = float(rng.uniform(*config["initial_ttc_range"]))
     distance = ttc_init * speed
-    if exploring:
+    if exploring and config["exploring_positions"] == "uniform":
+        farthest = config["initial_ttc_range"][1] * high / 3.6
+        distance = float(rng.uniform(-config["av_goal_distance"], farthest))
+    elif exploring:
         distance = max(distance, AutonomousVehicle.LENGTH / 2)
     return speed, distance
 
