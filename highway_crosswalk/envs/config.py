@@ -347,9 +347,9 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         0.0,
         "-",
         "A training device, not the paper's start: the probability that an episode starts the "
-        "AV at v_AV ~ U(0, high of initial_speed_range), TTC_init * v_AV before the line but "
-        "its front never past it, so that slow AVs near the crossing are not rare in training. "
-        "Validations and evaluations of a run always start as the paper (0).",
+        "AV at v_AV ~ U(0, high of initial_speed_range), placed by `exploring_positions`, so "
+        "that slow and standing AVs near the crossing are not rare in training. Validations "
+        "and evaluations of a run always start as the paper (0).",
         _number(0.0, 1.0),
     ),
     ConfigKey(
@@ -560,7 +560,7 @@ def check_keys(config: Mapping[str, Any]) -> None:
 
 #: Environment keys that shape a training only: a run's validations and evaluations (and
 #: its videos and analyses) start from the paper's distributions whatever the run trained with.
-TRAINING_ONLY_KEYS = ("exploring_starts",)
+TRAINING_ONLY_KEYS = ("exploring_starts", "exploring_positions")
 
 
 def evaluation_options(env_options: Mapping[str, Any] | None) -> dict[str, Any]:
