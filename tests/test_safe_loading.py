@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import base64
+import io
 import json
 import os
 import pickle
@@ -134,6 +135,36 @@ def test_a_crafted_zip_is_refused_without_running_its_payload(tmp_path: Path) ->
     assert "trust=True" in message
     assert "\n" not in message
     assert not marker.exists()
+
+
+def test_crosswalk_dqn_load_itself_refuses_it_from_a_path_or_an_open_file(tmp_path: Path) -> None:
+    crafted, marker = _crafted(tmp_path)
+    with pytest.raises(ValueError, match=r"crafted\.zip.*'payload' \(pickled\).*trust=True"):
+        CrosswalkDQN.load(crafted.with_suffix(""))  # SB3's missing '.zip' suffix resolved too
+    with open(crafted, "rb") as file, pytest.raises(ValueError, match=r"crafted\.zip.*'payload'"):
+        CrosswalkDQN.load(file)
+    with pytest.raises(ValueError, match=r"<model file>.*'payload'"):
+        CrosswalkDQN.load(io.BytesIO(crafted.read_bytes()))
+    assert not marker.exists()
+
+
+def test_an_open_project_zip_loads_safely(monkeypatch: pytest.MonkeyPatch) -> None:
+    file = io.BytesIO(PROJECT_ZIP.read_bytes())  # the safe reading rewinds it for SB3's
+    with monkeypatch.context() as patch:
+        for module in (cloudpickle, pickle):
+            patch.setattr(module, "loads", _forbidden)
+        safe = CrosswalkDQN.load(file, device="cpu")
+    _assert_same_model(safe, CrosswalkDQN.load(PROJECT_ZIP, device="cpu", trust=True))
+
+
+def test_a_replay_buffer_loads_only_when_trusted(tmp_path: Path) -> None:
+    model = CrosswalkDQN.load(PROJECT_ZIP, device="cpu")
+    path = tmp_path / "buffer.pkl"
+    model.save_replay_buffer(path)
+    with pytest.raises(ValueError, match=r"buffer\.pkl.*pickle.*trust=True"):
+        model.load_replay_buffer(path)
+    model.load_replay_buffer(path, trust=True)
+    assert model.replay_buffer is not None
 
 
 def test_the_command_line_refuses_it_in_one_line(tmp_path: Path) -> None:
@@ -279,7 +310,10 @@ def test_a_zip_whose_stored_space_does_not_match_is_refused(
     model.save(path)
     with pytest.raises(ValueError, match=rf"other_env\.zip.*{refused}.*another environment"):
         load_agent(path, agent="av")
-    assert CrosswalkDQN.load(path).observation_space == observation_space  # a valid SB3 zip
+    with pytest.raises(ValueError, match=rf"other_env\.zip.*{refused}"):
+        CrosswalkDQN.load(path)  # the safe loading is the default of load() too
+    trusted = CrosswalkDQN.load(path, trust=True)  # a valid SB3 zip
+    assert trusted.observation_space == observation_space
 
 
 def test_an_edited_space_description_is_refused(tmp_path: Path) -> None:

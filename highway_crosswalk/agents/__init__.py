@@ -90,7 +90,7 @@ def load_agent(
                 f"expected {expected}."
             ) from None
     try:
-        model = CrosswalkDQN.load(file, device="cpu", custom_objects=custom_objects)
+        model = CrosswalkDQN.load(file, device="cpu", custom_objects=custom_objects, trust=trust)
     except Exception as error:  # SB3 / torch / pickle errors of a damaged or foreign file
         raise ValueError(
             f"Model file {str(file)!r} could not be loaded as a CrosswalkDQN "

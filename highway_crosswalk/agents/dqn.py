@@ -29,13 +29,18 @@ sampling comes from generators owned by the model and its buffer, seeded from ``
 from the global ``np.random`` (which every SB3 constructor reseeds).
 
 A saved model is an ordinary SB3 zip: ``CrosswalkDQN.load(path)`` restores it without
-``custom_objects`` (the policy is registered in :attr:`CrosswalkDQN.policy_aliases`).
+``custom_objects`` (the policy is registered in :attr:`CrosswalkDQN.policy_aliases`), and
+without unpickling anything the file holds unless told ``trust=True``
+(:mod:`~highway_crosswalk.agents.safe_load`); a replay buffer, a pickle, loads only so told.
 """
 
 from __future__ import annotations
 
+import io
+import os
 import warnings
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -596,3 +601,65 @@ class CrosswalkDQN(DQN):
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "recent_losses", "_held_actions"]
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls,
+        path: str | os.PathLike[str] | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        *,
+        trust: bool = False,
+        **kwargs: Any,
+    ) -> CrosswalkDQN:
+        """SB3's ``load``, which unpickles nothing the zip holds unless ``trust`` is given:
+        every pickled entry is rebuilt by the project
+        (:func:`~highway_crosswalk.agents.safe_load.safe_custom_objects`; ``custom_objects``
+        given here take precedence), and a zip holding any other one is refused.
+
+        :param trust: unpickle the zip's entries the SB3 way (default False). Unsafe: a crafted
+            zip runs its own code; only for files you made or trust.
+        :raises ValueError: without ``trust``, for a file that is no CrosswalkDQN zip or that
+            holds pickled entries the project does not rebuild (the message names them).
+        """
+        if not trust:
+            from highway_crosswalk.agents.safe_load import safe_custom_objects
+
+            source: Any = path
+            if isinstance(path, (str, os.PathLike)):
+                source = Path(path)
+                if not source.is_file() and source.with_name(source.name + ".zip").is_file():
+                    source = source.with_name(source.name + ".zip")  # as SB3 does
+            else:
+                start = path.tell()
+            rebuilt = safe_custom_objects(source)
+            if not isinstance(path, (str, os.PathLike)):
+                path.seek(start)
+            custom_objects = {**rebuilt, **(custom_objects or {})}
+        return super().load(
+            path, env, device, custom_objects, print_system_info, force_reset, **kwargs
+        )
+
+    def load_replay_buffer(
+        self,
+        path: str | os.PathLike[str] | io.BufferedIOBase,
+        truncate_last_traj: bool = True,
+        *,
+        trust: bool = False,
+    ) -> None:
+        """SB3's ``load_replay_buffer``, only with ``trust=True``: a saved buffer is a pickle,
+        which can run code when loaded (the trainers load only buffers of checkpoints that
+        this user's key signed).
+
+        :raises ValueError: without ``trust``.
+        """
+        if not trust:
+            raise ValueError(
+                f"The replay buffer {path if isinstance(path, (str, os.PathLike)) else 'file'!r} "
+                "is a pickle, which can run code when loaded; pass trust=True only for a "
+                "buffer you saved yourself."
+            )
+        super().load_replay_buffer(path, truncate_last_traj)

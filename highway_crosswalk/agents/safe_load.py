@@ -24,7 +24,7 @@ import zipfile
 from collections import deque
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 from gymnasium import spaces
@@ -57,10 +57,10 @@ class _Refused(Exception):
 # ----------------------------------------------------------------- reading the zip
 
 
-def read_data(file: Path) -> dict[str, Any]:
+def read_data(file: Path | IO[bytes]) -> dict[str, Any]:
     """The zip's ``data`` JSON, read with zipfile and json only.
 
-    :param file: an SB3 model zip.
+    :param file: an SB3 model zip (a path or an open binary file).
     :raises NotAModelZipError: when it has no ``data`` entry or the entry is not a JSON object.
     """
     try:
@@ -282,16 +282,17 @@ REBUILT_ENTRIES: dict[str, Callable[[dict[str, Any], dict[str, Any]], Any]] = {
 _REQUIRED = ("policy_class", "observation_space", "action_space")
 
 
-def safe_custom_objects(file: Path) -> dict[str, Any]:
+def safe_custom_objects(file: Path | IO[bytes]) -> dict[str, Any]:
     """SB3 ``custom_objects`` for every pickled entry of the zip ``file``, made by the project,
     so that ``CrosswalkDQN.load(file, custom_objects=...)`` unpickles nothing.
 
-    :param file: a CrosswalkDQN zip.
+    :param file: a CrosswalkDQN zip (a path or an open binary file).
     :raises NotAModelZipError: when it is no SB3 model zip of a CrosswalkDQN.
     :raises ValueError: naming the file and the entries, for pickled entries the project does
         not rebuild, or a space that is not the project's.
     """
     data = read_data(file)
+    shown = str(file) if isinstance(file, Path) else str(getattr(file, "name", "<model file>"))
     serialized = [key for key, item in data.items() if is_serialized(item)]
     missing = [key for key in _REQUIRED if key not in serialized]
     if missing:
@@ -303,7 +304,7 @@ def safe_custom_objects(file: Path) -> dict[str, Any]:
         unknown.append("'env' (an environment for SB3 to make)")
     if unknown:
         raise ValueError(
-            f"Model file {str(file)!r} holds entries that a CrosswalkDQN zip does not: "
+            f"Model file {shown!r} holds entries that a CrosswalkDQN zip does not: "
             f"{', '.join(unknown)}; refused without unpickling or using them; {TRUST_HINT}."
         )
     custom_objects: dict[str, Any] = {}
@@ -312,7 +313,7 @@ def safe_custom_objects(file: Path) -> dict[str, Any]:
             custom_objects[key] = REBUILT_ENTRIES[key](data[key], data)
         except _Refused as reason:
             raise ValueError(
-                f"Model file {str(file)!r}: its pickled {key!r} is not what the project "
+                f"Model file {shown!r}: its pickled {key!r} is not what the project "
                 f"saves ({reason}); refused without unpickling it; {TRUST_HINT}."
             ) from None
     return custom_objects

@@ -172,8 +172,11 @@ def _load_checkpoint(
     state = json.loads(files["state.json"].decode("utf-8"))
     models = {}
     for agent in agents:
-        model = CrosswalkDQN.load(io.BytesIO(files[_model_file(agent)]), device="cpu")
-        model.load_replay_buffer(io.BytesIO(files[_buffer_file(agent)]))
+        # signed by this user's key: trusted, as what this user's own trainer wrote
+        model = CrosswalkDQN.load(
+            io.BytesIO(files[_model_file(agent)]), device="cpu", trust=True
+        )
+        model.load_replay_buffer(io.BytesIO(files[_buffer_file(agent)]), trust=True)
         models[agent] = model
     return models, state
 
