@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import asdict
+
 import pytest
 
 from highway_crosswalk.experiments.report import write_report
@@ -157,3 +159,39 @@ def test_report_figures_get_captions_of_their_own_setting(two_sweeps, tmp_path, 
         "note": "",
     }
     assert "alpha_AV = 0.05" in text  # the page's own text keeps plain names
+
+
+@pytest.mark.parametrize(
+    ("seeds", "options", "env_options"),
+    [
+        (range(8), {}, None),
+        (range(100, 104), {"exploration_zeta": 2.0, "select": "validated-average"}, None),
+        (range(2, 4), {"net_arch": [64, 64], "double_q": False, "gamma": 0.995}, None),
+        (range(3), {"exploration_final_eps": 0.05}, {"pedestrian_stops": "sidewalk"}),
+    ],
+)
+def test_the_reported_command_reruns_the_same_runs(seeds, options, env_options, monkeypatch):
+    import shlex
+
+    from highway_crosswalk.cli import main
+    from highway_crosswalk.cli import sweep as sweep_cli
+    from highway_crosswalk.experiments.report import _sweep_command
+    from highway_crosswalk.experiments.sweep import SweepOutcome
+
+    train_options = {**options, **({"env_options": env_options} if env_options else {})}
+    specs = make_specs(["1", "2"], [0.0, 0.5], list(seeds), train_options=train_options)
+    runs = [
+        {**asdict(s), "train_options": [list(p) for p in s.train_options], "run_id": s.run_id}
+        for s in specs
+    ]
+    command = _sweep_command(runs, "out")
+    asked: list = []
+
+    def fake_sweep(specs, out, **kwargs):
+        asked.extend(specs)
+        return SweepOutcome(records=[], executed=[], skipped=[])
+
+    monkeypatch.setattr(sweep_cli, "run_sweep", fake_sweep)
+    argv = shlex.split(command.split("#")[0])[1:]  # without the program's name
+    assert main(argv) == 0
+    assert [s.run_id for s in asked] == [s.run_id for s in specs]

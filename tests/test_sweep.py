@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from highway_crosswalk.cli import main
 from highway_crosswalk.envs.settings import get_setting
 from highway_crosswalk.experiments.plotting import plot_sweep
 from highway_crosswalk.experiments.results import METRICS, summarise
@@ -145,9 +146,10 @@ def test_tiny_sweep(tmp_path):
             assert float(entry[f"{metric}_q10"]) == pytest.approx(a + 0.1 * (b - a))
             assert float(entry[f"{metric}_q90"]) == pytest.approx(a + 0.9 * (b - a))
 
-    # Running the same sweep again skips every finished run.
-    again = run_sweep(specs, tmp_path, workers=2, progress=False)
-    assert again.executed == [] and sorted(again.skipped) == sorted(s.run_id for s in specs)
+    # Running the same sweep again skips every finished run (and retries the failed one).
+    again = run_sweep([*specs, broken], tmp_path, workers=2, progress=False)
+    assert again.executed == [broken.run_id]
+    assert sorted(again.skipped) == sorted(s.run_id for s in specs)
 
     figures = plot_sweep(tmp_path)
     names = {p.name for p in figures}
@@ -487,10 +489,44 @@ def test_a_rerun_with_another_specification_is_refused_naming_it(tmp_path):
     other = make_specs(["X"], [0.0], 1, eval_episodes=5)
     with pytest.raises(ValueError, match=r"eval_episodes 3 -> 5"):
         run_sweep(other, tmp_path, workers=1, progress=False)
-    # the same specification, or more runs beside the finished ones, go on
+    # the same specification goes on
     assert run_sweep(specs, tmp_path, workers=1, progress=False).skipped
-    more = make_specs(["X"], [0.0, 0.1], 1, eval_episodes=3)
-    assert len(run_sweep(more, tmp_path, workers=1, progress=False).executed) == 1
+
+
+def test_a_rerun_asking_for_other_runs_needs_extend(tmp_path):
+    first = make_specs(["X"], [0.0], 1, eval_episodes=3)
+    run_sweep(first, tmp_path, workers=1, progress=False)
+    second = make_specs(["X"], [0.1], 2, eval_episodes=3)
+    with pytest.raises(ValueError, match=r"1 run\(s\).*asks for 2: 2 new.*1 of its runs not asked"):
+        run_sweep(second, tmp_path, workers=1, progress=False)
+    assert len(_read_csv(tmp_path / "results.csv")) == 1  # nothing was touched
+
+    outcome = run_sweep(second, tmp_path, workers=1, progress=False, extend=True)
+    assert len(outcome.executed) == 2 and not outcome.skipped
+    ids = {s.run_id for s in [*first, *second]}
+    assert {r["run_id"] for r in _read_csv(tmp_path / "results.csv")} == ids
+    assert {float(r["ped_noise"]) for r in _read_csv(tmp_path / "summary.csv")} == {0.0, 0.1}
+    recorded = json.loads((tmp_path / "sweep.json").read_text())["runs"]
+    assert [r["run_id"] for r in recorded][0] == first[0].run_id and len(recorded) == 3
+    # the extended sweep is now what plain reruns must ask for; a part of it needs --extend
+    assert len(run_sweep([*first, *second], tmp_path, workers=1, progress=False).skipped) == 3
+    with pytest.raises(ValueError, match=r"2 of its runs not asked for"):
+        run_sweep(first, tmp_path, workers=1, progress=False)
+    again = run_sweep(first, tmp_path, workers=1, progress=False, extend=True)
+    assert again.skipped == [first[0].run_id]
+    assert len(_read_csv(tmp_path / "results.csv")) == 3
+
+
+def test_the_sweep_cli_refuses_other_runs_in_one_line_and_extends_with_the_flag(tmp_path, capsys):
+    base = ["sweep", "--settings", "X", "--eval-episodes", "3", "--workers", "1"]
+    out = ["--out", str(tmp_path)]
+    assert main([*base, "--ped-noise", "0", "--seeds", "1", *out]) == 0
+    capsys.readouterr()
+    assert main([*base, "--ped-noise", "0.1", "--seeds", "1", *out]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "--extend" in error[0] and "1 new" in error[0]
+    assert main([*base, "--ped-noise", "0.1", "--seeds", "1", "--extend", *out]) == 0
+    assert len(_read_csv(tmp_path / "results.csv")) == 2
 
 
 def test_runs_of_other_options_are_summarised_and_drawn_apart(tmp_path):

@@ -262,6 +262,7 @@ def main() -> None:
         ),
         args.out,
         workers=args.workers,
+        extend=True,  # each round adds its variants to the study's directory
     )
     executed, skipped, failed = (
         len(x) for x in (outcome.executed, outcome.skipped, outcome.failed)

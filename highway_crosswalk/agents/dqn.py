@@ -605,7 +605,7 @@ class CrosswalkDQN(DQN):
     @classmethod
     def load(  # type: ignore[override]
         cls,
-        path: str | os.PathLike[str] | io.BufferedIOBase,
+        path: str | Path | io.BufferedIOBase,
         env: GymEnv | None = None,
         device: th.device | str = "auto",
         custom_objects: dict[str, Any] | None = None,
@@ -645,7 +645,7 @@ class CrosswalkDQN(DQN):
 
     def load_replay_buffer(
         self,
-        path: str | os.PathLike[str] | io.BufferedIOBase,
+        path: str | Path | io.BufferedIOBase,
         truncate_last_traj: bool = True,
         *,
         trust: bool = False,

@@ -47,7 +47,8 @@ def add(subparsers: argparse._SubParsersAction) -> None:
             "with eta = 0.5 m; setting X is evaluated. Writes OUT/results.csv (one row per run), "
             "OUT/summary.csv (median and 10/90 % quantiles per setting and alpha_ped) and each "
             "run's files and log under OUT/runs/. Running it again skips finished runs and "
-            "finishes the others; a failed run is recorded and does not stop the rest."
+            "finishes the others (asking for other runs needs --extend); a failed run is recorded "
+            "and does not stop the rest."
         ),
     )
     parser.add_argument(
@@ -133,6 +134,12 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         "stays full to its end (same results; a setting-2 run counts once). Default: all of "
         "a fleet's runs at once",
     )
+    parser.add_argument(
+        "--extend",
+        action="store_true",
+        help="add these runs to the sweep already in OUT: its tables then hold both (without "
+        "it, a rerun asking for other runs than OUT/sweep.json records is refused)",
+    )
     add_selection(parser)
     add_turns(parser)
     add_env_options(parser)
@@ -173,6 +180,7 @@ def run(args: argparse.Namespace) -> int:
                 ray_address=args.ray_address,
                 device=args.device or default_fleet_device(),
                 slots=args.slots,
+                extend=args.extend,
             )
     except KeyboardInterrupt:
         print(

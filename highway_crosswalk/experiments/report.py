@@ -52,6 +52,28 @@ def fleet_wall_seconds(rows: Sequence[Mapping[str, Any]]) -> float:
     return total + (max(undated) if undated else 0.0)
 
 
+#: Hyperparameters whose ``False`` is a ``--no-...`` switch of ``train`` and ``sweep``.
+_SWITCHES = ("double_q", "dueling", "combined_replay")
+
+
+def _option_flags(options: Sequence[Sequence[Any]]) -> list[str]:
+    """The ``sweep`` flags that give a run's ``train_options`` ((key, value) pairs)."""
+    flags: list[str] = []
+    for key, value in options:
+        flag = "--" + key.replace("_", "-")
+        if key in _SWITCHES:
+            flags += [] if value else [f"--no-{key.replace('_', '-')}"]
+        elif key == "env_options":
+            for name, setting in dict(value).items():
+                shown = setting if isinstance(setting, str) else json.dumps(setting)
+                flags += ["--env", f"{name}={shown}"]
+        elif isinstance(value, (list, tuple)):
+            flags += [flag, ",".join(str(v) for v in value)]
+        else:
+            flags += [flag, f"{value:g}" if isinstance(value, float) else str(value)]
+    return flags
+
+
 def _sweep_command(runs: Sequence[dict[str, Any]], out: str) -> str:
     settings = list(dict.fromkeys(r["setting"] for r in runs))
     noises = list(dict.fromkeys(r["ped_noise"] for r in runs))
@@ -63,9 +85,13 @@ def _sweep_command(runs: Sequence[dict[str, Any]], out: str) -> str:
         "--ped-noise",
         *(f"{n:g}" for n in noises),
     ]
-    parts += ["--seeds", str(len(seeds))]
-    if seeds != list(range(len(seeds))):
-        parts.append(f"# seeds {seeds}")
+    contiguous = seeds == list(range(seeds[0], seeds[-1] + 1))
+    if seeds[0] == 0 and contiguous:
+        parts += ["--seeds", str(len(seeds))]
+    elif contiguous:
+        parts += ["--seeds", f"{seeds[0]}-{seeds[-1]}"]
+    else:
+        parts += ["--seeds", str(len(seeds)), f"# seeds {seeds}"]
     trained = sorted({r["episodes"] for r in runs if r["setting"] != "X"})
     if trained:
         parts += ["--episodes", str(trained[0])]
@@ -76,7 +102,12 @@ def _sweep_command(runs: Sequence[dict[str, Any]], out: str) -> str:
     trainers = sorted({r.get("trainer", "sb3") for r in runs if r["setting"] != "X"})
     if trainers and trainers != ["fleet"]:
         parts += ["--trainer", trainers[0]]
+    options = [r.get("train_options") or [] for r in runs if r["setting"] != "X"]
+    if options:
+        parts += _option_flags(options[0])
     parts += ["--out", out]
+    if any(o != options[0] for o in options):
+        parts.append("# and runs with other options")
     return " ".join(parts)
 
 

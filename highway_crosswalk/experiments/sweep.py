@@ -308,9 +308,15 @@ def run_sweep(
     run: Callable[[dict[str, Any], str], dict[str, Any]] = execute_run_from_dict,
     device: str = "cpu",
     slots: int | None = None,
+    extend: bool = False,
 ) -> SweepOutcome:
     """Execute the runs of ``specs`` that are not finished in ``out``, in parallel, and write
     results.csv and summary.csv (after every finished run, so a killed sweep keeps its rows).
+
+    A directory keeps one sweep: a rerun into it must ask for the runs its sweep.json records
+    (then it resumes them), unless ``extend`` adds the asked runs to the recorded ones. A
+    finished run asked for with another specification (episodes, evaluation episodes,
+    trainer, hyperparameters) is refused either way: its directory holds the other one.
 
     sweep.json records, besides the runs and package versions, how long the sweep's fleets
     trained on the machine: ``training_intervals``, the wall-clock interval ([start, end],
@@ -343,6 +349,11 @@ def run_sweep(
         its end (:class:`~highway_crosswalk.training.fleet.FleetTrainer`'s ``slots``; the
         results are the same). A fleet resumed from its checkpoint keeps the slots it was
         started with.
+    :param extend: keep the runs that ``out``'s sweep.json records beside those of ``specs``
+        (default False: a rerun asking for other runs is refused): sweep.json then lists both,
+        the tables hold every finished one, and only the runs of ``specs`` are executed.
+    :raises ValueError: before anything runs, for a rerun asking for other runs than ``out``
+        records (without ``extend``), or for a finished run asked with another specification.
     :raises KeyboardInterrupt: after Ctrl-C, once the running jobs have checkpointed and the
         interrupted runs are recorded.
     :raises MissingExtra: for the Ray backend without Ray, or SB3 runs without TensorBoard.
@@ -362,7 +373,9 @@ def run_sweep(
         require("tensorboard", "tensorboard", "the SB3 trainer's TensorBoard logs")
     out = Path(out)
     with exclusive(out, "a sweep"):  # one process per sweep directory
-        return _sweep(specs, out, workers, backend, ray_address, progress, run, device, slots)
+        return _sweep(
+            specs, out, workers, backend, ray_address, progress, run, device, slots, extend
+        )
 
 
 #: Fields of a run's specification that its directory name does not carry, compared on a
@@ -385,6 +398,27 @@ def _changed(spec: RunSpec, record: Mapping[str, Any] | None) -> list[tuple[str,
     ]
 
 
+def _other_runs(out: Path, recorded: Sequence[str], asked: Sequence[str]) -> str | None:
+    """Why a rerun of the sweep in ``out`` asking for the runs ``asked`` is refused (without
+    ``extend``), naming the difference; None where it asks for the recorded runs."""
+    new = [r for r in asked if r not in set(recorded)]
+    left = [r for r in recorded if r not in set(asked)]
+    if not recorded or not (new or left):
+        return None
+
+    def some(ids: list[str]) -> str:
+        return ", ".join(ids[:2]) + (f" and {len(ids) - 2} more" if len(ids) > 2 else "")
+
+    parts = ([f"{len(new)} new ({some(new)})"] if new else []) + (
+        [f"{len(left)} of its runs not asked for ({some(left)})"] if left else []
+    )
+    return (
+        f"{str(out)!r} holds a sweep of {len(recorded)} run(s) and this one asks for "
+        f"{len(asked)}: {'; '.join(parts)}. Pass --extend (extend=True) to keep its runs beside "
+        "these (its tables then hold both), or use another directory."
+    )
+
+
 def _sweep(
     specs: Sequence[RunSpec],
     out: Path,
@@ -395,8 +429,17 @@ def _sweep(
     run: Callable[[dict[str, Any], str], dict[str, Any]],
     device: str,
     slots: int | None = None,
+    extend: bool = False,
 ) -> SweepOutcome:
     """:func:`run_sweep` in its locked directory."""
+    recorded = read_json(out / "sweep.json")
+    recorded_runs = list(recorded.get("runs", [])) if isinstance(recorded, dict) else []
+    asked = {s.run_id for s in specs}
+    if not extend and (
+        refusal := _other_runs(out, [r["run_id"] for r in recorded_runs], [s.run_id for s in specs])
+    ):
+        raise ValueError(refusal)
+    kept_runs = [r for r in recorded_runs if r["run_id"] not in asked] if extend else []
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     changed = {
@@ -416,8 +459,9 @@ def _sweep(
             "make them again."
         )
     # an earlier session's intervals are kept: a resumed sweep's wall time is that of all of them
-    intervals = _recorded_intervals(read_json(out / "sweep.json"))
-    runs, versions = [asdict(s) | {"run_id": s.run_id} for s in specs], package_versions()
+    intervals = _recorded_intervals(recorded)
+    runs = kept_runs + [asdict(s) | {"run_id": s.run_id} for s in specs]
+    versions = package_versions()
 
     def write_sweep_json() -> None:
         write_json(
@@ -436,6 +480,10 @@ def _sweep(
 
     write_sweep_json()
     records: dict[str, dict[str, Any]] = {}
+    for kept in kept_runs:  # extended: the recorded runs' rows stay in the tables
+        previous = RunDir(runs_dir / kept["run_id"]).read_result()
+        if previous is not None and previous.get("status") == "ok":
+            records[kept["run_id"]] = previous
     todo: list[RunSpec] = []
     for spec in specs:
         previous = RunDir(runs_dir / spec.run_id).read_result()
@@ -443,7 +491,7 @@ def _sweep(
             records[spec.run_id] = previous
         else:
             todo.append(spec)
-    skipped = list(records)
+    skipped = [s.run_id for s in specs if s.run_id in records]
     bar = tqdm(
         total=len(specs), initial=len(skipped), desc="sweep runs", unit="run", disable=not progress
     )

@@ -173,9 +173,7 @@ def _load_checkpoint(
     models = {}
     for agent in agents:
         # signed by this user's key: trusted, as what this user's own trainer wrote
-        model = CrosswalkDQN.load(
-            io.BytesIO(files[_model_file(agent)]), device="cpu", trust=True
-        )
+        model = CrosswalkDQN.load(io.BytesIO(files[_model_file(agent)]), device="cpu", trust=True)
         model.load_replay_buffer(io.BytesIO(files[_buffer_file(agent)]), trust=True)
         models[agent] = model
     return models, state
