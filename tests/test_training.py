@@ -450,3 +450,67 @@ def test_numpy_scalars_are_taken_by_train_and_its_resume(tmp_path):
     assert config["hyperparameters"]["n_steps"] == 2
     resumed = train("1", np.float32(0.1), out=out, episodes=np.int64(2), resume=True, **arguments)
     assert resumed.finished and resumed.episodes == 2
+
+
+#: Run in a `train` process: the CLI, killed by a real SIGKILL (no handler, no ``finally``
+#: runs) at the run directory's file operation number argv[1] (os.replace, shutil.rmtree).
+_KILLED_TRAIN = """
+import os, shutil, signal, sys
+from highway_crosswalk.common import rundir
+from highway_crosswalk.cli import main
+at, count = int(sys.argv[1]), [0]
+class Dying:
+    def __init__(self, module, name):
+        self.module, self.name = module, name
+    def __getattr__(self, attr):
+        real = getattr(self.module, attr)
+        if attr != self.name:
+            return real
+        def operation(*args, **kwargs):
+            count[0] += 1
+            if count[0] == at:
+                os.kill(os.getpid(), signal.SIGKILL)
+            return real(*args, **kwargs)
+        return operation
+rundir.os, rundir.shutil = Dying(os, "replace"), Dying(shutil, "rmtree")
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+def test_train_killed_by_sigkill_at_each_checkpoint_file_operation_resumes_exactly(
+    tmp_path, monkeypatch
+):
+    """Fault injection with real signals: `train` processes killed by SIGKILL at each file
+    operation of their checkpoint rotations in turn (nothing of theirs runs after it); each
+    rerun with --resume (or, killed before a first checkpoint was complete, --overwrite) ends
+    with the logs of an uninterrupted run and no rotation leftovers."""
+    import os
+    import shutil
+    import signal
+    import subprocess
+    import sys
+
+    from highway_crosswalk.common import rundir
+
+    common = dict(seed=4, episodes=4, checkpoint_every=2, **FAST)
+    train("1", 0.1, out=tmp_path / "full", **common)
+    counter = [0]
+    monkeypatch.setattr(rundir, "os", _Dying(os, "replace", counter, None))
+    monkeypatch.setattr(rundir, "shutil", _Dying(shutil, "rmtree", counter, None))
+    train("1", 0.1, out=tmp_path / "count", **common)
+    monkeypatch.undo()
+    assert counter[0] >= 4  # two rotations: one replace, then two replaces and an rmtree
+    argv = ["train", "--setting", "1", "--ped-noise", "0.1", "--seed", "4", "--episodes", "4",
+            "--checkpoint-every", "2", "--learning-starts", "30", "--eval-episodes", "20",
+            "--no-progress", "--no-tensorboard"]  # fmt: skip
+    for at in range(1, counter[0] + 1):
+        out = tmp_path / f"killed-{at}"
+        run = [sys.executable, "-c", _KILLED_TRAIN, str(at), *argv, "--out", str(out)]
+        killed = subprocess.run(run, capture_output=True, text=True, timeout=300)
+        assert killed.returncode == -signal.SIGKILL, (at, killed.stderr)
+        again = "--resume" if rundir.RunDir(out).has_checkpoint() else "--overwrite"
+        resumed = subprocess.run([*run[:3], "0", *argv, "--out", str(out), again],
+                                 capture_output=True, text=True, timeout=300)  # fmt: skip
+        assert resumed.returncode == 0, (at, resumed.stderr)
+        assert read_log(out / "av_log.csv") == read_log(tmp_path / "full" / "av_log.csv"), at
+        assert not (out / "checkpoints.old").exists() and not (out / "checkpoints.tmp").exists()
