@@ -195,3 +195,34 @@ def test_the_reported_command_reruns_the_same_runs(seeds, options, env_options, 
     argv = shlex.split(command.split("#")[0])[1:]  # without the program's name
     assert main(argv) == 0
     assert [s.run_id for s in asked] == [s.run_id for s in specs]
+
+
+def test_before_and_after_puts_each_level_beside_the_earlier_median(tmp_path):
+    def sweep(name, episodes):
+        out = tmp_path / name
+        specs = make_specs(["1"], [0.0, 0.2], 2, episodes=episodes, eval_episodes=16)
+        run_sweep(specs, out, workers=1, progress=False)
+        return out
+
+    before, after = sweep("old-grid", 2), sweep("new-grid", 3)
+    page = write_report([after], tmp_path / "page.md", before=[before])
+    text = page.read_text()
+    assert "## Before and after" in text and "`old-grid` (before)" in text
+    rows = [r for r in text.split("## Before and after")[1].splitlines() if r.startswith("| 1 |")]
+    assert len(rows) == 2
+    pairs = zip(_summary(before), _summary(after), strict=True)
+    for row, (old, new) in zip(rows, pairs, strict=True):
+        cells = [c.strip() for c in row.split("|")[1:-1]]
+        assert cells[2] == f"{new['ped_noise']:g}"
+        expected = (
+            f"{old['collision_rate_median'] * 100:.2f} → {new['collision_rate_median'] * 100:.2f}"
+        )
+        assert cells[3] == expected
+        assert cells[4].split(" → ")[1] == f"{new['timeout_rate_median'] * 100:.2f}"
+    assert "Before and after" not in write_report([after], tmp_path / "alone.md").read_text()
+
+
+def _summary(sweep):
+    from highway_crosswalk.experiments.plotting import read_summary
+
+    return sorted(read_summary(sweep), key=lambda r: r["ped_noise"])

@@ -28,6 +28,13 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         help="where the figures go (default: assets/reproduction beside the page)",
     )
     parser.add_argument("--note", default="", help="a paragraph placed after the introduction")
+    parser.add_argument(
+        "--before",
+        nargs="+",
+        default=[],
+        metavar="SWEEP",
+        help="earlier sweep directories: a table puts their medians beside these sweeps'",
+    )
     parser.set_defaults(func=run)
 
 
@@ -36,6 +43,6 @@ def run(args: argparse.Namespace) -> int:
     from highway_crosswalk.experiments.report import write_report
 
     with input_errors((ValueError, FileNotFoundError)):
-        path = write_report(args.sweeps, args.out, args.figures, note=args.note)
+        path = write_report(args.sweeps, args.out, args.figures, note=args.note, before=args.before)
     print(path)
     return 0

@@ -111,6 +111,52 @@ def _sweep_command(runs: Sequence[dict[str, Any]], out: str) -> str:
     return " ".join(parts)
 
 
+def _before_and_after(
+    rows: Sequence[dict[str, Any]], before: Sequence[str | os.PathLike[str]]
+) -> list[str]:
+    """The "Before and after" section: each row of ``rows`` (setting, options, alpha_ped)
+    beside the median of the ``before`` sweeps at the same setting and noises."""
+    earlier: dict[tuple, dict[str, Any]] = {}
+    sources = []
+    for sweep in before:
+        sources.append(f"`{Path(sweep).name}`")
+        for row in read_summary(sweep):
+            earlier.setdefault((row["setting"], row["av_noise"], row["ped_noise"]), row)
+
+    def median(row: dict[str, Any] | None, metric: str, scale: float) -> str:
+        value = float("nan") if row is None else row.get(f"{metric}_median", float("nan"))
+        return "n/a" if not math.isfinite(value) else f"{value * scale:.2f}"
+
+    lines = [
+        "## Before and after",
+        "",
+        f"Medians over seeds of the runs above (after) beside those of {', '.join(sources)} "
+        "(before), at the same setting, alpha_AV and alpha_ped.",
+        "",
+        "| setting | options | alpha_ped | collision rate [%] | timeout rate [%] "
+        "| AV time to goal [s] |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for row in rows:
+        if row["setting"] == "X":
+            continue
+        old = earlier.get((row["setting"], row["av_noise"], row["ped_noise"]))
+        cells = [
+            f"{median(old, metric, scale)} → {median(row, metric, scale)}"
+            for metric, scale in (
+                ("collision_rate", 100),
+                ("timeout_rate", 100),
+                ("av_duration_mean", 1),
+            )
+        ]
+        lines.append(
+            f"| {row['setting']} | {row.get('options') or 'defaults'} | {row['ped_noise']:g} | "
+            + " | ".join(cells)
+            + " |"
+        )
+    return [*lines, ""]
+
+
 def _percent(row: dict[str, Any], metric: str) -> str:
     # a summary without the arrival rates shows n/a, as for a metric no run measured
     values = [row.get(f"{metric}_{s}", math.nan) for s in ("median", "q10", "q90")]
@@ -134,6 +180,7 @@ def write_report(
     title: str = "Reproduction",
     intro: str = DEFAULT_INTRO,
     note: str = "",
+    before: Sequence[str | os.PathLike[str]] = (),
 ) -> Path:
     """Write the report page ``out`` and its PNG figures.
 
@@ -144,6 +191,9 @@ def write_report(
     :param title: the page's heading.
     :param intro: a paragraph placed under the heading.
     :param note: a further paragraph after it (e.g. what was left out, and why).
+    :param before: earlier sweep directories to compare with (e.g. the grid these replace):
+        a "Before and after" table puts each (setting, alpha_ped) of ``sweeps`` beside the
+        earlier medians of the same (setting, alpha_AV, alpha_ped).
     """
     out = Path(out)
     figures_dir = Path(figures) if figures is not None else out.parent / "assets" / "reproduction"
@@ -166,7 +216,8 @@ def write_report(
         rows += summary
         for setting in dict.fromkeys(r["setting"] for r in summary):
             notes.setdefault(setting, []).append(caption(sweep, for_figure=True))
-        runs = json.loads((sweep / "sweep.json").read_text(encoding="utf-8"))["runs"]
+        recorded = json.loads((sweep / "sweep.json").read_text(encoding="utf-8"))
+        runs = recorded["runs"]
         with open(sweep / "results.csv", newline="", encoding="utf-8") as file:
             results = list(csv.DictReader(file))
         ok = [r for r in results if r["status"] == "ok"]
@@ -191,7 +242,8 @@ def write_report(
         versions = json.loads(ok[0]["versions"]) if ok else {}
         sections.append(
             f"### `{sweep.name}`\n\n"
-            f"- command: `{_sweep_command(runs, sweep.name)}`\n"
+            # a directory made from a sweep (its final policies, say) names its own command
+            f"- command: `{recorded.get('command') or _sweep_command(runs, sweep.name)}`\n"
             f"- runs: {len(results)} ({len(ok)} finished, {len(results) - len(ok)} failed), "
             f"{caption(sweep)}\n"
             f"- run time: {run_time}\n"
@@ -224,6 +276,7 @@ def write_report(
             f"{_seconds(row, 'ped_duration_mean')} | {_percent(row, 'av_arrival_rate')} | "
             f"{_percent(row, 'ped_arrival_rate')} |"
         )
+    comparison = _before_and_after(rows, before) if before else []
     figure_lines = [f"![{p.stem}]({os.path.relpath(p, out.parent)})\n" for p in paths]
     text = "\n".join(
         [
@@ -246,6 +299,7 @@ def write_report(
             "",
             *table,
             "",
+            *comparison,
             "## Figures",
             "",
             *figure_lines,

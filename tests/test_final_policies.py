@@ -1,0 +1,80 @@
+"""tools/final_policies.py: the final policies of a sweep that selected another model."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from highway_crosswalk.agents.pretrained import pretrained_path
+from highway_crosswalk.experiments.report import write_report
+from highway_crosswalk.experiments.specs import make_specs
+from highway_crosswalk.experiments.sweep import run_sweep
+
+TOOL = Path(__file__).resolve().parents[1] / "tools" / "final_policies.py"
+METRICS = ("collision_rate", "timeout_rate", "av_duration_mean", "ped_duration_mean", "collisions")
+
+
+def _rows(path: Path) -> dict[tuple[str, str, str], dict[str, str]]:
+    with open(path, newline="", encoding="utf-8") as handle:
+        return {(r["setting"], r["ped_noise"], r["seed"]): r for r in csv.DictReader(handle)}
+
+
+def test_the_final_policies_of_a_selecting_sweep_are_those_of_select_final(tmp_path):
+    """A sweep that selects (validated-average) keeps, in RUN/final/, the models that the same
+    sweep with the default select=final ends with: the tool's evaluation of them equals that
+    sweep's own, run by run; its directory is a sweep of its own for the report."""
+    common = dict(episodes=4, eval_episodes=16, train_options=None)
+    learning = {"learning_starts": 30}  # so that the 4 episodes take gradient steps
+    selecting = {**learning, "select": "validated-average", "validation_episodes": 4}
+    both = [("1", 0.0), ("2", 0.2)]
+
+    def sweep(out: Path, options: dict) -> None:
+        specs = []
+        for setting, ped in both:
+            specs += make_specs([setting], [ped], 1, **{**common, "train_options": options})
+        run_sweep(specs, out, workers=1, progress=False)
+
+    sweep(tmp_path / "selected", selecting)
+    sweep(tmp_path / "final-select", learning)
+    for run in (tmp_path / "selected" / "runs").iterdir():  # a kept model the tool must not take
+        for agent in ("av", "pedestrian"):
+            if (run / f"{agent}.zip").is_file():
+                shutil.copyfile(pretrained_path("setting-2_ped-0.0") / f"{agent}.zip",
+                                run / f"{agent}.zip")  # fmt: skip
+    tool = [sys.executable, str(TOOL), "--sweep", str(tmp_path / "selected"), "--workers", "1"]
+    made = subprocess.run(tool, capture_output=True, text=True, timeout=600)
+    assert made.returncode == 0, made.stderr
+    ours, theirs = (_rows(tmp_path / "selected" / "final" / "results.csv"),
+                    _rows(tmp_path / "final-select" / "results.csv"))  # fmt: skip
+    assert set(ours) == set(theirs) and len(ours) == 2
+    for key, row in ours.items():
+        assert row["options"] == "learning_starts=30" and row["status"] == "ok"
+        for metric in METRICS:
+            assert row[metric] == theirs[key][metric], (key, metric)
+    recorded = json.loads((tmp_path / "selected" / "final" / "sweep.json").read_text())
+    assert recorded["command"] == "python tools/final_policies.py --sweep selected"
+    assert all(dict(r["train_options"]) == learning for r in recorded["runs"])
+    (log,) = (tmp_path / "selected" / "runs").glob("setting-2*/av_log.csv")
+    with open(log, newline="", encoding="utf-8") as handle:  # the models did learn
+        assert any(row["mean_loss"] for row in csv.DictReader(handle))
+    page = write_report([tmp_path / "selected" / "final"], tmp_path / "page.md").read_text()
+    assert "- command: `python tools/final_policies.py --sweep selected`" in page
+
+    # a second call evaluates nothing again
+    evaluation = next((tmp_path / "selected" / "runs").glob("*/final/eval.json"))
+    before = evaluation.stat().st_mtime_ns
+    again = subprocess.run(tool, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0 and evaluation.stat().st_mtime_ns == before
+
+
+def test_a_sweep_without_final_models_is_refused_in_one_line(tmp_path):
+    specs = make_specs(["1"], [0.0], 1, episodes=2, eval_episodes=4)
+    run_sweep(specs, tmp_path / "plain", workers=1, progress=False)
+    made = subprocess.run([sys.executable, str(TOOL), "--sweep", str(tmp_path / "plain")],
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert made.returncode == 2
+    assert "no RUN/final/" in made.stderr.strip().splitlines()[-1]
