@@ -230,3 +230,33 @@ def test_report_into_a_directory_is_one_line_naming_it_and_leaves_no_temporary_f
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "Is a directory" in err[0] and repr(str(page)) in err[0], err
     assert not list(tmp_path.glob(".*.tmp")) and not list(page.iterdir())
+
+
+def test_exploration_zeta_none_on_the_command_line_turns_holding_off(tmp_path) -> None:
+    """The default holds random actions (exploration_zeta 2); `--exploration-zeta none` gives
+    the paper's per-decision epsilon-greedy, recorded as None; a bad word is one line."""
+    import argparse
+
+    from highway_crosswalk.agents import hyperparams as hp
+    from highway_crosswalk.cli.hyperparameters import add_hyperparameters, hyperparameters_from_args
+
+    parser = argparse.ArgumentParser()
+    add_hyperparameters(parser)
+    assert hp.DEFAULTS["exploration_zeta"] == 2.0
+    assert hyperparameters_from_args(parser.parse_args([])) == {}
+    off = hyperparameters_from_args(parser.parse_args(["--exploration-zeta", "none"]))
+    assert off == {"exploration_zeta": None}
+    assert hyperparameters_from_args(parser.parse_args(["--exploration-zeta", "1.5"])) == {
+        "exploration_zeta": 1.5
+    }
+    with pytest.raises(ValueError, match="--exploration-zeta: exploration_zeta must be"):
+        hyperparameters_from_args(parser.parse_args(["--exploration-zeta", "1"]))
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--exploration-zeta", "often"])
+    out = tmp_path / "run"
+    assert main(["train", "--setting", "1", "--ped-noise", "0", "--seed", "0", "--episodes", "2",
+                 "--eval-episodes", "0", "--no-progress", "--no-tensorboard",
+                 "--exploration-zeta", "none", "--out", str(out)]) == 0  # fmt: skip
+    config = json.loads((out / "config.json").read_text())
+    assert config["hyperparameters"]["exploration_zeta"] is None
+    assert config["hyperparameters"]["exploration_final_eps"] == hp.EXPLORATION_FINAL_EPS

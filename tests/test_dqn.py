@@ -18,6 +18,7 @@ from highway_crosswalk.agents import (
     EpisodeEpsilonSchedule,
     load_agent,
 )
+from highway_crosswalk.agents import hyperparams as hp
 from highway_crosswalk.agents.dqn import CombinedNStepReplayBuffer, CrosswalkDQN, DuelingQNetwork
 from highway_crosswalk.agents.exploration import (
     MAX_HELD_DECISIONS,
@@ -263,7 +264,8 @@ def test_epsilon_schedule_rejects_bad_values():
 
 def test_model_epsilon_follows_its_episode_counter():
     model = make_model()
-    for episode, epsilon in ((0, 1.0), (250, 1.0), (800, 0.01), (8000, 0.01)):
+    floor = hp.EXPLORATION_FINAL_EPS
+    for episode, epsilon in ((0, 1.0), (250, 1.0), (525, floor**0.5), (800, floor), (8000, floor)):
         model._episode_num = episode
         assert model.current_epsilon() == pytest.approx(epsilon)
 
@@ -295,17 +297,18 @@ def test_random_actions_follow_the_documented_distribution():
 
 
 def test_fully_random_episodes_draw_from_the_biased_distribution():
-    model = make_model(6)
+    model = make_model(6, exploration_zeta=None)  # independent draws, one per decision
     obs = np.zeros(10, dtype=np.float32)
     actions = np.array([int(model.predict(obs)[0]) for _ in range(3000)])
     np.testing.assert_allclose(
         np.bincount(actions, minlength=6) / 3000, AV_RANDOM_ACTION_PROBABILITIES, atol=0.03
     )
-    # past the decay, nearly always greedy
+    # past the decay, greedy but for the floor's share of random actions
     model._episode_num = 8000
     greedy = int(model.predict(obs, deterministic=True)[0])
-    actions = np.array([int(model.predict(obs)[0]) for _ in range(1000)])
-    assert (actions == greedy).mean() > 0.97
+    actions = np.array([int(model.predict(obs)[0]) for _ in range(3000)])
+    random_share = hp.EXPLORATION_FINAL_EPS * (1 - AV_RANDOM_ACTION_PROBABILITIES[greedy])
+    assert (actions != greedy).mean() == pytest.approx(random_share, abs=0.015)
 
 
 def test_exploration_does_not_touch_the_global_numpy_generator():
@@ -319,7 +322,7 @@ def test_exploration_does_not_touch_the_global_numpy_generator():
 
 
 def test_predict_batches_flip_one_coin_per_observation():
-    model = make_model(6)
+    model = make_model(6, exploration_final_eps=0.01, exploration_zeta=None)
     model._episode_num = 525  # epsilon 0.1
     obs = np.zeros((2000, 10), dtype=np.float32)
     greedy = model.predict(obs, deterministic=True)[0]
@@ -345,7 +348,7 @@ def test_held_random_actions_come_in_zeta_distributed_runs():
     MAX_HELD_DECISIONS); without it, consecutive random actions are independent."""
     obs = np.zeros(10, dtype=np.float32)
     held = make_model(6, exploration_zeta=2.0)
-    fresh = make_model(6)
+    fresh = make_model(6, exploration_zeta=None)
     held_actions = np.array([int(held.predict(obs)[0]) for _ in range(20_000)])
     fresh_actions = np.array([int(fresh.predict(obs)[0]) for _ in range(20_000)])
     # independent draws repeat with probability sum(p^2) = 0.25; held ones far more often
@@ -408,7 +411,7 @@ def test_learns_through_sb3s_own_loop_and_counts_episodes():
     model.learn(400)
     assert model._episode_num > 5
     assert model._n_updates == 400 - 50  # one gradient step per env step past learning_starts
-    assert model.exploration_rate == pytest.approx(0.01)
+    assert model.exploration_rate == pytest.approx(hp.EXPLORATION_FINAL_EPS)
 
 
 def test_save_and_load_give_the_same_actions(tmp_path):

@@ -20,7 +20,7 @@ update every step      ``train_freq=1``,           SB3
 episode-counted eps    ``random_episodes=250``,    :class:`~.exploration.EpisodeEpsilonSchedule`
                        ``epsilon_decay_end=800``
 biased random actions  ``random_action_probabilities``  :meth:`CrosswalkDQN.random_actions`
-held random actions    ``exploration_zeta=None``   :class:`~.exploration.HeldRandomAction`
+held random actions    ``exploration_zeta=2``      :class:`~.exploration.HeldRandomAction`
 advantage learning     ``advantage_learning=0``    :meth:`CrosswalkDQN.td_target`
 =====================  ==========================  ===================================
 
@@ -245,14 +245,15 @@ class CrosswalkDQN(DQN):
         ``policy_kwargs["net_arch"]``.
     :param random_episodes: episodes acting fully at random (*paper*: 250).
     :param epsilon_decay_end: episode where epsilon reaches its floor (*paper*: 800).
-    :param exploration_final_eps: the epsilon floor (project: 0.01).
+    :param exploration_final_eps: the epsilon floor (project: 0.05, docs/agents.md "Why runs
+        fail": 0.01 left setting-2 pairs colliding where 0.05 did not).
     :param random_action_probabilities: distribution of random actions, one probability per
         action; None takes the agent's (see :mod:`highway_crosswalk.agents.exploration`).
     :param exploration_zeta: hold each random action for n ~ Zeta(exploration_zeta) decisions
         (epsilon-z-greedy, :class:`~highway_crosswalk.agents.exploration.HeldRandomAction`;
-        a number > 1, 2 in its paper); None (project default) draws every decision afresh,
-        the classic epsilon-greedy. It holds in :meth:`predict`; SB3's warm-up actions of
-        ``learn()`` (before ``learning_starts``) stay one decision each.
+        a number > 1; project default 2, as in its paper: docs/agents.md "Why runs fail");
+        None draws every decision afresh, the paper's epsilon-greedy. It holds in
+        :meth:`predict`; SB3's warm-up actions of ``learn()`` stay one decision each.
     :param advantage_learning: alpha of advantage learning (Bellemare, Ostrovski, Guez, Thomas
         and Munos, "Increasing the Action Gap", AAAI 2016), in [0, 1): the TD target subtracts
         alpha * (max_b Q_target(s, b) - Q_target(s, a)), which keeps the greedy policy of the
@@ -615,30 +616,17 @@ class CrosswalkDQN(DQN):
         trust: bool = False,
         **kwargs: Any,
     ) -> CrosswalkDQN:
-        """SB3's ``load``, which unpickles nothing the zip holds unless ``trust`` is given:
-        every pickled entry is rebuilt by the project
-        (:func:`~highway_crosswalk.agents.safe_load.safe_custom_objects`; ``custom_objects``
-        given here take precedence), and a zip holding any other one is refused.
+        """SB3's ``load``, unpickling nothing unless ``trust``: the project rebuilds every
+        pickled entry (:func:`~highway_crosswalk.agents.safe_load.with_rebuilt_entries`) and
+        refuses a zip holding others (a ``ValueError`` naming them).
 
         :param trust: unpickle the zip's entries the SB3 way (default False). Unsafe: a crafted
             zip runs its own code; only for files you made or trust.
-        :raises ValueError: without ``trust``, for a file that is no CrosswalkDQN zip or that
-            holds pickled entries the project does not rebuild (the message names them).
         """
         if not trust:
-            from highway_crosswalk.agents.safe_load import safe_custom_objects
+            from highway_crosswalk.agents.safe_load import with_rebuilt_entries
 
-            source: Any = path
-            if isinstance(path, (str, os.PathLike)):
-                source = Path(path)
-                if not source.is_file() and source.with_name(source.name + ".zip").is_file():
-                    source = source.with_name(source.name + ".zip")  # as SB3 does
-            else:
-                start = path.tell()
-            rebuilt = safe_custom_objects(source)
-            if not isinstance(path, (str, os.PathLike)):
-                path.seek(start)
-            custom_objects = {**rebuilt, **(custom_objects or {})}
+            custom_objects = with_rebuilt_entries(path, custom_objects)
         return super().load(
             path, env, device, custom_objects, print_system_info, force_reset, **kwargs
         )
@@ -650,16 +638,12 @@ class CrosswalkDQN(DQN):
         *,
         trust: bool = False,
     ) -> None:
-        """SB3's ``load_replay_buffer``, only with ``trust=True``: a saved buffer is a pickle,
-        which can run code when loaded (the trainers load only buffers of checkpoints that
-        this user's key signed).
-
-        :raises ValueError: without ``trust``.
-        """
+        """SB3's ``load_replay_buffer``, only with ``trust=True`` (else a ``ValueError``): a
+        buffer is a pickle, which can run code (the trainers load only signed checkpoints')."""
         if not trust:
+            shown = str(path) if isinstance(path, (str, os.PathLike)) else "file"
             raise ValueError(
-                f"The replay buffer {path if isinstance(path, (str, os.PathLike)) else 'file'!r} "
-                "is a pickle, which can run code when loaded; pass trust=True only for a "
-                "buffer you saved yourself."
+                f"The replay buffer {shown!r} is a pickle, which can run code when loaded; "
+                "pass trust=True only for one you saved yourself."
             )
         super().load_replay_buffer(path, truncate_last_traj)

@@ -11,12 +11,13 @@ the two acceleration actions and keeps the expected acceleration slightly positi
 a bias only for the AV, and a uniform pedestrian still crosses within the 15 s timeout on most
 episodes (it walks half the time, about 11 s for the widest street at the slowest pace).
 
-Random actions may also be *held* (``exploration_zeta``, off by default): epsilon-z-greedy
-(Dabney, Ostrovski and Barreto, "Temporally-Extended epsilon-Greedy Exploration", ICLR 2021)
-keeps a random action for n ~ Zeta(mu) decisions, with no coin flip in between, instead of one
-decision. At 10 decisions per second one random step moves a standing AV by at most 0.3 m/s
-and the greedy policy brakes it back; a held acceleration takes it away from the standstill,
-so that the learner sees what driving on from there is worth (:class:`HeldRandomAction`).
+Random actions are also *held* (``exploration_zeta``, 2 by default; None turns it off):
+epsilon-z-greedy (Dabney, Ostrovski and Barreto, "Temporally-Extended epsilon-Greedy
+Exploration", ICLR 2021) keeps a random action for n ~ Zeta(mu) decisions, with no coin flip
+in between, instead of one decision. At 10 decisions per second one random step moves a
+standing AV by at most 0.3 m/s and the greedy policy brakes it back; a held acceleration takes
+it away from the standstill, so that the learner sees what driving on from there is worth
+(:class:`HeldRandomAction`).
 """
 
 from __future__ import annotations

@@ -31,8 +31,8 @@ HUBER_DELTA = 1.0  # Huber loss delta, paper
 NET_ARCH = (128, 128)  # hidden layer sizes of the MLP
 RANDOM_EPISODES = 250  # [episodes] fully random at the start, paper
 EPSILON_DECAY_END = 800  # [episodes] epsilon reaches its floor here, paper
-EXPLORATION_FINAL_EPS = 0.01  # epsilon floor
-EXPLORATION_ZETA = None  # hold random actions n ~ Zeta(mu) decisions; None: one decision each
+EXPLORATION_FINAL_EPS = 0.05  # epsilon floor (docs/agents.md, "Why runs fail")
+EXPLORATION_ZETA = 2.0  # hold random actions n ~ Zeta(mu) decisions; None: one each, the paper's
 ADVANTAGE_LEARNING = 0.0  # alpha of advantage learning's target; 0: the paper's DQN target
 
 #: Every default by :class:`~highway_crosswalk.agents.dqn.CrosswalkDQN` argument name.

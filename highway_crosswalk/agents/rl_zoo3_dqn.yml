@@ -23,4 +23,4 @@ crosswalk-v0:
   # epsilon falls linearly from 1 to its floor over the first 10 % of the steps: the paper's
   # decay ends at episode 800 of 8,000 (counted in steps here, and without the random episodes)
   exploration_fraction: 0.1
-  exploration_final_eps: 0.01
+  exploration_final_eps: 0.05

@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import base64
 import binascii
+import io
 import json
+import os
 import zipfile
 from collections import deque
 from collections.abc import Callable
@@ -317,3 +319,23 @@ def safe_custom_objects(file: Path | IO[bytes]) -> dict[str, Any]:
                 f"saves ({reason}); refused without unpickling it; {TRUST_HINT}."
             ) from None
     return custom_objects
+
+
+def with_rebuilt_entries(
+    path: str | os.PathLike[str] | IO[bytes] | io.BufferedIOBase,
+    custom_objects: dict[str, Any] | None,
+) -> dict[str, Any]:
+    """``CrosswalkDQN.load``'s ``custom_objects`` without ``trust``: the rebuilt value of
+    every pickled entry of the zip at ``path`` (:func:`safe_custom_objects`; the ``.zip``
+    suffix may be left out, as in SB3), under the values ``custom_objects`` gives itself.
+    An open file is read from where it stands and put back there for SB3."""
+    if isinstance(path, (str, os.PathLike)):
+        file = Path(path)
+        if not file.is_file() and file.with_name(file.name + ".zip").is_file():
+            file = file.with_name(file.name + ".zip")
+        rebuilt = safe_custom_objects(file)
+    else:
+        start = path.tell()
+        rebuilt = safe_custom_objects(path)  # type: ignore[arg-type]  # zipfile reads either
+        path.seek(start)
+    return {**rebuilt, **(custom_objects or {})}

@@ -29,8 +29,9 @@ _HYPERPARAMETER_FLAGS: tuple[tuple[str, str, Any, str], ...] = (
     (
         "--exploration-zeta",
         "exploration_zeta",
-        float,
-        "hold each random action n ~ Zeta(mu) decisions (epsilon-z-greedy; mu > 1, e.g. 2)",
+        "zeta",
+        "hold each random action n ~ Zeta(mu) decisions (epsilon-z-greedy; mu > 1; 'none': "
+        "one decision each, the paper's epsilon-greedy)",
     ),
     (
         "--advantage-learning",
@@ -81,6 +82,16 @@ def _layer_sizes(text: str) -> list[int]:
     return sizes
 
 
+def _zeta(text: str) -> float | None:
+    """argparse type of ``--exploration-zeta``: a number, or 'none' for no holding."""
+    if text.strip().lower() == "none":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 1 or 'none', got {text!r}") from None
+
+
 def add_hyperparameters(parser: argparse.ArgumentParser) -> None:
     """The group of hyperparameter flags (``--gamma``, ``--n-steps``, ``--no-dueling``, ...)."""
     hyper = parser.add_argument_group(
@@ -89,10 +100,11 @@ def add_hyperparameters(parser: argparse.ArgumentParser) -> None:
     for flag, name, kind, text in _HYPERPARAMETER_FLAGS:
         default = hp.DEFAULTS[name]
         shown = ",".join(str(v) for v in default) if isinstance(default, tuple) else default
+        shown = "none" if default is None and name == "exploration_zeta" else shown
         hyper.add_argument(
             flag,
             dest=name,
-            type=_layer_sizes if kind is None else kind,
+            type={None: _layer_sizes, "zeta": _zeta}.get(kind, kind),
             default=argparse.SUPPRESS,
             help=f"{text} (default: {shown})",
         )
