@@ -226,3 +226,20 @@ def _summary(sweep):
     from highway_crosswalk.experiments.plotting import read_summary
 
     return sorted(read_summary(sweep), key=lambda r: r["ped_noise"])
+
+
+def test_report_takes_its_note_from_a_file(two_sweeps, tmp_path, capsys):
+    from highway_crosswalk.cli import main
+
+    note = tmp_path / "note.md"
+    note.write_text("What was run, and why.\n\nA second paragraph.\n")
+    page = tmp_path / "page.md"
+    sweeps = [str(s) for s in two_sweeps]
+    assert main(["report", *sweeps, "--out", str(page), "--note-file", str(note)]) == 0
+    text = page.read_text()
+    assert "What was run, and why.\n\nA second paragraph.\n\n## What was run" in text
+    capsys.readouterr()
+    missing = str(tmp_path / "missing.md")
+    assert main(["report", *sweeps, "--out", str(page), "--note-file", missing]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "missing.md" in error[0]

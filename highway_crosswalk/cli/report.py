@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from highway_crosswalk.cli.common import input_errors
 
@@ -27,7 +28,14 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="where the figures go (default: assets/reproduction beside the page)",
     )
-    parser.add_argument("--note", default="", help="a paragraph placed after the introduction")
+    notes = parser.add_mutually_exclusive_group()
+    notes.add_argument("--note", default="", help="a paragraph placed after the introduction")
+    notes.add_argument(
+        "--note-file",
+        default=None,
+        metavar="FILE",
+        help="the same paragraph(s) read from a Markdown file (kept beside the results)",
+    )
     parser.add_argument(
         "--before",
         nargs="+",
@@ -42,7 +50,10 @@ def run(args: argparse.Namespace) -> int:
     """Run the command for parsed ``args``; returns the exit code."""
     from highway_crosswalk.experiments.report import write_report
 
-    with input_errors((ValueError, FileNotFoundError)):
-        path = write_report(args.sweeps, args.out, args.figures, note=args.note, before=args.before)
+    with input_errors((ValueError, OSError)):
+        note = args.note
+        if args.note_file is not None:
+            note = Path(args.note_file).read_text(encoding="utf-8").strip()
+        path = write_report(args.sweeps, args.out, args.figures, note=note, before=args.before)
     print(path)
     return 0
