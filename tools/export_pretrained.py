@@ -39,9 +39,10 @@ def _trained_with(name: str, config: dict) -> str:
     if path.is_file():
         options = json.loads(path.read_text(encoding="utf-8"))["options"]
         return options.replace(",", ", ") if options else "the defaults of its sweep"
-    from highway_crosswalk.agents.hyperparams import DEFAULTS
+    from highway_crosswalk.agents.hyperparams import ADDED_SINCE, DEFAULTS
 
-    hyper = config.get("hyperparameters", {})
+    # a config written before a hyperparameter existed trained with its old behaviour
+    hyper = {**ADDED_SINCE, **config.get("hyperparameters", {})}
     default = json.loads(json.dumps(DEFAULTS, default=repr))  # as config.json holds them
     changed = [f"{k}={v}" for k, v in sorted(hyper.items()) if k in default and v != default[k]]
     return ", ".join(changed) or "today's defaults"

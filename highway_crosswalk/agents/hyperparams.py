@@ -63,6 +63,10 @@ DEFAULTS: dict[str, object] = {
 }
 
 
+#: Hyperparameters added after runs and checkpoints were written without them, with the value
+#: such a record meant (their behaviour before they existed), not today's default.
+ADDED_SINCE: dict[str, object] = {"exploration_zeta": None, "advantage_learning": 0.0}
+
 def _is_int(value: Any) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 

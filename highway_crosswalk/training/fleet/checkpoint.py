@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 import torch as th
 
+from highway_crosswalk.agents import hyperparams as hp
 from highway_crosswalk.common.files import atomic_path, json_safe
 from highway_crosswalk.common.signing import MAGIC, UntrustedFile, sign, verified
 
@@ -161,8 +162,6 @@ def fingerprint(trainer: FleetTrainer) -> dict[str, Any]:
     )
 
 
-#: Hyperparameters added after checkpoints were written without them, with their defaults.
-_ADDED_SINCE = {"exploration_zeta": None, "advantage_learning": 0.0}
 
 #: The model selection of a fleet whose fingerprint names none: the final models.
 _NO_SELECTION = ["final", None, 500]
@@ -196,10 +195,11 @@ def _by_name(fingerprint: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _hyper(run: Mapping[str, Any]) -> Any:
-    """A fingerprint run's hyperparameters, with the defaults of those added since (the
-    checkpoint was written when they did not exist, i.e. as their defaults)."""
+    """A fingerprint run's hyperparameters, with the values of those added since
+    (:data:`~highway_crosswalk.agents.hyperparams.ADDED_SINCE`: the checkpoint was written
+    when they did not exist)."""
     hyper = run.get("hyperparams")
-    return {**_ADDED_SINCE, **hyper} if isinstance(hyper, dict) else hyper
+    return {**hp.ADDED_SINCE, **hyper} if isinstance(hyper, dict) else hyper
 
 
 def save_checkpoint(
