@@ -115,6 +115,16 @@ def test_report_of_a_trained_sweep_names_its_trainer_and_time(trainer, tmp_path)
     assert ("--trainer sb3" in command) == (trainer == "sb3")
     run_time = next(line for line in text.splitlines() if line.startswith("- run time:"))
     assert ("wall time for the fleets" in run_time) == (trainer == "fleet")
+    if trainer == "fleet":  # each fleet run records its whole fleet's time: not added up
+        rows = list(csv.DictReader(open(sweep / "results.csv", newline="")))
+        for row in rows:
+            row["wall_time"] = "5000.0"
+        with open(sweep / "results.csv", "w", newline="") as file:
+            writer = csv.DictWriter(file, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+        text = write_report([sweep], tmp_path / "again.md").read_text()
+        assert "wall times added up" not in text
 
 
 def test_fleet_wall_time_is_the_union_of_the_fleets_intervals() -> None:

@@ -67,6 +67,7 @@ DEFAULTS: dict[str, object] = {
 #: such a record meant (their behaviour before they existed), not today's default.
 ADDED_SINCE: dict[str, object] = {"exploration_zeta": None, "advantage_learning": 0.0}
 
+
 def _is_int(value: Any) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 

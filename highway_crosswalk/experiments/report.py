@@ -221,27 +221,30 @@ def write_report(
         with open(sweep / "results.csv", newline="", encoding="utf-8") as file:
             results = list(csv.DictReader(file))
         ok = [r for r in results if r["status"] == "ok"]
-        wall = sum(float(r["wall_time"] or 0) for r in results)
         fleet_rows = [
             r
             for r in results
             if r.get("trainer") == "fleet" and r["setting"] != "X" and r.get("train_seconds")
         ]
-        if fleet_rows:  # a fleet run's wall time is only its recording; its fleet's time counts
+        # a fleet run's wall time is its recording's or its whole fleet's: the fleets' count
+        wall = sum(float(r["wall_time"] or 0) for r in results if r not in fleet_rows)
+        if fleet_rows:
             run_time = (
                 f"training {fleet_wall_seconds(fleet_rows) / 3600:.2f} h of wall time for the "
                 "fleets (side by side or one after another, before their final evaluations)"
             )
             if wall >= 36:
-                run_time += f", plus {wall / 3600:.2f} h of the runs' own wall times added up"
+                run_time += f", plus {wall / 3600:.2f} h of the other runs' wall times added up"
         else:
             run_time = (
                 f"{wall / 3600:.2f} h, the runs' wall times added up "
                 "(runs in parallel share the cores)"
             )
         versions = json.loads(ok[0]["versions"]) if ok else {}
+        # a directory made from a sweep (its final policies) is named with that sweep's
+        name = f"{sweep.parent.name}/{sweep.name}" if recorded.get("command") else sweep.name
         sections.append(
-            f"### `{sweep.name}`\n\n"
+            f"### `{name}`\n\n"
             # a directory made from a sweep (its final policies, say) names its own command
             f"- command: `{recorded.get('command') or _sweep_command(runs, sweep.name)}`\n"
             f"- runs: {len(results)} ({len(ok)} finished, {len(results) - len(ok)} failed), "

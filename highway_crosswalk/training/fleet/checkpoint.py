@@ -162,7 +162,6 @@ def fingerprint(trainer: FleetTrainer) -> dict[str, Any]:
     )
 
 
-
 #: The model selection of a fleet whose fingerprint names none: the final models.
 _NO_SELECTION = ["final", None, 500]
 
