@@ -275,7 +275,9 @@ def layout(
     height = fig.bbox.height
     top = 0.99
     if title:
-        text = fig.text(0.5, top, title, fontsize=10, ha="center", va="top")
+        # wrapped as the caption is (fewer characters per inch at the larger font)
+        shown = _wrap(title, int(fig.get_figwidth() * 12))
+        text = fig.text(0.5, top, shown, fontsize=10, ha="center", va="top")
         top -= text.get_window_extent().height / height + 0.01
     if legend is not None:
         legend.set_loc("upper center")
@@ -460,7 +462,10 @@ def settings_figure(
     axes[-1].set_xticks(np.arange(len(noises)), [f"{n:g}" for n in noises])
     axes[-1].set_xlabel(f"pedestrian noise {ALPHA_PED}")
     handles, names = axes[0].get_legend_handles_labels()
-    legend = fig.legend(handles, names, ncol=min(len(names), 4), fontsize=8, frameon=False)
+    # as many columns as fit the figure's width (about 14 characters per inch at this size)
+    widest = max(len(name) for name in names) + 6  # the patch and the gap
+    columns = max(1, min(len(names), 4, int(fig.get_figwidth() * 14) // widest))
+    legend = fig.legend(handles, names, ncol=columns, fontsize=8, frameon=False)
     by_note: dict[str, list[str]] = {}
     for setting in dict.fromkeys(s for s, _ in series):
         text = (notes or {}).get(setting, "")
