@@ -401,8 +401,9 @@ def _changed(spec: RunSpec, record: Mapping[str, Any] | None) -> list[tuple[str,
 def _other_runs(out: Path, recorded: Sequence[str], asked: Sequence[str]) -> str | None:
     """Why a rerun of the sweep in ``out`` asking for the runs ``asked`` is refused (without
     ``extend``), naming the difference; None where it asks for the recorded runs."""
-    new = [r for r in asked if r not in set(recorded)]
-    left = [r for r in recorded if r not in set(asked)]
+    recorded_ids, asked_ids = set(recorded), set(asked)
+    new = [r for r in asked if r not in recorded_ids]
+    left = [r for r in recorded if r not in asked_ids]
     if not recorded or not (new or left):
         return None
 
