@@ -46,6 +46,7 @@ def _register() -> None:
         gymnasium.register(
             id=env_id,
             entry_point="highway_crosswalk.envs.crosswalk_env:CrosswalkEnv",
+            vector_entry_point="highway_crosswalk.envs.vector_env:CrosswalkVectorEnv",
             kwargs={"defaults": {"controlled": controlled}},
         )
 

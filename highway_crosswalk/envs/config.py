@@ -77,6 +77,13 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
 
 
+def _sequence(value: Any, length: int | None = None) -> bool:
+    """A sequence other than a string: of ``length`` items, or (None) of at least one."""
+    if not isinstance(value, Sequence) or isinstance(value, str):
+        return False
+    return len(value) == length if length is not None else len(value) > 0
+
+
 def _number(low: float = -math.inf, high: float = math.inf, *, low_open: bool = False):
     def check(value: Any) -> str | None:
         ok = _is_number(value) and (value > low if low_open else value >= low) and value <= high
@@ -110,14 +117,9 @@ MAX_FREQUENCY = 1000
 
 def _range(low: float, high: float = math.inf):
     def check(value: Any) -> str | None:
-        if (
-            isinstance(value, Sequence)
-            and not isinstance(value, str)
-            and len(value) == 2
-            and all(_is_number(v) for v in value)
-            and low <= value[0] <= value[1] <= high
-        ):
-            return None
+        if _sequence(value, 2) and all(_is_number(v) for v in value):
+            if low <= value[0] <= value[1] <= high:
+                return None
         return f"a pair (low, high) with {low} <= low <= high <= {high}"
 
     return check
@@ -127,13 +129,8 @@ def _numbers_in(low: float, high: float, *, low_open: bool = False):
     """A non-empty sequence of numbers, each in [low, high] (or (low, high])."""
 
     def check(value: Any) -> str | None:
-        if (
-            isinstance(value, Sequence)
-            and not isinstance(value, str)
-            and len(value) > 0
-            and all(
-                _is_number(v) and (v > low if low_open else v >= low) and v <= high for v in value
-            )
+        if _sequence(value) and all(
+            _is_number(v) and (v > low if low_open else v >= low) and v <= high for v in value
         ):
             return None
         bracket = "(" if low_open else "["
@@ -143,12 +140,7 @@ def _numbers_in(low: float, high: float, *, low_open: bool = False):
 
 
 def _sides(value: Any) -> str | None:
-    if (
-        isinstance(value, Sequence)
-        and not isinstance(value, str)
-        and len(value) > 0
-        and all(v in SIDES for v in value)
-    ):
+    if _sequence(value) and all(v in SIDES for v in value):
         return None
     return f"a non-empty sequence drawn from {SIDES}"
 
@@ -186,23 +178,13 @@ def _optional_bool(value: Any) -> str | None:
 
 
 def _scale(value: Any) -> str | None:
-    if (
-        isinstance(value, Sequence)
-        and not isinstance(value, str)
-        and len(value) == 10
-        and all(_is_number(v) and v > 0 for v in value)
-    ):
+    if _sequence(value, 10) and all(_is_number(v) and v > 0 for v in value):
         return None
     return "a sequence of 10 positive numbers, one per observation component"
 
 
 def _pair_of_numbers(value: Any) -> str | None:
-    if (
-        isinstance(value, Sequence)
-        and not isinstance(value, str)
-        and len(value) == 2
-        and all(_is_number(v) for v in value)
-    ):
+    if _sequence(value, 2) and all(_is_number(v) for v in value):
         return None
     return "a pair of numbers"
 
@@ -622,6 +604,24 @@ def validate_config(config: Mapping[str, Any]) -> None:
                 f"Configuration key 'action' got {dict(action)!r}; ContinuousAction needs "
                 f"{problem}."
             )
+
+
+def same_duration(current: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
+    """``update`` with ``duration`` (highway-env's name) and ``timeout`` as one key: set
+    either, both change. Given both, the one that differs from ``current`` wins; both changed
+    to different values is an error."""
+    if "duration" not in update and "timeout" not in update:
+        return dict(update)
+    duration = update.get("duration", update.get("timeout"))
+    timeout = update.get("timeout", duration)
+    if duration != timeout:
+        if duration != current["duration"] and timeout != current["timeout"]:
+            raise ValueError(
+                "Configuration keys 'duration' and 'timeout' are one key (highway-env's "
+                f"name and the scenario's); got {duration!r} and {timeout!r}."
+            )
+        timeout = duration if duration != current["duration"] else timeout
+    return {**update, "duration": timeout, "timeout": timeout}
 
 
 #: A value no check accepts: asked, a check says what it allows.

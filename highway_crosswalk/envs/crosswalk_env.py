@@ -23,7 +23,12 @@ from highway_crosswalk.envs.actions import (
     checked_discrete_action,
     make_action_type,
 )
-from highway_crosswalk.envs.config import CROSSWALK_OBSERVATION, check_keys, validate_config
+from highway_crosswalk.envs.config import (
+    CROSSWALK_OBSERVATION,
+    check_keys,
+    same_duration,
+    validate_config,
+)
 from highway_crosswalk.envs.config import default_config as crosswalk_default_config
 from highway_crosswalk.envs.geometry import StreetGeometry
 from highway_crosswalk.envs.keyboard import HeldKeys, human_action
@@ -197,7 +202,7 @@ class CrosswalkEnv(AbstractEnv):
             validate_config(config)
             # numpy scalars (np.float32(0.2)) are kept as Python numbers
             config = {k: v.item() if isinstance(v, np.generic) else v for k, v in config.items()}
-            config = self._same_duration(config)
+            config = same_duration(self.config, config)
             candidate = {**self.config, **config}
             validate_config(candidate)
             self.config = candidate
@@ -214,23 +219,6 @@ class CrosswalkEnv(AbstractEnv):
                 "Configuration key 'manual_control' needs render_mode='human' (the keys are "
                 f"read from its window); got render_mode={self.render_mode!r}."
             )
-
-    def _same_duration(self, config: dict[str, Any]) -> dict[str, Any]:
-        """``duration`` (highway-env's name) and ``timeout`` are one key: set either, both
-        change. Given both, the one that differs from the current value wins; both changed
-        to different values is an error."""
-        if "duration" not in config and "timeout" not in config:
-            return config
-        duration = config.get("duration", config.get("timeout"))
-        timeout = config.get("timeout", duration)
-        if duration != timeout:
-            if duration != self.config["duration"] and timeout != self.config["timeout"]:
-                raise ValueError(
-                    "Configuration keys 'duration' and 'timeout' are one key (highway-env's "
-                    f"name and the scenario's); got {duration!r} and {timeout!r}."
-                )
-            timeout = duration if duration != self.config["duration"] else timeout
-        return {**config, "duration": timeout, "timeout": timeout}
 
     def update_metadata(self, video_real_time_ratio: int = 1) -> None:
         # Real time by default: one rendered frame per 0.1 s step.

@@ -1,0 +1,276 @@
+"""The crosswalk's dynamics over arrays: N episodes' states, stepped together.
+
+:class:`CrosswalkBatch` holds what :class:`~highway_crosswalk.envs.crosswalk_env.CrosswalkEnv`
+keeps in its road users, one array entry per episode, and steps it term by term as the
+reference env does (highway-env's kinematic ``Vehicle.step`` with zero steering, the
+pedestrian's walk, the paper's collision test, the arrivals, the rewards), so that both give
+the same numbers to the last bit. :class:`~highway_crosswalk.envs.vector_env.CrosswalkVectorEnv`
+puts Gymnasium's vector API around it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from highway_crosswalk.envs.actions import AV_ACCELERATIONS, NO_ACTION, PedestrianAction
+from highway_crosswalk.envs.geometry import CROSSING_X
+from highway_crosswalk.envs.observations import NOISY_COMPONENTS, OBSERVATION_SIZE, Obs
+from highway_crosswalk.envs.random_streams import (
+    AGENT_DRAWS,
+    START_DRAWS,
+    STEP_DRAWS,
+    standard_normals,
+    uniforms,
+)
+from highway_crosswalk.envs.road_users import AutonomousVehicle
+
+#: What infos report as a time to goal not known yet [s] (as the reference env).
+UNKNOWN_TIME = -1.0
+#: Rows of the per-agent arrays (``obs``, ``rewards``, ``taken``).
+AV_ROW, PEDESTRIAN_ROW = 0, 1
+_WALK = int(PedestrianAction.WALK)
+
+
+class CrosswalkBatch:
+    """The states of N crosswalk episodes under one configuration, as arrays.
+
+    Each array has one entry per episode (environment slot): the street ``width`` [m], the
+    pedestrian's crossing ``direction`` (+1 from the left), ``goal_y`` [m], ``walking_speed``
+    [m/s], ``ped_y`` [m], ``ped_speed`` [m/s], ``ped_walking``, ``ped_arrived``; the AV's
+    ``av_x``, ``av_y`` [m], ``av_speed`` [m/s], ``av_acceleration`` (realised over the last
+    step) and ``av_command`` (commanded) [m/s^2], ``av_arrived``; ``collision``, ``steps``
+    (decisions so far), ``av_ttg`` / ``ped_ttg`` (times to goal [s], -1 until known), the
+    episode ``keys`` of the random streams; per agent (rows AV, pedestrian) the actions
+    ``taken`` (-1: none), the last ``rewards``, and ``obs``, both agents' observations
+    (2, N, 10); ``state``, the true states (N, 10).
+
+    :param num_envs: N.
+    :param config: a validated configuration (the env's).
+    """
+
+    def __init__(self, num_envs: int, config: Mapping[str, Any]) -> None:
+        self.num_envs = num_envs
+        self.config = config
+        self.dt = 1.0 / config["policy_frequency"]
+        """The decision interval [s]."""
+        self._sim_dt = 1.0 / config["simulation_frequency"]
+        self._frames = config["simulation_frequency"] // config["policy_frequency"]
+        self._speed_limit = config["speed_limit"] / 3.6
+        self._scale = np.asarray(config["observation_scale"], dtype=np.float64)
+        self._alphas = (float(config["av_noise"]), float(config["pedestrian_noise"]))
+        self._widths = np.asarray(config["street_widths"], dtype=np.float64)
+        self._right = np.asarray([side == "right" for side in config["sides"]])
+        self._walking_speeds = np.asarray(config["walking_speeds"], dtype=np.float64)
+        self._hit_x = AutonomousVehicle.LENGTH / 2 + config["collision_margin"]
+        self._hit_y = AutonomousVehicle.WIDTH / 2 + config["collision_margin"]
+        self._allocate()
+
+    def _allocate(self) -> None:
+        n = self.num_envs
+        floats = ("width", "direction", "goal_y", "walking_speed", "av_x", "av_y", "av_speed")
+        floats += ("av_acceleration", "av_command", "ped_y", "ped_speed", "av_ttg", "ped_ttg")
+        for name in floats:
+            setattr(self, name, np.zeros(n))
+        for name in ("av_arrived", "ped_walking", "ped_arrived", "collision"):
+            setattr(self, name, np.zeros(n, dtype=bool))
+        self.keys = np.zeros(n, dtype=np.uint64)
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.taken = np.full((n, 2), NO_ACTION, dtype=np.int64)
+        self.rewards = np.zeros((n, 2))
+        self.state = np.zeros((n, OBSERVATION_SIZE))
+        self.obs = np.zeros((2, n, OBSERVATION_SIZE), dtype=np.float32)
+
+    def draw_starts(self, keys: np.ndarray) -> dict[str, np.ndarray]:
+        """Each new episode's street width [m], side (True: right), walking speed [m/s], AV
+        speed [m/s] and distance of its centre before the line [m], from its key's first
+        :data:`~highway_crosswalk.envs.random_streams.START_DRAWS` numbers, as
+        :func:`~highway_crosswalk.envs.road_users.draw_av_start` draws them."""
+        config = self.config
+        u = uniforms(keys, np.zeros(len(keys), dtype=np.uint64), START_DRAWS)
+
+        def pick(values: np.ndarray, column: int) -> np.ndarray:
+            index = np.minimum((u[:, column] * len(values)).astype(np.int64), len(values) - 1)
+            return values[index]
+
+        low, high = config["initial_speed_range"]
+        ttc_low, ttc_high = config["initial_ttc_range"]
+        exploring = u[:, 3] < config["exploring_starts"]
+        speed_low = np.where(exploring, 0.0, low)
+        speed = (speed_low + (high - speed_low) * u[:, 4]) / 3.6
+        distance = (ttc_low + (ttc_high - ttc_low) * u[:, 5]) * speed
+        if config["exploring_positions"] == "uniform":
+            nearest, farthest = -config["av_goal_distance"], ttc_high * high / 3.6
+            distance = np.where(exploring, nearest + (farthest - nearest) * u[:, 6], distance)
+        else:
+            distance = np.where(
+                exploring, np.maximum(distance, AutonomousVehicle.LENGTH / 2), distance
+            )
+        return {
+            "width": pick(self._widths, 0),
+            "right": pick(self._right, 1),
+            "walking_speed": pick(self._walking_speeds, 2),
+            "av_speed": speed,
+            "av_distance": distance,
+        }
+
+    def start(self, slots: np.ndarray, keys: np.ndarray) -> None:
+        """Put the environments ``slots`` at the starting state of the episodes ``keys``."""
+        self.keys[slots] = keys
+        start = self.draw_starts(keys)
+        width, right = start["width"], start["right"]
+        curb = self.config["pedestrian_curb_distance"]
+        self.width[slots] = width
+        self.direction[slots] = np.where(right, -1.0, 1.0)
+        self.ped_y[slots] = np.where(right, width + curb, -curb)
+        self.goal_y[slots] = np.where(right, -curb, width + curb)
+        self.walking_speed[slots] = start["walking_speed"]
+        self.av_x[slots] = CROSSING_X - start["av_distance"]
+        self.av_y[slots] = 0.75 * width
+        self.av_speed[slots] = start["av_speed"]
+        for name in ("av_acceleration", "av_command", "ped_speed", "steps"):
+            getattr(self, name)[slots] = 0
+        for name in ("av_arrived", "ped_walking", "ped_arrived", "collision"):
+            getattr(self, name)[slots] = False
+        self.av_ttg[slots] = UNKNOWN_TIME
+        self.ped_ttg[slots] = UNKNOWN_TIME
+        self.taken[slots] = NO_ACTION
+
+    def true_state(self, slots: np.ndarray | slice) -> np.ndarray:
+        """The noise-free state vectors s of ``slots`` (see :class:`Obs`)."""
+        av_x, av_speed = self.av_x[slots], self.av_speed[slots]
+        ttc_max = self.config["ttc_max"]
+        distance = CROSSING_X - av_x
+        moving = av_speed > 0.0
+        ttc = np.divide(distance, av_speed, out=np.zeros_like(distance), where=moving)
+        np.clip(ttc, -ttc_max, ttc_max, out=ttc)
+        standing = np.sign(distance) * ttc_max  # +-ttc_max before / after the line, 0 on it
+        state = np.empty((len(av_x), OBSERVATION_SIZE))
+        state[:, Obs.TTC] = np.where(moving, ttc, standing)
+        state[:, Obs.PEDESTRIAN_SPEED] = self.ped_speed[slots]
+        state[:, Obs.WALKING_SPEED] = self.walking_speed[slots]
+        state[:, Obs.AV_SPEED] = av_speed
+        state[:, Obs.AV_ACCELERATION] = np.abs(self.av_acceleration[slots])
+        state[:, Obs.DX] = distance  # the pedestrian stands on the crossing line
+        state[:, Obs.DY] = self.ped_y[slots] - self.av_y[slots]
+        remaining = self.direction[slots] * (self.goal_y[slots] - self.ped_y[slots])
+        state[:, Obs.PDTC] = np.maximum(remaining, 0.0)
+        state[:, Obs.STREET_WIDTH] = self.width[slots]
+        state[:, Obs.SIDE] = self.direction[slots] < 0.0
+        return state
+
+    def standard_normals(self, keys: np.ndarray, steps: np.ndarray, agent: int) -> np.ndarray:
+        """The noise draws n (9 per environment) of ``agent`` (0: AV, 1: pedestrian) at step
+        ``steps`` of the episodes ``keys``."""
+        first = START_DRAWS + steps.astype(np.uint64) * STEP_DRAWS + agent * AGENT_DRAWS
+        return standard_normals(keys, first, AGENT_DRAWS)[:, :NOISY_COMPONENTS]
+
+    def observe(self, slots: np.ndarray | slice) -> None:
+        """Both agents' observations z = (1 + n) s of the current state of ``slots``, noised
+        and scaled as the reference env's (``_observe_all``)."""
+        state = self.true_state(slots)
+        self.state[slots] = state
+        keys, steps = self.keys[slots], self.steps[slots]
+        for agent, alpha in enumerate(self._alphas):
+            observed = state.copy()
+            if alpha > 0.0:  # with alpha 0 the factor is exactly 1: no draws needed
+                noise = self.standard_normals(keys, steps, agent)
+                observed[:, :NOISY_COMPONENTS] *= 1.0 + noise * alpha
+            if self.config["normalize_observation"]:
+                observed /= self._scale
+            self.obs[agent, slots] = observed
+
+    def advance(self, av_action: np.ndarray, ped_action: np.ndarray) -> None:
+        """One decision step of every environment: the actions, the integration steps with
+        the collision and arrival checks after each, and the rewards (the reference env's
+        ``step``, term by term)."""
+        config = self.config
+        av_active, ped_active = ~self.av_arrived, ~self.ped_arrived
+        self.taken[:, AV_ROW] = np.where(av_active, av_action, NO_ACTION)
+        self.taken[:, PEDESTRIAN_ROW] = np.where(ped_active, ped_action, NO_ACTION)
+        self.av_command = np.where(av_active, AV_ACCELERATIONS[av_action], self.av_command)
+        # the pedestrian's set_walking: a walk, or a walker who may not stop where it is
+        stops = config["pedestrian_stops"]
+        if stops == "anywhere":
+            keeps_walking = np.zeros(self.num_envs, dtype=bool)
+        elif stops == "never":
+            keeps_walking = self.ped_walking
+        else:  # 'sidewalk': it may stop until it reaches the curb it starts behind
+            near_curb = np.where(self.direction > 0.0, 0.0, self.width)
+            keeps_walking = self.ped_walking & (self.direction * (self.ped_y - near_curb) >= 0.0)
+        walking = ((ped_action == _WALK) | keeps_walking) & ~self.ped_arrived
+        self.ped_walking = np.where(ped_active, walking, self.ped_walking)
+        self.ped_speed = np.where(
+            ped_active, np.where(self.ped_walking, self.walking_speed, 0.0), self.ped_speed
+        )
+        speeding = av_active & (self.av_speed > self._speed_limit)
+        self.steps += 1
+        time = self.steps * self.dt
+        moving = np.ones(self.num_envs, dtype=bool)  # not collided in this step's integration
+        for _ in range(self._frames):
+            self._integrate(moving)
+            self._check_events(moving, time)
+        collision = self.collision
+        av_reward = (
+            -config["av_step_penalty"]
+            - config["av_collision_penalty"] * collision
+            - config["av_speeding_penalty"] * speeding
+        )
+        ped_reward = (
+            -config["pedestrian_step_penalty"] - config["pedestrian_collision_penalty"] * collision
+        )
+        self.rewards[:, AV_ROW] = np.where(av_active, av_reward, 0.0)
+        self.rewards[:, PEDESTRIAN_ROW] = np.where(ped_active, ped_reward, 0.0)
+
+    def _integrate(self, moving: np.ndarray) -> None:
+        """One integration step (highway-env's kinematic ``Vehicle.step`` with zero steering,
+        then the AV's clamp at standstill; the pedestrian's straight walk)."""
+        dt = self._sim_dt
+        driving = moving & ~self.av_arrived
+        speed = self.av_speed
+        command = self.av_command
+        fast = speed > AutonomousVehicle.MAX_SPEED
+        if fast.any():  # highway-env's clip_actions above its MAX_SPEED
+            command = np.where(
+                fast, np.minimum(command, AutonomousVehicle.MAX_SPEED - speed), command
+            )
+        new_speed = np.maximum(speed + command * dt, 0.0)
+        self.av_x = np.where(driving, self.av_x + speed * dt, self.av_x)
+        realised = np.where(self.av_arrived, 0.0, (new_speed - speed) / dt)
+        self.av_acceleration = np.where(moving, realised, self.av_acceleration)
+        self.av_command = np.where(driving, command, self.av_command)  # the clip sticks
+        self.av_speed = np.where(driving, new_speed, speed)
+        walking = moving & ~self.ped_arrived
+        self.ped_y = np.where(
+            walking, self.ped_y + self.direction * self.ped_speed * dt, self.ped_y
+        )
+
+    def _check_events(self, moving: np.ndarray, time: np.ndarray) -> None:
+        """After an integration step: the collision test, else the arrivals."""
+        ped_y = self.ped_y
+        hit = (
+            moving
+            & (ped_y >= 0.0)
+            & (ped_y <= self.width)
+            & (np.abs(CROSSING_X - self.av_x) < self._hit_x)
+            & (np.abs(ped_y - self.av_y) < self._hit_y)
+        )
+        self.collision |= hit
+        moving &= ~hit
+        av_goal_x = CROSSING_X + self.config["av_goal_distance"]
+        av_arrives = moving & ~self.av_arrived & (self.av_x >= av_goal_x)
+        if av_arrives.any():
+            self.av_arrived |= av_arrives
+            self.av_speed = np.where(av_arrives, 0.0, self.av_speed)
+            self.av_ttg = np.where(av_arrives, time, self.av_ttg)
+        ped_arrives = moving & ~self.ped_arrived & (self.direction * (ped_y - self.goal_y) >= 0.0)
+        if ped_arrives.any():
+            self.ped_arrived |= ped_arrives
+            self.ped_walking &= ~ped_arrives
+            self.ped_speed = np.where(ped_arrives, 0.0, self.ped_speed)
+            self.ped_ttg = np.where(ped_arrives, time, self.ped_ttg)
+
+    def agents_terminated(self) -> np.ndarray:
+        return np.stack([self.collision | self.av_arrived, self.collision | self.ped_arrived], 1)

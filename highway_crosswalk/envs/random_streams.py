@@ -1,0 +1,144 @@
+"""Counter-based random numbers for the vector environment: draw j of episode key k is a hash.
+
+A vector of environments cannot step one ``numpy.random.Generator`` per environment without
+a Python loop, and one generator for the whole batch would tie each environment's draws to
+the batch it sits in. Here every number is a pure function of (episode key, draw index):
+SplitMix64's output function on ``key + (index + 1) * golden``, which is SplitMix64's own
+stream seeded with the key (Steele, Lea, Flood: "Fast splittable pseudorandom number
+generators", OOPSLA 2014). So environment i of a batch draws the same numbers as it would
+alone, whatever the batch size, and an episode's numbers do not depend on which draws are
+skipped (an agent without noise draws nothing).
+
+An episode's key is a hash of the environment's seed and the episode's index
+(:func:`episode_keys`); :data:`START_DRAWS` indices are reserved for its starting state, and
+step t of the episode uses ``START_DRAWS + t * STEP_DRAWS + agent * AGENT_DRAWS + j``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)  # 2^64 / phi, SplitMix64's increment
+_MIX_1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX_2 = np.uint64(0x94D049BB133111EB)
+_SHIFTS = (np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11))
+_TO_UNIT = 2.0**-53  # 53 random bits -> a double in [0, 1)
+_MASK_64 = (1 << 64) - 1
+
+#: Draw indices of an episode reserved for its starting state (width, side, walking speed,
+#: exploring, speed, TTC, exploring position; one spare).
+START_DRAWS = 8
+#: Uniforms of one agent's observation noise per step: 9 noisy components, Box-Muller pairs.
+AGENT_DRAWS = 10
+#: Draw indices of one step (both agents' noise).
+STEP_DRAWS = 2 * AGENT_DRAWS
+
+
+def _mix(z: np.ndarray) -> np.ndarray:
+    """SplitMix64's output function, in place on a uint64 array (wrapping arithmetic)."""
+    s30, s27, s31, _ = _SHIFTS
+    z ^= z >> s30
+    z *= _MIX_1
+    z ^= z >> s27
+    z *= _MIX_2
+    z ^= z >> s31
+    return z
+
+
+def episode_keys(seeds: np.ndarray, episodes: np.ndarray) -> np.ndarray:
+    """The key of episode ``episodes[i]`` of the environment seeded ``seeds[i]`` (uint64).
+
+    :param seeds: non-negative integer seeds (any size; taken modulo 2^64).
+    :param episodes: episode indices (0 for the first episode after a seeded reset).
+    """
+    seeds = np.asarray(seeds, dtype=np.uint64)
+    episodes = np.asarray(episodes, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        return _mix(_mix(seeds * _GOLDEN + _MIX_1) + (episodes + np.uint64(1)) * _GOLDEN)
+
+
+def seed_to_uint64(seed: int) -> int:
+    """A Python integer seed as the uint64 the streams take (negative seeds are refused by
+    the caller; larger ones wrap)."""
+    return int(seed) & _MASK_64
+
+
+def uniforms(keys: np.ndarray, first: np.ndarray, count: int) -> np.ndarray:
+    """Draws ``first[i] .. first[i] + count - 1`` of key ``keys[i]``, as doubles in [0, 1).
+
+    :returns: an array of shape (len(keys), count).
+    """
+    keys = np.asarray(keys, dtype=np.uint64)
+    first = np.asarray(first, dtype=np.uint64)
+    index = first[:, None] + np.arange(1, count + 1, dtype=np.uint64)[None, :]
+    with np.errstate(over="ignore"):
+        z = keys[:, None] + index * _GOLDEN
+        _mix(z)
+    return (z >> _SHIFTS[3]).astype(np.float64) * _TO_UNIT
+
+
+def standard_normals(keys: np.ndarray, first: np.ndarray, count: int) -> np.ndarray:
+    """``count`` standard normal numbers per key (``count`` even) from the uniforms
+    ``first[i] ..``, by the Box-Muller transform of consecutive pairs.
+
+    :returns: an array of shape (len(keys), count).
+    """
+    if count % 2:
+        raise ValueError(f"standard_normals takes an even count (Box-Muller pairs); got {count}.")
+    u = uniforms(keys, first, count).reshape(len(keys), count // 2, 2)
+    radius = np.sqrt(-2.0 * np.log1p(-u[..., 0]))  # 1 - u in (0, 1]: never log(0)
+    angle = 2.0 * np.pi * u[..., 1]
+    out = np.empty((len(keys), count // 2, 2))
+    np.multiply(radius, np.cos(angle), out=out[..., 0])
+    np.multiply(radius, np.sin(angle), out=out[..., 1])
+    return out.reshape(len(keys), count)
+
+
+class EpisodeStream:
+    """One episode's numbers, served through the ``numpy.random.Generator`` calls that
+    :class:`~highway_crosswalk.envs.crosswalk_env.CrosswalkEnv` makes (its ``np_random``), so
+    that the reference env replays an episode of the vector env: the same starting state, the
+    same noise at every step.
+
+    The starting state's draws come in the reference env's order: ``integers`` for the street
+    width, side and walking speed (draws 0-2), ``random`` for exploring starts (draw 3, only
+    asked when ``exploring_starts`` > 0), ``uniform`` for the AV's speed, TTC and exploring
+    position (draws 4-6); each ``standard_normal((2, 9))`` is the next step's noise.
+
+    :param key: the episode's key (:func:`episode_keys`).
+    """
+
+    def __init__(self, key: int | np.integer) -> None:
+        self.key = np.asarray([key], dtype=np.uint64)
+        self._start = uniforms(self.key, np.zeros(1, dtype=np.uint64), START_DRAWS)[0]
+        self._served = {"integers": 0, "uniform": 0}
+        self._step = 0
+
+    def _start_draw(self, method: str, first: int, count: int) -> float:
+        served = self._served[method]
+        if served >= count:
+            raise RuntimeError(f"EpisodeStream: more {method}() calls than a starting state makes.")
+        self._served[method] = served + 1
+        return float(self._start[first + served])
+
+    def integers(self, high: int) -> int:
+        """A uniform index in [0, high) (starting-state draws 0-2, in order)."""
+        return min(int(self._start_draw("integers", 0, 3) * high), high - 1)
+
+    def random(self) -> float:
+        """A uniform number in [0, 1): the exploring-starts draw (3)."""
+        return float(self._start[3])
+
+    def uniform(self, low: float, high: float) -> float:
+        """A uniform number in [low, high) (starting-state draws 4-6, in order)."""
+        return low + (high - low) * self._start_draw("uniform", 4, 3)
+
+    def standard_normal(self, shape: tuple[int, int]) -> np.ndarray:
+        """Both agents' noise draws of the next step (0: the observation at reset)."""
+        rows, columns = shape
+        first = (
+            START_DRAWS + self._step * STEP_DRAWS + np.arange(rows, dtype=np.uint64) * AGENT_DRAWS
+        )
+        self._step += 1
+        normals = standard_normals(np.repeat(self.key, rows), first.astype(np.uint64), AGENT_DRAWS)
+        return normals[:, :columns]
