@@ -139,7 +139,7 @@ class CrosswalkBatch:
         self.taken[slots] = NO_ACTION
 
     def true_state(self, slots: np.ndarray | slice) -> np.ndarray:
-        """The noise-free state vectors s of ``slots`` (see :class:`Obs`)."""
+        """The noise-free state vectors s of ``slots`` (see :class:`Obs`), shape (n, 10)."""
         av_x, av_speed = self.av_x[slots], self.av_speed[slots]
         ttc_max = self.config["ttc_max"]
         distance = CROSSING_X - av_x
@@ -147,40 +147,41 @@ class CrosswalkBatch:
         ttc = np.divide(distance, av_speed, out=np.zeros_like(distance), where=moving)
         np.clip(ttc, -ttc_max, ttc_max, out=ttc)
         standing = np.sign(distance) * ttc_max  # +-ttc_max before / after the line, 0 on it
-        state = np.empty((len(av_x), OBSERVATION_SIZE))
-        state[:, Obs.TTC] = np.where(moving, ttc, standing)
-        state[:, Obs.PEDESTRIAN_SPEED] = self.ped_speed[slots]
-        state[:, Obs.WALKING_SPEED] = self.walking_speed[slots]
-        state[:, Obs.AV_SPEED] = av_speed
-        state[:, Obs.AV_ACCELERATION] = np.abs(self.av_acceleration[slots])
-        state[:, Obs.DX] = distance  # the pedestrian stands on the crossing line
-        state[:, Obs.DY] = self.ped_y[slots] - self.av_y[slots]
+        # built component by component as rows (contiguous writes), returned transposed
+        state = np.empty((OBSERVATION_SIZE, len(av_x)))
+        state[Obs.TTC] = np.where(moving, ttc, standing)
+        state[Obs.PEDESTRIAN_SPEED] = self.ped_speed[slots]
+        state[Obs.WALKING_SPEED] = self.walking_speed[slots]
+        state[Obs.AV_SPEED] = av_speed
+        np.abs(self.av_acceleration[slots], out=state[Obs.AV_ACCELERATION])
+        state[Obs.DX] = distance  # the pedestrian stands on the crossing line
+        np.subtract(self.ped_y[slots], self.av_y[slots], out=state[Obs.DY])
         remaining = self.direction[slots] * (self.goal_y[slots] - self.ped_y[slots])
-        state[:, Obs.PDTC] = np.maximum(remaining, 0.0)
-        state[:, Obs.STREET_WIDTH] = self.width[slots]
-        state[:, Obs.SIDE] = self.direction[slots] < 0.0
-        return state
+        np.maximum(remaining, 0.0, out=state[Obs.PDTC])
+        state[Obs.STREET_WIDTH] = self.width[slots]
+        state[Obs.SIDE] = self.direction[slots] < 0.0
+        return state.T
 
     def standard_normals(self, keys: np.ndarray, steps: np.ndarray, agent: int) -> np.ndarray:
         """The noise draws n (9 per environment) of ``agent`` (0: AV, 1: pedestrian) at step
         ``steps`` of the episodes ``keys``."""
         first = START_DRAWS + steps.astype(np.uint64) * STEP_DRAWS + agent * AGENT_DRAWS
-        return standard_normals(keys, first, AGENT_DRAWS)[:, :NOISY_COMPONENTS]
+        return standard_normals(keys, first, 2 * AGENT_DRAWS)[:, :NOISY_COMPONENTS]
 
     def observe(self, slots: np.ndarray | slice) -> None:
         """Both agents' observations z = (1 + n) s of the current state of ``slots``, noised
         and scaled as the reference env's (``_observe_all``)."""
         state = self.true_state(slots)
         self.state[slots] = state
-        keys, steps = self.keys[slots], self.steps[slots]
+        observed = np.empty((2, *state.shape))
+        observed[:] = state
         for agent, alpha in enumerate(self._alphas):
-            observed = state.copy()
             if alpha > 0.0:  # with alpha 0 the factor is exactly 1: no draws needed
-                noise = self.standard_normals(keys, steps, agent)
-                observed[:, :NOISY_COMPONENTS] *= 1.0 + noise * alpha
-            if self.config["normalize_observation"]:
-                observed /= self._scale
-            self.obs[agent, slots] = observed
+                noise = self.standard_normals(self.keys[slots], self.steps[slots], agent)
+                observed[agent, :, :NOISY_COMPONENTS] *= 1.0 + noise * alpha
+        if self.config["normalize_observation"]:
+            observed /= self._scale
+        self.obs[:, slots] = observed
 
     def advance(self, av_action: np.ndarray, ped_action: np.ndarray) -> None:
         """One decision step of every environment: the actions, the integration steps with

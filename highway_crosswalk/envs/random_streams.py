@@ -24,12 +24,16 @@ _MIX_2 = np.uint64(0x94D049BB133111EB)
 _SHIFTS = (np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11))
 _TO_UNIT = 2.0**-53  # 53 random bits -> a double in [0, 1)
 _MASK_64 = (1 << 64) - 1
+_HALF = np.uint64(32)
+_LOW_32 = np.uint64(0xFFFFFFFF)
+_TO_UNIT_32 = 2.0**-32
 
 #: Draw indices of an episode reserved for its starting state (width, side, walking speed,
 #: exploring, speed, TTC, exploring position; one spare).
 START_DRAWS = 8
-#: Uniforms of one agent's observation noise per step: 9 noisy components, Box-Muller pairs.
-AGENT_DRAWS = 10
+#: Draws of one agent's observation noise per step: each gives a Box-Muller pair of normals,
+#: for its 9 noisy components.
+AGENT_DRAWS = 5
 #: Draw indices of one step (both agents' noise).
 STEP_DRAWS = 2 * AGENT_DRAWS
 
@@ -78,16 +82,26 @@ def uniforms(keys: np.ndarray, first: np.ndarray, count: int) -> np.ndarray:
 
 
 def standard_normals(keys: np.ndarray, first: np.ndarray, count: int) -> np.ndarray:
-    """``count`` standard normal numbers per key (``count`` even) from the uniforms
-    ``first[i] ..``, by the Box-Muller transform of consecutive pairs.
+    """``count`` standard normal numbers per key (``count`` even), two from each of the draws
+    ``first[i] .. first[i] + count / 2 - 1``: its high 32 bits give the Box-Muller radius
+    (``u1`` in (0, 1), so never log(0); tails cut at 6.66 sigma), its low 32 bits the angle
+    (computed in float32, whose trigonometry is several times faster than float64's; the
+    numbers keep about 7 significant digits, more than a float32 observation holds).
 
     :returns: an array of shape (len(keys), count).
     """
     if count % 2:
         raise ValueError(f"standard_normals takes an even count (Box-Muller pairs); got {count}.")
-    u = uniforms(keys, first, count).reshape(len(keys), count // 2, 2)
-    radius = np.sqrt(-2.0 * np.log1p(-u[..., 0]))  # 1 - u in (0, 1]: never log(0)
-    angle = 2.0 * np.pi * u[..., 1]
+    keys = np.asarray(keys, dtype=np.uint64)
+    first = np.asarray(first, dtype=np.uint64)
+    index = first[:, None] + np.arange(1, count // 2 + 1, dtype=np.uint64)[None, :]
+    with np.errstate(over="ignore"):
+        z = keys[:, None] + index * _GOLDEN
+        _mix(z)
+    high = (z >> _HALF).astype(np.float64)
+    low = (z & _LOW_32).astype(np.float32)
+    radius = np.sqrt(-2.0 * np.log((high + 0.5) * _TO_UNIT_32))
+    angle = low * np.float32(2.0 * np.pi * _TO_UNIT_32)
     out = np.empty((len(keys), count // 2, 2))
     np.multiply(radius, np.cos(angle), out=out[..., 0])
     np.multiply(radius, np.sin(angle), out=out[..., 1])
@@ -140,5 +154,7 @@ class EpisodeStream:
             START_DRAWS + self._step * STEP_DRAWS + np.arange(rows, dtype=np.uint64) * AGENT_DRAWS
         )
         self._step += 1
-        normals = standard_normals(np.repeat(self.key, rows), first.astype(np.uint64), AGENT_DRAWS)
+        normals = standard_normals(
+            np.repeat(self.key, rows), first.astype(np.uint64), 2 * AGENT_DRAWS
+        )
         return normals[:, :columns]

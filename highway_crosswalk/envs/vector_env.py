@@ -327,29 +327,19 @@ class CrosswalkVectorEnv(VectorEnv):
                 "(autoreset_mode DISABLED); reset them with reset(options={'reset_mask': ...})."
             )
         self.batch.advance(av_action, ped_action)
-        self.batch.observe(slice(None))
         terminated, truncated = self._ends()
-        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
-            return self._step_next_reset(resetting, terminated, truncated)
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP and resetting.any():
+            # the environments that ended last step start their next episode instead
+            slots = np.flatnonzero(resetting)
+            self._seed_slots(slots, None)
+            self._start(slots)
+            self.batch.rewards[slots] = 0.0
+            terminated[slots] = truncated[slots] = False
+        self.batch.observe(slice(None))
         rewards = self._reward_of(self.batch.rewards)
         if self.autoreset_mode == AutoresetMode.SAME_STEP and (terminated | truncated).any():
             return self._step_same_reset(rewards, terminated, truncated)
         self._needs_reset = terminated | truncated
-        return self._observations(), rewards, terminated, truncated, self._infos(self.batch.rewards)
-
-    def _step_next_reset(
-        self, resetting: np.ndarray, terminated: np.ndarray, truncated: np.ndarray
-    ) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """NEXT_STEP: the environments that ended last step start their next episode now."""
-        if resetting.any():
-            slots = np.flatnonzero(resetting)
-            self._seed_slots(slots, None)
-            self._start(slots)
-            self.batch.observe(slots)
-            self.batch.rewards[slots] = 0.0
-            terminated[slots] = truncated[slots] = False
-        self._needs_reset = terminated | truncated
-        rewards = self._reward_of(self.batch.rewards)
         return self._observations(), rewards, terminated, truncated, self._infos(self.batch.rewards)
 
     def _step_same_reset(
