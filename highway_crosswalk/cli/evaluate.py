@@ -15,7 +15,7 @@ from highway_crosswalk.cli.common import (
     positive_int,
 )
 from highway_crosswalk.envs.settings import PAPER_EVAL_EPISODES
-from highway_crosswalk.evaluation.evaluator import EvaluationResult, evaluate
+from highway_crosswalk.evaluation.evaluator import ENGINES, EvaluationResult, evaluate
 
 #: The rows of the readable evaluation table: (result key, label, unit).
 _TABLE_ROWS = (
@@ -46,7 +46,7 @@ def format_result_table(result: EvaluationResult) -> str:
     data = result.to_dict()
     header = (
         f"setting {result.setting}  alpha_ped={result.ped_noise:g}  alpha_AV={result.av_noise:g}  "
-        f"eta={result.collision_margin:g} m  seed={result.seed}"
+        f"eta={result.collision_margin:g} m  seed={result.seed}  engine={result.engine}"
     )
     width = max(len(label) for _, label, _ in _TABLE_ROWS)
     lines = [header, "-" * len(header)]
@@ -82,6 +82,16 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         help="seed of the run; episode i gets its own seed from (seed, i) (default: 0)",
     )
     parser.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="reference",
+        help=(
+            "what steps the episodes: 'reference', highway-env envs (default, the engine of "
+            "the published results), or 'vector', the batched vector env (several times "
+            "faster; other random numbers, the same model)"
+        ),
+    )
+    parser.add_argument(
         "--json",
         action="store_true",
         help="print the metrics as one JSON object on the last line of stdout",
@@ -106,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
             trust_models=agents.trust_models,
             progress=True,
             env_config=agents.env_options or None,
+            engine=args.engine,
         )
     if args.json:
         print(json.dumps(result.to_dict(), allow_nan=False))

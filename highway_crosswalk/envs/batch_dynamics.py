@@ -70,12 +70,13 @@ class CrosswalkBatch:
 
     def _allocate(self) -> None:
         n = self.num_envs
-        floats = ("width", "direction", "goal_y", "walking_speed", "av_x", "av_y", "av_speed")
-        floats += ("av_acceleration", "av_command", "ped_y", "ped_speed", "av_ttg", "ped_ttg")
-        for name in floats:
-            setattr(self, name, np.zeros(n))
-        for name in ("av_arrived", "ped_walking", "ped_arrived", "collision"):
-            setattr(self, name, np.zeros(n, dtype=bool))
+        zeros, falses = (lambda: np.zeros(n)), (lambda: np.zeros(n, dtype=bool))
+        self.width, self.direction, self.goal_y = zeros(), zeros(), zeros()
+        self.walking_speed, self.ped_y, self.ped_speed = zeros(), zeros(), zeros()
+        self.ped_walking, self.ped_arrived = falses(), falses()
+        self.av_x, self.av_y, self.av_speed = zeros(), zeros(), zeros()
+        self.av_acceleration, self.av_command, self.av_arrived = zeros(), zeros(), falses()
+        self.collision, self.av_ttg, self.ped_ttg = falses(), zeros(), zeros()
         self.keys = np.zeros(n, dtype=np.uint64)
         self.steps = np.zeros(n, dtype=np.int64)
         self.taken = np.full((n, 2), NO_ACTION, dtype=np.int64)
@@ -130,10 +131,10 @@ class CrosswalkBatch:
         self.av_x[slots] = CROSSING_X - start["av_distance"]
         self.av_y[slots] = 0.75 * width
         self.av_speed[slots] = start["av_speed"]
-        for name in ("av_acceleration", "av_command", "ped_speed", "steps"):
-            getattr(self, name)[slots] = 0
-        for name in ("av_arrived", "ped_walking", "ped_arrived", "collision"):
-            getattr(self, name)[slots] = False
+        for zeroed in (self.av_acceleration, self.av_command, self.ped_speed, self.steps):
+            zeroed[slots] = 0
+        for flag in (self.av_arrived, self.ped_walking, self.ped_arrived, self.collision):
+            flag[slots] = False
         self.av_ttg[slots] = UNKNOWN_TIME
         self.ped_ttg[slots] = UNKNOWN_TIME
         self.taken[slots] = NO_ACTION

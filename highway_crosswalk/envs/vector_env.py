@@ -256,6 +256,10 @@ class CrosswalkVectorEnv(VectorEnv):
             self._np_random, self._np_random_seed = seeding.np_random(int(seed))
             seeds = [int(seed) + i for i in range(n)]
         else:
+            if isinstance(seed, bool) or not isinstance(seed, Sequence):
+                raise ValueError(
+                    f"seed must be None, a non-negative integer or a list of them; got {seed!r}."
+                )
             seeds = list(seed)
             if len(seeds) != n:
                 raise ValueError(

@@ -40,10 +40,19 @@ from highway_crosswalk.envs.settings import (
     Setting,
     get_setting,
 )
+from highway_crosswalk.envs.vector_env import CrosswalkVectorEnv
 
 #: How many environments step together by default: large enough that a model's forward pass
 #: per step is amortised, small enough to stay cheap in memory (about 250 kB per environment).
 DEFAULT_BATCH_SIZE = 256
+#: The same for the vector engine, whose step costs little per environment: its batch makes
+#: the model's forward pass the larger share (10,000 episodes in 1.6 s rather than 3.3 s at 256).
+VECTOR_BATCH_SIZE = 1024
+#: How :func:`evaluate` steps its episodes: 'reference', a batch of highway-env envs (each
+#: episode reset with :func:`episode_seed`), or 'vector', the batched
+#: :class:`~highway_crosswalk.envs.vector_env.CrosswalkVectorEnv` (each episode's counter-based
+#: stream keyed by the same seed). Both run the same model; their random numbers differ.
+ENGINES = ("reference", "vector")
 #: Environment keys that :func:`evaluate` sets itself and ``env_config`` must not override.
 _RESERVED_ENV_KEYS = (
     "controlled",
@@ -115,6 +124,8 @@ class EvaluationResult:
     """Per-episode starting side of the pedestrian ('left' or 'right')."""
     env_steps: int = 0
     """Joint environment steps over all episodes (each 0.1 s)."""
+    engine: str = "reference"
+    """What stepped the episodes (:data:`ENGINES`): their random numbers depend on it."""
     wall_time: float = field(default=0.0, compare=False)
     """Seconds the run took (not part of equality: it varies between identical runs)."""
 
@@ -168,6 +179,7 @@ class EvaluationResult:
             "seed": self.seed,
             "collision_margin": self.collision_margin,
             "env_steps": self.env_steps,
+            "engine": self.engine,
             "wall_time": self.wall_time,
         }
 
@@ -287,11 +299,12 @@ def evaluate(
     seed: int = 0,
     av_model: PolicyLike | None = None,
     ped_model: PolicyLike | None = None,
-    batch_size: int = DEFAULT_BATCH_SIZE,
+    batch_size: int | None = None,
     progress: bool = True,
     env_config: Mapping[str, Any] | None = None,
     torch_threads: int | None = 1,
     trust_models: bool = False,
+    engine: str = "reference",
 ) -> EvaluationResult:
     """Run ``episodes`` episodes of ``setting`` and measure collisions, timeouts and durations.
 
@@ -307,7 +320,8 @@ def evaluate(
     :param av_model: the AV's policy in settings 1 and 2 (required there, not allowed in X):
         a model path (loaded by :func:`load_policy`) or any object with SB3's ``predict``.
     :param ped_model: the pedestrian's policy in setting 2 (required there, not allowed in 1, X).
-    :param batch_size: environments stepped together (default :data:`DEFAULT_BATCH_SIZE`);
+    :param batch_size: environments stepped together (default: :data:`DEFAULT_BATCH_SIZE`,
+        :data:`VECTOR_BATCH_SIZE` for the vector engine);
         the results do not depend on it.
     :param progress: show a tqdm progress bar on stderr (default True).
     :param env_config: further environment configuration (e.g. the scenario distributions,
@@ -320,12 +334,21 @@ def evaluate(
     :param trust_models: load ``av_model`` / ``ped_model`` paths the SB3 way, unpickling what
         they hold (default False: nothing is unpickled, and a zip the project would not have
         saved is refused). Unsafe for files you did not make.
+    :param engine: 'reference' (default: a batch of highway-env envs, the engine of every
+        result the project has published) or 'vector' (the batched vector env, several times
+        faster; episode i's numbers keyed by :func:`episode_seed` (seed, i) too, so its results
+        do not depend on ``batch_size`` either, but they differ from the reference engine's
+        draw for draw; ``CrosswalkVectorEnv.reference_env`` replays any of its episodes).
     :raises ValueError: for a bad argument, naming it and what is allowed.
     """
+    if engine not in ENGINES:
+        raise ValueError(f"Unknown engine {engine!r}; allowed: {list(ENGINES)}.")
     setting = setting if isinstance(setting, Setting) else get_setting(setting)
     ped_noise = check_noise("ped_noise", ped_noise)
     av_noise = check_noise("av_noise", av_noise)
     episodes = check_positive_int("episodes", episodes)
+    if batch_size is None:
+        batch_size = VECTOR_BATCH_SIZE if engine == "vector" else DEFAULT_BATCH_SIZE
     batch_size = check_positive_int("batch_size", batch_size)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer; got {seed!r}.")
@@ -335,19 +358,26 @@ def evaluate(
     config = evaluation_config(setting, ped_noise, av_noise, env_config, "evaluate()")
 
     # The first env validates the configuration and gives the rules their constants.
-    envs = [CrosswalkEnv(config=config)]
+    n_envs = min(batch_size, episodes)
+    if engine == "vector":
+        envs: list[Any] = [
+            CrosswalkVectorEnv(num_envs=n_envs, config=config, autoreset_mode="Disabled")
+        ]
+    else:
+        envs = [CrosswalkEnv(config=config)]
     env_config_resolved = envs[0].config
     av_policy, ped_policy = resolve_policies(
         setting, av_model, ped_model, env_config_resolved, trust_models
     )
-    envs += [CrosswalkEnv(config=config) for _ in range(min(batch_size, episodes) - 1)]
+    if engine == "reference":
+        envs += [CrosswalkEnv(config=config) for _ in range(n_envs - 1)]
 
     torch = sys.modules.get("torch") if torch_threads is not None else None
     previous_threads = torch.get_num_threads() if torch is not None else None
     if torch is not None:
         torch.set_num_threads(torch_threads)
     try:
-        outcome = _run_batched(
+        outcome = (_run_vector if engine == "vector" else _run_batched)(
             envs,
             av_policy,
             ped_policy,
@@ -386,6 +416,7 @@ def evaluate(
         walk_ttc=outcome.walk_ttc,
         sides=outcome.sides,
         env_steps=outcome.env_steps,
+        engine=engine,
         wall_time=outcome.wall_time,
     )
 
@@ -415,14 +446,7 @@ def _run_batched(
 ) -> _Outcome:
     """Run episodes 0 .. episodes-1 on the slots ``envs``, one predict per agent and step."""
     n_envs = len(envs)
-    out = _Outcome(
-        av_durations=np.full(episodes, np.nan),
-        ped_durations=np.full(episodes, np.nan),
-        collided=np.zeros(episodes, dtype=bool),
-        timed_out=np.zeros(episodes, dtype=bool),
-        walk_ttc=np.full(episodes, np.nan),
-        sides=np.empty(episodes, dtype="<U5"),
-    )
+    out = _new_outcome(episodes)
 
     start = time.perf_counter()
     obs_size = OBSERVATION_SIZE
@@ -492,5 +516,88 @@ def _run_batched(
             active = still_active
             if finished:
                 bar.update(finished)
+    out.wall_time = time.perf_counter() - start
+    return out
+
+
+def _new_outcome(episodes: int) -> _Outcome:
+    return _Outcome(
+        av_durations=np.full(episodes, np.nan),
+        ped_durations=np.full(episodes, np.nan),
+        collided=np.zeros(episodes, dtype=bool),
+        timed_out=np.zeros(episodes, dtype=bool),
+        walk_ttc=np.full(episodes, np.nan),
+        sides=np.empty(episodes, dtype="<U5"),
+    )
+
+
+def _run_vector(
+    envs: list[CrosswalkVectorEnv],
+    av_policy: Policy,
+    ped_policy: Policy,
+    episodes: int,
+    seed: int,
+    progress: bool,
+    description: str,
+) -> _Outcome:
+    """Run episodes 0 .. episodes-1 on the vector env ``envs[0]`` (autoreset disabled), one
+    predict per agent and step; episode i starts from the seed :func:`episode_seed` (seed, i).
+    Once no episode is left to start, an ended slot runs on unrecorded, and uncounted."""
+    (venv,) = envs
+    n_envs = venv.num_envs
+    out = _new_outcome(episodes)
+    start = time.perf_counter()
+    slot_episode = np.arange(n_envs)  # the episode each slot runs; -1: none left to record
+    walked = np.zeros(n_envs, dtype=bool)  # whether the slot's pedestrian has chosen to walk
+    obs, _ = venv.reset(seed=[episode_seed(seed, e) for e in range(n_envs)])
+    out.sides[:n_envs] = np.where(venv.batch.direction < 0.0, "right", "left")
+    next_episode = n_envs
+    with tqdm(
+        total=episodes,
+        disable=not progress,
+        file=sys.stderr,
+        desc=description,
+        unit="ep",
+        mininterval=0.5,
+    ) as bar:
+        while True:
+            recorded = slot_episode >= 0
+            if not recorded.any():
+                break
+            av_actions, _ = av_policy.predict(obs[0], deterministic=True)
+            ped_actions, _ = ped_policy.predict(obs[1], deterministic=True)
+            av_actions = check_policy_actions("av", av_policy, av_actions, n_envs)
+            ped_actions = check_policy_actions("pedestrian", ped_policy, ped_actions, n_envs)
+            first_walk = recorded & ~walked & (ped_actions == PedestrianAction.WALK)
+            walked |= first_walk
+            out.walk_ttc[slot_episode[first_walk]] = venv.batch.state[first_walk, Obs.TTC]
+            out.env_steps += int(recorded.sum())
+            obs, _, terminated, truncated, info = venv.step((av_actions, ped_actions))
+            ended = terminated | truncated
+            if not ended.any():
+                continue
+            done = ended & recorded
+            episode = slot_episode[done]
+            collision = info["collision"][done]
+            out.collided[episode] = collision
+            out.timed_out[episode] = truncated[done] & ~collision
+            for times, key in ((out.av_durations, "av"), (out.ped_durations, "pedestrian")):
+                known = info[f"{key}_time_to_goal"][done]
+                times[episode] = np.where(known >= 0.0, known, np.nan)
+            bar.update(int(done.sum()))
+            slots = np.flatnonzero(ended)
+            new = np.arange(next_episode, next_episode + len(slots))
+            new[new >= episodes] = -1
+            next_episode += len(slots)
+            seeds: list[int | None] = [None] * n_envs
+            for slot, e in zip(slots.tolist(), new.tolist(), strict=True):
+                seeds[slot] = episode_seed(seed, e) if e >= 0 else None
+            obs, _ = venv.reset(seed=seeds, options={"reset_mask": ended})
+            slot_episode[slots] = new
+            walked[slots] = False
+            fresh = slots[new >= 0]
+            out.sides[slot_episode[fresh]] = np.where(
+                venv.batch.direction[fresh] < 0.0, "right", "left"
+            )
     out.wall_time = time.perf_counter() - start
     return out
