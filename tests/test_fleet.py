@@ -714,9 +714,9 @@ def test_select_validated_average_validates_every_candidate(tmp_path, monkeypatc
     validate = common.validate
     calls = []
 
-    def rigged(setting, ped_noise, av_noise, seed, models, episodes, env_options=None):
+    def rigged(setting, ped_noise, av_noise, seed, models, episodes, *rest):
         calls.append(episodes)
-        metrics = validate(setting, ped_noise, av_noise, seed, models, episodes, env_options)
+        metrics = validate(setting, ped_noise, av_noise, seed, models, episodes, *rest)
         # the candidates are validated in order: average, ep2, ep4, final; the last wins
         return {**metrics, "collision_rate": 0.0, "timeout_rate": 0.4 - 0.1 * len(calls)}
 

@@ -186,6 +186,25 @@ def add_precision(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_eval_engine(parser: argparse.ArgumentParser) -> None:
+    """``--eval-engine reference|vector``: what steps the validations' and evaluations'
+    episodes."""
+    parser.add_argument(
+        "--eval-engine",
+        choices=["reference", "vector"],
+        default="reference",
+        help="what steps the validations' and final evaluations' episodes: 'reference', "
+        "highway-env envs (default, the engine of the published results), or 'vector', the "
+        "batched vector env (several times faster; other random numbers, the same model)",
+    )
+
+
+def eval_engine_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The trainer's ``eval_engine`` where :func:`add_eval_engine`'s option is not the
+    default (so that reference runs keep their names)."""
+    return {} if args.eval_engine == "reference" else {"eval_engine": args.eval_engine}
+
+
 def selection_options(args: argparse.Namespace) -> dict[str, Any]:
     """The trainer's keyword arguments for :func:`add_selection`'s options (none for final)."""
     if args.select == "final":

@@ -10,10 +10,12 @@ from highway_crosswalk.agents.hyperparams import check_hyperparams
 from highway_crosswalk.cli.common import (
     add_av_noise,
     add_env_options,
+    add_eval_engine,
     add_precision,
     add_selection,
     add_turns,
     env_options_from_args,
+    eval_engine_options,
     input_errors,
     non_negative_float,
     positive_int,
@@ -144,6 +146,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     add_turns(parser)
     add_env_options(parser)
     add_precision(parser)
+    add_eval_engine(parser)
     add_hyperparameters(parser)
     parser.set_defaults(func=run)
 
@@ -165,6 +168,7 @@ def run(args: argparse.Namespace) -> int:
                 train_options={
                     **hyperparameters_from_args(args),
                     **selection_options(args),
+                    **eval_engine_options(args),
                     # named only where not the default, so that fp32 runs keep their names
                     **({"precision": args.precision} if args.precision != "fp32" else {}),
                     **({"env_options": env_options} if env_options else {}),

@@ -12,9 +12,11 @@ import sys
 from highway_crosswalk.cli.common import (
     add_av_noise,
     add_env_options,
+    add_eval_engine,
     add_selection,
     add_turns,
     env_options_from_args,
+    eval_engine_options,
     input_errors,
     non_negative_float,
     non_negative_int,
@@ -90,6 +92,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     add_selection(parser)
     add_turns(parser)
     add_env_options(parser)
+    add_eval_engine(parser)
     add_hyperparameters(parser)
     parser.set_defaults(func=run)
 
@@ -118,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
                 eval_episodes=args.eval_episodes,
                 tensorboard=not args.no_tensorboard,
                 **selection_options(args),
+                **eval_engine_options(args),
                 **({"turns": args.turns} if args.turns else {}),
                 env_options=env_options_from_args(args),
                 **hyperparameters_from_args(args),

@@ -107,8 +107,9 @@ def _evaluate_rules(spec: RunSpec) -> dict[str, Any]:
         episodes=spec.eval_episodes,
         seed=spec.seed,
         progress=False,
-        # the sweep's environment keys, as its trained runs have them
+        # the sweep's environment keys and evaluation engine, as its trained runs have them
         env_config=evaluation_options(dict(spec.train_options).get("env_options")),
+        engine=dict(spec.train_options).get("eval_engine", "reference"),
     ).to_dict()
 
 

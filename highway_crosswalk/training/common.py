@@ -241,6 +241,7 @@ def resumable_config(previous: Mapping[str, Any]) -> dict[str, Any]:
     its default value), so that an older run still resumes."""
     config = dict(previous)
     config.setdefault("env_options", {})
+    config.setdefault("eval_engine", "reference")
     if isinstance(config.get("env_config"), Mapping):
         config["env_config"] = {**json_safe(default_config()), **config["env_config"]}
     return config
@@ -266,9 +267,11 @@ def validate(
     models: Mapping[str, Any],
     episodes: int,
     env_options: Mapping[str, Any] | None = None,
+    engine: str = "reference",
 ) -> dict[str, Any]:
     """Evaluate ``models`` (policies in memory) on the run's validation episodes (eta =
-    0.5 m, the training's ``env_options``); ``EvaluationResult.to_dict()``."""
+    0.5 m, the training's ``env_options``, :func:`evaluate`'s ``engine``);
+    ``EvaluationResult.to_dict()``."""
     return evaluate(
         setting.name,
         ped_noise=ped_noise,
@@ -279,6 +282,7 @@ def validate(
         ped_model=models.get("pedestrian"),
         progress=False,
         env_config=evaluation_options(env_options),
+        engine=engine,
     ).to_dict()
 
 
@@ -293,11 +297,12 @@ def validate_and_keep(
     done: int,
     best: tuple[list[float], int] | None,
     env_options: Mapping[str, Any] | None = None,
+    engine: str = "reference",
 ) -> tuple[tuple[list[float], int] | None, dict[str, Any]]:
     """Validate a run's ``models`` after ``done`` episodes (:func:`validate`), log it in
     validation.csv and keep the models in RUN/best/ if they beat ``best`` (score, episode);
     returns the best so far and the validation's metrics."""
-    metrics = validate(setting, ped_noise, av_noise, seed, models, episodes, env_options)
+    metrics = validate(setting, ped_noise, av_noise, seed, models, episodes, env_options, engine)
     score = list(validation_score(metrics))
     better = best is None or score < best[0]
     if better:
@@ -397,6 +402,7 @@ def keep_validated_average(
     episodes: int,
     validation_episodes: int,
     env_options: Mapping[str, Any] | None = None,
+    engine: str = "reference",
 ) -> dict[str, Any]:
     """``select="validated-average"``, once the run's models are saved as for ``"average"``:
     validate each candidate (:func:`average_candidates`) on the run's validation episodes
@@ -416,6 +422,7 @@ def keep_validated_average(
             {a: load_agent(path, agent=a) for a, path in paths.items()},
             validation_episodes,
             env_options,
+            engine,
         )
         for name, paths in candidates.items()
     }
@@ -477,9 +484,11 @@ def final_evaluation(
     episodes: int,
     progress: bool,
     env_options: Mapping[str, Any] | None = None,
+    engine: str = "reference",
 ) -> dict[str, Any]:
     """Evaluate a run's saved models as the paper does (eta = 0.5 m, fresh episodes from the
-    run's evaluation seed, the training's ``env_options``); ``EvaluationResult.to_dict()``."""
+    run's evaluation seed, the training's ``env_options``, :func:`evaluate`'s ``engine``);
+    ``EvaluationResult.to_dict()``."""
     result = evaluate(
         setting.name,
         ped_noise=ped_noise,
@@ -490,5 +499,6 @@ def final_evaluation(
         ped_model=str(models["pedestrian"]) if "pedestrian" in models else None,
         progress=progress,
         env_config=evaluation_options(env_options),
+        engine=engine,
     )
     return result.to_dict()

@@ -56,6 +56,7 @@ from highway_crosswalk.envs.settings import (
     Setting,
     get_setting,
 )
+from highway_crosswalk.evaluation.evaluator import ENGINES
 from highway_crosswalk.training.common import (
     AVERAGING,
     DEFAULT_CHECKPOINT_EVERY,
@@ -90,6 +91,7 @@ _RESUME_KEYS = (
     "env_config",
     "turns",
     "env_options",
+    "eval_engine",
 )
 
 
@@ -284,6 +286,7 @@ def train(
     validation_episodes: int = DEFAULT_VALIDATION_EPISODES,
     turns: int | None = None,
     env_options: Mapping[str, Any] | None = None,
+    eval_engine: str = "reference",
     **hyperparams: Any,
 ) -> TrainingResult:
     """Train the level-2 agent(s) of ``setting`` and write the run directory ``out``.
@@ -331,6 +334,9 @@ def train(
         final evaluation, e.g. ``{"pedestrian_stops": "sidewalk"}``
         (:func:`~highway_crosswalk.training.common.check_env_options`). Default None: the
         environment as configured by default.
+    :param eval_engine: what steps the validations' and the final evaluation's episodes
+        (:func:`~highway_crosswalk.evaluation.evaluator.evaluate`'s ``engine``): 'reference'
+        (default) or 'vector' (several times faster, other random numbers).
     :param hyperparams: :class:`CrosswalkDQN` arguments for every learner (e.g. ``gamma=0.95``);
         see :data:`highway_crosswalk.agents.hyperparams.DEFAULTS`.
     :raises ValueError: for a bad argument or a run directory that must not be touched.
@@ -352,6 +358,7 @@ def train(
     turns = check_turns(turns, setting)
     hyper = resolve_hyperparams(hyperparams)
     env_options = check_env_options(env_options)
+    check_choice("eval_engine", eval_engine, ENGINES)
     env = make_training_env(setting, ped_noise, av_noise, env_options)
     agents = tuple(setting.learners)
     run = RunDir(out)
@@ -375,6 +382,7 @@ def train(
             checkpoint_every=checkpoint_every,
             turns=turns,
             env_options=json_safe(env_options),
+            eval_engine=eval_engine,
         )
         if resuming:
             previous = resumable_config(run.read_config() or {})
@@ -492,6 +500,7 @@ def train(
                         done,
                         best,
                         env_options,
+                        eval_engine,
                     )
                 if select in AVERAGING and average_due(done, episodes):
                     keep_for_average(run, done, models)
@@ -522,12 +531,28 @@ def train(
         }
         if select == "validated-average":
             keep_validated_average(
-                run, setting, ped_noise, av_noise, seed, episodes, validation_episodes, env_options
+                run,
+                setting,
+                ped_noise,
+                av_noise,
+                seed,
+                episodes,
+                validation_episodes,
+                env_options,
+                eval_engine,
             )
         evaluation = None
         if eval_episodes > 0:
             evaluation = final_evaluation(
-                setting, ped_noise, av_noise, seed, paths, eval_episodes, progress, env_options
+                setting,
+                ped_noise,
+                av_noise,
+                seed,
+                paths,
+                eval_episodes,
+                progress,
+                env_options,
+                eval_engine,
             )
             run.write_eval(evaluation)
         run.write_status(

@@ -158,6 +158,7 @@ def fingerprint(trainer: FleetTrainer) -> dict[str, Any]:
             "slots": trainer.slots,
             "turns": trainer.turns,
             "env_options": trainer.env_options,
+            "eval_engine": trainer.eval_engine,
         }
     )
 
@@ -169,14 +170,15 @@ _NO_SELECTION = ["final", None, 500]
 def _by_name(fingerprint: Mapping[str, Any]) -> dict[str, Any]:
     """``fingerprint`` with each run's directory reduced to its name (a fingerprint may name
     it by its whole path), its model selection the final models, its precision fp32, its
-    slots None (all runs at once), its turns None (no turns) and its env_options none where it
-    names none."""
+    slots None (all runs at once), its turns None (no turns), its env_options none and its
+    eval_engine 'reference' where it names none."""
     fingerprint = {
         "selection": _NO_SELECTION,
         "precision": "fp32",
         "slots": None,
         "turns": None,
         "env_options": {},
+        "eval_engine": "reference",
         **fingerprint,
     }
     runs = fingerprint.get("runs")

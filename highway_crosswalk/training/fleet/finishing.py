@@ -47,6 +47,7 @@ def finish_run(
             episodes,
             trainer.validation_episodes,
             trainer.env_options,
+            trainer.eval_engine,
         )
     evaluation = None
     if trainer.eval_episodes > 0 and not state.stopped:
@@ -59,6 +60,7 @@ def finish_run(
             trainer.eval_episodes,
             progress=False,
             env_options=trainer.env_options,
+            engine=trainer.eval_engine,
         )
         rundir.write_eval(evaluation)
     rundir.write_status(

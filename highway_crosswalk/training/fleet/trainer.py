@@ -52,6 +52,7 @@ from highway_crosswalk.envs.settings import (
     PAPER_TRAIN_EPISODES,
     get_setting,
 )
+from highway_crosswalk.evaluation.evaluator import ENGINES
 from highway_crosswalk.training.common import (
     AVERAGING,
     DEFAULT_VALIDATE_EVERY,
@@ -150,6 +151,8 @@ class FleetTrainer:
         final evaluation, e.g. ``{"pedestrian_stops": "sidewalk"}``; as
         :func:`~highway_crosswalk.training.sb3.train`'s ``env_options``
         (:func:`~highway_crosswalk.training.common.check_env_options`). Default None.
+    :param eval_engine: the validations' and final evaluations' engine, as
+        :func:`~highway_crosswalk.training.sb3.train`'s (default 'reference').
     :param hyperparams: :class:`CrosswalkDQN` arguments for every learner (fleet-wide).
     :raises ValueError: for a bad run, setting, device, slots or hyperparameter, or a run
         directory that already holds a run (without ``overwrite``).
@@ -178,11 +181,13 @@ class FleetTrainer:
         slots: int | None = None,
         turns: int | None = None,
         env_options: Mapping[str, Any] | None = None,
+        eval_engine: str = "reference",
         **hyperparams: Any,
     ) -> None:
         if not runs:
             raise ValueError("A fleet needs at least one run.")
         self.env_options = check_env_options(env_options)
+        self.eval_engine = check_choice("eval_engine", eval_engine, ENGINES)
         self.slots = fleet_slots.checked_slots(slots, len(runs))
         if device not in DEVICES and not str(device).startswith("cuda:"):
             raise ValueError(f"device must be one of {list(DEVICES)}; got {device!r}.")
@@ -309,6 +314,7 @@ class FleetTrainer:
                 checkpoint_every=None,
                 turns=self.turns,
                 env_options=json_safe(self.env_options),
+                eval_engine=self.eval_engine,
                 fleet={
                     "runs": len(self.runs),
                     "device": self.device,
@@ -399,6 +405,7 @@ class FleetTrainer:
             state.done,
             best,
             self.env_options,
+            self.eval_engine,
         )
         if best is not None:
             state.best_score, state.best_episode = best
@@ -489,9 +496,8 @@ class FleetTrainer:
         for name, rows in transitions.items():
             if not rows:
                 continue
-            cols = list(
-                zip(*rows, strict=True)
-            )  # learns, member, obs, next_obs, action, reward, done, timeout
+            # learns, member, obs, next_obs, action, reward, done, timeout
+            cols = list(zip(*rows, strict=True))
             self.fleets[name].step(
                 [int(m) for m in cols[1]],
                 np.stack(cols[2]).astype(np.float32),
