@@ -10,7 +10,8 @@ them with timers (which add a little to each):
   ``forward`` (both forward passes: online network on batch + next observations, target
   network on next observations), ``backward``, ``clip`` and ``adam``;
 * ``sample``: the replay batches (indices and gathers); ``add``: storing the transitions;
-* ``act``: epsilon-greedy actions; ``env.step``: the K environment steps;
+* ``act``: epsilon-greedy actions; ``envs``: the K environment steps (``--env-engine``: one
+  highway-env env per run, or each setting's runs as one vector batch);
 * ``joint step``: the whole of it, the rest being the loop's own bookkeeping.
 
 One torch thread. ``--fill`` first fills every replay buffer with random transitions (as deep
@@ -19,7 +20,7 @@ into training, when the gathers reach across 50,000 transitions per member).
 Usage::
 
     .venv/bin/python benchmarks/fleet_breakdown.py [--members 24] [--setting 1] [--steps 600]
-        [--warmup 1200] [--fill]
+        [--warmup 1200] [--fill] [--env-engine reference|vector]
 
 The last line printed is one JSON object: ``members``, ``setting``, the learner steps per second
 (``learner_steps_per_second``, timers included) and milliseconds per joint step by part.
@@ -38,8 +39,8 @@ from typing import Any
 import numpy as np
 import torch as th
 
-from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
 from highway_crosswalk.training.fleet.buffer import FleetReplayBuffer
+from highway_crosswalk.training.fleet.engines import ENV_ENGINES, ReferenceEngine, VectorEngine
 from highway_crosswalk.training.fleet.learners import Learners
 from highway_crosswalk.training.fleet.networks import StackedDQN
 from highway_crosswalk.training.fleet.trainer import FleetRun, FleetTrainer
@@ -57,7 +58,8 @@ PARTS: tuple[tuple[type, str, str], ...] = (
     (FleetReplayBuffer, "sample", "sample"),
     (FleetReplayBuffer, "add", "add"),
     (Learners, "act", "act"),
-    (CrosswalkEnv, "step", "env.step"),
+    (ReferenceEngine, "step", "envs"),
+    (VectorEngine, "step", "envs"),
 )
 
 
@@ -91,6 +93,12 @@ def main() -> None:
     parser.add_argument(
         "--fill", action="store_true", help="fill the replay buffers with random transitions first"
     )
+    parser.add_argument(
+        "--env-engine",
+        choices=ENV_ENGINES,
+        default="reference",
+        help="the fleet's env_engine (default: %(default)s)",
+    )
     args = parser.parse_args()
     th.set_num_threads(1)
     totals: dict[str, float] = defaultdict(float)
@@ -108,6 +116,7 @@ def main() -> None:
                 episodes=10**9,
                 eval_episodes=0,
                 progress=False,
+                env_engine=args.env_engine,
                 learning_starts=args.warmup // 2,
             )
             trainer.open_runs()
@@ -131,9 +140,10 @@ def main() -> None:
     finally:
         for cls, name, method in originals:
             setattr(cls, name, method)
-    per_step = {label: totals[label] / args.steps * 1e3 for _, _, label in PARTS}
+    per_step = {label: totals[label] / args.steps * 1e3 for _, _, label in PARTS}  # (one "envs")
     print(
-        f"fleet of {args.members} setting-{args.setting} runs, ms per joint step "
+        f"fleet of {args.members} setting-{args.setting} runs ({args.env_engine} engine), "
+        "ms per joint step "
         f"(one torch thread, {args.steps} steps after {args.warmup}"
         f"{', buffers filled' if args.fill else ''}):"
     )
@@ -147,6 +157,7 @@ def main() -> None:
                 "members": args.members,
                 "setting": args.setting,
                 "fill": args.fill,
+                "env_engine": args.env_engine,
                 "ms_per_joint_step": per_step,
                 "learner_steps_per_second": rate,
             }

@@ -45,7 +45,13 @@ PED_NOISES = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
 
 
 def time_fleet(
-    members: int, steps: int, warmup: int, device: str, first_seed: int = 0, ready: Any = None
+    members: int,
+    steps: int,
+    warmup: int,
+    device: str,
+    first_seed: int = 0,
+    ready: Any = None,
+    env_engine: str = "reference",
 ) -> float:
     """Learner steps/s (all members together) of a fleet of ``members`` setting-1 runs.
 
@@ -55,6 +61,7 @@ def time_fleet(
     :param device: torch device of the fleet.
     :param first_seed: seed (and alpha_ped index) of the first member.
     :param ready: a barrier to wait at before the timed steps (fleets timed side by side).
+    :param env_engine: the fleet's ``env_engine``.
     """
     with tempfile.TemporaryDirectory() as tmp:
         runs = [
@@ -67,6 +74,7 @@ def time_fleet(
             eval_episodes=0,
             device=device,
             progress=False,
+            env_engine=env_engine,
             learning_starts=warmup // 2,
         )
         trainer.open_runs()
@@ -88,22 +96,34 @@ def time_fleet(
 
 
 def _shard(
-    members: int, first_seed: int, steps: int, warmup: int, device: str, ready: Any, results: Any
+    members: int,
+    first_seed: int,
+    steps: int,
+    warmup: int,
+    device: str,
+    ready: Any,
+    results: Any,
+    env_engine: str,
 ) -> None:
-    results.put(time_fleet(members, steps, warmup, device, first_seed, ready))
+    results.put(time_fleet(members, steps, warmup, device, first_seed, ready, env_engine))
 
 
-def time_shards(members: int, shards: int, steps: int, warmup: int, device: str) -> float:
+def time_shards(
+    members: int, shards: int, steps: int, warmup: int, device: str, env_engine: str = "reference"
+) -> float:
     """Learner steps/s of ``members`` setting-1 runs as ``shards`` fleets side by side, one
     process each (spawned, one torch thread): the sum of their rates over the same period."""
     if shards == 1:
-        return time_fleet(members, steps, warmup, device)
+        return time_fleet(members, steps, warmup, device, env_engine=env_engine)
     context = multiprocessing.get_context("spawn")
     ready, results = context.Barrier(shards), context.Queue()
     sizes = [members // shards + (i < members % shards) for i in range(shards)]
     firsts = [sum(sizes[:i]) for i in range(shards)]
     processes = [
-        context.Process(target=_shard, args=(size, first, steps, warmup, device, ready, results))
+        context.Process(
+            target=_shard,
+            args=(size, first, steps, warmup, device, ready, results, env_engine),
+        )
         for size, first in zip(sizes, firsts, strict=True)
     ]
     for process in processes:
@@ -142,6 +162,12 @@ def main() -> None:
     )
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     parser.add_argument(
+        "--env-engine",
+        choices=("reference", "vector"),
+        default="reference",
+        help="the fleet's env_engine (default reference)",
+    )
+    parser.add_argument(
         "--quick",
         action="store_true",
         help="a short measurement (under a minute): 600 single steps, 150 fleet steps, 1 repeat",
@@ -161,7 +187,11 @@ def main() -> None:
     single, fleet = [], []
     for repeat in range(args.repeats):
         single.append(time_trainer(single_steps, args.warmup, seed=repeat))
-        fleet.append(time_shards(args.members, args.shards, fleet_steps, args.warmup, args.device))
+        fleet.append(
+            time_shards(
+                args.members, args.shards, fleet_steps, args.warmup, args.device, args.env_engine
+            )
+        )
     single_rate, fleet_rate = statistics.median(single), statistics.median(fleet)
     speedup = fleet_rate / single_rate
     if not args.json:
@@ -195,6 +225,7 @@ def main() -> None:
                 "single_runs": single,
                 "fleet_runs": fleet,
                 "device": args.device,
+                "env_engine": args.env_engine,
                 "threads": args.threads,
                 "quick": args.quick,
             }

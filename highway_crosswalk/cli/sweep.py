@@ -147,6 +147,14 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     add_env_options(parser)
     add_precision(parser)
     add_eval_engine(parser)
+    parser.add_argument(
+        "--env-engine",
+        choices=["reference", "vector"],
+        default="reference",
+        help="with the fleet trainer: what steps the training episodes, 'reference' (default, "
+        "a highway-env env per run) or 'vector' (each setting's runs as one batched vector "
+        "env: faster; other random numbers)",
+    )
     add_hyperparameters(parser)
     parser.set_defaults(func=run)
 
@@ -169,6 +177,7 @@ def run(args: argparse.Namespace) -> int:
                     **hyperparameters_from_args(args),
                     **selection_options(args),
                     **eval_engine_options(args),
+                    **({"env_engine": args.env_engine} if args.env_engine != "reference" else {}),
                     # named only where not the default, so that fp32 runs keep their names
                     **({"precision": args.precision} if args.precision != "fp32" else {}),
                     **({"env_options": env_options} if env_options else {}),

@@ -60,7 +60,13 @@ class CrosswalkBatch:
         self._frames = config["simulation_frequency"] // config["policy_frequency"]
         self._speed_limit = config["speed_limit"] / 3.6
         self._scale = np.asarray(config["observation_scale"], dtype=np.float64)
-        self._alphas = (float(config["av_noise"]), float(config["pedestrian_noise"]))
+        self.alphas = np.empty((2, num_envs))
+        """The observation noise of each agent (rows AV, pedestrian) in each episode: the
+        configuration's ``av_noise`` and ``pedestrian_noise`` unless set per episode."""
+        self.alphas[AV_ROW], self.alphas[PEDESTRIAN_ROW] = (
+            config["av_noise"],
+            config["pedestrian_noise"],
+        )
         self._widths = np.asarray(config["street_widths"], dtype=np.float64)
         self._right = np.asarray([side == "right" for side in config["sides"]])
         self._walking_speeds = np.asarray(config["walking_speeds"], dtype=np.float64)
@@ -176,22 +182,32 @@ class CrosswalkBatch:
         self.state[slots] = state
         observed = np.empty((2, *state.shape))
         observed[:] = state
-        for agent, alpha in enumerate(self._alphas):
-            if alpha > 0.0:  # with alpha 0 the factor is exactly 1: no draws needed
+        for agent in (AV_ROW, PEDESTRIAN_ROW):
+            alphas = self.alphas[agent, slots]
+            if np.any(alphas > 0.0):  # with alpha 0 the factor is exactly 1: no draws needed
                 noise = self.standard_normals(self.keys[slots], self.steps[slots], agent)
-                observed[agent, :, :NOISY_COMPONENTS] *= 1.0 + noise * alpha
+                observed[agent, :, :NOISY_COMPONENTS] *= 1.0 + noise * alphas[:, None]
         if self.config["normalize_observation"]:
             observed /= self._scale
         self.obs[:, slots] = observed
 
-    def advance(self, av_action: np.ndarray, ped_action: np.ndarray) -> None:
-        """One decision step of every environment: the actions, the integration steps with
-        the collision and arrival checks after each, and the rewards (the reference env's
-        ``step``, term by term)."""
+    def advance(
+        self, av_action: np.ndarray, ped_action: np.ndarray, live: np.ndarray | None = None
+    ) -> None:
+        """One decision step of the environments ``live`` (a bool mask; None: all): the
+        actions, the integration steps with the collision and arrival checks after each, and
+        the rewards (the reference env's ``step``, term by term). The others stay as they are.
+        """
         config = self.config
-        av_active, ped_active = ~self.av_arrived, ~self.ped_arrived
-        self.taken[:, AV_ROW] = np.where(av_active, av_action, NO_ACTION)
-        self.taken[:, PEDESTRIAN_ROW] = np.where(ped_active, ped_action, NO_ACTION)
+        live = np.ones(self.num_envs, dtype=bool) if live is None else live
+        av_active, ped_active = ~self.av_arrived & live, ~self.ped_arrived & live
+        for row, active, action in (
+            (AV_ROW, av_active, av_action),
+            (PEDESTRIAN_ROW, ped_active, ped_action),
+        ):
+            self.taken[:, row] = np.where(
+                live, np.where(active, action, NO_ACTION), self.taken[:, row]
+            )
         self.av_command = np.where(av_active, AV_ACCELERATIONS[av_action], self.av_command)
         # the pedestrian's set_walking: a walk, or a walker who may not stop where it is
         stops = config["pedestrian_stops"]
@@ -208,9 +224,9 @@ class CrosswalkBatch:
             ped_active, np.where(self.ped_walking, self.walking_speed, 0.0), self.ped_speed
         )
         speeding = av_active & (self.av_speed > self._speed_limit)
-        self.steps += 1
+        self.steps += live
         time = self.steps * self.dt
-        moving = np.ones(self.num_envs, dtype=bool)  # not collided in this step's integration
+        moving = live.copy()  # not collided in this step's integration
         for _ in range(self._frames):
             self._integrate(moving)
             self._check_events(moving, time)
@@ -223,8 +239,13 @@ class CrosswalkBatch:
         ped_reward = (
             -config["pedestrian_step_penalty"] - config["pedestrian_collision_penalty"] * collision
         )
-        self.rewards[:, AV_ROW] = np.where(av_active, av_reward, 0.0)
-        self.rewards[:, PEDESTRIAN_ROW] = np.where(ped_active, ped_reward, 0.0)
+        for row, active, reward in (
+            (AV_ROW, av_active, av_reward),
+            (PEDESTRIAN_ROW, ped_active, ped_reward),
+        ):
+            self.rewards[:, row] = np.where(
+                live, np.where(active, reward, 0.0), self.rewards[:, row]
+            )
 
     def _integrate(self, moving: np.ndarray) -> None:
         """One integration step (highway-env's kinematic ``Vehicle.step`` with zero steering,

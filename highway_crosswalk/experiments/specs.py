@@ -25,7 +25,7 @@ from highway_crosswalk.envs.settings import (
 #: runs batched in one process) and SB3 (:mod:`highway_crosswalk.training.sb3`, one run each).
 TRAINERS = ("fleet", "sb3")
 #: Train options only the fleet trainer takes.
-FLEET_ONLY_OPTIONS = ("snapshot_every", "precision")
+FLEET_ONLY_OPTIONS = ("snapshot_every", "precision", "env_engine")
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,8 @@
 """A fleet's checkpoint: the whole state of a fleet in one file, to resume it exactly.
 
 The file (``torch.save`` of a dict) holds every member's networks, Adam moments and step
-counts, replay buffers, generators and counters, each run's environment mid-episode, the
+counts, replay buffers, generators and counters, each run's environment mid-episode (with
+the vector engine: each setting's batch of them), the
 training time so far, and a *fingerprint* of what the fleet was asked to train (its runs,
 their episodes, the hyperparameters, the evaluation episodes). A resumed fleet plays on
 exactly as the interrupted one would have: same logs, same weights, bit for bit; each run's
@@ -59,6 +60,7 @@ _CHECKPOINT_MODULES = (
     "highway_crosswalk.agents.exploration",
     "highway_crosswalk.common.rundir",
     "highway_crosswalk.envs.actions",
+    "highway_crosswalk.envs.batch_dynamics",
     "highway_crosswalk.envs.crosswalk_env",
     "highway_crosswalk.envs.geometry",
     "highway_crosswalk.envs.keyboard",
@@ -159,6 +161,7 @@ def fingerprint(trainer: FleetTrainer) -> dict[str, Any]:
             "turns": trainer.turns,
             "env_options": trainer.env_options,
             "eval_engine": trainer.eval_engine,
+            "env_engine": trainer.env_engine,
         }
     )
 
@@ -171,7 +174,7 @@ def _by_name(fingerprint: Mapping[str, Any]) -> dict[str, Any]:
     """``fingerprint`` with each run's directory reduced to its name (a fingerprint may name
     it by its whole path), its model selection the final models, its precision fp32, its
     slots None (all runs at once), its turns None (no turns), its env_options none and its
-    eval_engine 'reference' where it names none."""
+    engines 'reference' where it names none."""
     fingerprint = {
         "selection": _NO_SELECTION,
         "precision": "fp32",
@@ -179,6 +182,7 @@ def _by_name(fingerprint: Mapping[str, Any]) -> dict[str, Any]:
         "turns": None,
         "env_options": {},
         "eval_engine": "reference",
+        "env_engine": "reference",
         **fingerprint,
     }
     runs = fingerprint.get("runs")
@@ -224,6 +228,7 @@ def save_checkpoint(
         "fingerprint": fingerprint(trainer),
         "fleets": trainer.fleets,
         "runs": trainer.runs,
+        "batches": trainer.engine.batches,  # (the vector engine's; each run keeps its env)
         "seconds": float(seconds),
     }
     buffer = io.BytesIO()
@@ -299,6 +304,7 @@ def load_checkpoint(trainer: FleetTrainer, path: str | os.PathLike[str]) -> None
             "hyperparameters, or start afresh."
         )
     trainer.fleets = payload["fleets"]
+    trainer.engine.batches = payload.get("batches", {})
     for fleet in trainer.fleets.values():
         fleet.net.device = th.device(trainer.device)
     for state, saved in zip(trainer.runs, payload["runs"], strict=True):

@@ -81,6 +81,10 @@ class RunState:
     finished: bool = False
     """Its models saved and evaluated, its members freed for a pending run (a fleet with
     slots, :mod:`~highway_crosswalk.training.fleet.slots`, finishes each run as it ends)."""
+    engine_group: str = ""
+    """With the vector engine: the batch its episodes run in (its setting's)."""
+    engine_slot: int = -1
+    """With the vector engine: its slot in that batch."""
 
     @property
     def training(self) -> bool:

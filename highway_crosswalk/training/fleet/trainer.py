@@ -72,6 +72,7 @@ from highway_crosswalk.training.common import (
 from highway_crosswalk.training.fleet import checkpoint as fleet_checkpoint
 from highway_crosswalk.training.fleet import slots as fleet_slots
 from highway_crosswalk.training.fleet.checkpoint import CheckpointMismatch
+from highway_crosswalk.training.fleet.engines import ENV_ENGINES, joint_actions, make_engine
 from highway_crosswalk.training.fleet.finishing import finish_run
 from highway_crosswalk.training.fleet.learners import Learners, member_dqn
 from highway_crosswalk.training.fleet.networks import PRECISIONS
@@ -153,6 +154,10 @@ class FleetTrainer:
         (:func:`~highway_crosswalk.training.common.check_env_options`). Default None.
     :param eval_engine: the validations' and final evaluations' engine, as
         :func:`~highway_crosswalk.training.sb3.train`'s (default 'reference').
+    :param env_engine: what steps the runs' training episodes: 'reference' (default, a
+        highway-env env per run, as ``train``) or 'vector' (each setting's runs as one
+        batch, episode e of a run drawing the counter-based numbers of its env seed and e;
+        :mod:`~highway_crosswalk.training.fleet.engines`).
     :param hyperparams: :class:`CrosswalkDQN` arguments for every learner (fleet-wide).
     :raises ValueError: for a bad run, setting, device, slots or hyperparameter, or a run
         directory that already holds a run (without ``overwrite``).
@@ -182,12 +187,14 @@ class FleetTrainer:
         turns: int | None = None,
         env_options: Mapping[str, Any] | None = None,
         eval_engine: str = "reference",
+        env_engine: str = "reference",
         **hyperparams: Any,
     ) -> None:
         if not runs:
             raise ValueError("A fleet needs at least one run.")
         self.env_options = check_env_options(env_options)
         self.eval_engine = check_choice("eval_engine", eval_engine, ENGINES)
+        self.env_engine = check_choice("env_engine", env_engine, ENV_ENGINES)
         self.slots = fleet_slots.checked_slots(slots, len(runs))
         if device not in DEVICES and not str(device).startswith("cuda:"):
             raise ValueError(f"device must be one of {list(DEVICES)}; got {device!r}.")
@@ -278,6 +285,7 @@ class FleetTrainer:
         self.fleets: dict[str, Learners] = fleet_slots.build_stacks(
             self.runs, self.slots, self.device, self.precision
         )
+        self.engine = make_engine(self.env_engine, self.runs)
 
     def _learner(self, state: RunState, agent: str) -> tuple[Learners, int]:
         """The stack of ``state``'s learner ``agent`` and its index there."""
@@ -320,6 +328,7 @@ class FleetTrainer:
                     "device": self.device,
                     "members": members,
                     "precision": self.precision,
+                    "env_engine": self.env_engine,
                     **slots,
                 },
             )
@@ -337,23 +346,18 @@ class FleetTrainer:
 
     # ------------------------------------------------------------ the loop
 
-    def _start_episode(self, state: RunState) -> None:
-        env = state.env
-        env.reset(seed=state.seeds["env"] if state.done == 0 else None)
-        for agent in state.agents:
-            fleet, k = self._learner(state, agent)
-            state.obs[agent] = env.observe_agent(agent)
-            state.active[agent] = True
-            state.stats[agent] = {
-                "ret": 0.0,
-                "length": 0,
-                "epsilon": fleet.epsilon(k),
-            }
-            fleet.losses[k] = []
-        state.start_episode = False
+    def _start_episodes(self, states: list[RunState]) -> None:
+        for state, observations in zip(states, self.engine.start(states), strict=True):
+            for agent in state.agents:
+                fleet, k = self._learner(state, agent)
+                state.obs[agent] = observations[agent]
+                state.active[agent] = True
+                state.stats[agent] = {"ret": 0.0, "length": 0, "epsilon": fleet.epsilon(k)}
+                fleet.losses[k] = []
+            state.start_episode = False
 
     def _end_episode(self, state: RunState, truncated: bool) -> None:
-        env = state.env
+        collision, av_arrived, ped_arrived = self.engine.ended(state)
         for agent in state.agents:
             fleet, k = self._learner(state, agent)
             fleet.episode_num[k] += 1
@@ -363,8 +367,8 @@ class FleetTrainer:
                     episode=state.done,
                     ret=state.stats[agent]["ret"],
                     length=int(state.stats[agent]["length"]),
-                    collision=bool(env.collision),
-                    arrived=bool(env.av.arrived if agent == "av" else env.pedestrian.arrived),
+                    collision=collision,
+                    arrived=av_arrived if agent == "av" else ped_arrived,
                     timeout=bool(truncated),
                     epsilon=state.stats[agent]["epsilon"],
                     mean_loss=float(np.mean(losses)) if losses else None,
@@ -432,9 +436,9 @@ class FleetTrainer:
 
     def _joint_step(self) -> int:
         live = [s for s in self.runs if s.training and s.members]
-        for state in live:
-            if state.start_episode:
-                self._start_episode(state)
+        starting = [s for s in live if s.start_episode]
+        if starting:
+            self._start_episodes(starting)
         actions: dict[tuple[int, str], int] = {}
         for name, fleet in self.fleets.items():
             agent = fleet.agent
@@ -459,21 +463,17 @@ class FleetTrainer:
             for s in live
         ]
         ended = []
-        for i, state in enumerate(live):
-            both = state.env.config["controlled"] == "both"
-            if both:
-                joint: Any = (actions.get((i, "av"), 0), actions.get((i, "pedestrian"), 0))
-            else:
-                joint = actions.get((i, state.agents[0]), 0)
-            _, _, terminated, truncated, info = state.env.step(joint)
+        outcomes = self.engine.step(live, joint_actions(live, actions))
+        for i, (state, outcome) in enumerate(zip(live, outcomes, strict=True)):
+            terminated, truncated = outcome.terminated, outcome.truncated
             for agent in state.agents:
                 if not state.active[agent]:
                     continue
                 index = AGENT_INDEX[agent]
-                reward = float(info["agents_rewards"][index])
-                agent_terminal = bool(info["agents_terminated"][index])
-                agent_truncated = bool(truncated) and not agent_terminal
-                next_obs = state.env.observe_agent(agent)
+                reward = outcome.rewards[index]
+                agent_terminal = outcome.agents_terminated[index]
+                agent_truncated = truncated and not agent_terminal
+                next_obs = outcome.next_obs[agent]
                 transitions[state.stacks[agent]].append(
                     (
                         agent in learning[i],
@@ -492,7 +492,7 @@ class FleetTrainer:
                 if agent_terminal:
                     state.active[agent] = False
             if terminated or truncated:
-                ended.append((state, bool(truncated)))
+                ended.append((state, truncated))
         for name, rows in transitions.items():
             if not rows:
                 continue

@@ -1,0 +1,113 @@
+"""The fleet's vector engine (``env_engine="vector"``): each setting's runs stepped as one
+batch. On the same numbers it trains exactly as the reference engine (a highway-env env per
+run), also across a checkpoint, with slots, and whatever fleet a run is in."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch as th
+from fleet_helpers import TINY, assert_logs_match, read_log
+
+import highway_crosswalk.training.fleet.trainer as fleet_trainer
+from highway_crosswalk.agents import load_agent
+from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
+from highway_crosswalk.envs.random_streams import EpisodeStream, episode_keys
+from highway_crosswalk.training.fleet import FleetRun, FleetTrainer, train_fleet
+
+RUNS = (("f1", ("av",)), ("f2", ("av", "pedestrian")), ("f3", ("av",)))
+
+
+class StreamedEnv(CrosswalkEnv):
+    """The reference env drawing the vector engine's numbers: episode e after a reset with
+    seed s from :class:`EpisodeStream` (key of s and e)."""
+
+    def reset(self, *, seed: int | None = None, options: Any = None) -> Any:
+        if seed is not None:
+            self._stream = (seed, 0)
+        elif hasattr(self, "_stream"):
+            self._stream = (self._stream[0], self._stream[1] + 1)
+        else:  # highway-env's own reset in __init__
+            return super().reset(options=options)
+        keys = episode_keys(
+            np.array([self._stream[0]], dtype=np.uint64), np.array([self._stream[1]])
+        )
+        self._np_random = EpisodeStream(keys[0])
+        return super().reset(options=options)
+
+
+def _runs(root: Path) -> list[FleetRun]:
+    return [
+        FleetRun("1", 0.1, seed=0, out=root / "f1"),
+        FleetRun("2", 0.2, seed=1, out=root / "f2"),
+        FleetRun("1", 0.4, seed=2, out=root / "f3"),
+    ]
+
+
+def _assert_same_runs(ours: Path, theirs: Path, exact_weights: bool = True) -> None:
+    for run, agents in RUNS:
+        if not (ours / run).exists():
+            continue
+        for agent in agents:
+            assert_logs_match(read_log(ours / run / f"{agent}_log.csv"),
+                              read_log(theirs / run / f"{agent}_log.csv"))  # fmt: skip
+            if exact_weights:
+                a, b = (load_agent(d / run / f"{agent}.zip", agent) for d in (ours, theirs))
+                for x, y in zip(a.policy.parameters(), b.policy.parameters(), strict=True):
+                    assert th.equal(x, y)
+
+
+def test_vector_engine_trains_as_the_reference_engine_on_the_same_numbers(
+    tmp_path, monkeypatch
+) -> None:
+    options = dict(episodes=8, eval_episodes=0, progress=False, **TINY)
+    train_fleet(_runs(tmp_path / "vector"), env_engine="vector", **options)
+    real = fleet_trainer.make_training_env
+
+    def streamed(*args: Any) -> CrosswalkEnv:
+        return StreamedEnv(config=real(*args).config)
+
+    monkeypatch.setattr(fleet_trainer, "make_training_env", streamed)
+    train_fleet(_runs(tmp_path / "reference"), **options)
+    _assert_same_runs(tmp_path / "vector", tmp_path / "reference")
+    rows = read_log(tmp_path / "vector" / "f1" / "av_log.csv")
+    assert len(rows) == 9  # header and 8 episodes
+
+
+def test_a_run_trains_alike_in_any_vector_fleet_and_with_slots(tmp_path) -> None:
+    options = dict(episodes=6, eval_episodes=0, progress=False, env_engine="vector", **TINY)
+    train_fleet(_runs(tmp_path / "all"), **options)
+    train_fleet(_runs(tmp_path / "one")[2:], **options)  # f3 alone
+    train_fleet(_runs(tmp_path / "slots"), slots=1, **options)
+    _assert_same_runs(tmp_path / "one", tmp_path / "all")
+    _assert_same_runs(tmp_path / "slots", tmp_path / "all")
+
+
+def test_a_vector_fleet_resumes_exactly_and_only_as_a_vector_fleet(tmp_path) -> None:
+    options = dict(episodes=6, eval_episodes=0, progress=False, env_engine="vector", **TINY)
+    train_fleet(_runs(tmp_path / "whole"), **options)
+    checkpoint = tmp_path / "fleet.ckpt"
+    cut = FleetTrainer(_runs(tmp_path / "cut"), checkpoint=checkpoint, **options)
+    cut.open_runs()
+    while sum(s.done for s in cut.runs) < 7:
+        cut.step()
+    for _ in range(5):  # mid-episode
+        cut.step()
+    assert any(not s.start_episode for s in cut.runs)
+    cut.save_checkpoint(checkpoint)
+    cut._close_logs()
+    reference = {**options, "env_engine": "reference"}
+    with pytest.raises(ValueError, match="different fleet.*env_engine"):
+        FleetTrainer(
+            _runs(tmp_path / "cut"), checkpoint=checkpoint, resume=True, **reference
+        ).train()
+    FleetTrainer(_runs(tmp_path / "cut"), checkpoint=checkpoint, resume=True, **options).train()
+    _assert_same_runs(tmp_path / "cut", tmp_path / "whole")
+
+
+def test_an_unknown_env_engine_is_refused(tmp_path) -> None:
+    with pytest.raises(ValueError, match="env_engine"):
+        FleetTrainer(_runs(tmp_path), env_engine="fast", progress=False)
