@@ -111,3 +111,23 @@ def test_a_vector_fleet_resumes_exactly_and_only_as_a_vector_fleet(tmp_path) -> 
 def test_an_unknown_env_engine_is_refused(tmp_path) -> None:
     with pytest.raises(ValueError, match="env_engine"):
         FleetTrainer(_runs(tmp_path), env_engine="fast", progress=False)
+
+
+def test_a_sweep_trains_its_fleets_on_the_vector_engine_when_asked(tmp_path) -> None:
+    import json
+
+    from highway_crosswalk.cli.main import build_parser
+    from highway_crosswalk.experiments.specs import make_specs
+    from highway_crosswalk.experiments.sweep import run_sweep
+
+    options = {**TINY, "env_engine": "vector"}
+    specs = make_specs(["1", "2"], [0.1], [0], episodes=3, eval_episodes=20, train_options=options)
+    outcome = run_sweep(specs, tmp_path, workers=1, progress=False)
+    assert outcome.failed == [] and len(outcome.executed) == 2
+    for spec in specs:
+        config = json.loads((tmp_path / "runs" / spec.run_id / "config.json").read_text())
+        assert config["fleet"]["env_engine"] == "vector"
+    with pytest.raises(ValueError, match="need the fleet trainer"):
+        make_specs(["1"], [0.1], [0], trainer="sb3", train_options={"env_engine": "vector"})
+    args = build_parser().parse_args(["sweep", "--env-engine", "vector", "--out", "x"])
+    assert args.env_engine == "vector"
