@@ -13,14 +13,20 @@ but float rounding of the batched products differs by about 1e-7, and over thous
 updates that is enough to send a run of the same seed down another path: the comparison is
 statistical, seed set against seed set.
 
+``--compare`` picks the two arms: ``trainer`` (default: fleet against SB3, as above),
+``precision`` (fleets in fp32 against fleets in bf16: does bf16 learn as well?) or
+``env-engine`` (fleets on the reference env engine against the vector one). Both arms train
+the same runs; only that one option differs.
+
 Usage::
 
     .venv/bin/python benchmarks/fleet_statistics.py --out sweeps/fleet-vs-sb3 [--seeds 4]
         [--episodes 3000] [--eval-episodes 10000] [--workers 2]
+        [--compare trainer|precision|env-engine] [--eval-engine reference|vector]
 
-The runs go to OUT/fleet and OUT/sb3 (two ordinary sweep directories: ``plot``, ``report`` and
-``analyse`` read them); the comparison is printed, written to OUT/comparison.json, and its last
-line is that JSON object.
+The runs go to OUT/<arm> for each arm (OUT/fleet and OUT/sb3 by default; two ordinary sweep
+directories: ``plot``, ``report`` and ``analyse`` read them); the comparison is printed,
+written to OUT/comparison.json, and its last line is that JSON object.
 """
 
 from __future__ import annotations
@@ -36,18 +42,27 @@ from highway_crosswalk.experiments.specs import make_specs
 from highway_crosswalk.experiments.sweep import run_sweep
 
 TRAINER_NAMES = ("fleet", "sb3")
+#: The two arms of each comparison: name -> (trainer, train options).
+ARMS: dict[str, dict[str, tuple[str, dict[str, Any]]]] = {
+    "trainer": {"fleet": ("fleet", {}), "sb3": ("sb3", {})},
+    "precision": {"fp32": ("fleet", {}), "bf16": ("fleet", {"precision": "bf16"})},
+    "env-engine": {"reference": ("fleet", {}), "vector": ("fleet", {"env_engine": "vector"})},
+}
 
 
 def compare(
-    records: dict[str, list[dict[str, Any]]], ped_noises: list[float]
+    records: dict[str, list[dict[str, Any]]],
+    ped_noises: list[float],
+    arms: tuple[str, str] = TRAINER_NAMES,
 ) -> list[dict[str, Any]]:
-    """One row per (alpha_ped, metric): each trainer's seed values, median and range, and whether
-    each median lies in the other trainer's range."""
+    """One row per (alpha_ped, metric): each arm's seed values, median and range, and whether
+    each median lies in the other arm's range (``<a>_median_in_<b>_range``)."""
+    first, second = arms
     rows = []
     for noise in ped_noises:
         for metric in METRICS:
             row: dict[str, Any] = {"ped_noise": noise, "metric": metric}
-            for name in TRAINER_NAMES:
+            for name in arms:
                 values = [
                     r["metrics"][metric]
                     for r in records[name]
@@ -61,10 +76,10 @@ def compare(
                     "min": min(values, default=None),
                     "max": max(values, default=None),
                 }
-            fleet, sb3 = row["fleet"], row["sb3"]
-            if fleet["values"] and sb3["values"]:
-                row["fleet_median_in_sb3_range"] = sb3["min"] <= fleet["median"] <= sb3["max"]
-                row["sb3_median_in_fleet_range"] = fleet["min"] <= sb3["median"] <= fleet["max"]
+            a, b = row[first], row[second]
+            if a["values"] and b["values"]:
+                row[f"{first}_median_in_{second}_range"] = b["min"] <= a["median"] <= b["max"]
+                row[f"{second}_median_in_{first}_range"] = a["min"] <= b["median"] <= a["max"]
             rows.append(row)
     return rows
 
@@ -90,51 +105,69 @@ def main() -> None:
     parser.add_argument(
         "--workers", type=int, default=None, help="sweep workers (default: the cores)"
     )
+    parser.add_argument(
+        "--compare", choices=sorted(ARMS), default="trainer", help="the two arms (default trainer)"
+    )
+    parser.add_argument(
+        "--eval-engine",
+        choices=("reference", "vector"),
+        default="reference",
+        help="the runs' evaluation engine (default reference)",
+    )
     args = parser.parse_args()
     out = Path(args.out)
+    arms = ARMS[args.compare]
+    names = tuple(arms)
+    assert len(names) == 2
     records = {}
-    for name in TRAINER_NAMES:
+    for name, (trainer, options) in arms.items():
+        engine = {} if args.eval_engine == "reference" else {"eval_engine": args.eval_engine}
         specs = make_specs(
             ["1"],
             args.ped_noise,
             args.seeds,
             episodes=args.episodes,
             eval_episodes=args.eval_episodes,
-            trainer=name,
+            trainer=trainer,
+            train_options={**options, **engine},
         )
         outcome = run_sweep(specs, out / name, workers=args.workers)
         if outcome.failed:
             raise SystemExit(f"{name} runs failed: {outcome.failed} (see their run.log)")
         records[name] = outcome.records
-    rows = compare(records, args.ped_noise)
+    rows = compare(records, args.ped_noise, (names[0], names[1]))
     print(
         f"setting 1, {args.seeds} seeds x {args.episodes} episodes, "
         f"{args.eval_episodes} evaluation episodes each"
     )
     print(
         f"{'alpha_ped':>9} {'metric':<18} "
-        f"{'fleet median [min, max]':<30} {'sb3 median [min, max]':<30} within"
+        f"{names[0] + ' median [min, max]':<30} {names[1] + ' median [min, max]':<30} within"
+    )
+    within_keys = (
+        f"{names[0]}_median_in_{names[1]}_range",
+        f"{names[1]}_median_in_{names[0]}_range",
     )
     for row in rows:
         cells = []
-        for name in TRAINER_NAMES:
+        for name in names:
             s = row[name]
             cells.append(
                 f"{s['median']:.4g} [{s['min']:.4g}, {s['max']:.4g}]" if s["values"] else "-"
             )
-        within = row.get("fleet_median_in_sb3_range") and row.get("sb3_median_in_fleet_range")
+        within = row.get(within_keys[0]) and row.get(within_keys[1])
         print(
             f"{row['ped_noise']:>9} {row['metric']:<18} "
             f"{cells[0]:<30} {cells[1]:<30} {'yes' if within else 'no'}"
         )
     summary = {
+        "compare": args.compare,
+        "arms": list(names),
         "seeds": args.seeds,
         "episodes": args.episodes,
         "eval_episodes": args.eval_episodes,
         "all_within": all(
-            r.get("fleet_median_in_sb3_range") and r.get("sb3_median_in_fleet_range")
-            for r in rows
-            if "fleet_median_in_sb3_range" in r
+            r.get(within_keys[0]) and r.get(within_keys[1]) for r in rows if within_keys[0] in r
         ),
         "rows": rows,
     }
