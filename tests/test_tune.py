@@ -124,6 +124,19 @@ def test_tune_config_is_checked() -> None:
         TuneConfig(episodes=0)
     with pytest.raises(ValueError, match="select"):
         TuneConfig(select="median")
+    with pytest.raises(ValueError, match="eval_engine"):
+        TuneConfig(eval_engine="fast")
+    with pytest.raises(ValueError, match="env_engine"):
+        TuneConfig(env_engine="fast")
+
+
+def test_a_tune_on_the_vector_engines_trains_and_validates_on_them(tmp_path: Path) -> None:
+    out = tmp_path / "tune"
+    argv = ["tune", "--out", str(out), "--trials", "1", "--batch", "1", *TINY]
+    assert main([*argv, "--eval-engine", "vector", "--env-engine", "vector"]) == 0
+    (config_path,) = out.rglob("config.json")
+    config = json.loads(config_path.read_text())
+    assert config["eval_engine"] == "vector" and config["fleet"]["env_engine"] == "vector"
 
 
 # ----------------------------------------------------------------- studies

@@ -205,6 +205,18 @@ def eval_engine_options(args: argparse.Namespace) -> dict[str, Any]:
     return {} if args.eval_engine == "reference" else {"eval_engine": args.eval_engine}
 
 
+def add_env_engine(parser: argparse.ArgumentParser) -> None:
+    """``--env-engine reference|vector``: what steps a fleet's training episodes."""
+    parser.add_argument(
+        "--env-engine",
+        choices=["reference", "vector"],
+        default="reference",
+        help="with the fleet trainer: what steps the training episodes, 'reference' (default, "
+        "a highway-env env per run) or 'vector' (each setting's runs as one batched vector "
+        "env: faster; other random numbers)",
+    )
+
+
 def selection_options(args: argparse.Namespace) -> dict[str, Any]:
     """The trainer's keyword arguments for :func:`add_selection`'s options (none for final)."""
     if args.select == "final":

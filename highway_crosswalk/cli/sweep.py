@@ -9,6 +9,7 @@ import sys
 from highway_crosswalk.agents.hyperparams import check_hyperparams
 from highway_crosswalk.cli.common import (
     add_av_noise,
+    add_env_engine,
     add_env_options,
     add_eval_engine,
     add_precision,
@@ -147,14 +148,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     add_env_options(parser)
     add_precision(parser)
     add_eval_engine(parser)
-    parser.add_argument(
-        "--env-engine",
-        choices=["reference", "vector"],
-        default="reference",
-        help="with the fleet trainer: what steps the training episodes, 'reference' (default, "
-        "a highway-env env per run) or 'vector' (each setting's runs as one batched vector "
-        "env: faster; other random numbers)",
-    )
+    add_env_engine(parser)
     add_hyperparameters(parser)
     parser.set_defaults(func=run)
 

@@ -10,6 +10,8 @@ from pathlib import Path
 from highway_crosswalk.cli.common import (
     UsageError,
     add_av_noise,
+    add_env_engine,
+    add_eval_engine,
     add_precision,
     input_errors,
     non_negative_float,
@@ -108,6 +110,8 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         "(its best validation) (default: %(default)s)",
     )
     add_precision(parser)
+    add_eval_engine(parser)
+    add_env_engine(parser)
     parser.add_argument(
         "--space",
         metavar="FILE",
@@ -232,6 +236,8 @@ def run(args: argparse.Namespace) -> int:
             validation_episodes=args.validation_episodes,
             select=args.select,
             precision=args.precision,
+            eval_engine=args.eval_engine,
+            env_engine=args.env_engine,
             space=space,
         )
         try:

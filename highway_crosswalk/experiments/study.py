@@ -48,6 +48,10 @@ class TuneConfig:
         (:class:`~highway_crosswalk.training.fleet.FleetTrainer`'s ``select``).
     :param precision: the fleets' update products, 'fp32' (default) or 'bf16'
         (:class:`~highway_crosswalk.training.fleet.FleetTrainer`'s ``precision``).
+    :param eval_engine: the validations' and final evaluations' engine, 'reference' (default)
+        or 'vector' (:class:`~highway_crosswalk.training.fleet.FleetTrainer`'s).
+    :param env_engine: what steps the training episodes, 'reference' (default) or 'vector'
+        (:class:`~highway_crosswalk.training.fleet.FleetTrainer`'s).
     :param space: the search space in its JSON form
         (:func:`~highway_crosswalk.experiments.search_space.parse_space`; default
         :data:`~highway_crosswalk.experiments.search_space.DEFAULT_SPACE`).
@@ -64,6 +68,8 @@ class TuneConfig:
     validation_episodes: int = defaults.VALIDATION_EPISODES
     select: str = "final"
     precision: str = "fp32"
+    eval_engine: str = "reference"
+    env_engine: str = "reference"
     space: Mapping[str, Any] = field(default_factory=lambda: space_json(DEFAULT_SPACE, {}))
 
     def __post_init__(self) -> None:
@@ -83,6 +89,8 @@ class TuneConfig:
             set_(self, name, check_positive_int(name, getattr(self, name)))
         check_choice("select", self.select, ("final", "best"))
         check_choice("precision", self.precision, ("fp32", "bf16"))
+        check_choice("eval_engine", self.eval_engine, ("reference", "vector"))
+        check_choice("env_engine", self.env_engine, ("reference", "vector"))
         parse_space(self.space)
 
     def distributions(self) -> tuple[dict[str, optuna.distributions.BaseDistribution], dict]:

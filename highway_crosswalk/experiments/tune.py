@@ -264,6 +264,8 @@ class _Batch:
                 validate_every=self.config.validate_every,
                 validation_episodes=self.config.validation_episodes,
                 precision=self.config.precision,
+                eval_engine=self.config.eval_engine,
+                env_engine=self.config.env_engine,
                 on_validation=self.on_validation,
             )
 
