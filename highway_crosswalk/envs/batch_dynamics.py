@@ -62,17 +62,22 @@ class CrosswalkBatch:
         self._scale = np.asarray(config["observation_scale"], dtype=np.float64)
         self.alphas = np.empty((2, num_envs))
         """The observation noise of each agent (rows AV, pedestrian) in each episode: the
-        configuration's ``av_noise`` and ``pedestrian_noise`` unless set per episode."""
-        self.alphas[AV_ROW], self.alphas[PEDESTRIAN_ROW] = (
-            config["av_noise"],
-            config["pedestrian_noise"],
-        )
+        configuration's ``av_noise`` and ``pedestrian_noise``, or :meth:`set_noise`'s."""
+        self.set_noise(slice(None), config["av_noise"], config["pedestrian_noise"])
         self._widths = np.asarray(config["street_widths"], dtype=np.float64)
         self._right = np.asarray([side == "right" for side in config["sides"]])
         self._walking_speeds = np.asarray(config["walking_speeds"], dtype=np.float64)
         self._hit_x = AutonomousVehicle.LENGTH / 2 + config["collision_margin"]
         self._hit_y = AutonomousVehicle.WIDTH / 2 + config["collision_margin"]
         self._allocate()
+
+    def set_noise(self, slots: np.ndarray | slice | int, av_noise: float, ped_noise: float) -> None:
+        """Set the noise levels alpha_AV and alpha_ped of the episodes ``slots``."""
+        self.alphas[AV_ROW, slots], self.alphas[PEDESTRIAN_ROW, slots] = av_noise, ped_noise
+        self._noisy = (
+            bool(np.any(self.alphas[AV_ROW] > 0.0)),
+            bool(np.any(self.alphas[PEDESTRIAN_ROW] > 0.0)),
+        )
 
     def _allocate(self) -> None:
         n = self.num_envs
@@ -183,10 +188,11 @@ class CrosswalkBatch:
         observed = np.empty((2, *state.shape))
         observed[:] = state
         for agent in (AV_ROW, PEDESTRIAN_ROW):
-            alphas = self.alphas[agent, slots]
-            if np.any(alphas > 0.0):  # with alpha 0 the factor is exactly 1: no draws needed
+            if self._noisy[agent]:  # with alpha 0 the factor is exactly 1: no draws needed
                 noise = self.standard_normals(self.keys[slots], self.steps[slots], agent)
-                observed[agent, :, :NOISY_COMPONENTS] *= 1.0 + noise * alphas[:, None]
+                observed[agent, :, :NOISY_COMPONENTS] *= (
+                    1.0 + noise * self.alphas[agent, slots, None]
+                )
         if self.config["normalize_observation"]:
             observed /= self._scale
         self.obs[:, slots] = observed
@@ -296,4 +302,5 @@ class CrosswalkBatch:
             self.ped_ttg = np.where(ped_arrives, time, self.ped_ttg)
 
     def agents_terminated(self) -> np.ndarray:
+        """Whether each agent's episode is over (N, 2): a collision, or its arrival."""
         return np.stack([self.collision | self.av_arrived, self.collision | self.ped_arrived], 1)

@@ -110,8 +110,7 @@ class VectorEngine:
             batch = CrosswalkBatch(len(members), config)
             for slot, state in enumerate(members):
                 state.engine_group, state.engine_slot = name, slot
-                batch.alphas[AV_ROW, slot] = float(state.run.av_noise)
-                batch.alphas[PEDESTRIAN_ROW, slot] = float(state.run.ped_noise)
+                batch.set_noise(slot, float(state.run.av_noise), float(state.run.ped_noise))
             self.batches[name] = batch
             if config["controlled"] == "av":  # setting 1: the rule pedestrian
                 self._rules[name] = make_rule("pedestrian", config["pedestrian_policy"], config)
