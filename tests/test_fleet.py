@@ -1199,7 +1199,11 @@ def test_checkpoint_of_another_fleet_is_refused(tmp_path) -> None:
         )
 
 
-def test_bf16_fleet_trains_and_its_checkpoint_resumes_only_in_bf16(tmp_path) -> None:
+def test_bf16_fleet_trains_and_its_checkpoint_resumes_only_in_bf16(tmp_path, monkeypatch) -> None:
+    import highway_crosswalk.training.fleet.numerics as numerics
+
+    # as on a CPU with bfloat16 units (torch emulates them elsewhere, slower: the same numbers)
+    monkeypatch.setattr(numerics, "has_bf16_units", lambda device: True)
     checkpoint = tmp_path / "fleet.ckpt"
     options = dict(episodes=6, eval_episodes=0, progress=False, checkpoint=checkpoint, **TINY)
     trainer = FleetTrainer(_fleet_runs(tmp_path), precision="bf16", **options)

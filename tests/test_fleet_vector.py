@@ -131,3 +131,28 @@ def test_a_sweep_trains_its_fleets_on_the_vector_engine_when_asked(tmp_path) -> 
         make_specs(["1"], [0.1], [0], trainer="sb3", train_options={"env_engine": "vector"})
     args = build_parser().parse_args(["sweep", "--env-engine", "vector", "--out", "x"])
     assert args.env_engine == "vector"
+
+
+def test_bf16_falls_back_to_fp32_with_a_notice_without_bfloat16_units(
+    tmp_path, monkeypatch, caplog
+) -> None:
+    import highway_crosswalk.training.fleet.numerics as numerics
+
+    monkeypatch.setattr(numerics, "has_bf16_units", lambda device: False)
+    with caplog.at_level("WARNING"):
+        trainer = FleetTrainer(_runs(tmp_path), precision="bf16", progress=False, **TINY)
+    assert trainer.precision == "fp32"
+    assert {fleet.net.precision for fleet in trainer.fleets.values()} == {"fp32"}
+    assert "no bfloat16 units" in caplog.text
+    monkeypatch.setattr(numerics, "has_bf16_units", lambda device: True)
+    assert FleetTrainer(_runs(tmp_path), precision="bf16", progress=False).precision == "bf16"
+
+
+def test_this_cpu_reports_its_bfloat16_units_as_its_flags_say() -> None:
+    from highway_crosswalk.training.fleet.numerics import BF16_CPU_FLAGS, has_bf16_units
+
+    try:
+        cpuinfo = Path("/proc/cpuinfo").read_text(encoding="utf-8")
+    except OSError:
+        pytest.skip("no /proc/cpuinfo")
+    assert has_bf16_units("cpu") == any(f" {flag}" in cpuinfo for flag in BF16_CPU_FLAGS)

@@ -1,13 +1,46 @@
-"""Float-level helpers of the fleet: subnormal flushing, and the grouping of members by value
-that keeps per-member arithmetic bit for bit that of a member alone."""
+"""Float-level helpers of the fleet: subnormal flushing, whether the device has bfloat16
+units, and the grouping of members by value that keeps per-member arithmetic bit for bit that
+of a member alone."""
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Iterator
 from contextlib import contextmanager
 
 import numpy as np
 import torch as th
+
+logger = logging.getLogger(__name__)
+
+
+#: The x86 CPU flags (Linux ``/proc/cpuinfo``) of bfloat16 matrix or vector units.
+BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
+
+
+def has_bf16_units(device: str) -> bool:
+    """Whether ``device`` computes bfloat16 products in hardware: a CUDA device that torch
+    says supports bfloat16, or a CPU with AMX-BF16 or AVX512-BF16 units (read from
+    /proc/cpuinfo; elsewhere, whether oneDNN takes bfloat16 on this CPU). Without them torch
+    still runs bfloat16, emulated and slower than float32."""
+    if str(device).startswith("cuda"):
+        return bool(th.cuda.is_available() and th.cuda.is_bf16_supported())
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as handle:
+            flags = {word for line in handle if line.startswith("flags") for word in line.split()}
+    except OSError:
+        return bool(th.ops.mkldnn._is_mkldnn_bf16_supported())
+    return any(flag in flags for flag in BF16_CPU_FLAGS)
+
+
+def resolved_precision(precision: str, device: str) -> str:
+    """The precision a fleet asked for ``precision`` runs in on ``device``: 'bf16' falls back
+    to 'fp32', with a one-line notice, where the device has no bfloat16 units
+    (:func:`has_bf16_units`), since emulated bfloat16 is slower than float32."""
+    if precision == "bf16" and not has_bf16_units(device):
+        logger.warning("no bfloat16 units on %s: the fleet runs in fp32", device)
+        return "fp32"
+    return precision
 
 
 def _flushes_denormals() -> bool:

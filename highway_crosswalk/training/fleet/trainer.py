@@ -76,7 +76,7 @@ from highway_crosswalk.training.fleet.engines import ENV_ENGINES, joint_actions,
 from highway_crosswalk.training.fleet.finishing import finish_run
 from highway_crosswalk.training.fleet.learners import Learners, member_dqn
 from highway_crosswalk.training.fleet.networks import PRECISIONS
-from highway_crosswalk.training.fleet.numerics import flushed_denormals
+from highway_crosswalk.training.fleet.numerics import flushed_denormals, resolved_precision
 from highway_crosswalk.training.fleet.runs import FleetRun, RunState, checked_hyper, checked_run
 
 #: Devices the fleet runs on.
@@ -131,8 +131,8 @@ class FleetTrainer:
     :param validation_episodes: episodes of each validation (default 500).
     :param precision: 'fp32' (default) or 'bf16': the update's matrix products in bfloat16,
         weights, gradients, Adam and the loss in float32
-        (:class:`~highway_crosswalk.training.fleet.networks.StackedDQN`); bf16 results are
-        not bit for bit those of a run alone.
+        (:class:`~highway_crosswalk.training.fleet.networks.StackedDQN`); fp32, with a notice,
+        on a device without bfloat16 units; bf16 is not bit for bit a run alone.
     :param on_validation: called after each validation as ``on_validation(run, episodes,
         metrics)`` (the run's index in ``runs``, its episodes so far, the validation's
         ``EvaluationResult.to_dict()``), e.g. to report a trial's intermediate value; it may
@@ -152,8 +152,7 @@ class FleetTrainer:
         final evaluation, e.g. ``{"pedestrian_stops": "sidewalk"}``; as
         :func:`~highway_crosswalk.training.sb3.train`'s ``env_options``
         (:func:`~highway_crosswalk.training.common.check_env_options`). Default None.
-    :param eval_engine: the validations' and final evaluations' engine, as
-        :func:`~highway_crosswalk.training.sb3.train`'s (default 'reference').
+    :param eval_engine: validations' and evaluations' engine, as ``train``'s (default 'reference').
     :param env_engine: what steps the runs' training episodes: 'reference' (default, a
         highway-env env per run, as ``train``) or 'vector' (each setting's runs as one
         batch, episode e of a run drawing the counter-based numbers of its env seed and e;
@@ -239,7 +238,8 @@ class FleetTrainer:
         )
         self.validation_episodes = check_positive_int("validation_episodes", validation_episodes)
         self.on_validation = on_validation
-        self.precision = check_choice("precision", precision, PRECISIONS)
+        precision = check_choice("precision", precision, PRECISIONS)
+        self.precision = resolved_precision(precision, self.device)  # (bf16 needs its units)
         self.overwrite = overwrite
         if torch_threads is not None:
             th.set_num_threads(int(torch_threads))
