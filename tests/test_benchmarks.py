@@ -131,3 +131,20 @@ def test_fleet_arithmetic_compares_the_precisions_in_one_run() -> None:
         result["update_ms"] / result["bf16_update_ms"]
     )
     assert result["bf16_products_ms"] > 0
+
+
+def test_vector_env_speed_json_line_holds_the_ratio() -> None:
+    result = _last_json(
+        [str(BENCHMARKS / "vector_env_speed.py"), "--num-envs", "16", "--seconds", "0.2", "--json"]
+    )
+    assert result["num_envs"] == 16 and result["vector_steps"] % 16 == 0
+    expected = result["vector_steps_per_s"] / result["reference_steps_per_s"]
+    assert result["ratio"] == pytest.approx(expected, rel=0.01, abs=0.1)
+
+
+def test_fleet_breakdown_times_the_vector_engine_environments() -> None:
+    result = _last_json(
+        [str(BENCHMARKS / "fleet_breakdown.py"), "--members", "3", "--steps", "20", "--warmup",
+         "40", "--env-engine", "vector"]
+    )  # fmt: skip
+    assert result["env_engine"] == "vector" and result["ms_per_joint_step"]["envs"] > 0
