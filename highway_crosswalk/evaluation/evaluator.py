@@ -6,7 +6,9 @@ step it gathers each running episode's AV and pedestrian observations and asks e
 policy for the actions of the whole batch in one ``predict`` call (one forward pass per step
 for a trained model). Each episode ``i`` is reset with its own seed derived from ``(seed, i)``
 (:func:`episode_seed`), so the numbers depend on ``seed`` and the policies only, never on the
-batch size or the order in which episodes finish.
+batch size or the order in which episodes finish. With ``engine="vector"`` the batch is one
+:class:`~highway_crosswalk.envs.vector_env.CrosswalkVectorEnv` instead, each episode's
+counter-based numbers keyed by the same episode seed: the same independence, other numbers.
 """
 
 from __future__ import annotations
