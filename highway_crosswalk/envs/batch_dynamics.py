@@ -22,7 +22,7 @@ from highway_crosswalk.envs.random_streams import (
     AGENT_DRAWS,
     START_DRAWS,
     STEP_DRAWS,
-    standard_normals,
+    standard_normal_rows,
     uniforms,
 )
 from highway_crosswalk.envs.road_users import AutonomousVehicle
@@ -152,6 +152,10 @@ class CrosswalkBatch:
 
     def true_state(self, slots: np.ndarray | slice) -> np.ndarray:
         """The noise-free state vectors s of ``slots`` (see :class:`Obs`), shape (n, 10)."""
+        return self._state_rows(slots).T
+
+    def _state_rows(self, slots: np.ndarray | slice) -> np.ndarray:
+        """:meth:`true_state` component by component: shape (10, n), C-contiguous."""
         av_x, av_speed = self.av_x[slots], self.av_speed[slots]
         ttc_max = self.config["ttc_max"]
         distance = CROSSING_X - av_x
@@ -159,7 +163,6 @@ class CrosswalkBatch:
         ttc = np.divide(distance, av_speed, out=np.zeros_like(distance), where=moving)
         np.clip(ttc, -ttc_max, ttc_max, out=ttc)
         standing = np.sign(distance) * ttc_max  # +-ttc_max before / after the line, 0 on it
-        # built component by component as rows (contiguous writes), returned transposed
         state = np.empty((OBSERVATION_SIZE, len(av_x)))
         state[Obs.TTC] = np.where(moving, ttc, standing)
         state[Obs.PEDESTRIAN_SPEED] = self.ped_speed[slots]
@@ -172,30 +175,29 @@ class CrosswalkBatch:
         np.maximum(remaining, 0.0, out=state[Obs.PDTC])
         state[Obs.STREET_WIDTH] = self.width[slots]
         state[Obs.SIDE] = self.direction[slots] < 0.0
-        return state.T
+        return state
 
     def standard_normals(self, keys: np.ndarray, steps: np.ndarray, agent: int) -> np.ndarray:
-        """The noise draws n (9 per environment) of ``agent`` (0: AV, 1: pedestrian) at step
-        ``steps`` of the episodes ``keys``."""
+        """The noise draws n of ``agent`` (0: AV, 1: pedestrian) at step ``steps`` of the
+        episodes ``keys``: shape (9, n), component by component."""
         first = START_DRAWS + steps.astype(np.uint64) * STEP_DRAWS + agent * AGENT_DRAWS
-        return standard_normals(keys, first, 2 * AGENT_DRAWS)[:, :NOISY_COMPONENTS]
+        return standard_normal_rows(keys, first, 2 * AGENT_DRAWS)[:NOISY_COMPONENTS]
 
     def observe(self, slots: np.ndarray | slice) -> None:
         """Both agents' observations z = (1 + n) s of the current state of ``slots``, noised
-        and scaled as the reference env's (``_observe_all``)."""
-        state = self.true_state(slots)
-        self.state[slots] = state
-        observed = np.empty((2, *state.shape))
-        observed[:] = state
+        and scaled as the reference env's (``_observe_all``), element by element the same
+        products; built component by component, stored (2, n, 10)."""
+        rows = self._state_rows(slots)
+        self.state[slots] = rows.T
+        observed = np.empty((2, *rows.shape))
+        observed[:] = rows
         for agent in (AV_ROW, PEDESTRIAN_ROW):
             if self._noisy[agent]:  # with alpha 0 the factor is exactly 1: no draws needed
                 noise = self.standard_normals(self.keys[slots], self.steps[slots], agent)
-                observed[agent, :, :NOISY_COMPONENTS] *= (
-                    1.0 + noise * self.alphas[agent, slots, None]
-                )
+                observed[agent, :NOISY_COMPONENTS] *= 1.0 + noise * self.alphas[agent, slots]
         if self.config["normalize_observation"]:
-            observed /= self._scale
-        self.obs[:, slots] = observed
+            observed /= self._scale[:, None]
+        self.obs[:, slots] = observed.transpose(0, 2, 1)
 
     def advance(
         self, av_action: np.ndarray, ped_action: np.ndarray, live: np.ndarray | None = None
@@ -205,14 +207,17 @@ class CrosswalkBatch:
         the rewards (the reference env's ``step``, term by term). The others stay as they are.
         """
         config = self.config
-        live = np.ones(self.num_envs, dtype=bool) if live is None else live
-        av_active, ped_active = ~self.av_arrived & live, ~self.ped_arrived & live
+        av_active, ped_active = ~self.av_arrived, ~self.ped_arrived
+        if live is not None:
+            av_active &= live
+            ped_active &= live
         for row, active, action in (
             (AV_ROW, av_active, av_action),
             (PEDESTRIAN_ROW, ped_active, ped_action),
         ):
-            self.taken[:, row] = np.where(
-                live, np.where(active, action, NO_ACTION), self.taken[:, row]
+            taken = np.where(active, action, NO_ACTION)
+            self.taken[:, row] = (
+                taken if live is None else np.where(live, taken, self.taken[:, row])
             )
         self.av_command = np.where(av_active, AV_ACCELERATIONS[av_action], self.av_command)
         # the pedestrian's set_walking: a walk, or a walker who may not stop where it is
@@ -230,9 +235,10 @@ class CrosswalkBatch:
             ped_active, np.where(self.ped_walking, self.walking_speed, 0.0), self.ped_speed
         )
         speeding = av_active & (self.av_speed > self._speed_limit)
-        self.steps += live
+        self.steps += 1 if live is None else live
         time = self.steps * self.dt
-        moving = live.copy()  # not collided in this step's integration
+        # not collided in this step's integration
+        moving = np.ones(self.num_envs, dtype=bool) if live is None else live.copy()
         for _ in range(self._frames):
             self._integrate(moving)
             self._check_events(moving, time)
@@ -249,8 +255,9 @@ class CrosswalkBatch:
             (AV_ROW, av_active, av_reward),
             (PEDESTRIAN_ROW, ped_active, ped_reward),
         ):
-            self.rewards[:, row] = np.where(
-                live, np.where(active, reward, 0.0), self.rewards[:, row]
+            rewards = np.where(active, reward, 0.0)
+            self.rewards[:, row] = (
+                rewards if live is None else np.where(live, rewards, self.rewards[:, row])
             )
 
     def _integrate(self, moving: np.ndarray) -> None:

@@ -90,22 +90,28 @@ def standard_normals(keys: np.ndarray, first: np.ndarray, count: int) -> np.ndar
 
     :returns: an array of shape (len(keys), count).
     """
+    return standard_normal_rows(keys, first, count).T
+
+
+def standard_normal_rows(keys: np.ndarray, first: np.ndarray, count: int) -> np.ndarray:
+    """:func:`standard_normals`, transposed: shape (count, len(keys)), C-contiguous (number
+    j of every key in row j, the layout the vector env's observations are built in)."""
     if count % 2:
         raise ValueError(f"standard_normals takes an even count (Box-Muller pairs); got {count}.")
     keys = np.asarray(keys, dtype=np.uint64)
     first = np.asarray(first, dtype=np.uint64)
-    index = first[:, None] + np.arange(1, count // 2 + 1, dtype=np.uint64)[None, :]
+    index = first[None, :] + np.arange(1, count // 2 + 1, dtype=np.uint64)[:, None]
     with np.errstate(over="ignore"):
-        z = keys[:, None] + index * _GOLDEN
+        z = keys[None, :] + index * _GOLDEN
         _mix(z)
     high = (z >> _HALF).astype(np.float64)
     low = (z & _LOW_32).astype(np.float32)
     radius = np.sqrt(-2.0 * np.log((high + 0.5) * _TO_UNIT_32))
     angle = low * np.float32(2.0 * np.pi * _TO_UNIT_32)
-    out = np.empty((len(keys), count // 2, 2))
-    np.multiply(radius, np.cos(angle), out=out[..., 0])
-    np.multiply(radius, np.sin(angle), out=out[..., 1])
-    return out.reshape(len(keys), count)
+    out = np.empty((count // 2, 2, len(keys)))
+    np.multiply(radius, np.cos(angle), out=out[:, 0])
+    np.multiply(radius, np.sin(angle), out=out[:, 1])
+    return out.reshape(count, len(keys))
 
 
 class EpisodeStream:
