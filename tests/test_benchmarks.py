@@ -94,7 +94,7 @@ def test_fleet_breakdown_json_line() -> None:
     )
     parts = result["ms_per_joint_step"]
     assert result["members"] == 2 and result["fill"] is True
-    assert parts["joint step"] >= parts["update"] >= parts["forward"] > 0 and parts["env.step"] > 0
+    assert parts["joint step"] >= parts["update"] >= parts["forward"] > 0 and parts["envs"] > 0
     assert result["setting"] == "1" and result["learner_steps_per_second"] > 0
 
 

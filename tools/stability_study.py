@@ -99,6 +99,15 @@ VARIANTS = {
         "select": "average",
         "env_options": {"exploring_starts": 0.25, "exploring_positions": "uniform"},
     },
+    # the grids' recipe (held random actions, the 0.05 floor, the validated average: the
+    # defaults but the selection) with those uniform exploring starts, for the setting-2 pairs
+    # whose AVs that recipe still leaves standing
+    "floor-validated-explore-uniform": {
+        "exploration_zeta": 2.0,
+        "exploration_final_eps": 0.05,
+        "select": "validated-average",
+        "env_options": {"exploring_starts": 0.25, "exploring_positions": "uniform"},
+    },
 }
 #: The variants trained unless ``--variants`` names others (the first round).
 FIRST_ROUND = ("horizon", "soft-target", "slow")
