@@ -48,7 +48,7 @@ from highway_crosswalk.envs.vector_env import CrosswalkVectorEnv
 #: per step is amortised, small enough to stay cheap in memory (about 250 kB per environment).
 DEFAULT_BATCH_SIZE = 256
 #: The same for the vector engine, whose step costs little per environment: its batch makes
-#: the model's forward pass the larger share (10,000 episodes in 1.5-1.7 s rather than 3.3 s at 256).
+#: the model's forward pass the larger share (10,000 episodes in 1.5-1.7 s, 3.3 s at 256).
 VECTOR_BATCH_SIZE = 1024
 #: How :func:`evaluate` steps its episodes: 'reference', a batch of highway-env envs (each
 #: episode reset with :func:`episode_seed`), or 'vector', the batched
