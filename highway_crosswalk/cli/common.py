@@ -186,35 +186,46 @@ def add_precision(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def add_eval_engine(parser: argparse.ArgumentParser) -> None:
-    """``--eval-engine reference|vector``: what steps the validations' and evaluations'
-    episodes."""
+def _add_engine(parser: argparse.ArgumentParser, flag: str, what: str, vector: str) -> None:
+    """``flag reference|vector`` (default reference), saying ``what`` it chooses."""
     parser.add_argument(
-        "--eval-engine",
+        flag,
         choices=["reference", "vector"],
         default="reference",
-        help="what steps the validations' and final evaluations' episodes: 'reference', "
-        "highway-env envs (default, the engine of the published results), or 'vector', the "
-        "batched vector env (several times faster; other random numbers, the same model)",
+        help=f"{what}: 'reference' (default, the engine of the published results) or "
+        f"'vector', {vector} (faster; other random numbers, the same model)",
     )
 
 
-def eval_engine_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The trainer's ``eval_engine`` where :func:`add_eval_engine`'s option is not the
-    default (so that reference runs keep their names)."""
-    return {} if args.eval_engine == "reference" else {"eval_engine": args.eval_engine}
+def add_eval_engine(parser: argparse.ArgumentParser) -> None:
+    """``--eval-engine reference|vector``: what steps the validations' and evaluations'
+    episodes."""
+    _add_engine(
+        parser,
+        "--eval-engine",
+        "what steps the validations' and final evaluations' episodes",
+        "the batched vector env",
+    )
 
 
 def add_env_engine(parser: argparse.ArgumentParser) -> None:
     """``--env-engine reference|vector``: what steps a fleet's training episodes."""
-    parser.add_argument(
+    _add_engine(
+        parser,
         "--env-engine",
-        choices=["reference", "vector"],
-        default="reference",
-        help="with the fleet trainer: what steps the training episodes, 'reference' (default, "
-        "a highway-env env per run) or 'vector' (each setting's runs as one batched vector "
-        "env: faster; other random numbers)",
+        "with the fleet trainer, what steps the training episodes",
+        "each setting's runs as one batched vector env",
     )
+
+
+def engine_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The trainer's ``eval_engine`` and ``env_engine`` (where the command has them) that are
+    not the default, so that reference runs keep their names."""
+    return {
+        name: getattr(args, name)
+        for name in ("eval_engine", "env_engine")
+        if getattr(args, name, "reference") != "reference"
+    }
 
 
 def selection_options(args: argparse.Namespace) -> dict[str, Any]:

@@ -15,8 +15,8 @@ from highway_crosswalk.cli.common import (
     add_precision,
     add_selection,
     add_turns,
+    engine_options,
     env_options_from_args,
-    eval_engine_options,
     input_errors,
     non_negative_float,
     positive_int,
@@ -170,8 +170,7 @@ def run(args: argparse.Namespace) -> int:
                 train_options={
                     **hyperparameters_from_args(args),
                     **selection_options(args),
-                    **eval_engine_options(args),
-                    **({"env_engine": args.env_engine} if args.env_engine != "reference" else {}),
+                    **engine_options(args),
                     # named only where not the default, so that fp32 runs keep their names
                     **({"precision": args.precision} if args.precision != "fp32" else {}),
                     **({"env_options": env_options} if env_options else {}),

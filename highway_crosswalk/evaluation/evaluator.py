@@ -471,14 +471,7 @@ def _run_batched(
     next_episode = n_envs
     active = list(range(n_envs))  # slots with a running episode, in increasing order
 
-    with tqdm(
-        total=episodes,
-        disable=not progress,
-        file=sys.stderr,
-        desc=description,
-        unit="ep",
-        mininterval=0.5,
-    ) as bar:
+    with _progress_bar(episodes, progress, description) as bar:
         while active:
             all_active = len(active) == n_envs
             batch_av = av_obs if all_active else av_obs[active]
@@ -522,6 +515,18 @@ def _run_batched(
     return out
 
 
+def _progress_bar(episodes: int, progress: bool, description: str) -> Any:
+    """The run's tqdm bar on stderr (episodes done), disabled without ``progress``."""
+    return tqdm(
+        total=episodes,
+        disable=not progress,
+        file=sys.stderr,
+        desc=description,
+        unit="ep",
+        mininterval=0.5,
+    )
+
+
 def _new_outcome(episodes: int) -> _Outcome:
     return _Outcome(
         av_durations=np.full(episodes, np.nan),
@@ -554,14 +559,7 @@ def _run_vector(
     obs, _ = venv.reset(seed=[episode_seed(seed, e) for e in range(n_envs)])
     out.sides[:n_envs] = np.where(venv.batch.direction < 0.0, "right", "left")
     next_episode = n_envs
-    with tqdm(
-        total=episodes,
-        disable=not progress,
-        file=sys.stderr,
-        desc=description,
-        unit="ep",
-        mininterval=0.5,
-    ) as bar:
+    with _progress_bar(episodes, progress, description) as bar:
         while True:
             recorded = slot_episode >= 0
             if not recorded.any():
