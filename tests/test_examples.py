@@ -23,6 +23,11 @@ CASES = [
     ("custom_pedestrian_policy.py", ["--episodes", "50"], "CautiousPedestrian (gap 4.5 s)"),
     ("record_video.py", ["--episodes", "1", "--out", "{tmp}/example.gif"], "Wrote "),
     (
+        "vector_rollout.py",
+        ["--num-envs", "256", "--episodes", "3000", "--frame", "{tmp}/hit.png"],
+        "replayed a collision in the reference env: collision=True",
+    ),
+    (
         "fleet_seeds.py",
         ["--seeds", "2", "--episodes", "30", "--eval-episodes", "20", "--out", "{tmp}/fleet"],
         "seed 0 reloaded, 20 fresh episodes: collision_rate",
