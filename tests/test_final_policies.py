@@ -78,3 +78,24 @@ def test_a_sweep_without_final_models_is_refused_in_one_line(tmp_path):
                           capture_output=True, text=True, timeout=300)  # fmt: skip
     assert made.returncode == 2
     assert "no RUN/final/" in made.stderr.strip().splitlines()[-1]
+
+
+def test_the_final_policies_are_evaluated_on_the_engine_of_the_runs_own_evaluations(tmp_path):
+    """A sweep evaluated on the vector engine (``eval_engine="vector"``) has its final
+    policies evaluated on it too: the same numbers as the same sweep with select=final."""
+    learning = {"learning_starts": 30, "eval_engine": "vector"}
+    selecting = {**learning, "select": "validated-average", "validation_episodes": 4}
+    for name, options in (("selected", selecting), ("final-select", learning)):
+        specs = make_specs(["1"], [0.1], 1, episodes=4, eval_episodes=64, train_options=options)
+        run_sweep(specs, tmp_path / name, workers=1, progress=False)
+    tool = [sys.executable, str(TOOL), "--sweep", str(tmp_path / "selected"), "--workers", "1"]
+    made = subprocess.run(tool, capture_output=True, text=True, timeout=600)
+    assert made.returncode == 0, made.stderr
+    (evaluation,) = (tmp_path / "selected" / "runs").glob("*/final/eval.json")
+    assert json.loads(evaluation.read_text())["engine"] == "vector"
+    ours, theirs = (_rows(tmp_path / "selected" / "final" / "results.csv"),
+                    _rows(tmp_path / "final-select" / "results.csv"))  # fmt: skip
+    for key, row in ours.items():
+        assert "eval_engine=vector" in row["options"]
+        for metric in METRICS:
+            assert row[metric] == theirs[key][metric], (key, metric)

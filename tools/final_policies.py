@@ -8,7 +8,8 @@ episode), and the selection does not change the training: they are the models th
 run with ``--select final`` ends with (``tests/test_final_policies.py``:
 ``test_the_final_policies_of_a_selecting_sweep_are_those_of_select_final``). This evaluates them
 as the trainers evaluate a run's model (10,000 episodes by default, eta = 0.5 m, the run's
-evaluation seed, its environment keys without the training-only ones) into
+evaluation seed, its environment keys without the training-only ones, the engine of its own
+evaluations) into
 RUN/final/eval.json, then writes DIR/final/, a sweep directory of its own for
 ``must_show.py`` and ``highway-crosswalk report``: results.csv and summary.csv of the final
 policies (the runs' options without the selection), and sweep.json (the runs so named, and
@@ -62,6 +63,8 @@ def evaluate_final(run_dir: str) -> dict[str, Any]:
         int(config["eval_episodes"]),
         False,
         config.get("env_options") or {},
+        # the engine the run's own evaluations used, so that its final and kept models compare
+        config.get("eval_engine", "reference"),
     )
     write_json(path, evaluation)
     return evaluation
