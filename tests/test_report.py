@@ -185,7 +185,7 @@ def test_the_reported_command_reruns_the_same_runs(seeds, options, env_options, 
 
     from highway_crosswalk.cli import main
     from highway_crosswalk.cli import sweep as sweep_cli
-    from highway_crosswalk.experiments.report import _sweep_command
+    from highway_crosswalk.experiments.report import sweep_command
     from highway_crosswalk.experiments.sweep import SweepOutcome
 
     train_options = {**options, **({"env_options": env_options} if env_options else {})}
@@ -194,7 +194,7 @@ def test_the_reported_command_reruns_the_same_runs(seeds, options, env_options, 
         {**asdict(s), "train_options": [list(p) for p in s.train_options], "run_id": s.run_id}
         for s in specs
     ]
-    command = _sweep_command(runs, "out")
+    command = sweep_command(runs, "out")
     asked: list = []
 
     def fake_sweep(specs, out, **kwargs):

@@ -74,7 +74,8 @@ def _option_flags(options: Sequence[Sequence[Any]]) -> list[str]:
     return flags
 
 
-def _sweep_command(runs: Sequence[dict[str, Any]], out: str) -> str:
+def sweep_command(runs: Sequence[dict[str, Any]], out: str) -> str:
+    """The ``highway-crosswalk sweep`` command that makes ``runs`` (sweep.json's) into ``out``."""
     settings = list(dict.fromkeys(r["setting"] for r in runs))
     noises = list(dict.fromkeys(r["ped_noise"] for r in runs))
     seeds = sorted({r["seed"] for r in runs})
@@ -242,11 +243,12 @@ def write_report(
             )
         versions = json.loads(ok[0]["versions"]) if ok else {}
         # a directory made from a sweep (its final policies) is named with that sweep's
-        name = f"{sweep.parent.name}/{sweep.name}" if recorded.get("command") else sweep.name
+        derived = recorded.get("command") and "parts" not in recorded  # (merged: its own name)
+        name = f"{sweep.parent.name}/{sweep.name}" if derived else sweep.name
         sections.append(
             f"### `{name}`\n\n"
             # a directory made from a sweep (its final policies, say) names its own command
-            f"- command: `{recorded.get('command') or _sweep_command(runs, sweep.name)}`\n"
+            f"- command: `{recorded.get('command') or sweep_command(runs, sweep.name)}`\n"
             f"- runs: {len(results)} ({len(ok)} finished, {len(results) - len(ok)} failed), "
             f"{caption(sweep)}\n"
             f"- run time: {run_time}\n"

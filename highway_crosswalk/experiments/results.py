@@ -102,14 +102,27 @@ def _write_csv(path: Path, columns: Sequence[str], rows: Iterable[Mapping[str, A
     write_atomic(path, buffer.getvalue())
 
 
-def write_results(out: Path, records: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """Write results.csv (one row per run, sorted by setting, alpha_ped, seed); returns the rows."""
-    rows = sorted(
-        (result_row(r) for r in records),
+def _ordered(rows: Iterable[Mapping[str, Any]]) -> list[Any]:
+    """results.csv's order: by setting, options, alpha_ped, seed."""
+    return sorted(
+        rows,
         key=lambda r: (str(r["setting"]), r["options"], float(r["ped_noise"]), int(r["seed"])),
     )
+
+
+def write_results(out: Path, records: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Write results.csv (one row per run, sorted by setting, alpha_ped, seed); returns the rows."""
+    rows = _ordered(result_row(r) for r in records)
     _write_csv(out / "results.csv", RESULT_COLUMNS, rows)
     return rows
+
+
+def write_rows(out: Path, rows: Iterable[Mapping[str, Any]]) -> None:
+    """Write results.csv and summary.csv from results.csv rows (e.g. read back from several
+    sweeps' tables), in :func:`write_results`'s order."""
+    ordered = _ordered(rows)
+    _write_csv(out / "results.csv", RESULT_COLUMNS, ordered)
+    write_summary(out, summarise(ordered))
 
 
 def summarise(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
