@@ -93,3 +93,22 @@ def test_a_run_in_two_parts_or_a_folder_without_a_sweep_is_refused(sweeps, tmp_p
     made = subprocess.run([sys.executable, str(TOOL), "--out", str(tmp_path / "o"), str(copy)],
                           capture_output=True, text=True, timeout=120)  # fmt: skip
     assert made.returncode == 2 and "holds no results.csv" in made.stderr
+
+
+def test_the_final_policies_of_parts_merge_as_the_final_policies_of_the_whole(sweeps, tmp_path):
+    final_tool = TOOL.with_name("final_policies.py")
+    for part in ("a", "b"):
+        command = [sys.executable, str(final_tool), "--sweep", str(sweeps[part]), "--workers", "1"]
+        made = subprocess.run(command, capture_output=True, text=True, timeout=300)
+        assert made.returncode == 0, made.stderr
+    out = merge_sweeps([sweeps["a"] / "final", sweeps["b"] / "final"], tmp_path / "grid" / "final")
+    recorded = json.loads((out / "sweep.json").read_text())
+    assert recorded["final_policies_of"] == "grid"
+    assert [p["name"] for p in recorded["parts"]] == ["part-a/final", "part-b/final"]
+    assert recorded["command"] == (
+        "python tools/final_policies.py --sweep part-a; then "
+        "python tools/final_policies.py --sweep part-b"
+    )
+    assert [r["options"] for r in _csv(out / "results.csv")] == ["learning_starts=30"] * 2
+    page = write_report([out], tmp_path / "page.md").read_text()
+    assert "### `grid/final`" in page

@@ -51,9 +51,10 @@ def _described(path: Path, recorded: dict[str, Any]) -> list[dict[str, Any]]:
     """The ``parts`` entries of one part: those of a merged one, else the part itself."""
     if "parts" in recorded:
         return list(recorded["parts"])
+    final_of = recorded.get("final_policies_of")  # (a sweep's final policies: "SWEEP/final")
     return [
         {
-            "name": path.name,
+            "name": f"{final_of}/{path.name}" if final_of else path.name,
             "command": recorded.get("command") or sweep_command(recorded["runs"], path.name),
             "runs": len(recorded["runs"]),
             "training_wall_seconds": recorded.get("training_wall_seconds", 0.0),
@@ -83,8 +84,10 @@ def merge_sweeps(parts: Sequence[str | os.PathLike[str]], out: str | os.PathLike
     owner: dict[str, Path] = {}
     selections: dict[str, bytes] = {}
     first_versions: dict[str, Any] = {}
+    finals = []
     for path in paths:
         recorded, results = _part(path)
+        finals.append(bool(recorded.get("final_policies_of")))
         for run in recorded["runs"]:
             if run["run_id"] in owner:
                 raise ValueError(
@@ -116,6 +119,8 @@ def merge_sweeps(parts: Sequence[str | os.PathLike[str]], out: str | os.PathLike
             "parts": described,
             "training_wall_seconds": round(union_seconds(intervals), 3),
             "training_intervals": sorted(intervals),
+            # the final policies of sweeps are those of the merged sweep, which OUT's folder names
+            **({"final_policies_of": out.resolve().parent.name} if all(finals) else {}),
         },
     )
     return out

@@ -243,7 +243,9 @@ def write_report(
             )
         versions = json.loads(ok[0]["versions"]) if ok else {}
         # a directory made from a sweep (its final policies) is named with that sweep's
-        derived = recorded.get("command") and "parts" not in recorded  # (merged: its own name)
+        derived = recorded.get("final_policies_of") or (
+            recorded.get("command") and "parts" not in recorded  # (merged tables: their own name)
+        )
         name = f"{sweep.parent.name}/{sweep.name}" if derived else sweep.name
         sections.append(
             f"### `{name}`\n\n"
