@@ -53,7 +53,7 @@ def test_recheck_validates_each_candidate_as_the_run_did_and_changes_nothing(tmp
 
     out = tmp_path / "recheck.csv"
     tool = [sys.executable, str(TOOL), "--sweep", str(tmp_path / "sweep"),
-            "--validation-episodes", "6", "--out", str(out), "--engine", "reference"]  # fmt: skip
+            "--validation-episodes", "6", "--out", str(out)]  # fmt: skip
     made = subprocess.run(tool, capture_output=True, text=True, timeout=600)
     assert made.returncode == 0, made.stderr
     assert _digests(tmp_path / "sweep") == before

@@ -1,14 +1,14 @@
 """Validate a ``validated-average`` sweep's candidates again, on more episodes, changing nothing.
 
     python tools/recheck_selection.py --sweep DIR --validation-episodes 5000 --out FILE.csv \
-        [--engine vector]
+        [--engine reference|vector]
 
 A run trained with ``select="validated-average"`` kept one of its candidates (the weight
 average, each averaged model 'ep6000', ..., 'final') after validating each on
 ``validation_episodes`` episodes (500 by default). This asks whether that choice is limited by
 so few episodes: it validates every candidate of every finished run again, on the run's own
-validation episodes (disjoint from its final evaluation's: the first N of them are those the
-run used), and applies the same rule
+validation episodes (disjoint from its final evaluation's; on the run's own evaluation engine,
+the default, its first N are those the run used), and applies the same rule
 (:func:`highway_crosswalk.training.common.validated_choice`) at the new size. The run
 directories are only read. FILE.csv: a row per run and candidate (its collision rate, timeout
 rate and AV time to goal), with the run's recorded choice (``kept``) and the choice at the
@@ -34,10 +34,11 @@ from highway_crosswalk.training.common import average_candidates, validate, vali
 METRICS = ("collision_rate", "timeout_rate", "av_duration_mean")
 
 
-def candidate_paths(rundir: RunDir) -> tuple[str, dict[str, dict[str, Path]]]:
+def candidate_paths(
+    rundir: RunDir, config: dict[str, Any]
+) -> tuple[str, dict[str, dict[str, Path]]]:
     """The run's recorded choice and its candidates' model paths. Where the run kept another
     model than the average, its model is that one, and the average is in RUN/average/."""
-    config = json.loads(rundir.config_path.read_text(encoding="utf-8"))
     agents = tuple(get_setting(config["setting"]).learners)
     kept = json.loads(rundir.selection_path.read_text(encoding="utf-8"))["chosen"]
     candidates = average_candidates(rundir, agents, int(config["episodes"]))
@@ -46,12 +47,12 @@ def candidate_paths(rundir: RunDir) -> tuple[str, dict[str, dict[str, Path]]]:
     return kept, candidates
 
 
-def recheck_run(rundir: RunDir, episodes: int, engine: str) -> list[dict[str, Any]]:
-    """A row per candidate of one run: its validation on ``episodes`` episodes, the run's
-    recorded choice and the rule's choice at that size."""
+def recheck_run(rundir: RunDir, episodes: int, engine: str | None) -> list[dict[str, Any]]:
+    """A row per candidate of one run: its validation on ``episodes`` episodes (on ``engine``,
+    by default the run's own), the run's recorded choice and the rule's choice at that size."""
     config = json.loads(rundir.config_path.read_text(encoding="utf-8"))
     setting = get_setting(config["setting"])
-    kept, candidates = candidate_paths(rundir)
+    kept, candidates = candidate_paths(rundir, config)
     metrics = {
         name: validate(
             setting,
@@ -61,7 +62,7 @@ def recheck_run(rundir: RunDir, episodes: int, engine: str) -> list[dict[str, An
             {a: load_agent(path, agent=a) for a, path in paths.items()},
             episodes,
             config.get("env_options") or {},
-            engine,
+            engine or config.get("eval_engine", "reference"),
         )
         for name, paths in candidates.items()
     }
@@ -77,7 +78,7 @@ def recheck_run(rundir: RunDir, episodes: int, engine: str) -> list[dict[str, An
             **{k: m[k] for k in METRICS},
             "kept": kept,
             "chosen": chosen,
-        }  # fmt: skip
+        }
         for name, m in metrics.items()
     ]
 
@@ -92,16 +93,19 @@ def main() -> int:
     parser.add_argument(
         "--engine",
         choices=("reference", "vector"),
-        default="vector",
-        help="evaluate's engine (default: %(default)s; the results do not depend on it "
-        "beyond the random numbers)",
+        default=None,
+        help="evaluate's engine (default: each run's own, its config.json's eval_engine; "
+        "the engines differ only in the random numbers)",
     )
     args = parser.parse_args()
     if args.validation_episodes < 1:
         parser.error(f"--validation-episodes must be at least 1, got {args.validation_episodes}")
-    runs = sorted(
-        path for path in (args.sweep / "runs").iterdir() if RunDir(path).selection_path.is_file()
-    ) if (args.sweep / "runs").is_dir() else []  # fmt: skip
+    run_root = args.sweep / "runs"
+    runs = (
+        []
+        if not run_root.is_dir()
+        else sorted(path for path in run_root.iterdir() if RunDir(path).selection_path.is_file())
+    )
     if not runs:
         parser.error(f"{args.sweep}/runs holds no run with a selection.json")
     rows: list[dict[str, Any]] = []
