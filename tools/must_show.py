@@ -11,6 +11,15 @@ The bounds (issue 17, "Must show"):
 - setting 2: at alpha_ped <= 0.1 every seed <= 0.05 % collisions; the median collision rate
   <= 0.15 % at every level; the median timeout rate <= 1 %, every run <= 5 %;
 - at alpha_ped 0.5 the median collision rate of settings 1 and 2 is below setting X's.
+
+With ``--table LABEL=RESULTS.csv`` (repeatable) it prints instead a row per noise level and
+source, in the columns of docs/agents.md's grid tables (median and worst collision rate, runs
+within 0.05 %, median and worst timeout rate, runs within the setting's per-run timeout bound,
+median AV / pedestrian time to goal), the values within a bound of the issue in bold:
+
+    python tools/must_show.py --setting 2 \\
+        --table "paper's defaults, final policies=results/setting-2-fleet/results.csv" \\
+        --table "floor, validated-average=results/setting-2/results.csv"
 """
 
 from __future__ import annotations
@@ -33,7 +42,8 @@ def _rows(paths: Sequence[Path]) -> list[Row]:
 
 
 def _of(rows: list[Row], setting: str, noise: Callable[[float], bool]) -> list[Row]:
-    return [r for r in rows if r["setting"] == setting and noise(float(r["ped_noise"]))]
+    return [r for r in rows if r["setting"] == setting and r["status"] == "ok"
+            and noise(float(r["ped_noise"]))]  # fmt: skip
 
 
 def _pct(value: float) -> str:
@@ -101,15 +111,85 @@ def checks(rows: list[Row]) -> list[tuple[str, str, bool]]:
     return out
 
 
+#: Each setting's per-run timeout bound (the issue: 0.5 % in setting 1, 5 % in setting 2).
+RUN_TIMEOUT_BOUND = {"1": 0.005, "2": 0.05}
+
+
+def _median_collision_bound(setting: str, level: float) -> float | None:
+    """The issue's bound on the median collision rate at ``level``, None where it sets none."""
+    if setting == "2":
+        return 0.0015
+    return {0.3: 0.0005, 0.5: 0.0015}.get(round(level, 6))
+
+
+def _shown(value: float, digits: int, bound: float | None) -> str:
+    text = f"{100 * value:.{digits}f} %"
+    return f"**{text}**" if bound is not None and value <= bound + 1e-12 else text
+
+
+def level_table(sources: Sequence[tuple[str, list[Row]]], setting: str) -> list[str]:
+    """Markdown rows, a row per noise level and source (in the order given) of ``setting``,
+    for the levels that every source has; bold where a bound of the issue holds."""
+    by_source = [(label, _of(rows, setting, lambda a: True)) for label, rows in sources]
+    levels = sorted(set.intersection(*({float(r["ped_noise"]) for r in runs}
+                                       for _, runs in by_source)))  # fmt: skip
+    if not levels:
+        raise SystemExit(f"No noise level of setting {setting} is in every --table source.")
+    run_timeouts = RUN_TIMEOUT_BOUND[setting]
+    lines = [
+        "| α_ped | median collisions | worst collisions | runs ≤ 0.05 % collisions | median "
+        f"timeouts | worst timeouts | runs ≤ {100 * run_timeouts:g} % timeouts | median AV / "
+        "pedestrian time to goal [s] |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for level in levels:
+        for label, runs in by_source:
+            at = [r for r in runs if abs(float(r["ped_noise"]) - level) < 1e-9]
+            collisions = [float(r["collision_rate"]) for r in at]
+            timeouts = [float(r["timeout_rate"]) for r in at]
+            per_run_collisions = 0.0005 if level <= 0.1 + 1e-9 else None
+            median_timeouts = 0.01 if setting == "2" else None
+            cells = [
+                f"{level:g}: {label}",
+                _shown(statistics.median(collisions), 3, _median_collision_bound(setting, level)),
+                _shown(max(collisions), 2, per_run_collisions),
+                f"{sum(c <= 0.0005 + 1e-12 for c in collisions)} of {len(at)}",
+                _shown(statistics.median(timeouts), 2, median_timeouts),
+                _shown(max(timeouts), 2, run_timeouts),
+                f"{sum(t <= run_timeouts + 1e-12 for t in timeouts)} of {len(at)}",
+                f"{statistics.median(float(r['av_duration_mean']) for r in at):.2f} / "
+                f"{statistics.median(float(r['ped_duration_mean']) for r in at):.2f}",
+            ]
+            lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def _source(text: str) -> tuple[str, list[Row]]:
+    label, sep, path = text.rpartition("=")
+    if not sep or not label:
+        raise argparse.ArgumentTypeError(f"--table takes LABEL=RESULTS.csv; got {text!r}.")
+    return label, _rows([Path(path)])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--results", type=Path, action="append", required=True,
+    parser.add_argument("--results", type=Path, action="append", default=[],
                         help="a sweep's results.csv (repeatable)")  # fmt: skip
     parser.add_argument("--setting-x", type=Path, default=None,
                         help="setting X results.csv (for α_ped 0.5)")  # fmt: skip
+    parser.add_argument("--table", type=_source, action="append", default=[],
+                        metavar="LABEL=RESULTS.csv",
+                        help="print the grid table's rows of this source (repeatable)")  # fmt: skip
+    parser.add_argument("--setting", choices=sorted(RUN_TIMEOUT_BOUND), default="2",
+                        help="the setting of --table's rows (default: 2)")  # fmt: skip
     args = parser.parse_args()
+    if args.table:
+        print("\n".join(level_table(args.table, args.setting)))
+        return
+    if not args.results:
+        parser.error("give --results (the bounds) or --table (the grid table's rows)")
     rows = _rows([*args.results, *([args.setting_x] if args.setting_x else [])])
     print("| bound | our runs | met |")
     print("| --- | --- | --- |")
