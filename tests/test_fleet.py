@@ -559,7 +559,7 @@ MEMBER_HYPERPARAMETERS = (
      "epsilon_decay_end": 3, "exploration_final_eps": 0.2},
     {},
     {"gamma": 0.999, "learning_rate": 2e-4, "max_grad_norm": 3.0, "huber_delta": 2.0,
-     "exploration_zeta": 2.0, "advantage_learning": 0.8},
+     "exploration_zeta": 2.0, "advantage_learning": 0.8, "learning_rate_drop": [3, 0.5]},
 )  # fmt: skip
 
 

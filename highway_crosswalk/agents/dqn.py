@@ -227,6 +227,10 @@ class CrosswalkDQN(DQN):
     :param env: the environment, or None with ``observation_space`` and ``action_space`` for a
         model driven by hand (the two-learner trainer).
     :param learning_rate: Adam step size (project: 5e-4).
+    :param learning_rate_drop: (episode, factor): from the episode with that index on, the step
+        size is ``learning_rate`` times factor, a step decay counted in episodes as epsilon is
+        (:func:`~highway_crosswalk.agents.hyperparams.dropped_learning_rate`); None (project
+        default) keeps it constant.
     :param buffer_size: replay capacity in transitions (*paper*: 50,000).
     :param learning_starts: transitions collected before the first update (project: 1,000).
     :param batch_size: minibatch size (project: 64).
@@ -282,6 +286,7 @@ class CrosswalkDQN(DQN):
         policy: str | type[DQNPolicy] = "MlpPolicy",
         env: GymEnv | str | None = None,
         learning_rate: float | Schedule = hp.LEARNING_RATE,
+        learning_rate_drop: Sequence[float] | None = hp.LEARNING_RATE_DROP,
         buffer_size: int = hp.BUFFER_SIZE,
         learning_starts: int = hp.LEARNING_STARTS,
         batch_size: int = hp.BATCH_SIZE,
@@ -311,32 +316,8 @@ class CrosswalkDQN(DQN):
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
-        hp.check_hyperparams(
-            {
-                "learning_rate": learning_rate,
-                "buffer_size": buffer_size,
-                "learning_starts": learning_starts,
-                "batch_size": batch_size,
-                "tau": tau,
-                "gamma": gamma,
-                "train_freq": train_freq,
-                "gradient_steps": gradient_steps,
-                "target_update_interval": target_update_interval,
-                "max_grad_norm": max_grad_norm,
-                "n_steps": n_steps,
-                "double_q": double_q,
-                "dueling": dueling,
-                "combined_replay": combined_replay,
-                "huber_delta": huber_delta,
-                "net_arch": list(net_arch),
-                "random_episodes": random_episodes,
-                "epsilon_decay_end": epsilon_decay_end,
-                "exploration_final_eps": exploration_final_eps,
-                "random_action_probabilities": random_action_probabilities,
-                "exploration_zeta": exploration_zeta,
-                "advantage_learning": advantage_learning,
-            }
-        )
+        arguments = locals()  # every hyperparameter, checked by its meaning
+        hp.check_hyperparams({name: arguments[name] for name in hp.DEFAULTS})
         if agent is not None and agent not in AGENT_BY_ACTIONS.values():
             raise ValueError(f"agent must be 'av', 'pedestrian' or None; got {agent!r}.")
         policy_kwargs = dict(kwargs.pop("policy_kwargs", None) or {})
@@ -387,6 +368,11 @@ class CrosswalkDQN(DQN):
             self.action_space = action_space
             self.n_envs = 1
         self.double_q = bool(double_q)
+        self.learning_rate_drop = (
+            None
+            if learning_rate_drop is None
+            else [int(learning_rate_drop[0]), float(learning_rate_drop[1])]
+        )
         self.huber_delta = None if huber_delta is None else float(huber_delta)
         self.epsilon_schedule = EpisodeEpsilonSchedule(
             int(random_episodes), int(epsilon_decay_end), float(exploration_final_eps)
@@ -568,6 +554,19 @@ class CrosswalkDQN(DQN):
         if self.huber_delta is None:
             return F.mse_loss(current_q, target_q)
         return F.huber_loss(current_q, target_q, delta=self.huber_delta)
+
+    def _update_learning_rate(
+        self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer
+    ) -> None:
+        """SB3's step size (its ``lr_schedule``), dropped by ``learning_rate_drop`` once the
+        model has finished so many episodes (the fleet's rule: ``hp.dropped_learning_rate``)."""
+        drop = getattr(self, "learning_rate_drop", None)  # (models saved before it: None)
+        rate = self.lr_schedule(self._current_progress_remaining)
+        rate = hp.dropped_learning_rate(rate, drop, self._episode_num)
+        self.logger.record("train/learning_rate", rate)
+        for optimizer in optimizers if isinstance(optimizers, list) else [optimizers]:
+            for group in optimizer.param_groups:
+                group["lr"] = rate
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         """SB3's DQN update with :meth:`td_target` and :meth:`loss`; losses go to

@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 LEARNING_RATE = 5e-4  # Adam step size
+LEARNING_RATE_DROP = None  # (episode, factor): the step size times factor from then on
 BUFFER_SIZE = 50_000  # [transitions] paper
 LEARNING_STARTS = 1_000  # [transitions] collected before the first gradient step
 BATCH_SIZE = 64  # [transitions] minibatch
@@ -38,6 +39,7 @@ ADVANTAGE_LEARNING = 0.0  # alpha of advantage learning's target; 0: the paper's
 #: Every default by :class:`~highway_crosswalk.agents.dqn.CrosswalkDQN` argument name.
 DEFAULTS: dict[str, object] = {
     "learning_rate": LEARNING_RATE,
+    "learning_rate_drop": LEARNING_RATE_DROP,
     "buffer_size": BUFFER_SIZE,
     "learning_starts": LEARNING_STARTS,
     "batch_size": BATCH_SIZE,
@@ -65,7 +67,11 @@ DEFAULTS: dict[str, object] = {
 
 #: Hyperparameters added after runs and checkpoints were written without them, with the value
 #: such a record meant (their behaviour before they existed), not today's default.
-ADDED_SINCE: dict[str, object] = {"exploration_zeta": None, "advantage_learning": 0.0}
+ADDED_SINCE: dict[str, object] = {
+    "exploration_zeta": None,
+    "advantage_learning": 0.0,
+    "learning_rate_drop": None,
+}
 
 
 def _is_int(value: Any) -> bool:
@@ -108,6 +114,19 @@ RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "learning_rate": (
         lambda v: callable(v) or (_positive_real(v) and v <= 1),
         "a number in (0, 1] or a schedule",
+    ),
+    "learning_rate_drop": (
+        lambda v: (
+            v is None
+            or (
+                isinstance(v, (list, tuple))
+                and len(v) == 2
+                and _is_int(v[0])
+                and v[0] >= 0
+                and _interval(0.0, 1.0, low_open=True)(v[1])
+            )
+        ),
+        "None or (episode, factor): an integer >= 0 and a number in (0, 1]",
     ),
     "buffer_size": (_int_at_least(1), "an integer >= 1"),
     "learning_starts": (_int_at_least(0), "an integer >= 0"),
@@ -167,6 +186,22 @@ def check_hyperparams(hyperparams: Mapping[str, Any]) -> None:
             f"epsilon_decay_end ({decay}) must be >= random_episodes ({random}): epsilon "
             "decays after the random episodes."
         )
+
+
+def dropped_learning_rate(
+    learning_rate: float, drop: Sequence[float] | None, episodes: int
+) -> float:
+    """Adam's step size after ``episodes`` finished episodes: ``learning_rate``, times the
+    factor of ``drop`` = (episode, factor) once ``episodes`` >= its episode (a step decay,
+    counted in episodes as epsilon is; the one rule of both trainers).
+
+    :param learning_rate: the constant step size (``learning_rate``).
+    :param drop: ``learning_rate_drop``; None keeps the rate constant.
+    :param episodes: the learner's finished episodes (the current episode's index).
+    """
+    if drop is None or episodes < drop[0]:
+        return learning_rate
+    return learning_rate * float(drop[1])
 
 
 def resolve_hyperparams(overrides: Mapping[str, Any]) -> dict[str, Any]:

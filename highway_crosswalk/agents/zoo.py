@@ -23,6 +23,7 @@ NOT_IN_PLAIN_DQN: dict[str, str] = {
     "random_action_probabilities": "SB3's random actions are uniform",
     "exploration_zeta": "SB3's random actions last one decision",
     "advantage_learning": "SB3's target is the DQN target",
+    "learning_rate_drop": "SB3's learning-rate schedules count steps of progress, not episodes",
 }
 # The others are the file's keys of the same name, except net_arch (in policy_kwargs),
 # epsilon_decay_end (as exploration_fraction) and huber_delta (SB3's smooth_l1_loss is a Huber

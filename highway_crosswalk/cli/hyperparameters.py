@@ -12,6 +12,13 @@ from highway_crosswalk.agents import hyperparams as hp
 #: Hyperparameter flags: (flag, CrosswalkDQN argument, type, help).
 _HYPERPARAMETER_FLAGS: tuple[tuple[str, str, Any, str], ...] = (
     ("--learning-rate", "learning_rate", float, "Adam step size"),
+    (
+        "--learning-rate-drop",
+        "learning_rate_drop",
+        "drop",
+        "EPISODE,FACTOR: from that episode on the step size is the learning rate times FACTOR "
+        "(a step decay; 'none': constant)",
+    ),
     ("--gamma", "gamma", float, "discount per 0.1 s step"),
     ("--batch-size", "batch_size", int, "minibatch size"),
     ("--buffer-size", "buffer_size", int, "replay capacity in transitions (paper: 50,000)"),
@@ -92,6 +99,21 @@ def _zeta(text: str) -> float | None:
         raise argparse.ArgumentTypeError(f"expected a number > 1 or 'none', got {text!r}") from None
 
 
+def _drop(text: str) -> list[float] | None:
+    """argparse type of ``--learning-rate-drop``: 'EPISODE,FACTOR', or 'none' for none."""
+    if text.strip().lower() == "none":
+        return None
+    parts = text.split(",")
+    try:
+        if len(parts) == 2:
+            return [int(parts[0]), float(parts[1])]
+    except ValueError:
+        pass
+    raise argparse.ArgumentTypeError(
+        f"expected EPISODE,FACTOR (e.g. 6000,0.1) or 'none', got {text!r}"
+    )
+
+
 def add_hyperparameters(parser: argparse.ArgumentParser) -> None:
     """The group of hyperparameter flags (``--gamma``, ``--n-steps``, ``--no-dueling``, ...)."""
     hyper = parser.add_argument_group(
@@ -100,11 +122,11 @@ def add_hyperparameters(parser: argparse.ArgumentParser) -> None:
     for flag, name, kind, text in _HYPERPARAMETER_FLAGS:
         default = hp.DEFAULTS[name]
         shown = ",".join(str(v) for v in default) if isinstance(default, tuple) else default
-        shown = "none" if default is None and name == "exploration_zeta" else shown
+        shown = "none" if default is None else shown
         hyper.add_argument(
             flag,
             dest=name,
-            type={None: _layer_sizes, "zeta": _zeta}.get(kind, kind),
+            type={None: _layer_sizes, "zeta": _zeta, "drop": _drop}.get(kind, kind),
             default=argparse.SUPPRESS,
             help=f"{text} (default: {shown})",
         )

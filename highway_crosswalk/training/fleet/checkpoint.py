@@ -307,6 +307,8 @@ def load_checkpoint(trainer: FleetTrainer, path: str | os.PathLike[str]) -> None
     trainer.engine.batches = payload.get("batches", {})
     for fleet in trainer.fleets.values():
         fleet.net.device = th.device(trainer.device)
+        if not hasattr(fleet, "rate_drops"):  # checkpointed before learning-rate drops
+            fleet.rate_drops = [(float(rate), None) for rate in fleet.net.learning_rates]
     for state, saved in zip(trainer.runs, payload["runs"], strict=True):
         for name in _RUN_FIELDS:
             setattr(state, name, getattr(saved, name, getattr(state, name)))

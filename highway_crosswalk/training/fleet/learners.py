@@ -28,6 +28,7 @@ from highway_crosswalk.agents.exploration import (
     HeldRandomAction,
     check_probabilities,
 )
+from highway_crosswalk.agents.hyperparams import dropped_learning_rate
 from highway_crosswalk.training.fleet.buffer import FleetReplayBuffer
 from highway_crosswalk.training.fleet.networks import NETWORK_KEYS, StackedDQN
 
@@ -51,6 +52,8 @@ class Learners:
     :param n_updates: each member's gradient steps.
     :param losses: each member's losses in its current episode.
     :param held: each member's held random action (None: its random actions are not held).
+    :param rate_drops: each member's (learning_rate, learning_rate_drop): the step size it
+        starts with and its drop (None: constant).
     """
 
     agent: str
@@ -68,6 +71,7 @@ class Learners:
     n_updates: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     losses: list[list[float]] = field(default_factory=list)
     held: list[HeldRandomAction | None] = field(default_factory=list)
+    rate_drops: list[tuple[float, list[Any] | None]] = field(default_factory=list)
 
     def epsilon(self, k: int) -> float:
         """Member ``k``'s epsilon in its current episode."""
@@ -138,11 +142,24 @@ class Learners:
         past_start = self.num_timesteps[may_learn] > self.learning_starts[may_learn]
         learning = np.sort(may_learn[past_start])
         if len(learning):
+            if any(drop is not None for _, drop in self.rate_drops):
+                self._drop_learning_rates(learning)
             _, batch = self.buffer.sample(learning, self.batch_size)
             losses = self.net.update(learning, batch)
             self.n_updates[learning] += 1
             for k, loss in zip(learning, losses, strict=True):
                 self.losses[k].append(float(loss))
+
+    def _drop_learning_rates(self, learning: np.ndarray) -> None:
+        """Each learning member's step size for its finished episodes, by its
+        ``learning_rate_drop`` (the rule of CrosswalkDQN's ``_update_learning_rate``)."""
+        for k in learning:
+            rate, drop = self.rate_drops[k]
+            if drop is not None:
+                dropped = dropped_learning_rate(rate, drop, int(self.episode_num[k]))
+                if dropped != self.net.learning_rates[k]:
+                    self.net.learning_rates[k] = dropped
+                    self.net._adam_calls.clear()  # the kept calls hold the members' rates
 
     def export_member(self, k: int, model: CrosswalkDQN) -> None:
         """Write member ``k`` into ``model`` (built by :func:`member_dqn` with its seed):
@@ -275,6 +292,9 @@ def build_learners(
             if hyper["exploration_zeta"] is None
             else HeldRandomAction(hyper["exploration_zeta"])
             for hyper in hypers
+        ],
+        rate_drops=[
+            (float(hyper["learning_rate"]), hyper.get("learning_rate_drop")) for hyper in hypers
         ],
     )
 

@@ -71,7 +71,7 @@ _LEARNER_ARRAYS = (
     "episode_num",
     "n_updates",
 )
-_LEARNER_LISTS = ("seeds", "schedules", "rngs", "losses", "held")
+_LEARNER_LISTS = ("seeds", "schedules", "rngs", "losses", "held", "rate_drops")
 
 
 def checked_slots(slots: Any, runs: int) -> int | None:
