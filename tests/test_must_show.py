@@ -80,6 +80,11 @@ def test_cli_prints_the_table_and_refuses_a_call_without_sources(tmp_path):
     assert done.stdout.splitlines()[2].startswith("| 0.2: a=b, c | **0.000 %** |")
     refused = subprocess.run([sys.executable, str(TOOL)], capture_output=True, text=True)
     assert refused.returncode == 2 and "--results" in refused.stderr
+    two = _write(tmp_path / "two.csv", [_row("2", 0.2, 0, 0.0, 0.0), _row("2", 0.2, 3, 0.01, 0.0)])
+    for seeds, median in (("1-3", "1.000 %"), ("1", "0.000 %"), ("4", "0.500 %")):
+        done = subprocess.run([sys.executable, str(TOOL), "--table", f"t={two}", "--seeds", seeds],
+                              capture_output=True, text=True, check=True)  # fmt: skip
+        assert done.stdout.splitlines()[2].split(" | ")[1].strip("*") == median, seeds
     bad = subprocess.run([sys.executable, str(TOOL), "--table", str(path)],
                          capture_output=True, text=True)  # fmt: skip
     assert bad.returncode == 2 and "LABEL=RESULTS.csv" in bad.stderr

@@ -30,6 +30,8 @@ import statistics
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from highway_crosswalk.cli.common import seeds as seeds_type
+
 Row = dict[str, str]
 
 
@@ -184,9 +186,18 @@ def main() -> None:
                         help="print the grid table's rows of this source (repeatable)")  # fmt: skip
     parser.add_argument("--setting", choices=sorted(RUN_TIMEOUT_BOUND), default="2",
                         help="the setting of --table's rows (default: 2)")  # fmt: skip
+    parser.add_argument("--seeds", type=seeds_type, default=None,
+                        help="--table: only these seeds, N (0..N-1) or A-B as sweep "
+                        "takes them (default: every seed)")  # fmt: skip
     args = parser.parse_args()
     if args.table:
-        print("\n".join(level_table(args.table, args.setting)))
+        sources = args.table
+        if args.seeds is not None:
+            kept = {
+                str(s) for s in (range(args.seeds) if isinstance(args.seeds, int) else args.seeds)
+            }
+            sources = [(label, [r for r in rows if r["seed"] in kept]) for label, rows in sources]
+        print("\n".join(level_table(sources, args.setting)))
         return
     if not args.results:
         parser.error("give --results (the bounds) or --table (the grid table's rows)")
