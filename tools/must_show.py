@@ -34,6 +34,16 @@ from highway_crosswalk.cli.common import seeds as seeds_type
 
 Row = dict[str, str]
 
+#: The issue's bounds, as rates. Every run at alpha_ped <= 0.1 (both settings) collides in at most:
+PER_RUN_COLLISIONS = 0.0005
+#: Each setting's per-run timeout bound.
+RUN_TIMEOUT_BOUND = {"1": 0.005, "2": 0.05}
+#: The median timeout bound, per setting (setting 1 has none).
+MEDIAN_TIMEOUTS = {"2": 0.01}
+#: The median collision bound: setting 1 at some levels, setting 2 at every level.
+MEDIAN_COLLISIONS_SETTING_1 = {0.3: 0.0005, 0.5: 0.0015}
+MEDIAN_COLLISIONS_SETTING_2 = 0.0015
+
 
 def _rows(paths: Sequence[Path]) -> list[Row]:
     rows: list[Row] = []
@@ -74,31 +84,28 @@ def checks(rows: list[Row]) -> list[tuple[str, str, bool]]:
                 (f"setting {setting}: {words}", f"{shown} ({len(runs)} runs)", value <= limit)
             )
 
-    every(
-        "1",
-        lambda a: a <= 0.1 + 1e-9,
-        "collision_rate",
-        0.0005,
-        "every run at α_ped ≤ 0.1 collides ≤ 0.05 %",
-    )
-    median("1", 0.3, "collision_rate", 0.0005, "median collisions at α_ped 0.3 ≤ 0.05 %")
-    median("1", 0.5, "collision_rate", 0.0015, "median collisions at α_ped 0.5 ≤ 0.15 %")
-    every("1", lambda a: True, "timeout_rate", 0.005, "every run times out ≤ 0.5 %")
+    def words(rate: float) -> str:
+        return f"{100 * rate:g} %"
+
+    low_noise = f"every run at α_ped ≤ 0.1 collides ≤ {words(PER_RUN_COLLISIONS)}"
+    every("1", lambda a: a <= 0.1 + 1e-9, "collision_rate", PER_RUN_COLLISIONS, low_noise)
+    for level, limit in MEDIAN_COLLISIONS_SETTING_1.items():
+        median("1", level, "collision_rate", limit,
+               f"median collisions at α_ped {level:g} ≤ {words(limit)}")  # fmt: skip
+    limit = RUN_TIMEOUT_BOUND["1"]
+    every("1", lambda a: True, "timeout_rate", limit, f"every run times out ≤ {words(limit)}")
     median("1", 0.0, "av_duration_mean", 4.8, "median AV time to goal at α_ped 0 ≤ 4.8 s")
-    every(
-        "2",
-        lambda a: a <= 0.1 + 1e-9,
-        "collision_rate",
-        0.0005,
-        "every run at α_ped ≤ 0.1 collides ≤ 0.05 %",
-    )
+    every("2", lambda a: a <= 0.1 + 1e-9, "collision_rate", PER_RUN_COLLISIONS, low_noise)
     levels = sorted({float(r["ped_noise"]) for r in _of(rows, "2", lambda a: True)})
     for level in levels:
-        median(
-            "2", level, "collision_rate", 0.0015, f"median collisions at α_ped {level:g} ≤ 0.15 %"
-        )
-        median("2", level, "timeout_rate", 0.01, f"median timeouts at α_ped {level:g} ≤ 1 %")
-    every("2", lambda a: True, "timeout_rate", 0.05, "every run times out ≤ 5 %")
+        limit = MEDIAN_COLLISIONS_SETTING_2
+        median("2", level, "collision_rate", limit,
+               f"median collisions at α_ped {level:g} ≤ {words(limit)}")  # fmt: skip
+        limit = MEDIAN_TIMEOUTS["2"]
+        median("2", level, "timeout_rate", limit,
+               f"median timeouts at α_ped {level:g} ≤ {words(limit)}")  # fmt: skip
+    limit = RUN_TIMEOUT_BOUND["2"]
+    every("2", lambda a: True, "timeout_rate", limit, f"every run times out ≤ {words(limit)}")
     x = _of(rows, "X", lambda a: abs(a - 0.5) < 1e-9)
     for setting in ("1", "2"):
         runs = _of(rows, setting, lambda a: abs(a - 0.5) < 1e-9)
@@ -113,15 +120,11 @@ def checks(rows: list[Row]) -> list[tuple[str, str, bool]]:
     return out
 
 
-#: Each setting's per-run timeout bound (the issue: 0.5 % in setting 1, 5 % in setting 2).
-RUN_TIMEOUT_BOUND = {"1": 0.005, "2": 0.05}
-
-
 def _median_collision_bound(setting: str, level: float) -> float | None:
     """The issue's bound on the median collision rate at ``level``, None where it sets none."""
     if setting == "2":
-        return 0.0015
-    return {0.3: 0.0005, 0.5: 0.0015}.get(round(level, 6))
+        return MEDIAN_COLLISIONS_SETTING_2
+    return MEDIAN_COLLISIONS_SETTING_1.get(round(level, 6))
 
 
 def _shown(value: float, digits: int, bound: float | None) -> str:
@@ -138,6 +141,7 @@ def level_table(sources: Sequence[tuple[str, list[Row]]], setting: str) -> list[
     if not levels:
         raise SystemExit(f"No noise level of setting {setting} is in every --table source.")
     run_timeouts = RUN_TIMEOUT_BOUND[setting]
+    median_timeouts = MEDIAN_TIMEOUTS.get(setting)
     lines = [
         "| α_ped | median collisions | worst collisions | runs ≤ 0.05 % collisions | median "
         f"timeouts | worst timeouts | runs ≤ {100 * run_timeouts:g} % timeouts | median AV / "
@@ -149,13 +153,12 @@ def level_table(sources: Sequence[tuple[str, list[Row]]], setting: str) -> list[
             at = [r for r in runs if abs(float(r["ped_noise"]) - level) < 1e-9]
             collisions = [float(r["collision_rate"]) for r in at]
             timeouts = [float(r["timeout_rate"]) for r in at]
-            per_run_collisions = 0.0005 if level <= 0.1 + 1e-9 else None
-            median_timeouts = 0.01 if setting == "2" else None
+            per_run_collisions = PER_RUN_COLLISIONS if level <= 0.1 + 1e-9 else None
             cells = [
                 f"{level:g}: {label}",
                 _shown(statistics.median(collisions), 3, _median_collision_bound(setting, level)),
                 _shown(max(collisions), 2, per_run_collisions),
-                f"{sum(c <= 0.0005 + 1e-12 for c in collisions)} of {len(at)}",
+                f"{sum(c <= PER_RUN_COLLISIONS + 1e-12 for c in collisions)} of {len(at)}",
                 _shown(statistics.median(timeouts), 2, median_timeouts),
                 _shown(max(timeouts), 2, run_timeouts),
                 f"{sum(t <= run_timeouts + 1e-12 for t in timeouts)} of {len(at)}",
