@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 TOOL = Path(__file__).resolve().parents[1] / "tools" / "must_show.py"
 _spec = importlib.util.spec_from_file_location("must_show", TOOL)
 must_show = importlib.util.module_from_spec(_spec)
@@ -88,3 +90,44 @@ def test_cli_prints_the_table_and_refuses_a_call_without_sources(tmp_path):
     bad = subprocess.run([sys.executable, str(TOOL), "--table", str(path)],
                          capture_output=True, text=True)  # fmt: skip
     assert bad.returncode == 2 and "LABEL=RESULTS.csv" in bad.stderr
+
+
+#: The learning-rate drop's results at alpha_ped 0.2 (their path without the ending).
+LR_DROP = "results/diagnosis/lr_drop_setting2_ped0.2"
+
+#: The tables of docs/agents.md that this tool prints, by the arguments that print them.
+DOCUMENTED_TABLES = {
+    "the setting-2 grid": [
+        "--setting", "2",
+        "--table", "paper's defaults, final policies=results/setting-2-fleet/results.csv",
+        "--table", "floor, final policies=results/setting-2/final/results.csv",
+        "--table", "floor, validated-average=results/setting-2/results.csv",
+    ],
+    "the learning-rate drop": [
+        "--setting", "2", "--seeds", "4",
+        "--table", "constant rate, final policies=results/setting-2/final/results.csv",
+        "--table", f"drop, final policies={LR_DROP}_final_results.csv",
+        "--table", "constant rate, validated-average=results/setting-2/results.csv",
+        "--table", f"drop, validated-average={LR_DROP}_results.csv",
+    ],
+    "the issue's bounds on the grid": [
+        "--results", "results/setting-1/results.csv", "--results", "results/setting-2/results.csv",
+        "--setting-x", "results/setting-x/results.csv",
+    ],
+    "the issue's bounds on the final policies": [
+        "--results", "results/setting-1/final/results.csv",
+        "--results", "results/setting-2/final/results.csv",
+        "--setting-x", "results/setting-x/results.csv",
+    ],
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("name", sorted(DOCUMENTED_TABLES))
+def test_the_tables_in_the_docs_are_those_the_results_give(name):
+    """docs/agents.md shows these tables as this tool prints them from the committed results,
+    so that a table left behind by new results fails here."""
+    root = TOOL.parents[1]
+    done = subprocess.run([sys.executable, str(TOOL), *DOCUMENTED_TABLES[name]], cwd=root,
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    docs = (root / "docs" / "agents.md").read_text(encoding="utf-8")
+    assert done.stdout.strip() in docs, f"docs/agents.md lacks {name}'s table as printed"
