@@ -31,6 +31,7 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check highway_crosswalk tests benchmarks examples tools docs/hooks
 	$(BIN)/ruff check highway_crosswalk tests benchmarks examples tools docs/hooks
 	$(BIN)/mypy
+	$(BIN)/python -m pytest -q -p no:cacheprovider tests/test_code_budget.py
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/env_speed.py
