@@ -25,7 +25,7 @@ from gymnasium import spaces
 from highway_crosswalk.agents import load_agent
 from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.agents.pretrained import list_pretrained, pretrained_path
-from highway_crosswalk.agents.static_pickle import UnsafePickleError, rebuild, scan
+from highway_crosswalk.agents.static_pickle import Ref, UnsafePickleError, rebuild, scan
 from highway_crosswalk.cli import main
 
 PRETRAINED_MODELS = [
@@ -371,3 +371,37 @@ def test_static_reading_rebuilds_numpy_generators(bit_generator: str) -> None:
 def test_static_reading_refuses_every_other_call(value: object, refused: str) -> None:
     with pytest.raises(UnsafePickleError, match=refused):
         rebuild(scan(cloudpickle.dumps(value)))
+
+
+def test_static_reading_keeps_calls_builds_and_shared_objects() -> None:
+    # A list memoised once and fetched again, then a call with a BUILD state and APPENDS items.
+    shared = scan(b"]\x94h\x00\x86.")
+    assert shared == ([], []) and shared[0] is shared[1]
+    call = scan(b"cbuiltins\nint\n)R}b(K\x01K\x02e.")
+    assert call.func == Ref("builtins", "int") and call.args == ()
+    assert call.state == {} and call.items == [1, 2]
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        (b".", "malformed pickle (STOP)"),
+        (b"(N.", "malformed pickle (STOP)"),
+        (b"0N.", "malformed pickle (empty stack)"),
+        (b"t.", "malformed pickle (no MARK)"),
+        (b"h\x05.", "malformed pickle (unknown memo)"),
+        (b"N]a.", "malformed pickle (APPEND to a non-list)"),
+        (b"}(K\x01d.", "malformed pickle (odd dict items)"),
+        (b"NK\x01K\x02s.", "malformed pickle (SETITEM on a non-dict)"),
+        (b"NK\x01R.", "malformed pickle (REDUCE without a tuple)"),
+        (b"K\x01K\x02\x93.", "malformed pickle (STACK_GLOBAL)"),
+        (b"NNb.", "malformed pickle (BUILD)"),
+        (b"\x8f.", "the pickle opcode EMPTY_SET"),
+        (b"}(cbuiltins\nint\n)RK\x01u.", "a dict key of type Call"),
+        (b"N", "malformed pickle (pickle exhausted before seeing STOP)"),
+    ],
+)
+def test_static_reading_names_what_is_wrong(data: bytes, message: str) -> None:
+    with pytest.raises(UnsafePickleError) as raised:
+        scan(data)
+    assert str(raised.value) == message

@@ -94,6 +94,189 @@ _MEMO_GET_OPS = frozenset({"GET", "BINGET", "LONG_BINGET"})
 _TUPLE_OPS = {"TUPLE1": 1, "TUPLE2": 2, "TUPLE3": 3}
 
 
+class _Machine:
+    """The pickle machine's stack, marks and memo while :func:`scan` walks the opcodes."""
+
+    def __init__(self) -> None:
+        self.stack: list[Any] = []
+        self.marks: list[int] = []
+        self.memo: dict[int, Any] = {}
+
+    def push(self, value: Any) -> None:
+        self.stack.append(value)
+
+    def pop(self) -> Any:
+        if len(self.stack) <= (self.marks[-1] if self.marks else 0):
+            raise UnsafePickleError("malformed pickle (empty stack)")
+        return self.stack.pop()
+
+    def pop_mark(self) -> list[Any]:
+        if not self.marks:
+            raise UnsafePickleError("malformed pickle (no MARK)")
+        start = self.marks.pop()
+        items = self.stack[start:]
+        del self.stack[start:]
+        return items
+
+    def top(self) -> Any:
+        if not self.stack:
+            raise UnsafePickleError("malformed pickle (empty stack)")
+        return self.stack[-1]
+
+    def stop(self) -> Any:
+        if len(self.stack) != 1 or self.marks:
+            raise UnsafePickleError("malformed pickle (STOP)")
+        return self.stack[0]
+
+
+#: Runs one opcode, given its name and argument, on the machine.
+_Handler = Callable[[_Machine, str, Any], None]
+
+
+def _skip(machine: _Machine, name: str, arg: Any) -> None:
+    pass
+
+
+def _push_literal(machine: _Machine, name: str, arg: Any) -> None:
+    machine.push(arg)
+
+
+def _push_bytearray(machine: _Machine, name: str, arg: Any) -> None:
+    machine.push(bytes(arg))
+
+
+def _push_constant(machine: _Machine, name: str, arg: Any) -> None:
+    machine.push(_CONSTANT_OPS[name]())
+
+
+def _memoize(machine: _Machine, name: str, arg: Any) -> None:
+    machine.memo[len(machine.memo)] = machine.top()
+
+
+def _memo_put(machine: _Machine, name: str, arg: Any) -> None:
+    machine.memo[int(arg)] = machine.top()
+
+
+def _memo_get(machine: _Machine, name: str, arg: Any) -> None:
+    if arg not in machine.memo:
+        raise UnsafePickleError("malformed pickle (unknown memo)")
+    machine.push(machine.memo[arg])
+
+
+def _mark(machine: _Machine, name: str, arg: Any) -> None:
+    machine.marks.append(len(machine.stack))
+
+
+def _pop(machine: _Machine, name: str, arg: Any) -> None:
+    machine.pop()
+
+
+def _pop_mark(machine: _Machine, name: str, arg: Any) -> None:
+    machine.pop_mark()
+
+
+def _dup(machine: _Machine, name: str, arg: Any) -> None:
+    machine.push(machine.top())
+
+
+def _small_tuple(machine: _Machine, name: str, arg: Any) -> None:
+    items = [machine.pop() for _ in range(_TUPLE_OPS[name])][::-1]
+    machine.push(tuple(items))
+
+
+def _tuple(machine: _Machine, name: str, arg: Any) -> None:
+    machine.push(tuple(machine.pop_mark()))
+
+
+def _list(machine: _Machine, name: str, arg: Any) -> None:
+    machine.push(machine.pop_mark())
+
+
+def _append(machine: _Machine, name: str, arg: Any) -> None:
+    items = [machine.pop()] if name == "APPEND" else machine.pop_mark()
+    target = machine.top()
+    if isinstance(target, list):
+        target.extend(items)
+    elif isinstance(target, Call):
+        target.items.extend(items)
+    else:
+        raise UnsafePickleError("malformed pickle (APPEND to a non-list)")
+
+
+def _set_items(machine: _Machine, name: str, arg: Any) -> None:
+    items = machine.pop_mark() if name != "SETITEM" else [machine.pop(), machine.pop()][::-1]
+    if len(items) % 2:
+        raise UnsafePickleError("malformed pickle (odd dict items)")
+    target = {} if name == "DICT" else machine.top()
+    if not isinstance(target, dict):
+        raise UnsafePickleError("malformed pickle (SETITEM on a non-dict)")
+    for key, value in zip(items[::2], items[1::2], strict=True):
+        # Plain keys only: a Call as a key would need hashing the object it makes.
+        if not isinstance(key, (str, int, float, bytes, bool, type(None))):
+            raise UnsafePickleError(f"a dict key of type {type(key).__name__}")
+        target[key] = value
+    if name == "DICT":
+        machine.push(target)
+
+
+def _global(machine: _Machine, name: str, arg: Any) -> None:
+    module, _, attribute = str(arg).partition(" ")
+    machine.push(Ref(module, attribute))
+
+
+def _stack_global(machine: _Machine, name: str, arg: Any) -> None:
+    attribute, module = machine.pop(), machine.pop()
+    if not isinstance(module, str) or not isinstance(attribute, str):
+        raise UnsafePickleError("malformed pickle (STACK_GLOBAL)")
+    machine.push(Ref(module, attribute))
+
+
+def _call(machine: _Machine, name: str, arg: Any) -> None:
+    args = machine.pop()
+    func = machine.pop()
+    if not isinstance(args, tuple):
+        raise UnsafePickleError(f"malformed pickle ({name} without a tuple)")
+    machine.push(Call(func, args))
+
+
+def _build(machine: _Machine, name: str, arg: Any) -> None:
+    state = machine.pop()
+    target = machine.top()
+    if not isinstance(target, Call) or target.state is not _NO_STATE:
+        raise UnsafePickleError("malformed pickle (BUILD)")
+    target.state = state
+
+
+#: What :func:`scan` does for each opcode it accepts (STOP aside); any other is refused.
+_HANDLERS: dict[str, _Handler] = {
+    "PROTO": _skip,
+    "FRAME": _skip,
+    **dict.fromkeys(_LITERAL_OPS, _push_literal),
+    "BYTEARRAY8": _push_bytearray,
+    **dict.fromkeys(_CONSTANT_OPS, _push_constant),
+    "MEMOIZE": _memoize,
+    **dict.fromkeys(_MEMO_PUT_OPS, _memo_put),
+    **dict.fromkeys(_MEMO_GET_OPS, _memo_get),
+    "MARK": _mark,
+    "POP": _pop,
+    "POP_MARK": _pop_mark,
+    "DUP": _dup,
+    **dict.fromkeys(_TUPLE_OPS, _small_tuple),
+    "TUPLE": _tuple,
+    "LIST": _list,
+    "APPEND": _append,
+    "APPENDS": _append,
+    "DICT": _set_items,
+    "SETITEM": _set_items,
+    "SETITEMS": _set_items,
+    "GLOBAL": _global,
+    "STACK_GLOBAL": _stack_global,
+    "REDUCE": _call,
+    "NEWOBJ": _call,
+    "BUILD": _build,
+}
+
+
 def scan(data: bytes) -> Any:
     """The tree of values, :class:`Ref` s and :class:`Call` s that the pickle ``data`` describes.
 
@@ -101,112 +284,15 @@ def scan(data: bytes) -> Any:
     :raises UnsafePickleError: for a malformed pickle, or an opcode outside plain data, globals,
         REDUCE, NEWOBJ and BUILD (e.g. persistent ids, extension codes, out-of-band buffers).
     """
-    stack: list[Any] = []
-    marks: list[int] = []
-    memo: dict[int, Any] = {}
-
-    def pop_mark() -> list[Any]:
-        if not marks:
-            raise UnsafePickleError("malformed pickle (no MARK)")
-        start = marks.pop()
-        items = stack[start:]
-        del stack[start:]
-        return items
-
-    def pop() -> Any:
-        if len(stack) <= (marks[-1] if marks else 0):
-            raise UnsafePickleError("malformed pickle (empty stack)")
-        return stack.pop()
-
-    def top() -> Any:
-        if not stack:
-            raise UnsafePickleError("malformed pickle (empty stack)")
-        return stack[-1]
-
-    arg: Any  # each opcode's argument has a type of its own
+    machine = _Machine()
     try:
         for opcode, arg, _ in pickletools.genops(data):
-            name = opcode.name
-            if name in ("PROTO", "FRAME"):
-                continue
-            if name == "STOP":
-                if len(stack) != 1 or marks:
-                    raise UnsafePickleError("malformed pickle (STOP)")
-                return stack[0]
-            if name in _LITERAL_OPS:
-                stack.append(arg)
-            elif name == "BYTEARRAY8":
-                stack.append(bytes(arg))
-            elif name in _CONSTANT_OPS:
-                stack.append(_CONSTANT_OPS[name]())
-            elif name == "MEMOIZE":
-                memo[len(memo)] = top()
-            elif name in _MEMO_PUT_OPS:
-                memo[int(arg)] = top()
-            elif name in _MEMO_GET_OPS:
-                if arg not in memo:
-                    raise UnsafePickleError("malformed pickle (unknown memo)")
-                stack.append(memo[arg])
-            elif name == "MARK":
-                marks.append(len(stack))
-            elif name == "POP":
-                pop()
-            elif name == "POP_MARK":
-                pop_mark()
-            elif name == "DUP":
-                stack.append(top())
-            elif name in _TUPLE_OPS:
-                items = [pop() for _ in range(_TUPLE_OPS[name])][::-1]
-                stack.append(tuple(items))
-            elif name == "TUPLE":
-                stack.append(tuple(pop_mark()))
-            elif name == "LIST":
-                stack.append(pop_mark())
-            elif name in ("APPEND", "APPENDS"):
-                items = [pop()] if name == "APPEND" else pop_mark()
-                target = top()
-                if isinstance(target, list):
-                    target.extend(items)
-                elif isinstance(target, Call):
-                    target.items.extend(items)
-                else:
-                    raise UnsafePickleError("malformed pickle (APPEND to a non-list)")
-            elif name in ("DICT", "SETITEM", "SETITEMS"):
-                items = pop_mark() if name != "SETITEM" else [pop(), pop()][::-1]
-                if len(items) % 2:
-                    raise UnsafePickleError("malformed pickle (odd dict items)")
-                target = {} if name == "DICT" else top()
-                if not isinstance(target, dict):
-                    raise UnsafePickleError("malformed pickle (SETITEM on a non-dict)")
-                for key, value in zip(items[::2], items[1::2], strict=True):
-                    # Plain keys only: a Call as a key would need hashing the object it makes.
-                    if not isinstance(key, (str, int, float, bytes, bool, type(None))):
-                        raise UnsafePickleError(f"a dict key of type {type(key).__name__}")
-                    target[key] = value
-                if name == "DICT":
-                    stack.append(target)
-            elif name == "GLOBAL":
-                module, _, attribute = str(arg).partition(" ")
-                stack.append(Ref(module, attribute))
-            elif name == "STACK_GLOBAL":
-                attribute, module = pop(), pop()
-                if not isinstance(module, str) or not isinstance(attribute, str):
-                    raise UnsafePickleError("malformed pickle (STACK_GLOBAL)")
-                stack.append(Ref(module, attribute))
-            elif name in ("REDUCE", "NEWOBJ"):
-                args = pop()
-                func = pop()
-                if not isinstance(args, tuple):
-                    raise UnsafePickleError(f"malformed pickle ({name} without a tuple)")
-                stack.append(Call(func, args))
-            elif name == "BUILD":
-                state = pop()
-                target = top()
-                if not isinstance(target, Call) or target.state is not _NO_STATE:
-                    raise UnsafePickleError("malformed pickle (BUILD)")
-                target.state = state
-            else:
-                raise UnsafePickleError(f"the pickle opcode {name}")
+            if opcode.name == "STOP":
+                return machine.stop()
+            handler = _HANDLERS.get(opcode.name)
+            if handler is None:
+                raise UnsafePickleError(f"the pickle opcode {opcode.name}")
+            handler(machine, opcode.name, arg)
     except (ValueError, TypeError) as error:
         if isinstance(error, UnsafePickleError):
             raise
