@@ -345,3 +345,36 @@ def test_walk_ttc_and_sides_recorded():
     assert started.sum() >= result.ped_arrivals
     # The rule pedestrian starts at a true TTC >= 3 s, or once the AV is 4 m past (TTC < 0).
     assert np.all((result.walk_ttc[started] >= 3.0 - 1e-9) | (result.walk_ttc[started] < 0.0))
+
+
+class ThreadsPolicy:
+    """The AV's best response, recording torch's intra-op threads at every predict."""
+
+    def __init__(self, torch, config) -> None:
+        self.torch = torch
+        self.inner = make_rule("av", "best_response", config)
+        self.threads: set[int] = set()
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=False):
+        self.threads.add(self.torch.get_num_threads())
+        return self.inner.predict(observation, state, episode_start, deterministic)
+
+
+@pytest.mark.parametrize("engine", ["reference", "vector"])
+def test_torch_threads_apply_during_the_run_and_are_restored(engine: str) -> None:
+    torch = pytest.importorskip("torch")
+    previous = torch.get_num_threads()
+    config = CrosswalkEnv(config={"controlled": "both"}).config
+    try:
+        torch.set_num_threads(2)
+        av = ThreadsPolicy(torch, config)
+        evaluate("1", ped_noise=0.1, episodes=4, av_model=av, progress=False, engine=engine)
+        assert av.threads == {1} and torch.get_num_threads() == 2
+        kept = ThreadsPolicy(torch, config)
+        evaluate("1", 0.1, episodes=4, av_model=kept, progress=False, torch_threads=None)
+        assert kept.threads == {2}
+        with pytest.raises(ValueError, match="The av policy ConstantPolicy returned"):
+            evaluate("1", 0.1, episodes=4, av_model=ConstantPolicy(99), progress=False)
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(previous)

@@ -13,11 +13,12 @@ counter-based numbers keyed by the same episode seed: the same independence, oth
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -352,50 +353,105 @@ def evaluate(
     if batch_size is None:
         batch_size = VECTOR_BATCH_SIZE if engine == "vector" else DEFAULT_BATCH_SIZE
     batch_size = check_positive_int("batch_size", batch_size)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer; got {seed!r}.")
-    seed = int(seed)
+    seed = _check_seed(seed)
     if torch_threads is not None:
         torch_threads = check_positive_int("torch_threads", torch_threads)
     config = evaluation_config(setting, ped_noise, av_noise, env_config, "evaluate()")
 
-    # The first env validates the configuration and gives the rules their constants.
-    n_envs = min(batch_size, episodes)
+    envs, av_policy, ped_policy = _envs_and_policies(
+        setting, engine, min(batch_size, episodes), config, av_model, ped_model, trust_models
+    )
+    env_config_resolved = envs[0].config
+    with _torch_threads(torch_threads):
+        try:
+            outcome = (_run_vector if engine == "vector" else _run_batched)(
+                envs,
+                av_policy,
+                ped_policy,
+                episodes,
+                seed,
+                progress=progress,
+                description=f"setting {setting.name}, alpha_ped={ped_noise:g}",
+            )
+        finally:
+            for env in envs:
+                env.close()
+    return _result(
+        setting,
+        av_noise,
+        ped_noise,
+        seed,
+        float(env_config_resolved["collision_margin"]),
+        engine,
+        outcome,
+    )
+
+
+def _check_seed(seed: int) -> int:
+    """``seed`` as an int, refused unless a non-negative integer."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer; got {seed!r}.")
+    return int(seed)
+
+
+def _envs_and_policies(
+    setting: Setting,
+    engine: str,
+    n_envs: int,
+    config: dict[str, Any],
+    av_model: PolicyLike | None,
+    ped_model: PolicyLike | None,
+    trust_models: bool,
+) -> tuple[list[Any], Policy, Policy]:
+    """The run's environments (``n_envs`` of them, or one vector env) and both policies.
+
+    The first env validates the configuration and gives the rules their constants; the rest
+    are made once the policies resolved, so that a bad model fails before they are built.
+    """
     if engine == "vector":
         envs: list[Any] = [
             CrosswalkVectorEnv(num_envs=n_envs, config=config, autoreset_mode="Disabled")
         ]
     else:
         envs = [CrosswalkEnv(config=config)]
-    env_config_resolved = envs[0].config
     av_policy, ped_policy = resolve_policies(
-        setting, av_model, ped_model, env_config_resolved, trust_models
+        setting, av_model, ped_model, envs[0].config, trust_models
     )
     if engine == "reference":
         envs += [CrosswalkEnv(config=config) for _ in range(n_envs - 1)]
+    return envs, av_policy, ped_policy
 
-    torch = sys.modules.get("torch") if torch_threads is not None else None
-    previous_threads = torch.get_num_threads() if torch is not None else None
-    if torch is not None:
-        torch.set_num_threads(torch_threads)
+
+@contextlib.contextmanager
+def _torch_threads(threads: int | None) -> Iterator[None]:
+    """Run with torch's intra-op threads at ``threads``, restored afterwards.
+
+    Nothing changes when ``threads`` is None or torch is not imported (no model uses it).
+    """
+    torch = sys.modules.get("torch") if threads is not None else None
+    if torch is None:
+        yield
+        return
+    previous_threads = torch.get_num_threads()
+    torch.set_num_threads(threads)
     try:
-        outcome = (_run_vector if engine == "vector" else _run_batched)(
-            envs,
-            av_policy,
-            ped_policy,
-            episodes,
-            seed,
-            progress=progress,
-            description=f"setting {setting.name}, alpha_ped={ped_noise:g}",
-        )
+        yield
     finally:
-        if torch is not None:
-            torch.set_num_threads(previous_threads)
-        for env in envs:
-            env.close()
+        torch.set_num_threads(previous_threads)
+
+
+def _result(
+    setting: Setting,
+    av_noise: float,
+    ped_noise: float,
+    seed: int,
+    collision_margin: float,
+    engine: str,
+    outcome: _Outcome,
+) -> EvaluationResult:
+    """The :class:`EvaluationResult` of a run's per-episode ``outcome``."""
     av_durations, ped_durations = outcome.av_durations, outcome.ped_durations
     collided, timed_out = outcome.collided, outcome.timed_out
-
     av_arrived = ~np.isnan(av_durations)
     ped_arrived = ~np.isnan(ped_durations)
     return EvaluationResult(
@@ -403,8 +459,8 @@ def evaluate(
         av_noise=av_noise,
         ped_noise=ped_noise,
         seed=seed,
-        collision_margin=float(env_config_resolved["collision_margin"]),
-        episodes=episodes,
+        collision_margin=collision_margin,
+        episodes=len(collided),
         collisions=int(collided.sum()),
         timeouts=int(timed_out.sum()),
         av_arrivals=int(av_arrived.sum()),
