@@ -77,7 +77,7 @@ _LAZY = {
     "load_agent": "highway_crosswalk.agents",
     "load_pretrained": "highway_crosswalk.agents.pretrained",
     "evaluate": "highway_crosswalk.evaluation.evaluator",
-    "train": "highway_crosswalk.training.sb3",
+    "train": "highway_crosswalk.training.single",
     "train_fleet": "highway_crosswalk.training.fleet.trainer",
 }
 

@@ -214,14 +214,14 @@ def resolve_hyperparams(overrides: Mapping[str, Any]) -> dict[str, Any]:
     """
     resolved = {**DEFAULTS, **overrides}
     check_hyperparams(resolved)
-    return {key: _plain(value) for key, value in resolved.items()}
+    return {key: plain(value) for key, value in resolved.items()}
 
 
-def _plain(value: Any) -> Any:
+def plain(value: Any) -> Any:
     """``value`` with numpy scalars as Python numbers and tuples as lists (SB3 saves a model's
     numpy scalars as pickles, which :func:`~highway_crosswalk.agents.load_agent` refuses)."""
     if isinstance(value, (list, tuple)):
-        return [_plain(item) for item in value]
+        return [plain(item) for item in value]
     if isinstance(value, (bool, int, float)) or not isinstance(value, numbers.Real):
         return value
     return int(value) if isinstance(value, numbers.Integral) else float(value)

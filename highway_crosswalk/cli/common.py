@@ -5,7 +5,6 @@ agents play."""
 from __future__ import annotations
 
 import argparse
-import json
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -21,12 +20,6 @@ from highway_crosswalk.common.checks import (
 )
 from highway_crosswalk.common.rundir import read_run
 from highway_crosswalk.envs.settings import PAPER_AV_NOISE, SETTINGS
-from highway_crosswalk.training.common import (
-    DEFAULT_VALIDATE_EVERY,
-    DEFAULT_VALIDATION_EPISODES,
-    SELECTIONS,
-    check_env_options,
-)
 
 #: Errors of the API that are the user's input (a bad value, a missing file) and become
 #: ``<prog> <command>: error: ...`` with exit code 2.
@@ -98,83 +91,6 @@ def add_av_noise(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def add_selection(parser: argparse.ArgumentParser) -> None:
-    """``--select final|best|average`` and ``--validate-every``: which models a run keeps."""
-    parser.add_argument(
-        "--select",
-        choices=list(SELECTIONS),
-        default="final",
-        help="which models each run keeps and evaluates: final (the paper's), best (the best "
-        "of a validation every --validate-every episodes, on validation episodes of its own) "
-        "average (each learner's weights averaged over its models after the last 2,000 "
-        "episodes, every 500) or validated-average (that average, unless one of the averaged "
-        "models fails in clearly fewer validation episodes: more than 2 standard errors) "
-        "(default: %(default)s)",
-    )
-    parser.add_argument(
-        "--validate-every",
-        type=positive_int,
-        default=DEFAULT_VALIDATE_EVERY,
-        metavar="EPISODES",
-        help="training episodes between validations with --select best (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--validation-episodes",
-        type=positive_int,
-        default=DEFAULT_VALIDATION_EPISODES,
-        metavar="EPISODES",
-        help="episodes of each validation (--select best, validated-average), from the run's "
-        "validation seed (default: %(default)s)",
-    )
-
-
-def add_turns(parser: argparse.ArgumentParser) -> None:
-    """``--turns EPISODES``: setting-2 learners learning in turns."""
-    parser.add_argument(
-        "--turns",
-        type=positive_int,
-        default=None,
-        metavar="EPISODES",
-        help="setting 2: after the first epsilon_decay_end episodes (both learn), the AV and "
-        "the pedestrian learn in turns of EPISODES episodes, the other frozen (it acts and "
-        "stores its transitions, but takes no gradient step), the AV's turn last. Default: "
-        "both learn at every step (the paper's independent learners)",
-    )
-
-
-def env_option(text: str) -> tuple[str, Any]:
-    """argparse type of ``--env KEY=VALUE``: the value read as JSON (``1.5``, ``[6.0]``,
-    ``true``), or else as the string it is (``sidewalk``)."""
-    key, sep, value = text.partition("=")
-    if not sep or not key:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE; got {text!r}")
-    try:
-        return key, json.loads(value)
-    except json.JSONDecodeError:
-        return key, value
-
-
-def add_env_options(parser: argparse.ArgumentParser) -> None:
-    """``--env KEY=VALUE`` (repeatable): further environment keys of the training."""
-    parser.add_argument(
-        "--env",
-        dest="env_options",
-        action="append",
-        type=env_option,
-        default=None,
-        metavar="KEY=VALUE",
-        help="an environment key of the training, its validations and its final evaluation, "
-        "e.g. --env pedestrian_stops=sidewalk (repeatable; VALUE is read as JSON where it "
-        "parses, else as a string; not the keys the training sets itself: who learns, the "
-        "noises, eta). Default: the environment's defaults",
-    )
-
-
-def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
-    """The ``--env`` options as a dict (empty where none were given), checked."""
-    return check_env_options(dict(args.env_options or []))
-
-
 def add_precision(parser: argparse.ArgumentParser) -> None:
     """``--precision fp32|bf16``: the fleet update's matrix products."""
     parser.add_argument(
@@ -216,39 +132,6 @@ def add_env_engine(parser: argparse.ArgumentParser) -> None:
         "with the fleet trainer, what steps the training episodes",
         "each setting's runs as one batched vector env",
     )
-
-
-def engine_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The trainer's ``eval_engine`` and ``env_engine`` (where the command has them) that are
-    not the default, so that reference runs keep their names."""
-    return {
-        name: getattr(args, name)
-        for name in ("eval_engine", "env_engine")
-        if getattr(args, name, "reference") != "reference"
-    }
-
-
-def selection_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The trainer's keyword arguments for :func:`add_selection`'s options (none for final)."""
-    if args.select == "final":
-        return {}
-    if args.select == "average":  # nothing to validate
-        return {"select": "average"}
-    if args.select == "validated-average":  # validated once, at the end
-        return {"select": args.select, **validation_episodes(args)}
-    return {
-        "select": args.select,
-        "validate_every": args.validate_every,
-        **validation_episodes(args),
-    }
-
-
-def validation_episodes(args: argparse.Namespace) -> dict[str, Any]:
-    """``--validation-episodes``, named only where not the default (so that a sweep's run ids
-    stay those of runs made before the flag)."""
-    if args.validation_episodes == DEFAULT_VALIDATION_EPISODES:
-        return {}
-    return {"validation_episodes": args.validation_episodes}
 
 
 def add_trust_model(parser: argparse.ArgumentParser) -> None:

@@ -6,35 +6,18 @@ import argparse
 import os
 import sys
 
-from highway_crosswalk.agents.hyperparams import check_hyperparams
 from highway_crosswalk.cli.common import (
-    add_av_noise,
-    add_env_engine,
-    add_env_options,
-    add_eval_engine,
-    add_precision,
-    add_selection,
-    add_turns,
-    engine_options,
-    env_options_from_args,
     input_errors,
     non_negative_float,
     positive_int,
     seeds,
-    selection_options,
     setting_name,
 )
-from highway_crosswalk.cli.hyperparameters import add_hyperparameters, hyperparameters_from_args
-from highway_crosswalk.envs.settings import (
-    PAPER_EVAL_EPISODES,
-    PAPER_PED_NOISES,
-    PAPER_SEEDS,
-    PAPER_TRAIN_EPISODES,
-    SETTINGS,
-)
+from highway_crosswalk.envs.settings import PAPER_PED_NOISES, PAPER_SEEDS, SETTINGS
 from highway_crosswalk.experiments.backends import BACKENDS
-from highway_crosswalk.experiments.specs import TRAINERS, make_specs
+from highway_crosswalk.experiments.specs import make_specs
 from highway_crosswalk.experiments.sweep import FLEET_DEVICES, default_fleet_device, run_sweep
+from highway_crosswalk.training.options import add_flags, options_from_args
 
 
 def add(subparsers: argparse._SubParsersAction) -> None:
@@ -54,7 +37,9 @@ def add(subparsers: argparse._SubParsersAction) -> None:
             "and does not stop the rest."
         ),
     )
-    parser.add_argument(
+    grid = parser.add_argument_group("the grid: settings x alpha_ped x seeds")
+    execution = parser.add_argument_group("execution: where and how the runs train")
+    grid.add_argument(
         "--settings",
         nargs="+",
         type=setting_name,
@@ -62,7 +47,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         default=["1", "2", "X"],
         help="settings to run (default: 1 2 X)",
     )
-    parser.add_argument(
+    grid.add_argument(
         "--ped-noise",
         nargs="+",
         type=non_negative_float,
@@ -72,84 +57,56 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         + " ".join(f"{level:g}" for level in PAPER_PED_NOISES)
         + ")",
     )
-    add_av_noise(parser)
-    parser.add_argument(
+    grid.add_argument(
         "--seeds",
         type=seeds,
         default=PAPER_SEEDS,
         help="seeds per (setting, alpha_ped): a count N for 0 .. N-1, or an inclusive range "
         "A-B (default: %(default)s, the paper's)",
     )
-    parser.add_argument(
-        "--episodes",
-        type=positive_int,
-        default=PAPER_TRAIN_EPISODES,
-        help="training episodes of settings 1 and 2 (default: %(default)s, the paper's)",
-    )
-    parser.add_argument(
-        "--eval-episodes",
-        type=positive_int,
-        default=PAPER_EVAL_EPISODES,
-        help="evaluation episodes per run (default: %(default)s)",
-    )
-    parser.add_argument("--out", required=True, help="sweep directory, created if needed")
-    parser.add_argument(
+    grid.add_argument("--out", required=True, help="sweep directory, created if needed")
+    execution.add_argument(
         "--workers",
         type=positive_int,
         default=None,
-        help="parallel runs, and with the fleet trainer the number of fleets "
+        help="parallel runs, and on the CPU the number of fleets "
         "(default: the number of cores)",
     )
-    parser.add_argument(
+    execution.add_argument(
         "--backend",
         choices=list(BACKENDS),
         default="local",
         help="local process pool or Ray (default: %(default)s)",
     )
-    parser.add_argument(
+    execution.add_argument(
         "--ray-address",
         default=None,
         metavar="ADDR",
         help="Ray cluster to join (default: start a local Ray)",
     )
-    parser.add_argument(
-        "--trainer",
-        choices=list(TRAINERS),
-        default=None,
-        help="trainer of settings 1 and 2: fleet (the pending runs as WORKERS "
-        "batched fleets side by side, one process and core each) or sb3 (one "
-        "CrosswalkDQN run per worker; both checkpointed and resumable). Default: "
-        "fleet with the local backend, sb3 with Ray (whose tasks are single runs)",
-    )
-    parser.add_argument(
+    execution.add_argument(
         "--device",
         choices=list(FLEET_DEVICES),
         default=None,
-        help="torch device of the fleet trainer (default: cuda where torch sees a GPU, else cpu)",
+        help="torch device of the fleets (default: cuda where torch sees a GPU, else cpu)",
     )
-    parser.add_argument(
+    execution.add_argument(
         "--slots",
         type=positive_int,
         default=None,
         metavar="N",
-        help="with the fleet trainer: train at most N runs of each fleet at a time, the "
+        help="train at most N runs of each fleet at a time, the "
         "fleet's next pending run taking the place of one that finishes, so that the fleet "
         "stays full to its end (same results; a setting-2 run counts once). Default: all of "
         "a fleet's runs at once",
     )
-    parser.add_argument(
+    execution.add_argument(
         "--extend",
         action="store_true",
         help="add these runs to the sweep already in OUT: its tables then hold both (without "
         "it, a rerun asking for other runs than OUT/sweep.json records is refused)",
     )
-    add_selection(parser)
-    add_turns(parser)
-    add_env_options(parser)
-    add_precision(parser)
-    add_eval_engine(parser)
-    add_env_engine(parser)
-    add_hyperparameters(parser)
+    add_flags(parser)
     parser.set_defaults(func=run)
 
 
@@ -157,26 +114,15 @@ def run(args: argparse.Namespace) -> int:
     """Run the sweep; exit code 0, 1 when a run failed, 130 after Ctrl-C."""
     try:
         with input_errors((ValueError, RuntimeError)):
-            check_hyperparams(hyperparameters_from_args(args))  # before any run starts
-            env_options = env_options_from_args(args)
+            options = options_from_args(args)  # checked before any run starts
+            # only setting 2 has two learners to take turns
+            turns = options.pop("turns")
             specs = make_specs(
                 args.settings,
                 args.ped_noise,
                 args.seeds,
-                av_noise=args.av_noise,
-                episodes=args.episodes,
-                eval_episodes=args.eval_episodes,
-                trainer=args.trainer or ("sb3" if args.backend == "ray" else "fleet"),
-                train_options={
-                    **hyperparameters_from_args(args),
-                    **selection_options(args),
-                    **engine_options(args),
-                    # named only where not the default, so that fp32 runs keep their names
-                    **({"precision": args.precision} if args.precision != "fp32" else {}),
-                    **({"env_options": env_options} if env_options else {}),
-                },
-                # only setting 2 has two learners to take turns
-                setting_options={"2": {"turns": args.turns}} if args.turns else None,
+                options,
+                setting_options={"2": {"turns": turns}} if turns else None,
             )
             outcome = run_sweep(
                 specs,

@@ -8,8 +8,9 @@ agent) is a directory::
     status.json             episodes done, whether the run finished, the trainer's time
     av.zip, pedestrian.zip  the final models (SB3 zips; pedestrian.zip in setting 2 only)
     av_log.csv, ...         one row per episode per learner (:data:`LOG_COLUMNS`)
-    tensorboard/<agent>/    TensorBoard event files (SB3 trainer)
-    checkpoints/            the SB3 trainer's latest checkpoint
+    tensorboard/<agent>/    TensorBoard event files (``tensorboard=True``)
+    checkpoint.pt           ``train()``'s latest checkpoint (the fleet's of this one run),
+                            deleted once the run has finished
     snapshots/              models saved during training, where asked (``ep<N>_<agent>.zip``)
     validation.csv          with model selection: each periodic validation (VALIDATION_COLUMNS)
     best/, final/           with ``select="best"``: the best validated models, the final ones
@@ -28,7 +29,7 @@ from __future__ import annotations
 import csv
 import os
 import shutil
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -59,6 +60,8 @@ TRAINING_ENTRIES = (
     "av_log.csv",
     "pedestrian_log.csv",
     "tensorboard",
+    "checkpoint.pt",
+    # the checkpoint folders of runs trained before train() was a fleet of one
     "checkpoints",
     "checkpoints.tmp",
     "checkpoints.old",
@@ -169,9 +172,9 @@ class RunDir:
         return self.path / "run.log"
 
     @property
-    def checkpoint_dir(self) -> Path:
-        """``checkpoints/`` (the SB3 trainer's latest checkpoint)."""
-        return self.path / "checkpoints"
+    def checkpoint_path(self) -> Path:
+        """``checkpoint.pt``: :func:`~highway_crosswalk.training.train`'s latest checkpoint."""
+        return self.path / "checkpoint.pt"
 
     def model_path(self, agent: str) -> Path:
         """``<agent>.zip``: the final model of a learner."""
@@ -303,29 +306,8 @@ class RunDir:
         return self.status_path.is_file() or self.config_path.exists()
 
     def has_checkpoint(self) -> bool:
-        """Whether the SB3 trainer's checkpoint is complete here (or, after a rotation that
-        was cut short, in one of the rotation's folders: :meth:`recover_checkpoint`)."""
-        return any((folder / "state.json").is_file() for folder in self._checkpoint_folders())
-
-    def _checkpoint_folders(self) -> list[Path]:
-        """Where a complete checkpoint may lie, newest first: a rotation writes
-        checkpoints.tmp, moves checkpoints to checkpoints.old, then checkpoints.tmp to
-        checkpoints (state.json is written last, so a folder with it is complete)."""
-        return [self.path / "checkpoints.tmp", self.checkpoint_dir, self.path / "checkpoints.old"]
-
-    def recover_checkpoint(self) -> None:
-        """Put the newest complete checkpoint in ``checkpoints/`` and remove the rotation's
-        leftovers, whatever moment a process died at during :meth:`replace_checkpoint`."""
-        complete = [f for f in self._checkpoint_folders() if (f / "state.json").is_file()]
-        if not complete:
-            return
-        if complete[0] != self.checkpoint_dir:
-            if self.checkpoint_dir.exists():
-                shutil.rmtree(self.checkpoint_dir)
-            os.replace(complete[0], self.checkpoint_dir)
-        for leftover in (self.path / "checkpoints.tmp", self.path / "checkpoints.old"):
-            if leftover.exists():
-                shutil.rmtree(leftover)
+        """Whether :func:`~highway_crosswalk.training.train`'s checkpoint is here."""
+        return self.checkpoint_path.is_file()
 
     def prepare(self, resume: bool, overwrite: bool) -> bool:
         """Create the directory and check what it holds against ``resume`` / ``overwrite``;
@@ -352,7 +334,6 @@ class RunDir:
                     entry.unlink()
             return False
         if resume:
-            self.recover_checkpoint()
             if not self.has_checkpoint():
                 raise ValueError(
                     f"Cannot resume {str(self.path)!r}: it has no checkpoint yet; "
@@ -399,25 +380,6 @@ class RunDir:
             csv.writer(handle).writerows(rows[: 1 + keep] if keep is not None else rows)
             logs[agent] = EpisodeLog(handle)
         return logs
-
-    # ------------------------------------------------------------ SB3 checkpoints
-
-    def replace_checkpoint(self, write: Callable[[Path], None]) -> None:
-        """Write a new checkpoint with ``write(folder)`` into a fresh folder, then put it in
-        place of the old one (which is removed only once the new one is complete)."""
-        tmp = self.path / "checkpoints.tmp"
-        old = self.path / "checkpoints.old"
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        tmp.mkdir()
-        write(tmp)
-        if old.exists():  # left by an interrupted rotation
-            shutil.rmtree(old)
-        if self.checkpoint_dir.exists():
-            os.replace(self.checkpoint_dir, old)
-        os.replace(tmp, self.checkpoint_dir)
-        if old.exists():
-            shutil.rmtree(old)
 
 
 def training_config(

@@ -1,5 +1,5 @@
-"""The jobs of a sweep, each run in a worker process (or a Ray task): one run trained by the
-SB3 trainer or evaluated with the rules (:func:`execute_run`), or one fleet of runs
+"""The jobs of a sweep, each run in a worker process (or a Ray task): one run, trained as a
+fleet of one or evaluated with the rules (:func:`execute_run`), or one fleet of runs
 (:func:`train_fleet_job`, timed by :func:`timed_fleet_job`). Each job writes and returns its
 runs' records (result.json)."""
 
@@ -11,17 +11,15 @@ import os
 import time
 import traceback
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import asdict
 from pathlib import Path
 from typing import IO, Any
 
-from highway_crosswalk.agents.hyperparams import DEFAULTS
 from highway_crosswalk.common.files import package_versions
 from highway_crosswalk.common.rundir import RunDir
 from highway_crosswalk.envs.config import evaluation_options
 from highway_crosswalk.evaluation.evaluator import evaluate
 from highway_crosswalk.experiments.results import failed_record
-from highway_crosswalk.experiments.specs import RunSpec, spec_from_dict
+from highway_crosswalk.experiments.specs import TRAINER, RunSpec, spec_from_dict
 
 logger = logging.getLogger(__name__)
 
@@ -44,9 +42,9 @@ def run_record(
     """The run's result.json: its spec, status (failed where there is an ``error``), metrics,
     wall time, the trainer's time (from status.json) and package versions."""
     return {
-        **asdict(spec),
-        "run_id": spec.run_id,
-        "train_options": dict(spec.train_options),
+        **spec.to_dict(),
+        "trainer": TRAINER,
+        "train_options": spec.train_options,
         "status": "failed" if error else "ok",
         "metrics": dict(metrics or {}),
         "error": error,
@@ -75,30 +73,6 @@ def _stamp() -> str:
 # ----------------------------------------------------------------- one run
 
 
-def _train_sb3(spec: RunSpec, run: RunDir) -> dict[str, Any]:
-    """Train with the SB3 trainer, resuming a checkpointed run; returns its eval.json."""
-    from highway_crosswalk.training.sb3 import train
-
-    resume = run.has_checkpoint()
-    train(
-        spec.setting,
-        ped_noise=spec.ped_noise,
-        av_noise=spec.av_noise,
-        seed=spec.seed,
-        episodes=spec.episodes,
-        out=run.path,
-        resume=resume,
-        overwrite=run.holds_training() and not resume,
-        progress=False,
-        eval_episodes=spec.eval_episodes,
-        **dict(spec.train_options),
-    )
-    evaluation = run.finished_eval()
-    if evaluation is None:
-        raise RuntimeError(f"{run.path} finished training without an evaluation")
-    return evaluation
-
-
 def _evaluate_rules(spec: RunSpec) -> dict[str, Any]:
     return evaluate(
         spec.setting,
@@ -108,27 +82,29 @@ def _evaluate_rules(spec: RunSpec) -> dict[str, Any]:
         seed=spec.seed,
         progress=False,
         # the sweep's environment keys and evaluation engine, as its trained runs have them
-        env_config=evaluation_options(dict(spec.train_options).get("env_options")),
-        engine=dict(spec.train_options).get("eval_engine", "reference"),
+        env_config=evaluation_options(spec.env_options),
+        engine=spec.eval_engine,
     ).to_dict()
 
 
 def execute_run(spec: RunSpec, run_dir: str | os.PathLike[str]) -> dict[str, Any]:
     """Run ``spec`` in ``run_dir`` and record it there as result.json; returns that record.
 
-    Setting X is evaluated with the rules; settings 1 and 2 are trained by the spec's trainer
-    (the fleet trainer as a fleet of this one run, :func:`train_fleet_job`). Everything the run
+    Setting X is evaluated with the rules; settings 1 and 2 are trained as a fleet of this
+    one run (:func:`train_fleet_job`). Everything the run
     prints goes to ``run_dir/run.log``. An exception is caught and recorded (status
     ``failed``, the error and its traceback in the log), so one bad run never stops a sweep.
     """
     run = RunDir(run_dir)
-    if spec.trains and spec.trainer == "fleet":
+    if spec.trains:
         try:
-            return train_fleet_job([asdict(spec)], [str(run.path)], "cpu", False, 0)[0]
+            return train_fleet_job([spec.to_dict()], [str(run.path)], "cpu", False, 0)[0]
         except Exception as caught:  # noqa: BLE001 - recorded as the sweep records a fleet's
             with _run_log(run) as log:
                 traceback.print_exc(file=log)
-            record = failed_record(asdict(spec), f"fleet failed: {type(caught).__name__}: {caught}")
+            record = failed_record(
+                spec.to_dict(), f"fleet failed: {type(caught).__name__}: {caught}"
+            )
             run.write_result(record)
             return record
     start = time.perf_counter()
@@ -136,7 +112,7 @@ def execute_run(spec: RunSpec, run_dir: str | os.PathLike[str]) -> dict[str, Any
     with _run_log(run) as log:
         print(f"--- {_stamp()} run {spec.run_id}", flush=True)
         try:
-            metrics = _train_sb3(spec, run) if spec.trains else _evaluate_rules(spec)
+            metrics = _evaluate_rules(spec)
         except Exception as caught:  # noqa: BLE001 - a sweep records every failure and goes on
             traceback.print_exc(file=log)
             error = f"{type(caught).__name__}: {caught}"
@@ -154,15 +130,13 @@ def execute_run_from_dict(spec: dict[str, Any], run_dir: str) -> dict[str, Any]:
 # ----------------------------------------------------------------- a fleet of runs
 
 
-def hyperparameter_options(spec: RunSpec) -> dict[str, Any]:
-    """The spec's train options that are learner hyperparameters (each fleet member may have
-    its own)."""
-    return {key: value for key, value in spec.train_options if key in DEFAULTS}
-
-
-def trainer_options(spec: RunSpec) -> dict[str, Any]:
-    """The spec's other train options: the fleet trainer's own, shared by a fleet."""
-    return {key: value for key, value in spec.train_options if key not in DEFAULTS}
+def fleet_options(spec: RunSpec) -> dict[str, Any]:
+    """The spec's options that are the fleet's own, shared by a fleet (not its runs' noise,
+    length and hyperparameters)."""
+    options = spec.trainer_options
+    for name in ("av_noise", "episodes", "eval_episodes"):
+        options.pop(name)
+    return options
 
 
 def train_fleet_job(
@@ -182,7 +156,7 @@ def train_fleet_job(
     runs cannot be recorded one by one.
 
     :param specs: the runs (``asdict`` of :class:`RunSpec`), with the same trainer options
-        (:func:`trainer_options`) and evaluation episodes; their hyperparameters may differ.
+        (:func:`fleet_options`) and evaluation episodes; their hyperparameters may differ.
     :param run_dirs: each run's directory.
     :param device: torch device.
     :param progress: the fleet's progress bar, on line ``position``.
@@ -201,7 +175,7 @@ def train_fleet_job(
             spec.seed,
             run.path,
             spec.episodes,
-            hyperparams=hyperparameter_options(spec),
+            hyperparams=spec.hyperparameters,
         )
         for spec, run in zip(members, runs, strict=True)
     ]
@@ -228,7 +202,7 @@ def train_fleet_job(
             checkpoint_every=FLEET_CHECKPOINT_SECONDS,
             resume=resume,
             slots=slots,
-            **trainer_options(members[0]),
+            **fleet_options(members[0]),
         )
 
     results = None

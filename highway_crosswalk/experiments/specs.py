@@ -2,69 +2,116 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
-from highway_crosswalk.common.checks import (
-    check_choice,
-    check_noise,
-    check_positive_int,
-    check_seed,
-)
-from highway_crosswalk.envs.settings import (
-    PAPER_AV_NOISE,
-    PAPER_EVAL_EPISODES,
-    PAPER_TRAIN_EPISODES,
-    get_setting,
+from highway_crosswalk.common.checks import check_noise, check_positive_int, check_seed
+from highway_crosswalk.envs.settings import get_setting
+from highway_crosswalk.training.options import (
+    OPTIONS,
+    changed_options,
+    hyperparameters,
+    resolve_options,
+    run_id,
+    trainer_options,
 )
 
-#: The trainers of settings 1 and 2: the fleet (:mod:`highway_crosswalk.training.fleet`, many
-#: runs batched in one process) and SB3 (:mod:`highway_crosswalk.training.sb3`, one run each).
-TRAINERS = ("fleet", "sb3")
-#: Train options only the fleet trainer takes.
-FLEET_ONLY_OPTIONS = ("snapshot_every", "precision", "env_engine")
+#: What trains settings 1 and 2 (recorded in result.json and results.csv): the fleet.
+TRAINER = "fleet"
+#: The model selection of a run recorded before ``select`` was an option of its own: the
+#: default then, the final models.
+RECORDED_SELECT = "final"
+
+
+def _default(name: str) -> Any:
+    """A :class:`RunSpec` field's default: the options table's (a fresh copy of a list or
+    dict for each spec)."""
+    default = OPTIONS[name].default
+    if isinstance(default, (list, dict)):
+        return field(default_factory=lambda: json.loads(json.dumps(default)))
+    return default
 
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One run of a sweep.
+    """One run of a sweep: its setting, alpha_ped and seed, and one field per option of the
+    options table (:data:`~highway_crosswalk.training.options.OPTIONS`: the run's noise and
+    length, model selection, engines and the learners' hyperparameters), each defaulting to
+    the table's default. Build one with :func:`make_spec`, which checks every option.
 
     :param setting: '1', '2' or 'X'.
     :param ped_noise: alpha_ped, in training and evaluation (the paper trains at the level it
         evaluates).
-    :param av_noise: alpha_AV (default: the paper's, ``PAPER_AV_NOISE``).
     :param seed: the run's seed (training and evaluation seeds derive from it).
-    :param episodes: training episodes (settings 1, 2; default: the paper's 8,000).
-    :param eval_episodes: evaluation episodes (default: the paper's 10,000).
-    :param trainer: which trainer trains settings 1 and 2 (one of :data:`TRAINERS`).
-    :param train_options: extra keyword arguments of the trainer (hyperparameters, ...).
     """
 
     setting: str
     ped_noise: float
-    av_noise: float = PAPER_AV_NOISE
     seed: int = 0
-    episodes: int = PAPER_TRAIN_EPISODES
-    eval_episodes: int = PAPER_EVAL_EPISODES
-    trainer: str = "fleet"
-    train_options: tuple[tuple[str, Any], ...] = ()
+    av_noise: float = _default("av_noise")
+    episodes: int = _default("episodes")
+    eval_episodes: int = _default("eval_episodes")
+    select: str = _default("select")
+    validate_every: int | None = _default("validate_every")
+    validation_episodes: int = _default("validation_episodes")
+    turns: int | None = _default("turns")
+    env_options: dict[str, Any] = _default("env_options")
+    env_engine: str = _default("env_engine")
+    eval_engine: str = _default("eval_engine")
+    precision: str = _default("precision")
+    snapshot_every: int | None = _default("snapshot_every")
+    learning_rate: float = _default("learning_rate")
+    learning_rate_drop: list[float] | None = _default("learning_rate_drop")
+    buffer_size: int = _default("buffer_size")
+    learning_starts: int = _default("learning_starts")
+    batch_size: int = _default("batch_size")
+    tau: float = _default("tau")
+    gamma: float = _default("gamma")
+    target_update_interval: int = _default("target_update_interval")
+    max_grad_norm: float = _default("max_grad_norm")
+    n_steps: int = _default("n_steps")
+    double_q: bool = _default("double_q")
+    dueling: bool = _default("dueling")
+    combined_replay: bool = _default("combined_replay")
+    huber_delta: float | None = _default("huber_delta")
+    net_arch: list[int] = _default("net_arch")
+    random_episodes: int = _default("random_episodes")
+    epsilon_decay_end: int = _default("epsilon_decay_end")
+    exploration_final_eps: float = _default("exploration_final_eps")
+    exploration_zeta: float | None = _default("exploration_zeta")
+    advantage_learning: float = _default("advantage_learning")
+    random_action_probabilities: list[float] | None = _default("random_action_probabilities")
+
+    @property
+    def options(self) -> dict[str, Any]:
+        """Every option of the run, by name."""
+        return {name: getattr(self, name) for name in OPTIONS}
+
+    @property
+    def train_options(self) -> dict[str, Any]:
+        """The options that make this run another than the defaults' (those that differ from
+        their defaults and name the run: :func:`~highway_crosswalk.training.options.
+        changed_options`), as result.json and results.csv record them."""
+        return changed_options(self.options)
+
+    @property
+    def hyperparameters(self) -> dict[str, Any]:
+        """The learners' hyperparameters (CrosswalkDQN arguments)."""
+        return hyperparameters(self.options)
+
+    @property
+    def trainer_options(self) -> dict[str, Any]:
+        """The options that are not hyperparameters."""
+        return trainer_options(self.options)
 
     @property
     def run_id(self) -> str:
-        """The run's directory name, e.g. ``setting-1_ped-0.30_av-0.05_seed-3``; runs with
-        train options add a digest of them (``..._seed-3_opt-1a2b3c``), so that two runs that
-        differ only in their hyperparameters never share a directory."""
-        name = (
-            f"setting-{self.setting}_ped-{self.ped_noise:.2f}"
-            f"_av-{self.av_noise:.2f}_seed-{self.seed}"
-        )
-        if not self.train_options:
-            return name
-        digest = hashlib.sha1(json.dumps(self.train_options, default=repr).encode()).hexdigest()
-        return f"{name}_opt-{digest[:6]}"
+        """The run's directory name (:func:`~highway_crosswalk.training.options.run_id`),
+        e.g. ``setting-1_ped-0.30_av-0.05_seed-3``; runs with options other than the defaults
+        add a digest of them (``..._seed-3_opt-1a2b3c``)."""
+        return run_id(self.setting, self.ped_noise, self.av_noise, self.seed, self.options)
 
     @property
     def trains(self) -> bool:
@@ -76,32 +123,52 @@ class RunSpec:
         """How many learners the run trains (setting 2: two)."""
         return len(get_setting(self.setting).learners)
 
+    def to_dict(self) -> dict[str, Any]:
+        """The spec as plain data (sweep.json, a worker's job), with its ``run_id``."""
+        return {**asdict(self), "run_id": self.run_id}
+
+
+def make_spec(
+    setting: str, ped_noise: float, seed: int, options: Mapping[str, Any] | None = None
+) -> RunSpec:
+    """A checked :class:`RunSpec`: the setting, noise and seed checked, the options resolved
+    (:func:`~highway_crosswalk.training.options.resolve_options`).
+
+    :raises ValueError: naming the bad argument or option.
+    """
+    return RunSpec(
+        get_setting(setting).name,
+        check_noise("ped_noise", ped_noise),
+        check_seed("seed", seed),
+        **resolve_options(options),
+    )
+
 
 def spec_from_dict(spec: Mapping[str, Any]) -> RunSpec:
-    """``RunSpec`` from plain data (``asdict`` output, whose train_options pickle as lists)."""
-    return RunSpec(
-        **{**spec, "train_options": tuple(tuple(item) for item in spec.get("train_options", ()))}
-    )
+    """A :class:`RunSpec` from plain data: :meth:`RunSpec.to_dict`'s, or a record written
+    before every option was a field (its ``train_options`` pairs, the options then given; the
+    others at today's defaults, but ``select`` at the one of then, :data:`RECORDED_SELECT`)."""
+    data = {key: value for key, value in spec.items() if key in {f.name for f in fields(RunSpec)}}
+    if "train_options" in spec and "select" not in spec:  # a record of the earlier layout
+        data = {"select": RECORDED_SELECT, **data, **dict(spec["train_options"] or {})}
+    identity = {key: data.pop(key) for key in ("setting", "ped_noise", "seed") if key in data}
+    return RunSpec(**identity, **resolve_options(data))
 
 
 def make_specs(
     settings: Sequence[str],
     ped_noises: Sequence[float],
     seeds: int | Sequence[int],
-    av_noise: float = PAPER_AV_NOISE,
-    episodes: int = PAPER_TRAIN_EPISODES,
-    eval_episodes: int = PAPER_EVAL_EPISODES,
-    trainer: str = "fleet",
-    train_options: Mapping[str, Any] | None = None,
+    options: Mapping[str, Any] | None = None,
     setting_options: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> list[RunSpec]:
     """The runs of a sweep: every setting x alpha_ped x seed (``seeds``: a count or a list).
 
-    :param train_options: the trainer's options for every run (hyperparameters, ``select``).
+    :param options: the runs' options (any of the options table; the rest at their defaults).
     :param setting_options: more of them for the runs of one setting, by setting name (e.g.
         ``{"2": {"turns": 1000}}``: only setting 2 has two learners to alternate).
     :raises ValueError: naming the bad argument (a setting, noise level, seed, count or
-        trainer), or a setting of ``setting_options`` that the sweep does not run.
+        option), or a setting of ``setting_options`` that the sweep does not run.
     """
     seed_list = (
         list(range(check_positive_int("seeds", seeds))) if isinstance(seeds, int) else list(seeds)
@@ -110,11 +177,7 @@ def make_specs(
         raise ValueError("A sweep needs at least one seed.")
     seed_list = [check_seed("seed", seed) for seed in seed_list]
     noises = [check_noise("ped_noise", noise) for noise in ped_noises]
-    av_noise = check_noise("av_noise", av_noise)
-    episodes = check_positive_int("episodes", episodes)
-    eval_episodes = check_positive_int("eval_episodes", eval_episodes)
     names = [get_setting(s).name for s in settings]
-    check_choice("trainer", trainer, TRAINERS)
     per_setting = {get_setting(s).name: dict(o) for s, o in (setting_options or {}).items()}
     missing = sorted(set(per_setting) - set(names))
     if missing:
@@ -123,18 +186,15 @@ def make_specs(
             f"(settings: {names})."
         )
     options_of = {
-        name: tuple(sorted({**(train_options or {}), **per_setting.get(name, {})}.items()))
-        for name in names
+        name: resolve_options({**(options or {}), **per_setting.get(name, {})}) for name in names
     }
-    every_option = {key for options in options_of.values() for key, _ in options}
-    if trainer != "fleet" and every_option & set(FLEET_ONLY_OPTIONS):
-        raise ValueError(
-            f"The train options {sorted(FLEET_ONLY_OPTIONS)} need the fleet trainer; got "
-            f"trainer {trainer!r}."
-        )
+    check_positive_int("eval_episodes", options_of[names[0]]["eval_episodes"])
     return [
-        RunSpec(name, noise, av_noise, seed, episodes, eval_episodes, trainer, options_of[name])
+        RunSpec(name, noise, seed, **options_of[name])
         for name in dict.fromkeys(names)
         for noise in dict.fromkeys(noises)
         for seed in seed_list
     ]
+
+
+__all__ = ["RECORDED_SELECT", "TRAINER", "RunSpec", "make_spec", "make_specs", "spec_from_dict"]

@@ -2,15 +2,15 @@
 
 A run is one (setting, alpha_ped, seed) (:class:`~highway_crosswalk.experiments.specs.RunSpec`):
 trained (settings 1, 2), then evaluated, or only evaluated (setting X). :func:`run_sweep` first
-trains the pending runs of the fleet trainer as fleets (one per core, each a job returning its
-runs' records), then executes the other runs one job each
+trains the pending runs as fleets (one per core, each a job returning its runs' records; with
+Ray, each run is a task of its own, a fleet of one), then executes the other runs one job each
 (:func:`~highway_crosswalk.experiments.runs.execute_run`), on a local process pool or Ray
 (:mod:`~highway_crosswalk.experiments.backends`). A sweep directory holds::
 
     sweep.json                 the sweep's parameters (its runs), package versions, and the
                                wall time its fleets trained in, over all its sessions
                                (training_wall_seconds, the union of training_intervals)
-    fleets/<fleet id>.ckpt     while the fleet trainer runs: each fleet's checkpoint (.json:
+    fleets/<fleet id>.ckpt     while the fleets train: each fleet's checkpoint (.json:
                                its runs and slots), so that an interrupted fleet resumes
                                where it was
     runs/<run id>/             one run directory each (:mod:`highway_crosswalk.common.rundir`):
@@ -32,7 +32,7 @@ import os
 import time
 import traceback
 from collections.abc import Callable, Collection, Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -49,10 +49,10 @@ from highway_crosswalk.experiments.runs import (
     FleetJob,
     Interval,
     execute_run_from_dict,
+    fleet_options,
     raised_interval,
     run_record,
     timed_fleet_job,
-    trainer_options,
 )
 from highway_crosswalk.experiments.specs import RunSpec
 
@@ -175,7 +175,7 @@ def _train_fleets(
     slots: int | None = None,
     trained: Callable[[Interval], None] | None = None,
 ) -> bool:
-    """Train the pending fleet runs of a sweep, one set of fleets per (trainer options,
+    """Train the pending runs of a sweep, one set of fleets per (fleet options,
     eval_episodes), and hand every run's record to ``finished`` (a failed fleet's runs as
     failed); returns whether the sweep was interrupted (Ctrl-C). Runs that differ only in
     their hyperparameters share fleets, each member with its own.
@@ -196,7 +196,7 @@ def _train_fleets(
         evaluation = RunDir(runs_dir / spec.run_id).finished_eval()
         if evaluation is not None:  # trained and evaluated, stopped before its record was written
             evaluations[spec.run_id] = evaluation
-        groups.setdefault((repr(trainer_options(spec)), spec.eval_episodes), []).append(spec)
+        groups.setdefault((repr(fleet_options(spec)), spec.eval_episodes), []).append(spec)
     fleets_dir = runs_dir.parent / "fleets"
     fleets = _plan_fleets(groups, fleets_dir, workers if device == "cpu" else 1, evaluations)
     planned = {spec.run_id for shard in fleets for spec in shard}
@@ -226,7 +226,7 @@ def _train_fleets(
         run_dirs = [str(runs_dir / spec.run_id) for spec in shard]
         jobs.append(
             (
-                [asdict(spec) for spec in shard],
+                [spec.to_dict() for spec in shard],
                 run_dirs,
                 device,
                 progress,
@@ -262,7 +262,7 @@ def _train_fleets(
                         f"failed\n{trace}"
                     )
         for spec in shard:
-            record = failed_record(asdict(spec), message)
+            record = failed_record(spec.to_dict(), message)
             RunDir(runs_dir / spec.run_id).write_result(record)
             finished(record)
 
@@ -316,7 +316,7 @@ def run_sweep(
     A directory keeps one sweep: a rerun into it must ask for the runs its sweep.json records
     (then it resumes them), unless ``extend`` adds the asked runs to the recorded ones. A
     finished run asked for with another specification (episodes, evaluation episodes,
-    trainer, hyperparameters) is refused either way: its directory holds the other one.
+    options) is refused either way: its directory holds the other one.
 
     sweep.json records, besides the runs and package versions, how long the sweep's fleets
     trained on the machine: ``training_intervals``, the wall-clock interval ([start, end],
@@ -325,14 +325,14 @@ def run_sweep(
     (:func:`~highway_crosswalk.experiments.runs.timed_fleet_job`; an interrupted or failed
     fleet's up to then), and ``training_wall_seconds``, the length of their union
     (:func:`union_seconds`: fleets side by side count once). It is rewritten as each fleet
-    ends and when the sweep ends. Runs of the SB3 trainer and the evaluations of setting X
+    ends and when the sweep ends. Runs trained as Ray tasks and the evaluations of setting X
     are not timed there (their wall time is in results.csv), nor a fleet whose process was
     killed (``kill -9``) or died.
 
     :param specs: the runs (see :func:`~highway_crosswalk.experiments.specs.make_specs`).
     :param out: the sweep directory.
-    :param workers: parallel jobs (default: the machine's cores, ``os.cpu_count()``); with the
-        fleet trainer on the CPU, also the number of fleets.
+    :param workers: parallel jobs (default: the machine's cores, ``os.cpu_count()``); on the
+        CPU, also the number of fleets.
     :param backend: 'local' (a process pool) or 'ray' (Ray tasks, one CPU each).
     :param ray_address: the Ray cluster to join (``ray.init(address=...)``); None starts a
         local Ray with ``workers`` CPUs.
@@ -340,10 +340,10 @@ def run_sweep(
     :param run: the function executing one run that is not a fleet run (default
         :func:`~highway_crosswalk.experiments.runs.execute_run`); a picklable module-level
         function of (spec as dict, run dir) returning the run's record.
-    :param device: torch device of the fleet trainer (``trainer="fleet"``; default 'cpu'). Its
+    :param device: torch device of the fleets (default 'cpu'). Its
         pending setting-1/2 runs are trained first: on the CPU as ``workers`` fleets side by side
         (one process and core each, :func:`shard_runs`), on CUDA as one fleet in this process.
-    :param slots: with the fleet trainer, train at most this many runs of each fleet at a time
+    :param slots: train at most this many runs of each fleet at a time
         (default None: all its runs at once): as a run finishes, the fleet's next pending run
         takes its place, so that the fleet stays full rather than running half-empty toward
         its end (:class:`~highway_crosswalk.training.fleet.FleetTrainer`'s ``slots``; the
@@ -356,7 +356,7 @@ def run_sweep(
         records (without ``extend``), or for a finished run asked with another specification.
     :raises KeyboardInterrupt: after Ctrl-C, once the running jobs have checkpointed and the
         interrupted runs are recorded.
-    :raises MissingExtra: for the Ray backend without Ray, or SB3 runs without TensorBoard.
+    :raises MissingExtra: for the Ray backend without Ray.
     """
     check_choice("backend", backend, BACKENDS)
     check_choice("device", device, FLEET_DEVICES)
@@ -365,12 +365,6 @@ def run_sweep(
     # the extras the runs need, before the sweep directory is touched
     if backend == "ray":
         require("ray", "ray", "the sweep's Ray backend (--backend ray)")
-    sb3_logs = any(
-        s.trains and s.trainer == "sb3" and dict(s.train_options).get("tensorboard", True)
-        for s in specs
-    )
-    if sb3_logs:
-        require("tensorboard", "tensorboard", "the SB3 trainer's TensorBoard logs")
     out = Path(out)
     with exclusive(out, "a sweep"):  # one process per sweep directory
         return _sweep(
@@ -381,7 +375,7 @@ def run_sweep(
 #: Fields of a run's specification that its directory name does not carry, compared on a
 #: rerun (the training ones only where the run trains).
 _RECORDED_FIELDS = ("eval_episodes",)
-_TRAINING_FIELDS = ("episodes", "trainer", "train_options")
+_TRAINING_FIELDS = ("episodes", "train_options")
 
 
 def _changed(spec: RunSpec, record: Mapping[str, Any] | None) -> list[tuple[str, Any, Any]]:
@@ -389,7 +383,7 @@ def _changed(spec: RunSpec, record: Mapping[str, Any] | None) -> list[tuple[str,
     asked) for each field; none where the run is not finished."""
     if record is None or record.get("status") != "ok":
         return []
-    asked = {**asdict(spec), "train_options": dict(spec.train_options)}
+    asked = {**spec.to_dict(), "train_options": spec.train_options}
     fields = _RECORDED_FIELDS + (_TRAINING_FIELDS if spec.trains else ())
     return [
         (name, record.get(name), asked[name])
@@ -461,7 +455,7 @@ def _sweep(
         )
     # an earlier session's intervals are kept: a resumed sweep's wall time is that of all of them
     intervals = _recorded_intervals(recorded)
-    runs = kept_runs + [asdict(s) | {"run_id": s.run_id} for s in specs]
+    runs = kept_runs + [s.to_dict() for s in specs]
     versions = package_versions()
 
     def write_sweep_json() -> None:
@@ -503,8 +497,11 @@ def _sweep(
         bar.update(1)
         bar.set_postfix(failed=sum(r.get("status") != "ok" for r in records.values()))
 
-    fleet_specs = [s for s in todo if s.trainer == "fleet" and s.trains]
-    jobs: list[Job] = [(asdict(s), str(runs_dir / s.run_id)) for s in todo if s not in fleet_specs]
+    # Ray's tasks are single runs (each a fleet of one); locally the runs train as fleets
+    fleet_specs = [s for s in todo if s.trains] if backend != "ray" else []
+    jobs: list[Job] = [
+        (s.to_dict(), str(runs_dir / s.run_id)) for s in todo if s not in fleet_specs
+    ]
     try:
         if fleet_specs and _train_fleets(
             fleet_specs, runs_dir, device, progress, workers, finished, slots, trained

@@ -17,10 +17,16 @@ from highway_crosswalk.common.checks import check_noise, check_positive_int, che
 from highway_crosswalk.common.files import json_safe, write_json
 from highway_crosswalk.common.rundir import RunDir, training_config
 from highway_crosswalk.envs.actions import AGENT_INDEX
-from highway_crosswalk.envs.config import default_config, evaluation_options, validate_config
+from highway_crosswalk.envs.config import default_config, evaluation_options
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
 from highway_crosswalk.envs.settings import Setting
 from highway_crosswalk.evaluation.evaluator import evaluate
+from highway_crosswalk.training.options import (  # noqa: F401 - re-exported
+    DEFAULT_VALIDATE_EVERY,
+    SELECTIONS,
+    TRAINING_ENV_KEYS,
+    check_env_options,
+)
 
 #: Episodes between the SB3 trainer's checkpoints, by default.
 DEFAULT_CHECKPOINT_EVERY = 250
@@ -31,8 +37,6 @@ EVAL_SEED_OFFSET = 1_000_000
 #: Offset for the periodic validations of model selection: episodes disjoint from both the
 #: training's and the final evaluation's.
 VALIDATION_SEED_OFFSET = 3_000_000
-#: How a run's trained models are chosen: its final ones (the paper's) or the best validated.
-SELECTIONS = ("final", "best", "average", "validated-average")
 #: The selections that average a run's last models.
 AVERAGING = ("average", "validated-average")
 #: With ``select="validated-average"``: the average is replaced by one of its models only
@@ -42,24 +46,10 @@ VALIDATED_AVERAGE_Z = 2.0
 #: With ``select="average"``: how many models are averaged, and the episodes between them.
 AVERAGED_MODELS = 5
 AVERAGE_EVERY = 500  # [episodes]
-#: Training episodes between validations where the best models are selected, by default.
-DEFAULT_VALIDATE_EVERY = 500
 #: Episodes of each validation (model selection), by default.
 DEFAULT_VALIDATION_EPISODES = 500
 #: With ``turns``: the learner that learns in a run's last turn.
 LAST_TURN = "av"
-#: Environment keys a training sets itself (who learns, the noises, eta_train) or needs at
-#: the paper's values (the learners' spaces), which ``env_options`` must not set.
-TRAINING_ENV_KEYS = (
-    "controlled",
-    "av_policy",
-    "pedestrian_policy",
-    "av_noise",
-    "pedestrian_noise",
-    "collision_margin",
-    "observation",
-    "action",
-)
 
 
 @dataclass
@@ -139,27 +129,6 @@ def learning_agents(
     order = (LAST_TURN, *(a for a in agents if a != LAST_TURN))
     turns_to_end = (episodes - 1 - episode) // turns
     return (order[turns_to_end % len(order)],)
-
-
-def check_env_options(env_options: Mapping[str, Any] | None) -> dict[str, Any]:
-    """A training's further environment keys (e.g. ``{"pedestrian_stops": "sidewalk"}``),
-    checked: known keys with allowed values, none of :data:`TRAINING_ENV_KEYS`.
-
-    :raises ValueError: naming the bad key (and what it allows).
-    """
-    if env_options is None:
-        return {}
-    if not isinstance(env_options, Mapping):
-        raise ValueError(f"env_options must be a mapping of environment keys; got {env_options!r}.")
-    options = dict(env_options)
-    reserved = sorted(set(options) & set(TRAINING_ENV_KEYS))
-    if reserved:
-        raise ValueError(
-            f"env_options must not set {reserved}: a training sets {list(TRAINING_ENV_KEYS)} "
-            "itself."
-        )
-    validate_config(options)
-    return options
 
 
 def make_training_env(

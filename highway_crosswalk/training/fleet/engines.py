@@ -27,9 +27,10 @@ from highway_crosswalk.envs.batch_dynamics import AV_ROW, PEDESTRIAN_ROW, Crossw
 from highway_crosswalk.envs.random_streams import episode_keys
 from highway_crosswalk.envs.rules import make_rule
 from highway_crosswalk.training.fleet.runs import RunState
+from highway_crosswalk.training.options import ENGINES
 
-#: The fleet's environment engines.
-ENV_ENGINES = ("reference", "vector")
+#: The fleet's environment engines (the options table's ``env_engine``).
+ENV_ENGINES = ENGINES
 
 
 @dataclass

@@ -33,15 +33,13 @@ from torch.nn import functional as F
 from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.training.fleet.buffer import FleetSamples
 from highway_crosswalk.training.fleet.numerics import equal_runs, value_groups
+from highway_crosswalk.training.options import PRECISIONS  # noqa: F401 - re-exported
 
 #: Adam's constants as SB3 builds DQN's optimizer (torch defaults; SB3 passes only lr).
 ADAM_BETAS = (0.9, 0.999)
 ADAM_EPS = 1e-8
 #: torch.nn.utils.clip_grad_norm_'s guard in clip_coef = max_norm / (norm + 1e-6).
 CLIP_EPS = 1e-6
-#: Precisions of a stack's update products: float32 throughout, or the matrix products in
-#: bfloat16 (weights, gradients, Adam moments and the loss in float32; see StackedDQN).
-PRECISIONS = ("fp32", "bf16")
 #: Hyperparameters that shape a stack's networks and update: its members share them.
 NETWORK_KEYS = ("net_arch", "dueling", "double_q", "huber_delta")
 #: Elements per member that let torch's fused Adam take several members' slices of a tensor

@@ -42,6 +42,7 @@ from tqdm.auto import tqdm
 
 from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.common.checks import check_choice, check_int, check_positive_int
+from highway_crosswalk.common.extras import require
 from highway_crosswalk.common.files import json_safe
 from highway_crosswalk.common.interrupts import deferred_interrupt
 from highway_crosswalk.common.locks import exclusive
@@ -56,7 +57,6 @@ from highway_crosswalk.evaluation.evaluator import ENGINES
 from highway_crosswalk.training.common import (
     AVERAGING,
     DEFAULT_VALIDATE_EVERY,
-    DEFAULT_VALIDATION_EPISODES,
     SELECTIONS,
     TrainingResult,
     average_due,
@@ -78,6 +78,7 @@ from highway_crosswalk.training.fleet.learners import Learners, member_dqn
 from highway_crosswalk.training.fleet.networks import PRECISIONS
 from highway_crosswalk.training.fleet.numerics import flushed_denormals, resolved_precision
 from highway_crosswalk.training.fleet.runs import FleetRun, RunState, checked_hyper, checked_run
+from highway_crosswalk.training.options import OPTIONS
 
 #: Devices the fleet runs on.
 DEVICES = ("cpu", "cuda")
@@ -157,6 +158,14 @@ class FleetTrainer:
         highway-env env per run, as ``train``) or 'vector' (each setting's runs as one
         batch, episode e of a run drawing the counter-based numbers of its env seed and e;
         :mod:`~highway_crosswalk.training.fleet.engines`).
+    :param tensorboard: write each run's TensorBoard event files to ``RUN/tensorboard/<agent>/``
+        (per episode: return, length, collision, arrival, timeout, epsilon and the mean loss;
+        default False; needs the ``tensorboard`` extra).
+    :param on_episode: called after every episode of every run as ``on_episode(run,
+        episodes, records)`` (the run's index in ``runs``, its episodes so far, one
+        :class:`~highway_crosswalk.common.rundir.EpisodeRecord` per learner); returning
+        False stops the whole training there: with a ``checkpoint`` it is written, so that
+        ``resume=True`` continues, and :meth:`train` returns unfinished results. Default None.
     :param hyperparams: :class:`CrosswalkDQN` arguments for every learner (fleet-wide).
     :raises ValueError: for a bad run, setting, device, slots or hyperparameter, or a run
         directory that already holds a run (without ``overwrite``).
@@ -177,9 +186,9 @@ class FleetTrainer:
         checkpoint_every: float = 600.0,
         resume: bool = False,
         snapshot_every: int | None = None,
-        select: str = "final",
+        select: str = OPTIONS["select"].default,
         validate_every: int | None = None,
-        validation_episodes: int = DEFAULT_VALIDATION_EPISODES,
+        validation_episodes: int = OPTIONS["validation_episodes"].default,
         precision: str = "fp32",
         on_validation: Callable[[int, int, dict[str, Any]], None] | None = None,
         slots: int | None = None,
@@ -187,6 +196,8 @@ class FleetTrainer:
         env_options: Mapping[str, Any] | None = None,
         eval_engine: str = "reference",
         env_engine: str = "reference",
+        tensorboard: bool = False,
+        on_episode: Callable[[int, int, dict[str, EpisodeRecord]], bool | None] | None = None,
         **hyperparams: Any,
     ) -> None:
         if not runs:
@@ -194,6 +205,12 @@ class FleetTrainer:
         self.env_options = check_env_options(env_options)
         self.eval_engine = check_choice("eval_engine", eval_engine, ENGINES)
         self.env_engine = check_choice("env_engine", env_engine, ENV_ENGINES)
+        if tensorboard:
+            require("tensorboard", "tensorboard", "TensorBoard logs", "or pass tensorboard=False")
+        self.tensorboard = bool(tensorboard)
+        self.on_episode = on_episode
+        self.paused = False  # on_episode asked to stop: checkpointed, resumable
+        self._loggers: dict[tuple[int, str], Any] = {}
         self.slots = fleet_slots.checked_slots(slots, len(runs))
         if device not in DEVICES and not str(device).startswith("cuda:"):
             raise ValueError(f"device must be one of {list(DEVICES)}; got {device!r}.")
@@ -238,7 +255,7 @@ class FleetTrainer:
         )
         self.validation_episodes = check_positive_int("validation_episodes", validation_episodes)
         self.on_validation = on_validation
-        precision = check_choice("precision", precision, PRECISIONS)
+        precision = self.asked_precision = check_choice("precision", precision, PRECISIONS)
         self.precision = resolved_precision(precision, self.device)  # (bf16 needs its units)
         self.overwrite = overwrite
         if torch_threads is not None:
@@ -319,10 +336,7 @@ class FleetTrainer:
                 self.eval_episodes,
                 self.torch_threads,
                 "fleet",
-                checkpoint_every=None,
-                turns=self.turns,
-                env_options=json_safe(self.env_options),
-                eval_engine=self.eval_engine,
+                **self.run_options(),
                 fleet={
                     "runs": len(self.runs),
                     "device": self.device,
@@ -337,12 +351,31 @@ class FleetTrainer:
         if state.members:
             state.logs = state.rundir.open_episode_logs(state.agents)
 
+    def run_options(self) -> dict[str, Any]:
+        """The trainer's options of the options table as every run's config.json records them
+        (the asked ``precision``; ``fleet.precision`` is the one used)."""
+        return {
+            "select": self.select,
+            "validate_every": self.validate_every,
+            "validation_episodes": self.validation_episodes,
+            "turns": self.turns,
+            "env_options": json_safe(self.env_options),
+            "env_engine": self.env_engine,
+            "eval_engine": self.eval_engine,
+            "precision": self.asked_precision,
+            "snapshot_every": self.snapshot_every,
+        }
+
     def _close_logs(self) -> None:
-        """Close every run's open CSV logs (the end of a session, or a fleet dropped)."""
+        """Close every run's open CSV logs and TensorBoard writers (the end of a session, or a
+        fleet dropped)."""
         for state in self.runs:
             for log in state.logs.values():
                 log.close()
             state.logs = {}
+        for logger in self._loggers.values():
+            logger.close()
+        self._loggers = {}
 
     # ------------------------------------------------------------ the loop
 
@@ -358,23 +391,49 @@ class FleetTrainer:
 
     def _end_episode(self, state: RunState, truncated: bool) -> None:
         collision, av_arrived, ped_arrived = self.engine.ended(state)
+        records = {}
         for agent in state.agents:
             fleet, k = self._learner(state, agent)
             fleet.episode_num[k] += 1
             losses = fleet.losses[k]
-            state.logs[agent].write(
-                EpisodeRecord(
-                    episode=state.done,
-                    ret=state.stats[agent]["ret"],
-                    length=int(state.stats[agent]["length"]),
-                    collision=collision,
-                    arrived=av_arrived if agent == "av" else ped_arrived,
-                    timeout=bool(truncated),
-                    epsilon=state.stats[agent]["epsilon"],
-                    mean_loss=float(np.mean(losses)) if losses else None,
-                    timesteps=int(fleet.num_timesteps[k]),
-                )
+            records[agent] = EpisodeRecord(
+                episode=state.done,
+                ret=state.stats[agent]["ret"],
+                length=int(state.stats[agent]["length"]),
+                collision=collision,
+                arrived=av_arrived if agent == "av" else ped_arrived,
+                timeout=bool(truncated),
+                epsilon=state.stats[agent]["epsilon"],
+                mean_loss=float(np.mean(losses)) if losses else None,
+                timesteps=int(fleet.num_timesteps[k]),
             )
+            state.logs[agent].write(records[agent])
+        if self.tensorboard:
+            self._log_tensorboard(state, records)
+        self._after_episode(state)
+        if self.on_episode is not None:
+            if self.on_episode(self.runs.index(state), state.done, records) is False:
+                self.paused = True
+
+    def _log_tensorboard(self, state: RunState, records: Mapping[str, EpisodeRecord]) -> None:
+        """The episode's scalars in the run's TensorBoard event files, at the learner's step."""
+        from stable_baselines3.common.logger import configure
+
+        index = self.runs.index(state)
+        for agent, record in records.items():
+            logger = self._loggers.get((index, agent))
+            if logger is None:
+                folder = state.rundir.path / "tensorboard" / agent
+                logger = self._loggers[(index, agent)] = configure(str(folder), ["tensorboard"])
+            for key in ("length", "collision", "arrived", "timeout", "epsilon"):
+                logger.record(f"episode/{key}", float(getattr(record, key)))
+            logger.record("episode/return", float(record.ret))
+            if record.mean_loss is not None:
+                logger.record("train/loss", float(record.mean_loss))
+            logger.dump(step=record.timesteps)
+
+    def _after_episode(self, state: RunState) -> None:
+        """Count the episode; snapshots, models kept for averaging and validations when due."""
         state.done += 1
         state.start_episode = True
         if self.snapshot_every and state.done % self.snapshot_every == 0 and state.training:
@@ -539,7 +598,11 @@ class FleetTrainer:
             unit="ep",
             dynamic_ncols=True,
             position=self.progress_position,
-            desc=f"fleet of {sum(f.net.members for f in self.fleets.values())} learners",
+            desc=(
+                f"train setting {self.runs[0].setting.name}"
+                if len(self.runs) == 1
+                else f"fleet of {sum(f.net.members for f in self.fleets.values())} learners"
+            ),
         )
         start = self.session_start = time.perf_counter()
         with contextlib.ExitStack() as stack:
@@ -548,6 +611,8 @@ class FleetTrainer:
             interrupted = stack.enter_context(deferred_interrupt()) if self.checkpoint else [False]
             self._train_loop(bar, start, interrupted)
         session = time.perf_counter() - start
+        if self.paused:
+            return [self._paused_result(s) for s in self.runs]
         until = time.time()  # when the training ended (before the evaluations)
         results = [  # (with slots, each run was finished as it ended)
             fleet_slots.finished_result(s) if s.finished else self._finish(s, session, until)
@@ -561,7 +626,7 @@ class FleetTrainer:
         """Joint steps until every run is done; checkpoints when due and on an interrupt."""
         last_checkpoint = start
         try:
-            while any(s.training for s in self.runs):
+            while any(s.training for s in self.runs) and not self.paused:
                 ended = self.step()
                 if ended:
                     bar.update(ended)
@@ -574,6 +639,10 @@ class FleetTrainer:
                     last_checkpoint = time.perf_counter()
                 if interrupted[0]:  # Ctrl-C, now between two joint steps: checkpointed, stop
                     raise KeyboardInterrupt
+            if self.paused and self.checkpoint is not None:  # on_episode stopped it: resumable
+                self.save_checkpoint(
+                    self.checkpoint, self.seconds_before + time.perf_counter() - start
+                )
         finally:
             bar.close()
             self._close_logs()
@@ -626,6 +695,11 @@ class FleetTrainer:
         """The learner ``agent`` of the run ``state`` as a :class:`CrosswalkDQN`
         (:meth:`member_model`)."""
         return self.member_model(state.stacks[agent], state.members[agent])
+
+    def _paused_result(self, state: RunState) -> TrainingResult:
+        """The result of a run whose training ``on_episode`` stopped (resumable)."""
+        state.rundir.write_status(state.done, state.episodes, False, trainer="fleet")
+        return TrainingResult(state.rundir.path, state.done, {}, None, finished=False)
 
     def _finish(self, state: RunState, session: float, until: float) -> TrainingResult:
         """Save the run's models, evaluate them and mark it finished
