@@ -28,8 +28,8 @@ demo: $(STAMP)
 	$(BIN)/highway-crosswalk demo
 
 lint: $(STAMP)
-	$(BIN)/ruff format --check highway_crosswalk tests benchmarks examples tools docs/hooks
-	$(BIN)/ruff check highway_crosswalk tests benchmarks examples tools docs/hooks
+	$(BIN)/ruff format --check highway_crosswalk tests benchmarks examples tools research docs/hooks
+	$(BIN)/ruff check highway_crosswalk tests benchmarks examples tools research docs/hooks
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q -p no:cacheprovider tests/test_code_budget.py
 

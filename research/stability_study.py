@@ -4,13 +4,14 @@ The runs are the seven that fail with the defaults (setting 1 at alpha_ped 0.1, 
 the setting-2 pairs alpha 0.0 seed 4, 0.1 seed 5, 0.2 seed 3, 0.4 seed 6), each trained with
 every variant below. It is one sweep (the fleet trainer, runs of other hyperparameters in the
 same fleets), with each learner's model kept every 500 episodes, so that
-``tools/training_snapshots.py evaluate --out OUT/runs`` shows how steady each variant's policy
+``research/training_snapshots.py evaluate --out OUT/runs`` shows how steady each variant's policy
 is over training, not only where it ends. Running the same command again resumes it (the
 sweep's fleet checkpoints).
 
-    python tools/stability_study.py --out /work/sweeps/stability [--workers 2] [--run 1:0.4:7 ...]
-    python tools/training_snapshots.py evaluate --out /work/sweeps/stability/runs --workers 2
-    python tools/stability_study.py --out /work/sweeps/stability --report [--baseline DIR]
+    python research/stability_study.py --out /work/sweeps/stability [--workers 2] \
+        [--run 1:0.4:7 ...]
+    python research/training_snapshots.py evaluate --out /work/sweeps/stability/runs --workers 2
+    python research/stability_study.py --out /work/sweeps/stability --report [--baseline DIR]
 
 ``--report`` writes OUT/stability.csv and prints a markdown table: per run and variant (and
 the defaults, from ``--baseline``: the diagnosis's snapshots.csv and final_evaluations.json,

@@ -2,15 +2,15 @@
 evaluate every snapshot: when in training does a run learn, and does a good policy degrade?
 And how far apart are a final policy's Q-values where it decides?
 
-    python tools/training_snapshots.py train --out DIR --run 1:0.1:7 --run 2:0.4:6 [--every 500]
-    python tools/training_snapshots.py evaluate --out DIR [--episodes 1000] [--workers 2]
-    python tools/training_snapshots.py qgaps --out DIR [--episodes 300] [--snapshot N]
-    python tools/training_snapshots.py timeouts --out DIR [--episodes 300] [--snapshot N]
-    python tools/training_snapshots.py train-timeouts --out DIR [--last 2000]
-    python tools/training_snapshots.py collisions --out DIR [--episodes 10000]
-    python tools/training_snapshots.py traces --out DIR [--episodes 2000] [--keep 5]
-    python tools/training_snapshots.py replays --out DIR [--episodes 10000]
-    python tools/training_snapshots.py average --out DIR --snapshots 6000 6500 7000 7500 8000
+    python research/training_snapshots.py train --out DIR --run 1:0.1:7 --run 2:0.4:6 [--every 500]
+    python research/training_snapshots.py evaluate --out DIR [--episodes 1000] [--workers 2]
+    python research/training_snapshots.py qgaps --out DIR [--episodes 300] [--snapshot N]
+    python research/training_snapshots.py timeouts --out DIR [--episodes 300] [--snapshot N]
+    python research/training_snapshots.py train-timeouts --out DIR [--last 2000]
+    python research/training_snapshots.py collisions --out DIR [--episodes 10000]
+    python research/training_snapshots.py traces --out DIR [--episodes 2000] [--keep 5]
+    python research/training_snapshots.py replays --out DIR [--episodes 10000]
+    python research/training_snapshots.py average --out DIR --snapshots 6000 6500 7000 7500 8000
 
 ``--run SETTING:ALPHA_PED:SEED`` (repeatable). ``train`` writes the usual run directory per run
 (DIR/<setting>_<alpha>_<seed>/: config.json, logs, final models, eval.json) plus

@@ -1,6 +1,6 @@
 """Apply ``select="validated-average"`` afterwards to a sweep trained with ``--select average``.
 
-    python tools/validated_average.py --sweep DIR [--validation-episodes 500]
+    python research/validated_average.py --sweep DIR [--validation-episodes 500]
 
 For each finished run of DIR/runs (its averaged models in RUN/average/ and RUN/final/), this
 does what the trainers do at the end of a ``validated-average`` run

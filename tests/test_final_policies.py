@@ -1,20 +1,22 @@
-"""tools/final_policies.py: the final policies of a sweep that selected another model."""
+"""``highway-crosswalk final-policies``: the final policies of a sweep that selected another
+model (experiments.final_policies)."""
 
 from __future__ import annotations
 
 import csv
 import json
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
+import pytest
+
 from highway_crosswalk.agents.pretrained import pretrained_path
+from highway_crosswalk.cli import build_parser, main
+from highway_crosswalk.experiments.final_policies import evaluate_final_policies, final_options
 from highway_crosswalk.experiments.report import write_report
 from highway_crosswalk.experiments.specs import make_specs
 from highway_crosswalk.experiments.sweep import run_sweep
 
-TOOL = Path(__file__).resolve().parents[1] / "tools" / "final_policies.py"
 METRICS = ("collision_rate", "timeout_rate", "av_duration_mean", "ped_duration_mean", "collisions")
 
 
@@ -23,9 +25,24 @@ def _rows(path: Path) -> dict[tuple[str, str, str], dict[str, str]]:
         return {(r["setting"], r["ped_noise"], r["seed"]): r for r in csv.DictReader(handle)}
 
 
-def test_the_final_policies_of_a_selecting_sweep_are_those_of_select_final(tmp_path):
+def test_the_command_parses_its_options():
+    args = build_parser().parse_args(["final-policies", "--sweep", "sweeps/grid"])
+    assert (args.sweep, args.workers) == ("sweeps/grid", 2)
+    args = build_parser().parse_args(["final-policies", "--sweep", "s", "--workers", "3"])
+    assert args.workers == 3
+    assert main(["final-policies", "--sweep", "s", "--workers", "0"]) == 2
+    assert main(["final-policies"]) == 2  # --sweep is required
+
+
+def test_final_options_drop_only_the_selection():
+    options = {"select": "best", "validate_every": 500, "validation_episodes": 9, "tau": 0.5}
+    assert final_options(options) == [["tau", 0.5]]
+    assert final_options([["select", "average"], ["gamma", 0.9]]) == [["gamma", 0.9]]
+
+
+def test_the_final_policies_of_a_selecting_sweep_are_those_of_select_final(tmp_path, capsys):
     """A sweep that selects (validated-average) keeps, in RUN/final/, the models that the same
-    sweep with the default select=final ends with: the tool's evaluation of them equals that
+    sweep with the default select=final ends with: the command's evaluation of them equals that
     sweep's own, run by run; its directory is a sweep of its own for the report."""
     common = dict(episodes=4, eval_episodes=16, train_options=None)
     learning = {"learning_starts": 30}  # so that the 4 episodes take gradient steps
@@ -40,14 +57,15 @@ def test_the_final_policies_of_a_selecting_sweep_are_those_of_select_final(tmp_p
 
     sweep(tmp_path / "selected", selecting)
     sweep(tmp_path / "final-select", learning)
-    for run in (tmp_path / "selected" / "runs").iterdir():  # a kept model the tool must not take
+    for run in (tmp_path / "selected" / "runs").iterdir():  # a kept model not to be taken
         for agent in ("av", "pedestrian"):
             if (run / f"{agent}.zip").is_file():
                 shutil.copyfile(pretrained_path("setting-2_ped-0.0") / f"{agent}.zip",
                                 run / f"{agent}.zip")  # fmt: skip
-    tool = [sys.executable, str(TOOL), "--sweep", str(tmp_path / "selected"), "--workers", "1"]
-    made = subprocess.run(tool, capture_output=True, text=True, timeout=600)
-    assert made.returncode == 0, made.stderr
+    command = ["final-policies", "--sweep", str(tmp_path / "selected"), "--workers", "1"]
+    assert main(command) == 0
+    table = tmp_path / "selected" / "final" / "results.csv"
+    assert capsys.readouterr().out.strip() == f"{table}: the final policies of 2 runs"
     ours, theirs = (_rows(tmp_path / "selected" / "final" / "results.csv"),
                     _rows(tmp_path / "final-select" / "results.csv"))  # fmt: skip
     assert set(ours) == set(theirs) and len(ours) == 2
@@ -56,28 +74,34 @@ def test_the_final_policies_of_a_selecting_sweep_are_those_of_select_final(tmp_p
         for metric in METRICS:
             assert row[metric] == theirs[key][metric], (key, metric)
     recorded = json.loads((tmp_path / "selected" / "final" / "sweep.json").read_text())
-    assert recorded["command"] == "python tools/final_policies.py --sweep selected"
+    assert recorded["command"] == "highway-crosswalk final-policies --sweep selected"
+    assert recorded["final_policies_of"] == "selected"
     assert all(dict(r["train_options"]) == learning for r in recorded["runs"])
     (log,) = (tmp_path / "selected" / "runs").glob("setting-2*/av_log.csv")
     with open(log, newline="", encoding="utf-8") as handle:  # the models did learn
         assert any(row["mean_loss"] for row in csv.DictReader(handle))
     page = write_report([tmp_path / "selected" / "final"], tmp_path / "page.md").read_text()
-    assert "- command: `python tools/final_policies.py --sweep selected`" in page
+    assert "- command: `highway-crosswalk final-policies --sweep selected`" in page
 
     # a second call evaluates nothing again
     evaluation = next((tmp_path / "selected" / "runs").glob("*/final/eval.json"))
     before = evaluation.stat().st_mtime_ns
-    again = subprocess.run(tool, capture_output=True, text=True, timeout=600)
-    assert again.returncode == 0 and evaluation.stat().st_mtime_ns == before
+    assert main(command) == 0
+    assert evaluation.stat().st_mtime_ns == before
 
 
-def test_a_sweep_without_final_models_is_refused_in_one_line(tmp_path):
+def test_a_sweep_without_final_models_or_no_sweep_is_refused_in_one_line(tmp_path, capsys):
     specs = make_specs(["1"], [0.0], 1, episodes=2, eval_episodes=4)
     run_sweep(specs, tmp_path / "plain", workers=1, progress=False)
-    made = subprocess.run([sys.executable, str(TOOL), "--sweep", str(tmp_path / "plain")],
-                          capture_output=True, text=True, timeout=300)  # fmt: skip
-    assert made.returncode == 2
-    assert "no RUN/final/" in made.stderr.strip().splitlines()[-1]
+    assert main(["final-policies", "--sweep", str(tmp_path / "plain")]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith("highway-crosswalk final-policies: error: ")
+    assert "has no RUN/final/" in line and "--select final" in line
+    assert not (tmp_path / "plain" / "final").exists()
+    assert main(["final-policies", "--sweep", str(tmp_path / "nothing")]) == 2
+    assert "holds no sweep" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="workers"):
+        evaluate_final_policies(tmp_path / "plain", workers=0)
 
 
 def test_the_final_policies_are_evaluated_on_the_engine_of_the_runs_own_evaluations(tmp_path):
@@ -88,13 +112,11 @@ def test_the_final_policies_are_evaluated_on_the_engine_of_the_runs_own_evaluati
     for name, options in (("selected", selecting), ("final-select", learning)):
         specs = make_specs(["1"], [0.1], 1, episodes=4, eval_episodes=64, train_options=options)
         run_sweep(specs, tmp_path / name, workers=1, progress=False)
-    tool = [sys.executable, str(TOOL), "--sweep", str(tmp_path / "selected"), "--workers", "1"]
-    made = subprocess.run(tool, capture_output=True, text=True, timeout=600)
-    assert made.returncode == 0, made.stderr
+    out = evaluate_final_policies(tmp_path / "selected", workers=1, progress=False)
+    assert out == tmp_path / "selected" / "final"
     (evaluation,) = (tmp_path / "selected" / "runs").glob("*/final/eval.json")
     assert json.loads(evaluation.read_text())["engine"] == "vector"
-    ours, theirs = (_rows(tmp_path / "selected" / "final" / "results.csv"),
-                    _rows(tmp_path / "final-select" / "results.csv"))  # fmt: skip
+    ours, theirs = _rows(out / "results.csv"), _rows(tmp_path / "final-select" / "results.csv")
     for key, row in ours.items():
         assert "eval_engine=vector" in row["options"]
         for metric in METRICS:

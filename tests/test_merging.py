@@ -1,23 +1,21 @@
-"""A sweep run in parts: its tables merged (experiments.merging, tools/merge_sweeps.py) are
-those of the one sweep of all its runs."""
+"""A sweep run in parts: its tables merged (experiments.merging, ``highway-crosswalk
+merge-sweeps``) are those of the one sweep of all its runs."""
 
 from __future__ import annotations
 
 import csv
 import json
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from highway_crosswalk.cli import build_parser, main
 from highway_crosswalk.experiments.merging import merge_sweeps
 from highway_crosswalk.experiments.report import write_report
 from highway_crosswalk.experiments.specs import make_specs
 from highway_crosswalk.experiments.sweep import run_sweep
 
-TOOL = Path(__file__).resolve().parents[1] / "tools" / "merge_sweeps.py"
 #: results.csv's columns that a run's training decides (not when or how long it ran).
 OUTCOME = ("run_id", "status", "options", "collision_rate", "timeout_rate", "av_duration_mean",
            "ped_duration_mean", "av_arrival_rate", "ped_arrival_rate", "collisions")  # fmt: skip
@@ -71,43 +69,49 @@ def test_merged_parts_give_the_tables_of_the_whole_sweep(sweeps, tmp_path):
     assert "### `merged`" in page and recorded["parts"][1]["command"] in page
 
 
-def test_a_part_added_to_merged_tables_in_place(sweeps, tmp_path):
+def test_the_command_parses_its_options():
+    args = build_parser().parse_args(["merge-sweeps", "--out", "grid", "part-a", "part-b"])
+    assert (args.out, args.parts) == ("grid", ["part-a", "part-b"])
+    assert main(["merge-sweeps", "--out", "grid"]) == 2  # at least one part
+    assert main(["merge-sweeps", "part-a"]) == 2  # --out is required
+
+
+def test_a_part_added_to_merged_tables_in_place(sweeps, tmp_path, capsys):
     kept = tmp_path / "kept"
     merge_sweeps([sweeps["a"]], kept)
-    command = [sys.executable, str(TOOL), "--out", str(kept), str(kept), str(sweeps["b"])]
-    made = subprocess.run(command, capture_output=True, text=True, timeout=120)
-    assert made.returncode == 0, made.stderr
-    assert "2 runs from 2 part(s)" in made.stdout
+    assert main(["merge-sweeps", "--out", str(kept), str(kept), str(sweeps["b"])]) == 0
+    assert "2 runs from 2 part(s)" in capsys.readouterr().out
     recorded = json.loads((kept / "sweep.json").read_text())
     assert [p["name"] for p in recorded["parts"]] == ["part-a", "part-b"]
     assert len(_csv(kept / "results.csv")) == 2 and len(list((kept / "selection").iterdir())) == 2
 
 
-def test_a_run_in_two_parts_or_a_folder_without_a_sweep_is_refused(sweeps, tmp_path):
+def test_a_run_in_two_parts_or_a_folder_without_a_sweep_is_refused(sweeps, tmp_path, capsys):
     with pytest.raises(ValueError, match="is in both"):
         merge_sweeps([sweeps["a"], sweeps["whole"]], tmp_path / "twice")
     with pytest.raises(ValueError, match="no sweep.json"):
         merge_sweeps([sweeps["a"], tmp_path], tmp_path / "none")
     copy = shutil.copytree(sweeps["b"], tmp_path / "no-results")
     (copy / "results.csv").unlink()
-    made = subprocess.run([sys.executable, str(TOOL), "--out", str(tmp_path / "o"), str(copy)],
-                          capture_output=True, text=True, timeout=120)  # fmt: skip
-    assert made.returncode == 2 and "holds no results.csv" in made.stderr
+    assert main(["merge-sweeps", "--out", str(tmp_path / "o"), str(copy)]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith("highway-crosswalk merge-sweeps: error: ")
+    assert "holds no results.csv" in line and not (tmp_path / "o").exists()
+    twice = [str(sweeps["a"]), str(sweeps["whole"])]
+    assert main(["merge-sweeps", "--out", str(tmp_path / "o"), *twice]) == 2
+    assert "is in both" in capsys.readouterr().err
 
 
 def test_the_final_policies_of_parts_merge_as_the_final_policies_of_the_whole(sweeps, tmp_path):
-    final_tool = TOOL.with_name("final_policies.py")
     for part in ("a", "b"):
-        command = [sys.executable, str(final_tool), "--sweep", str(sweeps[part]), "--workers", "1"]
-        made = subprocess.run(command, capture_output=True, text=True, timeout=300)
-        assert made.returncode == 0, made.stderr
+        assert main(["final-policies", "--sweep", str(sweeps[part]), "--workers", "1"]) == 0
     out = merge_sweeps([sweeps["a"] / "final", sweeps["b"] / "final"], tmp_path / "grid" / "final")
     recorded = json.loads((out / "sweep.json").read_text())
     assert recorded["final_policies_of"] == "grid"
     assert [p["name"] for p in recorded["parts"]] == ["part-a/final", "part-b/final"]
     assert recorded["command"] == (
-        "python tools/final_policies.py --sweep part-a; then "
-        "python tools/final_policies.py --sweep part-b"
+        "highway-crosswalk final-policies --sweep part-a; then "
+        "highway-crosswalk final-policies --sweep part-b"
     )
     assert [r["options"] for r in _csv(out / "results.csv")] == ["learning_starts=30"] * 2
     page = write_report([out], tmp_path / "page.md").read_text()
