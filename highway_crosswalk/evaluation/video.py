@@ -278,12 +278,7 @@ def record_video(
     episodes = check_positive_int("episodes", episodes)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer; got {seed!r}.")
-    if (
-        isinstance(fps, bool)
-        or not isinstance(fps, (int, float, np.integer, np.floating))
-        or not 0 < fps <= 1000
-    ):
-        raise ValueError(f"fps must be a number in (0, 1000]; got {fps!r}.")
+    _check_fps(fps)
     config = evaluation_config(setting, ped_noise, av_noise, env_config, "record_video()")
     env = CrosswalkEnv(config=config, render_mode="rgb_array")
     writer: _Writer | None = None
@@ -303,28 +298,7 @@ def record_video(
         )
         for episode in bar:
             reset_seed = episode_seed(int(seed), episode)
-            env.reset(seed=reset_seed)
-            writer.append(_frame(env))
-            frames, terminated, truncated = 1, False, False
-            while not (terminated or truncated):
-                actions = (
-                    _act("av", av_policy, env.observe_agent("av")),
-                    _act("pedestrian", ped_policy, env.observe_agent("pedestrian")),
-                )
-                _, _, terminated, truncated, _ = env.step(actions)
-                writer.append(_frame(env))
-                frames += 1
-            outcomes.append(
-                EpisodeOutcome(
-                    seed=reset_seed,
-                    steps=int(env.steps),
-                    frames=frames,
-                    collision=bool(env.collision),
-                    timeout=bool(truncated and not env.collision),
-                    av_time_to_goal=env.av_time_to_goal,
-                    pedestrian_time_to_goal=env.pedestrian_time_to_goal,
-                )
-            )
+            outcomes.append(_record_episode(env, writer, av_policy, ped_policy, reset_seed))
             bar.set_postfix_str(outcomes[-1].label)
         writer.close()
     except BaseException:
@@ -343,6 +317,42 @@ def record_video(
         fps=float(fps),
         frame_size=writer.size,
         episodes=tuple(outcomes),
+    )
+
+
+def _check_fps(fps: float) -> None:
+    """Refuse an ``fps`` that is not a number in (0, 1000]."""
+    if (
+        isinstance(fps, bool)
+        or not isinstance(fps, (int, float, np.integer, np.floating))
+        or not 0 < fps <= 1000
+    ):
+        raise ValueError(f"fps must be a number in (0, 1000]; got {fps!r}.")
+
+
+def _record_episode(
+    env: CrosswalkEnv, writer: _Writer, av_policy: Any, ped_policy: Any, reset_seed: int
+) -> EpisodeOutcome:
+    """Run one episode from ``env.reset(seed=reset_seed)`` to its end, writing every frame."""
+    env.reset(seed=reset_seed)
+    writer.append(_frame(env))
+    frames, terminated, truncated = 1, False, False
+    while not (terminated or truncated):
+        actions = (
+            _act("av", av_policy, env.observe_agent("av")),
+            _act("pedestrian", ped_policy, env.observe_agent("pedestrian")),
+        )
+        _, _, terminated, truncated, _ = env.step(actions)
+        writer.append(_frame(env))
+        frames += 1
+    return EpisodeOutcome(
+        seed=reset_seed,
+        steps=int(env.steps),
+        frames=frames,
+        collision=bool(env.collision),
+        timeout=bool(truncated and not env.collision),
+        av_time_to_goal=env.av_time_to_goal,
+        pedestrian_time_to_goal=env.pedestrian_time_to_goal,
     )
 
 
