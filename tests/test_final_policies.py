@@ -12,7 +12,11 @@ import pytest
 
 from highway_crosswalk.agents.pretrained import pretrained_path
 from highway_crosswalk.cli import build_parser, main
-from highway_crosswalk.experiments.final_policies import evaluate_final_policies, final_options
+from highway_crosswalk.experiments.final_policies import (
+    evaluate_final_policies,
+    final_options,
+    final_run,
+)
 from highway_crosswalk.experiments.report import write_report
 from highway_crosswalk.experiments.specs import make_specs
 from highway_crosswalk.experiments.sweep import run_sweep
@@ -34,10 +38,14 @@ def test_the_command_parses_its_options():
     assert main(["final-policies"]) == 2  # --sweep is required
 
 
-def test_final_options_drop_only_the_selection():
+def test_the_final_options_and_run_drop_only_the_selection():
     options = {"select": "best", "validate_every": 500, "validation_episodes": 9, "tau": 0.5}
     assert final_options(options) == [["tau", 0.5]]
     assert final_options([["select", "average"], ["gamma", 0.9]]) == [["gamma", 0.9]]
+    pairs = {"run_id": "r", "train_options": [["select", "best"], ["tau", 0.5]]}
+    assert final_run(pairs) == {"run_id": "r", "train_options": [["tau", 0.5]]}
+    entries = final_run({"run_id": "r", "select": "average", "tau": 0.5})  # an entry per option
+    assert entries["select"] == "final" and entries["tau"] == 0.5
 
 
 def test_the_final_policies_of_a_selecting_sweep_are_those_of_select_final(tmp_path, capsys):

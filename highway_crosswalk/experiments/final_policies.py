@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Mapping, Sequence
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +30,7 @@ from highway_crosswalk.common.rundir import RunDir
 from highway_crosswalk.envs.settings import get_setting
 from highway_crosswalk.experiments.backends import on_pool
 from highway_crosswalk.experiments.results import write_tables
+from highway_crosswalk.experiments.specs import RunSpec
 from highway_crosswalk.training.common import final_evaluation
 
 #: Train options that only choose which model a run keeps; the final policies have none.
@@ -42,6 +44,20 @@ def final_options(options: Mapping[str, Any] | Sequence[Sequence[Any]]) -> list[
     those of model selection, as sweep.json's pairs."""
     pairs = options.items() if isinstance(options, Mapping) else options
     return [[key, value] for key, value in pairs if key not in SELECTION_KEYS]
+
+
+def final_run(run: Mapping[str, Any]) -> dict[str, Any]:
+    """A sweep.json run entry as the same run with ``select="final"``: its ``train_options``
+    pairs without the selection's, or, where each option is an entry of its own, ``select``
+    final and the other selection options at their defaults."""
+    if "train_options" in run:
+        return {**run, "train_options": final_options(run["train_options"])}
+    defaults = {f.name: f.default for f in fields(RunSpec) if f.name in SELECTION_KEYS}
+    return {
+        **run,
+        **{key: value for key, value in defaults.items() if key in run},
+        "select": "final",
+    }
 
 
 def evaluate_final(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
@@ -140,10 +156,7 @@ def evaluate_final_policies(
     write_json(
         out / "sweep.json",
         {
-            "runs": [
-                {**run, "train_options": final_options(run["train_options"])}
-                for run, _ in selecting
-            ],
+            "runs": [final_run(run) for run, _ in selecting],
             "versions": package_versions(),
             "final_policies_of": name,
             "command": COMMAND.format(name=name),
