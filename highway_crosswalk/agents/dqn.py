@@ -55,9 +55,9 @@ from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs, ReplayBuff
 from stable_baselines3.common.vec_env import VecNormalize
 from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from torch import nn
-from torch.nn import functional as F
 
 from highway_crosswalk.agents import hyperparams as hp
+from highway_crosswalk.agents import targets
 from highway_crosswalk.agents.exploration import (
     RANDOM_ACTION_PROBABILITIES,
     EpisodeEpsilonSchedule,
@@ -322,16 +322,7 @@ class CrosswalkDQN(DQN):
             raise ValueError(f"agent must be 'av', 'pedestrian' or None; got {agent!r}.")
         policy_kwargs = dict(kwargs.pop("policy_kwargs", None) or {})
         policy_kwargs.setdefault("net_arch", list(net_arch))
-        policy_class = (
-            self.policy_aliases.get(policy, policy) if isinstance(policy, str) else policy
-        )
-        if isinstance(policy_class, type) and issubclass(policy_class, DuelingDQNPolicy):
-            policy_kwargs.setdefault("dueling", bool(dueling))
-        elif dueling and _init_setup_model:
-            raise ValueError(
-                f"dueling=True needs a DuelingDQNPolicy; got policy {policy!r}. "
-                "Pass dueling=False to use another policy class."
-            )
+        self._set_dueling(policy, policy_kwargs, dueling, _init_setup_model)
         replay_buffer_kwargs = {
             "n_steps": int(n_steps),
             "gamma": float(gamma),
@@ -368,11 +359,7 @@ class CrosswalkDQN(DQN):
             self.action_space = action_space
             self.n_envs = 1
         self.double_q = bool(double_q)
-        self.learning_rate_drop = (
-            None
-            if learning_rate_drop is None
-            else [int(learning_rate_drop[0]), float(learning_rate_drop[1])]
-        )
+        self.learning_rate_drop = hp.plain(learning_rate_drop)  # (episode, factor) or None
         self.huber_delta = None if huber_delta is None else float(huber_delta)
         self.epsilon_schedule = EpisodeEpsilonSchedule(
             int(random_episodes), int(epsilon_decay_end), float(exploration_final_eps)
@@ -394,6 +381,23 @@ class CrosswalkDQN(DQN):
             self._setup_model()
 
     # ------------------------------------------------------------------ setup
+
+    def _set_dueling(
+        self, policy: Any, policy_kwargs: dict[str, Any], dueling: bool, checked: bool
+    ) -> None:
+        """Put ``dueling`` into ``policy_kwargs`` for a dueling policy class; refuse
+        ``dueling=True`` with another class (where ``checked``: not while SB3's ``load``
+        rebuilds a model)."""
+        policy_class = (
+            self.policy_aliases.get(policy, policy) if isinstance(policy, str) else policy
+        )
+        if isinstance(policy_class, type) and issubclass(policy_class, DuelingDQNPolicy):
+            policy_kwargs.setdefault("dueling", bool(dueling))
+        elif dueling and checked:
+            raise ValueError(
+                f"dueling=True needs a DuelingDQNPolicy; got policy {policy!r}. "
+                "Pass dueling=False to use another policy class."
+            )
 
     def _setup_model(self) -> None:
         with warnings.catch_warnings():
@@ -532,28 +536,25 @@ class CrosswalkDQN(DQN):
         :param actions: the actions taken, shape (batch, 1) (needed with
             ``advantage_learning``).
         """
+        alpha = getattr(self, "advantage_learning", 0.0)  # (models saved before it: 0)
+        if alpha and (observations is None or actions is None):
+            raise ValueError("advantage_learning needs the observations and actions.")
         with th.no_grad():
-            next_q_target = self.q_net_target(next_observations)
-            if self.double_q:
-                best = self.q_net(next_observations).argmax(dim=1, keepdim=True)
-                next_q = th.gather(next_q_target, dim=1, index=best)
-            else:
-                next_q = next_q_target.max(dim=1, keepdim=True).values
-            target = rewards + (1 - dones) * discounts * next_q
-            alpha = getattr(self, "advantage_learning", 0.0)  # (models saved before it: 0)
-            if alpha:
-                if observations is None or actions is None:
-                    raise ValueError("advantage_learning needs the observations and actions.")
-                q_target = self.q_net_target(observations)
-                taken = th.gather(q_target, dim=1, index=actions.long())
-                target = target - alpha * (q_target.max(dim=1, keepdim=True).values - taken)
-            return target
+            return targets.td_target(
+                rewards,
+                dones,
+                discounts,
+                self.q_net_target(next_observations),
+                next_q_online=self.q_net(next_observations) if self.double_q else None,
+                q_target_here=self.q_net_target(observations) if alpha else None,
+                actions=actions,
+                alpha=alpha,
+            )
 
     def loss(self, current_q: th.Tensor, target_q: th.Tensor) -> th.Tensor:
-        """Huber loss with ``huber_delta`` (squared error when None), averaged over the batch."""
-        if self.huber_delta is None:
-            return F.mse_loss(current_q, target_q)
-        return F.huber_loss(current_q, target_q, delta=self.huber_delta)
+        """Huber loss with ``huber_delta`` (squared error when None), averaged over the batch
+        (:func:`~highway_crosswalk.agents.targets.elementwise_loss`)."""
+        return targets.elementwise_loss(current_q, target_q, self.huber_delta).mean()
 
     def _update_learning_rate(
         self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer

@@ -206,35 +206,10 @@ def _train_fleets(
             record = run_record(spec, run, evaluations[spec.run_id], "", 0.0)
             run.write_result(record)
             finished(record)
-    jobs: list[FleetJob] = []
-    for i, shard in enumerate(fleets):
-        name = fleet_id(shard)
-        # a resumed fleet keeps the slots of its checkpoint (none: written without slots); a
-        # new one has them where it has more runs (else it trains them all at once anyway)
-        meta = read_json(fleets_dir / f"{name}.json")
-        if isinstance(meta, dict):
-            shard_slots = meta.get("slots")
-        else:
-            shard_slots = slots if slots is not None and slots < len(shard) else None
-        write_json(
-            fleets_dir / f"{name}.json",
-            {
-                "runs": [spec.run_id for spec in shard],
-                **({} if shard_slots is None else {"slots": shard_slots}),
-            },
-        )
-        run_dirs = [str(runs_dir / spec.run_id) for spec in shard]
-        jobs.append(
-            (
-                [spec.to_dict() for spec in shard],
-                run_dirs,
-                device,
-                progress,
-                i % workers,
-                str(fleets_dir / f"{name}.ckpt"),
-                shard_slots,
-            )
-        )
+    jobs = [
+        _fleet_job(shard, runs_dir, fleets_dir, device, progress, i % workers, slots)
+        for i, shard in enumerate(fleets)
+    ]
 
     def ended(index: int, outcome: Any, error: BaseException | None) -> None:
         shard = fleets[index]
@@ -242,29 +217,12 @@ def _train_fleets(
         if interval is not None and trained is not None:
             trained(interval)
         if error is None:
-            records = outcome[0]
             (fleets_dir / f"{fleet_id(shard)}.json").unlink(missing_ok=True)
-            for record in records:
+            for record in outcome[0]:
                 finished(record)
-            return
-        if isinstance(error, KeyboardInterrupt):  # the fleet checkpointed first
-            message = INTERRUPTED
         else:
-            logger.error("fleet of %d runs failed: %s: %s", len(shard), type(error).__name__, error)
-            message = f"fleet failed: {type(error).__name__}: {error}"
-            trace = "".join(traceback.format_exception(error))  # a worker's holds its remote one
-            for spec in shard:
-                with open(
-                    RunDir(runs_dir / spec.run_id).run_log_path, "a", encoding="utf-8"
-                ) as log:
-                    log.write(
-                        f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} fleet of {len(shard)} runs "
-                        f"failed\n{trace}"
-                    )
-        for spec in shard:
-            record = failed_record(spec.to_dict(), message)
-            RunDir(runs_dir / spec.run_id).write_result(record)
-            finished(record)
+            for record in _failed_fleet_records(shard, runs_dir, error):
+                finished(record)
 
     if len(jobs) > 1 and workers > 1:
         return on_pool([(timed_fleet_job, (job,)) for job in jobs], workers, ended)
@@ -279,6 +237,67 @@ def _train_fleets(
         else:
             ended(index, outcome, None)
     return False
+
+
+def _fleet_job(
+    shard: Sequence[RunSpec],
+    runs_dir: Path,
+    fleets_dir: Path,
+    device: str,
+    progress: bool,
+    position: int,
+    slots: int | None,
+) -> FleetJob:
+    """The job of one fleet, its OUT/fleets/<id>.json written: a resumed fleet keeps the
+    slots of its checkpoint (none: written without slots); a new one has them where it has
+    more runs (else it trains them all at once anyway)."""
+    name = fleet_id(shard)
+    meta = read_json(fleets_dir / f"{name}.json")
+    if isinstance(meta, dict):
+        shard_slots = meta.get("slots")
+    else:
+        shard_slots = slots if slots is not None and slots < len(shard) else None
+    write_json(
+        fleets_dir / f"{name}.json",
+        {
+            "runs": [spec.run_id for spec in shard],
+            **({} if shard_slots is None else {"slots": shard_slots}),
+        },
+    )
+    return (
+        [spec.to_dict() for spec in shard],
+        [str(runs_dir / spec.run_id) for spec in shard],
+        device,
+        progress,
+        position,
+        str(fleets_dir / f"{name}.ckpt"),
+        shard_slots,
+    )
+
+
+def _failed_fleet_records(
+    shard: Sequence[RunSpec], runs_dir: Path, error: BaseException
+) -> list[dict[str, Any]]:
+    """The records (written to each run's result.json) of a fleet's runs after ``error``: an
+    interrupt (the fleet checkpointed first) or a failure (its traceback in each run.log)."""
+    if isinstance(error, KeyboardInterrupt):
+        message = INTERRUPTED
+    else:
+        logger.error("fleet of %d runs failed: %s: %s", len(shard), type(error).__name__, error)
+        message = f"fleet failed: {type(error).__name__}: {error}"
+        trace = "".join(traceback.format_exception(error))  # a worker's holds its remote one
+        for spec in shard:
+            with open(RunDir(runs_dir / spec.run_id).run_log_path, "a", encoding="utf-8") as log:
+                log.write(
+                    f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} fleet of {len(shard)} runs "
+                    f"failed\n{trace}"
+                )
+    records = []
+    for spec in shard:
+        record = failed_record(spec.to_dict(), message)
+        RunDir(runs_dir / spec.run_id).write_result(record)
+        records.append(record)
+    return records
 
 
 @dataclass
@@ -414,6 +433,27 @@ def _other_runs(out: Path, recorded: Sequence[str], asked: Sequence[str]) -> str
     )
 
 
+def _refuse_changed_runs(specs: Sequence[RunSpec], out: Path, runs_dir: Path) -> None:
+    """Raise ``ValueError`` naming the finished runs asked for with another specification than
+    their records (at most three of them)."""
+    changed = {
+        spec.run_id: differences
+        for spec in specs
+        if (differences := _changed(spec, RunDir(runs_dir / spec.run_id).read_result()))
+    }
+    if changed:
+        shown = "; ".join(
+            f"{run_id}: {', '.join(f'{k} {old!r} -> {new!r}' for k, old, new in found)}"
+            for run_id, found in list(changed.items())[:3]
+        )
+        more = f" (and {len(changed) - 3} more)" if len(changed) > 3 else ""
+        raise ValueError(
+            f"{len(changed)} finished run(s) in {str(out)!r} were made with another "
+            f"specification: {shown}{more}. Use another directory, or remove those runs to "
+            "make them again."
+        )
+
+
 def _sweep(
     specs: Sequence[RunSpec],
     out: Path,
@@ -437,22 +477,7 @@ def _sweep(
     kept_runs = [r for r in recorded_runs if r["run_id"] not in asked] if extend else []
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
-    changed = {
-        spec.run_id: differences
-        for spec in specs
-        if (differences := _changed(spec, RunDir(runs_dir / spec.run_id).read_result()))
-    }
-    if changed:
-        shown = "; ".join(
-            f"{run_id}: {', '.join(f'{k} {old!r} -> {new!r}' for k, old, new in found)}"
-            for run_id, found in list(changed.items())[:3]
-        )
-        more = f" (and {len(changed) - 3} more)" if len(changed) > 3 else ""
-        raise ValueError(
-            f"{len(changed)} finished run(s) in {str(out)!r} were made with another "
-            f"specification: {shown}{more}. Use another directory, or remove those runs to "
-            "make them again."
-        )
+    _refuse_changed_runs(specs, out, runs_dir)
     # an earlier session's intervals are kept: a resumed sweep's wall time is that of all of them
     intervals = _recorded_intervals(recorded)
     runs = kept_runs + [s.to_dict() for s in specs]

@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 import torch as th
 from torch import nn
-from torch.nn import functional as F
 
+from highway_crosswalk.agents import targets
 from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.training.fleet.buffer import FleetSamples
 from highway_crosswalk.training.fleet.numerics import equal_runs, value_groups
@@ -407,19 +407,18 @@ class StackedDQN:
             target_head = self._forward(target_low, target_in.to(low), "target")
             target_all = self._combine(target_head[0].float())
             next_q_target = target_all if alphas is None else target_all[:, :n]
-            if self.double_q:
-                best = online_q[:, n:].argmax(dim=2, keepdim=True)
-                next_q = th.gather(next_q_target, dim=2, index=best)
-            else:
-                next_q = next_q_target.max(dim=2, keepdim=True).values
-            target_q = rewards + (1 - dones) * discounts * next_q
-            if alphas is not None:  # minus alpha * (max_b Q_target(s, b) - Q_target(s, a))
-                q_here = target_all[:, n:]
-                gap = q_here.max(dim=2, keepdim=True).values - th.gather(q_here, 2, actions)
-                target_q = (
-                    target_q
-                    - th.as_tensor(alphas, dtype=gap.dtype, device=dev)[:, None, None] * gap
-                )
+            target_q = targets.td_target(
+                rewards,
+                dones,
+                discounts,
+                next_q_target,
+                next_q_online=online_q[:, n:] if self.double_q else None,
+                q_target_here=None if alphas is None else target_all[:, n:],
+                actions=actions,
+                alpha=0.0
+                if alphas is None
+                else th.as_tensor(alphas, dtype=target_all.dtype, device=dev)[:, None, None],
+            )
             current_q = th.gather(online_q[:, :n], dim=2, index=actions)
             deltas = None if self.huber_deltas is None else self.huber_deltas[rows]
             elementwise = self._elementwise_loss(current_q, target_q, deltas)
@@ -449,14 +448,12 @@ class StackedDQN:
     ) -> th.Tensor:
         """Each row's loss terms: Huber with its member's delta, or the squared error."""
         if deltas is None:
-            return F.mse_loss(current_q, target_q, reduction="none")
+            return targets.elementwise_loss(current_q, target_q, None)
         out = th.empty_like(current_q)
         for delta, index in self._by_value(deltas):
             if index is None:
-                return F.huber_loss(current_q, target_q, reduction="none", delta=delta)
-            out[index] = F.huber_loss(
-                current_q[index], target_q[index], reduction="none", delta=delta
-            )
+                return targets.elementwise_loss(current_q, target_q, delta)
+            out[index] = targets.elementwise_loss(current_q[index], target_q[index], delta)
         return out
 
     def _gather(self, tensors: Sequence[th.Tensor], index: th.Tensor, tag: str) -> list[th.Tensor]:

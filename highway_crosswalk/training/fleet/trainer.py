@@ -118,7 +118,8 @@ class FleetTrainer:
         as ``RUN/snapshots/ep<episodes>_<agent>.zip`` (default None: no snapshots), to see when
         in training a run learns or degrades.
     :param select: which models a run keeps as ``av.zip`` / ``pedestrian.zip`` and evaluates:
-        'final' (default, the paper's: the models after the last episode), 'best' (the
+        'final' (default here, the paper's: the models after the last episode; ``train()``,
+        ``sweep`` and ``tune`` default to the options table's 'validated-average'), 'best' (the
         models of the best periodic validation, :func:`~highway_crosswalk.training.common.
         validation_score`) or 'average' (each learner's online weights averaged over its
         models after the last 2,000 episodes, every 500:
@@ -186,7 +187,7 @@ class FleetTrainer:
         checkpoint_every: float = 600.0,
         resume: bool = False,
         snapshot_every: int | None = None,
-        select: str = OPTIONS["select"].default,
+        select: str = "final",
         validate_every: int | None = None,
         validation_episodes: int = OPTIONS["validation_episodes"].default,
         precision: str = "fp32",
@@ -262,7 +263,18 @@ class FleetTrainer:
             th.set_num_threads(int(torch_threads))
         self.torch_threads = torch_threads
         self.turns: int | None = None
-        self.runs: list[RunState] = []
+        self.runs: list[RunState] = self._run_states(runs, turns, episodes)
+        self.fleets: dict[str, Learners] = fleet_slots.build_stacks(
+            self.runs, self.slots, self.device, self.precision
+        )
+        self.engine = make_engine(self.env_engine, self.runs)
+
+    def _run_states(
+        self, runs: Sequence[FleetRun | Mapping[str, Any]], turns: int | None, episodes: int
+    ) -> list[RunState]:
+        """Each run checked (setting, directory, hyperparameters, turns) as a :class:`RunState`
+        with its training env; sets :attr:`turns`."""
+        states: list[RunState] = []
         seen_dirs: set[Path] = set()
         for i, spec in enumerate(runs):
             run = checked_run(i, spec)
@@ -272,37 +284,31 @@ class FleetTrainer:
                     f"FleetRun {i}: setting {setting.name} has no learner; the fleet "
                     "trains settings 1 and 2."
                 )
+            rundir = RunDir(run.out)
+            if rundir.path.resolve() in seen_dirs:
+                raise ValueError(f"Two fleet runs write to the same directory {str(run.out)!r}.")
+            seen_dirs.add(rundir.path.resolve())
             try:
                 self.turns = check_turns(turns, setting)
-            except ValueError as error:
-                raise ValueError(f"FleetRun {i}: {error}") from None
-            rundir = RunDir(run.out)
-            resolved = rundir.path.resolve()
-            if resolved in seen_dirs:
-                raise ValueError(f"Two fleet runs write to the same directory {str(run.out)!r}.")
-            seen_dirs.add(resolved)
-            try:
                 hyper = checked_hyper({**self.hyper, **run.hyperparams})
             except ValueError as error:
                 raise ValueError(f"FleetRun {i}: {error}") from None
-            state = RunState(
-                run=run,
-                setting=setting,
-                env=make_training_env(
-                    setting, float(run.ped_noise), float(run.av_noise), self.env_options
-                ),
-                agents=tuple(setting.learners),
-                members={},
-                stacks={},
-                hyper=hyper,
-                episodes=run.episodes or episodes,
-                rundir=rundir,
+            states.append(
+                RunState(
+                    run=run,
+                    setting=setting,
+                    env=make_training_env(
+                        setting, float(run.ped_noise), float(run.av_noise), self.env_options
+                    ),
+                    agents=tuple(setting.learners),
+                    members={},
+                    stacks={},
+                    hyper=hyper,
+                    episodes=run.episodes or episodes,
+                    rundir=rundir,
+                )
             )
-            self.runs.append(state)
-        self.fleets: dict[str, Learners] = fleet_slots.build_stacks(
-            self.runs, self.slots, self.device, self.precision
-        )
-        self.engine = make_engine(self.env_engine, self.runs)
+        return states
 
     def _learner(self, state: RunState, agent: str) -> tuple[Learners, int]:
         """The stack of ``state``'s learner ``agent`` and its index there."""
