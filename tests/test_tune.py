@@ -306,6 +306,22 @@ def test_cli_tune_needs_out_and_prints_its_space(capsys: pytest.CaptureFixture) 
     assert json.loads(capsys.readouterr().out) == space_json(DEFAULT_SPACE, {})
 
 
+def test_cli_tune_help_reads_by_topic(capsys: pytest.CaptureFixture) -> None:
+    assert main(["tune", "--help"]) == 0
+    text = capsys.readouterr().out
+    topics = {
+        "the study: where it lives and how many trials:": ["--out", "--storage", "--trials"],
+        "each trial: what it trains and is scored on:": ["--settings", "--av-noise", "--select"],
+        "the search: space, sampler and pruner:": ["--space", "--pruner", "--seed SEED"],
+        "execution: how the fleets train:": ["--batch", "--device", "--env-engine"],
+    }
+    starts = [text.index(f"\n{title}\n") for title in topics]
+    assert starts == sorted(starts)
+    for start, end, flags in zip(starts, [*starts[1:], len(text)], topics.values(), strict=True):
+        section = text[start:end]
+        assert all(f"\n  {flag}" in section for flag in flags), (section, flags)
+
+
 def test_cli_tune_report_names_a_missing_study(
     tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:

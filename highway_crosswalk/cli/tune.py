@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import cast
 
 from highway_crosswalk.cli.common import (
     UsageError,
@@ -42,128 +43,18 @@ def add(subparsers: argparse._SubParsersAction) -> None:
             "'tune report' writes its tables and figures."
         ),
     )
-    _add_study_options(parser)
-    parser.add_argument(
+    study = parser.add_argument_group("the study: where it lives and how many trials")
+    _add_study_options(study)
+    study.add_argument(
         "--trials",
         type=positive_int,
         default=defaults.TRIALS,
         help="trials the study is to hold, finished, pruned or running; a rerun adds only "
         "the missing ones (default: %(default)s)",
     )
-    parser.add_argument(
-        "--settings",
-        nargs="+",
-        type=setting_name,
-        choices=["1", "2"],
-        default=list(defaults.SETTINGS),
-        help=f"settings every trial trains (default: {' '.join(defaults.SETTINGS)})",
-    )
-    parser.add_argument(
-        "--ped-noise",
-        nargs="+",
-        type=non_negative_float,
-        metavar="ALPHA",
-        default=list(defaults.PED_NOISES),
-        help="alpha_ped levels every trial trains (default: "
-        + " ".join(f"{n:g}" for n in defaults.PED_NOISES)
-        + ")",
-    )
-    add_av_noise(parser)
-    parser.add_argument(
-        "--seeds",
-        type=seeds,
-        default=defaults.SEEDS,
-        help="seeds per (setting, alpha_ped): a count N for 0 .. N-1, or an inclusive range "
-        "A-B (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--episodes",
-        type=positive_int,
-        default=defaults.EPISODES,
-        help="training episodes of each trial run (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--eval-episodes",
-        type=positive_int,
-        default=defaults.EVAL_EPISODES,
-        help="final evaluation episodes of each trial run, eta = 0.5 m (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--validate-every",
-        type=positive_int,
-        default=defaults.VALIDATE_EVERY,
-        metavar="EPISODES",
-        help="episodes between validations, the pruner's intermediate values "
-        "(default: %(default)s)",
-    )
-    parser.add_argument(
-        "--validation-episodes",
-        type=positive_int,
-        default=defaults.VALIDATION_EPISODES,
-        help="episodes of each validation (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--select",
-        choices=["final", "best"],
-        default="final",
-        help="which models each run keeps and is scored on: final (the paper's) or best "
-        "(its best validation) (default: %(default)s)",
-    )
-    add_precision(parser)
-    add_eval_engine(parser)
-    add_env_engine(parser)
-    parser.add_argument(
-        "--space",
-        metavar="FILE",
-        default=None,
-        help="search space as JSON: {name: {low, high[, log, step, type]} or {choices: [...]} "
-        "to search, or a value to fix} (default: the built-in space; --print-space shows it)",
-    )
-    parser.add_argument(
-        "--print-space",
-        action="store_true",
-        help="print the search space as JSON (a template for --space) and exit",
-    )
-    parser.add_argument(
-        "--batch",
-        type=positive_int,
-        default=defaults.BATCH,
-        help="trials trained together as one fleet (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--workers",
-        type=positive_int,
-        default=1,
-        help="worker processes, one fleet and one core each (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--pruner",
-        choices=list(defaults.PRUNERS),
-        default=defaults.PRUNERS[0],
-        help="median: stop a trial whose intermediate value is worse than the median of the "
-        f"finished trials' at the same episode (after {defaults.PRUNER_STARTUP_TRIALS} finished "
-        "trials, from a third of the training on); none: never (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--seed",
-        type=non_negative_int,
-        default=0,
-        help="the sampler's seed (each batch's TPE sampler is seeded from it and the number "
-        "of trials so far) (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--checkpoint-every",
-        type=positive_float,
-        default=defaults.CHECKPOINT_SECONDS,
-        metavar="SECONDS",
-        help="seconds of training between a batch's fleet checkpoints (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--device",
-        choices=["cpu", "cuda"],
-        default="cpu",
-        help="torch device of the fleets (default: %(default)s)",
-    )
+    _add_trial_options(parser.add_argument_group("each trial: what it trains and is scored on"))
+    _add_search_options(parser.add_argument_group("the search: space, sampler and pruner"))
+    _add_execution_options(parser.add_argument_group("execution: how the fleets train"))
     parser.set_defaults(func=run)
     actions = parser.add_subparsers(dest="tune_action", metavar="ACTION")
     report = actions.add_parser(
@@ -183,7 +74,139 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     report.set_defaults(func=run_report)
 
 
-def _add_study_options(parser: argparse.ArgumentParser) -> None:
+def _add_trial_options(group: argparse._ArgumentGroup) -> None:
+    """The runs of every trial: its grid, training, validations and scoring."""
+    group.add_argument(
+        "--settings",
+        nargs="+",
+        type=setting_name,
+        choices=["1", "2"],
+        default=list(defaults.SETTINGS),
+        help=f"settings every trial trains (default: {' '.join(defaults.SETTINGS)})",
+    )
+    group.add_argument(
+        "--ped-noise",
+        nargs="+",
+        type=non_negative_float,
+        metavar="ALPHA",
+        default=list(defaults.PED_NOISES),
+        help="alpha_ped levels every trial trains (default: "
+        + " ".join(f"{n:g}" for n in defaults.PED_NOISES)
+        + ")",
+    )
+    add_av_noise(_as_parser(group))
+    group.add_argument(
+        "--seeds",
+        type=seeds,
+        default=defaults.SEEDS,
+        help="seeds per (setting, alpha_ped): a count N for 0 .. N-1, or an inclusive range "
+        "A-B (default: %(default)s)",
+    )
+    group.add_argument(
+        "--episodes",
+        type=positive_int,
+        default=defaults.EPISODES,
+        help="training episodes of each trial run (default: %(default)s)",
+    )
+    group.add_argument(
+        "--eval-episodes",
+        type=positive_int,
+        default=defaults.EVAL_EPISODES,
+        help="final evaluation episodes of each trial run, eta = 0.5 m (default: %(default)s)",
+    )
+    group.add_argument(
+        "--validate-every",
+        type=positive_int,
+        default=defaults.VALIDATE_EVERY,
+        metavar="EPISODES",
+        help="episodes between validations, the pruner's intermediate values "
+        "(default: %(default)s)",
+    )
+    group.add_argument(
+        "--validation-episodes",
+        type=positive_int,
+        default=defaults.VALIDATION_EPISODES,
+        help="episodes of each validation (default: %(default)s)",
+    )
+    group.add_argument(
+        "--select",
+        choices=["final", "best"],
+        default="final",
+        help="which models each run keeps and is scored on: final (the paper's) or best "
+        "(its best validation) (default: %(default)s)",
+    )
+
+
+def _add_search_options(group: argparse._ArgumentGroup) -> None:
+    """What the sampler draws from, its seed, and when the pruner stops a trial."""
+    group.add_argument(
+        "--space",
+        metavar="FILE",
+        default=None,
+        help="search space as JSON: {name: {low, high[, log, step, type]} or {choices: [...]} "
+        "to search, or a value to fix} (default: the built-in space; --print-space shows it)",
+    )
+    group.add_argument(
+        "--print-space",
+        action="store_true",
+        help="print the search space as JSON (a template for --space) and exit",
+    )
+    group.add_argument(
+        "--pruner",
+        choices=list(defaults.PRUNERS),
+        default=defaults.PRUNERS[0],
+        help="median: stop a trial whose intermediate value is worse than the median of the "
+        f"finished trials' at the same episode (after {defaults.PRUNER_STARTUP_TRIALS} finished "
+        "trials, from a third of the training on); none: never (default: %(default)s)",
+    )
+    group.add_argument(
+        "--seed",
+        type=non_negative_int,
+        default=0,
+        help="the sampler's seed (each batch's TPE sampler is seeded from it and the number "
+        "of trials so far) (default: %(default)s)",
+    )
+
+
+def _add_execution_options(group: argparse._ArgumentGroup) -> None:
+    """How the trials' fleets train: batches, workers, checkpoints, device and engines."""
+    group.add_argument(
+        "--batch",
+        type=positive_int,
+        default=defaults.BATCH,
+        help="trials trained together as one fleet (default: %(default)s)",
+    )
+    group.add_argument(
+        "--workers",
+        type=positive_int,
+        default=1,
+        help="worker processes, one fleet and one core each (default: %(default)s)",
+    )
+    group.add_argument(
+        "--checkpoint-every",
+        type=positive_float,
+        default=defaults.CHECKPOINT_SECONDS,
+        metavar="SECONDS",
+        help="seconds of training between a batch's fleet checkpoints (default: %(default)s)",
+    )
+    group.add_argument(
+        "--device",
+        choices=["cpu", "cuda"],
+        default="cpu",
+        help="torch device of the fleets (default: %(default)s)",
+    )
+    add_precision(_as_parser(group))
+    add_eval_engine(_as_parser(group))
+    add_env_engine(_as_parser(group))
+
+
+def _as_parser(group: argparse._ArgumentGroup) -> argparse.ArgumentParser:
+    """``group`` for the shared ``add_*`` helpers, typed for a parser: they only call
+    ``add_argument``, which a group has too."""
+    return cast(argparse.ArgumentParser, group)
+
+
+def _add_study_options(parser: argparse._ActionsContainer) -> None:
     parser.add_argument(
         "--out",
         metavar="DIR",
