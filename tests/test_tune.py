@@ -195,6 +195,31 @@ def test_pruned_trials_stop_their_runs(tmp_path: Path, monkeypatch: pytest.Monke
     assert not (pruned / "eval.json").exists()
 
 
+def test_two_worker_processes_share_the_study(tmp_path: Path) -> None:
+    outcome = run_tune(tiny_config(), trials=2, batch=1, workers=2, out=tmp_path, progress=False)
+    assert sorted(outcome.finished_here) == [0, 1] and outcome.trials == 2
+    assert outcome.best is not None and outcome.best["number"] in (0, 1)
+
+
+def test_a_worker_pool_passes_on_errors_and_interrupts(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from highway_crosswalk.experiments import backends
+
+    def failing_pool(calls, workers, ended) -> bool:
+        assert [arguments[1] for _, arguments in calls] == [1, 2]  # fleet bars below the trials'
+        ended(0, [], KeyboardInterrupt())
+        ended(1, [], RuntimeError("worker 2 broke"))
+        return False
+
+    monkeypatch.setattr(backends, "on_pool", failing_pool)
+    with pytest.raises(RuntimeError, match="worker 2 broke"):
+        run_tune(tiny_config(), trials=1, workers=2, out=tmp_path, progress=False)
+    monkeypatch.setattr(backends, "on_pool", lambda calls, workers, ended: True)
+    with pytest.raises(KeyboardInterrupt):
+        run_tune(tiny_config(), trials=1, workers=2, out=tmp_path, progress=False)
+
+
 @pytest.fixture(autouse=True)
 def _no_process_left(monkeypatch: pytest.MonkeyPatch):
     """Every tune process a test starts is killed when the test ends, failed or not."""

@@ -27,11 +27,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import logging
 import threading
 import time
 import uuid
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -466,18 +468,29 @@ def run_tune(
         device,
         float(checkpoint_every),
     )
+    with _trial_bar(study, trials, progress):
+        finished = _run_workers(job, workers, progress)
+    return TuneOutcome(
+        study_name, storage, sorted(finished), finished_trials(study), best_trial(study)
+    )
+
+
+@contextlib.contextmanager
+def _trial_bar(study: optuna.Study, trials: int, progress: bool) -> Iterator[None]:
+    """A progress bar over the study's finished trials while the block runs, followed from
+    the storage by a thread (the workers may be processes)."""
     bar = tqdm(
         total=trials,
         initial=finished_trials(study),
         unit="trial",
         disable=not progress,
-        desc=f"study {study_name}",
+        desc=f"study {study.study_name}",
         dynamic_ncols=True,
         position=0,
     )
     stop = threading.Event()
 
-    def follow() -> None:  # the trial bar, from the storage (the workers may be processes)
+    def follow() -> None:
         while not stop.wait(2.0):
             bar.n = finished_trials(study)
             bar.refresh()
@@ -485,32 +498,39 @@ def run_tune(
     watcher = threading.Thread(target=follow, daemon=True)
     watcher.start()
     try:
-        if workers == 1:
-            finished = tune_worker(job, progress=progress, position=1)
-        else:
-            from highway_crosswalk.experiments.backends import on_pool
-
-            finished, errors = [], []
-
-            def ended(index: int, result: Any, error: BaseException | None) -> None:
-                if error is None:
-                    finished.extend(result)
-                elif not isinstance(error, KeyboardInterrupt):
-                    errors.append(error)
-
-            calls = [(_worker_entry, (job, position + 1)) for position in range(workers)]
-            if on_pool(calls, workers, ended):
-                raise KeyboardInterrupt
-            if errors:
-                raise errors[0]
+        yield
     finally:
         stop.set()
         watcher.join()
         bar.n = finished_trials(study)
         bar.close()
-    return TuneOutcome(
-        study_name, storage, sorted(finished), finished_trials(study), best_trial(study)
-    )
+
+
+def _run_workers(job: TuneJob, workers: int, progress: bool) -> list[int]:
+    """Run ``workers`` workers on ``job``: this process for one, else a pool of processes
+    (fleet bars on lines 1 ..); returns the trials they finished.
+
+    :raises KeyboardInterrupt: when the pool was interrupted.
+    """
+    if workers == 1:
+        return tune_worker(job, progress=progress, position=1)
+    from highway_crosswalk.experiments.backends import on_pool
+
+    finished: list[int] = []
+    errors: list[BaseException] = []
+
+    def ended(index: int, result: Any, error: BaseException | None) -> None:
+        if error is None:
+            finished.extend(result)
+        elif not isinstance(error, KeyboardInterrupt):
+            errors.append(error)
+
+    calls = [(_worker_entry, (job, position + 1)) for position in range(workers)]
+    if on_pool(calls, workers, ended):
+        raise KeyboardInterrupt
+    if errors:
+        raise errors[0]
+    return finished
 
 
 __all__ = ["CHECKPOINT_SECONDS", "TuneConfig", "TuneJob", "TuneOutcome", "run_tune", "tune_worker"]
