@@ -118,3 +118,22 @@ def test_the_checker_sees_an_upward_import(tmp_path):
 def test_modules_stay_small(module):
     lines = len(MODULES[module].read_text(encoding="utf-8").splitlines())
     assert lines <= MAX_LINES, f"{module} has {lines} lines; split it by concern"
+
+
+def test_the_architecture_page_names_every_module():
+    """docs/architecture.md's table names each module of each layer (as `name` in its row)."""
+    page = (PACKAGE.parent / "docs" / "architecture.md").read_text(encoding="utf-8")
+    rows = {
+        line.split("|")[1].strip(" `/"): line
+        for line in page.splitlines()
+        if line.startswith("| `")
+    }
+    missing = []
+    for module in MODULES:
+        parts = module.split(".")
+        if len(parts) < 3 or MODULES[module].name in ("__init__.py", "__main__.py"):
+            continue  # the facade, and the packages themselves
+        row = rows.get(parts[1], "")
+        if f"`{parts[-1]}`" not in row:
+            missing.append(module)
+    assert not missing, f"docs/architecture.md does not list {missing}"

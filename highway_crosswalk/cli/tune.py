@@ -23,6 +23,7 @@ from highway_crosswalk.cli.common import (
     setting_name,
 )
 from highway_crosswalk.experiments import tune_defaults as defaults
+from highway_crosswalk.training.options import OPTIONS, SELECTIONS
 
 
 def add(subparsers: argparse._SubParsersAction) -> None:
@@ -128,12 +129,12 @@ def _add_trial_options(group: argparse._ArgumentGroup) -> None:
         default=defaults.VALIDATION_EPISODES,
         help="episodes of each validation (default: %(default)s)",
     )
+    select = OPTIONS["select"]
     group.add_argument(
         "--select",
-        choices=["final", "best"],
-        default="final",
-        help="which models each run keeps and is scored on: final (the paper's) or best "
-        "(its best validation) (default: %(default)s)",
+        choices=list(SELECTIONS),
+        default=select.default,
+        help=f"{select.doc}; each run is scored on the models it keeps (default: %(default)s)",
     )
 
 

@@ -26,6 +26,7 @@ from highway_crosswalk.envs.settings import PAPER_AV_NOISE, get_setting
 from highway_crosswalk.experiments import tune_defaults as defaults
 from highway_crosswalk.experiments.search_space import DEFAULT_SPACE, parse_space, space_json
 from highway_crosswalk.experiments.tune_defaults import PRUNER_STARTUP_TRIALS, PRUNERS
+from highway_crosswalk.training.options import OPTIONS
 
 #: Trial states that count towards ``trials`` (a failed trial does not).
 _COUNTED = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.RUNNING, TrialState.WAITING)
@@ -44,8 +45,8 @@ class TuneConfig:
     :param validate_every: episodes between validations, the pruner's intermediate values
         (default 500).
     :param validation_episodes: episodes of each validation (default 200).
-    :param select: which models a run keeps and evaluates: 'final' (default) or 'best'
-        (:class:`~highway_crosswalk.training.fleet.FleetTrainer`'s ``select``).
+    :param select: which models a run keeps and is scored on (the options table's
+        ``select``: default 'validated-average'; 'final' is the paper's).
     :param precision: the fleets' update products, 'fp32' (default) or 'bf16'
         (:class:`~highway_crosswalk.training.fleet.FleetTrainer`'s ``precision``).
     :param eval_engine: the validations' and final evaluations' engine, 'reference' (default)
@@ -66,10 +67,10 @@ class TuneConfig:
     eval_episodes: int = defaults.EVAL_EPISODES
     validate_every: int = defaults.VALIDATE_EVERY
     validation_episodes: int = defaults.VALIDATION_EPISODES
-    select: str = "final"
-    precision: str = "fp32"
-    eval_engine: str = "reference"
-    env_engine: str = "reference"
+    select: str = OPTIONS["select"].default
+    precision: str = OPTIONS["precision"].default
+    eval_engine: str = OPTIONS["eval_engine"].default
+    env_engine: str = OPTIONS["env_engine"].default
     space: Mapping[str, Any] = field(default_factory=lambda: space_json(DEFAULT_SPACE, {}))
 
     def __post_init__(self) -> None:
@@ -87,10 +88,8 @@ class TuneConfig:
         set_(self, "av_noise", check_noise("av_noise", self.av_noise))
         for name in ("episodes", "eval_episodes", "validate_every", "validation_episodes"):
             set_(self, name, check_positive_int(name, getattr(self, name)))
-        check_choice("select", self.select, ("final", "best"))
-        check_choice("precision", self.precision, ("fp32", "bf16"))
-        check_choice("eval_engine", self.eval_engine, ("reference", "vector"))
-        check_choice("env_engine", self.env_engine, ("reference", "vector"))
+        for name in ("select", "precision", "eval_engine", "env_engine"):
+            OPTIONS[name].check(getattr(self, name))  # (the options table's checks)
         parse_space(self.space)
 
     def distributions(self) -> tuple[dict[str, optuna.distributions.BaseDistribution], dict]:

@@ -30,6 +30,7 @@ the members of one that has finished (:mod:`~highway_crosswalk.training.fleet.sl
 from __future__ import annotations
 
 import contextlib
+import numbers
 import os
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -43,15 +44,13 @@ from tqdm.auto import tqdm
 from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.common.checks import check_choice, check_int, check_positive_int
 from highway_crosswalk.common.extras import require
-from highway_crosswalk.common.files import json_safe
 from highway_crosswalk.common.interrupts import deferred_interrupt
 from highway_crosswalk.common.locks import exclusive
-from highway_crosswalk.common.rundir import EpisodeRecord, RunDir
+from highway_crosswalk.common.rundir import EpisodeRecord
 from highway_crosswalk.envs.actions import AGENT_INDEX
 from highway_crosswalk.envs.settings import (
     PAPER_EVAL_EPISODES,
     PAPER_TRAIN_EPISODES,
-    get_setting,
 )
 from highway_crosswalk.evaluation.evaluator import ENGINES
 from highway_crosswalk.training.common import (
@@ -61,15 +60,13 @@ from highway_crosswalk.training.common import (
     TrainingResult,
     average_due,
     check_env_options,
-    check_turns,
     keep_for_average,
     learner_spaces,
     learning_agents,
-    make_training_env,
-    run_config,
     validate_and_keep,
 )
 from highway_crosswalk.training.fleet import checkpoint as fleet_checkpoint
+from highway_crosswalk.training.fleet import run_files
 from highway_crosswalk.training.fleet import slots as fleet_slots
 from highway_crosswalk.training.fleet.checkpoint import CheckpointMismatch
 from highway_crosswalk.training.fleet.engines import ENV_ENGINES, joint_actions, make_engine
@@ -77,7 +74,7 @@ from highway_crosswalk.training.fleet.finishing import finish_run
 from highway_crosswalk.training.fleet.learners import Learners, member_dqn
 from highway_crosswalk.training.fleet.networks import PRECISIONS
 from highway_crosswalk.training.fleet.numerics import flushed_denormals, resolved_precision
-from highway_crosswalk.training.fleet.runs import FleetRun, RunState, checked_hyper, checked_run
+from highway_crosswalk.training.fleet.runs import FleetRun, RunState, checked_hyper
 from highway_crosswalk.training.options import OPTIONS
 
 #: Devices the fleet runs on.
@@ -172,6 +169,23 @@ class FleetTrainer:
         directory that already holds a run (without ``overwrite``).
     """
 
+    # the attributes the fleet's helper modules read (declared: they import this one)
+    select: str
+    validate_every: int | None
+    validation_episodes: int
+    precision: str
+    asked_precision: str
+    snapshot_every: int | None
+    checkpoint: Path | None
+    checkpoint_every: float
+    resume: bool
+    overwrite: bool
+    seconds_before: float
+    session_start: float
+    torch_threads: int | None
+    on_validation: Callable[[int, int, dict[str, Any]], None] | None
+    engine: Any
+
     def __init__(
         self,
         runs: Sequence[FleetRun | Mapping[str, Any]],
@@ -211,7 +225,7 @@ class FleetTrainer:
         self.tensorboard = bool(tensorboard)
         self.on_episode = on_episode
         self.paused = False  # on_episode asked to stop: checkpointed, resumable
-        self._loggers: dict[tuple[int, str], Any] = {}
+        self.tensorboard_logs = run_files.TensorBoardLogs()
         self.slots = fleet_slots.checked_slots(slots, len(runs))
         if device not in DEVICES and not str(device).startswith("cuda:"):
             raise ValueError(f"device must be one of {list(DEVICES)}; got {device!r}.")
@@ -230,7 +244,7 @@ class FleetTrainer:
         self.flush_denormals = bool(flush_denormals)
         if (
             isinstance(checkpoint_every, bool)
-            or not isinstance(checkpoint_every, (int, float))
+            or not isinstance(checkpoint_every, numbers.Real)
             or not (checkpoint_every > 0)
         ):
             raise ValueError(
@@ -263,52 +277,11 @@ class FleetTrainer:
             th.set_num_threads(int(torch_threads))
         self.torch_threads = torch_threads
         self.turns: int | None = None
-        self.runs: list[RunState] = self._run_states(runs, turns, episodes)
+        self.runs: list[RunState] = run_files.run_states(self, runs, turns, episodes)
         self.fleets: dict[str, Learners] = fleet_slots.build_stacks(
             self.runs, self.slots, self.device, self.precision
         )
         self.engine = make_engine(self.env_engine, self.runs)
-
-    def _run_states(
-        self, runs: Sequence[FleetRun | Mapping[str, Any]], turns: int | None, episodes: int
-    ) -> list[RunState]:
-        """Each run checked (setting, directory, hyperparameters, turns) as a :class:`RunState`
-        with its training env; sets :attr:`turns`."""
-        states: list[RunState] = []
-        seen_dirs: set[Path] = set()
-        for i, spec in enumerate(runs):
-            run = checked_run(i, spec)
-            setting = get_setting(str(run.setting))
-            if not setting.learners:
-                raise ValueError(
-                    f"FleetRun {i}: setting {setting.name} has no learner; the fleet "
-                    "trains settings 1 and 2."
-                )
-            rundir = RunDir(run.out)
-            if rundir.path.resolve() in seen_dirs:
-                raise ValueError(f"Two fleet runs write to the same directory {str(run.out)!r}.")
-            seen_dirs.add(rundir.path.resolve())
-            try:
-                self.turns = check_turns(turns, setting)
-                hyper = checked_hyper({**self.hyper, **run.hyperparams})
-            except ValueError as error:
-                raise ValueError(f"FleetRun {i}: {error}") from None
-            states.append(
-                RunState(
-                    run=run,
-                    setting=setting,
-                    env=make_training_env(
-                        setting, float(run.ped_noise), float(run.av_noise), self.env_options
-                    ),
-                    agents=tuple(setting.learners),
-                    members={},
-                    stacks={},
-                    hyper=hyper,
-                    episodes=run.episodes or episodes,
-                    rundir=rundir,
-                )
-            )
-        return states
 
     def _learner(self, state: RunState, agent: str) -> tuple[Learners, int]:
         """The stack of ``state``'s learner ``agent`` and its index there."""
@@ -326,51 +299,9 @@ class FleetTrainer:
 
     def open_run(self, state: RunState) -> None:
         """Write the run's config.json and status.json, and open its CSV logs where it holds
-        members (a pending run of a fleet with slots opens them once it takes its place)."""
-        members = {name: fleet.net.members for name, fleet in self.fleets.items()}
-        slots = {} if self.slots is None else {"slots": self.slots}
-        run = state.run
-        state.rundir.write_config(
-            run_config(
-                state.setting,
-                state.env,
-                float(run.ped_noise),
-                float(run.av_noise),
-                int(run.seed),
-                state.episodes,
-                state.hyper,
-                self.eval_episodes,
-                self.torch_threads,
-                "fleet",
-                **self.run_options(),
-                fleet={
-                    "runs": len(self.runs),
-                    "device": self.device,
-                    "members": members,
-                    "precision": self.precision,
-                    "env_engine": self.env_engine,
-                    **slots,
-                },
-            )
-        )
-        state.rundir.write_status(0, state.episodes, False, trainer="fleet")
-        if state.members:
-            state.logs = state.rundir.open_episode_logs(state.agents)
-
-    def run_options(self) -> dict[str, Any]:
-        """The trainer's options of the options table as every run's config.json records them
-        (the asked ``precision``; ``fleet.precision`` is the one used)."""
-        return {
-            "select": self.select,
-            "validate_every": self.validate_every,
-            "validation_episodes": self.validation_episodes,
-            "turns": self.turns,
-            "env_options": json_safe(self.env_options),
-            "env_engine": self.env_engine,
-            "eval_engine": self.eval_engine,
-            "precision": self.asked_precision,
-            "snapshot_every": self.snapshot_every,
-        }
+        members (a pending run of a fleet with slots opens them once it takes its place):
+        :func:`~highway_crosswalk.training.fleet.run_files.open_run`."""
+        run_files.open_run(self, state)
 
     def _close_logs(self) -> None:
         """Close every run's open CSV logs and TensorBoard writers (the end of a session, or a
@@ -379,9 +310,7 @@ class FleetTrainer:
             for log in state.logs.values():
                 log.close()
             state.logs = {}
-        for logger in self._loggers.values():
-            logger.close()
-        self._loggers = {}
+        self.tensorboard_logs.close()
 
     # ------------------------------------------------------------ the loop
 
@@ -415,28 +344,11 @@ class FleetTrainer:
             )
             state.logs[agent].write(records[agent])
         if self.tensorboard:
-            self._log_tensorboard(state, records)
+            self.tensorboard_logs.write(self.runs.index(state), state, records)
         self._after_episode(state)
         if self.on_episode is not None:
             if self.on_episode(self.runs.index(state), state.done, records) is False:
                 self.paused = True
-
-    def _log_tensorboard(self, state: RunState, records: Mapping[str, EpisodeRecord]) -> None:
-        """The episode's scalars in the run's TensorBoard event files, at the learner's step."""
-        from stable_baselines3.common.logger import configure
-
-        index = self.runs.index(state)
-        for agent, record in records.items():
-            logger = self._loggers.get((index, agent))
-            if logger is None:
-                folder = state.rundir.path / "tensorboard" / agent
-                logger = self._loggers[(index, agent)] = configure(str(folder), ["tensorboard"])
-            for key in ("length", "collision", "arrived", "timeout", "epsilon"):
-                logger.record(f"episode/{key}", float(getattr(record, key)))
-            logger.record("episode/return", float(record.ret))
-            if record.mean_loss is not None:
-                logger.record("train/loss", float(record.mean_loss))
-            logger.dump(step=record.timesteps)
 
     def _after_episode(self, state: RunState) -> None:
         """Count the episode; snapshots, models kept for averaging and validations when due."""
