@@ -23,7 +23,7 @@ OPTIONS = {"learning_starts": 30, "select": "validated-average", "validation_epi
 
 
 def _sweep(out: Path, levels: list[float]) -> Path:
-    specs = make_specs(["1"], levels, 1, episodes=3, eval_episodes=8, train_options=OPTIONS)
+    specs = make_specs(["1"], levels, 1, {"episodes": 3, "eval_episodes": 8, **OPTIONS})
     run_sweep(specs, out, workers=1, progress=False)
     return out
 
@@ -113,6 +113,8 @@ def test_the_final_policies_of_parts_merge_as_the_final_policies_of_the_whole(sw
         "highway-crosswalk final-policies --sweep part-a; then "
         "highway-crosswalk final-policies --sweep part-b"
     )
-    assert [r["options"] for r in _csv(out / "results.csv")] == ["learning_starts=30"] * 2
+    assert [r["options"] for r in _csv(out / "results.csv")] == [
+        "learning_starts=30 select=final"
+    ] * 2
     page = write_report([out], tmp_path / "page.md").read_text()
     assert "### `grid/final`" in page

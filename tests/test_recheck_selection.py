@@ -46,7 +46,7 @@ def test_recheck_validates_each_candidate_as_the_run_did_and_changes_nothing(tmp
     recorded, also for a run that kept another model (its average then read from
     RUN/average/), names the recorded and the rule's choice, and leaves the runs as they were."""
     options = {"learning_starts": 30, "select": "validated-average", "validation_episodes": 6}
-    specs = make_specs(["2"], [0.2], 1, episodes=4, eval_episodes=8, train_options=options)
+    specs = make_specs(["2"], [0.2], 1, {"episodes": 4, "eval_episodes": 8, **options})
     run_sweep(specs, tmp_path / "sweep", workers=1, progress=False)
     (run,) = (tmp_path / "sweep" / "runs").iterdir()
     recorded = json.loads((run / "selection.json").read_text())

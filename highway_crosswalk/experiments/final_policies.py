@@ -8,7 +8,7 @@ trainers evaluate a run's model (the run's evaluation episodes and seed, eta = 0
 environment keys, the engine of its own evaluations) into RUN/final/eval.json, then writes
 SWEEP/final/, a sweep's tables of their own for ``highway-crosswalk report`` and
 :mod:`~highway_crosswalk.experiments.merging`: results.csv and summary.csv of the final
-policies (the runs' options without the selection's) and sweep.json (those runs, the command
+policies (the runs' options with select final) and sweep.json (those runs, the command
 that made it). A run whose RUN/final/eval.json exists is not evaluated again, so a second call
 resumes the first.
 """
@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping, Sequence
-from dataclasses import fields
+from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -30,33 +30,37 @@ from highway_crosswalk.common.rundir import RunDir
 from highway_crosswalk.envs.settings import get_setting
 from highway_crosswalk.experiments.backends import on_pool
 from highway_crosswalk.experiments.results import write_tables
-from highway_crosswalk.experiments.specs import RunSpec
+from highway_crosswalk.experiments.specs import RunSpec, spec_from_dict
 from highway_crosswalk.training.common import final_evaluation
+from highway_crosswalk.training.options import OPTIONS
 
-#: Train options that only choose which model a run keeps; the final policies have none.
-SELECTION_KEYS = ("select", "validate_every", "validation_episodes")
+#: The options that choose which model a run keeps, and their values for the final models.
+FINAL_SELECTION = {
+    "select": "final",
+    "validate_every": OPTIONS["validate_every"].default,
+    "validation_episodes": OPTIONS["validation_episodes"].default,
+}
 #: The command recorded in SWEEP/final/sweep.json, for the sweep's folder name.
 COMMAND = "highway-crosswalk final-policies --sweep {name}"
 
 
-def final_options(options: Mapping[str, Any] | Sequence[Sequence[Any]]) -> list[list[Any]]:
-    """A run's train options (a mapping, or (key, value) pairs as in sweep.json) without
-    those of model selection, as sweep.json's pairs."""
-    pairs = options.items() if isinstance(options, Mapping) else options
-    return [[key, value] for key, value in pairs if key not in SELECTION_KEYS]
+def final_spec(entry: Mapping[str, Any]) -> RunSpec:
+    """The run of a sweep.json or result.json entry (of any layout, :func:`~highway_crosswalk.
+    experiments.specs.spec_from_dict`) as the same run with ``select="final"``: the options of
+    model selection at :data:`FINAL_SELECTION`, the others the run's own."""
+    return replace(spec_from_dict(entry), **FINAL_SELECTION)
 
 
-def final_run(run: Mapping[str, Any]) -> dict[str, Any]:
-    """A sweep.json run entry as the same run with ``select="final"``: its ``train_options``
-    pairs without the selection's, or, where each option is an entry of its own, ``select``
-    final and the other selection options at their defaults."""
-    if "train_options" in run:
-        return {**run, "train_options": final_options(run["train_options"])}
-    defaults = {f.name: f.default for f in fields(RunSpec) if f.name in SELECTION_KEYS}
+def final_entry(entry: Mapping[str, Any]) -> dict[str, Any]:
+    """A run's sweep.json or result.json entry for its final policies: :func:`final_spec`'s
+    options (and ``train_options``, those that differ from the defaults), the run id of the
+    run whose RUN/final/ holds them."""
+    spec = final_spec(entry)
     return {
-        **run,
-        **{key: value for key, value in defaults.items() if key in run},
-        "select": "final",
+        **entry,
+        **spec.to_dict(),
+        "run_id": entry["run_id"],
+        "train_options": spec.train_options,
     }
 
 
@@ -142,11 +146,7 @@ def evaluate_final_policies(
         if on_pool([(evaluate_final, (folder,)) for folder in folders], workers, ended):
             raise KeyboardInterrupt
     records = [
-        {
-            **result,
-            "train_options": final_options(result.get("train_options") or []),
-            "metrics": evaluations[index],
-        }
+        {**final_entry(result), "metrics": evaluations[index]}
         for index, (_, result) in enumerate(selecting)
     ]
     out = sweep / "final"
@@ -156,7 +156,7 @@ def evaluate_final_policies(
     write_json(
         out / "sweep.json",
         {
-            "runs": [final_run(run) for run, _ in selecting],
+            "runs": [final_entry(run) for run, _ in selecting],
             "versions": package_versions(),
             "final_policies_of": name,
             "command": COMMAND.format(name=name),
