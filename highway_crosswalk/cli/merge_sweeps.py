@@ -11,7 +11,8 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     """Register ``highway-crosswalk merge-sweeps``."""
     parser = subparsers.add_parser(
         "merge-sweeps",
-        help="put the tables of sweeps run in parts (other sessions, other machines) together",
+        help="put together the tables of a grid run as several sweeps (in turn, or on several "
+        "machines)",
         description=(
             "Write into OUT the tables that one sweep of all the parts' runs would have "
             "written: results.csv, summary.csv, sweep.json (every part's runs and training "
