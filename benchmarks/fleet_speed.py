@@ -1,8 +1,8 @@
 """Learner steps per second of a fleet of K learners against one CrosswalkDQN run.
 
-The single run is the project's hand-driven setting-1 trainer loop (``run_episode`` of
-:mod:`highway_crosswalk.training.sb3`, what ``highway-crosswalk train --setting 1`` runs):
-one CrosswalkDQN, one environment, one gradient step per environment step. The fleet is
+The single run is SB3's own loop: ``CrosswalkDQN.learn()`` on ``crosswalk-v0`` (setting 1),
+one model, one environment, one gradient step per environment step (what an SB3 user runs;
+``benchmarks/train_speed.py`` times it beside plain SB3 DQN and a fleet of one). The fleet is
 :class:`~highway_crosswalk.training.fleet.trainer.FleetTrainer` with K setting-1 runs (seeds 0..K-1,
 alpha_ped cycling through the paper's six levels), every member one gradient step per env step.
 Both use the default hyperparameters (MLP 128x128, batch 64, 50,000-transition buffers) except
@@ -12,7 +12,7 @@ transition plus its gradient step; the fleet's rate counts all members' steps.
 Both are timed one after the other (single, fleet, single, fleet, ... with ``--repeats``), so a
 busy shared machine slows both alike; the medians are reported. With ``--shards S`` the K
 members are split into S fleets of K / S, each in its own process on its own core, timed
-side by side (what ``sweep --trainer fleet --workers S`` runs); the fleet's rate is then the sum
+side by side (what ``sweep --workers S`` runs); the fleet's rate is then the sum
 of the S rates, and ``speedup_per_core`` divides the speed-up by S.
 Target: speed-up >= 20 for K = 48.
 
@@ -36,7 +36,7 @@ import time
 from typing import Any
 
 import torch as th
-from train_speed import time_trainer  # the single run: train_speed.py's setting-1 trainer loop
+from train_speed import time_learn  # the single run: CrosswalkDQN.learn(), SB3's loop
 
 from highway_crosswalk.training.fleet import FleetRun, FleetTrainer
 
@@ -186,7 +186,7 @@ def main() -> None:
     th.set_num_threads(args.threads)
     single, fleet = [], []
     for repeat in range(args.repeats):
-        single.append(time_trainer(single_steps, args.warmup, seed=repeat))
+        single.append(time_learn("crosswalk", single_steps, args.warmup, seed=repeat))
         fleet.append(
             time_shards(
                 args.members, args.shards, fleet_steps, args.warmup, args.device, args.env_engine
@@ -201,7 +201,7 @@ def main() -> None:
             f"fleet {fleet_steps} joint steps)"
         )
         print(
-            f"  one CrosswalkDQN, train loop (setting 1): {single_rate:8.0f}   "
+            f"  one CrosswalkDQN, learn() (setting 1): {single_rate:8.0f}   "
             f"(runs: {', '.join(f'{r:.0f}' for r in single)})"
         )
         where = "one process" if args.shards == 1 else f"{args.shards} processes side by side"

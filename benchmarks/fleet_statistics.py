@@ -1,32 +1,28 @@
-"""Do fleet-trained and SB3-trained agents learn alike? Setting 1, alpha_ped 0.0 and 0.3.
+"""Do two training variants learn alike? Setting 1, alpha_ped 0.0 and 0.3, seeds against seeds.
 
-Trains (or, where a sweep directory already holds them, reads) the same runs with both
-trainers of ``sweep``: ``--trainer fleet`` (the batched fleet) and ``--trainer sb3`` (one
-CrosswalkDQN run per worker), by default 4 seeds x 3,000 episodes each, every run evaluated on
-10,000 episodes with eta = 0.5 m. Then, per alpha_ped and metric (collision rate, time-out rate,
-mean AV and pedestrian durations), it compares the two sets of seeds: each trainer's seed
-range [min, max] and median, and whether each trainer's median lies inside the other trainer's
-seed range ("within each other's seed spread").
+Trains (or, where a sweep directory already holds them, reads) the same runs in two arms that
+differ in one option: ``--compare precision`` (default: fleets in fp32 against fleets in bf16:
+does bf16 learn as well?) or ``env-engine`` (the reference env engine against the vector one),
+by default 4 seeds x 3,000 episodes each, every run evaluated on 10,000 episodes with eta =
+0.5 m. Then, per alpha_ped and metric (collision rate, time-out rate, mean AV and pedestrian
+durations), it compares the two sets of seeds: each arm's seed range [min, max] and median,
+and whether each arm's median lies inside the other's seed range ("within each other's seed
+spread"). Float rounding that differs between the arms sends a run of the same seed down
+another path, so the comparison is statistical.
 
-The fleet's arithmetic is that of an SB3 run (tests/test_fleet.py checks it update by update),
-but float rounding of the batched products differs by about 1e-7, and over thousands of
-updates that is enough to send a run of the same seed down another path: the comparison is
-statistical, seed set against seed set.
-
-``--compare`` picks the two arms: ``trainer`` (default: fleet against SB3, as above),
-``precision`` (fleets in fp32 against fleets in bf16: does bf16 learn as well?) or
-``env-engine`` (fleets on the reference env engine against the vector one). Both arms train
-the same runs; only that one option differs.
+(The comparison of the fleet with the hand-driven SB3 loop it replaced, made with this script's
+former ``trainer`` arm, is recorded in results/fleet-vs-sb3/; that loop now lives in
+tests/reference_loop.py, which the fleet is tested against step for step.)
 
 Usage::
 
-    .venv/bin/python benchmarks/fleet_statistics.py --out sweeps/fleet-vs-sb3 [--seeds 4]
+    .venv/bin/python benchmarks/fleet_statistics.py --out sweeps/bf16-stats [--seeds 4]
         [--episodes 3000] [--eval-episodes 10000] [--workers 2]
-        [--compare trainer|precision|env-engine] [--eval-engine reference|vector]
+        [--compare precision|env-engine] [--eval-engine reference|vector]
 
-The runs go to OUT/<arm> for each arm (OUT/fleet and OUT/sb3 by default; two ordinary sweep
-directories: ``plot``, ``report`` and ``analyse`` read them); the comparison is printed,
-written to OUT/comparison.json, and its last line is that JSON object.
+The runs go to OUT/<arm> for each arm (two ordinary sweep directories: ``plot``, ``report``
+and ``analyse`` read them); the comparison is printed, written to OUT/comparison.json, and its
+last line is that JSON object.
 """
 
 from __future__ import annotations
@@ -41,19 +37,17 @@ from highway_crosswalk.experiments.results import METRICS
 from highway_crosswalk.experiments.specs import make_specs
 from highway_crosswalk.experiments.sweep import run_sweep
 
-TRAINER_NAMES = ("fleet", "sb3")
-#: The two arms of each comparison: name -> (trainer, train options).
-ARMS: dict[str, dict[str, tuple[str, dict[str, Any]]]] = {
-    "trainer": {"fleet": ("fleet", {}), "sb3": ("sb3", {})},
-    "precision": {"fp32": ("fleet", {}), "bf16": ("fleet", {"precision": "bf16"})},
-    "env-engine": {"reference": ("fleet", {}), "vector": ("fleet", {"env_engine": "vector"})},
+#: The two arms of each comparison: name -> the options that differ.
+ARMS: dict[str, dict[str, dict[str, Any]]] = {
+    "precision": {"fp32": {}, "bf16": {"precision": "bf16"}},
+    "env-engine": {"reference": {}, "vector": {"env_engine": "vector"}},
 }
 
 
 def compare(
     records: dict[str, list[dict[str, Any]]],
     ped_noises: list[float],
-    arms: tuple[str, str] = TRAINER_NAMES,
+    arms: tuple[str, str] = ("fp32", "bf16"),
 ) -> list[dict[str, Any]]:
     """One row per (alpha_ped, metric): each arm's seed values, median and range, and whether
     each median lies in the other arm's range (``<a>_median_in_<b>_range``)."""
@@ -106,7 +100,10 @@ def main() -> None:
         "--workers", type=int, default=None, help="sweep workers (default: the cores)"
     )
     parser.add_argument(
-        "--compare", choices=sorted(ARMS), default="trainer", help="the two arms (default trainer)"
+        "--compare",
+        choices=sorted(ARMS),
+        default="precision",
+        help="the two arms (default precision)",
     )
     parser.add_argument(
         "--eval-engine",
@@ -120,16 +117,17 @@ def main() -> None:
     names = tuple(arms)
     assert len(names) == 2
     records = {}
-    for name, (trainer, options) in arms.items():
-        engine = {} if args.eval_engine == "reference" else {"eval_engine": args.eval_engine}
+    for name, options in arms.items():
         specs = make_specs(
             ["1"],
             args.ped_noise,
             args.seeds,
-            episodes=args.episodes,
-            eval_episodes=args.eval_episodes,
-            trainer=trainer,
-            train_options={**options, **engine},
+            {
+                "episodes": args.episodes,
+                "eval_episodes": args.eval_episodes,
+                "eval_engine": args.eval_engine,
+                **options,
+            },
         )
         outcome = run_sweep(specs, out / name, workers=args.workers)
         if outcome.failed:

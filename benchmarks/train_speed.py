@@ -5,8 +5,9 @@ pedestrian with the training margin, i.e. setting 1) through SB3's own ``learn()
 the same MLP layer sizes, the same buffer, batch size, learning rate and one gradient step per
 environment step. The only differences are the paper's extensions (double-DQN target, dueling
 head, 3-step returns, combined replay, episode-counted epsilon with biased random actions).
-A third row times the project's hand-driven trainer loop (``run_episode``, what
-``highway-crosswalk train --setting 1`` runs) on the same budget.
+A third row times the project's trainer on the same budget: a fleet of one setting-1 run
+(:class:`~highway_crosswalk.training.fleet.FleetTrainer`, what ``highway-crosswalk train
+--setting 1`` runs), with the same hyperparameters.
 
 Runs alternate (A, B, C, A, B, C, ...) so that a busy shared machine slows all alike; the
 median of the repeats is reported. Target: ratio (this DQN / plain SB3) >= 0.8.
@@ -19,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import tempfile
 import time
 
 import gymnasium as gym
@@ -29,8 +31,7 @@ import highway_crosswalk  # noqa: F401  (registers crosswalk-v0)
 from highway_crosswalk.agents import hyperparams as hp
 from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.envs.settings import get_setting
-from highway_crosswalk.training.common import make_training_env
-from highway_crosswalk.training.sb3 import run_episode
+from highway_crosswalk.training.fleet import FleetRun, FleetTrainer
 
 SHARED = {
     "learning_rate": hp.LEARNING_RATE,
@@ -78,26 +79,31 @@ def time_learn(kind: str, steps: int, warmup: int, seed: int) -> float:
 
 
 def time_trainer(steps: int, warmup: int, seed: int) -> float:
-    """Learner steps per second of the hand-driven setting-1 trainer loop (``run_episode``)."""
-    env = make_training_env(get_setting("1"), ped_noise=0.0, av_noise=0.05)
-    model = CrosswalkDQN(
-        observation_space=env.observation_space,
-        action_space=env.action_space,
-        agent="av",
-        seed=seed,
-        learning_starts=warmup // 2,
-        **{k: v for k, v in SHARED.items()},
-    )
-    episode = 0
-    while model.num_timesteps < warmup:
-        run_episode(env, {"av": model}, episode, seed=seed if episode == 0 else None)
-        episode += 1
-    start_steps = model.num_timesteps
-    start = time.perf_counter()
-    while model.num_timesteps - start_steps < steps:
-        run_episode(env, {"av": model}, episode)
-        episode += 1
-    return (model.num_timesteps - start_steps) / (time.perf_counter() - start)
+    """Learner steps per second of the trainer: a fleet of one setting-1 run (``train()``),
+    after ``warmup`` untimed learner steps."""
+    fleet_hyper = {k: v for k, v in SHARED.items() if k not in ("train_freq", "gradient_steps")}
+    fleet_hyper.pop("device")
+    with tempfile.TemporaryDirectory() as tmp:
+        trainer = FleetTrainer(
+            [FleetRun("1", 0.0, seed=seed, out=f"{tmp}/run")],
+            episodes=10**9,
+            eval_episodes=0,
+            progress=False,
+            learning_starts=warmup // 2,
+            net_arch=list(hp.NET_ARCH),
+            **fleet_hyper,
+        )
+        trainer.open_runs()
+        av = trainer.fleets["av"]
+        while int(av.num_timesteps[0]) < warmup:
+            trainer.step()
+        first = int(av.num_timesteps[0])
+        start = time.perf_counter()
+        while int(av.num_timesteps[0]) - first < steps:
+            trainer.step()
+        rate = (int(av.num_timesteps[0]) - first) / (time.perf_counter() - start)
+        trainer._close_logs()
+    return rate
 
 
 def main() -> None:
@@ -123,7 +129,7 @@ def main() -> None:
     labels = {
         "sb3": "plain SB3 DQN, learn()",
         "crosswalk": "CrosswalkDQN, learn()",
-        "trainer": "CrosswalkDQN, train loop (setting 1)",
+        "trainer": "train(): a fleet of one (setting 1)",
     }
     print(
         f"learner steps/s, {args.steps} timed steps after {args.warmup}, median of {args.repeats}, "
@@ -136,7 +142,7 @@ def main() -> None:
     trainer_ratio = median["trainer"] / median["sb3"]
     print(
         f"  ratio CrosswalkDQN / SB3: {ratio:.2f}  (target >= 0.8); "
-        f"train loop / SB3: {trainer_ratio:.2f}"
+        f"train() / SB3: {trainer_ratio:.2f}"
     )
     print(
         json.dumps(

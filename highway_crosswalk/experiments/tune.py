@@ -82,7 +82,7 @@ MAX_FAILED_BATCHES = 3
 
 
 def _run_id(config: TuneConfig, setting: str, ped_noise: float, seed: int) -> str:
-    return RunSpec(setting, ped_noise, config.av_noise, seed).run_id
+    return RunSpec(setting, ped_noise, seed, av_noise=config.av_noise).run_id
 
 
 def _fail(study: optuna.Study, trial_id: int, number: int, why: str) -> None:
