@@ -14,12 +14,11 @@ counter-based numbers keyed by the same episode seed: the same independence, oth
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 import sys
 import time
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
@@ -44,6 +43,7 @@ from highway_crosswalk.envs.settings import (
     get_setting,
 )
 from highway_crosswalk.envs.vector_env import CrosswalkVectorEnv
+from highway_crosswalk.evaluation.results import EvaluationResult
 
 #: How many environments step together by default: large enough that a model's forward pass
 #: per step is amortised, small enough to stay cheap in memory (about 250 kB per environment).
@@ -79,112 +79,6 @@ class Policy(Protocol):
 
 
 PolicyLike = Policy | str | os.PathLike
-
-
-@dataclass(frozen=True)
-class EvaluationResult:
-    """The metrics of one evaluation run, plus what it was run with.
-
-    Durations are means over the episodes where that agent reached its goal, ``None`` when it
-    never did (so that :meth:`to_dict` gives valid JSON: ``null``, never NaN).
-    """
-
-    setting: str
-    """'1', '2' or 'X'."""
-    av_noise: float
-    """alpha_AV of the run."""
-    ped_noise: float
-    """alpha_ped of the run."""
-    seed: int
-    """The run's seed; episode i was reset with ``episode_seed(seed, i)``."""
-    collision_margin: float
-    """eta [m] of the run (the setting's evaluation margin unless ``env_config`` overrode it)."""
-    episodes: int
-    """Number of episodes run."""
-    collisions: int
-    """Episodes that ended in a collision."""
-    timeouts: int
-    """Episodes truncated at the timeout before both agents arrived (and without collision)."""
-    av_arrivals: int
-    """Episodes in which the AV reached its goal."""
-    ped_arrivals: int
-    """Episodes in which the pedestrian reached its goal."""
-    av_duration_mean: float | None
-    """Mean AV time to goal over the episodes where it arrived [s], or None."""
-    ped_duration_mean: float | None
-    """Mean pedestrian time to goal over the episodes where it arrived [s], or None."""
-    av_durations: np.ndarray = field(repr=False, compare=False)
-    """Per-episode AV time to goal [s], NaN where it did not arrive (index = episode)."""
-    ped_durations: np.ndarray = field(repr=False, compare=False)
-    """Per-episode pedestrian time to goal [s], NaN where it did not arrive."""
-    collided: np.ndarray = field(repr=False, compare=False)
-    """Per-episode collision flags."""
-    timed_out: np.ndarray = field(repr=False, compare=False)
-    """Per-episode timeout flags."""
-    walk_ttc: np.ndarray = field(repr=False, compare=False)
-    """Per-episode true TTC [s] at the step of the pedestrian's first walk action, NaN if none."""
-    sides: np.ndarray = field(repr=False, compare=False)
-    """Per-episode starting side of the pedestrian ('left' or 'right')."""
-    env_steps: int = 0
-    """Joint environment steps over all episodes (each 0.1 s)."""
-    engine: str = "reference"
-    """What stepped the episodes (:data:`ENGINES`): their random numbers depend on it."""
-    wall_time: float = field(default=0.0, compare=False)
-    """Seconds the run took (not part of equality: it varies between identical runs)."""
-
-    @property
-    def collision_rate(self) -> float:
-        """collisions / episodes, a fraction in [0, 1]."""
-        return self.collisions / self.episodes
-
-    @property
-    def timeout_rate(self) -> float:
-        """timeouts / episodes, a fraction in [0, 1]."""
-        return self.timeouts / self.episodes
-
-    @property
-    def av_arrival_rate(self) -> float:
-        """av_arrivals / episodes: the share of episodes in which the AV reached its goal."""
-        return self.av_arrivals / self.episodes
-
-    @property
-    def ped_arrival_rate(self) -> float:
-        """ped_arrivals / episodes: the share of episodes in which the pedestrian reached its goal
-        (with the AV's, this tells which agent a timeout left on its way)."""
-        return self.ped_arrivals / self.episodes
-
-    @property
-    def episodes_per_second(self) -> float:
-        """Throughput of the run [episodes/s]."""
-        return self.episodes / self.wall_time if self.wall_time > 0 else math.inf
-
-    def to_dict(self) -> dict[str, Any]:
-        """The metrics and run parameters as JSON-ready builtins (per-episode arrays left out).
-
-        The paper's metrics come first: ``episodes``, ``collisions``, ``collision_rate``,
-        ``timeout_rate``, ``av_duration_mean``, ``ped_duration_mean``.
-        """
-        return {
-            "episodes": self.episodes,
-            "collisions": self.collisions,
-            "collision_rate": self.collision_rate,
-            "timeout_rate": self.timeout_rate,
-            "av_duration_mean": self.av_duration_mean,
-            "ped_duration_mean": self.ped_duration_mean,
-            "timeouts": self.timeouts,
-            "av_arrivals": self.av_arrivals,
-            "ped_arrivals": self.ped_arrivals,
-            "av_arrival_rate": self.av_arrival_rate,
-            "ped_arrival_rate": self.ped_arrival_rate,
-            "setting": self.setting,
-            "av_noise": self.av_noise,
-            "ped_noise": self.ped_noise,
-            "seed": self.seed,
-            "collision_margin": self.collision_margin,
-            "env_steps": self.env_steps,
-            "engine": self.engine,
-            "wall_time": self.wall_time,
-        }
 
 
 def episode_seed(seed: int, episode: int) -> int:
