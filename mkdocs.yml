@@ -49,6 +49,8 @@ nav:
   - Architecture: architecture.md
   - Reliability: reliability.md
   - API reference: api.md
+  - Research log:
+      - "Agents, December 2026": research/2026-12-agents-log.md
 
 markdown_extensions:
   - admonition

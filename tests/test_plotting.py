@@ -13,6 +13,7 @@ from highway_crosswalk.experiments.plotting import (
     collision_figure,
     durations_figure,
     label_zero_bars,
+    options_words,
     set_rate_scale,
     settings_figure,
     wilson_interval,
@@ -125,6 +126,40 @@ def test_durations_have_one_colour_per_agent():
     assert colours == [AGENT_COLOURS["AV"], AGENT_COLOURS["pedestrian"]]
     assert len(set(colours)) == 2 and ALPHA in ax.get_xlabel()
     plt.close(fig)
+
+
+@pytest.mark.parametrize(
+    ("options", "words"),
+    [
+        ("", "defaults"),
+        (
+            "env_engine=vector eval_engine=vector exploration_final_eps=0.05 "
+            "exploration_zeta=2.0 select=validated-average",
+            "validated average, ε floor 0.05, random actions held (μ = 2), vector engines",
+        ),
+        ("select=final", "final policies"),
+        ("eval_engine=vector select=best", "best validation, vector evaluation engine"),
+        ("env_engine=vector select=average", "weight average, vector training engine"),
+        ("gamma=0.995 n_steps=5", "γ = 0.995, 5-step returns"),
+        ("double_q=False dueling=True exploration_zeta=None",
+         "no double Q, random actions per decision"),
+        ("learning_rate_drop=(6000, 0.1) turns=1000",
+         "step size × 0.1 from episode 6000, learners in turns of 1000 episodes"),
+        ("env_options=(('pedestrian_stops', 'sidewalk'),) target_update_interval=500",
+         "env pedestrian_stops=sidewalk, target update interval 500"),
+    ],
+)  # fmt: skip
+def test_options_read_as_words(options, words):
+    assert options_words(options) == words
+
+
+def test_a_series_with_options_is_named_in_words():
+    rows = [{**r, "options": "eval_engine=vector select=validated-average"} for r in ROWS]
+    for fig in (collision_figure(rows, "1", rows[0]["options"]), settings_figure(rows)):
+        texts = " ".join(_texts(fig)) + " ".join(t.get_text() for t in fig.legends[0].get_texts())
+        assert "validated average, vector evaluation engine" in texts
+        assert "select=" not in texts and "eval_engine" not in texts
+        plt.close(fig)
 
 
 def _result(setting, noise, collisions, timeouts, episodes=2000):

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict
+import csv
+import json
 
 import pytest
 
@@ -15,8 +16,10 @@ from highway_crosswalk.experiments.sweep import run_sweep
 @pytest.fixture(scope="module")
 def two_sweeps(tmp_path_factory):
     first, second = tmp_path_factory.mktemp("x-low"), tmp_path_factory.mktemp("x-high")
-    run_sweep(make_specs(["X"], [0.0, 0.1], 2, eval_episodes=12), first, workers=1, progress=False)
-    run_sweep(make_specs(["X"], [0.4], 2, eval_episodes=12), second, workers=1, progress=False)
+    run_sweep(
+        make_specs(["X"], [0.0, 0.1], 2, {"eval_episodes": 12}), first, workers=1, progress=False
+    )
+    run_sweep(make_specs(["X"], [0.4], 2, {"eval_episodes": 12}), second, workers=1, progress=False)
     return first, second
 
 
@@ -95,36 +98,27 @@ TINY = {
 }
 
 
-@pytest.mark.parametrize("trainer", ["fleet", "sb3"])
-def test_report_of_a_trained_sweep_names_its_trainer_and_time(trainer, tmp_path):
-    import csv
-
-    sweep = tmp_path / f"s1-{trainer}"
-    run_sweep(
-        make_specs(
-            ["1"], [0.0], 2, episodes=2, eval_episodes=4, trainer=trainer, train_options=TINY
-        ),
-        sweep,
-        workers=1,
-        progress=False,
-    )
+def test_report_of_a_trained_sweep_gives_its_fleets_time(tmp_path):
+    sweep = tmp_path / "s1"
+    options = {"episodes": 2, "eval_episodes": 4, **TINY}
+    run_sweep(make_specs(["1"], [0.0], 2, options), sweep, workers=1, progress=False)
     with open(sweep / "results.csv", newline="") as file:
         assert all(float(row["train_seconds"]) > 0 for row in csv.DictReader(file))
     text = write_report([sweep], tmp_path / "page.md").read_text()
     command = next(line for line in text.splitlines() if line.startswith("- command:"))
-    assert ("--trainer sb3" in command) == (trainer == "sb3")
+    assert "--net-arch 8" in command and "--episodes 2" in command
     run_time = next(line for line in text.splitlines() if line.startswith("- run time:"))
-    assert ("wall time for the fleets" in run_time) == (trainer == "fleet")
-    if trainer == "fleet":  # each fleet run records its whole fleet's time: not added up
-        rows = list(csv.DictReader(open(sweep / "results.csv", newline="")))
-        for row in rows:
-            row["wall_time"] = "5000.0"
-        with open(sweep / "results.csv", "w", newline="") as file:
-            writer = csv.DictWriter(file, fieldnames=list(rows[0]))
-            writer.writeheader()
-            writer.writerows(rows)
-        text = write_report([sweep], tmp_path / "again.md").read_text()
-        assert "wall times added up" not in text
+    assert "wall time for the fleets" in run_time
+    # each fleet run records its whole fleet's time: not added up
+    rows = list(csv.DictReader(open(sweep / "results.csv", newline="")))
+    for row in rows:
+        row["wall_time"] = "5000.0"
+    with open(sweep / "results.csv", "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    text = write_report([sweep], tmp_path / "again.md").read_text()
+    assert "wall times added up" not in text
 
 
 def test_fleet_wall_time_is_the_union_of_the_fleets_intervals() -> None:
@@ -178,6 +172,11 @@ def test_report_figures_get_captions_of_their_own_setting(two_sweeps, tmp_path, 
         (range(100, 104), {"exploration_zeta": 2.0, "select": "validated-average"}, None),
         (range(2, 4), {"net_arch": [64, 64], "double_q": False, "gamma": 0.995}, None),
         (range(3), {"exploration_final_eps": 0.05}, {"pedestrian_stops": "sidewalk"}),
+        (
+            range(2),
+            {"select": "final", "exploration_zeta": None, "learning_rate_drop": [9, 0.5]},
+            None,
+        ),
     ],
 )
 def test_the_reported_command_reruns_the_same_runs(seeds, options, env_options, monkeypatch):
@@ -188,12 +187,9 @@ def test_the_reported_command_reruns_the_same_runs(seeds, options, env_options, 
     from highway_crosswalk.experiments.report import sweep_command
     from highway_crosswalk.experiments.sweep import SweepOutcome
 
-    train_options = {**options, **({"env_options": env_options} if env_options else {})}
-    specs = make_specs(["1", "2"], [0.0, 0.5], list(seeds), train_options=train_options)
-    runs = [
-        {**asdict(s), "train_options": [list(p) for p in s.train_options], "run_id": s.run_id}
-        for s in specs
-    ]
+    given = {**options, **({"env_options": env_options} if env_options else {})}
+    specs = make_specs(["1", "2"], [0.0, 0.5], list(seeds), given)
+    runs = [s.to_dict() for s in specs]
     command = sweep_command(runs, "out")
     asked: list = []
 
@@ -210,7 +206,7 @@ def test_the_reported_command_reruns_the_same_runs(seeds, options, env_options, 
 def test_before_and_after_puts_each_level_beside_the_earlier_median(tmp_path):
     def sweep(name, episodes):
         out = tmp_path / name
-        specs = make_specs(["1"], [0.0, 0.2], 2, episodes=episodes, eval_episodes=16)
+        specs = make_specs(["1"], [0.0, 0.2], 2, {"episodes": episodes, "eval_episodes": 16})
         run_sweep(specs, out, workers=1, progress=False)
         return out
 
@@ -253,3 +249,45 @@ def test_report_takes_its_note_from_a_file(two_sweeps, tmp_path, capsys):
     assert main(["report", *sweeps, "--out", str(page), "--note-file", missing]) == 2
     error = capsys.readouterr().err.strip().splitlines()
     assert len(error) == 1 and "missing.md" in error[0]
+
+
+def test_options_are_words_and_final_policies_are_named(two_sweeps, tmp_path, monkeypatch):
+    """The table names each series' options in words; a directory of final policies (its
+    sweep.json's ``final_policies_of``) is the runs with ``select=final``."""
+    import shutil
+
+    from highway_crosswalk.experiments import report
+
+    grid, final = tmp_path / "grid", tmp_path / "grid" / "final"
+    shutil.copytree(two_sweeps[0], grid)
+    shutil.copytree(two_sweeps[0], final)
+    for folder, options in ((grid, "eval_engine=vector select=validated-average"), (final, "")):
+        with open(folder / "summary.csv", newline="") as file:
+            rows = list(csv.DictReader(file))
+        with open(folder / "summary.csv", "w", newline="") as file:
+            writer = csv.DictWriter(file, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows({**row, "options": options} for row in rows)
+    recorded = json.loads((final / "sweep.json").read_text())
+    (final / "sweep.json").write_text(json.dumps({**recorded, "final_policies_of": "grid"}))
+    drawn = []
+    monkeypatch.setattr(report, "plot_summary", lambda rows, *a, **k: drawn.extend(rows) or [])
+    text = write_report([grid, final], tmp_path / "page.md").read_text()
+    shown = {line.split("|")[2].strip() for line in text.splitlines() if line.startswith("| X |")}
+    assert shown == {"validated average, vector evaluation engine", "final policies"}
+    assert {row["options"] for row in drawn} == {
+        "eval_engine=vector select=validated-average",
+        "select=final",
+    }
+
+
+def test_recorded_script_commands_are_shown_by_their_command_names():
+    from highway_crosswalk.experiments.report import shown_command
+
+    recorded = (
+        "python tools/final_policies.py --sweep a; then python tools/merge_sweeps.py --out b a"
+    )
+    assert shown_command(recorded) == (
+        "highway-crosswalk final-policies --sweep a; then highway-crosswalk merge-sweeps --out b a"
+    )
+    assert shown_command("highway-crosswalk sweep --out a") == "highway-crosswalk sweep --out a"

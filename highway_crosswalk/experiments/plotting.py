@@ -11,6 +11,7 @@ serve the demo's figure.
 
 from __future__ import annotations
 
+import ast
 import csv
 import json
 import math
@@ -56,6 +57,90 @@ ETA = r"$\eta$"
 
 #: What the across-seed figures show, for their captions.
 BAND = "Line: median over seeds; shaded band: 10 % to 90 % quantiles over seeds (the paper's band)"
+
+#: How each model selection (the ``select`` option) reads in a legend.
+SELECTION_WORDS = {
+    "final": "final policies",
+    "best": "best validation",
+    "average": "weight average",
+    "validated-average": "validated average",
+}
+
+#: Hyperparameters with a name of their own in a legend (with the separator before the value);
+#: the others read as their key.
+_OPTION_NAMES = {
+    "exploration_final_eps": "ε floor ",
+    "gamma": "γ = ",
+    "tau": "τ = ",
+    "learning_rate": "learning rate ",
+    "advantage_learning": "advantage learning α = ",
+}
+#: ``False`` of these reads as "no ..."; ``True`` is the default and reads as nothing.
+_SWITCH_WORDS = {
+    "double_q": "no double Q",
+    "dueling": "no dueling head",
+    "combined_replay": "no combined replay",
+}
+
+
+def _number(text: str) -> str:
+    try:
+        return f"{float(text):g}"
+    except ValueError:
+        return text
+
+
+def _option_words(key: str, value: str) -> str | None:
+    """One train option in words, ``None`` where it reads as nothing."""
+    if key == "select":
+        return SELECTION_WORDS.get(value, f"selection {value}")
+    if key == "exploration_zeta":
+        if value == "None":
+            return "random actions per decision"
+        return f"random actions held (μ = {_number(value)})"
+    if key in _SWITCH_WORDS:
+        return None if value == "True" else _SWITCH_WORDS[key]
+    if key == "learning_rate_drop":
+        episode, _, factor = value.strip("()[]").partition(",")
+        return f"step size × {_number(factor.strip())} from episode {episode.strip()}"
+    if key == "n_steps":
+        return f"{value}-step returns"
+    if key == "turns":
+        return f"learners in turns of {value} episodes"
+    if key == "precision":
+        return f"{value} products"
+    if key == "env_options":
+        try:
+            pairs = dict(ast.literal_eval(value))
+        except (ValueError, SyntaxError, TypeError):
+            return f"env {value}"
+        return ", ".join(f"env {name}={setting}" for name, setting in pairs.items())
+    return _OPTION_NAMES.get(key, key.replace("_", " ") + " ") + _number(value)
+
+
+def split_options(options: str) -> dict[str, str]:
+    """results.csv's ``options`` (``"gamma=0.995 n_steps=5"``) as ``{key: value}`` texts."""
+    items = re.split(r" (?=[a-z_0-9]+=)", options.strip())
+    return dict(item.partition("=")[::2] for item in items if item)
+
+
+def options_words(options: str) -> str:
+    """A series' train options, as results.csv and summary.csv give them
+    (``"env_engine=vector eval_engine=vector select=validated-average"``), in words for a
+    legend, a caption or a table: ``"validated average, vector engines"``. The selection comes
+    first, the engines last; ``""`` (no option given) reads ``"defaults"``."""
+    items = split_options(options)
+    words = [_option_words("select", items.pop("select"))] if "select" in items else []
+    engines = [items.pop(key, "reference") for key in ("env_engine", "eval_engine")]
+    words += [_option_words(key, value) for key, value in items.items()]
+    if engines == ["vector", "vector"]:
+        words.append("vector engines")
+    elif engines[0] != "reference":
+        words.append(f"{engines[0]} training engine")
+    elif engines[1] != "reference":
+        words.append(f"{engines[1]} evaluation engine")
+    return ", ".join(w for w in words if w) or "defaults"
+
 
 #: Bar hatches of the train-option variants in the settings' bar chart (the defaults: none).
 _HATCHES = ("", "//", "..", "xx", "\\\\", "++")
@@ -345,7 +430,7 @@ def collision_figure(
         ax.set(xlabel=f"pedestrian noise {ALPHA_PED}", ylabel=f"{metric.split('_')[0]} rate [%]")
         ax.grid(alpha=0.3)
         ax.grid(alpha=0.12, which="minor", axis="y")
-    label = SETTING_LABELS[setting] + (f" [{options}]" if options else "")
+    label = SETTING_LABELS[setting] + (f", {options_words(options)}" if options else "")
     legend = fig.legend(
         handles, ["10-90 % band over seeds", "median over seeds"], ncol=2, fontsize=8, frameon=False
     )
@@ -387,7 +472,7 @@ def durations_figure(
         handles.append((band, line))
         names.append(f"{who} (median, 10-90 % band)")
     ax.set(xlabel=f"pedestrian noise {ALPHA_PED}", ylabel="time to goal [s]")
-    label = SETTING_LABELS[setting] + (f" [{options}]" if options else "")
+    label = SETTING_LABELS[setting] + (f", {options_words(options)}" if options else "")
     ax.grid(alpha=0.3)
     legend = fig.legend(handles, names, ncol=2, fontsize=8, frameon=False)
     layout(
@@ -446,7 +531,7 @@ def settings_figure(
                 width,
                 color=SETTING_COLOURS[setting],
                 hatch=_HATCHES[variants.index(options) % len(_HATCHES)],
-                label=f"setting {setting}" + (f" [{options}]" if options else ""),
+                label=f"setting {setting}" + (f", {options_words(options)}" if options else ""),
                 yerr=np.vstack([median - low, high - median]),
                 capsize=2.5,
                 error_kw={"elinewidth": 0.9, "ecolor": "#222222"},

@@ -13,12 +13,20 @@ import csv
 import json
 import math
 import os
+import statistics
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from highway_crosswalk.common.files import write_atomic
-from highway_crosswalk.experiments.plotting import caption, plot_summary, read_summary
+from highway_crosswalk.experiments.plotting import (
+    caption,
+    options_words,
+    plot_summary,
+    read_summary,
+    split_options,
+)
+from highway_crosswalk.experiments.specs import spec_from_dict
 
 #: The paragraph under the heading: what the page is, and what it is not.
 DEFAULT_INTRO = (
@@ -67,11 +75,29 @@ def _option_flags(options: Sequence[Sequence[Any]]) -> list[str]:
             for name, setting in dict(value).items():
                 shown = setting if isinstance(setting, str) else json.dumps(setting)
                 flags += ["--env", f"{name}={shown}"]
+        elif value is None:
+            flags += [flag, "none"]
         elif isinstance(value, (list, tuple)):
             flags += [flag, ",".join(str(v) for v in value)]
         else:
             flags += [flag, f"{value:g}" if isinstance(value, float) else str(value)]
     return flags
+
+
+#: Scripts that have become commands with the same options: a recorded command that names one
+#: is shown with the command's name.
+_RENAMED_COMMANDS = {
+    "python tools/final_policies.py": "highway-crosswalk final-policies",
+    "python tools/merge_sweeps.py": "highway-crosswalk merge-sweeps",
+    "python tools/recheck_selection.py": "highway-crosswalk recheck-selection",
+}
+
+
+def shown_command(command: str) -> str:
+    """A command recorded in a sweep.json, with the scripts that became commands renamed."""
+    for script, name in _RENAMED_COMMANDS.items():
+        command = command.replace(script, name)
+    return command
 
 
 def sweep_command(runs: Sequence[dict[str, Any]], out: str) -> str:
@@ -100,10 +126,8 @@ def sweep_command(runs: Sequence[dict[str, Any]], out: str) -> str:
     av = sorted({r["av_noise"] for r in runs})
     if av != [0.05]:
         parts += ["--av-noise", f"{av[0]:g}"]
-    trainers = sorted({r.get("trainer", "sb3") for r in runs if r["setting"] != "X"})
-    if trainers and trainers != ["fleet"]:
-        parts += ["--trainer", trainers[0]]
-    options = [r.get("train_options") or [] for r in runs if r["setting"] != "X"]
+    # the options that differ from the defaults, from either layout of sweep.json's runs
+    options = [list(spec_from_dict(r).train_options.items()) for r in runs if r["setting"] != "X"]
     if options:
         parts += _option_flags(options[0])
     parts += ["--out", out]
@@ -151,11 +175,17 @@ def _before_and_after(
             )
         ]
         lines.append(
-            f"| {row['setting']} | {row.get('options') or 'defaults'} | {row['ped_noise']:g} | "
-            + " | ".join(cells)
-            + " |"
+            f"| {row['setting']} | {options_words(row.get('options', ''))} "
+            f"| {row['ped_noise']:g} | " + " | ".join(cells) + " |"
         )
     return [*lines, ""]
+
+
+def _with_final_selection(row: dict[str, Any]) -> dict[str, Any]:
+    """A summary row of a directory of final policies (its runs' models after their last
+    episode, whatever the sweep selected) with ``select=final`` in its options."""
+    items = {**split_options(row.get("options", "")), "select": "final"}
+    return {**row, "options": " ".join(f"{key}={items[key]}" for key in sorted(items))}
 
 
 def _percent(row: dict[str, Any], metric: str) -> str:
@@ -204,7 +234,10 @@ def write_report(
     notes: dict[str, list[str]] = {}  # each figure's caption names the runs of its own setting
     for sweep in sweeps:
         sweep = Path(sweep)
+        recorded = json.loads((sweep / "sweep.json").read_text(encoding="utf-8"))
         summary = read_summary(sweep)
+        if recorded.get("final_policies_of"):
+            summary = [_with_final_selection(row) for row in summary]
         for row in summary:
             key = (row["setting"], row["av_noise"], row["ped_noise"], row.get("options", ""))
             if key in seen:
@@ -217,7 +250,6 @@ def write_report(
         rows += summary
         for setting in dict.fromkeys(r["setting"] for r in summary):
             notes.setdefault(setting, []).append(caption(sweep, for_figure=True))
-        recorded = json.loads((sweep / "sweep.json").read_text(encoding="utf-8"))
         runs = recorded["runs"]
         with open(sweep / "results.csv", newline="", encoding="utf-8") as file:
             results = list(csv.DictReader(file))
@@ -247,10 +279,11 @@ def write_report(
             recorded.get("command") and "parts" not in recorded  # (merged tables: their own name)
         )
         name = f"{sweep.parent.name}/{sweep.name}" if derived else sweep.name
+        command = shown_command(recorded.get("command") or sweep_command(runs, sweep.name))
         sections.append(
             f"### `{name}`\n\n"
             # a directory made from a sweep (its final policies, say) names its own command
-            f"- command: `{recorded.get('command') or sweep_command(runs, sweep.name)}`\n"
+            f"- command: `{command}`\n"
             f"- runs: {len(results)} ({len(ok)} finished, {len(results) - len(ok)} failed), "
             f"{caption(sweep)}\n"
             f"- run time: {run_time}\n"
@@ -275,7 +308,7 @@ def write_report(
         + "--- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for row in rows:
-        shown = (f"{row.get('options') or 'defaults'} | ") if with_options else ""
+        shown = f"{options_words(row.get('options', ''))} | " if with_options else ""
         table.append(
             f"| {row['setting']} | {shown}{row['ped_noise']:g} | {int(row['runs'])} | "
             f"{_percent(row, 'collision_rate')} | "
@@ -315,3 +348,73 @@ def write_report(
     )
     write_atomic(out, text)
     return out
+
+
+#: The grid table counts the runs at or below this collision rate (0.05 %: 5 of 10,000
+#: evaluation episodes)...
+GRID_COLLISIONS_AT_MOST = 0.0005
+#: ... and at or below these timeout rates, per setting (0.5 % in setting 1, 5 % in setting 2).
+GRID_TIMEOUTS_AT_MOST = {"1": 0.005, "2": 0.05}
+
+
+def read_results(path: str | os.PathLike[str]) -> list[dict[str, str]]:
+    """The finished runs (``status`` ok) of a results.csv."""
+    with open(path, newline="", encoding="utf-8") as file:
+        return [row for row in csv.DictReader(file) if row["status"] == "ok"]
+
+
+def grid_table(
+    sources: Sequence[tuple[str, Sequence[Mapping[str, str]]]],
+    setting: str,
+    collisions_at_most: float = GRID_COLLISIONS_AT_MOST,
+    timeouts_at_most: float | None = None,
+) -> list[str]:
+    """A Markdown table of a grid's per-run results, a row per noise level and source.
+
+    Each row gives, over the seeds of that source at that alpha_ped, the median and the worst
+    collision and timeout rates, how many runs are at or below ``collisions_at_most`` and
+    ``timeouts_at_most`` (rates; by default 0.05 % and :data:`GRID_TIMEOUTS_AT_MOST` of the
+    setting), and the median AV and pedestrian times to goal.
+
+    :param sources: (label, results.csv rows) pairs, e.g. the same grid's final policies and
+        selected models; rows of other settings and unfinished runs are left out.
+    :param setting: ``"1"`` or ``"2"``.
+    :raises ValueError: where no noise level of ``setting`` is in every source.
+    """
+    if timeouts_at_most is None:
+        timeouts_at_most = GRID_TIMEOUTS_AT_MOST[setting]
+    by_source = [
+        (label, [r for r in rows if r["setting"] == setting and r["status"] == "ok"])
+        for label, rows in sources
+    ]
+    levels = sorted(
+        set.intersection(*({float(r["ped_noise"]) for r in runs} for _, runs in by_source))
+    )
+    if not levels:
+        raise ValueError(f"No noise level of setting {setting} is in every source.")
+    lines = [
+        "| α_ped | median collisions | worst collisions "
+        f"| runs at or below {100 * collisions_at_most:g} % collisions "
+        "| median timeouts | worst timeouts "
+        f"| runs at or below {100 * timeouts_at_most:g} % timeouts "
+        "| median AV / pedestrian time to goal [s] |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for level in levels:
+        for label, runs in by_source:
+            at = [r for r in runs if abs(float(r["ped_noise"]) - level) < 1e-9]
+            collisions = [float(r["collision_rate"]) for r in at]
+            timeouts = [float(r["timeout_rate"]) for r in at]
+            cells = [
+                f"{level:g}: {label}",
+                f"{100 * statistics.median(collisions):.3f} %",
+                f"{100 * max(collisions):.2f} %",
+                f"{sum(c <= collisions_at_most + 1e-12 for c in collisions)} of {len(at)}",
+                f"{100 * statistics.median(timeouts):.2f} %",
+                f"{100 * max(timeouts):.2f} %",
+                f"{sum(t <= timeouts_at_most + 1e-12 for t in timeouts)} of {len(at)}",
+                f"{statistics.median(float(r['av_duration_mean']) for r in at):.2f} / "
+                f"{statistics.median(float(r['ped_duration_mean']) for r in at):.2f}",
+            ]
+            lines.append("| " + " | ".join(cells) + " |")
+    return lines
