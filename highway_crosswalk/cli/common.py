@@ -20,6 +20,7 @@ from highway_crosswalk.common.checks import (
 )
 from highway_crosswalk.common.rundir import read_run
 from highway_crosswalk.envs.settings import PAPER_AV_NOISE, SETTINGS
+from highway_crosswalk.evaluation.evaluator import DEFAULT_ENGINE, ENGINES
 
 #: Errors of the API that are the user's input (a bad value, a missing file) and become
 #: ``<prog> <command>: error: ...`` with exit code 2.
@@ -106,8 +107,8 @@ def _add_engine(parser: argparse.ArgumentParser, flag: str, what: str, vector: s
     """``flag reference|vector`` (default reference), saying ``what`` it chooses."""
     parser.add_argument(
         flag,
-        choices=["reference", "vector"],
-        default="reference",
+        choices=list(ENGINES),
+        default=DEFAULT_ENGINE,
         help=f"{what}: 'reference' (default, the engine of the published results) or "
         f"'vector', {vector} (faster; other random numbers, the same model)",
     )

@@ -15,7 +15,12 @@ from highway_crosswalk.cli.common import (
     positive_int,
 )
 from highway_crosswalk.envs.settings import PAPER_EVAL_EPISODES
-from highway_crosswalk.evaluation.evaluator import ENGINES, EvaluationResult, evaluate
+from highway_crosswalk.evaluation.evaluator import (
+    DEFAULT_ENGINE,
+    ENGINES,
+    EvaluationResult,
+    evaluate,
+)
 
 #: The rows of the readable evaluation table: (result key, label, unit).
 _TABLE_ROWS = (
@@ -84,7 +89,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--engine",
         choices=ENGINES,
-        default="reference",
+        default=DEFAULT_ENGINE,
         help=(
             "what steps the episodes: 'reference', highway-env envs (default, the engine of "
             "the published results), or 'vector', the batched vector env (several times "

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 
 from highway_crosswalk.cli.common import input_errors, positive_int
+from highway_crosswalk.evaluation.evaluator import ENGINES
 
 
 def add(subparsers: argparse._SubParsersAction) -> None:
@@ -35,7 +36,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", required=True, metavar="FILE", help="the CSV file to write")
     parser.add_argument(
         "--engine",
-        choices=["reference", "vector"],
+        choices=list(ENGINES),
         default=None,
         help="what steps the validation episodes (default: each run's own, the engine of its "
         "evaluations; the two differ only in their random numbers)",

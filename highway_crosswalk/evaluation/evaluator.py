@@ -56,6 +56,8 @@ VECTOR_BATCH_SIZE = 1024
 #: :class:`~highway_crosswalk.envs.vector_env.CrosswalkVectorEnv` (each episode's counter-based
 #: stream keyed by the same seed). Both run the same model; their random numbers differ.
 ENGINES = ("reference", "vector")
+#: The engine used where none is named: the reference (highway-env) episodes.
+DEFAULT_ENGINE = ENGINES[0]
 #: Environment keys that :func:`evaluate` sets itself and ``env_config`` must not override.
 _RESERVED_ENV_KEYS = (
     "controlled",
@@ -201,7 +203,7 @@ def evaluate(
     env_config: Mapping[str, Any] | None = None,
     torch_threads: int | None = 1,
     trust_models: bool = False,
-    engine: str = "reference",
+    engine: str = DEFAULT_ENGINE,
 ) -> EvaluationResult:
     """Run ``episodes`` episodes of ``setting`` and measure collisions, timeouts and durations.
 
@@ -311,7 +313,7 @@ def _envs_and_policies(
     av_policy, ped_policy = resolve_policies(
         setting, av_model, ped_model, envs[0].config, trust_models
     )
-    if engine == "reference":
+    if engine == DEFAULT_ENGINE:
         envs += [CrosswalkEnv(config=config) for _ in range(n_envs - 1)]
     return envs, av_policy, ped_policy
 

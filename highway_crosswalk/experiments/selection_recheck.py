@@ -25,12 +25,11 @@ from highway_crosswalk.agents import load_agent
 from highway_crosswalk.common.checks import check_choice, check_positive_int
 from highway_crosswalk.common.rundir import RunDir
 from highway_crosswalk.envs.settings import get_setting
+from highway_crosswalk.evaluation.evaluator import DEFAULT_ENGINE, ENGINES
 from highway_crosswalk.training.common import average_candidates, validate, validated_choice
 
 #: The validation metrics written per candidate.
 METRICS = ("collision_rate", "timeout_rate", "av_duration_mean")
-#: The evaluation engines a recheck may use.
-ENGINES = ("reference", "vector")
 
 
 def candidate_paths(
@@ -61,7 +60,7 @@ def recheck_run(rundir: RunDir, episodes: int, engine: str | None = None) -> lis
             {a: load_agent(path, agent=a) for a, path in paths.items()},
             episodes,
             config.get("env_options") or {},
-            engine or config.get("eval_engine", "reference"),
+            engine or config.get("eval_engine", DEFAULT_ENGINE),
         )
         for name, paths in candidates.items()
     }

@@ -20,7 +20,7 @@ from highway_crosswalk.envs.actions import AGENT_INDEX
 from highway_crosswalk.envs.config import default_config, evaluation_options
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
 from highway_crosswalk.envs.settings import Setting
-from highway_crosswalk.evaluation.evaluator import evaluate
+from highway_crosswalk.evaluation.evaluator import DEFAULT_ENGINE, evaluate
 from highway_crosswalk.training.options import (  # noqa: F401 - re-exported
     DEFAULT_VALIDATE_EVERY,
     SELECTIONS,
@@ -210,7 +210,7 @@ def resumable_config(previous: Mapping[str, Any]) -> dict[str, Any]:
     its default value), so that an older run still resumes."""
     config = dict(previous)
     config.setdefault("env_options", {})
-    config.setdefault("eval_engine", "reference")
+    config.setdefault("eval_engine", DEFAULT_ENGINE)
     if isinstance(config.get("env_config"), Mapping):
         config["env_config"] = {**json_safe(default_config()), **config["env_config"]}
     return config
@@ -236,7 +236,7 @@ def validate(
     models: Mapping[str, Any],
     episodes: int,
     env_options: Mapping[str, Any] | None = None,
-    engine: str = "reference",
+    engine: str = DEFAULT_ENGINE,
 ) -> dict[str, Any]:
     """Evaluate ``models`` (policies in memory) on the run's validation episodes (eta =
     0.5 m, the training's ``env_options``, :func:`evaluate`'s ``engine``);
@@ -266,7 +266,7 @@ def validate_and_keep(
     done: int,
     best: tuple[list[float], int] | None,
     env_options: Mapping[str, Any] | None = None,
-    engine: str = "reference",
+    engine: str = DEFAULT_ENGINE,
 ) -> tuple[tuple[list[float], int] | None, dict[str, Any]]:
     """Validate a run's ``models`` after ``done`` episodes (:func:`validate`), log it in
     validation.csv and keep the models in RUN/best/ if they beat ``best`` (score, episode);
@@ -371,7 +371,7 @@ def keep_validated_average(
     episodes: int,
     validation_episodes: int,
     env_options: Mapping[str, Any] | None = None,
-    engine: str = "reference",
+    engine: str = DEFAULT_ENGINE,
 ) -> dict[str, Any]:
     """``select="validated-average"``, once the run's models are saved as for ``"average"``:
     validate each candidate (:func:`average_candidates`) on the run's validation episodes
@@ -453,7 +453,7 @@ def final_evaluation(
     episodes: int,
     progress: bool,
     env_options: Mapping[str, Any] | None = None,
-    engine: str = "reference",
+    engine: str = DEFAULT_ENGINE,
 ) -> dict[str, Any]:
     """Evaluate a run's saved models as the paper does (eta = 0.5 m, fresh episodes from the
     run's evaluation seed, the training's ``env_options``, :func:`evaluate`'s ``engine``);
