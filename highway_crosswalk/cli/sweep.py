@@ -69,8 +69,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         "--workers",
         type=positive_int,
         default=None,
-        help="parallel runs, and on the CPU the number of fleets "
-        "(default: the number of cores)",
+        help="parallel runs, and on the CPU the number of fleets (default: the number of cores)",
     )
     execution.add_argument(
         "--backend",
