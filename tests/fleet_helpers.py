@@ -7,7 +7,8 @@ import math
 
 from highway_crosswalk.common.rundir import LOG_COLUMNS
 
-#: Small, fast hyperparameters for the end-to-end runs (the same for fleet and train()).
+#: Small, fast hyperparameters for the end-to-end runs (the same for the fleet, ``train()``
+#: and the reference loop of tests/reference_loop.py).
 TINY = {
     "learning_starts": 40,
     "buffer_size": 400,
@@ -17,6 +18,10 @@ TINY = {
     "target_update_interval": 60,
     "net_arch": [32, 32],
 }
+
+#: ``train()``'s arguments for a quick test run: the final models (its default,
+#: 'validated-average', validates every candidate on 500 episodes), no bar, no TensorBoard.
+QUICK = {"select": "final", "progress": False, "tensorboard": False}
 
 
 def read_log(path: object) -> list[list[str]]:

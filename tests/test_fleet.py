@@ -14,6 +14,7 @@ import pytest
 import torch as th
 from fleet_helpers import TINY, assert_logs_match, read_log
 from gymnasium import spaces
+from reference_loop import train as reference_train
 from stable_baselines3.common.utils import polyak_update
 
 from highway_crosswalk.agents import load_agent
@@ -25,7 +26,6 @@ from highway_crosswalk.training.fleet import CheckpointMismatch, FleetRun, Fleet
 from highway_crosswalk.training.fleet.buffer import FleetReplayBuffer
 from highway_crosswalk.training.fleet.networks import StackedDQN
 from highway_crosswalk.training.fleet.numerics import equal_runs
-from highway_crosswalk.training.sb3 import train
 
 OBS_SPACE = spaces.Box(-np.inf, np.inf, (10,), np.float32)
 CAPACITY = 40
@@ -423,8 +423,9 @@ def test_target_update_equals_polyak(tau: float) -> None:
 
 
 @pytest.mark.parametrize("zeta", [None, 2.0])
-def test_fleet_runs_follow_train_step_for_step(tmp_path, zeta) -> None:
-    """A fleet of a setting-1 run and a setting-2 run plays the very episodes train() plays
+def test_fleet_runs_follow_the_reference_loop_step_for_step(tmp_path, zeta) -> None:
+    """A fleet of a setting-1 run and a setting-2 run plays the very episodes the reference
+    loop (tests/reference_loop.py: SB3's pieces driven by hand) plays
     (same actions: exploration draws, held random actions where ``exploration_zeta`` is set,
     greedy choices after episode 2, same returns and counts), with the same losses up to
     float rounding."""
@@ -434,28 +435,8 @@ def test_fleet_runs_follow_train_step_for_step(tmp_path, zeta) -> None:
     ]
     tiny = {**TINY, "exploration_zeta": zeta}
     train_fleet(runs, episodes=5, eval_episodes=0, progress=False, **tiny)
-    train(
-        "1",
-        0.1,
-        seed=0,
-        episodes=5,
-        out=tmp_path / "t1",
-        progress=False,
-        eval_episodes=0,
-        tensorboard=False,
-        **tiny,
-    )
-    train(
-        "2",
-        0.2,
-        seed=1,
-        episodes=5,
-        out=tmp_path / "t2",
-        progress=False,
-        eval_episodes=0,
-        tensorboard=False,
-        **tiny,
-    )
+    reference_train("1", 0.1, seed=0, episodes=5, out=tmp_path / "t1", eval_episodes=0, **tiny)
+    reference_train("2", 0.2, seed=1, episodes=5, out=tmp_path / "t2", eval_episodes=0, **tiny)
     assert_logs_match(
         read_log(tmp_path / "f1" / "av_log.csv"), read_log(tmp_path / "t1" / "av_log.csv")
     )
@@ -464,7 +445,7 @@ def test_fleet_runs_follow_train_step_for_step(tmp_path, zeta) -> None:
             read_log(tmp_path / "f2" / f"{agent}_log.csv"),
             read_log(tmp_path / "t2" / f"{agent}_log.csv"),
         )
-    for run in ("f2", "t2"):  # the setting reached both trainers
+    for run in ("f2", "t2"):  # the setting reached both loops
         config = json.loads((tmp_path / run / "config.json").read_text())
         assert config["hyperparameters"]["exploration_zeta"] == zeta
     # the fleet did learn: losses were logged once past learning_starts
@@ -648,10 +629,7 @@ def _mean_q_weights(paths, agent):
     return {k: sum(s[k] for s in states) / len(states) for k in states[0]}
 
 
-@pytest.mark.parametrize("trainer", ["fleet", "sb3"])
-def test_select_average_keeps_the_weight_average_of_the_last_models(
-    tmp_path, monkeypatch, trainer
-) -> None:
+def test_select_average_keeps_the_weight_average_of_the_last_models(tmp_path, monkeypatch) -> None:
     """select='average': the run's models are the mean of the online weights of its models
     after the averaged episodes (here 2, 4 and the final 6), the final ones in RUN/final/."""
     import highway_crosswalk.training.common as common
@@ -660,12 +638,8 @@ def test_select_average_keeps_the_weight_average_of_the_last_models(
     monkeypatch.setattr(common, "AVERAGED_MODELS", 3)
     assert common.averaged_episodes(6) == [2, 4, 6] and common.averaged_episodes(3) == [1, 3]
     run_dir = tmp_path / "avg"
-    if trainer == "fleet":
-        train_fleet([FleetRun("2", 0.1, seed=3, out=run_dir)], episodes=6, eval_episodes=3,
-                    progress=False, select="average", **TINY)  # fmt: skip
-    else:
-        train("2", 0.1, seed=3, episodes=6, out=run_dir, progress=False, eval_episodes=3,
-              tensorboard=False, select="average", **TINY)  # fmt: skip
+    train_fleet([FleetRun("2", 0.1, seed=3, out=run_dir)], episodes=6, eval_episodes=3,
+                progress=False, select="average", **TINY)  # fmt: skip
     status = json.loads((run_dir / "status.json").read_text())
     assert status["selected"] == {"select": "average", "episode": 6}
     assert (run_dir / "eval.json").is_file()
@@ -708,12 +682,14 @@ def test_validated_choice_keeps_the_average_unless_another_fails_clearly_less() 
     assert validated_choice({"average": m(0.5, 0)}, 500) == "average"
 
 
-@pytest.mark.parametrize("trainer", ["fleet", "sb3"])
+@pytest.mark.parametrize("trainer", ["fleet", "train"])
 def test_select_validated_average_validates_every_candidate(tmp_path, monkeypatch, trainer):
-    """select='validated-average': the average of 'average' plus a validation of it and of
-    each averaged model, in selection.json; the run's model is the chosen one (forced here to
-    the final model by a z of 0 and a final model that validates better)."""
+    """select='validated-average' (train()'s default): the average of 'average' plus a
+    validation of it and of each averaged model, in selection.json; the run's model is the
+    chosen one (forced here to the final model by a z of 0 and a final model that validates
+    better)."""
     import highway_crosswalk.training.common as common
+    from highway_crosswalk import train
 
     monkeypatch.setattr(common, "AVERAGE_EVERY", 2)
     monkeypatch.setattr(common, "AVERAGED_MODELS", 3)
@@ -729,11 +705,11 @@ def test_select_validated_average_validates_every_candidate(tmp_path, monkeypatc
 
     monkeypatch.setattr(common, "validate", rigged)
     run_dir = tmp_path / "run"
-    options = {"episodes": 6, "eval_episodes": 3, "progress": False,
-               "select": "validated-average", "validation_episodes": 7}  # fmt: skip
+    options = {"episodes": 6, "eval_episodes": 3, "progress": False, "validation_episodes": 7}
     if trainer == "fleet":
-        train_fleet([FleetRun("2", 0.1, seed=3, out=run_dir)], **options, **TINY)
-    else:
+        train_fleet([FleetRun("2", 0.1, seed=3, out=run_dir)], select="validated-average",
+                    **options, **TINY)  # fmt: skip
+    else:  # its default selection
         train("2", 0.1, seed=3, out=run_dir, tensorboard=False, **options, **TINY)
     assert calls == [7, 7, 7, 7]
     selection = json.loads((run_dir / "selection.json").read_text())
@@ -794,14 +770,10 @@ def test_sweep_trains_runs_of_other_hyperparameters_in_one_fleet(tmp_path) -> No
     from highway_crosswalk.experiments.specs import make_specs
     from highway_crosswalk.experiments.sweep import run_sweep
 
-    (base,) = make_specs(["1"], [0.0], [0], episodes=2, eval_episodes=2, train_options=TINY)
-    options = dict(base.train_options)
-    specs = [
-        dataclasses.replace(
-            base, seed=seed, train_options=tuple(sorted({**options, "gamma": g}.items()))
-        )
-        for seed, g in ((0, 0.9), (1, 0.97))
-    ]
+    options = {"episodes": 2, "eval_episodes": 2, "select": "final", **TINY}
+    (base,) = make_specs(["1"], [0.0], [0], options=options)
+    specs = [dataclasses.replace(base, seed=seed, gamma=g) for seed, g in ((0, 0.9), (1, 0.97))]
+    assert specs[0].train_options == {**base.train_options, "gamma": 0.9}
     outcome = run_sweep(specs, tmp_path, workers=1, progress=False)
     assert outcome.failed == []
     for spec, gamma in zip(specs, (0.9, 0.97), strict=True):
@@ -814,17 +786,15 @@ def test_sweep_trains_runs_of_other_hyperparameters_in_one_fleet(tmp_path) -> No
 
 def test_sweep_select_best_through_the_command_line(tmp_path) -> None:
     from highway_crosswalk.cli import main
-    from highway_crosswalk.experiments.specs import make_specs
 
     argv = ["sweep", "--settings", "1", "--ped-noise", "0.1", "--seeds", "1", "--episodes", "4",
             "--eval-episodes", "3", "--out", str(tmp_path), "--workers", "1"]  # fmt: skip
-    assert main([*argv, "--select", "best", "--validate-every", "2"]) == 0
+    assert main([*argv, "--select", "best", "--validate-every", "2",
+                 "--validation-episodes", "10"]) == 0  # fmt: skip
     (run_dir,) = (tmp_path / "runs").iterdir()
     assert run_dir.name.startswith("setting-1_ped-0.10_av-0.05_seed-0_opt-")
     assert json.loads((run_dir / "status.json").read_text())["selected"]["select"] == "best"
     assert (run_dir / "best" / "av.zip").is_file() and (run_dir / "final" / "av.zip").is_file()
-    with pytest.raises(ValueError, match="need the fleet trainer"):
-        make_specs(["1"], [0.1], 1, trainer="sb3", train_options={"snapshot_every": 2})
 
 
 def test_sweep_takes_the_learners_hyperparameters_from_the_command_line(tmp_path, capsys) -> None:
@@ -832,7 +802,8 @@ def test_sweep_takes_the_learners_hyperparameters_from_the_command_line(tmp_path
 
     argv = ["sweep", "--settings", "1", "--ped-noise", "0.1", "--seeds", "1", "--episodes", "2",
             "--eval-episodes", "3", "--out", str(tmp_path), "--workers", "1"]  # fmt: skip
-    assert main([*argv, "--exploration-zeta", "2", "--gamma", "0.995", "--no-dueling"]) == 0
+    given = ["--exploration-zeta", "2", "--gamma", "0.995", "--no-dueling", "--select", "final"]
+    assert main([*argv, *given]) == 0
     (run_dir,) = (tmp_path / "runs").iterdir()
     assert run_dir.name.startswith("setting-1_ped-0.10_av-0.05_seed-0_opt-")
     hyper = json.loads((run_dir / "config.json").read_text())["hyperparameters"]
@@ -843,19 +814,12 @@ def test_sweep_takes_the_learners_hyperparameters_from_the_command_line(tmp_path
     assert not (tmp_path / "bad" / "runs").exists()
 
 
-def test_sweep_with_the_fleet_trainer(tmp_path) -> None:
+def test_sweep_trains_settings_1_and_2_as_one_fleet(tmp_path) -> None:
     from highway_crosswalk.experiments.specs import make_specs
     from highway_crosswalk.experiments.sweep import run_sweep
 
-    specs = make_specs(
-        ["1", "2", "X"],
-        [0.0],
-        [0],
-        episodes=2,
-        eval_episodes=2,
-        trainer="fleet",
-        train_options=TINY,
-    )
+    options = {"episodes": 2, "eval_episodes": 2, "select": "final", **TINY}
+    specs = make_specs(["1", "2", "X"], [0.0], [0], options=options)
     outcome = run_sweep(specs, tmp_path, workers=1, progress=False)
     assert outcome.failed == [] and len(outcome.executed) == 3
     for spec in specs[:2]:
@@ -876,23 +840,23 @@ def test_sweep_with_the_fleet_trainer(tmp_path) -> None:
     assert json.loads((tmp_path / "sweep.json").read_text())["training_intervals"] == [interval]
 
 
-def test_sweep_records_a_failed_fleet(tmp_path) -> None:
+def test_sweep_records_a_failed_fleet(tmp_path, monkeypatch) -> None:
     from highway_crosswalk.experiments.specs import make_specs
     from highway_crosswalk.experiments.sweep import run_sweep
 
-    specs = make_specs(
-        ["1"],
-        [0.0, 0.1],
-        [0],
-        episodes=1,
-        eval_episodes=1,
-        trainer="fleet",
-        train_options={"not_a_parameter": 1},
-    )
+    with pytest.raises(ValueError, match=r"Unknown option\(s\) \['not_a_parameter'\]"):
+        make_specs(["1"], [0.0], [0], options={"not_a_parameter": 1})  # refused up front
+    options = {"episodes": 1, "eval_episodes": 1, "select": "final", **TINY}
+    specs = make_specs(["1"], [0.0, 0.1], [0], options=options)
+
+    def failing_step(self) -> int:
+        raise RuntimeError("the fleet broke down")
+
+    monkeypatch.setattr(FleetTrainer, "_joint_step", failing_step)
     outcome = run_sweep(specs, tmp_path, workers=1, progress=False)
     assert sorted(outcome.failed) == sorted(s.run_id for s in specs)
     record = json.loads((tmp_path / "runs" / specs[0].run_id / "result.json").read_text())
-    assert record["status"] == "failed" and "Unknown hyperparameter" in record["error"]
+    assert record["status"] == "failed" and "the fleet broke down" in record["error"]
 
 
 def test_flushed_denormals_is_scoped_and_leaves_the_setting() -> None:
@@ -1236,8 +1200,9 @@ def test_sweep_resumes_an_interrupted_fleet_from_its_checkpoint(tmp_path) -> Non
     from highway_crosswalk.experiments.sweep import fleet_id, run_sweep
 
     specs = make_specs(
-        ["1", "2"], [0.1], [0], episodes=5, eval_episodes=2, trainer="fleet", train_options=TINY
-    )
+        ["1", "2"], [0.1], [0], options={"episodes": 5, "eval_episodes": 2, "select": "final",
+                                         **TINY}
+    )  # fmt: skip
     run_sweep(specs, tmp_path / "whole", workers=1, progress=False)
     # a sweep whose one fleet was killed after a checkpoint, mid-way
     out = tmp_path / "cut"
@@ -1291,8 +1256,9 @@ def test_a_resumed_sweep_keeps_the_training_interval_of_its_interrupted_session(
     from highway_crosswalk.experiments.sweep import run_sweep, union_seconds
 
     specs = make_specs(
-        ["1", "2"], [0.1], [0], episodes=5, eval_episodes=2, trainer="fleet", train_options=TINY
-    )
+        ["1", "2"], [0.1], [0], options={"episodes": 5, "eval_episodes": 2, "select": "final",
+                                         **TINY}
+    )  # fmt: skip
     joint_step = FleetTrainer._joint_step
     calls = []
 

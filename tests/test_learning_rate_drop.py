@@ -1,5 +1,5 @@
 """``learning_rate_drop``: a step decay of Adam's step size, counted in episodes, alike in
-CrosswalkDQN (the SB3 trainer) and the fleet."""
+CrosswalkDQN (the reference loop of tests/reference_loop.py) and the fleet."""
 
 from __future__ import annotations
 
@@ -8,13 +8,13 @@ import argparse
 import pytest
 from fleet_helpers import TINY, assert_logs_match, read_log, setting2_fleet
 from gymnasium import spaces
+from reference_loop import train as reference_train
 
 from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.agents.hyperparams import check_hyperparams, dropped_learning_rate
-from highway_crosswalk.cli.hyperparameters import add_hyperparameters, hyperparameters_from_args
 from highway_crosswalk.common.rundir import LOG_COLUMNS
 from highway_crosswalk.training.fleet import FleetRun, train_fleet
-from highway_crosswalk.training.sb3 import train
+from highway_crosswalk.training.options import add_flags, options_from_args
 
 LOSS = LOG_COLUMNS.index("mean_loss")
 
@@ -60,18 +60,18 @@ def test_crosswalk_dqn_drops_its_step_size_once_it_has_finished_the_episodes():
     assert constant.policy.optimizer.param_groups[0]["lr"] == 5e-4
 
 
-def test_the_fleet_drops_as_train_does_and_from_the_drop_on_only(tmp_path):
+def test_the_fleet_drops_as_the_reference_loop_does_and_from_the_drop_on_only(tmp_path):
     """A setting-1 and a setting-2 run with a drop after 3 of 5 episodes play in a fleet the
-    episodes train() plays (same losses up to rounding); without the drop the fleet's runs
-    play the same first 3 episodes and learn otherwise after them."""
+    episodes the reference loop plays (same losses up to rounding); without the drop the
+    fleet's runs play the same first 3 episodes and learn otherwise after them."""
     drop = {**TINY, "learning_rate_drop": [3, 0.1]}
     runs = [(("1", 0.1, 0), ("av",)), (("2", 0.2, 1), ("av", "pedestrian"))]
     for (setting, noise, seed), agents in runs:
         for name, hyper in (("drop", drop), ("constant", TINY)):
             run = FleetRun(setting, noise, seed=seed, out=tmp_path / f"fleet-{name}-{setting}")
             train_fleet([run], episodes=5, eval_episodes=0, progress=False, **hyper)
-        train(setting, noise, seed=seed, episodes=5, out=tmp_path / f"train-drop-{setting}",
-              progress=False, eval_episodes=0, tensorboard=False, **drop)  # fmt: skip
+        reference_train(setting, noise, seed=seed, episodes=5, eval_episodes=0,
+                        out=tmp_path / f"train-drop-{setting}", **drop)  # fmt: skip
         for agent in agents:
             logs = {
                 name: read_log(tmp_path / f"{name}-{setting}" / f"{agent}_log.csv")
@@ -108,17 +108,20 @@ def test_a_fleet_checkpointed_before_drops_existed_resumes_with_constant_rates(t
         )
 
 
-def test_the_command_line_takes_episode_and_factor_or_none():
+def test_the_command_line_takes_episode_and_factor_or_none(capsys):
     parser = argparse.ArgumentParser()
-    add_hyperparameters(parser)
-    given = hyperparameters_from_args(parser.parse_args(["--learning-rate-drop", "6000,0.1"]))
-    assert given == {"learning_rate_drop": [6000, 0.1]}
+    add_flags(parser)
+    given = options_from_args(parser.parse_args(["--learning-rate-drop", "6000,0.1"]))
+    assert given["learning_rate_drop"] == [6000, 0.1]
     none = parser.parse_args(["--learning-rate-drop", "none"])
-    assert hyperparameters_from_args(none) == {"learning_rate_drop": None}
-    with pytest.raises(ValueError, match=r"--learning-rate-drop: learning_rate_drop must be"):
-        hyperparameters_from_args(parser.parse_args(["--learning-rate-drop", "6000,2"]))
-    with pytest.raises(SystemExit):
-        parser.parse_args(["--learning-rate-drop", "6000"])
+    assert options_from_args(none)["learning_rate_drop"] is None
+    assert options_from_args(parser.parse_args([]))["learning_rate_drop"] is None  # default
+    for bad in ("6000,2", "6000"):  # a bad factor; no factor
+        with pytest.raises(SystemExit):
+            parser.parse_args(["--learning-rate-drop", bad])
+    errors = capsys.readouterr().err
+    assert "learning_rate_drop must be None or (episode, factor)" in errors
+    assert "expected EPISODE,FACTOR" in errors
     assert "(a step decay; 'none': constant) (default: none)" in " ".join(
         parser.format_help().split()
     )

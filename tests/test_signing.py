@@ -1,4 +1,5 @@
-"""Signed fleet and SB3 checkpoints: nothing is unpickled unless this user's key signed it."""
+"""Signed fleet checkpoints (a FleetTrainer's, train()'s RUN/checkpoint.pt): nothing is
+unpickled unless this user's key signed it."""
 
 from __future__ import annotations
 
@@ -13,8 +14,7 @@ import torch as th
 from highway_crosswalk.common import signing
 from highway_crosswalk.training.fleet import CheckpointMismatch, FleetRun, FleetTrainer
 from highway_crosswalk.training.fleet.checkpoint import sign_checkpoint
-from highway_crosswalk.training.sb3 import sign_checkpoint as sb3_sign_checkpoint
-from highway_crosswalk.training.sb3 import train
+from highway_crosswalk.training.single import train
 
 TINY = {"learning_starts": 40, "buffer_size": 400, "batch_size": 16, "random_episodes": 2,
         "epsilon_decay_end": 4, "target_update_interval": 60, "net_arch": [16]}  # fmt: skip
@@ -109,42 +109,44 @@ def test_a_checkpoint_changed_after_signing_is_refused(tmp_path) -> None:
     assert os.environ[signing.KEY_ENV]  # the suite's own key (conftest), not the user's
 
 
-# ---------------------------------------------------------------- SB3 runs' checkpoints
+# ---------------------------------------------------------------- train()'s checkpoints
 
 
-def _sb3_run(out) -> None:
-    """An SB3 setting-1 run stopped after 2 of 4 episodes, its checkpoint written."""
-    train("1", 0.1, out=out, episodes=4, eval_episodes=0, progress=False, tensorboard=False,
-          checkpoint_every=2, callback=lambda done, _: done < 2, **TINY)  # fmt: skip
+def _stopped_run(out) -> None:
+    """A train() setting-1 run stopped after 2 of 4 episodes, its checkpoint written."""
+    train("1", 0.1, out=out, episodes=4, eval_episodes=0, select="final", progress=False,
+          tensorboard=False, callback=lambda done, _: done < 2, **TINY)  # fmt: skip
 
 
 def _resume(out):
-    return train("1", 0.1, out=out, episodes=4, eval_episodes=0, progress=False,
-                 tensorboard=False, resume=True, checkpoint_every=2, **TINY)  # fmt: skip
+    return train("1", 0.1, out=out, episodes=4, eval_episodes=0, select="final",
+                 progress=False, tensorboard=False, resume=True, **TINY)  # fmt: skip
 
 
-def test_an_sb3_checkpoint_is_signed_and_a_changed_one_refused_unpickled(tmp_path) -> None:
+def test_a_train_checkpoint_is_signed_and_a_crafted_one_refused_unpickled(tmp_path) -> None:
     out = tmp_path / "run"
-    _sb3_run(out)
-    folder = out / "checkpoints"
-    assert (folder / signing.MANIFEST).read_bytes().startswith(signing.MAGIC)
+    _stopped_run(out)
+    checkpoint = out / "checkpoint.pt"
+    assert checkpoint.read_bytes().startswith(signing.MAGIC)
     marker = tmp_path / "ran"
-    with open(folder / "av_replay_buffer.pkl", "wb") as handle:  # a crafted replay buffer
-        pickle.dump(_Payload(str(marker)), handle)
-    with pytest.raises(ValueError, match="av_replay_buffer.pkl is missing or changed since"):
+    th.save({"format": 2, "payload": _Payload(str(marker))}, checkpoint)  # a crafted one
+    with pytest.raises(CheckpointMismatch, match="is not signed"):
         _resume(out)
     assert not marker.exists()
 
 
-def test_an_unsigned_sb3_checkpoint_resumes_once_its_owner_signs_it(tmp_path, monkeypatch) -> None:
+def test_an_unsigned_train_checkpoint_resumes_once_its_owner_signs_it(
+    tmp_path, monkeypatch
+) -> None:
     out = tmp_path / "run"
-    _sb3_run(out)
-    (out / "checkpoints" / signing.MANIFEST).unlink()  # as written before signing
-    with pytest.raises(ValueError, match=r"is not signed.*sign_checkpoint\(RUN\)"):
+    _stopped_run(out)
+    checkpoint = out / "checkpoint.pt"
+    checkpoint.write_bytes(signing.verified(checkpoint.read_bytes(), "ckpt"))  # as before signing
+    with pytest.raises(CheckpointMismatch, match="is not signed"):
         _resume(out)
-    assert sb3_sign_checkpoint(out) is True and sb3_sign_checkpoint(out) is False
+    assert sign_checkpoint(checkpoint) is True and sign_checkpoint(checkpoint) is False
     monkeypatch.setenv(signing.KEY_ENV, str(tmp_path / "theirs.key"))
-    with pytest.raises(ValueError, match="does not match this user's key"):
+    with pytest.raises(CheckpointMismatch, match="does not match this user's key"):
         _resume(out)  # someone else's key does not verify it
     monkeypatch.undo()
     assert _resume(out).finished

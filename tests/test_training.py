@@ -1,31 +1,32 @@
-"""Training of settings 1 and 2: the two-learner loop, the run directory, resume, the CLI."""
+"""Training of settings 1 and 2: the reference loop's episode, ``train()`` (a fleet of one run)
+step for step as the reference loop, the run directory, resume, the CLI."""
 
 from __future__ import annotations
 
-import csv
 import json
+import os
+import signal
+from pathlib import Path
 
 import numpy as np
 import pytest
+from fleet_helpers import QUICK, TINY, assert_logs_match, read_log
+from reference_loop import run_episode
+from reference_loop import train as reference_train
 
+from highway_crosswalk import train
 from highway_crosswalk.agents import load_agent
 from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.cli import main
-from highway_crosswalk.common.rundir import LOG_COLUMNS
+from highway_crosswalk.common.rundir import LOG_COLUMNS, RunDir
 from highway_crosswalk.envs.settings import get_setting
 from highway_crosswalk.training.common import make_training_env
-from highway_crosswalk.training.sb3 import run_episode, train
+from highway_crosswalk.training.fleet import CheckpointMismatch, FleetTrainer
 
 #: Tiny budgets: learning starts after 30 transitions so the updates run too.
-FAST = {"learning_starts": 30, "eval_episodes": 20, "progress": False, "tensorboard": False}
+FAST = {"learning_starts": 30, "eval_episodes": 20, **QUICK}
 
-
-def read_log(path):
-    with open(path, newline="", encoding="utf-8") as handle:
-        return list(csv.reader(handle))
-
-
-# ----------------------------------------------------------------- the two-learner loop
+# ----------------------------------------------------------------- the reference episode
 
 
 def two_learners(env, learning_starts=10_000):
@@ -112,6 +113,35 @@ def test_training_env_uses_the_training_margin_and_the_rule_pedestrian():
         make_training_env(get_setting("X"), 0.0, 0.05)
 
 
+# ----------------------------------------------------------------- train() is the reference
+
+
+@pytest.mark.parametrize("zeta", [None, 2.0])
+def test_train_plays_the_reference_loop_step_for_step(tmp_path, zeta):
+    """``train()``, a fleet of one run, plays the very episodes of the reference loop (the
+    SB3 pieces driven by hand, tests/reference_loop.py) in settings 1 and 2: same actions,
+    returns and counts, the same losses up to float rounding; its models are the loop's."""
+    tiny = {**TINY, "exploration_zeta": zeta}
+    for setting, noise, seed in (("1", 0.1, 0), ("2", 0.2, 1)):
+        common = dict(seed=seed, episodes=5, eval_episodes=0, **tiny)
+        train(setting, noise, out=tmp_path / f"train{setting}", **common, **QUICK)
+        reference_train(setting, noise, out=tmp_path / f"ref{setting}", **common)
+        agents = ("av",) if setting == "1" else ("av", "pedestrian")
+        for agent in agents:
+            ours = read_log(tmp_path / f"train{setting}" / f"{agent}_log.csv")
+            assert_logs_match(ours, read_log(tmp_path / f"ref{setting}" / f"{agent}_log.csv"))
+            assert any(row[LOG_COLUMNS.index("mean_loss")] for row in ours[1:])  # it learned
+            a, b = (load_agent(tmp_path / f"{d}{setting}" / f"{agent}.zip", agent)
+                    for d in ("train", "ref"))  # fmt: skip
+            assert a._episode_num == b._episode_num == 5 and a.num_timesteps == b.num_timesteps
+            for x, y in zip(a.policy.parameters(), b.policy.parameters(), strict=True):
+                assert np.allclose(x.detach().numpy(), y.detach().numpy(), atol=1e-5)
+        config = json.loads((tmp_path / f"train{setting}" / "config.json").read_text())
+        assert config["trainer"] == "fleet" and config["fleet"]["runs"] == 1
+        assert config["hyperparameters"]["exploration_zeta"] == zeta
+        assert not RunDir(tmp_path / f"train{setting}").has_checkpoint()  # deleted at the end
+
+
 # ----------------------------------------------------------------- the CLI
 
 
@@ -134,6 +164,8 @@ def test_train_through_the_cli(tmp_path, capsys, setting):
             "--eval-episodes",
             "20",
             "--no-progress",
+            "--select",
+            "final",
             "--learning-starts",
             "30",
             "--gamma",
@@ -141,7 +173,7 @@ def test_train_through_the_cli(tmp_path, capsys, setting):
             "--net-arch",
             "32,32",
             "--checkpoint-every",
-            "2",
+            "1.5",
         ]
     )
     assert code == 0, capsys.readouterr().err
@@ -153,8 +185,8 @@ def test_train_through_the_cli(tmp_path, capsys, setting):
         assert all(float(row[LOG_COLUMNS.index("epsilon")]) == 1.0 for row in log[1:])
         model = load_agent(run / f"{agent}.zip", agent=agent)
         assert model.gamma == 0.95 and model.policy.net_arch == [32, 32]
-        assert (run / "tensorboard" / agent).is_dir()
-        assert (run / "checkpoints" / f"{agent}_replay_buffer.pkl").is_file()
+        assert list((run / "tensorboard" / agent).glob("events.out.tfevents.*"))
+    assert not (run / "checkpoint.pt").exists()  # checkpointed as it trained, then deleted
     assert (run / "pedestrian.zip").exists() == (setting == "2")
     config = json.loads((run / "config.json").read_text())
     assert (
@@ -163,6 +195,7 @@ def test_train_through_the_cli(tmp_path, capsys, setting):
     assert config["env_config"]["collision_margin"] == 1.5
     assert config["hyperparameters"]["gamma"] == 0.95
     assert config["hyperparameters"]["buffer_size"] == 50_000
+    assert config["select"] == "final"
     assert "stable-baselines3" in config["versions"] and "torch" in config["versions"]
     evaluation = json.loads((run / "eval.json").read_text())
     assert evaluation["episodes"] == 20 and evaluation["collision_margin"] == 0.5
@@ -185,42 +218,71 @@ def test_train_through_the_cli(tmp_path, capsys, setting):
         "--eval-episodes",
         "0",
         "--no-progress",
+        "--no-tensorboard",
+        "--select",
+        "final",
     ]
     capsys.readouterr()
     assert main(again) == 2
     assert "finished training run" in capsys.readouterr().err
     assert len(read_log(run / "av_log.csv")) == 6
+    assert main([*again, "--resume"]) == 2  # nothing to resume
+    assert "already finished" in capsys.readouterr().err
     assert main([*again, "--overwrite"]) == 0
     assert len(read_log(run / "av_log.csv")) == 4
-    assert not (run / "eval.json").exists()
+    assert not (run / "eval.json").exists() and not (run / "tensorboard").exists()
 
 
-def test_cli_rejects_bad_input(capsys):
-    assert main(["train", "--setting", "X", "--ped-noise", "0", "--seed", "0", "--out", "r"]) == 2
-    assert main(["train", "--setting", "1", "--ped-noise", "-1", "--seed", "0", "--out", "r"]) == 2
-    assert (
-        main(
-            [
-                "train",
-                "--setting",
-                "1",
-                "--ped-noise",
-                "0",
-                "--seed",
-                "0",
-                "--out",
-                "r",
-                "--net-arch",
-                "a,b",
-            ]
-        )
-        == 2
-    )
+def test_cli_rejects_bad_input(tmp_path, capsys):
+    out = str(tmp_path / "r")
+    base = ["train", "--ped-noise", "0", "--seed", "0", "--out", out]
+    assert main(["train", "--setting", "X", *base[1:]]) == 2
+    assert main(["train", "--setting", "1", "--ped-noise", "-1", *base[3:]]) == 2
+    assert main(["train", "--setting", "1", *base[1:], "--net-arch", "a,b"]) == 2
+    capsys.readouterr()
+    # checked together (epsilon's schedule), before anything is written
+    argv = ["train", "--setting", "1", *base[1:], "--random-episodes", "10",
+            "--epsilon-decay-end", "5", "--no-tensorboard"]  # fmt: skip
+    assert main(argv) == 2
+    assert "--random-episodes --epsilon-decay-end:" in capsys.readouterr().err
+    assert main(["train", "--setting", "1", *base[1:], "--checkpoint-every", "0"]) == 2
+    assert "checkpoint_every" in capsys.readouterr().err
+    assert not (tmp_path / "r" / "config.json").exists()
 
 
-def test_unknown_hyperparameters_are_rejected(tmp_path):
-    with pytest.raises(ValueError, match="Unknown hyperparameter"):
+def test_bad_arguments_of_train_are_refused(tmp_path):
+    with pytest.raises(ValueError, match=r"Unknown option\(s\) \['lerning_rate'\]"):
         train("1", 0.0, out=tmp_path / "r", episodes=1, lerning_rate=1e-3, **FAST)
+    for removed in ("train_freq", "gradient_steps"):  # the fleet takes one step per env step
+        with pytest.raises(ValueError, match=rf"Unknown option\(s\) \['{removed}'\]"):
+            train("1", 0.0, out=tmp_path / "r", episodes=1, **{removed: 1}, **FAST)
+    with pytest.raises(ValueError, match="Unknown preset"):
+        train("1", 0.0, out=tmp_path / "r", preset="fast", **FAST)
+    with pytest.raises(ValueError, match="episodes"):
+        train("1", 0.0, out=tmp_path / "r", episodes=0, **FAST)
+    with pytest.raises(ValueError, match="gamma"):
+        train("1", 0.0, out=tmp_path / "r", episodes=1, gamma=1.5, **FAST)
+    with pytest.raises(ValueError, match="ped_noise"):
+        train("1", -0.1, out=tmp_path / "r", episodes=1, **FAST)
+    with pytest.raises(ValueError, match="no learner"):
+        train("X", 0.0, out=tmp_path / "r", episodes=1, **FAST)
+    with pytest.raises(ValueError, match="checkpoint_every"):
+        train("1", 0.0, out=tmp_path / "r", episodes=1, checkpoint_every=0, **FAST)
+    with pytest.raises(ValueError, match="device must be one of"):
+        train("1", 0.0, out=tmp_path / "r", episodes=1, device="tpu", **FAST)
+    with pytest.raises(ValueError, match="resume and overwrite"):
+        train("1", 0.0, out=tmp_path / "r", resume=True, overwrite=True, **FAST)
+    assert not (tmp_path / "r" / "config.json").exists()
+
+
+def test_the_paper_preset_and_the_given_options_over_it(tmp_path):
+    out = tmp_path / "run"
+    train("1", 0.0, out=out, episodes=1, eval_episodes=0, preset="paper",
+          exploration_final_eps=0.02, progress=False, tensorboard=False, **TINY)  # fmt: skip
+    config = json.loads((out / "config.json").read_text())
+    assert config["select"] == "final"
+    assert config["hyperparameters"]["exploration_zeta"] is None
+    assert config["hyperparameters"]["exploration_final_eps"] == 0.02
 
 
 # ----------------------------------------------------------------- reproducibility, resume
@@ -239,21 +301,26 @@ def test_same_seed_twice_gives_identical_logs(tmp_path):
     assert any(losses)  # the updates ran, and their losses are reproduced too
 
 
-def test_resume_continues_from_the_checkpoint(tmp_path):
-    common = dict(seed=2, episodes=7, checkpoint_every=3, **FAST)
+def test_a_callback_stops_the_run_checkpointed_and_resume_continues_it(tmp_path):
+    common = dict(seed=2, episodes=7, **FAST)
     full = train("2", 0.0, out=tmp_path / "full", **common)
     assert full.finished
 
-    # Interrupted after episode 5: the last checkpoint is at episode 3.
+    # stopped by its callback after episode 5: checkpointed there
     stopped = train("2", 0.0, out=tmp_path / "cut", callback=lambda done, _: done < 5, **common)
     assert not stopped.finished and stopped.episodes == 5
-    assert len(read_log(tmp_path / "cut" / "av_log.csv")) == 6
-    state = json.loads((tmp_path / "cut" / "checkpoints" / "state.json").read_text())
-    assert state["episodes_done"] == 3
+    cut = RunDir(tmp_path / "cut")
+    assert cut.has_checkpoint() and len(read_log(cut.episode_log_path("av"))) == 6
+    status = cut.read_status()
+    assert status["episodes_done"] == 5 and status["finished"] is False
     with pytest.raises(ValueError, match="unfinished training run"):
         train("2", 0.0, out=tmp_path / "cut", **common)
-    with pytest.raises(ValueError, match="different configuration"):
-        train("2", 0.3, out=tmp_path / "cut", resume=True, **common)
+    # other options, another run: refused, and the run left as it was
+    for other in ({"ped_noise": 0.3}, {"gamma": 0.9}, {"episodes": 9}, {"seed": 3}):
+        arguments = {"ped_noise": 0.0, **common, **other}
+        with pytest.raises(CheckpointMismatch, match="different fleet"):
+            train("2", out=tmp_path / "cut", resume=True, **arguments)
+    assert cut.has_checkpoint() and cut.read_status()["episodes_done"] == 5
 
     seen = []
     resumed = train(
@@ -261,11 +328,12 @@ def test_resume_continues_from_the_checkpoint(tmp_path):
         0.0,
         out=tmp_path / "cut",
         resume=True,
-        callback=lambda done, records: seen.append((done, records["av"].epsilon)),
+        callback=lambda done, records: seen.append((done, records["av"].episode)),
         **common,
     )
     assert resumed.finished and resumed.episodes == 7
-    assert [done for done, _ in seen] == [4, 5, 6, 7]  # continued from the checkpoint's counter
+    assert seen == [(6, 5), (7, 6)]  # continued from the checkpoint's episode
+    assert not cut.has_checkpoint()
     for agent in ("av", "pedestrian"):
         assert read_log(tmp_path / "cut" / f"{agent}_log.csv") == read_log(
             tmp_path / "full" / f"{agent}_log.csv"
@@ -279,45 +347,95 @@ def test_resume_continues_from_the_checkpoint(tmp_path):
         train("2", 0.0, out=tmp_path / "cut", resume=True, **common)
 
 
-def test_ctrl_c_checkpoints_the_finished_episode_and_resume_finishes(tmp_path, monkeypatch):
-    """Ctrl-C in the middle of an episode: the episode ends, is checkpointed (not only the
-    last periodic checkpoint), KeyboardInterrupt follows, SIGINT's handler is restored; the
-    resumed run ends as the uninterrupted one."""
-    import os
-    import signal
+def test_ctrl_c_checkpoints_between_joint_steps_and_resume_finishes(tmp_path, monkeypatch, capsys):
+    """Ctrl-C in the middle of an episode: the joint step ends, is checkpointed, then
+    KeyboardInterrupt (the CLI: exit 130 with a notice), SIGINT's handler restored; the
+    resumed run (--resume) ends as the uninterrupted one."""
+    argv = ["train", "--setting", "2", "--ped-noise", "0.0", "--seed", "2", "--episodes", "5",
+            "--eval-episodes", "0", "--no-progress", "--no-tensorboard", "--select", "final",
+            "--learning-starts", "30"]  # fmt: skip
+    assert main([*argv, "--out", str(tmp_path / "full")]) == 0
+    joint_step = FleetTrainer._joint_step
+    calls = []
 
-    import highway_crosswalk.training.sb3 as sb3
-
-    common = dict(seed=2, episodes=6, checkpoint_every=4, **FAST)
-    train("2", 0.0, out=tmp_path / "full", **common)
-    played = sb3.run_episode
-    count = []
-
-    def episode_with_ctrl_c(*args, **kwargs):
-        count.append(1)
-        if len(count) == 3:  # in the middle of episode index 2
+    def step_then_ctrl_c(self) -> int:
+        calls.append(1)
+        if len(calls) == 150:  # in the middle of an episode
             os.kill(os.getpid(), signal.SIGINT)
-        return played(*args, **kwargs)
+        return joint_step(self)
 
-    monkeypatch.setattr(sb3, "run_episode", episode_with_ctrl_c)
+    monkeypatch.setattr(FleetTrainer, "_joint_step", step_then_ctrl_c)
     before = signal.getsignal(signal.SIGINT)
-    with pytest.raises(KeyboardInterrupt):
-        train("2", 0.0, out=tmp_path / "cut", **common)
-    assert signal.getsignal(signal.SIGINT) is before
-    state = json.loads((tmp_path / "cut" / "checkpoints" / "state.json").read_text())
-    assert state["episodes_done"] == 3  # the interrupted episode was finished and kept
-    monkeypatch.setattr(sb3, "run_episode", played)
-    resumed = train("2", 0.0, out=tmp_path / "cut", resume=True, **common)
-    assert resumed.finished and resumed.episodes == 6
+    capsys.readouterr()
+    assert main([*argv, "--out", str(tmp_path / "cut")]) == 130
+    assert "interrupted: checkpointed" in capsys.readouterr().err
+    assert len(calls) == 150 and signal.getsignal(signal.SIGINT) is before
+    cut = RunDir(tmp_path / "cut")
+    assert cut.has_checkpoint() and not cut.read_status()["finished"]
+    monkeypatch.undo()
+    assert main([*argv, "--out", str(tmp_path / "cut"), "--resume"]) == 0
+    assert not cut.has_checkpoint() and cut.read_status()["finished"]
     for agent in ("av", "pedestrian"):
         assert read_log(tmp_path / "cut" / f"{agent}_log.csv") == read_log(
             tmp_path / "full" / f"{agent}_log.csv"
         )
 
 
-def test_resume_needs_a_run(tmp_path):
+def test_checkpoints_every_so_many_seconds(tmp_path, monkeypatch):
+    """``checkpoint_every`` is in seconds of training: checkpoints come as often as asked
+    (here: after every joint step), each with the episodes done so far in status.json."""
+    saved = []
+    save = FleetTrainer.save_checkpoint
+
+    def counted(self, path, seconds=0.0):
+        saved.append((Path(path), self.runs[0].done))
+        save(self, path, seconds)
+
+    monkeypatch.setattr(FleetTrainer, "save_checkpoint", counted)
+    out = tmp_path / "often"
+    train("1", 0.0, out=out, episodes=2, checkpoint_every=1e-9, **{**FAST, "eval_episodes": 0})
+    steps = sum(int(row[LOG_COLUMNS.index("length")]) for row in read_log(out / "av_log.csv")[1:])
+    assert len(saved) == steps and {path for path, _ in saved} == {out / "checkpoint.pt"}
+    assert [done for _, done in saved][-1] == 2
+    saved.clear()
+    train("1", 0.0, out=tmp_path / "rarely", episodes=2, **{**FAST, "eval_episodes": 0})
+    assert saved == []  # the default, 300 s: none in a short run
+
+
+def test_resume_needs_a_run_and_its_checkpoint(tmp_path):
     with pytest.raises(ValueError, match="holds no training run"):
         train("1", 0.0, out=tmp_path / "nothing", resume=True, **FAST)
+    run = RunDir(tmp_path / "cut")  # killed before its first checkpoint
+    run.write_status(0, 3, finished=False)
+    with pytest.raises(ValueError, match="no checkpoint yet"):
+        train("1", 0.0, out=run.path, resume=True, **FAST)
+    assert train("1", 0.0, out=run.path, episodes=1, overwrite=True, **FAST).finished
+
+
+def test_tensorboard_and_the_progress_bar(tmp_path, capsys):
+    """TensorBoard event files per learner with every episode's scalars at the learner's
+    step, and a progress bar over the run's episodes."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out = tmp_path / "run"
+    train("2", 0.1, seed=1, out=out, episodes=3, eval_episodes=0, select="final",
+          progress=True, tensorboard=True, **TINY)  # fmt: skip
+    bar = capsys.readouterr().err
+    assert "train setting 2" in bar and "3/3" in bar
+    for agent in ("av", "pedestrian"):
+        events = EventAccumulator(str(out / "tensorboard" / agent))
+        events.Reload()
+        tags = events.Tags()["scalars"]
+        for tag in ("episode/return", "episode/length", "episode/collision", "episode/epsilon"):
+            assert tag in tags, (agent, tag)
+        log = read_log(out / f"{agent}_log.csv")[1:]
+        returns = events.Scalars("episode/return")
+        assert [e.step for e in returns] == [int(row[-1]) for row in log]
+        np.testing.assert_allclose([e.value for e in returns], [float(row[1]) for row in log],
+                                   rtol=1e-6)  # fmt: skip
+    train("1", 0.1, out=tmp_path / "quiet", episodes=1, eval_episodes=0, **QUICK)
+    assert "train setting" not in capsys.readouterr().err
+    assert not (tmp_path / "quiet" / "tensorboard").exists()
 
 
 # ----------------------------------------------------------------- learning
@@ -334,10 +452,9 @@ def test_setting_1_learns_to_avoid_the_rule_pedestrian(tmp_path):
         episodes=1200,
         out=tmp_path / "run",
         eval_episodes=2000,
-        progress=False,
-        tensorboard=False,
         random_episodes=100,
         epsilon_decay_end=400,
+        **QUICK,
     )
     log = read_log(tmp_path / "run" / "av_log.csv")
     early = np.mean([int(row[3]) for row in log[1:101]])  # random episodes
@@ -349,12 +466,11 @@ def test_setting_1_learns_to_avoid_the_rule_pedestrian(tmp_path):
 def test_train_select_best_keeps_the_best_validation(tmp_path):
     import csv
 
-    from highway_crosswalk.cli import main
-
     out = tmp_path / "run"
     argv = ["train", "--setting", "1", "--ped-noise", "0.1", "--seed", "2", "--episodes", "6",
             "--out", str(out), "--eval-episodes", "3", "--no-progress", "--no-tensorboard",
-            "--learning-starts", "40", "--select", "best", "--validate-every", "2"]  # fmt: skip
+            "--learning-starts", "40", "--select", "best", "--validate-every", "2",
+            "--validation-episodes", "10"]  # fmt: skip
     assert main(argv) == 0
     with open(out / "validation.csv", newline="", encoding="utf-8") as handle:
         rows = list(csv.DictReader(handle))
@@ -366,151 +482,162 @@ def test_train_select_best_keeps_the_best_validation(tmp_path):
     assert (out / "final" / "av.zip").is_file()
 
 
+# ----------------------------------------------------------------- killed while checkpointing
+
+
 class _Killed(BaseException):
     """A process's death at a file operation (not an Exception: nothing handles it)."""
 
 
-class _Dying:
-    """``os`` or ``shutil`` for the run directory's code, whose ``replace`` / ``rmtree``
-    counts its calls and dies at call number ``at`` (before doing it)."""
+def _dying_file_operations(monkeypatch, at: int | None) -> list[int]:
+    """Count the file operations (``Path.write_bytes`` / ``write_text``, ``os.replace``) from
+    now on, dying at number ``at`` (None: never): halfway through a write (half its data on
+    disk), before a replace. Returns the counter."""
+    count = [0]
+    real = {"write_bytes": Path.write_bytes, "write_text": Path.write_text}
+    real_replace = os.replace
 
-    def __init__(self, module: object, name: str, counter: list[int], at: int | None) -> None:
-        self._module, self._name, self._counter, self._at = module, name, counter, at
-
-    def __getattr__(self, attr: str) -> object:
-        real = getattr(self._module, attr)
-        if attr != self._name:
-            return real
-
-        def operation(*args: object, **kwargs: object) -> object:
-            self._counter[0] += 1
-            if self._counter[0] == self._at:
+    def counted(operation, torn):
+        def run(*args, **kwargs):
+            count[0] += 1
+            if count[0] == at:
+                if torn:
+                    target, data = args[:2]
+                    operation(target, data[: len(data) // 2])
                 raise _Killed
-            return real(*args, **kwargs)
+            return operation(*args, **kwargs)
 
-        return operation
+        return run
+
+    for name, operation in real.items():
+        monkeypatch.setattr(Path, name, counted(operation, torn=True))
+    monkeypatch.setattr(os, "replace", counted(real_replace, torn=False))
+    return count
 
 
-def test_a_training_killed_at_any_checkpoint_file_operation_resumes_exactly(tmp_path, monkeypatch):
-    import os
-    import shutil
-
-    from highway_crosswalk.common import rundir
-
-    common = dict(seed=4, episodes=5, checkpoint_every=2, **FAST)
+def test_a_train_killed_at_any_file_operation_of_its_checkpoint_resumes_exactly(
+    tmp_path, monkeypatch
+):
+    """A run stopped (checkpointed) after 2 of 5 episodes and resumed; its next checkpoint,
+    after episode 4, dies at each of its file operations in turn (the checkpoint's write and
+    replace, status.json's). Resumed from whichever checkpoint is complete, the run ends with
+    the uninterrupted run's logs and evaluation."""
+    common = dict(seed=4, episodes=5, **{**FAST, "eval_episodes": 5})
     full = train("1", 0.1, out=tmp_path / "full", **common)
 
-    def patch(counter: list[int], at: int | None) -> None:
-        monkeypatch.setattr(rundir, "os", _Dying(os, "replace", counter, at))
-        monkeypatch.setattr(rundir, "shutil", _Dying(shutil, "rmtree", counter, at))
+    def killed_at(at: int | None, out: Path) -> int:
+        """Train into ``out``, the checkpoint after episode 4 dying at its file operation
+        ``at`` (None: never); the number of file operations from there on."""
+        train("1", 0.1, out=out, callback=lambda done, _: done < 2, **common)
+        counters = []
 
-    counter = [0]
-    patch(counter, None)
-    train("1", 0.1, out=tmp_path / "count", **common)
-    operations = counter[0]
-    assert operations >= 6  # two rotations at least: rmtree and two replaces each
+        def stop_at_4(done, _):
+            if done == 4:  # count the file operations from here on: the checkpoint's
+                counters.append(_dying_file_operations(monkeypatch, at))
+            return done < 4
+
+        try:
+            train("1", 0.1, out=out, resume=True, callback=stop_at_4, **common)
+        except _Killed:
+            pass
+        finally:
+            monkeypatch.undo()
+        return counters[0][0]
+
+    operations = killed_at(None, tmp_path / "counting")
+    assert operations >= 4  # the checkpoint's write and replace, status.json's
     for at in range(1, operations + 1):
         out = tmp_path / f"killed-{at}"
-        patch([0], at)
-        with pytest.raises(_Killed):
-            train("1", 0.1, out=out, **common)
-        monkeypatch.setattr(rundir, "os", os)
-        monkeypatch.setattr(rundir, "shutil", shutil)
-        try:
-            resumed = train("1", 0.1, out=out, resume=True, **common)
-        except ValueError as error:  # killed before its first checkpoint was complete
-            assert "no checkpoint yet" in str(error), (at, error)
-            resumed = train("1", 0.1, out=out, overwrite=True, **common)
+        killed_at(at, out)
+        resumed = train("1", 0.1, out=out, resume=True, **common)
         assert resumed.finished, at
         assert read_log(out / "av_log.csv") == read_log(tmp_path / "full" / "av_log.csv"), at
         assert resumed.evaluation["collisions"] == full.evaluation["collisions"], at
-        assert not (out / "checkpoints.old").exists() and not (out / "checkpoints.tmp").exists()
+        assert not [p.name for p in out.iterdir() if "checkpoint" in p.name], at
 
 
-def test_overwrite_removes_the_leftovers_of_a_cut_rotation(tmp_path):
-    from highway_crosswalk.common.rundir import RunDir
-
+def test_overwrite_removes_the_checkpoint_and_earlier_checkpoint_folders(tmp_path):
     run = RunDir(tmp_path / "run")
     run.write_status(2, 4, finished=False)
-    folders = ("checkpoints", "checkpoints.tmp", "checkpoints.old")
+    folders = ("checkpoints", "checkpoints.tmp", "checkpoints.old")  # of earlier versions
     for name in folders:
         (run.path / name).mkdir()
         (run.path / name / "state.json").write_text("{}")
+    run.checkpoint_path.write_bytes(b"checkpoint")
     assert run.prepare(resume=False, overwrite=True) is False
-    assert not [name for name in (*folders, "status.json") if (run.path / name).exists()]
+    names = (*folders, "checkpoint.pt", "status.json")
+    assert not [name for name in names if (run.path / name).exists()]
 
 
 def test_numpy_scalars_are_taken_by_train_and_its_resume(tmp_path):
     arguments = dict(seed=np.int64(1), checkpoint_every=np.int64(1), gamma=np.float32(0.95),
-                     n_steps=np.int64(2), **{**FAST, "eval_episodes": np.int64(2)})  # fmt: skip
+                     n_steps=np.int64(2), episodes=np.int64(3),
+                     **{**FAST, "eval_episodes": np.int64(2)})  # fmt: skip
     out = tmp_path / "run"
-    train("1", np.float32(0.1), out=out, episodes=np.int64(1), **arguments)
+    stopped = train("1", np.float32(0.1), out=out, callback=lambda done, _: done < 1, **arguments)
+    assert not stopped.finished and stopped.episodes == 1
     config = json.loads((out / "config.json").read_text())
     assert config["ped_noise"] == float(np.float32(0.1)) and config["seed"] == 1
-    assert config["hyperparameters"]["n_steps"] == 2
-    resumed = train("1", np.float32(0.1), out=out, episodes=np.int64(2), resume=True, **arguments)
-    assert resumed.finished and resumed.episodes == 2
+    assert config["hyperparameters"]["n_steps"] == 2 and config["episodes"] == 3
+    resumed = train("1", np.float32(0.1), out=out, resume=True, **arguments)
+    assert resumed.finished and resumed.episodes == 3
 
 
 #: Run in a `train` process: the CLI, killed by a real SIGKILL (no handler, no ``finally``
-#: runs) at the run directory's file operation number argv[1] (os.replace, shutil.rmtree).
+#: runs) at file operation number argv[1] (a write or os.replace) of its checkpoint after
+#: episode 2 (0: never killed); it checkpoints after episodes 2 and 3 only.
 _KILLED_TRAIN = """
-import os, shutil, signal, sys
-from highway_crosswalk.common import rundir
+import os, signal, sys
+from pathlib import Path
 from highway_crosswalk.cli import main
+from highway_crosswalk.training.fleet import FleetTrainer
 at, count = int(sys.argv[1]), [0]
-class Dying:
-    def __init__(self, module, name):
-        self.module, self.name = module, name
-    def __getattr__(self, attr):
-        real = getattr(self.module, attr)
-        if attr != self.name:
-            return real
-        def operation(*args, **kwargs):
-            count[0] += 1
-            if count[0] == at:
-                os.kill(os.getpid(), signal.SIGKILL)
-            return real(*args, **kwargs)
-        return operation
-rundir.os, rundir.shutil = Dying(os, "replace"), Dying(shutil, "rmtree")
+def dying(operation):
+    def run(*args, **kwargs):
+        count[0] += 1
+        if count[0] == at:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return operation(*args, **kwargs)
+    return run
+end, save = FleetTrainer._end_episode, FleetTrainer.save_checkpoint
+def end_episode(self, state, truncated):
+    end(self, state, truncated)
+    self.checkpoint_every = 1e-9 if state.done in (2, 3) else 1e9  # due after this step
+def save_checkpoint(self, path, seconds=0.0):
+    self.checkpoint_every = 1e9
+    if self.runs[0].done == 2 and at:
+        Path.write_bytes, Path.write_text = dying(Path.write_bytes), dying(Path.write_text)
+        os.replace = dying(os.replace)
+    save(self, path, seconds)
+FleetTrainer._end_episode, FleetTrainer.save_checkpoint = end_episode, save_checkpoint
 sys.exit(main(sys.argv[2:]))
 """
 
 
-def test_train_killed_by_sigkill_at_each_checkpoint_file_operation_resumes_exactly(
-    tmp_path, monkeypatch
-):
-    """Fault injection with real signals: `train` processes killed by SIGKILL at each file
-    operation of their checkpoint rotations in turn (nothing of theirs runs after it); each
-    rerun with --resume (or, killed before a first checkpoint was complete, --overwrite) ends
-    with the logs of an uninterrupted run and no rotation leftovers."""
-    import os
-    import shutil
-    import signal
+@pytest.mark.slow
+def test_train_killed_by_sigkill_at_each_checkpoint_file_operation_resumes_exactly(tmp_path):
+    """Fault injection with real signals (the in-process test above is the fast one): `train`
+    processes killed by SIGKILL at each file operation of their first checkpoint in turn
+    (nothing of theirs runs after it); each rerun with --resume (or, killed before its first
+    checkpoint was complete, --overwrite) ends with the logs of an uninterrupted run and no
+    checkpoint left."""
     import subprocess
     import sys
 
-    from highway_crosswalk.common import rundir
-
-    common = dict(seed=4, episodes=4, checkpoint_every=2, **FAST)
-    train("1", 0.1, out=tmp_path / "full", **common)
-    counter = [0]
-    monkeypatch.setattr(rundir, "os", _Dying(os, "replace", counter, None))
-    monkeypatch.setattr(rundir, "shutil", _Dying(shutil, "rmtree", counter, None))
-    train("1", 0.1, out=tmp_path / "count", **common)
-    monkeypatch.undo()
-    assert counter[0] >= 4  # two rotations: one replace, then two replaces and an rmtree
     argv = ["train", "--setting", "1", "--ped-noise", "0.1", "--seed", "4", "--episodes", "4",
-            "--checkpoint-every", "2", "--learning-starts", "30", "--eval-episodes", "20",
-            "--no-progress", "--no-tensorboard"]  # fmt: skip
-    for at in range(1, counter[0] + 1):
+            "--learning-starts", "30", "--eval-episodes", "0", "--no-progress",
+            "--no-tensorboard", "--select", "final"]  # fmt: skip
+    full = tmp_path / "full"
+    assert main([*argv, "--out", str(full)]) == 0
+    for at in range(1, 5):  # the checkpoint's write and replace, status.json's
         out = tmp_path / f"killed-{at}"
         run = [sys.executable, "-c", _KILLED_TRAIN, str(at), *argv, "--out", str(out)]
         killed = subprocess.run(run, capture_output=True, text=True, timeout=300)
         assert killed.returncode == -signal.SIGKILL, (at, killed.stderr)
-        again = "--resume" if rundir.RunDir(out).has_checkpoint() else "--overwrite"
+        again = "--resume" if RunDir(out).has_checkpoint() else "--overwrite"
+        assert again == ("--resume" if at > 2 else "--overwrite"), at  # in place at op 2
         resumed = subprocess.run([*run[:3], "0", *argv, "--out", str(out), again],
                                  capture_output=True, text=True, timeout=300)  # fmt: skip
         assert resumed.returncode == 0, (at, resumed.stderr)
-        assert read_log(out / "av_log.csv") == read_log(tmp_path / "full" / "av_log.csv"), at
-        assert not (out / "checkpoints.old").exists() and not (out / "checkpoints.tmp").exists()
+        assert read_log(out / "av_log.csv") == read_log(full / "av_log.csv"), at
+        assert not RunDir(out).has_checkpoint()

@@ -1,5 +1,5 @@
-"""Setting-2 learners learning in turns (``turns``): the schedule, both trainers alike, the
-frozen learner left as it was, and the option's checks."""
+"""Setting-2 learners learning in turns (``turns``): the schedule, the fleet as the reference
+loop (tests/reference_loop.py), the frozen learner left as it was, and the option's checks."""
 
 from __future__ import annotations
 
@@ -8,13 +8,14 @@ import json
 import pytest
 import torch as th
 from fleet_helpers import TINY, assert_logs_match, checkpoint_after, read_log, setting2_fleet
+from reference_loop import train as reference_train
 
 from highway_crosswalk.agents import load_agent
 from highway_crosswalk.common.rundir import LOG_COLUMNS
 from highway_crosswalk.experiments.specs import make_specs
 from highway_crosswalk.training.common import learning_agents
-from highway_crosswalk.training.fleet import CheckpointMismatch, FleetRun, FleetTrainer, train_fleet
-from highway_crosswalk.training.sb3 import train
+from highway_crosswalk.training.fleet import CheckpointMismatch, FleetRun, FleetTrainer
+from highway_crosswalk.training.single import train
 
 PAIR = ("av", "pedestrian")
 #: 12 episodes: both learn in 0-3 (TINY's epsilon_decay_end), then turns of 3 counted back
@@ -40,18 +41,20 @@ def _losses(path) -> list[str]:
     return [row[LOG_COLUMNS.index("mean_loss")] for row in rows]
 
 
-def test_fleet_with_turns_follows_train_step_for_step(tmp_path) -> None:
-    """The fleet and train() play the same episodes with turns, and each learner takes
-    gradient steps only in its own turns (and in the first episodes, where both learn)."""
+def test_fleet_with_turns_follows_the_reference_loop_step_for_step(tmp_path) -> None:
+    """train() (a fleet of one) and the reference loop play the same episodes with turns, and
+    each learner takes gradient steps only in its own turns (and in the first episodes, where
+    both learn)."""
     options = {"episodes": EPISODES, "eval_episodes": 0, "progress": False, "turns": TURNS}
-    train_fleet([FleetRun("2", 0.1, seed=3, out=tmp_path / "fleet")], **options, **TINY)
-    train("2", 0.1, seed=3, out=tmp_path / "sb3", tensorboard=False, **options, **TINY)
+    train("2", 0.1, seed=3, out=tmp_path / "fleet", tensorboard=False, select="final",
+          **options, **TINY)  # fmt: skip
+    reference_train("2", 0.1, seed=3, out=tmp_path / "reference", **options, **TINY)
     for agent in PAIR:
         assert_logs_match(
             read_log(tmp_path / "fleet" / f"{agent}_log.csv"),
-            read_log(tmp_path / "sb3" / f"{agent}_log.csv"),
+            read_log(tmp_path / "reference" / f"{agent}_log.csv"),
         )
-        theirs = load_agent(tmp_path / "sb3" / f"{agent}.zip", agent)
+        theirs = load_agent(tmp_path / "reference" / f"{agent}.zip", agent)
         ours = load_agent(tmp_path / "fleet" / f"{agent}.zip", agent)
         for a, b in zip(ours.policy.parameters(), theirs.policy.parameters(), strict=True):
             assert th.allclose(a, b, atol=1e-5)
@@ -59,7 +62,7 @@ def test_fleet_with_turns_follows_train_step_for_step(tmp_path) -> None:
     assert all(ped[e] == "" for e in AV_TURNS) and all(ped[e] != "" for e in PED_TURNS)
     assert all(av[e] == "" for e in PED_TURNS) and all(av[e] != "" for e in AV_TURNS)
     assert av[3] != "" and ped[3] != ""  # both learned before the turns (past learning_starts)
-    for run in ("fleet", "sb3"):
+    for run in ("fleet", "reference"):
         assert json.loads((tmp_path / run / "config.json").read_text())["turns"] == TURNS
 
 
@@ -93,12 +96,14 @@ def test_turns_are_checked_and_belong_to_setting_2(tmp_path) -> None:
         FleetTrainer([FleetRun("1", 0.0, out=tmp_path / "a")], turns=5)
     with pytest.raises(ValueError, match="turns alternates two learners; setting 1"):
         train("1", 0.0, out=tmp_path / "b", tensorboard=False, turns=5)
+    assert not (tmp_path / "b" / "config.json").exists()
     for bad in (0, 2.5, True):
         with pytest.raises(ValueError, match="turns"):
             FleetTrainer([FleetRun("2", 0.0, out=tmp_path / "c")], turns=bad)
     # a sweep gives them to its setting-2 runs only, and refuses them for a setting it lacks
     specs = make_specs(["1", "2"], [0.0], 1, setting_options={"2": {"turns": 500}})
-    assert {s.setting: dict(s.train_options).get("turns") for s in specs} == {"1": None, "2": 500}
+    assert {s.setting: s.turns for s in specs} == {"1": None, "2": 500}
+    assert {s.setting: s.train_options.get("turns") for s in specs} == {"1": None, "2": 500}
     with pytest.raises(ValueError, match=r"setting\(s\) \['2'\], which the sweep does not run"):
         make_specs(["1"], [0.0], 1, setting_options={"2": {"turns": 500}})
 
