@@ -204,6 +204,72 @@ def _seconds(row: dict[str, Any], metric: str) -> str:
     return f"{values[0]:.2f} [{values[1]:.2f}, {values[2]:.2f}]"
 
 
+def _sweep_section(sweep: Path, recorded: Mapping[str, Any]) -> str:
+    """The "What was run" section of one sweep directory: its command, runs, time, versions."""
+    runs = recorded["runs"]
+    with open(sweep / "results.csv", newline="", encoding="utf-8") as file:
+        results = list(csv.DictReader(file))
+    ok = [r for r in results if r["status"] == "ok"]
+    fleet_rows = [
+        r
+        for r in results
+        if r.get("trainer") == "fleet" and r["setting"] != "X" and r.get("train_seconds")
+    ]
+    # a fleet run's wall time is its recording's or its whole fleet's: the fleets' count
+    wall = sum(float(r["wall_time"] or 0) for r in results if r not in fleet_rows)
+    if fleet_rows:
+        run_time = (
+            f"training {fleet_wall_seconds(fleet_rows) / 3600:.2f} h of wall time for the "
+            "fleets (side by side or one after another, before their final evaluations)"
+        )
+        if wall >= 36:
+            run_time += f", plus {wall / 3600:.2f} h of the other runs' wall times added up"
+    else:
+        run_time = (
+            f"{wall / 3600:.2f} h, the runs' wall times added up (runs in parallel share the cores)"
+        )
+    versions = json.loads(ok[0]["versions"]) if ok else {}
+    # a directory made from a sweep (its final policies) is named with that sweep's
+    derived = recorded.get("final_policies_of") or (
+        recorded.get("command") and "parts" not in recorded  # (merged tables: their own name)
+    )
+    name = f"{sweep.parent.name}/{sweep.name}" if derived else sweep.name
+    command = shown_command(recorded.get("command") or sweep_command(runs, sweep.name))
+    return (
+        f"### `{name}`\n\n"
+        # a directory made from a sweep (its final policies, say) names its own command
+        f"- command: `{command}`\n"
+        f"- runs: {len(results)} ({len(ok)} finished, {len(results) - len(ok)} failed), "
+        f"{caption(sweep)}\n"
+        f"- run time: {run_time}\n"
+        f"- versions: {', '.join(f'{k} {v}' for k, v in versions.items())}\n"
+    )
+
+
+def _numbers_table(rows: Sequence[dict[str, Any]], with_options: bool) -> list[str]:
+    """The "Numbers" table: a row per summary row, its options in words where asked."""
+    table = [
+        "| setting | "
+        + ("options | " if with_options else "")
+        + "alpha_ped | runs | collision rate [%] | timeout rate [%] "
+        "| AV time to goal [s] | pedestrian time to goal [s] "
+        "| AV arrived [%] | pedestrian arrived [%] |",
+        "| --- | "
+        + ("--- | " if with_options else "")
+        + "--- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for row in rows:
+        shown = f"{options_words(row.get('options', ''))} | " if with_options else ""
+        table.append(
+            f"| {row['setting']} | {shown}{row['ped_noise']:g} | {int(row['runs'])} | "
+            f"{_percent(row, 'collision_rate')} | "
+            f"{_percent(row, 'timeout_rate')} | {_seconds(row, 'av_duration_mean')} | "
+            f"{_seconds(row, 'ped_duration_mean')} | {_percent(row, 'av_arrival_rate')} | "
+            f"{_percent(row, 'ped_arrival_rate')} |"
+        )
+    return table
+
+
 def write_report(
     sweeps: Sequence[str | os.PathLike[str]],
     out: str | os.PathLike[str] = "docs/reproduction.md",
@@ -250,45 +316,7 @@ def write_report(
         rows += summary
         for setting in dict.fromkeys(r["setting"] for r in summary):
             notes.setdefault(setting, []).append(caption(sweep, for_figure=True))
-        runs = recorded["runs"]
-        with open(sweep / "results.csv", newline="", encoding="utf-8") as file:
-            results = list(csv.DictReader(file))
-        ok = [r for r in results if r["status"] == "ok"]
-        fleet_rows = [
-            r
-            for r in results
-            if r.get("trainer") == "fleet" and r["setting"] != "X" and r.get("train_seconds")
-        ]
-        # a fleet run's wall time is its recording's or its whole fleet's: the fleets' count
-        wall = sum(float(r["wall_time"] or 0) for r in results if r not in fleet_rows)
-        if fleet_rows:
-            run_time = (
-                f"training {fleet_wall_seconds(fleet_rows) / 3600:.2f} h of wall time for the "
-                "fleets (side by side or one after another, before their final evaluations)"
-            )
-            if wall >= 36:
-                run_time += f", plus {wall / 3600:.2f} h of the other runs' wall times added up"
-        else:
-            run_time = (
-                f"{wall / 3600:.2f} h, the runs' wall times added up "
-                "(runs in parallel share the cores)"
-            )
-        versions = json.loads(ok[0]["versions"]) if ok else {}
-        # a directory made from a sweep (its final policies) is named with that sweep's
-        derived = recorded.get("final_policies_of") or (
-            recorded.get("command") and "parts" not in recorded  # (merged tables: their own name)
-        )
-        name = f"{sweep.parent.name}/{sweep.name}" if derived else sweep.name
-        command = shown_command(recorded.get("command") or sweep_command(runs, sweep.name))
-        sections.append(
-            f"### `{name}`\n\n"
-            # a directory made from a sweep (its final policies, say) names its own command
-            f"- command: `{command}`\n"
-            f"- runs: {len(results)} ({len(ok)} finished, {len(results) - len(ok)} failed), "
-            f"{caption(sweep)}\n"
-            f"- run time: {run_time}\n"
-            f"- versions: {', '.join(f'{k} {v}' for k, v in versions.items())}\n"
-        )
+        sections.append(_sweep_section(sweep, recorded))
     rows.sort(
         key=lambda r: ({"1": 0, "2": 1, "X": 2}[r["setting"]], r.get("options", ""), r["ped_noise"])
     )
@@ -297,25 +325,7 @@ def write_report(
     joined = {s: " | ".join(dict.fromkeys(texts)) for s, texts in notes.items()}
     paths = [p for p in plot_summary(rows, figures_dir, notes=joined) if p.suffix == ".png"]
 
-    table = [
-        "| setting | "
-        + ("options | " if with_options else "")
-        + "alpha_ped | runs | collision rate [%] | timeout rate [%] "
-        "| AV time to goal [s] | pedestrian time to goal [s] "
-        "| AV arrived [%] | pedestrian arrived [%] |",
-        "| --- | "
-        + ("--- | " if with_options else "")
-        + "--- | --- | --- | --- | --- | --- | --- | --- |",
-    ]
-    for row in rows:
-        shown = f"{options_words(row.get('options', ''))} | " if with_options else ""
-        table.append(
-            f"| {row['setting']} | {shown}{row['ped_noise']:g} | {int(row['runs'])} | "
-            f"{_percent(row, 'collision_rate')} | "
-            f"{_percent(row, 'timeout_rate')} | {_seconds(row, 'av_duration_mean')} | "
-            f"{_seconds(row, 'ped_duration_mean')} | {_percent(row, 'av_arrival_rate')} | "
-            f"{_percent(row, 'ped_arrival_rate')} |"
-        )
+    table = _numbers_table(rows, with_options)
     comparison = _before_and_after(rows, before) if before else []
     figure_lines = [f"![{p.stem}]({os.path.relpath(p, out.parent)})\n" for p in paths]
     text = "\n".join(
