@@ -100,13 +100,17 @@ def test_make_specs_validates():
         make_specs(["X"], [-0.1], 1)
     with pytest.raises(ValueError, match="seed"):
         make_specs(["X"], [0.0], 0)
+    with pytest.raises(ValueError, match=r"Unknown option\(s\) \['gama'\]"):
+        make_specs(["1"], [0.0], 1, options={"gama": 0.9})
+    with pytest.raises(ValueError, match="turns"):
+        make_specs(["1", "2"], [0.0], 1, setting_options={"2": {"turns": 0}})
 
 
 def test_tiny_sweep(tmp_path):
-    specs = make_specs(["X", "1"], [0.0, 0.3], 2, episodes=4, eval_episodes=24)
-    broken = RunSpec(
-        "1", 0.3, seed=9, episodes=4, eval_episodes=24, train_options=(("no_such_option", 1),)
-    )
+    options = {"episodes": 4, "eval_episodes": 24, "select": "final"}
+    specs = make_specs(["X", "1"], [0.0, 0.3], 2, options=options)
+    # a bad option of the fleet's own (not a hyperparameter): a fleet of its own, that fails
+    broken = RunSpec("1", 0.3, seed=9, episodes=4, eval_episodes=24, select="no_such_option")
     outcome = run_sweep([*specs, broken], tmp_path, workers=2, progress=False)
     assert outcome.failed == [broken.run_id]
     assert len(outcome.executed) == 9 and not outcome.skipped
@@ -153,11 +157,11 @@ def test_tiny_sweep(tmp_path):
 
     figures = plot_sweep(tmp_path)
     names = {p.name for p in figures}
-    for stem in (
-        "collision_rate_setting-1",
-        "durations_setting-1",
-        "collision_rate_setting-X",
-        "durations_setting-X",
+    for stem in (  # (each setting's figures named by the runs' options that are not defaults)
+        "collision_rate_setting-1_select-final",
+        "durations_setting-1_select-final",
+        "collision_rate_setting-X_select-final",
+        "durations_setting-X_select-final",
         "collision_rate_settings",
     ):
         assert {f"{stem}.png", f"{stem}.svg"} <= names
@@ -168,7 +172,7 @@ def test_tiny_sweep(tmp_path):
 
 
 def test_unfinished_run_is_finished_on_rerun(tmp_path):
-    specs = make_specs(["X"], [0.1], 1, eval_episodes=10)
+    specs = make_specs(["X"], [0.1], 1, {"eval_episodes": 10})
     run_sweep(specs, tmp_path, workers=1, progress=False)
     result = tmp_path / "runs" / specs[0].run_id / "result.json"
     first = json.loads(result.read_text())
@@ -185,7 +189,7 @@ def test_ray_backend(tmp_path):
     ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
-        specs = make_specs(["X"], [0.0, 0.2], 2, eval_episodes=20)
+        specs = make_specs(["X"], [0.0, 0.2], 2, {"eval_episodes": 20})
         outcome = run_sweep(specs, tmp_path, workers=2, backend="ray", progress=False)
         assert outcome.failed == [] and len(outcome.records) == 4
         local = run_sweep(specs, tmp_path / "local", workers=1, progress=False)
@@ -242,7 +246,7 @@ def _die_in_worker(spec, run_dir):
 
 
 def test_dead_worker_fails_its_runs_only(tmp_path):
-    specs = make_specs(["X"], [0.0], 2, eval_episodes=5)
+    specs = make_specs(["X"], [0.0], 2, {"eval_episodes": 5})
     outcome = run_sweep(specs, tmp_path, workers=2, progress=False, run=_die_in_worker)
     assert sorted(outcome.failed) == sorted(s.run_id for s in specs)
     rows = _read_csv(tmp_path / "results.csv")
@@ -279,7 +283,7 @@ def _interrupted_below_seed_2(spec, run_dir):
 def test_an_interrupted_worker_stops_the_sweep_and_the_next_sweep_finishes_it(tmp_path):
     from highway_crosswalk.experiments.results import INTERRUPTED
 
-    specs = make_specs(["X"], [0.0], 4, eval_episodes=5)
+    specs = make_specs(["X"], [0.0], 4, {"eval_episodes": 5})
     with pytest.raises(KeyboardInterrupt):
         run_sweep(specs, tmp_path, workers=2, progress=False, run=_interrupted_below_seed_2)
     rows = {int(r["seed"]): r for r in _read_csv(tmp_path / "results.csv")}
@@ -392,16 +396,17 @@ def test_old_fleet_records_get_their_training_end_from_the_logs(tmp_path):
 def test_runs_that_differ_only_in_their_options_get_their_own_directories():
     plain = RunSpec("1", 0.1, seed=3)
     assert plain.run_id == "setting-1_ped-0.10_av-0.05_seed-3"
-    ids = {RunSpec("1", 0.1, seed=3, train_options=(("gamma", g),)).run_id for g in (0.9, 0.99)}
+    ids = {RunSpec("1", 0.1, seed=3, gamma=g).run_id for g in (0.9, 0.95)}
     assert len(ids) == 2 and all(i.startswith(plain.run_id + "_opt-") for i in ids)
+    assert RunSpec("1", 0.1, seed=3, gamma=0.99).run_id == plain.run_id  # (the default)
 
 
 def test_execute_run_records_a_failing_fleet_run(tmp_path):
     from highway_crosswalk.experiments.runs import execute_run
 
-    spec = RunSpec("1", 0.1, episodes=2, eval_episodes=2, train_options=(("gama", 0.9),))
+    spec = RunSpec("1", 0.1, episodes=2, eval_episodes=2, select="final", gamma=5.0)
     record = execute_run(spec, tmp_path / spec.run_id)
-    assert record["status"] == "failed" and "gama" in record["error"]
+    assert record["status"] == "failed" and "gamma" in record["error"]
     assert json.loads((tmp_path / spec.run_id / "result.json").read_text())["status"] == "failed"
     assert "Traceback" in (tmp_path / spec.run_id / "run.log").read_text()
 
@@ -484,9 +489,9 @@ def test_a_sigint_to_the_pool_process_alone_stops_its_running_calls(tmp_path):
 
 
 def test_a_rerun_with_another_specification_is_refused_naming_it(tmp_path):
-    specs = make_specs(["X"], [0.0], 1, eval_episodes=3)
+    specs = make_specs(["X"], [0.0], 1, {"eval_episodes": 3})
     run_sweep(specs, tmp_path, workers=1, progress=False)
-    other = make_specs(["X"], [0.0], 1, eval_episodes=5)
+    other = make_specs(["X"], [0.0], 1, {"eval_episodes": 5})
     with pytest.raises(ValueError, match=r"eval_episodes 3 -> 5"):
         run_sweep(other, tmp_path, workers=1, progress=False)
     # the same specification goes on
@@ -494,9 +499,9 @@ def test_a_rerun_with_another_specification_is_refused_naming_it(tmp_path):
 
 
 def test_a_rerun_asking_for_other_runs_needs_extend(tmp_path):
-    first = make_specs(["X"], [0.0], 1, eval_episodes=3)
+    first = make_specs(["X"], [0.0], 1, {"eval_episodes": 3})
     run_sweep(first, tmp_path, workers=1, progress=False)
-    second = make_specs(["X"], [0.1], 2, eval_episodes=3)
+    second = make_specs(["X"], [0.1], 2, {"eval_episodes": 3})
     with pytest.raises(ValueError, match=r"1 run\(s\).*asks for 2: 2 new.*1 of its runs not asked"):
         run_sweep(second, tmp_path, workers=1, progress=False)
     assert len(_read_csv(tmp_path / "results.csv")) == 1  # nothing was touched
@@ -562,7 +567,7 @@ def test_a_fleet_record_without_a_checkpoint_is_dropped_silently(tmp_path, caplo
 
     from highway_crosswalk.experiments.sweep import _plan_fleets
 
-    specs = make_specs(["1"], [0.1], 2, episodes=5, eval_episodes=2)
+    specs = make_specs(["1"], [0.1], 2, {"episodes": 5, "eval_episodes": 2})
     fleets = tmp_path / "fleets"
     fleets.mkdir()
     (fleets / "gone.json").write_text(json.dumps({"runs": ["no-such-run"]}))
@@ -595,15 +600,8 @@ def test_union_seconds_is_the_length_covered(intervals):
 def test_failed_fleets_in_worker_processes_record_their_intervals(tmp_path):
     import time
 
-    specs = make_specs(
-        ["1"],
-        [0.0, 0.1],
-        [0],
-        episodes=1,
-        eval_episodes=1,
-        trainer="fleet",
-        train_options={"not_a_parameter": 1},
-    )
+    # (make_specs would refuse the bad value up front)
+    specs = [RunSpec("1", noise, 0, episodes=1, eval_episodes=1, gamma=5.0) for noise in (0, 0.1)]
     before = time.time()
     outcome = run_sweep(specs, tmp_path, workers=2, progress=False)  # two fleets, on a pool
     assert sorted(outcome.failed) == sorted(s.run_id for s in specs)

@@ -57,7 +57,8 @@ def failed_record(spec: Mapping[str, Any], error: str) -> dict[str, Any]:
     fleet failed, or it was interrupted."""
     return {
         **spec,
-        "run_id": spec_from_dict(spec).run_id,
+        # (a spec's own where it has one: a spec with a bad option must still be recorded)
+        "run_id": spec["run_id"] if "run_id" in spec else spec_from_dict(spec).run_id,
         "status": "failed",
         "metrics": {},
         "error": error,

@@ -287,6 +287,8 @@ def _failed_fleet_records(
         message = f"fleet failed: {type(error).__name__}: {error}"
         trace = "".join(traceback.format_exception(error))  # a worker's holds its remote one
         for spec in shard:
+            # (a fleet may fail before it made its run directories: a bad option of a spec)
+            (runs_dir / spec.run_id).mkdir(parents=True, exist_ok=True)
             with open(RunDir(runs_dir / spec.run_id).run_log_path, "a", encoding="utf-8") as log:
                 log.write(
                     f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} fleet of {len(shard)} runs "
