@@ -43,7 +43,7 @@ def test_read_run_errors(tmp_path):
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
-    from highway_crosswalk.training.sb3 import train
+    from highway_crosswalk.training.single import train
 
     out = tmp_path_factory.mktemp("run")
     train(
@@ -55,6 +55,7 @@ def tiny_run(tmp_path_factory):
         progress=False,
         eval_episodes=0,
         tensorboard=False,
+        select="final",
     )
     return out
 

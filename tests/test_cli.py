@@ -167,15 +167,17 @@ def test_output_paths_the_system_refuses_are_one_line_errors(tmp_path, capsys) -
 
 
 def test_train_ctrl_c_is_one_line_and_resume_continues(tmp_path) -> None:
-    """A real SIGINT to `train`: exit 130 with one line naming --resume, a checkpoint of the
-    last finished episode, and the same command with --resume finishes the run."""
+    """A real SIGINT to `train`: exit 130 with one line naming --resume, a checkpoint
+    (RUN/checkpoint.pt), and the same command with --resume finishes the run (with other
+    options it is refused: a checkpoint resumes only the run it was written for)."""
     import signal
     import time
 
     out = tmp_path / "run"
     command = [sys.executable, "-m", "highway_crosswalk.cli", "train", "--setting", "1",
-               "--ped-noise", "0", "--seed", "0", "--episodes", "100000", "--out", str(out),
-               "--no-progress", "--no-tensorboard", "--eval-episodes", "0"]  # fmt: skip
+               "--ped-noise", "0", "--seed", "0", "--episodes", "200", "--out", str(out),
+               "--no-progress", "--no-tensorboard", "--eval-episodes", "0",
+               "--select", "final"]  # fmt: skip
     process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True)
     log = out / "av_log.csv"
     deadline = time.monotonic() + 120
@@ -187,15 +189,16 @@ def test_train_ctrl_c_is_one_line_and_resume_continues(tmp_path) -> None:
     assert process.returncode == 130
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "--resume" in lines[0]
-    state = json.loads((out / "checkpoints" / "state.json").read_text())
-    logged = len((out / "av_log.csv").read_text().splitlines()) - 1
-    assert state["episodes_done"] == logged > 5  # the last finished episode was checkpointed
-    episodes = str(state["episodes_done"] + 2)
-    resumed = subprocess.run([*command[:command.index("100000")], episodes,
-                              *command[command.index("100000") + 1:], "--resume"],
-                             capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert (out / "checkpoint.pt").is_file()
+    logged = len(log.read_text().splitlines()) - 1
+    assert 5 < logged < 200
+    other = [*command[: command.index("200")], "201", *command[command.index("200") + 1 :]]
+    refused = subprocess.run([*other, "--resume"], capture_output=True, text=True, timeout=300)
+    assert refused.returncode == 2 and "episodes differ" in refused.stderr, refused.stderr
+    resumed = subprocess.run([*command, "--resume"], capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
-    assert len((out / "av_log.csv").read_text().splitlines()) - 1 == int(episodes)
+    assert len(log.read_text().splitlines()) - 1 == 200
+    assert not (out / "checkpoint.pt").exists()  # deleted once the run has finished
 
 
 @pytest.mark.parametrize("raised, code, words", [
@@ -224,7 +227,8 @@ def test_report_into_a_directory_is_one_line_naming_it_and_leaves_no_temporary_f
     from highway_crosswalk.experiments.sweep import run_sweep
 
     sweep, page = tmp_path / "sweep", tmp_path / "page"
-    run_sweep(make_specs(["X"], [0.0], 1, eval_episodes=2), sweep, workers=1, progress=False)
+    specs = make_specs(["X"], [0.0], 1, {"eval_episodes": 2})
+    run_sweep(specs, sweep, workers=1, progress=False)
     page.mkdir()
     assert main(["report", str(sweep), "--out", str(page)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -232,30 +236,29 @@ def test_report_into_a_directory_is_one_line_naming_it_and_leaves_no_temporary_f
     assert not list(tmp_path.glob(".*.tmp")) and not list(page.iterdir())
 
 
-def test_exploration_zeta_none_on_the_command_line_turns_holding_off(tmp_path) -> None:
+def test_exploration_zeta_none_on_the_command_line_turns_holding_off(tmp_path, capsys) -> None:
     """The default holds random actions (exploration_zeta 2); `--exploration-zeta none` gives
-    the paper's per-decision epsilon-greedy, recorded as None; a bad word is one line."""
+    the paper's per-decision epsilon-greedy, recorded as None; a bad value is a usage error."""
     import argparse
 
     from highway_crosswalk.agents import hyperparams as hp
-    from highway_crosswalk.cli.hyperparameters import add_hyperparameters, hyperparameters_from_args
+    from highway_crosswalk.training.options import add_flags, options_from_args, resolve_options
 
     parser = argparse.ArgumentParser()
-    add_hyperparameters(parser)
+    add_flags(parser)
     assert hp.DEFAULTS["exploration_zeta"] == 2.0
-    assert hyperparameters_from_args(parser.parse_args([])) == {}
-    off = hyperparameters_from_args(parser.parse_args(["--exploration-zeta", "none"]))
-    assert off == {"exploration_zeta": None}
-    assert hyperparameters_from_args(parser.parse_args(["--exploration-zeta", "1.5"])) == {
-        "exploration_zeta": 1.5
-    }
-    with pytest.raises(ValueError, match="--exploration-zeta: exploration_zeta must be"):
-        hyperparameters_from_args(parser.parse_args(["--exploration-zeta", "1"]))
-    with pytest.raises(SystemExit):
-        parser.parse_args(["--exploration-zeta", "often"])
+    assert options_from_args(parser.parse_args([])) == resolve_options()
+    off = options_from_args(parser.parse_args(["--exploration-zeta", "none"]))
+    assert off == {**resolve_options(), "exploration_zeta": None}
+    zeta = options_from_args(parser.parse_args(["--exploration-zeta", "1.5"]))
+    assert zeta["exploration_zeta"] == 1.5
+    for bad in ("1", "often"):  # (checked by the flag's type: argparse's usage error)
+        with pytest.raises(SystemExit):
+            parser.parse_args(["--exploration-zeta", bad])
+    assert "argument --exploration-zeta: exploration_zeta must be" in capsys.readouterr().err
     out = tmp_path / "run"
     assert main(["train", "--setting", "1", "--ped-noise", "0", "--seed", "0", "--episodes", "2",
-                 "--eval-episodes", "0", "--no-progress", "--no-tensorboard",
+                 "--eval-episodes", "0", "--no-progress", "--no-tensorboard", "--select", "final",
                  "--exploration-zeta", "none", "--out", str(out)]) == 0  # fmt: skip
     config = json.loads((out / "config.json").read_text())
     assert config["hyperparameters"]["exploration_zeta"] is None

@@ -1,17 +1,17 @@
 """A training's further environment keys (``env_options``, ``--env KEY=VALUE``): checked up
-front, the same in training, validation and final evaluation, in both trainers, recorded in
-config.json, kept by checkpoints, and read back by the commands that replay a run."""
+front, the same in training, validation and final evaluation, in the fleet and the reference
+loop, recorded in config.json, kept by checkpoints, and read back by the commands that replay a
+run."""
 
 from __future__ import annotations
 
-import argparse
 import json
 import pickle
 
 import pytest
 from fleet_helpers import TINY, assert_logs_match, checkpoint_after, read_log, setting2_fleet
+from reference_loop import train as reference_train
 
-from highway_crosswalk.cli.common import env_option
 from highway_crosswalk.cli.main import main
 from highway_crosswalk.common.rundir import read_run
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
@@ -21,7 +21,8 @@ from highway_crosswalk.experiments.specs import make_specs
 from highway_crosswalk.training import common
 from highway_crosswalk.training.common import check_env_options, make_training_env
 from highway_crosswalk.training.fleet import CheckpointMismatch, FleetRun, FleetTrainer, train_fleet
-from highway_crosswalk.training.sb3 import train
+from highway_crosswalk.training.options import env_option
+from highway_crosswalk.training.single import train
 
 NEVER = {"pedestrian_stops": "never"}
 
@@ -40,7 +41,8 @@ def test_env_options_are_checked_up_front(tmp_path) -> None:
     with pytest.raises(ValueError, match="pedestrian_stops"):
         FleetTrainer([FleetRun("2", 0.0, out=tmp_path / "a")], env_options={"pedestrian_stops": 1})
     with pytest.raises(ValueError, match="must not set"):
-        train("2", 0.0, out=tmp_path / "b", tensorboard=False, env_options={"av_noise": 0.1})
+        train("2", 0.0, out=tmp_path / "b", tensorboard=False, select="final",
+              env_options={"av_noise": 0.1})  # fmt: skip
     assert not (tmp_path / "b").exists()  # refused before the run directory is made
 
 
@@ -55,7 +57,7 @@ def test_cli_env_option_reads_json_or_a_string() -> None:
     assert env_option("street_widths=[6.0]") == ("street_widths", [6.0])
     assert env_option("timeout=20") == ("timeout", 20)
     for bad in ("pedestrian_stops", "=never"):
-        with pytest.raises(argparse.ArgumentTypeError, match="KEY=VALUE"):
+        with pytest.raises(ValueError, match="KEY=VALUE"):
             env_option(bad)
 
 
@@ -72,7 +74,9 @@ def _capture_evaluations(monkeypatch) -> list[dict]:
     return seen
 
 
-def test_both_trainers_train_validate_and_evaluate_with_them(tmp_path, monkeypatch) -> None:
+def test_the_fleet_and_the_reference_loop_train_validate_and_evaluate_with_them(
+    tmp_path, monkeypatch
+) -> None:
     seen = _capture_evaluations(monkeypatch)
     options = {
         "episodes": 8,
@@ -83,14 +87,14 @@ def test_both_trainers_train_validate_and_evaluate_with_them(tmp_path, monkeypat
         "env_options": NEVER,
     }
     train_fleet([FleetRun("2", 0.1, seed=2, out=tmp_path / "fleet")], **options, **TINY)
-    train("2", 0.1, seed=2, out=tmp_path / "sb3", tensorboard=False, **options, **TINY)
-    assert seen == [NEVER] * 6  # two validations and the final evaluation, per trainer
+    reference_train("2", 0.1, seed=2, out=tmp_path / "reference", **options, **TINY)
+    assert seen == [NEVER] * 6  # two validations and the final evaluation, per loop
     for agent in ("av", "pedestrian"):
         assert_logs_match(
             read_log(tmp_path / "fleet" / f"{agent}_log.csv"),
-            read_log(tmp_path / "sb3" / f"{agent}_log.csv"),
+            read_log(tmp_path / "reference" / f"{agent}_log.csv"),
         )
-    for run in ("fleet", "sb3"):
+    for run in ("fleet", "reference"):
         config = json.loads((tmp_path / run / "config.json").read_text())
         assert config["env_options"] == NEVER
         assert config["env_config"]["pedestrian_stops"] == "never"
@@ -112,17 +116,15 @@ def test_a_checkpoint_resumes_only_with_its_env_options(tmp_path) -> None:
     assert all(r.finished for r in setting2_fleet(tmp_path, resume=True, env_options=NEVER).train())
 
 
-def test_an_sb3_run_written_before_pedestrian_stops_still_resumes(tmp_path) -> None:
-    options = {"episodes": 4, "eval_episodes": 0, "progress": False, "tensorboard": False}
+def test_a_train_run_resumes_only_with_its_env_options(tmp_path) -> None:
+    options = {"episodes": 4, "eval_episodes": 0, "progress": False, "tensorboard": False,
+               "select": "final", **TINY}  # fmt: skip
     out = tmp_path / "run"
-    train("1", 0.0, out=out, checkpoint_every=2, callback=lambda done, _: done < 2, **options)
-    config_path = out / "config.json"
-    config = json.loads(config_path.read_text())
-    del config["env_options"], config["env_config"]["pedestrian_stops"]  # as written before
-    config_path.write_text(json.dumps(config))
+    stopped = train("1", 0.0, out=out, callback=lambda done, _: done < 2, **options)
+    assert not stopped.finished and (out / "checkpoint.pt").is_file()
+    with pytest.raises(ValueError, match="env_options"):
+        train("1", 0.0, out=out, resume=True, env_options=NEVER, **options)
     assert train("1", 0.0, out=out, resume=True, **options).finished
-    with pytest.raises(ValueError, match=r"\['env_config', 'env_options'\] differ"):
-        train("1", 0.0, out=out, resume=True, env_options=NEVER, **{**options, "episodes": 6})
 
 
 def test_a_pedestrian_pickled_before_pedestrian_stops_may_stop_anywhere() -> None:
@@ -154,7 +156,7 @@ def test_a_sweep_passes_them_to_its_runs_and_its_rules(tmp_path, monkeypatch, ca
     assert main([*argv, "--out", str(tmp_path / "bad"), "--env", "controlled=av"]) == 2
     assert "env_options must not set ['controlled']" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()
-    specs = make_specs(["1", "2"], [0.0], 1, train_options={"env_options": NEVER})
+    specs = make_specs(["1", "2"], [0.0], 1, options={"env_options": NEVER})
     assert all(dict(s.train_options)["env_options"] == NEVER for s in specs)
     assert len({s.run_id for s in specs}) == 2
 

@@ -13,7 +13,7 @@ from fleet_helpers import TINY, checkpoint_after, setting2_fleet
 import highway_crosswalk.training.common as training_common
 from highway_crosswalk.cli.main import main
 from highway_crosswalk.training.fleet import FleetRun, FleetTrainer
-from highway_crosswalk.training.sb3 import train
+from highway_crosswalk.training.single import train
 
 
 @pytest.fixture
@@ -54,25 +54,16 @@ def test_a_fleet_validates_and_evaluates_on_its_eval_engine(tmp_path, engines, e
 
 
 def test_train_validates_and_evaluates_on_its_eval_engine(tmp_path, engines) -> None:
-    train(
-        "1",
-        0.1,
-        episodes=4,
-        out=tmp_path / "run",
-        progress=False,
-        tensorboard=False,
-        eval_episodes=30,
-        select="best",
-        validate_every=2,
-        validation_episodes=10,
-        eval_engine="vector",
-        **TINY,
-    )
-    assert engines == ["vector"] * 3
+    options = dict(episodes=4, out=tmp_path / "run", progress=False, tensorboard=False,
+                   eval_episodes=30, select="best", validate_every=2, validation_episodes=10,
+                   **TINY)  # fmt: skip
+    stopped = train("1", 0.1, eval_engine="vector", callback=lambda done, _: done < 3, **options)
+    assert not stopped.finished
+    with pytest.raises(ValueError, match="different fleet.*eval_engine"):
+        train("1", 0.1, resume=True, **options)  # (the reference engine)
+    assert train("1", 0.1, eval_engine="vector", resume=True, **options).finished
+    assert engines == ["vector"] * 3  # two validations, the final evaluation
     assert json.loads((tmp_path / "run" / "eval.json").read_text())["engine"] == "vector"
-    with pytest.raises(ValueError, match="different configuration.*eval_engine"):
-        train("1", 0.1, episodes=6, out=tmp_path / "run", resume=True, progress=False,
-              tensorboard=False, eval_episodes=30, **TINY)  # fmt: skip
     with pytest.raises(ValueError, match="eval_engine"):
         train("1", 0.1, out=tmp_path / "other", eval_engine="fast", tensorboard=False)
 

@@ -97,7 +97,7 @@ def test_parallel_env_without_pettingzoo(monkeypatch: pytest.MonkeyPatch) -> Non
 
 
 def test_train_without_tensorboard(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
-    from highway_crosswalk.training.sb3 import train
+    from highway_crosswalk.training.single import train
 
     _block(monkeypatch, "tensorboard")
     with pytest.raises(MissingExtra, match=r"\[tensorboard\].*tensorboard=False"):
@@ -133,17 +133,6 @@ def test_sweep_ray_backend_without_ray(monkeypatch: pytest.MonkeyPatch, tmp_path
     _block(monkeypatch, "ray")
     with pytest.raises(MissingExtra, match=r"highway-crosswalk\[ray\]"):
         run_sweep([], tmp_path / "sweep", backend="ray", progress=False)
-    assert not (tmp_path / "sweep").exists()
-
-
-def test_sweep_of_sb3_runs_without_tensorboard(monkeypatch, tmp_path: Path) -> None:
-    from highway_crosswalk.experiments.specs import RunSpec
-    from highway_crosswalk.experiments.sweep import run_sweep
-
-    _block(monkeypatch, "tensorboard")
-    specs = [RunSpec("1", 0.0, episodes=1, eval_episodes=1, trainer="sb3")]
-    with pytest.raises(MissingExtra, match=r"highway-crosswalk\[tensorboard\]"):
-        run_sweep(specs, tmp_path / "sweep", progress=False)
     assert not (tmp_path / "sweep").exists()
 
 

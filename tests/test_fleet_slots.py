@@ -248,7 +248,7 @@ def test_a_bad_slots_value_is_refused_naming_slots(tmp_path, slots) -> None:
     with pytest.raises(ValueError, match=r"slots must be a positive integer"):
         FleetTrainer(runs, progress=False, slots=slots, **TINY)
     with pytest.raises(ValueError, match=r"slots must be a positive integer"):
-        run_sweep(make_specs(["1"], [0.0], 1, trainer="fleet"), tmp_path / "sweep", slots=slots)
+        run_sweep(make_specs(["1"], [0.0], 1), tmp_path / "sweep", slots=slots)
 
 
 def test_slots_for_every_run_are_a_fleet_without_slots(tmp_path) -> None:
@@ -292,9 +292,8 @@ def _fleet_specs(episodes=(2, 3, 2)):
 
     from highway_crosswalk.experiments.specs import make_specs
 
-    specs = make_specs(
-        ["1", "2"], [0.1], 2, episodes=3, eval_episodes=2, trainer="fleet", train_options=TINY
-    )
+    options = {"episodes": 3, "eval_episodes": 2, "select": "final", **TINY}
+    specs = make_specs(["1", "2"], [0.1], 2, options=options)
     # runs of other lengths, so that the first ends early and the pending one takes its place
     return [dataclasses.replace(s, episodes=e) for s, e in zip(specs, (*episodes, 3), strict=True)]
 
@@ -305,7 +304,6 @@ def test_sweep_resumes_a_fleet_with_slots_that_finished_runs_before_its_checkpoi
     """A sweep whose fleet with slots was killed after finishing a run (evaluated, but no
     record yet) and refilling: the fleet resumes with all its runs (the finished one taken
     back, not recorded apart), and every run ends as in the uninterrupted sweep."""
-    from highway_crosswalk.experiments.runs import hyperparameter_options
     from highway_crosswalk.experiments.sweep import fleet_id, run_sweep
 
     specs = _fleet_specs()
@@ -318,7 +316,7 @@ def test_sweep_resumes_a_fleet_with_slots_that_finished_runs_before_its_checkpoi
     runs = [
         FleetRun(spec.setting, spec.ped_noise, spec.av_noise, spec.seed,
                  out / "runs" / spec.run_id, spec.episodes,
-                 hyperparams=hyperparameter_options(spec))
+                 hyperparams=spec.hyperparameters)
         for spec in specs
     ]  # fmt: skip
     trainer = FleetTrainer(
@@ -356,7 +354,7 @@ def test_sweep_slots_through_the_command_line(tmp_path, capsys) -> None:
 
     argv = ["sweep", "--settings", "1", "--ped-noise", "0.1", "--seeds", "3", "--episodes", "2",
             "--eval-episodes", "2", "--out", str(tmp_path), "--workers", "1",
-            "--slots", "2"]  # fmt: skip
+            "--select", "final", "--slots", "2"]  # fmt: skip
     assert main(argv) == 0
     logs = [(d / "run.log").read_text() for d in sorted((tmp_path / "runs").iterdir())]
     assert len(logs) == 3 and all("3 runs, 2 at a time" in log for log in logs)

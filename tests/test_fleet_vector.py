@@ -120,15 +120,15 @@ def test_a_sweep_trains_its_fleets_on_the_vector_engine_when_asked(tmp_path) -> 
     from highway_crosswalk.experiments.specs import make_specs
     from highway_crosswalk.experiments.sweep import run_sweep
 
-    options = {**TINY, "env_engine": "vector"}
-    specs = make_specs(["1", "2"], [0.1], [0], episodes=3, eval_episodes=20, train_options=options)
+    options = {**TINY, "env_engine": "vector", "episodes": 3, "eval_episodes": 20}
+    specs = make_specs(["1", "2"], [0.1], [0], options={**options, "select": "final"})
     outcome = run_sweep(specs, tmp_path, workers=1, progress=False)
     assert outcome.failed == [] and len(outcome.executed) == 2
     for spec in specs:
         config = json.loads((tmp_path / "runs" / spec.run_id / "config.json").read_text())
         assert config["fleet"]["env_engine"] == "vector"
-    with pytest.raises(ValueError, match="need the fleet trainer"):
-        make_specs(["1"], [0.1], [0], trainer="sb3", train_options={"env_engine": "vector"})
+    with pytest.raises(ValueError, match="env_engine"):
+        make_specs(["1"], [0.1], [0], options={"env_engine": "fast"})
     args = build_parser().parse_args(["sweep", "--env-engine", "vector", "--out", "x"])
     assert args.env_engine == "vector"
 

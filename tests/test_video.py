@@ -254,7 +254,7 @@ def test_cli_usage_errors(capsys, argv, fragment) -> None:
 @pytest.fixture(scope="module")
 def setting2_run(tmp_path_factory):
     """A (one-episode) setting-2 training run: config.json, av.zip, pedestrian.zip."""
-    from highway_crosswalk.training.sb3 import train
+    from highway_crosswalk.training.single import train
 
     run = tmp_path_factory.mktemp("run") / "run"
     train(
@@ -267,6 +267,7 @@ def setting2_run(tmp_path_factory):
         progress=False,
         eval_episodes=0,
         tensorboard=False,
+        select="final",
     )
     return run
 
