@@ -86,6 +86,7 @@ def test_analyse_tiny_trained_run(tiny_run):
     assert json.loads((analysis / "analysis.json").read_text())["crossings"] == crossings
 
 
+@pytest.mark.slow
 def test_analyse_cli(tiny_run, tmp_path):
     out = subprocess.run(
         [

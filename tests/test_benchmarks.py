@@ -18,6 +18,7 @@ def _last_json(args: list[str]) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_fleet_speed_json_line_with_shards() -> None:
     result = _last_json(
         [
@@ -61,6 +62,7 @@ def test_fleet_arithmetic_json_line() -> None:
     assert result["learning"] == 2
 
 
+@pytest.mark.slow
 def test_fleet_arithmetic_times_an_update_of_some_members() -> None:
     result = _last_json(
         [
@@ -98,6 +100,7 @@ def test_fleet_breakdown_json_line() -> None:
     assert result["setting"] == "1" and result["learner_steps_per_second"] > 0
 
 
+@pytest.mark.slow
 def test_fleet_breakdown_of_setting_2_counts_both_learners() -> None:
     result = _last_json(
         [
@@ -121,6 +124,7 @@ def test_fleet_breakdown_of_setting_2_counts_both_learners() -> None:
     )
 
 
+@pytest.mark.slow
 def test_fleet_arithmetic_compares_the_precisions_in_one_run() -> None:
     result = _last_json(
         [str(BENCHMARKS / "fleet_arithmetic.py"), "--members", "2", "--repeats", "1",
@@ -142,6 +146,7 @@ def test_vector_env_speed_json_line_holds_the_ratio() -> None:
     assert result["ratio"] == pytest.approx(expected, rel=0.01, abs=0.1)
 
 
+@pytest.mark.slow
 def test_fleet_breakdown_times_the_vector_engine_environments() -> None:
     result = _last_json(
         [str(BENCHMARKS / "fleet_breakdown.py"), "--members", "3", "--steps", "20", "--warmup",

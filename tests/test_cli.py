@@ -166,6 +166,7 @@ def test_output_paths_the_system_refuses_are_one_line_errors(tmp_path, capsys) -
     assert code == 2 and len(err) == 1 and "File exists" in err[0] and str(taken) in err[0]
 
 
+@pytest.mark.slow
 def test_train_ctrl_c_is_one_line_and_resume_continues(tmp_path) -> None:
     """A real SIGINT to `train`: exit 130 with one line naming --resume, a checkpoint
     (RUN/checkpoint.pt), and the same command with --resume finishes the run (with other

@@ -184,6 +184,7 @@ print(json.dumps({"steps": steps, "episodes": result.episodes, "marl": marl,
 """
 
 
+@pytest.mark.slow
 def test_the_core_runs_without_any_extra(tmp_path: Path) -> None:
     env = {**os.environ, "SDL_VIDEODRIVER": os.environ.get("SDL_VIDEODRIVER", "offscreen")}
     done = subprocess.run(

@@ -53,6 +53,7 @@ def test_the_final_spec_is_the_run_with_select_final():
     assert final_spec(earlier) == final
 
 
+@pytest.mark.slow
 def test_the_final_policies_of_a_selecting_sweep_are_those_of_select_final(tmp_path, capsys):
     """A sweep that selects (validated-average) keeps, in RUN/final/, the models that the same
     sweep with the default select=final ends with: the command's evaluation of them equals that

@@ -955,6 +955,7 @@ class _Killed(BaseException):
     """The process dying at a file operation (a BaseException: nothing may catch it)."""
 
 
+@pytest.mark.slow
 def test_a_fleet_killed_at_any_file_operation_of_its_checkpoint_resumes_exactly(
     tmp_path, monkeypatch
 ) -> None:

@@ -12,11 +12,10 @@ import pytest
 import torch as th
 from fleet_helpers import TINY, assert_logs_match, read_log
 
-import highway_crosswalk.training.fleet.trainer as fleet_trainer
 from highway_crosswalk.agents import load_agent
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
 from highway_crosswalk.envs.random_streams import EpisodeStream, episode_keys
-from highway_crosswalk.training.fleet import FleetRun, FleetTrainer, train_fleet
+from highway_crosswalk.training.fleet import FleetRun, FleetTrainer, run_files, train_fleet
 
 RUNS = (("f1", ("av",)), ("f2", ("av", "pedestrian")), ("f3", ("av",)))
 
@@ -65,18 +64,19 @@ def test_vector_engine_trains_as_the_reference_engine_on_the_same_numbers(
 ) -> None:
     options = dict(episodes=8, eval_episodes=0, progress=False, **TINY)
     train_fleet(_runs(tmp_path / "vector"), env_engine="vector", **options)
-    real = fleet_trainer.make_training_env
+    real = run_files.make_training_env
 
     def streamed(*args: Any) -> CrosswalkEnv:
         return StreamedEnv(config=real(*args).config)
 
-    monkeypatch.setattr(fleet_trainer, "make_training_env", streamed)
+    monkeypatch.setattr(run_files, "make_training_env", streamed)
     train_fleet(_runs(tmp_path / "reference"), **options)
     _assert_same_runs(tmp_path / "vector", tmp_path / "reference")
     rows = read_log(tmp_path / "vector" / "f1" / "av_log.csv")
     assert len(rows) == 9  # header and 8 episodes
 
 
+@pytest.mark.slow
 def test_a_run_trains_alike_in_any_vector_fleet_and_with_slots(tmp_path) -> None:
     options = dict(episodes=6, eval_episodes=0, progress=False, env_engine="vector", **TINY)
     train_fleet(_runs(tmp_path / "all"), **options)

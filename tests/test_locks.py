@@ -36,7 +36,7 @@ def test_a_held_run_directory_refuses_train_with_one_line(
 def test_a_held_run_directory_refuses_a_fleet_and_a_sweep(tmp_path: Path) -> None:
     with exclusive(tmp_path / "a", "a test"), pytest.raises(DirectoryInUse, match="a test"):
         train_fleet([FleetRun("1", 0.0, out=tmp_path / "a")], episodes=2, progress=False)
-    specs = make_specs(["X"], [0.0], 1, eval_episodes=2)
+    specs = make_specs(["X"], [0.0], 1, {"eval_episodes": 2})
     with exclusive(tmp_path / "sweep", "a test"), pytest.raises(DirectoryInUse, match="sweep"):
         run_sweep(specs, tmp_path / "sweep", workers=1, progress=False)
     assert run_sweep(specs, tmp_path / "sweep", workers=1, progress=False).executed

@@ -102,6 +102,7 @@ def test_a_run_in_two_parts_or_a_folder_without_a_sweep_is_refused(sweeps, tmp_p
     assert "is in both" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_the_final_policies_of_parts_merge_as_the_final_policies_of_the_whole(sweeps, tmp_path):
     for part in ("a", "b"):
         assert main(["final-policies", "--sweep", str(sweeps[part]), "--workers", "1"]) == 0

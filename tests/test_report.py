@@ -100,7 +100,7 @@ TINY = {
 
 def test_report_of_a_trained_sweep_gives_its_fleets_time(tmp_path):
     sweep = tmp_path / "s1"
-    options = {"episodes": 2, "eval_episodes": 4, **TINY}
+    options = {"episodes": 2, "eval_episodes": 4, "select": "final", **TINY}
     run_sweep(make_specs(["1"], [0.0], 2, options), sweep, workers=1, progress=False)
     with open(sweep / "results.csv", newline="") as file:
         assert all(float(row["train_seconds"]) > 0 for row in csv.DictReader(file))
@@ -206,7 +206,8 @@ def test_the_reported_command_reruns_the_same_runs(seeds, options, env_options, 
 def test_before_and_after_puts_each_level_beside_the_earlier_median(tmp_path):
     def sweep(name, episodes):
         out = tmp_path / name
-        specs = make_specs(["1"], [0.0, 0.2], 2, {"episodes": episodes, "eval_episodes": 16})
+        options = {"episodes": episodes, "eval_episodes": 16, "select": "final"}
+        specs = make_specs(["1"], [0.0, 0.2], 2, options)
         run_sweep(specs, out, workers=1, progress=False)
         return out
 

@@ -200,6 +200,7 @@ def test_ray_backend(tmp_path):
         ray.shutdown()
 
 
+@pytest.mark.slow
 def test_sweep_and_plot_cli(tmp_path):
     import subprocess
     import sys
@@ -421,6 +422,7 @@ def _sleep_writing_pid(path: str) -> None:
     time.sleep(120)
 
 
+@pytest.mark.slow
 def test_pool_workers_exit_when_the_pool_process_is_killed(tmp_path):
     import os
     import signal
@@ -453,6 +455,7 @@ def test_pool_workers_exit_when_the_pool_process_is_killed(tmp_path):
     raise AssertionError("the pool worker outlived its parent by 15 s")
 
 
+@pytest.mark.slow
 def test_a_sigint_to_the_pool_process_alone_stops_its_running_calls(tmp_path):
     """``kill -INT PID`` of the sweep's main process (not its process group) reaches the
     running calls; an idle worker prints no traceback."""

@@ -564,9 +564,13 @@ def test_overwrite_removes_the_checkpoint_and_earlier_checkpoint_folders(tmp_pat
         (run.path / name).mkdir()
         (run.path / name / "state.json").write_text("{}")
     run.checkpoint_path.write_bytes(b"checkpoint")
+    # what a write killed before its replace leaves (atomic_path's temporary file)
+    (run.path / ".checkpoint.pt.4242.tmp").write_bytes(b"half a checkpoint")
+    (run.path / ".notes.txt.4242.tmp").write_text("not the run's")
     assert run.prepare(resume=False, overwrite=True) is False
-    names = (*folders, "checkpoint.pt", "status.json")
+    names = (*folders, "checkpoint.pt", "status.json", ".checkpoint.pt.4242.tmp")
     assert not [name for name in names if (run.path / name).exists()]
+    assert (run.path / ".notes.txt.4242.tmp").exists()  # only the run's own files go
 
 
 def test_numpy_scalars_are_taken_by_train_and_its_resume(tmp_path):

@@ -195,6 +195,7 @@ def test_pruned_trials_stop_their_runs(tmp_path: Path, monkeypatch: pytest.Monke
     assert not (pruned / "eval.json").exists()
 
 
+@pytest.mark.slow
 def test_two_worker_processes_share_the_study(tmp_path: Path) -> None:
     outcome = run_tune(tiny_config(), trials=2, batch=1, workers=2, out=tmp_path, progress=False)
     assert sorted(outcome.finished_here) == [0, 1] and outcome.trials == 2
@@ -255,6 +256,7 @@ def _completed(out: Path) -> int:
         return 0
 
 
+@pytest.mark.slow
 def test_a_killed_tune_continues_the_same_study(tmp_path: Path) -> None:
     out = tmp_path / "tune"
     longer = ["--episodes", "200", "--checkpoint-every", "0.2"]
@@ -310,6 +312,7 @@ def test_a_resumed_batch_recalls_the_validations_made_before_its_checkpoint(
     assert trial.intermediate_values == {10: pytest.approx(expected["value"])}
 
 
+@pytest.mark.slow
 def test_two_tune_processes_share_one_study(tmp_path: Path) -> None:
     out = tmp_path / "tune"
     processes = [_tune_process(out, 4) for _ in range(2)]

@@ -128,7 +128,9 @@ def replay_against_reference(
     [
         pytest.param({"pedestrian_noise": 0.3}, id="setting-1"),
         pytest.param(
-            {"controlled": "pedestrian", "av_noise": 0.2, "timeout": 8.0}, id="pedestrian"
+            {"controlled": "pedestrian", "av_noise": 0.2, "timeout": 8.0},
+            id="pedestrian",
+            marks=pytest.mark.slow,  # (the setting-1, multi-agent and exploring cases stay fast)
         ),
         pytest.param(
             {"controlled": "both", "collision_margin": 1.5, "pedestrian_noise": 0.1},
@@ -137,14 +139,17 @@ def replay_against_reference(
         pytest.param(
             {"pedestrian_stops": "sidewalk", "simulation_frequency": 30, "av_noise": 0.0},
             id="sidewalk-3-frames",
+            marks=pytest.mark.slow,  # (the setting-1, multi-agent and exploring cases stay fast),
         ),
         pytest.param(
             {"controlled": "both", "pedestrian_stops": "never", "normalize_observation": False},
             id="never-unscaled",
+            marks=pytest.mark.slow,  # (the setting-1, multi-agent and exploring cases stay fast),
         ),
         pytest.param(
             {"exploring_starts": 0.6, "exploring_positions": "uniform", "speed_limit": 30.0},
             id="exploring-uniform",
+            marks=pytest.mark.slow,  # (the setting-1, multi-agent and exploring cases stay fast),
         ),
         pytest.param(
             {"exploring_starts": 1.0, "street_widths": (6.0,), "sides": ("right",)},

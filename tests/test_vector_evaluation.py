@@ -96,6 +96,7 @@ def test_vector_results_do_not_depend_on_the_batch_size() -> None:
     assert results[0].env_steps == results[1].env_steps
 
 
+@pytest.mark.slow
 def test_the_two_engines_agree_within_their_statistical_spread() -> None:
     runs = {
         engine: evaluate("X", 0.5, episodes=3000, seed=11, progress=False, engine=engine)
