@@ -49,6 +49,7 @@ nav:
   - Architecture: architecture.md
   - Reliability: reliability.md
   - API reference: api.md
+  - Changes: changes.md
   - Research log:
       - "Agents, December 2026": research/2026-12-agents-log.md
 

@@ -332,6 +332,9 @@ class RunDir:
                     shutil.rmtree(entry)
                 elif entry.exists():
                     entry.unlink()
+                # a write killed before its os.replace leaves its temporary file (atomic_path)
+                for leftover in self.path.glob(f".{name}.*.tmp"):
+                    leftover.unlink()
             return False
         if resume:
             if not self.has_checkpoint():
