@@ -10,7 +10,12 @@ import argparse
 import json
 import sys
 
-from highway_crosswalk.cli.common import input_errors, non_negative_float, non_negative_int
+from highway_crosswalk.cli.common import (
+    input_errors,
+    non_negative_float,
+    non_negative_int,
+    positive_float,
+)
 from highway_crosswalk.training.options import add_flags, options_from_args
 from highway_crosswalk.training.single import DEFAULT_CHECKPOINT_SECONDS
 
@@ -55,7 +60,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     exclusive.add_argument("--overwrite", action="store_true", help="replace a run in OUT")
     output.add_argument(
         "--checkpoint-every",
-        type=float,
+        type=positive_float,
         default=DEFAULT_CHECKPOINT_SECONDS,
         metavar="SECONDS",
         help="seconds of training between checkpoints (default: %(default)s)",

@@ -436,7 +436,7 @@ OPTIONS: dict[str, Option] = {
 
 #: The ``--help`` sections of the groups.
 GROUPS = {
-    "run": "run: the run's noise and length",
+    "run": "preset, noise and length",
     "selection": "model selection: which of the run's models it keeps",
     "training": "training: turns, environment keys, engines, precision, snapshots",
     "hyperparameters": "hyperparameters: CrosswalkDQN arguments of every learner",
