@@ -246,7 +246,7 @@ def test_cli_rejects_bad_input(tmp_path, capsys):
     assert main(argv) == 2
     assert "--random-episodes --epsilon-decay-end:" in capsys.readouterr().err
     assert main(["train", "--setting", "1", *base[1:], "--checkpoint-every", "0"]) == 2
-    assert "checkpoint_every" in capsys.readouterr().err
+    assert "--checkpoint-every" in capsys.readouterr().err
     assert not (tmp_path / "r" / "config.json").exists()
 
 
