@@ -51,6 +51,7 @@ def test_fleet_speed_rejects_more_shards_than_members() -> None:
     assert done.returncode == 2 and "--shards" in done.stderr
 
 
+@pytest.mark.slow
 def test_fleet_arithmetic_json_line() -> None:
     result = _last_json(
         [str(BENCHMARKS / "fleet_arithmetic.py"), "--members", "2", "--repeats", "1"]
@@ -81,6 +82,7 @@ def test_fleet_arithmetic_times_an_update_of_some_members() -> None:
     )
 
 
+@pytest.mark.slow
 def test_fleet_breakdown_json_line() -> None:
     result = _last_json(
         [

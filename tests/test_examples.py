@@ -39,7 +39,17 @@ def test_every_example_is_tested() -> None:
     assert sorted(p.name for p in EXAMPLES.glob("*.py")) == sorted(c[0] for c in CASES)
 
 
-@pytest.mark.parametrize("script, args, fragment", CASES, ids=[c[0] for c in CASES])
+#: The examples whose run takes longest, run by ``make test-slow``: one that trains a fleet.
+SLOW = ("fleet_seeds.py",)
+
+
+@pytest.mark.parametrize(
+    "script, args, fragment",
+    [
+        pytest.param(*case, id=case[0], marks=[pytest.mark.slow] if case[0] in SLOW else [])
+        for case in CASES
+    ],
+)
 def test_example_runs(tmp_path, script, args, fragment) -> None:
     argv = [a.replace("{tmp}", str(tmp_path)) for a in args]
     proc = subprocess.run(

@@ -552,7 +552,7 @@ def _run_files(run_dir, agents):
     return {a: read_log(run_dir / f"{a}_log.csv") for a in agents}, weights
 
 
-@pytest.mark.parametrize("setting", ["1", "2"])
+@pytest.mark.parametrize("setting", ["1", pytest.param("2", marks=pytest.mark.slow)])
 def test_per_member_hyperparameters_learn_exactly_as_independent_runs(tmp_path, setting) -> None:
     agents = ("av",) if setting == "1" else ("av", "pedestrian")
     runs = [
@@ -890,9 +890,8 @@ def _fleet_runs(root) -> list[FleetRun]:
     ]
 
 
-@pytest.mark.parametrize(
-    "moved", [False, True]
-)  # True: the run directories moved elsewhere before resuming
+# True: the run directories moved elsewhere before resuming (slow: make test-slow)
+@pytest.mark.parametrize("moved", [False, pytest.param(True, marks=pytest.mark.slow)])
 def test_resumed_fleet_plays_on_exactly_as_the_uninterrupted_one(tmp_path, moved: bool) -> None:
     train_fleet(
         _fleet_runs(tmp_path / "whole"), episodes=6, eval_episodes=0, progress=False, **TINY

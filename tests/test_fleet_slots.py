@@ -208,6 +208,7 @@ def test_a_fleet_resumed_after_a_refill_plays_on_as_the_uninterrupted_one(tmp_pa
         _assert_same_run(tmp_path / "cut" / name, tmp_path / "whole" / name, _agents(run.setting))
 
 
+@pytest.mark.slow
 def test_mixed_settings_with_slots_train_as_without(tmp_path) -> None:
     """Setting-1 and setting-2 runs and a stack of another shape, 2 runs at a time: each stack
     has min(2, runs needing it) members, and every run trains as in the fleet without slots;
@@ -298,6 +299,7 @@ def _fleet_specs(episodes=(2, 3, 2)):
     return [dataclasses.replace(s, episodes=e) for s, e in zip(specs, (*episodes, 3), strict=True)]
 
 
+@pytest.mark.slow
 def test_sweep_resumes_a_fleet_with_slots_that_finished_runs_before_its_checkpoint(
     tmp_path,
 ) -> None:

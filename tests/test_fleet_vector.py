@@ -86,6 +86,7 @@ def test_a_run_trains_alike_in_any_vector_fleet_and_with_slots(tmp_path) -> None
     _assert_same_runs(tmp_path / "slots", tmp_path / "all")
 
 
+@pytest.mark.slow
 def test_a_vector_fleet_resumes_exactly_and_only_as_a_vector_fleet(tmp_path) -> None:
     options = dict(episodes=6, eval_episodes=0, progress=False, env_engine="vector", **TINY)
     train_fleet(_runs(tmp_path / "whole"), **options)

@@ -87,6 +87,7 @@ def test_the_fleet_drops_as_the_reference_loop_does_and_from_the_drop_on_only(tm
             assert all(a != b for a, b in zip(dropped, constant, strict=True)), agent
 
 
+@pytest.mark.slow
 def test_a_fleet_checkpointed_before_drops_existed_resumes_with_constant_rates(tmp_path):
     whole = setting2_fleet(tmp_path / "whole")
     whole.train()

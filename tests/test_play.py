@@ -303,6 +303,7 @@ def test_manual_control_drives_the_av_from_the_keys_held(make_env) -> None:
     assert info["av_action"] == AVAction.COAST
 
 
+@pytest.mark.slow
 def test_manual_control_walks_the_pedestrian_to_its_goal(make_env) -> None:
     env = make_env("crosswalk-pedestrian-v0", manual_control=True, render_mode="human",
                    av_policy=_Brake())  # fmt: skip

@@ -297,6 +297,7 @@ def test_an_interrupted_worker_stops_the_sweep_and_the_next_sweep_finishes_it(tm
     assert again.failed == [] and sorted(again.executed) == sorted(s.run_id for s in specs)
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_a_sweep_cli_with_its_runs_recorded(tmp_path):
     import signal
     import subprocess
