@@ -413,6 +413,39 @@ def test_execute_run_records_a_failing_fleet_run(tmp_path):
     assert "Traceback" in (tmp_path / spec.run_id / "run.log").read_text()
 
 
+def test_a_run_executed_alone_resumes_from_its_checkpoint(tmp_path, monkeypatch):
+    """A run of its own (as Ray executes each) keeps RUN/checkpoint.pt: after a Ctrl-C it
+    resumes and ends as the uninterrupted run does."""
+    import os
+    import signal
+
+    from fleet_helpers import read_log
+
+    from highway_crosswalk.experiments.runs import execute_run
+    from highway_crosswalk.training.fleet import FleetTrainer
+
+    spec = RunSpec("1", 0.1, episodes=4, eval_episodes=4, select="final", learning_starts=40)
+    whole = execute_run(spec, tmp_path / "whole")
+    joint_step, calls = FleetTrainer._joint_step, []
+
+    def step_then_ctrl_c(self) -> int:
+        calls.append(1)
+        if len(calls) == 30:  # inside the run's first episodes
+            os.kill(os.getpid(), signal.SIGINT)
+        return joint_step(self)
+
+    monkeypatch.setattr(FleetTrainer, "_joint_step", step_then_ctrl_c)
+    with pytest.raises(KeyboardInterrupt):
+        execute_run(spec, tmp_path / "cut")
+    assert (tmp_path / "cut" / "checkpoint.pt").is_file()
+    monkeypatch.setattr(FleetTrainer, "_joint_step", joint_step)
+    resumed = execute_run(spec, tmp_path / "cut")
+    assert resumed["status"] == whole["status"] == "ok"
+    assert resumed["metrics"]["collisions"] == whole["metrics"]["collisions"]
+    assert read_log(tmp_path / "cut" / "av_log.csv") == read_log(tmp_path / "whole" / "av_log.csv")
+    assert not (tmp_path / "cut" / "checkpoint.pt").exists()
+
+
 def _sleep_writing_pid(path: str) -> None:
     """A pool call that writes its worker's pid and sleeps."""
     import os

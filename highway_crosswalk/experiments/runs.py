@@ -91,14 +91,18 @@ def execute_run(spec: RunSpec, run_dir: str | os.PathLike[str]) -> dict[str, Any
     """Run ``spec`` in ``run_dir`` and record it there as result.json; returns that record.
 
     Setting X is evaluated with the rules; settings 1 and 2 are trained as a fleet of this
-    one run (:func:`train_fleet_job`). Everything the run
+    one run (:func:`train_fleet_job`), checkpointed to ``run_dir/checkpoint.pt`` as
+    :func:`~highway_crosswalk.training.train` does, so that a run interrupted (a Ray task
+    stopped) resumes where it was. Everything the run
     prints goes to ``run_dir/run.log``. An exception is caught and recorded (status
     ``failed``, the error and its traceback in the log), so one bad run never stops a sweep.
     """
     run = RunDir(run_dir)
     if spec.trains:
         try:
-            return train_fleet_job([spec.to_dict()], [str(run.path)], "cpu", False, 0)[0]
+            # RUN/checkpoint.pt, as train() keeps it: an interrupted run resumes from it
+            job = ([spec.to_dict()], [str(run.path)], "cpu", False, 0, str(run.checkpoint_path))
+            return train_fleet_job(*job)[0]
         except Exception as caught:  # noqa: BLE001 - recorded as the sweep records a fleet's
             with _run_log(run) as log:
                 traceback.print_exc(file=log)
