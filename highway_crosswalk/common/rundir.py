@@ -336,14 +336,19 @@ class RunDir:
                 for leftover in self.path.glob(f".{name}.*.tmp"):
                     leftover.unlink()
             return False
+        status = self.read_status()
         if resume:
+            if status and status.get("finished"):  # (its checkpoint was deleted at the end)
+                raise ValueError(
+                    f"Cannot resume {str(self.path)!r}: it already finished its "
+                    f"{status.get('episodes_done')} episodes (pass overwrite to train it again)."
+                )
             if not self.has_checkpoint():
                 raise ValueError(
                     f"Cannot resume {str(self.path)!r}: it has no checkpoint yet; "
                     "start it again with overwrite (--overwrite)."
                 )
             return True
-        status = self.read_status()
         if status and status.get("finished"):
             raise ValueError(
                 f"{str(self.path)!r} holds a finished training run; refusing to overwrite "

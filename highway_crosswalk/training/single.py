@@ -87,20 +87,12 @@ def train(
     resolved = resolve_options(options, preset)
     run = RunDir(out)
     if resume:
-        status = run.read_status() or {}
-        if status.get("finished") and not overwrite:  # (its checkpoint was deleted)
-            raise ValueError(
-                f"Cannot resume {str(run.path)!r}: it already finished its "
-                f"{status.get('episodes_done')} episodes (pass overwrite to train it again)."
-            )
         run.prepare(resume=True, overwrite=overwrite)  # (refuses a run without checkpoint)
     rest = trainer_options(resolved)
-    fleet_run = FleetRun(
-        setting.name, ped_noise, rest.pop("av_noise"), seed, out, rest.pop("episodes")
-    )
+    episodes = rest.pop("episodes")
     trainer = FleetTrainer(
-        [fleet_run],
-        episodes=fleet_run.episodes or 1,
+        [FleetRun(setting.name, ped_noise, rest.pop("av_noise"), seed, out, episodes)],
+        episodes=episodes,
         eval_episodes=rest.pop("eval_episodes"),
         device=device,
         progress=progress,

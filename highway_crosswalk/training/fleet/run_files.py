@@ -119,17 +119,17 @@ class TensorBoardLogs:
     at its step count. Opened on first use (a resumed run appends a new event file)."""
 
     def __init__(self) -> None:
-        self._loggers: dict[tuple[int, str], Any] = {}
+        self._loggers: dict[Path, Any] = {}
 
-    def write(self, index: int, state: RunState, records: Mapping[str, EpisodeRecord]) -> None:
-        """The episode's scalars of run ``index`` (``state``), one record per learner."""
+    def write(self, run_dir: Path, records: Mapping[str, EpisodeRecord]) -> None:
+        """The episode's scalars of the run in ``run_dir``, one record per learner."""
         from stable_baselines3.common.logger import configure
 
         for agent, record in records.items():
-            logger = self._loggers.get((index, agent))
+            folder = run_dir / "tensorboard" / agent
+            logger = self._loggers.get(folder)
             if logger is None:
-                folder = state.rundir.path / "tensorboard" / agent
-                logger = self._loggers[(index, agent)] = configure(str(folder), ["tensorboard"])
+                logger = self._loggers[folder] = configure(str(folder), ["tensorboard"])
             for key in ("length", "collision", "arrived", "timeout", "epsilon"):
                 logger.record(f"episode/{key}", float(getattr(record, key)))
             logger.record("episode/return", float(record.ret))

@@ -344,7 +344,7 @@ class FleetTrainer:
             )
             state.logs[agent].write(records[agent])
         if self.tensorboard:
-            self.tensorboard_logs.write(self.runs.index(state), state, records)
+            self.tensorboard_logs.write(state.rundir.path, records)
         self._after_episode(state)
         if self.on_episode is not None:
             if self.on_episode(self.runs.index(state), state.done, records) is False:
