@@ -243,7 +243,8 @@ def test_exploration_zeta_none_on_the_command_line_turns_holding_off(tmp_path, c
     import argparse
 
     from highway_crosswalk.agents import hyperparams as hp
-    from highway_crosswalk.training.options import add_flags, options_from_args, resolve_options
+    from highway_crosswalk.training.option_flags import add_flags, options_from_args
+    from highway_crosswalk.training.options import resolve_options
 
     parser = argparse.ArgumentParser()
     add_flags(parser)

@@ -14,7 +14,7 @@ from highway_crosswalk.agents.dqn import CrosswalkDQN
 from highway_crosswalk.agents.hyperparams import check_hyperparams, dropped_learning_rate
 from highway_crosswalk.common.rundir import LOG_COLUMNS
 from highway_crosswalk.training.fleet import FleetRun, train_fleet
-from highway_crosswalk.training.options import add_flags, options_from_args
+from highway_crosswalk.training.option_flags import add_flags, options_from_args
 
 LOSS = LOG_COLUMNS.index("mean_loss")
 

@@ -13,12 +13,11 @@ from fleet_helpers import TINY
 
 from highway_crosswalk.cli import build_parser, main
 from highway_crosswalk.experiments.specs import RunSpec, make_spec, make_specs
+from highway_crosswalk.training.option_flags import add_flags, options_from_args
 from highway_crosswalk.training.options import (
     OPTIONS,
     PRESETS,
-    add_flags,
     defaults,
-    options_from_args,
     resolve_options,
     run_id,
 )

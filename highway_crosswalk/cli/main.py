@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from highway_crosswalk import __version__
 from highway_crosswalk.cli import (
     analyse,
+    crossplay,
     demo,
     evaluate,
     final_policies,
@@ -37,6 +38,7 @@ from highway_crosswalk.common.extras import MissingExtra
 #: The commands' ``add`` functions, in the order ``--help`` lists them.
 COMMANDS: list[AddCommand] = [
     evaluate.add,
+    crossplay.add,
     demo.add,
     train.add,
     video.add,

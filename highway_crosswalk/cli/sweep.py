@@ -17,7 +17,7 @@ from highway_crosswalk.envs.settings import PAPER_PED_NOISES, PAPER_SEEDS, SETTI
 from highway_crosswalk.experiments.backends import BACKENDS
 from highway_crosswalk.experiments.specs import make_specs
 from highway_crosswalk.experiments.sweep import FLEET_DEVICES, default_fleet_device, run_sweep
-from highway_crosswalk.training.options import add_flags, options_from_args
+from highway_crosswalk.training.option_flags import add_flags, options_from_args
 
 
 def add(subparsers: argparse._SubParsersAction) -> None:

@@ -16,7 +16,7 @@ from highway_crosswalk.cli.common import (
     non_negative_int,
     positive_float,
 )
-from highway_crosswalk.training.options import add_flags, options_from_args
+from highway_crosswalk.training.option_flags import add_flags, options_from_args
 from highway_crosswalk.training.single import DEFAULT_CHECKPOINT_SECONDS
 
 

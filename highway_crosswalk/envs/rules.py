@@ -10,6 +10,7 @@ observation, since a walking pedestrian's observed speed (1 + n) * v_walk is nev
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -124,6 +125,112 @@ class PedestrianTTCRule(RulePolicy):
     @classmethod
     def from_config(cls, config: Mapping[str, Any]) -> PedestrianTTCRule:
         return cls(config["observation_scale"], config["normalize_observation"])
+
+
+class WalkAtOncePedestrian(RulePolicy):
+    """A pedestrian who walks from the first step, whatever the car does (and never stops).
+
+    It tests the AV's reaction to a pedestrian who steps out at the episode's start, when
+    the AV is 1 to 5 s (TTC_init) before the crossing.
+    """
+
+    def _act(self, physical: np.ndarray) -> np.ndarray:
+        return np.full(len(physical), PedestrianAction.WALK, dtype=np.int64)
+
+    def act_one(self, observation: np.ndarray) -> int:
+        return int(PedestrianAction.WALK)
+
+    @classmethod
+    def from_config(cls, config: Mapping[str, Any]) -> WalkAtOncePedestrian:
+        return cls(config["observation_scale"], config["normalize_observation"])
+
+
+class StochasticPedestrian(RulePolicy):
+    """Shared plumbing of the pedestrians who act on chance, not on the car: a uniform draw
+    per decision, from the policy's own seeded generator (``predict``) or from the caller
+    (:meth:`act_with`, e.g. a training engine's counter-based stream, so that a run does not
+    depend on the batch it is in).
+
+    The behaviour is a two-state Markov chain read off the observation (a walking
+    pedestrian's observed speed is never exactly 0): a waiting pedestrian starts with
+    probability ``1 - exp(-dt / mean_wait)`` per decision, a walking one stops with
+    probability ``1 - exp(-dt / mean_walk)`` (never, for ``mean_walk=inf``). The waits and walks
+    are thus exponential with those means [s].
+
+    :param mean_wait: mean time before a waiting pedestrian starts [s] (> 0).
+    :param mean_walk: mean time a walking pedestrian walks before it stops [s] (> 0; inf:
+        it never stops once it walks).
+    :param dt: the decision interval [s] (1 / env config ``policy_frequency``, paper: 0.1 s).
+    :param seed: seed of the generator ``predict`` draws from (None: fresh entropy).
+    """
+
+    def __init__(
+        self,
+        observation_scale: Sequence[float] = DEFAULT_OBSERVATION_SCALE,
+        normalized: bool = True,
+        mean_wait: float = 2.0,
+        mean_walk: float = math.inf,
+        dt: float = 1.0 / _DEFAULTS["policy_frequency"],
+        seed: int | None = None,
+    ) -> None:
+        super().__init__(observation_scale, normalized)
+        for name, value in (("mean_wait", mean_wait), ("mean_walk", mean_walk), ("dt", dt)):
+            if not float(value) > 0.0:
+                raise ValueError(f"{name} must be > 0 [s]; got {value!r}.")
+        self.mean_wait, self.mean_walk, self.dt = float(mean_wait), float(mean_walk), float(dt)
+        self.start_probability = -math.expm1(-self.dt / self.mean_wait)
+        self.stop_probability = -math.expm1(-self.dt / self.mean_walk)
+        self.rng = np.random.default_rng(seed)
+
+    def reseed(self, seed: int | None) -> None:
+        """Restart ``predict``'s generator from ``seed`` (a cross-play does so in every cell)."""
+        self.rng = np.random.default_rng(seed)
+
+    def _act(self, physical: np.ndarray) -> np.ndarray:
+        return self.act_with(physical, self.rng.random(len(physical)))
+
+    def act_one(self, observation: np.ndarray) -> int:
+        physical = np.asarray(observation, dtype=np.float64)[None, :] * self.scale
+        return int(self._act(physical)[0])
+
+    def act_with(self, physical: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
+        """The actions for un-scaled observations ``physical`` (n, 10), given one uniform
+        draw in [0, 1) per row."""
+        walking = physical[:, Obs.PEDESTRIAN_SPEED] != 0.0
+        walk = np.where(
+            walking, uniforms >= self.stop_probability, uniforms < self.start_probability
+        )
+        return np.where(walk, PedestrianAction.WALK, PedestrianAction.WAIT).astype(np.int64)
+
+    @classmethod
+    def from_config(cls, config: Mapping[str, Any]) -> StochasticPedestrian:
+        return cls(
+            config["observation_scale"],
+            config["normalize_observation"],
+            dt=1.0 / config["policy_frequency"],
+        )
+
+
+class RandomStartPedestrian(StochasticPedestrian):
+    """A pedestrian who starts at a random moment regardless of the car (exponential wait,
+    mean ``mean_wait``, default 2 s) and then walks to its goal without stopping."""
+
+
+class HesitantPedestrian(StochasticPedestrian):
+    """A pedestrian who hesitates: starts, stops, starts again, regardless of the car (waits
+    of mean ``mean_wait``, default 1 s, walks of mean ``mean_walk``, default 1.5 s), on the
+    sidewalk and on the street alike."""
+
+    def __init__(
+        self,
+        observation_scale: Sequence[float] = DEFAULT_OBSERVATION_SCALE,
+        normalized: bool = True,
+        mean_wait: float = 1.0,
+        mean_walk: float = 1.5,
+        dt: float = 1.0 / _DEFAULTS["policy_frequency"],
+        seed: int | None = None,
+    ) -> None:
+        super().__init__(observation_scale, normalized, mean_wait, mean_walk, dt, seed)
 
 
 class AVBestResponse(RulePolicy):

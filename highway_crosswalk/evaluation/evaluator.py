@@ -372,6 +372,7 @@ def _result(
         env_steps=outcome.env_steps,
         engine=engine,
         wall_time=outcome.wall_time,
+        walk_state=outcome.walk_state,
     )
 
 
@@ -384,6 +385,7 @@ class _Outcome:
     collided: np.ndarray
     timed_out: np.ndarray
     walk_ttc: np.ndarray  # true TTC [s] when the pedestrian first chose to walk, NaN: never
+    walk_state: np.ndarray  # true state (n, 10) at its last wait -> walk, NaN rows: never
     sides: np.ndarray  # the pedestrian's starting side
     env_steps: int = 0
     wall_time: float = 0.0
@@ -438,9 +440,18 @@ def _run_batched(
             finished = 0
             for slot, av_action, ped_action in zip(active, av_list, ped_list, strict=True):
                 env = envs[slot]
-                if ped_action == PedestrianAction.WALK and not slot_started[slot]:
-                    slot_started[slot] = True
-                    out.walk_ttc[slot_episode[slot]] = env.true_state()[Obs.TTC]
+                pedestrian = env.pedestrian
+                if (
+                    ped_action == PedestrianAction.WALK
+                    and not pedestrian.walking
+                    and not pedestrian.arrived
+                ):
+                    # a start (wait -> walk): the moment the avoidability test judges
+                    state = env.true_state()
+                    out.walk_state[slot_episode[slot]] = state
+                    if not slot_started[slot]:
+                        slot_started[slot] = True
+                        out.walk_ttc[slot_episode[slot]] = state[Obs.TTC]
                 # An arrived agent's action is ignored by the env.
                 _, _, terminated, truncated, _ = env.step((av_action, ped_action))
                 if not (terminated or truncated):
@@ -486,6 +497,7 @@ def _new_outcome(episodes: int) -> _Outcome:
         collided=np.zeros(episodes, dtype=bool),
         timed_out=np.zeros(episodes, dtype=bool),
         walk_ttc=np.full(episodes, np.nan),
+        walk_state=np.full((episodes, OBSERVATION_SIZE), np.nan),
         sides=np.empty(episodes, dtype="<U5"),
     )
 
@@ -520,9 +532,13 @@ def _run_vector(
             ped_actions, _ = ped_policy.predict(obs[1], deterministic=True)
             av_actions = check_policy_actions("av", av_policy, av_actions, n_envs)
             ped_actions = check_policy_actions("pedestrian", ped_policy, ped_actions, n_envs)
-            first_walk = recorded & ~walked & (ped_actions == PedestrianAction.WALK)
+            batch = venv.batch
+            walks = recorded & (ped_actions == PedestrianAction.WALK)
+            starts = walks & ~batch.ped_walking & ~batch.ped_arrived
+            out.walk_state[slot_episode[starts]] = batch.state[starts]
+            first_walk = walks & ~walked
             walked |= first_walk
-            out.walk_ttc[slot_episode[first_walk]] = venv.batch.state[first_walk, Obs.TTC]
+            out.walk_ttc[slot_episode[first_walk]] = batch.state[first_walk, Obs.TTC]
             out.env_steps += int(recorded.sum())
             obs, _, terminated, truncated, info = venv.step((av_actions, ped_actions))
             ended = terminated | truncated

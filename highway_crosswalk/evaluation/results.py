@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from highway_crosswalk.evaluation.avoidability import avoidable
+
 
 @dataclass(frozen=True)
 class EvaluationResult:
@@ -60,6 +62,44 @@ class EvaluationResult:
     """What stepped the episodes (:data:`ENGINES`): their random numbers depend on it."""
     wall_time: float = field(default=0.0, compare=False)
     """Seconds the run took (not part of equality: it varies between identical runs)."""
+    walk_state: np.ndarray | None = field(default=None, repr=False, compare=False)
+    """Per-episode true state (n, 10) at the pedestrian's last wait -> walk, NaN rows where it
+    never walked: what :mod:`~highway_crosswalk.evaluation.avoidability` judges."""
+
+    @property
+    def collision_avoidable(self) -> np.ndarray:
+        """Per-episode flags: a collision the AV could have avoided (the avoidability test of
+        :func:`~highway_crosswalk.evaluation.avoidability.avoidable` at the pedestrian's last
+        start). Every collision counts as avoidable when ``walk_state`` is unknown."""
+        if self.walk_state is None:
+            return self.collided.copy()
+        return self.collided & avoidable(self.walk_state, self.collision_margin)
+
+    @property
+    def avoidable_collisions(self) -> int:
+        """Collisions the AV could have avoided (see :attr:`collision_avoidable`)."""
+        return int(self.collision_avoidable.sum())
+
+    @property
+    def unavoidable_collisions(self) -> int:
+        """Collisions the pedestrian's step-out made unavoidable."""
+        return self.collisions - self.avoidable_collisions
+
+    @property
+    def av_timeouts(self) -> int:
+        """Episodes in which the AV neither collided nor reached its goal: its own timeouts
+        (an episode where only the pedestrian is still on its way is not one)."""
+        return int((~self.collided & np.isnan(self.av_durations)).sum())
+
+    @property
+    def avoidable_collision_rate(self) -> float:
+        """avoidable_collisions / episodes."""
+        return self.avoidable_collisions / self.episodes
+
+    @property
+    def av_timeout_rate(self) -> float:
+        """av_timeouts / episodes."""
+        return self.av_timeouts / self.episodes
 
     @property
     def collision_rate(self) -> float:
@@ -113,6 +153,9 @@ class EvaluationResult:
             "env_steps": self.env_steps,
             "engine": self.engine,
             "wall_time": self.wall_time,
+            "avoidable_collisions": self.avoidable_collisions,
+            "unavoidable_collisions": self.unavoidable_collisions,
+            "av_timeouts": self.av_timeouts,
         }
 
 

@@ -59,6 +59,7 @@ class RunSpec:
     turns: int | None = _default("turns")
     env_options: dict[str, Any] = _default("env_options")
     env_engine: str = _default("env_engine")
+    opponents: str | None = _default("opponents")
     eval_engine: str = _default("eval_engine")
     precision: str = _default("precision")
     snapshot_every: int | None = _default("snapshot_every")

@@ -162,6 +162,7 @@ def fingerprint(trainer: FleetTrainer) -> dict[str, Any]:
             "env_options": trainer.env_options,
             "eval_engine": trainer.eval_engine,
             "env_engine": trainer.env_engine,
+            "opponents": trainer.opponents,
         }
     )
 
@@ -183,6 +184,7 @@ def _by_name(fingerprint: Mapping[str, Any]) -> dict[str, Any]:
         "env_options": {},
         "eval_engine": "reference",
         "env_engine": "reference",
+        "opponents": None,
         **fingerprint,
     }
     runs = fingerprint.get("runs")

@@ -26,6 +26,7 @@ from highway_crosswalk.envs.actions import AGENT_INDEX
 from highway_crosswalk.envs.batch_dynamics import AV_ROW, PEDESTRIAN_ROW, CrosswalkBatch
 from highway_crosswalk.envs.random_streams import episode_keys
 from highway_crosswalk.envs.rules import make_rule
+from highway_crosswalk.training.fleet.opponents import OpponentPool
 from highway_crosswalk.training.fleet.runs import RunState
 from highway_crosswalk.training.options import ENGINES
 
@@ -95,11 +96,13 @@ class VectorEngine:
         batch of its setting (``RunState.engine_group``), with its own noise levels. A
         run's ``env`` stays the reference env of its configuration (its spaces and
         config.json) and is not stepped.
+    :param opponents: a training population whose members the setting-1 runs' pedestrians
+        are drawn from, one per episode (:class:`OpponentPool`); None: the TTC rule.
     """
 
     name = "vector"
 
-    def __init__(self, runs: list[RunState]) -> None:
+    def __init__(self, runs: list[RunState], opponents: str | None = None) -> None:
         self.batches: dict[str, CrosswalkBatch] = {}
         self._rules: dict[str, Any] = {}
         self._timeout_steps: dict[str, int] = {}
@@ -113,7 +116,9 @@ class VectorEngine:
                 state.engine_group, state.engine_slot = name, slot
                 batch.set_noise(slot, float(state.run.av_noise), float(state.run.ped_noise))
             self.batches[name] = batch
-            if config["controlled"] == "av":  # setting 1: the rule pedestrian
+            if config["controlled"] == "av" and opponents is not None:
+                self._rules[name] = OpponentPool(opponents, config)
+            elif config["controlled"] == "av":  # setting 1: the rule pedestrian
                 self._rules[name] = make_rule("pedestrian", config["pedestrian_policy"], config)
             self._timeout_steps[name] = int(round(config["timeout"] * config["policy_frequency"]))
 
@@ -154,6 +159,11 @@ class VectorEngine:
             if rule is None:  # setting 2: (AV, pedestrian) pairs
                 av_actions[slots] = [joint[i][0] for i in positions]
                 ped_actions[slots] = [joint[i][1] for i in positions]
+            elif isinstance(rule, OpponentPool):
+                av_actions[slots] = [joint[i] for i in positions]
+                ped_actions[slots] = rule.actions(
+                    batch.obs[PEDESTRIAN_ROW, slots], batch.keys[slots], batch.steps[slots]
+                )
             else:
                 av_actions[slots] = [joint[i] for i in positions]
                 ped_actions[slots] = rule.predict(batch.obs[PEDESTRIAN_ROW, slots])[0]
@@ -200,9 +210,24 @@ def joint_actions(live: list[RunState], actions: dict[tuple[int, str], int]) -> 
     return joint
 
 
-def make_engine(name: str, runs: list[RunState]) -> ReferenceEngine | VectorEngine:
-    """The engine called ``name`` (:data:`ENV_ENGINES`) for the fleet's ``runs``."""
-    return VectorEngine(runs) if name == "vector" else ReferenceEngine()
+def make_engine(
+    name: str, runs: list[RunState], opponents: str | None = None
+) -> ReferenceEngine | VectorEngine:
+    """The engine called ``name`` (:data:`ENV_ENGINES`) for the fleet's ``runs`` (with the
+    setting-1 pedestrians drawn from the population ``opponents``: the vector engine only)."""
+    if opponents is not None and any(state.setting.name != "1" for state in runs):
+        raise ValueError(
+            f"opponents={opponents!r} is for setting-1 runs (the AV learns, its pedestrian is "
+            "drawn per episode); this fleet has runs of another setting."
+        )
+    if name == "vector":
+        return VectorEngine(runs, opponents)
+    if opponents is not None:
+        raise ValueError(
+            f"opponents={opponents!r} needs env_engine='vector' (--env-engine vector): the "
+            "reference engine's env steps its own rule pedestrian."
+        )
+    return ReferenceEngine()
 
 
 __all__ = [

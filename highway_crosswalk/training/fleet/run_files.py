@@ -73,6 +73,7 @@ def run_options(trainer: FleetTrainer) -> dict[str, Any]:
         "turns": trainer.turns,
         "env_options": json_safe(trainer.env_options),
         "env_engine": trainer.env_engine,
+        "opponents": trainer.opponents,
         "eval_engine": trainer.eval_engine,
         "precision": trainer.asked_precision,
         "snapshot_every": trainer.snapshot_every,

@@ -156,6 +156,9 @@ class FleetTrainer:
         highway-env env per run, as ``train``) or 'vector' (each setting's runs as one
         batch, episode e of a run drawing the counter-based numbers of its env seed and e;
         :mod:`~highway_crosswalk.training.fleet.engines`).
+    :param opponents: setting-1 runs meet a pedestrian drawn per episode from this training
+        population (``"train-v1"``; needs ``env_engine="vector"``,
+        :mod:`~highway_crosswalk.training.fleet.opponents`). Default None: the TTC rule.
     :param tensorboard: write each run's TensorBoard event files to ``RUN/tensorboard/<agent>/``
         (per episode: return, length, collision, arrival, timeout, epsilon and the mean loss;
         default False; needs the ``tensorboard`` extra).
@@ -211,6 +214,7 @@ class FleetTrainer:
         env_options: Mapping[str, Any] | None = None,
         eval_engine: str = OPTIONS["eval_engine"].default,
         env_engine: str = OPTIONS["env_engine"].default,
+        opponents: str | None = OPTIONS["opponents"].default,
         tensorboard: bool = False,
         on_episode: Callable[[int, int, dict[str, EpisodeRecord]], bool | None] | None = None,
         **hyperparams: Any,
@@ -220,6 +224,7 @@ class FleetTrainer:
         self.env_options = check_env_options(env_options)
         self.eval_engine = check_choice("eval_engine", eval_engine, ENGINES)
         self.env_engine = check_choice("env_engine", env_engine, ENV_ENGINES)
+        self.opponents = OPTIONS["opponents"].check(opponents)
         if tensorboard:
             require("tensorboard", "tensorboard", "TensorBoard logs", "or pass tensorboard=False")
         self.tensorboard = bool(tensorboard)
@@ -281,7 +286,7 @@ class FleetTrainer:
         self.fleets: dict[str, Learners] = fleet_slots.build_stacks(
             self.runs, self.slots, self.device, self.precision
         )
-        self.engine = make_engine(self.env_engine, self.runs)
+        self.engine = make_engine(self.env_engine, self.runs, self.opponents)
 
     def _learner(self, state: RunState, agent: str) -> tuple[Learners, int]:
         """The stack of ``state``'s learner ``agent`` and its index there."""

@@ -1,0 +1,413 @@
+"""The cross-play scorecard: every AV of a set against every pedestrian of a population.
+
+Each cell is one :func:`~highway_crosswalk.evaluation.evaluator.evaluate` run of setting 2's
+two-policy episode (the AV's model or rule, the pedestrian's), at one alpha_ped, with eta =
+0.5 m, from the same episode seeds in every cell (common random numbers: the cells of a column
+start from the same situations). A cell reports collisions split by the avoidability test
+(:mod:`~highway_crosswalk.evaluation.avoidability`), the AV's own timeouts (it neither
+collided nor arrived) apart from the pedestrian's, and the mean times to goal.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import re
+import sys
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tqdm.auto import tqdm
+
+from highway_crosswalk.envs.settings import PAPER_AV_NOISE
+from highway_crosswalk.evaluation.evaluator import evaluate
+from highway_crosswalk.evaluation.population import (
+    DEFAULT_POPULATION,
+    resolve_avs,
+    resolve_pedestrians,
+)
+
+#: The engine a cross-play runs on by default: the vector env (10,000 episodes in seconds).
+CROSSPLAY_ENGINE = "vector"
+#: Episodes per cell by default (the issue's 10,000).
+CROSSPLAY_EPISODES = 10_000
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One AV against one pedestrian at one alpha_ped."""
+
+    av: str
+    pedestrian: str
+    ped_noise: float
+    episodes: int
+    collisions: int
+    avoidable_collisions: int
+    unavoidable_collisions: int
+    av_timeouts: int
+    """Episodes in which the AV neither collided nor reached its goal."""
+    timeouts: int
+    """Episodes truncated before both agents arrived (the pedestrian's delays included)."""
+    av_time_mean: float | None
+    """Mean AV time to goal over the episodes it arrived [s]."""
+    ped_time_mean: float | None
+
+    @property
+    def collision_rate(self) -> float:
+        return self.collisions / self.episodes
+
+    @property
+    def avoidable_rate(self) -> float:
+        return self.avoidable_collisions / self.episodes
+
+    @property
+    def unavoidable_rate(self) -> float:
+        return self.unavoidable_collisions / self.episodes
+
+    @property
+    def av_timeout_rate(self) -> float:
+        return self.av_timeouts / self.episodes
+
+    def to_dict(self) -> dict[str, Any]:
+        row = asdict(self)
+        for rate in ("collision_rate", "avoidable_rate", "unavoidable_rate", "av_timeout_rate"):
+            row[rate] = getattr(self, rate)
+        return row
+
+
+@dataclass
+class CrossplayResult:
+    """The matrix of a cross-play, with what it was run with."""
+
+    cells: list[Cell]
+    population: str
+    """The population's version (or 'custom' when pedestrians were given otherwise)."""
+    av_noise: float
+    seed: int
+    engine: str
+    collision_margin: float = 0.5
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def avs(self) -> list[str]:
+        return list(dict.fromkeys(c.av for c in self.cells))
+
+    @property
+    def pedestrians(self) -> list[str]:
+        return list(dict.fromkeys(c.pedestrian for c in self.cells))
+
+    @property
+    def ped_noises(self) -> list[float]:
+        return list(dict.fromkeys(c.ped_noise for c in self.cells))
+
+    def cell(self, av: str, pedestrian: str, ped_noise: float) -> Cell:
+        for c in self.cells:
+            if (c.av, c.pedestrian, c.ped_noise) == (av, pedestrian, ped_noise):
+                return c
+        raise KeyError((av, pedestrian, ped_noise))
+
+    def worst_cases(self) -> list[dict[str, Any]]:
+        """Per AV and alpha_ped: its worst cell by avoidable collisions and by AV timeouts."""
+        rows = []
+        for av in self.avs:
+            for noise in self.ped_noises:
+                cells = [c for c in self.cells if c.av == av and c.ped_noise == noise]
+                if not cells:
+                    continue
+                collide = max(cells, key=lambda c: c.avoidable_rate)
+                stall = max(cells, key=lambda c: c.av_timeout_rate)
+                rows.append(
+                    {
+                        "av": av,
+                        "ped_noise": noise,
+                        "worst_avoidable_rate": collide.avoidable_rate,
+                        "worst_avoidable_against": collide.pedestrian,
+                        "worst_av_timeout_rate": stall.av_timeout_rate,
+                        "worst_av_timeout_against": stall.pedestrian,
+                    }
+                )
+        return rows
+
+    def worst_case_lines(self) -> list[str]:
+        """One line per AV and alpha_ped: its worst case."""
+        return [
+            f"{w['av']} at alpha_ped {w['ped_noise']:g}: avoidable collisions at most "
+            f"{100 * w['worst_avoidable_rate']:.2f} % (vs {w['worst_avoidable_against']}), "
+            f"AV timeouts at most {100 * w['worst_av_timeout_rate']:.2f} % "
+            f"(vs {w['worst_av_timeout_against']})"
+            for w in self.worst_cases()
+        ]
+
+    def to_json_dict(self) -> dict[str, Any]:
+        return {
+            "population": self.population,
+            "av_noise": self.av_noise,
+            "seed": self.seed,
+            "engine": self.engine,
+            "collision_margin": self.collision_margin,
+            **self.meta,
+            "cells": [c.to_dict() for c in self.cells],
+            "worst_cases": self.worst_cases(),
+        }
+
+    def save(self, out: str | Path) -> dict[str, Path]:
+        """Write ``crossplay.csv``, ``crossplay.json`` and ``worst_cases.txt`` into ``out``."""
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        paths = {
+            "csv": out / "crossplay.csv",
+            "json": out / "crossplay.json",
+            "worst": out / "worst_cases.txt",
+        }
+        rows = [c.to_dict() for c in self.cells]
+        with paths["csv"].open("w", newline="", encoding="utf-8") as handle:
+            writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+        paths["json"].write_text(json.dumps(self.to_json_dict(), indent=2) + "\n", "utf-8")
+        paths["worst"].write_text("\n".join(self.worst_case_lines()) + "\n", "utf-8")
+        return paths
+
+    @classmethod
+    def load(cls, path: str | Path) -> CrossplayResult:
+        """Read a ``crossplay.json`` (or the directory that holds one)."""
+        path = Path(path)
+        if path.is_dir():
+            path = path / "crossplay.json"
+        data = json.loads(path.read_text(encoding="utf-8"))
+        fields = Cell.__dataclass_fields__
+        cells = [Cell(**{k: v for k, v in row.items() if k in fields}) for row in data["cells"]]
+        known = ("population", "av_noise", "seed", "engine", "collision_margin", "cells")
+        meta = {k: v for k, v in data.items() if k not in known and k != "worst_cases"}
+        return cls(
+            cells,
+            data["population"],
+            data["av_noise"],
+            data["seed"],
+            data["engine"],
+            data.get("collision_margin", 0.5),
+            meta,
+        )
+
+
+def _population_label(pedestrians: Sequence[Any]) -> str:
+    from highway_crosswalk.evaluation.population import POPULATIONS
+
+    names = [p for p in pedestrians if isinstance(p, str)]
+    return names[0] if len(names) == len(pedestrians) == 1 and names[0] in POPULATIONS else "custom"
+
+
+def crossplay(
+    avs: Iterable[Any],
+    pedestrians: Sequence[Any] = (DEFAULT_POPULATION,),
+    ped_noises: Sequence[float] = (0.1,),
+    episodes: int = CROSSPLAY_EPISODES,
+    seed: int = 0,
+    av_noise: float = PAPER_AV_NOISE,
+    engine: str = CROSSPLAY_ENGINE,
+    progress: bool = True,
+    env_config: Mapping[str, Any] | None = None,
+    own_level: bool = False,
+) -> CrossplayResult:
+    """Evaluate every AV of ``avs`` against every pedestrian of ``pedestrians`` at each
+    alpha_ped of ``ped_noises``.
+
+    :param avs: AVs as :func:`~highway_crosswalk.evaluation.population.resolve_avs` takes
+        them: ``"rules"``, pretrained run names, model files, run or sweep directories,
+        objects with ``predict``.
+    :param pedestrians: population names (default ``v1``), member names, pretrained run
+        names, model files, run or sweep directories, objects with ``predict``.
+    :param ped_noises: the alpha_ped levels (default 0.1).
+    :param episodes: episodes per cell (default 10,000).
+    :param seed: the cells' run seed (every cell starts from the same episode seeds; the
+        stochastic pedestrians are reseeded with it in every cell).
+    :param av_noise: alpha_AV (default the paper's 0.05).
+    :param engine: 'vector' (default) or 'reference' (:func:`evaluate`'s ``engine``).
+    :param progress: a progress bar over the cells on stderr (default True).
+    :param env_config: further environment configuration, as :func:`evaluate` takes it.
+    :param own_level: evaluate an AV whose name carries its training level
+        (``setting-1_ped-0.3``, ``..._ped-0.30_...``: :func:`trained_level`) at that level only,
+        where it is one of ``ped_noises`` (default False: every AV at every level).
+    """
+    av_list = resolve_avs(avs, env_config and {**_defaults(), **env_config})
+    ped_list = resolve_pedestrians(pedestrians, env_config and {**_defaults(), **env_config})
+    noises = [float(n) for n in ped_noises]
+
+    def levels(av_name: str) -> list[float]:
+        level = trained_level(av_name) if own_level else None
+        return [level] if level is not None and level in noises else noises
+
+    jobs = [
+        (av_name, av, ped_name, ped, noise)
+        for noise in noises
+        for av_name, av in av_list
+        if noise in levels(av_name)
+        for ped_name, ped in ped_list
+    ]
+    cells = []
+    margin = 0.5
+    for av_name, av, ped_name, ped, noise in tqdm(
+        jobs, disable=not progress, file=sys.stderr, desc="cross-play", unit="cell"
+    ):
+        if hasattr(ped, "reseed"):
+            ped.reseed(seed)
+        result = evaluate(
+            "2",
+            noise,
+            av_noise=av_noise,
+            episodes=episodes,
+            seed=seed,
+            av_model=av,
+            ped_model=ped,
+            progress=False,
+            env_config=env_config,
+            engine=engine,
+        )
+        margin = result.collision_margin
+        cells.append(
+            Cell(
+                av=av_name,
+                pedestrian=ped_name,
+                ped_noise=noise,
+                episodes=result.episodes,
+                collisions=result.collisions,
+                avoidable_collisions=result.avoidable_collisions,
+                unavoidable_collisions=result.unavoidable_collisions,
+                av_timeouts=result.av_timeouts,
+                timeouts=result.timeouts,
+                av_time_mean=result.av_duration_mean,
+                ped_time_mean=result.ped_duration_mean,
+            )
+        )
+    return CrossplayResult(
+        cells, _population_label(pedestrians), float(av_noise), seed, engine, margin
+    )
+
+
+def trained_level(name: str) -> float | None:
+    """The alpha_ped an AV's name says it was trained at (``setting-1_ped-0.3`` or a sweep's
+    ``setting-1_ped-0.30_av-0.05_seed-0``: 0.3), or None."""
+    match = re.search(r"_ped-([0-9]+(?:\.[0-9]+)?)", name)
+    return float(match.group(1)) if match else None
+
+
+def _defaults() -> dict[str, Any]:
+    from highway_crosswalk.envs.config import default_config
+
+    return default_config()
+
+
+def percent(rate: float) -> str:
+    """A rate as the scorecard prints it: two decimals of a percent, '0' for none."""
+    return "0" if rate == 0 else f"{100 * rate:.2f}"
+
+
+def markdown_table(result: CrossplayResult, ped_noise: float) -> str:
+    """The matrix at ``ped_noise`` as a Markdown table: avoidable collisions % / AV timeouts %
+    (unavoidable collisions % in brackets where there are any)."""
+    peds = result.pedestrians
+    lines = [
+        "| AV \\ pedestrian | " + " | ".join(peds) + " |",
+        "| --- |" + " --- |" * len(peds),
+    ]
+    for av in result.avs:
+        entries = []
+        for ped in peds:
+            try:
+                c = result.cell(av, ped, ped_noise)
+            except KeyError:
+                entries.append("")
+                continue
+            text = f"{percent(c.avoidable_rate)} / {percent(c.av_timeout_rate)}"
+            if c.unavoidable_collisions:
+                text += f" ({percent(c.unavoidable_rate)})"
+            entries.append(text)
+        if any(entries):
+            lines.append(f"| {av} | " + " | ".join(entries) + " |")
+    return "\n".join(lines)
+
+
+def plot_heatmap(result: CrossplayResult, path: str | Path, metric: str = "avoidable_rate") -> Path:
+    """The matrix as a heatmap, one panel per alpha_ped: ``metric`` in percent, each cell
+    annotated with two decimals (readable below 1 %), colours on a symlog scale so that 0.05 %
+    and 20 % both show. Written as PNG (and SVG beside it)."""
+    from highway_crosswalk.common.extras import missing
+
+    try:
+        import matplotlib
+    except ModuleNotFoundError as error:
+        raise missing("plots", "figures") from error
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from matplotlib.colors import SymLogNorm
+
+    avs, peds, noises = result.avs, result.pedestrians, result.ped_noises
+    fig, axes = plt.subplots(
+        1,
+        len(noises),
+        figsize=(1.0 + 0.95 * len(peds) * len(noises), 1.2 + 0.42 * len(avs)),
+        squeeze=False,
+        constrained_layout=True,
+    )
+    norm = SymLogNorm(linthresh=0.05, vmin=0.0, vmax=30.0, base=10)
+    image = None
+    for ax, noise in zip(axes[0], noises, strict=True):
+        values = np.full((len(avs), len(peds)), np.nan)
+        for i, av in enumerate(avs):
+            for j, ped in enumerate(peds):
+                try:
+                    values[i, j] = 100 * getattr(result.cell(av, ped, noise), metric)
+                except KeyError:
+                    pass
+        image = ax.imshow(values, cmap="Reds", norm=norm, aspect="auto")
+        for i in range(len(avs)):
+            for j in range(len(peds)):
+                if not math.isnan(values[i, j]):
+                    v = values[i, j]
+                    ax.text(
+                        j,
+                        i,
+                        "0" if v == 0 else f"{v:.2f}",
+                        ha="center",
+                        va="center",
+                        fontsize=7,
+                        color="white" if v > 5 else "black",
+                    )
+        ax.set_xticks(range(len(peds)), peds, rotation=40, ha="right", fontsize=8)
+        ax.set_yticks(range(len(avs)), avs, fontsize=8)
+        ax.set_title(f"alpha_ped = {noise:g}", fontsize=9)
+    assert image is not None
+    label = {
+        "avoidable_rate": "avoidable collisions [%]",
+        "av_timeout_rate": "AV timeouts [%]",
+        "collision_rate": "collisions [%]",
+    }.get(metric, metric)
+    fig.colorbar(image, ax=axes[0].tolist(), label=label, shrink=0.9)
+    fig.suptitle(
+        f"Cross-play ({result.population}, {result.cells[0].episodes:,} episodes per cell, "
+        f"alpha_AV {result.av_noise:g}, eta {result.collision_margin:g} m): {label}",
+        fontsize=9,
+    )
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130)
+    fig.savefig(path.with_suffix(".svg"))
+    plt.close(fig)
+    return path
+
+
+__all__ = [
+    "CROSSPLAY_ENGINE",
+    "CROSSPLAY_EPISODES",
+    "Cell",
+    "CrossplayResult",
+    "crossplay",
+    "markdown_table",
+    "percent",
+    "plot_heatmap",
+    "trained_level",
+]
