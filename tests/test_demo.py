@@ -64,7 +64,8 @@ def test_pretrained_evaluate_cli(capsys):
 
 def test_demo_writes_table_figure_and_video(tmp_path, capsys):
     out = tmp_path / "demo"
-    assert main(["demo", "--episodes", "20", "--video-episodes", "1", "--out", str(out)]) == 0
+    args = ["--episodes", "20", "--video-episodes", "1", "--crossplay-episodes", "10"]
+    assert main(["demo", *args, "--out", str(out)]) == 0
     stdout = capsys.readouterr().out
     assert "rules (setting X)" in stdout and "setting 2" in stdout
     rows = json.loads((out / "comparison.json").read_text())
@@ -76,3 +77,6 @@ def test_demo_writes_table_figure_and_video(tmp_path, capsys):
     assert len(frames) > 10 and frames[0].std() > 1
     for name in ("comparison.png", "episode.mp4", "comparison.json"):
         assert str(out / name) in stdout
+    assert "cross-play worst cases" in stdout
+    assert "setting-1_ped-0.3 at alpha_ped 0.3: avoidable collisions at most" in stdout
+    assert (out / "crossplay" / "crossplay.csv").is_file()

@@ -81,3 +81,26 @@ def test_opponents_need_the_vector_engine_and_setting_1(tmp_path) -> None:
         train_fleet([FleetRun("2", 0.1, out=tmp_path / "b")], **OPTIONS)
     with pytest.raises(ValueError, match="Unknown opponents 'v1'"):
         train_fleet(_runs(tmp_path / "c"), **{**OPTIONS, "opponents": "v1"})
+
+
+def test_a_noise_mix_draws_each_episodes_level_and_needs_the_vector_engine(tmp_path) -> None:
+    from highway_crosswalk.training.fleet import FleetTrainer
+
+    mix = {k: v for k, v in OPTIONS.items() if k != "opponents"} | {"ped_noise_mix": [0.0, 0.5]}
+    trainer = FleetTrainer(_runs(tmp_path / "mix"), **mix)
+    trainer.open_runs()
+    levels = set()
+    for _ in range(400):
+        trainer.step()
+        batch = trainer.engine.batches["1"]
+        levels.update(batch.alphas[1].tolist())
+        if sum(s.done for s in trainer.runs) >= 10:
+            break
+    trainer._close_logs()
+    assert levels == {0.0, 0.5}  # each episode one of the mix, never the runs' own 0.1
+    config = json.loads((tmp_path / "mix" / "r0" / "config.json").read_text())
+    assert config["ped_noise_mix"] == [0.0, 0.5] and config["ped_noise"] == 0.1
+    with pytest.raises(ValueError, match="ped_noise_mix.*needs env_engine='vector'"):
+        FleetTrainer(_runs(tmp_path / "ref"), **{**mix, "env_engine": "reference"})
+    with pytest.raises(ValueError, match="ped_noise_mix must be a non-empty list"):
+        FleetTrainer(_runs(tmp_path / "bad"), **{**mix, "ped_noise_mix": []})

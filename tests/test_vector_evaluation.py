@@ -31,13 +31,15 @@ def _replay(config: dict, policies: tuple, seed: int, episode: int) -> dict:
     env._np_random = EpisodeStream(key)
     env.reset()
     av_policy, ped_policy = policies
-    walk_ttc, done = np.nan, False
+    walk_ttc, walk_state, done = np.nan, np.full(10, np.nan), False
     while not done:
         av_obs, ped_obs = env.observe_agent("av"), env.observe_agent("pedestrian")
         av_action = int(av_policy.predict(av_obs[None], deterministic=True)[0][0])
         ped_action = int(ped_policy.predict(ped_obs[None], deterministic=True)[0][0])
         if ped_action == 1 and np.isnan(walk_ttc):
             walk_ttc = env.true_state()[0]
+        if ped_action == 1 and not env.pedestrian.walking and not env.pedestrian.arrived:
+            walk_state = env.true_state()  # the last start is what avoidability judges
         _, _, terminated, truncated, _ = env.step((av_action, ped_action))
         done = terminated or truncated
     return {
@@ -46,6 +48,7 @@ def _replay(config: dict, policies: tuple, seed: int, episode: int) -> dict:
         "av": np.nan if env.av_time_to_goal is None else env.av_time_to_goal,
         "ped": np.nan if env.pedestrian_time_to_goal is None else env.pedestrian_time_to_goal,
         "walk_ttc": walk_ttc,
+        "walk_state": walk_state,
         "side": env.side,
     }
 
@@ -78,6 +81,7 @@ def test_each_vector_episode_is_the_reference_env_replaying_it(setting: str) -> 
         np.testing.assert_array_equal(replay["av"], result.av_durations[episode])
         np.testing.assert_array_equal(replay["ped"], result.ped_durations[episode])
         np.testing.assert_array_equal(replay["walk_ttc"], result.walk_ttc[episode])
+        np.testing.assert_allclose(replay["walk_state"], result.walk_state[episode], atol=1e-12)
         assert replay["side"] == result.sides[episode]
 
 

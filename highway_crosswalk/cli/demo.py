@@ -41,6 +41,13 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         help="episodes in the video (default: %(default)s)",
     )
     parser.add_argument(
+        "--crossplay-episodes",
+        type=non_negative_int,
+        default=500,
+        help="episodes per cell of the shipped AVs' cross-play worst cases (0: none; "
+        "default: %(default)s)",
+    )
+    parser.add_argument(
         "--out",
         default="demo-output",
         help="output folder, created if needed (default: %(default)s)",
@@ -53,7 +60,11 @@ def run(args: argparse.Namespace) -> int:
     from highway_crosswalk.experiments.demo import run_demo
 
     outcome = run_demo(
-        args.out, episodes=args.episodes, seed=args.seed, video_episodes=args.video_episodes
+        args.out,
+        episodes=args.episodes,
+        seed=args.seed,
+        video_episodes=args.video_episodes,
+        crossplay_episodes=args.crossplay_episodes,
     )
     print(
         f"alpha_AV = {PAPER_AV_NOISE:g}, eta = {EVAL_COLLISION_MARGIN:g} m, "
@@ -66,4 +77,11 @@ def run(args: argparse.Namespace) -> int:
     print(f"figure: {outcome['figure']}")
     if outcome["video"] is not None:
         print(f"video:  {outcome['video']}")
+    if outcome["crossplay"]:
+        print(
+            f"cross-play worst cases ({args.crossplay_episodes} episodes per cell, population "
+            "v1, each AV at its own alpha_ped; 10,000 per cell in results/crossplay/):"
+        )
+        print("\n".join("  " + line for line in outcome["crossplay"]))
+        print(f"cross-play: {args.out}/crossplay/")
     return 0

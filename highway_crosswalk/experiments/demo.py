@@ -5,6 +5,11 @@ against the rule pedestrian and the pretrained setting-2 AV and pedestrian, prin
 table, and writes into the output folder: ``comparison.json``, ``comparison.png`` (collision
 and timeout rates with their 95 % Wilson intervals, and the times to goal) and ``episode.mp4``
 (episodes of the setting-2 agents at alpha_ped 0.3, every step, with the heads-up display).
+It then plays every shipped AV (the rules, the paper's pretrained AVs and the robust ones), each
+at the alpha_ped it was trained at, against the cross-play population ``v1`` and writes the
+matrix to ``crossplay/`` with one worst-case line per AV
+(:mod:`~highway_crosswalk.evaluation.crossplay`; the committed scorecard under
+``results/crossplay/`` has 10,000 episodes per cell).
 """
 
 from __future__ import annotations
@@ -71,6 +76,7 @@ def run_demo(
     seed: int = 0,
     video_episodes: int = 2,
     progress: bool = True,
+    crossplay_episodes: int = 500,
 ) -> dict[str, Any]:
     """Run the demo (see the module docstring); returns what it wrote and measured.
 
@@ -79,6 +85,8 @@ def run_demo(
     :param seed: seed of every evaluation and of the video.
     :param video_episodes: episodes in the video (default 2).
     :param progress: progress bars on stderr.
+    :param crossplay_episodes: episodes per cell of the shipped AVs' cross-play (default 500;
+        0 skips it).
     """
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -136,8 +144,24 @@ def run_demo(
         video_path: Path | None = video.path
     else:
         video_path = None
+    worst: list[str] = []
+    if crossplay_episodes:
+        from highway_crosswalk.envs.settings import PAPER_PED_NOISES
+        from highway_crosswalk.evaluation.crossplay import crossplay
+
+        matrix = crossplay(
+            ["shipped"],
+            ped_noises=PAPER_PED_NOISES,
+            episodes=crossplay_episodes,
+            seed=seed,
+            progress=progress,
+            own_level=True,
+        )
+        matrix.save(out_dir / "crossplay")
+        worst = matrix.worst_case_lines()
     return {
         "table": table,
+        "crossplay": worst,
         "entries": entries,
         "figure": figure,
         "video": video_path,

@@ -60,6 +60,7 @@ class RunSpec:
     env_options: dict[str, Any] = _default("env_options")
     env_engine: str = _default("env_engine")
     opponents: str | None = _default("opponents")
+    ped_noise_mix: list[float] | None = _default("ped_noise_mix")
     eval_engine: str = _default("eval_engine")
     precision: str = _default("precision")
     snapshot_every: int | None = _default("snapshot_every")

@@ -113,6 +113,15 @@ class Option:
 OPPONENT_POPULATIONS = ("train-v1",)
 
 
+def _noise_levels(value: Any) -> list[float] | None:
+    """None, or a non-empty list of noise levels (each >= 0)."""
+    if value is None:
+        return None
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or not value:
+        raise ValueError(f"ped_noise_mix must be a non-empty list of levels >= 0; got {value!r}.")
+    return [check_noise("ped_noise_mix", level) for level in value]
+
+
 def _choice(name: str, allowed: Sequence[str]) -> Callable[[Any], Any]:
     return lambda value: check_choice(name, value, allowed)
 
@@ -413,6 +422,18 @@ OPTIONS: dict[str, Option] = {
             "training",
             parse=_none_or(str),
             metavar="{" + ",".join(OPPONENT_POPULATIONS) + "}",
+        ),
+        Option(
+            "ped_noise_mix",
+            None,
+            "",
+            "draw each training episode's alpha_ped from these levels (e.g. 0,0.1,0.3,0.5; "
+            "needs --env-engine vector); the run is still validated and evaluated at its own "
+            "alpha_ped (none by default: it trains at its own level)",
+            _noise_levels,
+            "training",
+            parse=_none_or(lambda text: [float(v) for v in text.split(",")]),
+            metavar="ALPHA,ALPHA,...",
         ),
         Option(
             "eval_engine",

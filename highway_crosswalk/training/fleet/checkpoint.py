@@ -163,6 +163,7 @@ def fingerprint(trainer: FleetTrainer) -> dict[str, Any]:
             "eval_engine": trainer.eval_engine,
             "env_engine": trainer.env_engine,
             "opponents": trainer.opponents,
+            "ped_noise_mix": trainer.ped_noise_mix,
         }
     )
 
@@ -185,6 +186,7 @@ def _by_name(fingerprint: Mapping[str, Any]) -> dict[str, Any]:
         "eval_engine": "reference",
         "env_engine": "reference",
         "opponents": None,
+        "ped_noise_mix": None,
         **fingerprint,
     }
     runs = fingerprint.get("runs")

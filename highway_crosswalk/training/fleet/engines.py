@@ -26,7 +26,7 @@ from highway_crosswalk.envs.actions import AGENT_INDEX
 from highway_crosswalk.envs.batch_dynamics import AV_ROW, PEDESTRIAN_ROW, CrosswalkBatch
 from highway_crosswalk.envs.random_streams import episode_keys
 from highway_crosswalk.envs.rules import make_rule
-from highway_crosswalk.training.fleet.opponents import OpponentPool
+from highway_crosswalk.training.fleet.opponents import NOISE_STREAM, OpponentPool, drawn_index
 from highway_crosswalk.training.fleet.runs import RunState
 from highway_crosswalk.training.options import ENGINES
 
@@ -98,12 +98,20 @@ class VectorEngine:
         config.json) and is not stepped.
     :param opponents: a training population whose members the setting-1 runs' pedestrians
         are drawn from, one per episode (:class:`OpponentPool`); None: the TTC rule.
+    :param ped_noise_mix: alpha_ped levels each episode draws its own from (uniformly, on a
+        stream of its own: :data:`NOISE_STREAM`); None: each run's own alpha_ped.
     """
 
     name = "vector"
 
-    def __init__(self, runs: list[RunState], opponents: str | None = None) -> None:
+    def __init__(
+        self,
+        runs: list[RunState],
+        opponents: str | None = None,
+        ped_noise_mix: list[float] | None = None,
+    ) -> None:
         self.batches: dict[str, CrosswalkBatch] = {}
+        self._noise_mix = None if ped_noise_mix is None else np.asarray(ped_noise_mix, float)
         self._rules: dict[str, Any] = {}
         self._timeout_steps: dict[str, int] = {}
         groups: dict[str, list[RunState]] = {}
@@ -137,7 +145,12 @@ class VectorEngine:
             runs = [states[i] for i in positions]
             slots = np.array([s.engine_slot for s in runs])
             seeds = np.array([s.seeds["env"] for s in runs], dtype=np.uint64)
-            batch.start(slots, episode_keys(seeds, np.array([s.done for s in runs])))
+            keys = episode_keys(seeds, np.array([s.done for s in runs]))
+            batch.start(slots, keys)
+            if self._noise_mix is not None:
+                levels = self._noise_mix[drawn_index(keys, NOISE_STREAM, len(self._noise_mix))]
+                for slot, state, level in zip(slots.tolist(), runs, levels.tolist(), strict=True):
+                    batch.set_noise(slot, float(state.run.av_noise), level)
             batch.observe(slots)
             obs = batch.obs[:, slots].copy()
             for j, (i, state) in enumerate(zip(positions, runs, strict=True)):
@@ -211,17 +224,25 @@ def joint_actions(live: list[RunState], actions: dict[tuple[int, str], int]) -> 
 
 
 def make_engine(
-    name: str, runs: list[RunState], opponents: str | None = None
+    name: str,
+    runs: list[RunState],
+    opponents: str | None = None,
+    ped_noise_mix: list[float] | None = None,
 ) -> ReferenceEngine | VectorEngine:
     """The engine called ``name`` (:data:`ENV_ENGINES`) for the fleet's ``runs`` (with the
-    setting-1 pedestrians drawn from the population ``opponents``: the vector engine only)."""
+    setting-1 pedestrians drawn from the population ``opponents``, each episode's alpha_ped
+    from ``ped_noise_mix``: the vector engine only)."""
     if opponents is not None and any(state.setting.name != "1" for state in runs):
         raise ValueError(
             f"opponents={opponents!r} is for setting-1 runs (the AV learns, its pedestrian is "
             "drawn per episode); this fleet has runs of another setting."
         )
     if name == "vector":
-        return VectorEngine(runs, opponents)
+        return VectorEngine(runs, opponents, ped_noise_mix)
+    if ped_noise_mix is not None:
+        raise ValueError(
+            f"ped_noise_mix={ped_noise_mix!r} needs env_engine='vector' (--env-engine vector)."
+        )
     if opponents is not None:
         raise ValueError(
             f"opponents={opponents!r} needs env_engine='vector' (--env-engine vector): the "

@@ -20,6 +20,15 @@ from highway_crosswalk.envs.rules import StochasticPedestrian
 
 #: Mixed into an episode's key for the opponent's draws (an arbitrary odd constant).
 OPPONENT_STREAM = np.uint64(0xD1B54A32D192ED03)
+#: Mixed into an episode's key for its alpha_ped under ``ped_noise_mix``.
+NOISE_STREAM = np.uint64(0x8CB92BA72F3D8DD7)
+
+
+def drawn_index(keys: np.ndarray, stream: np.uint64, count: int) -> np.ndarray:
+    """One index in 0 .. count-1 per episode key, uniform, from draw 0 of ``stream``."""
+    keys = np.asarray(keys, dtype=np.uint64)
+    draws = uniforms(keys ^ stream, np.zeros(len(keys), dtype=np.uint64), 1)[:, 0]
+    return np.minimum((draws * count).astype(np.int64), count - 1)
 
 
 class OpponentPool:
@@ -40,12 +49,7 @@ class OpponentPool:
 
     def members(self, keys: np.ndarray) -> np.ndarray:
         """The member index of each episode key (uniform over the members)."""
-        draws = uniforms(
-            np.asarray(keys, dtype=np.uint64) ^ OPPONENT_STREAM, np.zeros(len(keys)), 1
-        )
-        return np.minimum(
-            (draws[:, 0] * len(self.policies)).astype(np.int64), len(self.policies) - 1
-        )
+        return drawn_index(keys, OPPONENT_STREAM, len(self.policies))
 
     def actions(self, obs: np.ndarray, keys: np.ndarray, steps: np.ndarray) -> np.ndarray:
         """The pedestrians' actions for their (noisy, scaled) observations ``obs`` (n, 10), at
@@ -68,4 +72,4 @@ class OpponentPool:
         return actions
 
 
-__all__ = ["OPPONENT_STREAM", "OpponentPool"]
+__all__ = ["NOISE_STREAM", "OPPONENT_STREAM", "OpponentPool", "drawn_index"]

@@ -74,6 +74,7 @@ def run_options(trainer: FleetTrainer) -> dict[str, Any]:
         "env_options": json_safe(trainer.env_options),
         "env_engine": trainer.env_engine,
         "opponents": trainer.opponents,
+        "ped_noise_mix": trainer.ped_noise_mix,
         "eval_engine": trainer.eval_engine,
         "precision": trainer.asked_precision,
         "snapshot_every": trainer.snapshot_every,

@@ -30,7 +30,6 @@ the members of one that has finished (:mod:`~highway_crosswalk.training.fleet.sl
 from __future__ import annotations
 
 import contextlib
-import numbers
 import os
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -42,7 +41,12 @@ import torch as th
 from tqdm.auto import tqdm
 
 from highway_crosswalk.agents.dqn import CrosswalkDQN
-from highway_crosswalk.common.checks import check_choice, check_int, check_positive_int
+from highway_crosswalk.common.checks import (
+    check_choice,
+    check_int,
+    check_positive_int,
+    check_positive_number,
+)
 from highway_crosswalk.common.extras import require
 from highway_crosswalk.common.interrupts import deferred_interrupt
 from highway_crosswalk.common.locks import exclusive
@@ -159,6 +163,8 @@ class FleetTrainer:
     :param opponents: setting-1 runs meet a pedestrian drawn per episode from this training
         population (``"train-v1"``; needs ``env_engine="vector"``,
         :mod:`~highway_crosswalk.training.fleet.opponents`). Default None: the TTC rule.
+    :param ped_noise_mix: each training episode's alpha_ped drawn from these levels (vector
+        engine); validations and evaluations keep each run's own. Default None: its own.
     :param tensorboard: write each run's TensorBoard event files to ``RUN/tensorboard/<agent>/``
         (per episode: return, length, collision, arrival, timeout, epsilon and the mean loss;
         default False; needs the ``tensorboard`` extra).
@@ -215,6 +221,7 @@ class FleetTrainer:
         eval_engine: str = OPTIONS["eval_engine"].default,
         env_engine: str = OPTIONS["env_engine"].default,
         opponents: str | None = OPTIONS["opponents"].default,
+        ped_noise_mix: Sequence[float] | None = OPTIONS["ped_noise_mix"].default,
         tensorboard: bool = False,
         on_episode: Callable[[int, int, dict[str, EpisodeRecord]], bool | None] | None = None,
         **hyperparams: Any,
@@ -225,6 +232,7 @@ class FleetTrainer:
         self.eval_engine = check_choice("eval_engine", eval_engine, ENGINES)
         self.env_engine = check_choice("env_engine", env_engine, ENV_ENGINES)
         self.opponents = OPTIONS["opponents"].check(opponents)
+        self.ped_noise_mix = OPTIONS["ped_noise_mix"].check(ped_noise_mix)
         if tensorboard:
             require("tensorboard", "tensorboard", "TensorBoard logs", "or pass tensorboard=False")
         self.tensorboard = bool(tensorboard)
@@ -247,14 +255,7 @@ class FleetTrainer:
         self.progress = progress
         self.progress_position = int(progress_position)
         self.flush_denormals = bool(flush_denormals)
-        if (
-            isinstance(checkpoint_every, bool)
-            or not isinstance(checkpoint_every, numbers.Real)
-            or not (checkpoint_every > 0)
-        ):
-            raise ValueError(
-                f"checkpoint_every must be a number of seconds > 0; got {checkpoint_every!r}."
-            )
+        checkpoint_every = check_positive_number("checkpoint_every", checkpoint_every)  # [s]
         if resume and checkpoint is None:
             raise ValueError("resume needs a checkpoint path to resume from.")
         if resume and overwrite:
@@ -286,7 +287,7 @@ class FleetTrainer:
         self.fleets: dict[str, Learners] = fleet_slots.build_stacks(
             self.runs, self.slots, self.device, self.precision
         )
-        self.engine = make_engine(self.env_engine, self.runs, self.opponents)
+        self.engine = make_engine(self.env_engine, self.runs, self.opponents, self.ped_noise_mix)
 
     def _learner(self, state: RunState, agent: str) -> tuple[Learners, int]:
         """The stack of ``state``'s learner ``agent`` and its index there."""
