@@ -55,3 +55,15 @@ def test_export_sweep_copies_each_levels_median_run(tmp_path, monkeypatch) -> No
     assert selection["run_id"] == "run-0.5-1" and sorted(selection["seeds"]) == ["0", "1", "2"]
     with pytest.raises(SystemExit, match="no finished setting-2 run"):
         export_pretrained.export_sweep(sweep, "2")
+    # ranked by a cross-play instead: seed 2 has the fewest avoidable collisions at 0.5
+    worst = {f"run-{n}-{s}": (0.01 * ((s + 1) % 3), 0.0) for n in (0.0, 0.5) for s in range(3)}
+    (tmp_path / "cp").mkdir()
+    (tmp_path / "cp" / "crossplay.json").write_text(json.dumps({"worst_cases": [
+        {"av": av, "worst_avoidable_rate": a, "worst_av_timeout_rate": t}
+        for av, (a, t) in worst.items()
+    ]}))  # fmt: skip
+    robust = export_pretrained.export_sweep(sweep, "1", tmp_path / "cp", "robust")
+    assert [t.name for t in robust] == ["robust_ped-0.0", "robust_ped-0.5"]
+    # seeds 2, 0, 1 by their worst cases: the lower median is seed 0
+    assert (robust[1] / "av.zip").read_bytes() == b"run-0.5-0"
+    assert "cross-play cp" in json.loads((robust[1] / "selection.json").read_text())["rule"]

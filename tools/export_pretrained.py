@@ -2,6 +2,8 @@
 
     python tools/export_pretrained.py RUN NAME       # export one run
     python tools/export_pretrained.py --from-sweep SWEEP --setting 1   # one per noise level
+    python tools/export_pretrained.py --from-sweep SWEEP --setting 1 \
+        --crossplay CROSSPLAY --prefix robust        # ranked by their cross-play worst cases
     python tools/export_pretrained.py --table FILE   # write the docs page of the shipped agents
 
 The first copies RUN/av.zip (and RUN/pedestrian.zip), config.json and eval.json into
@@ -9,7 +11,10 @@ highway_crosswalk/agents/pretrained_runs/NAME/; only a finished run (status.json
 accepted. The second exports, for each noise level of the sweep's runs of that setting, the
 run of the median seed (:func:`median_run`: the lower median of the collision rates, ties
 broken by the timeout rate, the AV's time to goal, then the seed), as ``setting-S_ped-A``,
-and records the choice in its ``selection.json``.
+and records the choice in its ``selection.json``. With ``--crossplay`` (a cross-play of the
+sweep's runs, each at its own level) the seeds are ranked by their cross-play worst cases
+instead (the worst avoidable-collision rate, then the worst AV-timeout rate, then the seed)
+and exported as ``PREFIX_ped-A``.
 """
 
 from __future__ import annotations
@@ -123,8 +128,21 @@ def export_run(run: Path, name: str, selection: dict | None = None) -> Path:
     return target
 
 
-def export_sweep(sweep: Path, setting: str) -> list[Path]:
-    """Export the median seed's run of each noise level of ``setting`` in ``sweep``."""
+def crossplay_rank(crossplay: Path) -> dict[str, tuple[float, float]]:
+    """Each AV of the cross-play ``crossplay``: (worst avoidable-collision rate, worst AV
+    timeout rate) over its cells."""
+    data = json.loads((crossplay / "crossplay.json").read_text(encoding="utf-8"))
+    return {w["av"]: (w["worst_avoidable_rate"], w["worst_av_timeout_rate"])
+            for w in data["worst_cases"]}  # fmt: skip
+
+
+def export_sweep(
+    sweep: Path, setting: str, crossplay: Path | None = None, prefix: str | None = None
+) -> list[Path]:
+    """Export the median seed's run of each noise level of ``setting`` in ``sweep`` (ranked by
+    the cross-play ``crossplay`` where given), named ``PREFIX_ped-A`` (default prefix
+    ``setting-S``)."""
+    ranks = None if crossplay is None else crossplay_rank(crossplay)
     with open(sweep / "results.csv", newline="", encoding="utf-8") as handle:
         rows = [
             r for r in csv.DictReader(handle) if r["setting"] == setting and r["status"] == "ok"
@@ -136,10 +154,18 @@ def export_sweep(sweep: Path, setting: str) -> list[Path]:
         levels.setdefault(float(row["ped_noise"]), []).append(row)
     targets = []
     for noise, level in sorted(levels.items()):
-        chosen = median_run(level)
+        if ranks is None:
+            chosen = median_run(level)
+            rule = "the median seed: sorted by collision rate, timeout rate, AV time to goal, seed"
+        else:
+            ranked = sorted(level, key=lambda r: (*ranks[r["run_id"]], int(r["seed"])))
+            chosen = ranked[(len(ranked) - 1) // 2]
+            rule = (
+                f"the median seed of the cross-play {crossplay.name}: sorted by the worst "
+                "avoidable-collision rate, the worst AV-timeout rate, seed"
+            )
         selection = {
-            "rule": "the median seed: sorted by collision rate, timeout rate, AV time to goal, "
-            "seed; the lower median",
+            "rule": rule + "; the lower median",
             "sweep": sweep.name,
             "run_id": chosen["run_id"],
             "options": chosen["options"],
@@ -149,7 +175,7 @@ def export_sweep(sweep: Path, setting: str) -> list[Path]:
                 for r in sorted(level, key=lambda r: int(r["seed"]))
             },
         }  # fmt: skip
-        name = f"setting-{setting}_ped-{noise:.1f}"
+        name = f"{prefix or f'setting-{setting}'}_ped-{noise:.1f}"
         targets.append(export_run(sweep / "runs" / chosen["run_id"], name, selection))
     return targets
 
@@ -172,6 +198,10 @@ def main() -> int:
         help="export the median seed's run of each noise level of --setting in SWEEP",
     )
     parser.add_argument("--setting", choices=["1", "2"], help="with --from-sweep")
+    parser.add_argument(
+        "--crossplay", type=Path, help="with --from-sweep: rank seeds by this cross-play"
+    )
+    parser.add_argument("--prefix", help="with --from-sweep: names PREFIX_ped-A")
     args = parser.parse_args()
     if args.table is not None:
         write_table(args.table)
@@ -180,7 +210,7 @@ def main() -> int:
     if args.from_sweep is not None:
         if args.setting is None:
             parser.error("--from-sweep needs --setting")
-        for target in export_sweep(args.from_sweep, args.setting):
+        for target in export_sweep(args.from_sweep, args.setting, args.crossplay, args.prefix):
             print(target)
         return 0
     if args.run is None or args.name is None:

@@ -153,14 +153,30 @@ class CrossplayResult:
             "worst_cases": self.worst_cases(),
         }
 
+    def markdown(self) -> str:
+        """The scorecard as Markdown: one table per alpha_ped (:func:`markdown_table`), then
+        the worst cases."""
+        parts = [
+            f"Population {self.population}, {self.cells[0].episodes:,} episodes per cell, "
+            f"alpha_AV {self.av_noise:g}, eta {self.collision_margin:g} m, seed {self.seed}, "
+            f"{self.engine} engine. Each cell: avoidable collisions % / the AV's own timeouts % "
+            "(unavoidable collisions % in brackets)."
+        ]
+        for noise in self.ped_noises:
+            parts.append(f"**alpha_ped = {noise:g}**\n\n{markdown_table(self, noise)}")
+        parts.append("Worst cases:\n\n" + "\n".join(f"- {w}" for w in self.worst_case_lines()))
+        return "\n\n".join(parts) + "\n"
+
     def save(self, out: str | Path) -> dict[str, Path]:
-        """Write ``crossplay.csv``, ``crossplay.json`` and ``worst_cases.txt`` into ``out``."""
+        """Write ``crossplay.csv``, ``crossplay.json``, ``worst_cases.txt`` and the Markdown
+        ``scorecard.md`` into ``out``."""
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         paths = {
             "csv": out / "crossplay.csv",
             "json": out / "crossplay.json",
             "worst": out / "worst_cases.txt",
+            "markdown": out / "scorecard.md",
         }
         rows = [c.to_dict() for c in self.cells]
         with paths["csv"].open("w", newline="", encoding="utf-8") as handle:
@@ -169,6 +185,7 @@ class CrossplayResult:
             writer.writerows(rows)
         paths["json"].write_text(json.dumps(self.to_json_dict(), indent=2) + "\n", "utf-8")
         paths["worst"].write_text("\n".join(self.worst_case_lines()) + "\n", "utf-8")
+        paths["markdown"].write_text(self.markdown(), "utf-8")
         return paths
 
     @classmethod

@@ -146,13 +146,15 @@ def population(name: str) -> tuple[Member, ...]:
 
 
 def _models_below(path: Path, agent: str) -> list[tuple[str, Path]]:
-    """(name, model) of every ``<agent>.zip`` at or below the directory ``path``, named by its
-    run directory relative to ``path`` (``path``'s own name for a run directory)."""
+    """(name, model) of every ``<agent>.zip`` at or below the directory ``path`` (but those in
+    ``snapshots/`` and ``final/``), named by its run directory relative to ``path``
+    (``path``'s own name for a run directory)."""
     found = sorted(path.rglob(f"{agent}.zip"))
     return [
         (path.name if model.parent == path else str(model.parent.relative_to(path)), model)
         for model in found
-        if "snapshots" not in model.parts
+        # a run's model is RUN/<agent>.zip; its snapshots and final models are not runs
+        if not {"snapshots", "final"} & set(model.relative_to(path).parts)
     ]
 
 
