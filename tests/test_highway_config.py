@@ -62,6 +62,34 @@ def test_observation_type_leaves_the_dynamics_alone(kind):
     assert other == base
 
 
+#: Every feature a ``Vehicle`` reports; before the pedestrian had its own ``to_dict``, its
+#: velocity was zero and its heading missing (NaN).
+KINEMATIC_FEATURES = ["presence", "x", "y", "vx", "vy", "heading", "cos_h", "sin_h"]
+
+
+@pytest.mark.parametrize("normalize", [True, False])
+def test_kinematics_reports_the_pedestrians_velocity_and_heading(normalize):
+    observation = {"type": "Kinematics", "features": KINEMATIC_FEATURES, "normalize": normalize}
+    env = gym.make("crosswalk-v0", config={"observation": {**observation, "vehicles_count": 2}})
+    env.action_space.seed(0)
+    obs, _ = env.reset(seed=0)
+    vy = KINEMATIC_FEATURES.index("vy")
+    walking_seen = 0
+    for step in range(500):
+        assert not np.isnan(obs).any() and env.observation_space.contains(obs), step
+        ped = env.unwrapped.pedestrian
+        if not normalize and ped.walking and not ped.arrived:
+            # the AV drives along +x: the pedestrian's vy relative to it is its own
+            assert obs[1, vy] == pytest.approx(ped.crossing_direction * ped.walking_speed)
+            speeds = np.asarray(env.unwrapped.config["walking_speeds"])
+            assert np.abs(speeds - abs(obs[1, vy])).min() < 1e-5  # e.g. -1.47 m/s
+            walking_seen += 1
+        obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            obs, _ = env.reset()
+    assert normalize or walking_seen > 10
+
+
 def test_grayscale_arguments_and_fresh_stack_each_episode():
     env = gym.make(
         "crosswalk-v0",

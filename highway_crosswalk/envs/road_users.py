@@ -153,6 +153,41 @@ class Pedestrian(RoadObject):
             self.history.appendleft(past)
 
     @property
+    def velocity(self) -> np.ndarray:
+        """(vx, vy) in m/s: along y, towards its goal while it walks, else zero (exact, where
+        ``speed * direction`` would leave a 1e-16 vx)."""
+        return np.array([0.0, self.crossing_direction * self.speed])
+
+    def to_dict(
+        self, origin_vehicle: RoadObject | None = None, observe_intentions: bool = True
+    ) -> dict[str, float]:
+        """The features highway-env's ``Kinematics`` observation reads, as a ``Vehicle``'s:
+        its real velocity and heading, where ``RoadObject.to_dict`` reports zero velocity and
+        no heading (NaN in an observation that asks for it)."""
+        vx, vy = self.velocity
+        d = {
+            "presence": 1,
+            "x": self.position[0],
+            "y": self.position[1],
+            "vx": vx,
+            "vy": vy,
+            "heading": self.heading,
+            "cos_h": 0.0,
+            "sin_h": float(self.crossing_direction),
+            # its destination lies straight ahead, across the street
+            "cos_d": 0.0,
+            "sin_d": float(self.crossing_direction) if observe_intentions else 0.0,
+            "long_off": 0.0,
+            "lat_off": 0.0,
+            "ang_off": 0.0,
+        }
+        if origin_vehicle is not None:
+            origin = origin_vehicle.to_dict()
+            for key in ("x", "y", "vx", "vy"):
+                d[key] -= origin[key]
+        return d
+
+    @property
     def remaining_distance(self) -> float:
         """PDTC: the distance still to walk to the goal [m], never negative."""
         return max(0.0, self.crossing_direction * (self.goal_y - self.position[1]))
