@@ -9,11 +9,30 @@ from __future__ import annotations
 import argparse
 import pathlib
 import sys
+from typing import Any
 
-from highway_crosswalk.envs.config import config_table_markdown
+from highway_crosswalk.envs.config import CONFIG_KEYS
 
 DOC = pathlib.Path(__file__).with_name("environment.md")
 BEGIN, END = "<!-- config-table:begin -->", "<!-- config-table:end -->"
+#: A value no check accepts: asked, a check says what it allows.
+_NOTHING = object()
+
+
+def config_table_markdown() -> str:
+    """The configuration keys as a Markdown table (key, default, unit, meaning), for the docs."""
+
+    def show(value: Any) -> str:
+        return f"`{value!r}`".replace("|", "\\|")
+
+    rows = ["| key | default | unit | allowed | meaning |", "| --- | --- | --- | --- | --- |"]
+    for key in CONFIG_KEYS:
+        allowed = (key.check(_NOTHING) or "").replace("|", "/")  # what the check asks for
+        rows.append(
+            f"| `{key.name}` | {show(key.default)} | {key.unit} | {allowed} "
+            f"| {key.doc.replace('|', '/')} |"
+        )
+    return "\n".join(rows)
 
 
 def rendered(text: str) -> str:

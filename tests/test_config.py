@@ -169,3 +169,59 @@ def test_configuration_edge_cases_are_refused_or_taken_as_python_numbers():
             env.configure(bad)
     with pytest.raises(ValueError, match="A configuration is a mapping"):
         env.reset(options={"config": "abc"})
+
+
+def _episode_steps(env: gym.Env, seed: int = 0) -> int:
+    """Steps of one episode of an AV that waits at the start (it never arrives)."""
+    env.reset(seed=seed)
+    steps, done = 0, False
+    while not done:
+        _, _, terminated, truncated, _ = env.step(0)  # brake hard: the AV stands
+        steps += 1
+        done = terminated or truncated
+    assert truncated
+    return steps
+
+
+@pytest.mark.parametrize("key", ["duration", "timeout"])
+def test_a_key_written_into_env_config_takes_effect_at_the_next_reset(key):
+    """highway-env's idiom, ``env.unwrapped.config[key] = value``: the episode length keys
+    (``duration``, highway-env's name, and ``timeout``) stay one key."""
+    env = gym.make("crosswalk-v0", config={"pedestrian_policy": "ttc_rule", "sides": ("left",)})
+    env.unwrapped.config["initial_ttc_range"] = (5.0, 5.0)  # the pedestrian walks, the AV waits
+    env.unwrapped.config["pedestrian_curb_distance"] = 30.0  # and walks long
+    assert _episode_steps(env) == 150
+    env.unwrapped.config[key] = 3
+    assert _episode_steps(env) == 30
+    assert env.unwrapped.config["duration"] == env.unwrapped.config["timeout"] == 3
+    assert _episode_steps(env) == 30  # and stays
+
+
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [("bogus", 1), ("pedestrian_noise", "abc"), ("av_nosie", 0.1), ("timeout", 0.01)],
+)
+def test_a_bad_key_or_value_written_into_env_config_is_refused_at_reset(key, value):
+    with pytest.raises(ValueError) as by_configure:
+        gym.make("crosswalk-v0").unwrapped.configure({key: value})
+    env = gym.make("crosswalk-v0")
+    env.reset(seed=0)
+    env.unwrapped.config[key] = value
+    with pytest.raises(ValueError) as at_reset:
+        env.reset(seed=0)
+    assert str(at_reset.value) == str(by_configure.value)
+    with pytest.raises(ValueError):  # refused at every reset until it is put right
+        env.reset(seed=0)
+
+
+def test_env_config_written_both_duration_keys_or_a_key_removed_is_refused():
+    env = gym.make("crosswalk-v0").unwrapped
+    env.config["duration"], env.config["timeout"] = 4.0, 5.0
+    with pytest.raises(ValueError, match="one key"):
+        env.reset(seed=0)
+    env.config["duration"] = 5.0
+    env.reset(seed=0)
+    assert env.config["duration"] == env.config["timeout"] == 5.0
+    del env.config["speed_limit"]
+    with pytest.raises(ValueError, match=r"\['speed_limit'\] were removed"):
+        env.reset(seed=0)

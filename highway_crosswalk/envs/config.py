@@ -16,6 +16,8 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 #: Agents that can be controlled from outside the environment.
 CONTROLLED_CHOICES = ("av", "pedestrian", "both")
 #: The level-1 AV's rule: the best response to a walking pedestrian
@@ -606,6 +608,19 @@ def validate_config(config: Mapping[str, Any]) -> None:
             )
 
 
+def updated_config(
+    config: Mapping[str, Any], update: Mapping[str, Any], before: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
+    """``config`` with ``update``, checked: each key of ``update`` (numpy scalars become Python
+    numbers), then the whole; ``duration`` and ``timeout`` change together (:func:`same_duration`
+    from their values ``before``, by default ``config``'s)."""
+    validate_config(update)
+    update = {k: v.item() if isinstance(v, np.generic) else v for k, v in update.items()}
+    candidate = {**config, **same_duration(config if before is None else before, update)}
+    validate_config(candidate)
+    return candidate
+
+
 def same_duration(current: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
     """``update`` with ``duration`` (highway-env's name) and ``timeout`` as one key: set
     either, both change. Given both, the one that differs from ``current`` wins; both changed
@@ -622,23 +637,3 @@ def same_duration(current: Mapping[str, Any], update: Mapping[str, Any]) -> dict
             )
         timeout = duration if duration != current["duration"] else timeout
     return {**update, "duration": timeout, "timeout": timeout}
-
-
-#: A value no check accepts: asked, a check says what it allows.
-_NOTHING = object()
-
-
-def config_table_markdown() -> str:
-    """The configuration keys as a Markdown table (key, default, unit, meaning), for the docs."""
-
-    def show(value: Any) -> str:
-        return f"`{value!r}`".replace("|", "\\|")
-
-    rows = ["| key | default | unit | allowed | meaning |", "| --- | --- | --- | --- | --- |"]
-    for key in CONFIG_KEYS:
-        allowed = (key.check(_NOTHING) or "").replace("|", "/")  # what the check asks for
-        rows.append(
-            f"| `{key.name}` | {show(key.default)} | {key.unit} | {allowed} "
-            f"| {key.doc.replace('|', '/')} |"
-        )
-    return "\n".join(rows)

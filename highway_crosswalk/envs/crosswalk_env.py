@@ -26,8 +26,7 @@ from highway_crosswalk.envs.actions import (
 from highway_crosswalk.envs.config import (
     CROSSWALK_OBSERVATION,
     check_keys,
-    same_duration,
-    validate_config,
+    updated_config,
 )
 from highway_crosswalk.envs.config import default_config as crosswalk_default_config
 from highway_crosswalk.envs.geometry import StreetGeometry
@@ -199,18 +198,28 @@ class CrosswalkEnv(AbstractEnv):
                 f"{{'pedestrian_noise': 0.1}}); got {config!r}."
             )
         if config:
-            validate_config(config)
-            # numpy scalars (np.float32(0.2)) are kept as Python numbers
-            config = {k: v.item() if isinstance(v, np.generic) else v for k, v in config.items()}
-            config = same_duration(self.config, config)
-            candidate = {**self.config, **config}
-            validate_config(candidate)
-            self.config = candidate
+            self.config = updated_config(self.config, config)
         if self.config["offscreen_rendering"] is None:
             self.config["offscreen_rendering"] = self.render_mode != "human"
         if self.config["real_time_rendering"] is None:
             # a window plays at render_fps, one frame per 0.1 s step, as Gymnasium expects
             self.config["real_time_rendering"] = self.render_mode == "human"
+        self._checked_config = dict(self.config)
+
+    def _check_written_config(self) -> None:
+        """Check what was written into ``env.config`` since the last check (highway-env's idiom:
+        ``env.unwrapped.config["duration"] = 3``) as :meth:`configure` checks an update: it
+        takes effect at this reset or is refused. Cheap: only a key whose value is another
+        object than at the last check is checked (not a dict changed in place)."""
+        config, checked = self.config, self._checked_config
+        changed = {k: v for k, v in config.items() if checked.get(k, checked) is not v}
+        if changed or len(config) != len(checked):
+            removed = sorted(set(checked) - set(config))
+            if removed:
+                raise ValueError(f"Configuration key(s) {removed} were removed from env.config.")
+            self.config = updated_config(config, changed, before=checked)
+            self.configure(None)
+            self._check_manual_control()
 
     def _check_manual_control(self) -> None:
         """``manual_control`` reads the keys of a window: it needs ``render_mode="human"``."""
@@ -246,6 +255,7 @@ class CrosswalkEnv(AbstractEnv):
             "_paper_observation": True,
             "_sim_dt": 1.0 / config["policy_frequency"],
             "_frames": 1,
+            "_checked_config": dict(config),
         }
         for name, value in state_defaults.items():
             self.__dict__.setdefault(name, value)
@@ -289,6 +299,7 @@ class CrosswalkEnv(AbstractEnv):
                 )
             self.configure(options.get("config"))
             self._check_manual_control()
+        self._check_written_config()
         self.update_metadata()
         self.define_spaces()
         self.time = 0.0

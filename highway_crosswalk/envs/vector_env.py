@@ -38,8 +38,7 @@ from highway_crosswalk.envs.config import (
     CROSSWALK_ACTION,
     CROSSWALK_OBSERVATION,
     check_keys,
-    same_duration,
-    validate_config,
+    updated_config,
 )
 from highway_crosswalk.envs.config import default_config as crosswalk_default_config
 from highway_crosswalk.envs.observations import Obs
@@ -135,10 +134,7 @@ class CrosswalkVectorEnv(VectorEnv):
                 "A configuration is a mapping of configuration keys to values (e.g. "
                 f"{{'pedestrian_noise': 0.1}}); got {update!r}."
             )
-        validate_config(update)
-        update = {k: v.item() if isinstance(v, np.generic) else v for k, v in update.items()}
-        candidate = {**self.config, **same_duration(self.config, update)}
-        validate_config(candidate)
+        candidate = updated_config(self.config, update)
         for key, default in (("observation", CROSSWALK_OBSERVATION), ("action", CROSSWALK_ACTION)):
             if candidate[key]["type"] != default:
                 raise ValueError(
