@@ -22,10 +22,12 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
+from highway_crosswalk.envs.config import default_config
 from highway_crosswalk.envs.settings import PAPER_AV_NOISE
 from highway_crosswalk.evaluation.evaluator import evaluate
 from highway_crosswalk.evaluation.population import (
     DEFAULT_POPULATION,
+    POPULATIONS,
     resolve_avs,
     resolve_pedestrians,
 )
@@ -211,8 +213,7 @@ class CrossplayResult:
 
 
 def _population_label(pedestrians: Sequence[Any]) -> str:
-    from highway_crosswalk.evaluation.population import POPULATIONS
-
+    """The population's name when ``pedestrians`` is one population, else 'custom'."""
     names = [p for p in pedestrians if isinstance(p, str)]
     return names[0] if len(names) == len(pedestrians) == 1 and names[0] in POPULATIONS else "custom"
 
@@ -249,8 +250,9 @@ def crossplay(
         (``setting-1_ped-0.3``, ``..._ped-0.30_...``: :func:`trained_level`) at that level only,
         where it is one of ``ped_noises`` (default False: every AV at every level).
     """
-    av_list = resolve_avs(avs, env_config and {**_defaults(), **env_config})
-    ped_list = resolve_pedestrians(pedestrians, env_config and {**_defaults(), **env_config})
+    config = {**default_config(), **(env_config or {})}  # what the rules are built for
+    av_list = resolve_avs(avs, config)
+    ped_list = resolve_pedestrians(pedestrians, config)
     noises = [float(n) for n in ped_noises]
 
     def levels(av_name: str) -> list[float]:
@@ -309,12 +311,6 @@ def trained_level(name: str) -> float | None:
     ``setting-1_ped-0.30_av-0.05_seed-0``: 0.3), or None."""
     match = re.search(r"_ped-([0-9]+(?:\.[0-9]+)?)", name)
     return float(match.group(1)) if match else None
-
-
-def _defaults() -> dict[str, Any]:
-    from highway_crosswalk.envs.config import default_config
-
-    return default_config()
 
 
 def percent(rate: float) -> str:

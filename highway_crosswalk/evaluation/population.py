@@ -43,6 +43,7 @@ from highway_crosswalk.envs.rules import (
     RandomStartPedestrian,
     WalkAtOncePedestrian,
 )
+from highway_crosswalk.evaluation.evaluator import load_policy
 
 #: The AV name that :func:`resolve_avs` reads as the level-1 best-response rule.
 RULES_AV = "rules"
@@ -163,8 +164,9 @@ def _resolve(
     specs: Iterable[Any],
     named: Callable[[str], list[tuple[str, Any]] | None],
 ) -> list[tuple[str, Any]]:
-    """(name, policy or model path) of each spec: a name ``named`` knows, a pretrained run,
-    a model file, a directory of runs, or an object with ``predict``."""
+    """(name, policy) of each spec: a name ``named`` knows, a pretrained run, a model file or
+    a directory of runs (loaded without unpickling: :func:`~highway_crosswalk.evaluation.
+    evaluator.load_policy`), or an object with ``predict``."""
     resolved: list[tuple[str, Any]] = []
     for spec in specs:
         if callable(getattr(spec, "predict", None)):
@@ -180,16 +182,11 @@ def _resolve(
             models = _models_below(Path(text), agent)
             if not models:
                 raise ValueError(f"No {agent}.zip at or below the directory {text!r}.")
-            resolved.extend((name, str(model)) for name, model in models)
+            resolved.extend((name, load_policy(model, agent)) for name, model in models)
         elif Path(text).is_file() or Path(text + ".zip").is_file():
-            resolved.append(
-                (
-                    Path(text).stem
-                    if Path(text).name != f"{agent}.zip"
-                    else Path(text).parent.name,
-                    text,
-                )
-            )
+            path = Path(text)
+            name = path.parent.name if path.name == f"{agent}.zip" else path.stem
+            resolved.append((name, load_policy(path, agent)))
         else:
             raise ValueError(
                 f"Unknown {agent} {text!r}: not a population or member name, a pretrained run "
@@ -205,7 +202,7 @@ def _resolve(
 def resolve_pedestrians(
     specs: Iterable[Any], config: Mapping[str, Any] | None = None, seed: int = 0
 ) -> list[tuple[str, Any]]:
-    """(name, pedestrian policy or model path) of each spec: a population name (all its
+    """(name, pedestrian policy) of each spec: a population name (all its
     members), a member name of a population, a pretrained run name, a model file, a
     directory of runs or an object with ``predict``.
 
@@ -229,7 +226,7 @@ def resolve_pedestrians(
 def resolve_avs(
     specs: Iterable[Any], config: Mapping[str, Any] | None = None
 ) -> list[tuple[str, Any]]:
-    """(name, AV policy or model path) of each spec: ``"rules"`` (the level-1 best response),
+    """(name, AV policy) of each spec: ``"rules"`` (the level-1 best response),
     ``"shipped"`` (the rules and every pretrained AV), a pretrained run name, a model file,
     a directory of runs or an object with ``predict``."""
     config = dict(config or default_config())
