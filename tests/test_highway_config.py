@@ -170,11 +170,18 @@ def test_continuous_action_narrower_range_and_refusals():
         ({**CONTINUOUS, "lateral": True}, "never steers"),
         ({**CONTINUOUS, "acceleration_range": (-12.0, 3.0)}, "paper's"),
         ({**CONTINUOUS, "dynamical": True}, "dynamics"),
+        ({**CONTINUOUS, "clip": False}, r"'clip': True.*past the paper's \[-9.8, 3.0\]"),
     ]:
         with pytest.raises(ValueError, match=message):
             gym.make("crosswalk-v0", config={"action": bad})
     # lateral left out means no steering, as the scenario's AV never steers
     gym.make("crosswalk-v0", config={"action": {"type": "ContinuousAction"}}).reset(seed=0)
+    # clip: True (the default) said aloud keeps an action of 2 at the paper's strongest 3 m/s^2
+    env = gym.make("crosswalk-v0", config={"action": {**CONTINUOUS, "clip": True}})
+    env.reset(seed=0)
+    assert env.step(np.array([2.0]))[4]["av_action"] == pytest.approx(3.0)
+    with pytest.raises(ValueError, match="'clip'"):  # nor later, through reset's options
+        env.reset(options={"config": {"action": {**CONTINUOUS, "clip": False}}})
 
 
 def test_sb3_checks_and_drives_the_continuous_av():

@@ -209,6 +209,11 @@ def _action_problem(action: Mapping[str, Any]) -> str | None:
     if action.get("dynamical", False) or action.get("speed_range") is not None:
         return "no 'dynamical' or 'speed_range' (they change the AV's dynamics)"
     low, high = ACCELERATION_RANGE
+    if not action.get("clip", True):
+        return (
+            "'clip': True, its default (unclipped, an action beyond [-1, 1] commands an "
+            f"acceleration past the paper's [{low}, {high}] m/s^2)"
+        )
     if _range(low, high)(action.get("acceleration_range", ACCELERATION_RANGE)) is not None:
         return f"an 'acceleration_range' (low, high) within the paper's [{low}, {high}] m/s^2"
     return None
@@ -261,7 +266,8 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "highway-env's action config: 'CrosswalkAction' is the paper's discrete actions (every "
         "id); with controlled='av', 'ContinuousAction' is highway-env's Box(-1, 1, (1,)) mapped "
         "linearly onto `acceleration_range` (default and bound: the paper's [-9.8, 3] m/s^2), "
-        "with 'lateral': False (no steering).",
+        "with 'lateral': False (no steering); an action outside [-1, 1] is clipped ('clip': "
+        "False is refused).",
         _typed(ACTION_TYPES),
     ),
     ConfigKey(
