@@ -34,6 +34,7 @@ nav:
   - Modelling choices: modelling-choices.md
   - Agents: agents.md
   - Pretrained agents: pretrained.md
+  - Robustness: robustness.md
   - Tutorials:
       - Train setting 1: tutorials/train-setting-1.md
       - Train setting 2: tutorials/train-setting-2.md
@@ -52,6 +53,7 @@ nav:
   - Changes: changes.md
   - Research log:
       - "Agents, December 2026": research/2026-12-agents-log.md
+      - "Robustness, December 2026": research/2026-12-robustness-log.md
 
 markdown_extensions:
   - admonition
