@@ -22,7 +22,9 @@ def _episode(env: gym.Env, actions, seed: int):
     for action in actions:
         _, reward, terminated, truncated, info = env.step(action)
         rewards.append(reward)
-        infos.append({k: v for k, v in info.items() if k not in ("action", "av_action")})
+        # the per-agent (2,) arrays as lists, so that infos compare with ==
+        plain = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in info.items()}
+        infos.append({k: v for k, v in plain.items() if k not in ("action", "av_action")})
         if terminated or truncated:
             break
     return rewards, infos

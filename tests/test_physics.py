@@ -213,7 +213,7 @@ def test_collision_terminates_both(make_env):
         )
         done = terminated or truncated
     assert info["collision"] and terminated and not truncated
-    assert info["agents_terminated"] == (True, True)
+    assert info["agents_terminated"].tolist() == [True, True]
     assert info["agents_rewards"][0] == pytest.approx(
         -0.01 - 10.0 - 0.05 * (env.av.speed - 3 * DT > 50 / 3.6)
     )

@@ -212,6 +212,32 @@ def test_make_vec_returns_the_vector_env_for_every_id() -> None:
     sync.close()
 
 
+#: The per-agent info keys, (N, 2) arrays of one numeric dtype in both vector envs.
+PER_AGENT_INFOS = {"agents_rewards": np.float64, "agents_terminated": np.bool_}
+
+
+@pytest.mark.parametrize("env_id", ["crosswalk-v0", "crosswalk-multi-agent-v0"])
+@pytest.mark.parametrize("mode", ["sync", "vector_entry_point"])
+def test_per_agent_infos_stack_to_n_by_2_arrays(env_id: str, mode: str) -> None:
+    """``gymnasium.make_vec(..., vectorization_mode="sync")`` stacks the reference env's infos
+    as the batched env gives them: not (N,) arrays of tuples (dtype object)."""
+    envs = gym.make_vec(f"highway_crosswalk:{env_id}", num_envs=3, vectorization_mode=mode)
+    envs.action_space.seed(0)
+    _, info = envs.reset(seed=0)
+    per_agent = {**PER_AGENT_INFOS, **({"action": np.int64} if "multi" in env_id else {})}
+    for step in range(40):
+        for key, dtype in per_agent.items():
+            assert info[key].shape == (3, 2) and info[key].dtype == dtype, (key, step, mode)
+        _, _, _, _, info = envs.step(envs.action_space.sample())
+    assert info["agents_rewards"].sum() < 0.0  # the step penalties
+    envs.close()
+    single = gym.make(env_id)
+    _, info = single.reset(seed=0)
+    for key, dtype in per_agent.items():
+        assert isinstance(info[key], np.ndarray) and info[key].shape == (2,)
+        assert info[key].dtype == dtype
+
+
 def test_environment_i_of_a_batch_runs_as_the_only_environment_seeded_s_plus_i() -> None:
     batch = CrosswalkVectorEnv(num_envs=5, config={"pedestrian_noise": 0.4})
     alone = CrosswalkVectorEnv(num_envs=1, config={"pedestrian_noise": 0.4})

@@ -128,9 +128,10 @@ class CrosswalkEnv(AbstractEnv):
     ``collision``, ``av_arrived``, ``pedestrian_arrived``, ``ttc`` (true TTC, s), ``time`` (s),
     ``av_time_to_goal`` and ``pedestrian_time_to_goal`` (s, -1.0 until known), ``av_speed``
     (m/s), ``av_acceleration`` (m/s^2), ``av_action``, ``pedestrian_action`` (-1 where the agent
-    did not act: arrived, or at reset), ``agents_rewards``, ``agents_terminated``, and
-    highway-env's ``speed``, ``crashed``, ``action`` (as the env took it). Each key keeps its
-    type from step to step, so that ``gymnasium.make_vec`` stacks them.
+    did not act: arrived, or at reset), ``agents_rewards`` (float) and ``agents_terminated``
+    (bool), arrays (AV, pedestrian) of shape (2,), and highway-env's ``speed``, ``crashed``,
+    ``action`` (as the env took it; in the multi-agent variant a (2,) array). Each key keeps its
+    type and shape from step to step, so that ``gymnasium.make_vec`` stacks them.
 
     ## Arguments
     ``gymnasium.make("crosswalk-v0", config={...}, render_mode=None | "rgb_array" | "human")``.
@@ -207,10 +208,9 @@ class CrosswalkEnv(AbstractEnv):
         self._checked_config = dict(self.config)
 
     def _check_written_config(self) -> None:
-        """Check what was written into ``env.config`` since the last check (highway-env's idiom:
-        ``env.unwrapped.config["duration"] = 3``) as :meth:`configure` checks an update: it
-        takes effect at this reset or is refused. Cheap: only a key whose value is another
-        object than at the last check is checked (not a dict changed in place)."""
+        """Check what was written into ``env.config`` (``config["duration"] = 3``, highway-env's
+        idiom) as :meth:`configure` checks an update: it takes effect now or is refused. Only a
+        key whose value is another object than at the last check is checked (cheap)."""
         config, checked = self.config, self._checked_config
         changed = {k: v for k, v in config.items() if checked.get(k, checked) is not v}
         if changed or len(config) != len(checked):
@@ -605,9 +605,8 @@ class CrosswalkEnv(AbstractEnv):
 
         controlled = self.config["controlled"]
         # the action as the env took it (checked; -1 for an agent that did not act)
-        taken: Any = (
-            (acted("av"), acted("pedestrian")) if controlled == "both" else acted(controlled)
-        )
+        both = np.array([acted("av"), acted("pedestrian")]) if controlled == "both" else None
+        taken: Any = acted(controlled) if both is None else both
         return {
             "collision": bool(self.collision),
             "av_arrived": bool(av.arrived),
@@ -620,8 +619,8 @@ class CrosswalkEnv(AbstractEnv):
             "av_acceleration": av.acceleration,
             "av_action": acted("av"),
             "pedestrian_action": acted("pedestrian"),
-            "agents_rewards": self._last_rewards,
-            "agents_terminated": self._agents_terminated(),
+            "agents_rewards": np.array(self._last_rewards, dtype=np.float64),
+            "agents_terminated": np.array(self._agents_terminated(), dtype=bool),
             "speed": av.speed,
             "crashed": bool(self.collision),
             "action": taken,
