@@ -276,3 +276,60 @@ def test_offscreen_rendering_prints_nothing_without_a_screen() -> None:
     done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert "XDG_RUNTIME_DIR" not in done.stderr and "error" not in done.stderr.lower()
+
+
+#: Run under SDL_VIDEODRIVER=dummy: the kinds of frame warned about, each frame's maximum.
+_DUMMY_DRIVER_SCRIPT = """
+import json, warnings
+import gymnasium as gym, highway_crosswalk
+def run(config, render_mode, steps=3):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env = gym.make("crosswalk-v0", config=config, render_mode=render_mode)
+        obs, _ = env.reset(seed=0)
+        peaks = []
+        for _ in range(steps):
+            obs = env.step(3)[0]
+            peaks.append(int((env.render() if render_mode else obs[-1]).max()))
+    blank = [str(w.message) for w in caught if "all zeros" in str(w.message)]
+    return {"peaks": peaks, "warnings": blank}
+print(json.dumps({
+    "rgb_array": run({}, "rgb_array"),
+    "window": run({"offscreen_rendering": False}, "rgb_array"),
+    "window_again": run({"offscreen_rendering": False}, "rgb_array"),
+    "grayscale": run({"observation": {"type": "GrayscaleObservation"}}, None),
+}))
+"""
+
+
+def test_black_frames_under_the_dummy_driver_warn_once_naming_the_fix() -> None:
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy"}
+    done = subprocess.run(
+        [sys.executable, "-c", _DUMMY_DRIVER_SCRIPT], env=env, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    runs = json.loads(done.stdout.strip().splitlines()[-1])
+    # the scenario's own offscreen frames are drawn under the dummy driver: no warning
+    assert min(runs["rgb_array"]["peaks"]) > 0 and runs["rgb_array"]["warnings"] == []
+    for kind, what in (("window", "rgb_array frame"), ("grayscale", "GrayscaleObservation")):
+        assert max(runs[kind]["peaks"]) == 0  # highway-env drew nothing
+        (message,) = runs[kind]["warnings"]  # once, over three frames
+        assert what in message and "SDL_VIDEODRIVER=dummy" in message
+        assert "SDL_VIDEODRIVER=offscreen" in message
+    assert runs["window_again"]["warnings"] == []  # once per process
+
+
+def test_no_blank_frame_warning_with_a_drawing_driver(make_env) -> None:
+    import warnings
+
+    env = make_env(render_mode="rgb_array", observation={"type": "GrayscaleObservation"})
+    env.reset(seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert_not_blank(env.render())
+        assert env.step(int(AVAction.COAST))[0][-1].any()

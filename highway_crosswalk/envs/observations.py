@@ -130,6 +130,18 @@ GRAYSCALE_DEFAULTS: dict[str, Any] = {
 }
 
 
+class CheckedGrayscaleObservation(GrayscaleObservation):
+    """highway-env's ``GrayscaleObservation``, warning once if its frames are black because
+    SDL's video driver is the dummy one (its viewer then draws nothing)."""
+
+    def observe(self) -> np.ndarray:
+        from highway_crosswalk.envs.rendering import warn_if_blank
+
+        obs = super().observe()
+        warn_if_blank(obs[-1], "A GrayscaleObservation frame")
+        return obs
+
+
 def make_observation_type(
     env: CrosswalkEnv, controlled: str, config: Mapping[str, Any]
 ) -> ObservationType:
@@ -155,6 +167,7 @@ def make_observation_type(
         arguments = {**GRAYSCALE_DEFAULTS, **arguments}
         if arguments["scaling"] is None:
             arguments["scaling"] = env.config["scaling"] or GRAYSCALE_DEFAULTS["scaling"]
+        return CheckedGrayscaleObservation(env, **arguments)
     return observation_factory(env, arguments)
 
 

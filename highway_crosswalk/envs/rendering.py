@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -130,6 +131,25 @@ def use_offscreen_driver() -> None:
     offscreen render (offscreen viewers draw on plain surfaces either way)."""
     if not any(os.environ.get(key) for key in _DISPLAY_VARIABLES) and not pygame.display.get_init():
         os.environ["SDL_VIDEODRIVER"] = "offscreen"
+
+
+#: What :func:`warn_if_blank` has warned about in this process (each kind once).
+_WARNED_BLANK: set[str] = set()
+
+
+def warn_if_blank(frame: np.ndarray, what: str) -> None:
+    """Warn once per ``what`` when ``frame`` is all zeros under SDL's dummy video driver, with
+    which highway-env draws nothing on a window or on its own viewers (a silent black frame)."""
+    if os.environ.get("SDL_VIDEODRIVER") != "dummy" or what in _WARNED_BLANK or frame.any():
+        return
+    _WARNED_BLANK.add(what)
+    warnings.warn(
+        f"{what} is all zeros (black): with SDL_VIDEODRIVER=dummy highway-env draws nothing on "
+        "a window or on its own viewers (offscreen_rendering: False, GrayscaleObservation). "
+        "Set SDL_VIDEODRIVER=offscreen (no display needed) or leave it unset, and keep "
+        "offscreen_rendering None for render_mode='rgb_array'.",
+        stacklevel=3,
+    )
 
 
 class CrosswalkViewer(EnvViewer):
@@ -482,7 +502,9 @@ class CrosswalkViewer(EnvViewer):
         surface = (
             self.screen if self.config["render_agent"] and not self.offscreen else self.sim_surface
         )
-        return np.ascontiguousarray(pygame.surfarray.pixels3d(surface).transpose(1, 0, 2))
+        frame = np.ascontiguousarray(pygame.surfarray.pixels3d(surface).transpose(1, 0, 2))
+        warn_if_blank(frame, "A rendered rgb_array frame")
+        return frame
 
     def close(self) -> None:
         """Drop the surfaces. Only a window shuts pygame's display down: offscreen viewers of
