@@ -9,8 +9,9 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --upgrade --quiet pip
-	# torch first and pinned: 2.13.0 is the CPU build on this project's machines;
-	# an unpinned torch would pull a CUDA build of several GB.
+	# torch first and pinned: on this project's machines 2.13.0 resolves to a CPU build;
+	# on a typical Linux machine the same command pulls the CUDA build (several GB), and
+	# PyTorch's CPU wheel index gives the CPU one (README, "Install"). Both work.
 	$(BIN)/python -m pip install --quiet torch==2.13.0
 	# dev: the test and docs tools and the extras the demo and tests use (see pyproject.toml)
 	$(BIN)/python -m pip install --quiet -e ".[dev]"

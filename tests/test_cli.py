@@ -82,6 +82,19 @@ def test_evaluate_json_matches_function(capsys) -> None:
         assert data[key] == direct[key]
 
 
+def test_evaluate_no_progress_prints_no_bar(capsys) -> None:
+    """``--no-progress``, as ``train`` and ``video`` have it: the same result, no tqdm bar."""
+    argv = ["evaluate", "--setting", "X", "--ped-noise", "0.1", "--episodes", "20", "--json"]
+    assert main(argv) == 0
+    with_bar = capsys.readouterr()
+    assert "20/20" in with_bar.err
+    assert main([*argv, "--no-progress"]) == 0
+    without = capsys.readouterr()
+    assert "20/20" not in without.err and "it/s" not in without.err
+    first, second = (json.loads(c.out.strip().splitlines()[-1]) for c in (with_bar, without))
+    assert {k: first[k] for k in REQUIRED_KEYS} == {k: second[k] for k in REQUIRED_KEYS}
+
+
 def test_evaluate_table_prints_every_metric(capsys) -> None:
     assert main(["evaluate", "--setting", "X", "--ped-noise", "0.2", "--episodes", "30"]) == 0
     out = capsys.readouterr().out

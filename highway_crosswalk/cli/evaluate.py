@@ -101,6 +101,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="print the metrics as one JSON object on the last line of stdout",
     )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
 
@@ -119,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
             av_model=agents.av_model,
             ped_model=agents.ped_model,
             trust_models=agents.trust_models,
-            progress=True,
+            progress=not args.no_progress,
             env_config=agents.env_options or None,
             engine=args.engine,
         )
