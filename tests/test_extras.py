@@ -96,24 +96,64 @@ def test_parallel_env_without_pettingzoo(monkeypatch: pytest.MonkeyPatch) -> Non
         highway_crosswalk.parallel_env()
 
 
-def test_train_without_tensorboard(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
-    from highway_crosswalk.training.single import train
+#: A training of one episode, quick: no final evaluation, a tiny network.
+_ONE_EPISODE = {"episodes": 1, "eval_episodes": 0, "net_arch": [8], "progress": False}
+
+
+def _block_tensorboard(monkeypatch: pytest.MonkeyPatch) -> None:
+    """:func:`_block` TensorBoard, with SB3's logger imported first: imported while TensorBoard
+    is blocked, it would remember it as missing for the rest of the test session."""
+    import stable_baselines3.common.logger  # noqa: F401
 
     _block(monkeypatch, "tensorboard")
+
+
+def test_train_without_tensorboard_logs_csv_with_one_notice(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The core trains by default: without TensorBoard, CSV logs and one notice on stderr;
+    an explicit ``tensorboard=True`` without it is still refused before anything is written."""
+    from highway_crosswalk.training.single import NO_TENSORBOARD_NOTICE, train
+
+    _block_tensorboard(monkeypatch)
     with pytest.raises(MissingExtra, match=r"\[tensorboard\].*tensorboard=False"):
-        train("1", 0.0, episodes=1, out=tmp_path / "run", progress=False)
-    assert not (tmp_path / "run").exists()  # refused before anything was written
+        train("1", 0.0, out=tmp_path / "refused", tensorboard=True, **_ONE_EPISODE)
+    assert not (tmp_path / "refused").exists()
+    capsys.readouterr()
+    result = train("1", 0.0, out=tmp_path / "run", **_ONE_EPISODE)
+    assert result.episodes == 1
+    assert capsys.readouterr().err.splitlines() == [NO_TENSORBOARD_NOTICE]
+    assert (tmp_path / "run" / "av_log.csv").is_file()
+    assert not (tmp_path / "run" / "tensorboard").exists()
 
 
-def test_cli_train_without_tensorboard(monkeypatch, tmp_path, capsys) -> None:
-    _block(monkeypatch, "tensorboard")
+def test_train_with_tensorboard_installed_logs_it_by_default(tmp_path: Path, capsys) -> None:
+    pytest.importorskip("tensorboard")
+    from highway_crosswalk.training.single import NO_TENSORBOARD_NOTICE, train
+
+    train("1", 0.0, out=tmp_path / "run", **_ONE_EPISODE)
+    assert NO_TENSORBOARD_NOTICE not in capsys.readouterr().err
+    assert list((tmp_path / "run" / "tensorboard" / "av").glob("events.out.tfevents.*"))
+
+
+def test_cli_train_without_tensorboard_trains_with_csv_logs(monkeypatch, tmp_path, capsys) -> None:
+    from highway_crosswalk.training.single import NO_TENSORBOARD_NOTICE
+
+    _block_tensorboard(monkeypatch)
     code = main(["train", "--setting", "1", "--ped-noise", "0", "--seed", "0", "--episodes", "1",
-                 "--out", str(tmp_path / "run"), "--no-progress"])  # fmt: skip
+                 "--eval-episodes", "0", "--net-arch", "8", "--out", str(tmp_path / "run"),
+                 "--no-progress"])  # fmt: skip
     err = capsys.readouterr().err
-    assert code == 2
-    assert err.count("\n") == 1
-    assert err.startswith("highway-crosswalk train: error: highway-crosswalk[tensorboard] is")
-    assert "--no-tensorboard" in err
+    assert code == 0, err
+    assert err.splitlines() == [NO_TENSORBOARD_NOTICE]
+    assert "highway-crosswalk[tensorboard]" in err
+    run = tmp_path / "run"
+    assert (run / "av.zip").is_file() and not (run / "tensorboard").exists()
+    # --no-tensorboard: no logs and no notice
+    code = main(["train", "--setting", "1", "--ped-noise", "0", "--seed", "0", "--episodes", "1",
+                 "--eval-episodes", "0", "--net-arch", "8", "--out", str(tmp_path / "quiet"),
+                 "--no-progress", "--no-tensorboard"])  # fmt: skip
+    assert code == 0 and capsys.readouterr().err == ""
 
 
 def test_cli_tune_without_optuna(monkeypatch, capsys) -> None:
@@ -173,7 +213,7 @@ while not done:
 env.close()
 build_parser()
 result = highway_crosswalk.train("1", 0.0, episodes=2, out=sys.argv[2], progress=False,
-                                 eval_episodes=0, tensorboard=False)
+                                 eval_episodes=0)  # TensorBoard left out: not installed
 try:
     highway_crosswalk.parallel_env()
     marl = "no error"

@@ -32,8 +32,9 @@ def add(subparsers: argparse._SubParsersAction) -> None:
             "Train the DQN agent(s) of setting 1 (the AV learns against the rule pedestrian) or "
             "2 (the AV and the pedestrian learn together) with the training margin eta = 1.5 m, "
             "then evaluate with eta = 0.5 m. Writes into OUT: av.zip (and pedestrian.zip), "
-            "config.json, a CSV log per agent, TensorBoard logs, eval.json, and while it trains "
-            "a checkpoint that --resume continues from."
+            "config.json, a CSV log per agent, TensorBoard logs (where TensorBoard is "
+            "installed), eval.json, and while it trains a checkpoint that --resume continues "
+            "from."
         ),
     )
     run = parser.add_argument_group("the run")
@@ -66,7 +67,11 @@ def add(subparsers: argparse._SubParsersAction) -> None:
         help="seconds of training between checkpoints (default: %(default)s)",
     )
     output.add_argument("--no-progress", action="store_true", help="no progress bar")
-    output.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard logs")
+    output.add_argument(
+        "--no-tensorboard",
+        action="store_true",
+        help="no TensorBoard logs (by default written where TensorBoard is installed)",
+    )
     output.add_argument(
         "--device", default="cpu", help="torch device: cpu or cuda (default: %(default)s)"
     )
@@ -76,12 +81,9 @@ def add(subparsers: argparse._SubParsersAction) -> None:
 
 def run_command(args: argparse.Namespace) -> int:
     """Train for parsed ``args``; prints where the run went and its evaluation."""
-    from highway_crosswalk.common.extras import require
     from highway_crosswalk.common.locks import DirectoryInUse
     from highway_crosswalk.training.single import train
 
-    if not args.no_tensorboard:
-        require("tensorboard", "tensorboard", "TensorBoard logs", "or pass --no-tensorboard")
     try:
         with input_errors((ValueError, FileNotFoundError, DirectoryInUse)):
             options = options_from_args(args)
@@ -94,7 +96,7 @@ def run_command(args: argparse.Namespace) -> int:
                 overwrite=args.overwrite,
                 progress=not args.no_progress,
                 checkpoint_every=args.checkpoint_every,
-                tensorboard=not args.no_tensorboard,
+                tensorboard=False if args.no_tensorboard else None,  # None: if installed
                 device=args.device,
                 **options,
             )

@@ -9,15 +9,18 @@ updated at every joint step.
 there is one training loop in the package, and a run trains exactly as it would in any fleet
 of a sweep. Its options are the rows of :mod:`highway_crosswalk.training.options`; the run
 directory is :mod:`highway_crosswalk.common.rundir`'s, with TensorBoard event files
-(``tensorboard/<agent>/``) and, while it trains, its checkpoint (``checkpoint.pt``).
+(``tensorboard/<agent>/``, where TensorBoard is installed) and, while it trains, its checkpoint
+(``checkpoint.pt``).
 """
 
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Callable
 from typing import Any
 
+from highway_crosswalk.common.extras import MissingExtra, require
 from highway_crosswalk.common.rundir import EpisodeRecord, RunDir
 from highway_crosswalk.envs.settings import Setting, get_setting
 from highway_crosswalk.training.common import TrainingResult
@@ -28,6 +31,25 @@ DEFAULT_CHECKPOINT_SECONDS = 300.0
 
 #: An episode callback: (episodes done, one record per learner) -> False to stop.
 EpisodeCallback = Callable[[int, dict[str, EpisodeRecord]], "bool | None"]
+
+#: What :func:`train` prints on stderr when it leaves TensorBoard out because it is missing.
+NO_TENSORBOARD_NOTICE = (
+    "highway-crosswalk: TensorBoard is not installed: this run writes CSV logs only "
+    "(pip install 'highway-crosswalk[tensorboard]' for TensorBoard logs)"
+)
+
+
+def tensorboard_default(tensorboard: bool | None) -> bool:
+    """Whether a run writes TensorBoard logs: ``tensorboard`` if given, else (None) whether
+    TensorBoard is installed, with :data:`NO_TENSORBOARD_NOTICE` on stderr where it is not."""
+    if tensorboard is not None:
+        return bool(tensorboard)
+    try:
+        require("tensorboard", "tensorboard", "TensorBoard logs")
+    except MissingExtra:
+        print(NO_TENSORBOARD_NOTICE, file=sys.stderr)
+        return False
+    return True
 
 
 def train(
@@ -41,7 +63,7 @@ def train(
     progress: bool = True,
     checkpoint_every: float = DEFAULT_CHECKPOINT_SECONDS,
     torch_threads: int | None = 1,
-    tensorboard: bool = True,
+    tensorboard: bool | None = None,
     callback: EpisodeCallback | None = None,
     device: str = "cpu",
     preset: str = "default",
@@ -63,8 +85,9 @@ def train(
         also writes one. The checkpoint is deleted once the run has finished.
     :param torch_threads: ``torch.set_num_threads`` for the run (default 1: small MLPs are not
         faster on more threads, and one thread makes runs reproducible); None leaves it.
-    :param tensorboard: write TensorBoard logs to RUN/tensorboard (default True; needs the
-        ``tensorboard`` extra).
+    :param tensorboard: write TensorBoard logs to RUN/tensorboard. None (the default): where
+        TensorBoard (the ``tensorboard`` extra) is installed, else CSV logs only, with one
+        notice on stderr; True needs the extra.
     :param callback: called after every episode with (episodes done, records by agent);
         returning False stops the run there, checkpointed: ``resume=True`` continues it.
     :param device: torch device, 'cpu' (default) or 'cuda'.
@@ -85,6 +108,7 @@ def train(
 
     setting = setting if isinstance(setting, Setting) else get_setting(setting)
     resolved = resolve_options(options, preset)
+    tensorboard = tensorboard_default(tensorboard)
     run = RunDir(out)
     if resume:
         run.prepare(resume=True, overwrite=overwrite)  # (refuses a run without checkpoint)
@@ -109,4 +133,4 @@ def train(
     return trainer.train()[0]
 
 
-__all__ = ["DEFAULT_CHECKPOINT_SECONDS", "TrainingResult", "train"]
+__all__ = ["DEFAULT_CHECKPOINT_SECONDS", "TrainingResult", "tensorboard_default", "train"]
