@@ -449,7 +449,7 @@ def test_load_agent_errors_name_the_file_and_the_expectation(tmp_path):
     ped = tmp_path / "pedestrian.zip"
     make_model(2).save(ped)
     with pytest.raises(
-        ValueError, match=r"pedestrian\.zip.*model of the pedestrian \(2 actions\).*expected a av"
+        ValueError, match=r"pedestrian\.zip.*model of the pedestrian \(2 actions\).*expected an av"
     ):
         load_agent(ped, agent="av")
     with pytest.raises(ValueError, match="Unknown agent"):

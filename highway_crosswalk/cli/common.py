@@ -140,9 +140,10 @@ def add_trust_model(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--trust-model",
         action="store_true",
-        help="load the models the SB3 way, unpickling what they hold: UNSAFE, a crafted zip "
-        "runs its own code; only for files you trust (default: models saved by this project "
-        "load without unpickling, any other zip is refused)",
+        help="load the models the SB3 way, unpickling what they hold, with the algorithm that "
+        "saved them (DQN, PPO, A2C, sb3-contrib's QRDQN, ...): UNSAFE, a crafted zip runs its "
+        "own code; only for files you trust (default: models saved by this project load "
+        "without unpickling, any other zip is refused)",
     )
 
 

@@ -99,12 +99,14 @@ def episode_seed(seed: int, episode: int) -> int:
 
 def load_policy(path: str | os.PathLike, agent: str, trust: bool = False) -> Policy:
     """Load a trained model of ``agent`` ('av' or 'pedestrian') from ``path``
-    (:func:`highway_crosswalk.agents.load_agent`: nothing in the file is unpickled).
+    (:func:`highway_crosswalk.agents.load_agent`: nothing in the file is unpickled unless
+    ``trust``).
 
-    :param path: the saved model (as written by the training command).
+    :param path: the saved model (as written by the training command, or with ``trust`` a zip
+        of any SB3 algorithm with discrete actions: DQN, PPO, A2C, sb3-contrib's QRDQN, ...).
     :param agent: which agent the model drives: 'av' or 'pedestrian'.
-    :param trust: load it the SB3 way, unpickling what it holds (default False; unsafe for
-        a file you did not make).
+    :param trust: load it the SB3 way, with the algorithm that saved it, unpickling what it
+        holds (default False; unsafe for a file you did not make).
     :raises ValueError: for an unknown agent, or a file that is not a model of ``agent``.
     :raises FileNotFoundError: when ``path`` (or ``path`` + '.zip') does not exist.
     """
