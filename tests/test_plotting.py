@@ -37,6 +37,28 @@ def test_wilson_interval_known_values():
         wilson_interval(0, 0)
 
 
+@pytest.mark.parametrize(
+    ("successes", "trials", "confidence"),
+    [(0, 2000, 0.95), (2000, 2000, 0.95), (0, 1, 0.9), (1, 1, 0.99), (3, 7, 0.95), (9, 2000, 0.5)],
+)
+def test_wilson_interval_is_scipys(successes, trials, confidence):
+    from scipy.stats import binomtest
+
+    expected = binomtest(successes, trials).proportion_ci(
+        confidence_level=confidence, method="wilson"
+    )
+    low, high = wilson_interval(successes, trials, confidence)
+    assert (low, high) == (float(expected.low), float(expected.high))
+    assert type(low) is float and type(high) is float
+    assert 0.0 <= low < high <= 1.0
+    if successes == 0:
+        assert low == 0.0  # exactly: the interval's end at no event
+    if successes == trials:
+        assert high == 1.0
+    with pytest.raises(ValueError):
+        wilson_interval(successes, trials, confidence=1.5)
+
+
 def test_rate_axis_is_symlog_only_where_values_span_decades():
     fig, (wide, narrow, zeros) = plt.subplots(1, 3)
     threshold = set_rate_scale(wide, [0.0, 0.03, 0.2, 14.0])

@@ -17,7 +17,6 @@ import json
 import math
 import os
 import re
-import statistics
 import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -154,23 +153,25 @@ def _slug(text: str) -> str:
 
 def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
     """The Wilson score interval of a rate: ``successes`` of ``trials`` (e.g. collisions of
-    evaluation episodes) at ``confidence``; a pair of fractions in [0, 1].
+    evaluation episodes) at ``confidence``; a pair of fractions in [0, 1], as
+    ``scipy.stats.binomtest(successes, trials).proportion_ci(method="wilson")`` gives it.
 
     Unlike the normal approximation it stays inside [0, 1] and is not empty at 0 or ``trials``
-    successes: 0 of 2,000 gives (0, 0.0019)."""
+    successes: 0 of 2,000 gives (0, 0.0019); its ends there are exactly 0 and 1.
+
+    :raises ValueError: for ``trials`` < 1, ``successes`` outside [0, ``trials``], or a
+        ``confidence`` outside [0, 1].
+    """
     if trials <= 0:
         raise ValueError(f"trials must be positive, got {trials}.")
     if not 0 <= successes <= trials:
         raise ValueError(f"successes must lie in [0, {trials}], got {successes}.")
-    z = statistics.NormalDist().inv_cdf(0.5 + confidence / 2)
-    rate = successes / trials
-    denominator = 1 + z * z / trials
-    centre = (rate + z * z / (2 * trials)) / denominator
-    half = z * math.sqrt(rate * (1 - rate) / trials + z * z / (4 * trials * trials)) / denominator
-    # exact ends at 0 and ``trials`` successes, free of rounding
-    low = 0.0 if successes == 0 else max(0.0, centre - half)
-    high = 1.0 if successes == trials else min(1.0, centre + half)
-    return low, high
+    from scipy.stats import binomtest  # here: importing scipy.stats takes a while
+
+    interval = binomtest(int(successes), int(trials)).proportion_ci(
+        confidence_level=confidence, method="wilson"
+    )
+    return float(interval.low), float(interval.high)
 
 
 def set_rate_scale(
