@@ -5,11 +5,14 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 import pytest
+from matplotlib.colors import to_rgba
 
+from highway_crosswalk.common.colours import OKABE_ITO
 from highway_crosswalk.evaluation.evaluator import EvaluationResult
 from highway_crosswalk.experiments.demo import DemoEntry, _pairs, comparison_figure
 from highway_crosswalk.experiments.plotting import (
     AGENT_COLOURS,
+    SETTING_COLOURS,
     collision_figure,
     durations_figure,
     label_zero_bars,
@@ -127,6 +130,18 @@ def test_settings_figure_log_axis_zero_labels_timeout_panel_and_symbols():
     plt.close(fig)
 
 
+def test_settings_are_told_apart_by_okabe_ito_colours():
+    palette = set(OKABE_ITO.values())
+    assert set(SETTING_COLOURS.values()) <= palette and len(set(SETTING_COLOURS.values())) == 3
+    assert set(AGENT_COLOURS.values()) <= palette
+    fig = settings_figure(ROWS)
+    faces = {patch.get_facecolor() for ax in fig.axes for patch in ax.patches}
+    wanted = {to_rgba(SETTING_COLOURS[setting]) for setting in {r["setting"] for r in ROWS}}
+    assert wanted <= faces
+    assert not faces & {to_rgba("#d62728"), to_rgba("#2ca02c")}  # no red and green pair
+    plt.close(fig)
+
+
 def test_per_setting_figures_have_their_own_caption_and_a_timeout_panel():
     fig = collision_figure(ROWS, "1", note="Only setting one")
     collisions, timeouts = fig.axes
@@ -168,11 +183,19 @@ def test_durations_have_one_colour_per_agent():
         ("learning_rate_drop=(6000, 0.1) turns=1000",
          "step size × 0.1 from episode 6000, learners in turns of 1000 episodes"),
         ("env_options=(('pedestrian_stops', 'sidewalk'),) target_update_interval=500",
-         "env pedestrian_stops=sidewalk, target update interval 500"),
+         "env: pedestrian stops sidewalk, target update interval 500"),
+        ("env_options={'exploring_starts': 0.25, 'exploring_positions': 'uniform'}",
+         "env: exploring starts 0.25, exploring positions uniform"),
+        ("opponents=train-v1 ped_noise_mix=[0.0, 0.1, 0.3, 0.5]",
+         "trained against population train-v1, pedestrian noise drawn from 0, 0.1, 0.3, 0.5"),
+        ("episodes=12000 eval_episodes=2000 net_arch=[64, 64]",
+         "12,000 training episodes, 2,000 evaluation episodes, hidden layers 64 × 64"),
+        ("learning_rate_drop=None turns=None", "defaults"),
     ],
 )  # fmt: skip
 def test_options_read_as_words(options, words):
     assert options_words(options) == words
+    assert "=" not in words.replace(" = ", "") and "_" not in words  # no raw key=value
 
 
 def test_a_series_with_options_is_named_in_words():

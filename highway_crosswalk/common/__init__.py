@@ -1,2 +1,2 @@
 """Plumbing shared by the layers above the environment: argument checks, atomic files, run
-directories and Ctrl-C at safe points. Imports the environment layer only."""
+directories, Ctrl-C at safe points and the figures' colours. Imports the environment layer only."""

@@ -6,9 +6,10 @@ pedestrian.zip) or a sweep run of setting X (RUN/result.json) and writes into RU
 - ``episode.png``/``.svg``: one evaluation episode over time: the AV's speed, its acceleration
   action, the TTC, and the pedestrian's action;
 - ``ttc_at_walk.png``/``.svg``: over many evaluation episodes, the distribution of the true TTC at
-  the moment the pedestrian starts to walk, by starting side;
+  the moment the pedestrian starts to walk, by starting side (on an axis fitted to the data, the
+  env's TTC clip marked where crossings reach it);
 - ``analysis.json``: those numbers, and the share of crossings started while the AV still
-  approaches at a TTC below 3 s, 0 <= TTC < 3 s (the "crosswalk chicken" index: a gap the
+  approaches at a TTC below 3 s, 0 ≤ TTC < 3 s (the "crosswalk chicken" index: a gap the
   level-1 rule would refuse), by side and overall. Crossings started once the AV's centre has
   passed the line (TTC < 0) are not counted as chicken.
 """
@@ -30,7 +31,10 @@ except ModuleNotFoundError as error:
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.colors import to_rgba  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 
+from highway_crosswalk.common.colours import OKABE_ITO  # noqa: E402
 from highway_crosswalk.common.rundir import RunInfo, read_run  # noqa: E402
 from highway_crosswalk.envs.actions import AGENTS, AV_ACCELERATIONS, PedestrianAction  # noqa: E402
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv  # noqa: E402
@@ -43,6 +47,20 @@ from highway_crosswalk.evaluation.evaluator import (  # noqa: E402
 
 #: The pedestrian rule's threshold: crossings started below it are "chicken" crossings [s].
 CHICKEN_TTC = 3.0
+#: The env's default TTC clip [s] (``ttc_max``): a TTC at walk of ±TTC_MAX is the clip's.
+TTC_MAX = float(CrosswalkEnv.default_config()["ttc_max"])
+#: The figures' colours (Okabe-Ito): a curve of the episode figure, a side of the histogram.
+PALETTE = {
+    "speed": OKABE_ITO["blue"],
+    "action": OKABE_ITO["vermillion"],
+    "ttc": OKABE_ITO["bluish green"],
+    "pedestrian": OKABE_ITO["reddish purple"],
+    "left": OKABE_ITO["blue"],
+    "right": OKABE_ITO["orange"],
+}
+#: The paper's symbols in matplotlib mathtext (as the sweep's figures write them).
+ALPHA_PED = r"$\alpha_\mathrm{ped}$"
+ALPHA_AV = r"$\alpha_\mathrm{AV}$"
 
 
 def trace_episode(run: RunInfo, seed: int) -> dict[str, np.ndarray | str | bool]:
@@ -114,30 +132,44 @@ def chicken_statistics(walk_ttc: np.ndarray, sides: np.ndarray) -> dict[str, Any
     return result
 
 
-def _plot_episode(trace: dict[str, Any], title: str, out: Path) -> list[Path]:
+def _signed(value: float) -> str:
+    """An acceleration as a tick label: ``−9.8``, ``0``, ``+1`` (a true minus sign)."""
+    return "0" if value == 0 else f"{value:+g}".replace("-", "\N{MINUS SIGN}")
+
+
+def episode_figure(trace: dict[str, Any], title: str) -> Figure:
+    """The figure of one traced episode (:func:`trace_episode`): the AV's speed, its action
+    (one row per acceleration, evenly spaced so that 0 and +1 m/s² do not collide), the TTC
+    and the pedestrian's action, over time."""
     fig, axes = plt.subplots(4, 1, figsize=(6.5, 6.5), sharex=True)
     t = trace["time"]
-    axes[0].plot(t, trace["av_speed"] * 3.6, color="#1f77b4")
+    axes[0].plot(t, trace["av_speed"] * 3.6, color=PALETTE["speed"])
     axes[0].axhline(50, color="grey", ls=":", lw=1, label="speed limit")
     axes[0].set_ylabel("AV speed\n[km/h]")
     axes[0].legend(fontsize=7, loc="lower left")
-    axes[1].step(t, trace["av_acceleration"], where="pre", color="#ff7f0e")
+    acceleration = np.asarray(trace["av_acceleration"], dtype=float)
+    level = np.full_like(acceleration, np.nan)
+    chosen = np.isfinite(acceleration)
+    level[chosen] = np.searchsorted(AV_ACCELERATIONS, acceleration[chosen])
+    axes[1].step(t, level, where="pre", color=PALETTE["action"])
+    axes[1].set_yticks(range(len(AV_ACCELERATIONS)), [_signed(a) for a in AV_ACCELERATIONS])
+    axes[1].set_ylim(-0.5, len(AV_ACCELERATIONS) - 0.5)
     axes[1].set_ylabel("AV action\n[m/s²]")
-    axes[1].set_yticks(AV_ACCELERATIONS)
     axes[1].tick_params(axis="y", labelsize=7)
-    axes[2].plot(t, trace["ttc"], color="#2ca02c")
-    axes[2].axhline(CHICKEN_TTC, color="grey", ls=":", lw=1, label="3 s")
+    axes[2].plot(t, trace["ttc"], color=PALETTE["ttc"])
+    axes[2].axhline(CHICKEN_TTC, color="grey", ls=":", lw=1, label=f"{CHICKEN_TTC:g} s")
     axes[2].axhline(0, color="black", lw=0.5)
     axes[2].set_ylabel("TTC [s]")
     axes[2].legend(fontsize=7, loc="upper right")
-    axes[3].step(t, trace["pedestrian_action"], where="pre", color="#9467bd")
+    axes[3].step(t, trace["pedestrian_action"], where="pre", color=PALETTE["pedestrian"])
     axes[3].set_yticks([PedestrianAction.WAIT, PedestrianAction.WALK], ["wait", "walk"])
     axes[3].set_ylabel("pedestrian")
     axes[3].set_xlabel("time [s]")
     for ax in axes:
         ax.grid(alpha=0.3)
     fig.suptitle(title, fontsize=9)
-    return _save(fig, out / "episode")
+    fig.tight_layout()
+    return fig
 
 
 def _save(fig: Any, stem: Path) -> list[Path]:
@@ -150,25 +182,82 @@ def _save(fig: Any, stem: Path) -> list[Path]:
     return paths
 
 
-def _plot_walk_ttc(
-    walk_ttc: np.ndarray, sides: np.ndarray, stats: dict[str, Any], title: str, out: Path
-) -> list[Path]:
+def ttc_bins(walk_ttc: np.ndarray) -> np.ndarray:
+    """Histogram bin edges fitted to the TTCs at walk (NaN ignored), reaching 0 and the
+    3 s threshold as well: 0.25 s wide (0.5 s where they span over 12 s), on multiples of
+    the width, the largest value inside the last bin."""
+    finite = walk_ttc[np.isfinite(walk_ttc)]
+    low = min(0.0, float(finite.min())) if finite.size else 0.0
+    high = max(CHICKEN_TTC, float(finite.max())) if finite.size else CHICKEN_TTC
+    width = 0.25 if high - low <= 12 else 0.5
+    first = np.floor(low / width) * width
+    count = int(np.floor((high - first) / width)) + 1
+    return first + width * np.arange(count + 1)
+
+
+def walk_ttc_figure(
+    walk_ttc: np.ndarray,
+    sides: np.ndarray,
+    stats: dict[str, Any],
+    title: str,
+    ttc_max: float = TTC_MAX,
+) -> Figure:
+    """The distribution of the true TTC when the pedestrian starts to walk, by starting side:
+    outlined, translucent histograms (Okabe-Ito blue and orange, so that overlaps read) on an
+    axis fitted to the data, the 0 ≤ TTC < 3 s gap shaded, and the clip at ±``ttc_max``
+    marked where crossings reach it (a TTC there is the clip's, not the true one)."""
     fig, ax = plt.subplots(figsize=(6, 3.6))
-    finite = walk_ttc[~np.isnan(walk_ttc)]
-    bins = np.linspace(min(-10.0, finite.min()) if finite.size else -10, 10, 41)
-    for side, colour in (("left", "#1f77b4"), ("right", "#d62728")):
-        chosen = walk_ttc[(sides == side) & ~np.isnan(walk_ttc)]
+    finite = walk_ttc[np.isfinite(walk_ttc)]
+    edges = ttc_bins(walk_ttc)
+    width = float(edges[1] - edges[0])
+    ax.axvspan(
+        0.0,
+        CHICKEN_TTC,
+        color="0.9",
+        zorder=0,
+        label=rf"$0 \leq \mathrm{{TTC}} < {CHICKEN_TTC:g}$ s",
+    )
+    for side in ("left", "right"):
+        chosen = walk_ttc[(sides == side) & np.isfinite(walk_ttc)]
         index = stats[side]["chicken_index"]
-        label = f"started {side} (n={chosen.size}" + (
-            f", 0 <= TTC < 3 s: {100 * index:.1f} %)" if index is not None else ")"
+        label = f"started {side}: n = {chosen.size}" + (
+            rf", {100 * index:.1f} % at $0 \leq \mathrm{{TTC}} < {CHICKEN_TTC:g}$ s"
+            if index is not None
+            else ""
         )
-        ax.hist(chosen, bins=list(bins), alpha=0.55, color=colour, label=label)
-    ax.axvline(CHICKEN_TTC, color="black", ls=":", lw=1)
+        colour = PALETTE[side]
+        ax.hist(
+            chosen,
+            bins=list(edges),
+            histtype="stepfilled",
+            facecolor=to_rgba(colour, 0.3),
+            edgecolor=colour,
+            linewidth=1.6,
+            label=label,
+        )
+    for clip in (-ttc_max, ttc_max):
+        if finite.size and bool(np.any(np.isclose(finite, clip))):
+            ax.axvline(clip, color="black", ls="--", lw=1)
+            ax.annotate(
+                f"clipped at {clip:+g} s",
+                (clip, 1.0),
+                xycoords=("data", "axes fraction"),
+                xytext=(-3 if clip > 0 else 3, -3),
+                textcoords="offset points",
+                ha="right" if clip > 0 else "left",
+                va="top",
+                rotation=90,
+                fontsize=7,
+            )
+    if not finite.size:
+        ax.text(0.5, 0.5, "no pedestrian started to walk", transform=ax.transAxes, ha="center")
+    ax.set_xlim(edges[0] - width, edges[-1] + width)
     ax.set(xlabel="true TTC when the pedestrian starts to walk [s]", ylabel="episodes", title=title)
     ax.title.set_fontsize(9)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    return _save(fig, out / "ttc_at_walk")
+    fig.tight_layout()
+    return fig
 
 
 def analyse_run(
@@ -192,12 +281,13 @@ def analyse_run(
     out_dir = Path(out) if out is not None else run.path / "analysis"
     out_dir.mkdir(parents=True, exist_ok=True)
     title = (
-        f"setting {run.setting.name}, alpha_ped = {run.ped_noise:g}, alpha_AV = {run.av_noise:g}, "
-        f"run seed {run.seed}"
+        f"setting {run.setting.name}, {ALPHA_PED} = {run.ped_noise:g}, "
+        f"{ALPHA_AV} = {run.av_noise:g}, run seed {run.seed}"
     )
     trace = trace_episode(run, episode_seed(seed, 0))
-    files = _plot_episode(
-        trace, f"{title}: one evaluation episode (started {trace['side']})", out_dir
+    files = _save(
+        episode_figure(trace, f"{title}: one evaluation episode (started {trace['side']})"),
+        out_dir / "episode",
     )
     result = evaluate(
         run.setting,
@@ -211,9 +301,11 @@ def analyse_run(
         env_config=run.evaluation_options,
     )
     stats = chicken_statistics(result.walk_ttc, result.sides)
-    files += _plot_walk_ttc(
-        result.walk_ttc, result.sides, stats, f"{title}: {episodes:,} episodes", out_dir
+    ttc_max = float({**CrosswalkEnv.default_config(), **run.evaluation_options}["ttc_max"])
+    figure = walk_ttc_figure(
+        result.walk_ttc, result.sides, stats, f"{title}: {episodes:,} episodes", ttc_max
     )
+    files += _save(figure, out_dir / "ttc_at_walk")
     summary = {
         "run": str(run.path),
         "setting": run.setting.name,

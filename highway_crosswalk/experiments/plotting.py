@@ -11,7 +11,6 @@ serve the demo's figure.
 
 from __future__ import annotations
 
-import ast
 import csv
 import json
 import math
@@ -22,6 +21,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from highway_crosswalk.common.colours import OKABE_ITO
 from highway_crosswalk.common.extras import missing
 
 try:
@@ -39,15 +39,26 @@ from matplotlib.text import Annotation  # noqa: E402
 from matplotlib.ticker import FixedLocator, FuncFormatter, SymmetricalLogLocator  # noqa: E402
 
 from highway_crosswalk.envs.settings import EVAL_COLLISION_MARGIN  # noqa: E402
+from highway_crosswalk.experiments.option_words import (  # noqa: E402
+    SELECTION_WORDS,  # noqa: F401  (re-exported: the figures' words were defined here first)
+    options_words,
+    split_options,  # noqa: F401  (re-exported)
+)
 
-SETTING_COLOURS = {"1": "#1f77b4", "2": "#d62728", "X": "#2ca02c"}
+#: One colour per setting (Okabe-Ito: blue, orange, bluish green; told apart with every
+#: common colour-vision deficiency, unlike red and green).
+SETTING_COLOURS = {
+    "1": OKABE_ITO["blue"],
+    "2": OKABE_ITO["orange"],
+    "X": OKABE_ITO["bluish green"],
+}
 SETTING_LABELS = {
     "1": "setting 1 (level-2 AV, rule pedestrian)",
     "2": "setting 2 (level-2 AV and pedestrian)",
     "X": "setting X (rule AV, rule pedestrian)",
 }
 #: One colour per agent in the duration figures (Okabe-Ito blue and orange).
-AGENT_COLOURS = {"AV": "#0072B2", "pedestrian": "#E69F00"}
+AGENT_COLOURS = {"AV": OKABE_ITO["blue"], "pedestrian": OKABE_ITO["orange"]}
 
 #: The paper's symbols in matplotlib mathtext.
 ALPHA_PED = r"$\alpha_\mathrm{ped}$"
@@ -56,90 +67,6 @@ ETA = r"$\eta$"
 
 #: What the across-seed figures show, for their captions.
 BAND = "Line: median over seeds; shaded band: 10 % to 90 % quantiles over seeds (the paper's band)"
-
-#: How each model selection (the ``select`` option) reads in a legend.
-SELECTION_WORDS = {
-    "final": "final policies",
-    "best": "best validation",
-    "average": "weight average",
-    "validated-average": "validated average",
-}
-
-#: Hyperparameters with a name of their own in a legend (with the separator before the value);
-#: the others read as their key.
-_OPTION_NAMES = {
-    "exploration_final_eps": "ε floor ",
-    "gamma": "γ = ",
-    "tau": "τ = ",
-    "learning_rate": "learning rate ",
-    "advantage_learning": "advantage learning α = ",
-}
-#: ``False`` of these reads as "no ..."; ``True`` is the default and reads as nothing.
-_SWITCH_WORDS = {
-    "double_q": "no double Q",
-    "dueling": "no dueling head",
-    "combined_replay": "no combined replay",
-}
-
-
-def _number(text: str) -> str:
-    try:
-        return f"{float(text):g}"
-    except ValueError:
-        return text
-
-
-def _option_words(key: str, value: str) -> str | None:
-    """One train option in words, ``None`` where it reads as nothing."""
-    if key == "select":
-        return SELECTION_WORDS.get(value, f"selection {value}")
-    if key == "exploration_zeta":
-        if value == "None":
-            return "random actions per decision"
-        return f"random actions held (μ = {_number(value)})"
-    if key in _SWITCH_WORDS:
-        return None if value == "True" else _SWITCH_WORDS[key]
-    if key == "learning_rate_drop":
-        episode, _, factor = value.strip("()[]").partition(",")
-        return f"step size × {_number(factor.strip())} from episode {episode.strip()}"
-    if key == "n_steps":
-        return f"{value}-step returns"
-    if key == "turns":
-        return f"learners in turns of {value} episodes"
-    if key == "precision":
-        return f"{value} products"
-    if key == "env_options":
-        try:
-            pairs = dict(ast.literal_eval(value))
-        except (ValueError, SyntaxError, TypeError):
-            return f"env {value}"
-        return ", ".join(f"env {name}={setting}" for name, setting in pairs.items())
-    return _OPTION_NAMES.get(key, key.replace("_", " ") + " ") + _number(value)
-
-
-def split_options(options: str) -> dict[str, str]:
-    """results.csv's ``options`` (``"gamma=0.995 n_steps=5"``) as ``{key: value}`` texts."""
-    items = re.split(r" (?=[a-z_0-9]+=)", options.strip())
-    return dict(item.partition("=")[::2] for item in items if item)
-
-
-def options_words(options: str) -> str:
-    """A series' train options, as results.csv and summary.csv give them
-    (``"env_engine=vector eval_engine=vector select=validated-average"``), in words for a
-    legend, a caption or a table: ``"validated average, vector engines"``. The selection comes
-    first, the engines last; ``""`` (no option given) reads ``"defaults"``."""
-    items = split_options(options)
-    words = [_option_words("select", items.pop("select"))] if "select" in items else []
-    engines = [items.pop(key, "reference") for key in ("env_engine", "eval_engine")]
-    words += [_option_words(key, value) for key, value in items.items()]
-    if engines == ["vector", "vector"]:
-        words.append("vector engines")
-    elif engines[0] != "reference":
-        words.append(f"{engines[0]} training engine")
-    elif engines[1] != "reference":
-        words.append(f"{engines[1]} evaluation engine")
-    return ", ".join(w for w in words if w) or "defaults"
-
 
 #: Bar hatches of the train-option variants in the settings' bar chart (the defaults: none).
 _HATCHES = ("", "//", "..", "xx", "\\\\", "++")
