@@ -101,3 +101,16 @@ def test_the_command_writes_the_scorecard(tmp_path, capsys) -> None:
         assert (tmp_path / name).is_file(), name
     assert main(["crossplay", "--avs", "nobody", "--out", str(tmp_path)]) == 2
     assert "Unknown av 'nobody'" in capsys.readouterr().err
+
+
+def test_cells_do_not_depend_on_the_number_of_workers(small: CrossplayResult) -> None:
+    spread = crossplay(
+        ["rules", "setting-1_ped-0.1"], ["ttc-3s", "walk-at-once", "hesitant"], [0.0, 0.1],
+        episodes=400, seed=2, progress=False, workers=2,
+    )  # fmt: skip
+    assert [c for c in spread.cells if c.av == "rules"] == small.cells
+    alone = crossplay(["setting-1_ped-0.1"], ["hesitant"], [0.1], episodes=400, seed=2,
+                      progress=False)  # fmt: skip
+    assert spread.cell("setting-1_ped-0.1", "hesitant", 0.1) == alone.cells[0]
+    with pytest.raises(ValueError, match="workers must be a positive integer"):
+        crossplay(["rules"], ["ttc-3s"], workers=0)

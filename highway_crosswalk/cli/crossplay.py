@@ -82,6 +82,12 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--no-figures", action="store_true", help="write no heatmaps (no matplotlib needed)"
     )
+    parser.add_argument(
+        "--workers",
+        type=positive_int,
+        default=1,
+        help="processes playing the cells side by side (default: %(default)s)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -103,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
             engine=args.engine,
             progress=not args.no_progress,
             own_level=args.own_level,
+            workers=args.workers,
         )
         paths = result.save(args.out)
         if not args.no_figures:

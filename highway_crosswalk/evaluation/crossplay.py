@@ -13,18 +13,21 @@ from __future__ import annotations
 import csv
 import json
 import math
+import multiprocessing
 import re
 import sys
 from collections.abc import Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from tqdm.auto import tqdm
 
+from highway_crosswalk.common.checks import check_positive_int
 from highway_crosswalk.envs.config import default_config
-from highway_crosswalk.envs.settings import PAPER_AV_NOISE
-from highway_crosswalk.evaluation.evaluator import evaluate
+from highway_crosswalk.envs.settings import PAPER_AV_NOISE, get_setting
+from highway_crosswalk.evaluation.evaluator import evaluate, evaluation_config
 from highway_crosswalk.evaluation.population import (
     DEFAULT_POPULATION,
     POPULATIONS,
@@ -229,6 +232,7 @@ def crossplay(
     progress: bool = True,
     env_config: Mapping[str, Any] | None = None,
     own_level: bool = False,
+    workers: int = 1,
 ) -> CrossplayResult:
     """Evaluate every AV of ``avs`` against every pedestrian of ``pedestrians`` at each
     alpha_ped of ``ped_noises``.
@@ -249,7 +253,10 @@ def crossplay(
     :param own_level: evaluate an AV whose name carries its training level
         (``setting-1_ped-0.3``, ``..._ped-0.30_...``: :func:`trained_level`) at that level only,
         where it is one of ``ped_noises`` (default False: every AV at every level).
+    :param workers: processes that play the cells side by side (default 1; the policies are
+        sent to them pickled, so they must pickle). The cells do not depend on it.
     """
+    workers = check_positive_int("workers", workers)
     config = {**default_config(), **(env_config or {})}  # what the rules are built for
     av_list = resolve_avs(avs, config)
     ped_list = resolve_pedestrians(pedestrians, config)
@@ -266,44 +273,94 @@ def crossplay(
         if noise in levels(av_name)
         for ped_name, ped in ped_list
     ]
-    cells = []
-    margin = 0.5
-    for av_name, av, ped_name, ped, noise in tqdm(
-        jobs, disable=not progress, file=sys.stderr, desc="cross-play", unit="cell"
-    ):
-        if hasattr(ped, "reseed"):
-            ped.reseed(seed)
-        result = evaluate(
-            "2",
-            noise,
-            av_noise=av_noise,
-            episodes=episodes,
-            seed=seed,
-            av_model=av,
-            ped_model=ped,
-            progress=False,
-            env_config=env_config,
-            engine=engine,
-        )
-        margin = result.collision_margin
-        cells.append(
-            Cell(
-                av=av_name,
-                pedestrian=ped_name,
-                ped_noise=noise,
-                episodes=result.episodes,
-                collisions=result.collisions,
-                avoidable_collisions=result.avoidable_collisions,
-                unavoidable_collisions=result.unavoidable_collisions,
-                av_timeouts=result.av_timeouts,
-                timeouts=result.timeouts,
-                av_time_mean=result.av_duration_mean,
-                ped_time_mean=result.ped_duration_mean,
-            )
-        )
+    settings = {"episodes": episodes, "seed": seed, "av_noise": av_noise, "engine": engine,
+                "env_config": env_config}  # fmt: skip
+    bar = tqdm(total=len(jobs), disable=not progress, file=sys.stderr, desc="cross-play",
+               unit="cell")  # fmt: skip
+    with bar:
+        if workers == 1:
+            cells = []
+            for job in jobs:
+                cells.append(_play_cell(*job, **settings))
+                bar.update()
+        else:
+            cells = _play_in_pool(jobs, settings, workers, bar)
+    margin = float(evaluation_config(get_setting("2"), 0.0, av_noise, env_config, "crossplay()")
+                   ["collision_margin"])  # fmt: skip
     return CrossplayResult(
         cells, _population_label(pedestrians), float(av_noise), seed, engine, margin
     )
+
+
+def _play_cell(
+    av_name: str,
+    av: Any,
+    ped_name: str,
+    ped: Any,
+    noise: float,
+    *,
+    episodes: int,
+    seed: int,
+    av_noise: float,
+    engine: str,
+    env_config: Mapping[str, Any] | None,
+) -> Cell:
+    """One cell: :func:`evaluate` of setting 2's two policies (a stochastic pedestrian
+    reseeded with ``seed`` first, so that a cell does not depend on the ones before it)."""
+    if hasattr(ped, "reseed"):
+        ped.reseed(seed)
+    result = evaluate(
+        "2",
+        noise,
+        av_noise=av_noise,
+        episodes=episodes,
+        seed=seed,
+        av_model=av,
+        ped_model=ped,
+        progress=False,
+        env_config=env_config,
+        engine=engine,
+    )
+    return Cell(
+        av=av_name,
+        pedestrian=ped_name,
+        ped_noise=noise,
+        episodes=result.episodes,
+        collisions=result.collisions,
+        avoidable_collisions=result.avoidable_collisions,
+        unavoidable_collisions=result.unavoidable_collisions,
+        av_timeouts=result.av_timeouts,
+        timeouts=result.timeouts,
+        av_time_mean=result.av_duration_mean,
+        ped_time_mean=result.ped_duration_mean,
+    )
+
+
+def _play_cells(jobs: list[tuple[Any, ...]], settings: dict[str, Any]) -> list[Cell]:
+    """A worker's share: its cells in order."""
+    return [_play_cell(*job, **settings) for job in jobs]
+
+
+def _play_in_pool(
+    jobs: list[tuple[Any, ...]], settings: dict[str, Any], workers: int, bar: Any
+) -> list[Cell]:
+    """The cells of ``jobs`` played by ``workers`` processes, one AV's cells per task (its
+    policies pickled once), returned in the order of ``jobs``."""
+    groups: dict[str, list[int]] = {}
+    for index, job in enumerate(jobs):
+        groups.setdefault(job[0], []).append(index)
+    cells: list[Cell | None] = [None] * len(jobs)
+    context = multiprocessing.get_context("spawn")  # (no fork of a process holding torch)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        futures = {
+            pool.submit(_play_cells, [jobs[i] for i in indices], settings): indices
+            for indices in groups.values()
+        }
+        for future in as_completed(futures):
+            for index, cell in zip(futures[future], future.result(), strict=True):
+                cells[index] = cell
+            bar.update(len(futures[future]))
+    return [cell for cell in cells if cell is not None]
 
 
 def trained_level(name: str) -> float | None:
