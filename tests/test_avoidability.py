@@ -12,6 +12,7 @@ from highway_crosswalk.evaluation.avoidability import (
     MAX_DECELERATION,
     REACTION_TIME,
     avoidable,
+    braking_distance,
     stopping_distance,
 )
 from highway_crosswalk.evaluation.evaluator import evaluate
@@ -44,9 +45,25 @@ def test_stepping_out_60_m_before_a_car_at_50_kmh_is_avoidable() -> None:
     assert avoidable(state(60.0), ETA)[0]
 
 
+def test_the_braking_distance_is_the_environments_own() -> None:
+    from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
+
+    for kmh in (50.0, 32.4, 1.8):
+        env = CrosswalkEnv(config={"initial_speed_range": (kmh, kmh)})
+        env.reset(seed=0)
+        start = env.av.position[0]
+        while env.av.speed > 0.0:
+            env.step(0)  # brake hard
+        assert env.av.position[0] - start == pytest.approx(braking_distance(kmh / 3.6), abs=1e-9)
+    # about the continuous v^2 / (2 a) plus half a step at the speed
+    assert braking_distance(KMH_50) == pytest.approx(
+        KMH_50**2 / (2 * MAX_DECELERATION) + KMH_50 * 0.05, abs=0.06
+    )
+
+
 def test_the_stopping_boundary_is_reaction_step_and_hardest_braking() -> None:
     needed = stopping_distance(KMH_50)
-    assert needed == pytest.approx(KMH_50 * REACTION_TIME + KMH_50**2 / (2 * MAX_DECELERATION))
+    assert needed == pytest.approx(KMH_50 * REACTION_TIME + braking_distance(KMH_50))
     # the grown front must halt before the line: gap - eta >= the stopping distance
     assert avoidable(state(needed + ETA + 1e-6), ETA)[0]
     assert not avoidable(state(needed + ETA - 0.05), ETA)[0]

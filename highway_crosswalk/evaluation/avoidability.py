@@ -8,7 +8,11 @@ the AV, reacting one decision step later, could either
 - **stop**: brake at its strongest deceleration and halt with its footprint grown by eta
   still short of the crossing line,
 
-      dx - (L/2 + eta) >= v * tau + v^2 / (2 * a_max),
+      dx - (L/2 + eta) >= v * tau + D(v),
+
+  with D(v) the braking distance at a_max as the environment integrates it (explicit Euler
+  steps of dt = 1 / ``simulation_frequency``: D(v) = dt * sum_k max(v - k a_max dt, 0), about
+  v^2 / (2 a_max) + v dt / 2),
 
 - or **clear**: drive on at its current speed and have its grown rear past the crossing line
   before the pedestrian, walking at v_walk, enters the AV's grown footprint laterally,
@@ -42,13 +46,29 @@ MAX_DECELERATION = float(-AV_ACCELERATIONS.min())
 REACTION_TIME = 1.0 / default_config()["policy_frequency"]
 
 
+#: [s] the environment's integration step (1 / ``simulation_frequency``).
+INTEGRATION_STEP = 1.0 / default_config()["simulation_frequency"]
+
+
+def braking_distance(speed: np.ndarray | float, dt: float = INTEGRATION_STEP) -> np.ndarray:
+    """[m] how far an AV at ``speed`` [m/s] travels braking at :data:`MAX_DECELERATION` until
+    it stands, integrated as the environment does (the position advances by the speed before
+    each step's update, the speed clamped at 0): ``dt * sum_k max(v - k * a_max * dt, 0)``."""
+    speed = np.maximum(np.asarray(speed, dtype=np.float64), 0.0)
+    drop = MAX_DECELERATION * dt
+    steps = np.ceil(speed / drop)  # integration steps until it stands
+    return dt * (steps * speed - drop * steps * (steps - 1) / 2.0)
+
+
 def stopping_distance(
-    speed: np.ndarray | float, reaction_time: float = REACTION_TIME
+    speed: np.ndarray | float,
+    reaction_time: float = REACTION_TIME,
+    dt: float = INTEGRATION_STEP,
 ) -> np.ndarray:
     """[m] how far an AV at ``speed`` [m/s] travels before it halts: one reaction step at its
-    speed, then braking at :data:`MAX_DECELERATION`."""
+    speed, then :func:`braking_distance`."""
     speed = np.asarray(speed, dtype=np.float64)
-    return speed * reaction_time + speed**2 / (2.0 * MAX_DECELERATION)
+    return speed * reaction_time + braking_distance(speed, dt)
 
 
 def avoidable(
@@ -57,6 +77,7 @@ def avoidable(
     reaction_time: float = REACTION_TIME,
     av_length: float = AutonomousVehicle.LENGTH,
     av_width: float = AutonomousVehicle.WIDTH,
+    dt: float = INTEGRATION_STEP,
 ) -> np.ndarray:
     """Whether the AV could have avoided a pedestrian who started walking in state
     ``walk_state`` (see the module's test): one flag per state.
@@ -67,6 +88,7 @@ def avoidable(
     :param reaction_time: tau [s] (default: one decision step, 0.1 s).
     :param av_length: the AV's length L [m] (highway-env's 5 m).
     :param av_width: the AV's width W [m] (highway-env's 2 m).
+    :param dt: the integration step [s] (default 1 / the default ``simulation_frequency``).
     """
     state = np.atleast_2d(np.asarray(walk_state, dtype=np.float64))
     dx, dy = state[:, Obs.DX], state[:, Obs.DY]
@@ -76,7 +98,7 @@ def avoidable(
     half_length = av_length / 2.0 + collision_margin
     half_width = av_width / 2.0 + collision_margin
     with np.errstate(invalid="ignore", divide="ignore"):
-        can_stop = dx - half_length >= stopping_distance(speed, reaction_time)
+        can_stop = dx - half_length >= stopping_distance(speed, reaction_time, dt)
         walking_away = (dy * direction > 0.0) & (np.abs(dy) >= half_width)
         time_to_lane = np.maximum(np.abs(dy) - half_width, 0.0) / walking_speed
         rear_past = dx + half_length <= 0.0
@@ -86,4 +108,11 @@ def avoidable(
     return result & ~np.isnan(state).any(axis=1)
 
 
-__all__ = ["MAX_DECELERATION", "REACTION_TIME", "avoidable", "stopping_distance"]
+__all__ = [
+    "INTEGRATION_STEP",
+    "MAX_DECELERATION",
+    "REACTION_TIME",
+    "avoidable",
+    "braking_distance",
+    "stopping_distance",
+]
