@@ -401,9 +401,10 @@ def markdown_table(result: CrossplayResult, ped_noise: float) -> str:
 
 
 def plot_heatmap(result: CrossplayResult, path: str | Path, metric: str = "avoidable_rate") -> Path:
-    """The matrix as a heatmap, one panel per alpha_ped: ``metric`` in percent, each cell
-    annotated with two decimals (readable below 1 %), colours on a symlog scale so that 0.05 %
-    and 20 % both show. Written as PNG (and SVG beside it)."""
+    """The matrix as a heatmap: one row per AV and alpha_ped it was played at (labelled
+    ``AV, α_ped = A``), one column per pedestrian, ``metric`` in percent; each cell annotated
+    with two decimals (readable below 1 %), colours on a symlog scale so that 0.05 % and 20 %
+    both show. Written as PNG (and SVG beside it)."""
     from highway_crosswalk.common.extras import missing
 
     try:
@@ -415,51 +416,39 @@ def plot_heatmap(result: CrossplayResult, path: str | Path, metric: str = "avoid
     import numpy as np
     from matplotlib.colors import SymLogNorm
 
-    avs, peds, noises = result.avs, result.pedestrians, result.ped_noises
-    fig, axes = plt.subplots(
-        1,
-        len(noises),
-        figsize=(1.0 + 0.95 * len(peds) * len(noises), 1.2 + 0.42 * len(avs)),
-        squeeze=False,
-        constrained_layout=True,
+    peds = result.pedestrians
+    rows = list(dict.fromkeys((c.ped_noise, c.av) for c in result.cells))
+    rows.sort(key=lambda row: row[0])  # by level, each level's AVs in their given order
+    values = np.full((len(rows), len(peds)), np.nan)
+    for cell in result.cells:
+        values[rows.index((cell.ped_noise, cell.av)), peds.index(cell.pedestrian)] = 100 * getattr(
+            cell, metric
+        )
+    fig, ax = plt.subplots(
+        figsize=(3.0 + 0.85 * len(peds), 1.4 + 0.3 * len(rows)), constrained_layout=True
     )
     norm = SymLogNorm(linthresh=0.05, vmin=0.0, vmax=30.0, base=10)
-    image = None
-    for ax, noise in zip(axes[0], noises, strict=True):
-        values = np.full((len(avs), len(peds)), np.nan)
-        for i, av in enumerate(avs):
-            for j, ped in enumerate(peds):
-                try:
-                    values[i, j] = 100 * getattr(result.cell(av, ped, noise), metric)
-                except KeyError:
-                    pass
-        image = ax.imshow(values, cmap="Reds", norm=norm, aspect="auto")
-        for i in range(len(avs)):
-            for j in range(len(peds)):
-                if not math.isnan(values[i, j]):
-                    v = values[i, j]
-                    ax.text(
-                        j,
-                        i,
-                        "0" if v == 0 else f"{v:.2f}",
-                        ha="center",
-                        va="center",
-                        fontsize=7,
-                        color="white" if v > 5 else "black",
-                    )
-        ax.set_xticks(range(len(peds)), peds, rotation=40, ha="right", fontsize=8)
-        ax.set_yticks(range(len(avs)), avs, fontsize=8)
-        ax.set_title(f"alpha_ped = {noise:g}", fontsize=9)
-    assert image is not None
+    image = ax.imshow(values, cmap="Reds", norm=norm, aspect="auto")
+    for (i, j), v in np.ndenumerate(values):
+        if not math.isnan(v):
+            ax.text(j, i, "0" if v == 0 else f"{v:.2f}", ha="center", va="center", fontsize=7,
+                    color="white" if v > 5 else "black")  # fmt: skip
+    for i in range(1, len(rows)):  # a rule between the levels
+        if rows[i][0] != rows[i - 1][0]:
+            ax.axhline(i - 0.5, color="black", linewidth=0.8)
+    ax.set_xticks(range(len(peds)), peds, rotation=35, ha="right", fontsize=8)
+    ax.set_yticks(
+        range(len(rows)), [f"{av}, $\\alpha_\\mathrm{{ped}}$ = {n:g}" for n, av in rows], fontsize=8
+    )
     label = {
         "avoidable_rate": "avoidable collisions [%]",
         "av_timeout_rate": "AV timeouts [%]",
         "collision_rate": "collisions [%]",
     }.get(metric, metric)
-    fig.colorbar(image, ax=axes[0].tolist(), label=label, shrink=0.9)
-    fig.suptitle(
+    fig.colorbar(image, ax=ax, label=label, shrink=0.8)
+    ax.set_title(
         f"Cross-play ({result.population}, {result.cells[0].episodes:,} episodes per cell, "
-        f"alpha_AV {result.av_noise:g}, eta {result.collision_margin:g} m): {label}",
+        f"$\\alpha_\\mathrm{{AV}}$ = {result.av_noise:g}, $\\eta$ = {result.collision_margin:g} m)",
         fontsize=9,
     )
     path = Path(path)
