@@ -278,50 +278,35 @@ def test_offscreen_rendering_prints_nothing_without_a_screen() -> None:
     assert "XDG_RUNTIME_DIR" not in done.stderr and "error" not in done.stderr.lower()
 
 
-#: Run under SDL_VIDEODRIVER=dummy: the kinds of frame warned about, each frame's maximum.
-_DUMMY_DRIVER_SCRIPT = """
-import json, warnings
-import gymnasium as gym, highway_crosswalk
-def run(config, render_mode, steps=3):
+def test_a_black_frame_warns_once_per_kind_naming_the_fix(monkeypatch) -> None:
+    import warnings
+
+    from highway_crosswalk.envs import rendering
+
+    monkeypatch.setattr(rendering, "_WARNED_BLANK", set())
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        env = gym.make("crosswalk-v0", config=config, render_mode=render_mode)
-        obs, _ = env.reset(seed=0)
-        peaks = []
-        for _ in range(steps):
-            obs = env.step(3)[0]
-            peaks.append(int((env.render() if render_mode else obs[-1]).max()))
-    blank = [str(w.message) for w in caught if "all zeros" in str(w.message)]
-    return {"peaks": peaks, "warnings": blank}
-print(json.dumps({
-    "rgb_array": run({}, "rgb_array"),
-    "window": run({"offscreen_rendering": False}, "rgb_array"),
-    "window_again": run({"offscreen_rendering": False}, "rgb_array"),
-    "grayscale": run({"observation": {"type": "GrayscaleObservation"}}, None),
-}))
-"""
+        rendering.warn_if_blank(np.full((4, 4, 3), 100, dtype=np.uint8), "An rgb_array frame")
+        for _ in range(3):
+            rendering.warn_if_blank(np.zeros((4, 4, 3), dtype=np.uint8), "An rgb_array frame")
+        rendering.warn_if_blank(np.zeros((4, 4)), "A GrayscaleObservation frame")
+    messages = [str(w.message) for w in caught]
+    assert len(messages) == 2  # once per kind, none for a drawn frame
+    assert messages[0].startswith("An rgb_array frame is all zeros")
+    assert all("SDL_VIDEODRIVER=offscreen" in m and "dummy" in m for m in messages)
 
 
-def test_black_frames_under_the_dummy_driver_warn_once_naming_the_fix() -> None:
-    import json
-    import os
-    import subprocess
-    import sys
+def test_a_black_grayscale_observation_warns(make_env, monkeypatch) -> None:
+    from highway_env.envs.common.observation import GrayscaleObservation
 
-    env = {**os.environ, "SDL_VIDEODRIVER": "dummy"}
-    done = subprocess.run(
-        [sys.executable, "-c", _DUMMY_DRIVER_SCRIPT], env=env, capture_output=True, text=True
-    )
-    assert done.returncode == 0, done.stderr
-    runs = json.loads(done.stdout.strip().splitlines()[-1])
-    # the scenario's own offscreen frames are drawn under the dummy driver: no warning
-    assert min(runs["rgb_array"]["peaks"]) > 0 and runs["rgb_array"]["warnings"] == []
-    for kind, what in (("window", "rgb_array frame"), ("grayscale", "GrayscaleObservation")):
-        assert max(runs[kind]["peaks"]) == 0  # highway-env drew nothing
-        (message,) = runs[kind]["warnings"]  # once, over three frames
-        assert what in message and "SDL_VIDEODRIVER=dummy" in message
-        assert "SDL_VIDEODRIVER=offscreen" in message
-    assert runs["window_again"]["warnings"] == []  # once per process
+    from highway_crosswalk.envs import rendering
+
+    monkeypatch.setattr(rendering, "_WARNED_BLANK", set())
+    env = make_env(observation={"type": "GrayscaleObservation"})
+    env.reset(seed=0)
+    monkeypatch.setattr(GrayscaleObservation, "observe", lambda self: np.zeros((4, 128, 64)))
+    with pytest.warns(UserWarning, match="A GrayscaleObservation frame is all zeros"):
+        env.unwrapped.observation_type.observe()
 
 
 def test_no_blank_frame_warning_with_a_drawing_driver(make_env) -> None:

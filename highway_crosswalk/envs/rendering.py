@@ -138,16 +138,17 @@ _WARNED_BLANK: set[str] = set()
 
 
 def warn_if_blank(frame: np.ndarray, what: str) -> None:
-    """Warn once per ``what`` when ``frame`` is all zeros under SDL's dummy video driver, with
-    which highway-env draws nothing on a window or on its own viewers (a silent black frame)."""
-    if os.environ.get("SDL_VIDEODRIVER") != "dummy" or what in _WARNED_BLANK or frame.any():
+    """Warn once per ``what`` when ``frame`` is all zeros: never a drawing of this scene (its
+    road is grey), and what highway-env gives on a window or on its own viewers when SDL's
+    video driver is its dummy one (a silent black frame)."""
+    if what in _WARNED_BLANK or frame.any():
         return
     _WARNED_BLANK.add(what)
     warnings.warn(
-        f"{what} is all zeros (black): with SDL_VIDEODRIVER=dummy highway-env draws nothing on "
-        "a window or on its own viewers (offscreen_rendering: False, GrayscaleObservation). "
-        "Set SDL_VIDEODRIVER=offscreen (no display needed) or leave it unset, and keep "
-        "offscreen_rendering None for render_mode='rgb_array'.",
+        f"{what} is all zeros (black): highway-env draws nothing on a window or on its own "
+        "viewers (offscreen_rendering: False, GrayscaleObservation) when SDL's video driver "
+        "is its dummy one. Set SDL_VIDEODRIVER=offscreen (no display needed) or leave it "
+        "unset, and keep offscreen_rendering None for render_mode='rgb_array'.",
         stacklevel=3,
     )
 
