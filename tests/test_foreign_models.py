@@ -105,11 +105,18 @@ def test_trust_loads_sb3_contribs_qrdqn(tmp_path: Path) -> None:
     assert type(load_agent(path, agent="av", trust=True)) is sb3_contrib.QRDQN
 
 
-def test_a_policy_subclass_loads_by_its_base_class(tmp_path: Path) -> None:
+def test_a_policy_subclass_loads_by_its_algorithms_data_keys(tmp_path: Path) -> None:
     path = _saved(tmp_path, PPO, policy=SubclassedPolicy)
     assert saved_by(read_data(path)) is None  # the tests' module is in no table
     model = load_agent(path, agent="av", trust=True)
     assert type(model) is PPO and type(model.policy) is SubclassedPolicy
+
+    # read from the keys each algorithm saves, nothing unpickled
+    from highway_crosswalk.agents.algorithms import _by_data_keys
+
+    for cls in (PPO, A2C, DQN):
+        data = read_data(_saved(tmp_path / cls.__name__, cls))
+        assert _by_data_keys(data).name == cls.__name__
 
 
 def test_without_trust_a_foreign_zip_is_refused_saying_to_pass_trust(tmp_path: Path) -> None:

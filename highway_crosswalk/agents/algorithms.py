@@ -10,7 +10,8 @@ statically (:mod:`highway_crosswalk.agents.static_pickle`), running nothing.
 
 :func:`load_trusted` is what ``load_agent(..., trust=True)`` (``--trust-model``) loads with: the
 algorithm's own ``load``, which unpickles what the zip holds. A policy class the table does not
-name (a user's subclass) is unpickled there and matched by its base classes.
+name (a user's subclass in a module of their own) is matched, still statically, by the data
+keys its algorithm saves (:attr:`Algorithm.data_keys`).
 """
 
 from __future__ import annotations
@@ -45,6 +46,9 @@ class Algorithm:
     """Data keys its zips have and the others of its family not (checked in table order)."""
     refused: str = ""
     """Why its zips do not load as a policy ('' where they do)."""
+    data_keys: tuple[str, ...] = ()
+    """Data keys that name it when its policy class is a user's subclass, in a module the
+    table does not know (checked in table order; none: not recognised that way)."""
 
     @property
     def package(self) -> str:
@@ -67,7 +71,8 @@ _SB3_POLICIES = "stable_baselines3.common.policies"
 ALGORITHMS: tuple[Algorithm, ...] = (
     Algorithm("CrosswalkDQN", "highway_crosswalk.agents.dqn", "highway_crosswalk.agents.dqn",
               "DuelingDQNPolicy"),
-    Algorithm("DQN", "stable_baselines3", "stable_baselines3.dqn.policies", "DQNPolicy"),
+    Algorithm("DQN", "stable_baselines3", "stable_baselines3.dqn.policies", "DQNPolicy",
+              data_keys=("exploration_initial_eps", "target_update_interval")),
     Algorithm("QRDQN", "sb3_contrib", "sb3_contrib.qrdqn.policies", "QRDQNPolicy"),
     Algorithm("RecurrentPPO", "sb3_contrib", "sb3_contrib.common.recurrent.policies",
               "RecurrentActorCriticPolicy",
@@ -75,9 +80,12 @@ ALGORITHMS: tuple[Algorithm, ...] = (
               "evaluation does not"),
     Algorithm("MaskablePPO", "sb3_contrib", "sb3_contrib.common.maskable.policies",
               "MaskableActorCriticPolicy"),
-    Algorithm("PPO", "stable_baselines3", _SB3_POLICIES, "ActorCriticPolicy", ("clip_range",)),
-    Algorithm("TRPO", "sb3_contrib", _SB3_POLICIES, "ActorCriticPolicy", ("cg_max_steps",)),
-    Algorithm("A2C", "stable_baselines3", _SB3_POLICIES, "ActorCriticPolicy"),
+    Algorithm("PPO", "stable_baselines3", _SB3_POLICIES, "ActorCriticPolicy", ("clip_range",),
+              data_keys=("clip_range", "gae_lambda")),
+    Algorithm("TRPO", "sb3_contrib", _SB3_POLICIES, "ActorCriticPolicy", ("cg_max_steps",),
+              data_keys=("cg_max_steps", "gae_lambda")),
+    Algorithm("A2C", "stable_baselines3", _SB3_POLICIES, "ActorCriticPolicy",
+              data_keys=("gae_lambda", "vf_coef")),
     Algorithm("ARS", "sb3_contrib", "sb3_contrib.ars.policies", "ARSPolicy"),
 )  # fmt: skip
 
@@ -122,25 +130,12 @@ def saved_by(data: dict[str, Any]) -> Algorithm | None:
     return _with_markers([a for a in ALGORITHMS if a.policy_module == ref.module], data)
 
 
-def _by_policy_base(data: dict[str, Any]) -> Algorithm | None:
-    """The algorithm whose policy base class the unpickled ``policy_class`` derives from (it
-    runs the pickle: only with trust)."""
-    import cloudpickle
-
-    pickled = _pickled_bytes(data, "policy_class")
-    if pickled is None:
-        return None
-    policy_class = cloudpickle.loads(pickled)
-    if not isinstance(policy_class, type):
-        return None
-    for algorithm in ALGORITHMS:
-        try:
-            base = getattr(importlib.import_module(algorithm.policy_module), algorithm.policy_base)
-        except ImportError:
-            continue
-        if issubclass(policy_class, base) and all(key in data for key in algorithm.markers):
-            return algorithm
-    return None
+def _by_data_keys(data: dict[str, Any]) -> Algorithm | None:
+    """The first algorithm (table order) whose :attr:`~Algorithm.data_keys` ``data`` has:
+    for a policy class of a module the table does not know (nothing is unpickled)."""
+    return next(
+        (a for a in ALGORITHMS if a.data_keys and all(key in data for key in a.data_keys)), None
+    )
 
 
 def known_algorithms() -> str:
@@ -157,7 +152,7 @@ def load_trusted(file: Path, data: dict[str, Any]) -> BaseAlgorithm:
         whose package is missing or whose zips do not load as a policy (``refused``), or one
         the algorithm's ``load`` fails on.
     """
-    algorithm = saved_by(data) or _by_policy_base(data)
+    algorithm = saved_by(data) or _by_data_keys(data)
     if algorithm is None:
         ref = policy_class_ref(data)
         named = f"its policy class {ref}" if ref is not None else "its policy class"
