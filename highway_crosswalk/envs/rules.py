@@ -157,23 +157,29 @@ class StochasticPedestrian(RulePolicy):
     probability ``1 - exp(-dt / mean_walk)`` (never, for ``mean_walk=inf``). The waits and walks
     are thus exponential with those means [s].
 
-    :param mean_wait: mean time before a waiting pedestrian starts [s] (> 0).
+    :param mean_wait: mean time before a waiting pedestrian starts [s] (> 0; default: the
+        class's :attr:`MEAN_WAIT`).
     :param mean_walk: mean time a walking pedestrian walks before it stops [s] (> 0; inf:
-        it never stops once it walks).
+        it never stops once it walks; default: the class's :attr:`MEAN_WALK`).
     :param dt: the decision interval [s] (1 / env config ``policy_frequency``, paper: 0.1 s).
     :param seed: seed of the generator ``predict`` draws from (None: fresh entropy).
     """
+
+    MEAN_WAIT = 2.0  # [s] default mean wait before a start
+    MEAN_WALK = math.inf  # [s] default mean walk before a stop (inf: never stops)
 
     def __init__(
         self,
         observation_scale: Sequence[float] = DEFAULT_OBSERVATION_SCALE,
         normalized: bool = True,
-        mean_wait: float = 2.0,
-        mean_walk: float = math.inf,
+        mean_wait: float | None = None,
+        mean_walk: float | None = None,
         dt: float = 1.0 / _DEFAULTS["policy_frequency"],
         seed: int | None = None,
     ) -> None:
         super().__init__(observation_scale, normalized)
+        mean_wait = self.MEAN_WAIT if mean_wait is None else mean_wait
+        mean_walk = self.MEAN_WALK if mean_walk is None else mean_walk
         for name, value in (("mean_wait", mean_wait), ("mean_walk", mean_walk), ("dt", dt)):
             if not float(value) > 0.0:
                 raise ValueError(f"{name} must be > 0 [s]; got {value!r}.")
@@ -221,16 +227,8 @@ class HesitantPedestrian(StochasticPedestrian):
     of mean ``mean_wait``, default 1 s, walks of mean ``mean_walk``, default 1.5 s), on the
     sidewalk and on the street alike."""
 
-    def __init__(
-        self,
-        observation_scale: Sequence[float] = DEFAULT_OBSERVATION_SCALE,
-        normalized: bool = True,
-        mean_wait: float = 1.0,
-        mean_walk: float = 1.5,
-        dt: float = 1.0 / _DEFAULTS["policy_frequency"],
-        seed: int | None = None,
-    ) -> None:
-        super().__init__(observation_scale, normalized, mean_wait, mean_walk, dt, seed)
+    MEAN_WAIT = 1.0  # [s]
+    MEAN_WALK = 1.5  # [s]
 
 
 class AVBestResponse(RulePolicy):

@@ -86,13 +86,12 @@ def _walk_at_once() -> Member:
 
 def _stochastic(cls: type, name: str, description: str) -> Member:
     def build(config: Mapping[str, Any], seed: int) -> Any:
-        policy = cls(
+        return cls(
             config["observation_scale"],
             config["normalize_observation"],
             dt=1.0 / config["policy_frequency"],
             seed=seed,
         )
-        return policy
 
     return Member(name, description, build, stochastic=True)
 
