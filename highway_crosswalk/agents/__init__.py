@@ -156,7 +156,7 @@ def _load_safely(file: Path, expected: str) -> CrosswalkDQN:
 def _check_spaces(model: BaseAlgorithm, file: Path, agent: str, expected: str) -> None:
     """Refuse a model of the other agent (its action count, or its stored agent) or of another
     environment (its observation shape)."""
-    from highway_crosswalk.envs.observations import observation_space
+    from highway_crosswalk.envs.observations import observation_space, observation_spaces
 
     n_actions = getattr(model.action_space, "n", None)
     saved_agent = getattr(model, "agent", None)
@@ -172,7 +172,7 @@ def _check_spaces(model: BaseAlgorithm, file: Path, agent: str, expected: str) -
             f"expected {expected} with {ACTIONS_BY_AGENT[agent]} actions."
         )
     shape = getattr(model.observation_space, "shape", None)
-    if shape != observation_space().shape:
+    if shape not in {space.shape for space in observation_spaces()}:
         raise ValueError(
             f"Model file {str(file)!r} holds a model observing {model.observation_space} "
             f"(another environment); expected {expected}, observing "

@@ -40,7 +40,7 @@ from highway_crosswalk.agents.exploration import EpisodeEpsilonSchedule
 from highway_crosswalk.agents.static_pickle import Builder, Call, Ref, UnsafePickleError, scan
 from highway_crosswalk.agents.static_pickle import rebuild as rebuild_tree
 from highway_crosswalk.envs.actions import ACTIONS_BY_AGENT, action_space
-from highway_crosswalk.envs.observations import observation_space
+from highway_crosswalk.envs.observations import observation_space, observation_spaces
 
 #: How every refusal ends.
 TRUST_HINT = (
@@ -204,6 +204,9 @@ def _project_space(key: str, entry: dict[str, Any], space: spaces.Space) -> spac
 
 
 def _observation_space(entry: dict[str, Any], data: dict[str, Any]) -> spaces.Space:
+    for space in observation_spaces():  # the paper's, or a street's slots
+        if entry.get("_shape") == _as_stored(space.shape):
+            return _project_space("observation_space", entry, space)
     return _project_space("observation_space", entry, observation_space())
 
 

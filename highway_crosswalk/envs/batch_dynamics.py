@@ -26,12 +26,26 @@ from highway_crosswalk.envs.random_streams import (
     uniforms,
 )
 from highway_crosswalk.envs.road_users import AutonomousVehicle
+from highway_crosswalk.envs.street import is_default_street
 
 #: What infos report as a time to goal not known yet [s] (as the reference env).
 UNKNOWN_TIME = -1.0
 #: Rows of the per-agent arrays (``obs``, ``rewards``, ``taken``).
 AV_ROW, PEDESTRIAN_ROW = 0, 1
 _WALK = int(PedestrianAction.WALK)
+
+
+def check_paper_street(config: Mapping[str, Any]) -> None:
+    """Refuse a street beyond the paper's (several pedestrians, parked cars, slots): the
+    arrays hold one pedestrian on an open street; the reference env runs the rest."""
+    slots = config["observation"].get("pedestrians_count") is not None
+    if slots or not is_default_street(config):
+        raise ValueError(
+            "The vector engine simulates the paper's street (one pedestrian, no parked cars, "
+            "the 10-number observation); for 'pedestrians', 'parked_cars' or a "
+            "'pedestrians_count' use the reference env (gymnasium.make, "
+            "engine='reference', env_engine='reference')."
+        )
 
 
 class CrosswalkBatch:
@@ -52,6 +66,7 @@ class CrosswalkBatch:
     """
 
     def __init__(self, num_envs: int, config: Mapping[str, Any]) -> None:
+        check_paper_street(config)
         self.num_envs = num_envs
         self.config = config
         self.dt = 1.0 / config["policy_frequency"]

@@ -10,13 +10,25 @@ from __future__ import annotations
 
 import copy
 import difflib
-import math
-import numbers
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+
+from highway_crosswalk.envs.config_checks import (
+    ConfigKey,
+    boolean,
+    choice,
+    int_in,
+    is_number,
+    is_sequence,
+    number,
+    number_range,
+    numbers_in,
+    optional_bool,
+    pair_of_numbers,
+)
+from highway_crosswalk.envs.street import STREET_KEYS, is_default_street
 
 #: Agents that can be controlled from outside the environment.
 CONTROLLED_CHOICES = ("av", "pedestrian", "both")
@@ -26,8 +38,12 @@ BEST_RESPONSE = "best_response"
 #: The level-1 pedestrian's rule: walk once TTC >= 3 s
 #: (:class:`~highway_crosswalk.envs.rules.PedestrianTTCRule`).
 TTC_RULE = "ttc_rule"
+#: The AV's rule on a street with several pedestrians and parked cars: the best response to
+#: each pedestrian it sees, slowed near parked cars
+#: (:class:`~highway_crosswalk.envs.rules.CautiousAV`).
+CAUTIOUS = "cautious"
 #: Names of the built-in AV rule policies (see :mod:`highway_crosswalk.envs.rules`).
-AV_RULES = (BEST_RESPONSE,)
+AV_RULES = (BEST_RESPONSE, CAUTIOUS)
 #: Names of the built-in pedestrian rule policies (see :mod:`highway_crosswalk.envs.rules`).
 PEDESTRIAN_RULES = (TTC_RULE,)
 #: Sidewalks a pedestrian can start on, as seen by the AV driving along +x.
@@ -62,53 +78,6 @@ ACCELERATION_RANGE = (-9.8, 3.0)
 DEFAULT_OBSERVATION_SCALE = (10.0, 2.0, 2.0, 20.0, 10.0, 80.0, 10.0, 10.0, 10.0, 1.0)
 
 
-@dataclass(frozen=True)
-class ConfigKey:
-    """One configuration key: its default, unit, meaning and the check its values must pass."""
-
-    name: str
-    default: Any
-    unit: str
-    doc: str
-    check: Callable[[Any], str | None]
-    """Returns ``None`` for a valid value, else a description of what is allowed."""
-
-
-def _is_number(value: Any) -> bool:
-    """A finite real number, numpy scalars included (``np.float32(0.2)``)."""
-    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def _sequence(value: Any, length: int | None = None) -> bool:
-    """A sequence other than a string: of ``length`` items, or (None) of at least one."""
-    if not isinstance(value, Sequence) or isinstance(value, str):
-        return False
-    return len(value) == length if length is not None else len(value) > 0
-
-
-def _number(low: float = -math.inf, high: float = math.inf, *, low_open: bool = False):
-    def check(value: Any) -> str | None:
-        ok = _is_number(value) and (value > low if low_open else value >= low) and value <= high
-        if ok:
-            return None
-        bracket = "(" if low_open else "["
-        return f"a finite number in {bracket}{low}, {high}]"
-
-    return check
-
-
-def _int_in(low: int, high: int):
-    """An integer in [low, high] (numpy integers included)."""
-
-    def check(value: Any) -> str | None:
-        if isinstance(value, numbers.Integral) and not isinstance(value, bool):
-            if low <= int(value) <= high:
-                return None
-        return f"an integer in [{low}, {high}]"
-
-    return check
-
-
 #: Where an exploring start puts the AV (``exploring_positions``).
 EXPLORING_POSITIONS = ("ttc", "uniform")
 #: The largest rendered frame side [px]: an 8K frame; larger ones exhaust memory in pygame.
@@ -117,41 +86,10 @@ MAX_SCREEN_SIDE = 8192
 MAX_FREQUENCY = 1000
 
 
-def _range(low: float, high: float = math.inf):
-    def check(value: Any) -> str | None:
-        if _sequence(value, 2) and all(_is_number(v) for v in value):
-            if low <= value[0] <= value[1] <= high:
-                return None
-        return f"a pair (low, high) with {low} <= low <= high <= {high}"
-
-    return check
-
-
-def _numbers_in(low: float, high: float, *, low_open: bool = False):
-    """A non-empty sequence of numbers, each in [low, high] (or (low, high])."""
-
-    def check(value: Any) -> str | None:
-        if _sequence(value) and all(
-            _is_number(v) and (v > low if low_open else v >= low) and v <= high for v in value
-        ):
-            return None
-        bracket = "(" if low_open else "["
-        return f"a non-empty sequence of numbers, each in {bracket}{low}, {high}]"
-
-    return check
-
-
 def _sides(value: Any) -> str | None:
-    if _sequence(value) and all(v in SIDES for v in value):
+    if is_sequence(value) and all(v in SIDES for v in value):
         return None
     return f"a non-empty sequence drawn from {SIDES}"
-
-
-def _choice(choices: Sequence[str]):
-    def check(value: Any) -> str | None:
-        return None if value in choices else f"one of {tuple(choices)}"
-
-    return check
 
 
 def _policy(rules: Sequence[str]):
@@ -171,24 +109,10 @@ def _policy(rules: Sequence[str]):
     return check
 
 
-def _bool(value: Any) -> str | None:
-    return None if isinstance(value, bool) else "True or False"
-
-
-def _optional_bool(value: Any) -> str | None:
-    return None if value is None or isinstance(value, bool) else "None, True or False"
-
-
 def _scale(value: Any) -> str | None:
-    if _sequence(value, 10) and all(_is_number(v) and v > 0 for v in value):
+    if is_sequence(value, 10) and all(is_number(v) and v > 0 for v in value):
         return None
     return "a sequence of 10 positive numbers, one per observation component"
-
-
-def _pair_of_numbers(value: Any) -> str | None:
-    if _sequence(value, 2) and all(_is_number(v) for v in value):
-        return None
-    return "a pair of numbers"
 
 
 def _typed(types: Sequence[str]):
@@ -214,12 +138,12 @@ def _action_problem(action: Mapping[str, Any]) -> str | None:
             "'clip': True, its default (unclipped, an action beyond [-1, 1] commands an "
             f"acceleration past the paper's [{low}, {high}] m/s^2)"
         )
-    if _range(low, high)(action.get("acceleration_range", ACCELERATION_RANGE)) is not None:
+    if number_range(low, high)(action.get("acceleration_range", ACCELERATION_RANGE)) is not None:
         return f"an 'acceleration_range' (low, high) within the paper's [{low}, {high}] m/s^2"
     return None
 
 
-_noise = _number(0.0, 10.0)
+_noise = number(0.0, 10.0)
 
 #: Every key of the crosswalk configuration, in documentation order.
 CONFIG_KEYS: tuple[ConfigKey, ...] = (
@@ -230,7 +154,7 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "-",
         "Agent(s) acting through `step()`: 'av' (crosswalk-v0), "
         "'pedestrian' (crosswalk-pedestrian-v0) or 'both' (crosswalk-multi-agent-v0).",
-        _choice(CONTROLLED_CHOICES),
+        choice(CONTROLLED_CHOICES),
     ),
     ConfigKey(
         "av_policy",
@@ -291,7 +215,7 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "-",
         "Divide each observation component by "
         "`observation_scale`, so learners see values of about [-1, 1].",
-        _bool,
+        boolean,
     ),
     ConfigKey(
         "observation_scale",
@@ -306,7 +230,7 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         10.0,
         "s",
         "TTC_max: the TTC observation is clipped to [-TTC_max, TTC_max].",
-        _number(0.0, 60.0, low_open=True),
+        number(0.0, 60.0, low_open=True),
     ),
     # Collision.
     ConfigKey(
@@ -315,7 +239,7 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "m",
         "eta: the AV's footprint is grown by this margin on all "
         "sides for the collision test (0.5 in evaluation, 1.5 while level-2 agents train).",
-        _number(0.0, 100.0),
+        number(0.0, 100.0),
     ),
     # Scenario distributions.
     ConfigKey(
@@ -323,14 +247,14 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         (30.0, 50.0),
         "km/h",
         "v_AV at reset ~ U(low, high).",
-        _range(0.0, 144.0),
+        number_range(0.0, 144.0),
     ),
     ConfigKey(
         "initial_ttc_range",
         (1.0, 5.0),
         "s",
         "TTC_init ~ U(low, high); the AV starts TTC_init * v_AV before the crossing line.",
-        _range(0.0, 60.0),
+        number_range(0.0, 60.0),
     ),
     ConfigKey(
         "exploring_starts",
@@ -340,7 +264,7 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "AV at v_AV ~ U(0, high of initial_speed_range), placed by `exploring_positions`, so "
         "that slow and standing AVs near the crossing are not rare in training. Validations "
         "and evaluations of a run always start as the paper (0).",
-        _number(0.0, 1.0),
+        number(0.0, 1.0),
     ),
     ConfigKey(
         "exploring_positions",
@@ -349,14 +273,14 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "Where an exploring start puts the AV: 'ttc' (TTC_init * v_AV before the line, its "
         "front never past it) or 'uniform' (its centre uniformly between the paper's farthest "
         "start, high TTC_init * high v_AV before the line, and its goal past it).",
-        _choice(EXPLORING_POSITIONS),
+        choice(EXPLORING_POSITIONS),
     ),
     ConfigKey(
         "street_widths",
         (6.0, 7.5),
         "m",
         "b: street width, drawn uniformly from these values (one lane to a wide avenue).",
-        _numbers_in(2.0, 50.0),
+        numbers_in(2.0, 50.0),
     ),
     ConfigKey(
         "walking_speeds",
@@ -364,7 +288,7 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "m/s",
         "v_walk: the pedestrian's walking speed, drawn uniformly from these values (a walk, "
         "not a sprint).",
-        _numbers_in(0.0, 5.0, low_open=True),
+        numbers_in(0.0, 5.0, low_open=True),
     ),
     ConfigKey("sides", SIDES, "-", "Sidewalks the pedestrian starts on, drawn uniformly.", _sides),
     ConfigKey(
@@ -373,7 +297,7 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "m",
         "zeta_ped: the pedestrian starts this far from "
         "its curb and arrives this far beyond the far curb.",
-        _number(0.0, 50.0),
+        number(0.0, 50.0),
     ),
     ConfigKey(
         "pedestrian_stops",
@@ -382,28 +306,30 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "Where a walking pedestrian may stop (its `wait`): 'anywhere' (the model as decided), "
         "'sidewalk' (once on the carriageway it walks on to its goal) or 'never' "
         "(once it walks it walks on, as the paper's rule pedestrian does).",
-        _choice(PEDESTRIAN_STOPS),
+        choice(PEDESTRIAN_STOPS),
     ),
     ConfigKey(
         "av_goal_distance",
         10.0,
         "m",
         "zeta_AV: the AV arrives when its centre has passed the crossing line by this distance.",
-        _number(0.0, 1000.0, low_open=True),
+        number(0.0, 1000.0, low_open=True),
     ),
+    # More of the street (highway_crosswalk.envs.street): the paper's empty street by default.
+    *STREET_KEYS,
     ConfigKey(
         "speed_limit",
         50.0,
         "km/h",
         "v_limit: the AV is penalised above it; the best-response rule drives at it.",
-        _number(0.0, 144.0, low_open=True),
+        number(0.0, 144.0, low_open=True),
     ),
     ConfigKey(
         "timeout",
         15.0,
         "s",
         "nu: the episode is truncated (not terminated) at this time.",
-        _number(0.0, 3600.0, low_open=True),
+        number(0.0, 3600.0, low_open=True),
     ),
     ConfigKey(
         "duration",
@@ -411,7 +337,7 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "s",
         "highway-env's name for `timeout` (its episode length in seconds): setting either "
         "sets both.",
-        _number(0.0, 3600.0, low_open=True),
+        number(0.0, 3600.0, low_open=True),
     ),
     # Rewards.
     ConfigKey(
@@ -419,35 +345,35 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         0.01,
         "-",
         "tau_AV: subtracted from the AV's reward every step until it arrives.",
-        _number(0.0, 1000.0),
+        number(0.0, 1000.0),
     ),
     ConfigKey(
         "av_collision_penalty",
         10.0,
         "-",
         "beta_AV: subtracted on a collision.",
-        _number(0.0, 1000.0),
+        number(0.0, 1000.0),
     ),
     ConfigKey(
         "av_speeding_penalty",
         0.05,
         "-",
         "psi_AV: subtracted on a step that starts above the speed limit.",
-        _number(0.0, 1000.0),
+        number(0.0, 1000.0),
     ),
     ConfigKey(
         "pedestrian_step_penalty",
         0.01,
         "-",
         "tau_ped: subtracted from the pedestrian's reward every step until it arrives.",
-        _number(0.0, 1000.0),
+        number(0.0, 1000.0),
     ),
     ConfigKey(
         "pedestrian_collision_penalty",
         10.0,
         "-",
         "beta_ped: subtracted on a collision.",
-        _number(0.0, 1000.0),
+        number(0.0, 1000.0),
     ),
     # Simulation and rendering (keys of highway-env's AbstractEnv).
     ConfigKey(
@@ -457,9 +383,9 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "Integration steps per second: an integer multiple of `policy_frequency` (the paper's: "
         "equal, one integration step per decision); a multiple k integrates k steps per "
         "decision, checking collisions and arrivals after each.",
-        _int_in(1, MAX_FREQUENCY),
+        int_in(1, MAX_FREQUENCY),
     ),
-    ConfigKey("policy_frequency", 10, "Hz", "Decisions per second.", _int_in(1, MAX_FREQUENCY)),
+    ConfigKey("policy_frequency", 10, "Hz", "Decisions per second.", int_in(1, MAX_FREQUENCY)),
     ConfigKey(
         "manual_control",
         False,
@@ -468,7 +394,7 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "from the keys held in the window, not from step()'s action (the AV: arrow keys, "
         "SPACE = -9.8 m/s^2, or 1-6; the pedestrian: SPACE held = walk); crosswalk-v0 and "
         "crosswalk-pedestrian-v0 with the paper's actions.",
-        _bool,
+        boolean,
     ),
     ConfigKey(
         "show_trajectories",
@@ -476,19 +402,17 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "-",
         "Draw the road users' recent positions (highway-env's history: the last 2 s, 3 a "
         "second) on rendered frames.",
-        _bool,
+        boolean,
     ),
-    ConfigKey("screen_width", 600, "px", "Width of rendered frames.", _int_in(1, MAX_SCREEN_SIDE)),
-    ConfigKey(
-        "screen_height", 200, "px", "Height of rendered frames.", _int_in(1, MAX_SCREEN_SIDE)
-    ),
+    ConfigKey("screen_width", 600, "px", "Width of rendered frames.", int_in(1, MAX_SCREEN_SIDE)),
+    ConfigKey("screen_height", 200, "px", "Height of rendered frames.", int_in(1, MAX_SCREEN_SIDE)),
     ConfigKey(
         "scaling",
         None,
         "px/m",
         "Zoom of the rendered frames; None fits the crossing and the "
         "AV's start into the frame at every reset.",
-        lambda v: None if v is None or (_is_number(v) and v > 0) else "None or a positive number",
+        lambda v: None if v is None or (is_number(v) and v > 0) else "None or a positive number",
     ),
     ConfigKey(
         "centering_position",
@@ -496,14 +420,14 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "-",
         "Where the camera's centre lies in the frame, "
         "as fractions of width and height (highway-env's convention).",
-        _pair_of_numbers,
+        pair_of_numbers,
     ),
     ConfigKey(
         "offscreen_rendering",
         None,
         "-",
         "highway-env's switch; None derives it from render_mode ('rgb_array' renders offscreen).",
-        _optional_bool,
+        optional_bool,
     ),
     ConfigKey(
         "real_time_rendering",
@@ -511,21 +435,21 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "-",
         "With render_mode='human', wait so that the window plays in real time; None derives "
         "it from render_mode (True for 'human', as Gymnasium's render_fps asks).",
-        _optional_bool,
+        optional_bool,
     ),
     ConfigKey(
         "render_agent",
         True,
         "-",
         "highway-env's switch: grab frames from the window in 'human' mode.",
-        _bool,
+        boolean,
     ),
     ConfigKey(
         "show_hud",
         True,
         "-",
         "Draw the heads-up text (time, speeds, TTC, actions) on frames.",
-        _bool,
+        boolean,
     ),
 )
 
@@ -597,6 +521,7 @@ def validate_config(config: Mapping[str, Any]) -> None:
                 f"crosswalk-v0 (controlled='av') supports; controlled={controlled!r} takes "
                 f"{default!r}."
             )
+    _check_street_observation(config)
     if config.get("manual_control") and (
         controlled == "both" or (action is not None and action["type"] != CROSSWALK_ACTION)
     ):
@@ -611,6 +536,50 @@ def validate_config(config: Mapping[str, Any]) -> None:
             raise ValueError(
                 f"Configuration key 'action' got {dict(action)!r}; ContinuousAction needs "
                 f"{problem}."
+            )
+
+
+#: The entries an ``observation`` dict of the paper's type may have besides its 'type'.
+SLOT_OBSERVATION_KEYS = ("pedestrians_count", "unseen")
+#: What 'unseen' may be: the AV knows nothing of a hidden pedestrian, or its last sight.
+UNSEEN_CHOICES = ("absent", "last_seen")
+
+
+def _check_street_observation(config: Mapping[str, Any]) -> None:
+    """The paper's observation type takes 'pedestrians_count' (slots, 1 to 8) and 'unseen';
+    a street with more than the paper's pedestrian needs the slots."""
+    observation = config.get("observation")
+    if observation is None or observation["type"] != CROSSWALK_OBSERVATION:
+        if "pedestrians" in config and "parked_cars" in config and observation is not None:
+            if not is_default_street(config):
+                raise ValueError(
+                    "Configuration keys 'pedestrians' and 'parked_cars' describe a street "
+                    "beyond the paper's; it is observed through the 'CrosswalkObservation' "
+                    f"type with a 'pedestrians_count'; got observation {dict(observation)!r}."
+                )
+        return
+    extra = sorted(set(observation) - {"type", *SLOT_OBSERVATION_KEYS})
+    count = observation.get("pedestrians_count")
+    problem = None
+    if extra:
+        problem = f"no keys but 'type' and {list(SLOT_OBSERVATION_KEYS)} (unknown: {extra})"
+    elif count is not None and int_in(1, 8)(count) is not None:
+        problem = "a 'pedestrians_count' (slots) that is an integer in [1, 8], or none"
+    elif observation.get("unseen", "absent") not in UNSEEN_CHOICES:
+        problem = f"an 'unseen' in {UNSEEN_CHOICES}"
+    elif "unseen" in observation and count is None:
+        problem = "'unseen' only with a 'pedestrians_count' (the paper's observation sees all)"
+    if problem is not None:
+        raise ValueError(
+            f"Configuration key 'observation' got {dict(observation)!r}; expected {problem}."
+        )
+    if count is None and "pedestrians" in config and "parked_cars" in config:
+        if not is_default_street(config):
+            raise ValueError(
+                "Configuration key 'observation' is the paper's 10 numbers, which see one "
+                "pedestrian on an open street; with several pedestrians or parked cars, give "
+                "the AV slots: observation "
+                "{'type': 'CrosswalkObservation', 'pedestrians_count': K} (K nearest first)."
             )
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 import gymnasium as gym
@@ -12,7 +13,6 @@ from highway_env.envs.common.action import ContinuousAction
 
 from highway_crosswalk.envs.actions import (
     AGENTS,
-    NO_ACTION,
     AVAccelerationAction,
     AVAction,
     PedestrianAction,
@@ -30,12 +30,13 @@ from highway_crosswalk.envs.config import (
 )
 from highway_crosswalk.envs.config import default_config as crosswalk_default_config
 from highway_crosswalk.envs.geometry import StreetGeometry
+from highway_crosswalk.envs.infos import step_info
 from highway_crosswalk.envs.keyboard import HeldKeys, human_action
 from highway_crosswalk.envs.observations import (
-    Obs,
     add_noise_inplace,
     make_observation_type,
     reset_observation_type,
+    slot_observation,
     time_to_collision,
 )
 from highway_crosswalk.envs.road_users import (
@@ -45,6 +46,8 @@ from highway_crosswalk.envs.road_users import (
     is_collision,
 )
 from highway_crosswalk.envs.rules import RulePolicy, make_rule
+from highway_crosswalk.envs.street import PedestrianStart, draw_layout, is_default_street
+from highway_crosswalk.envs.street_scene import StreetScene
 
 # Keys of AbstractEnv.default_config() that this scenario does not use: it has no other
 # traffic.
@@ -52,10 +55,6 @@ _UNUSED_PARENT_KEYS = (
     "other_vehicles_type",
     "neighbour_vehicles_connected_lanes",
 )
-
-
-#: What infos report as a time to goal not known yet [s] (the agent has not arrived).
-UNKNOWN_TIME = -1.0
 
 
 class CrosswalkEnv(AbstractEnv):
@@ -327,6 +326,12 @@ class CrosswalkEnv(AbstractEnv):
             curb_distance=config["pedestrian_curb_distance"],
             av_goal_distance=config["av_goal_distance"],
         )
+        layout = None
+        if not is_default_street(config):
+            first = PedestrianStart(self.street.crossing_x, side, walking_speed)
+            layout = draw_layout(config, width, first, self.street.crossing_x, rng)
+            offset = max(0.0, layout.farthest_crossing - self.street.crossing_x)
+            self.street = replace(self.street, goal_offset=offset)
         self.road = self.street.make_road(np_random=rng)
         self.road.record_history = config["show_trajectories"]
         self.side = side
@@ -335,7 +340,10 @@ class CrosswalkEnv(AbstractEnv):
         )
         self.pedestrian = Pedestrian(
             self.road,
-            [self.street.crossing_x, self.street.pedestrian_start_y(side)],
+            [
+                self.street.crossing_x if layout is None else layout.pedestrians[0].x,
+                self.street.pedestrian_start_y(side),
+            ],
             walking_speed=walking_speed,
             direction=1 if side == "left" else -1,
             goal_y=self.street.pedestrian_goal_y(side),
@@ -343,7 +351,18 @@ class CrosswalkEnv(AbstractEnv):
             stops=config["pedestrian_stops"],
             carriageway=(0.0, width),
         )
-        self.road.vehicles = [self.av, self.pedestrian]
+        self.scene: StreetScene | None = None
+        """The street beyond the paper's pair (None: the paper's street)."""
+        if layout is not None:
+            slots = slot_observation(config["observation"])
+            assert slots is not None  # validate_config asks for slots on such a street
+            self.scene = StreetScene(self, layout, slots)
+            self.road.objects = list(self.scene.parked_cars)
+        self.pedestrians: list[Pedestrian] = (
+            [self.pedestrian] if self.scene is None else self.scene.pedestrians
+        )
+        """Every pedestrian of the episode; the first is :attr:`pedestrian`."""
+        self.road.vehicles = [self.av, *self.pedestrians]
         self.controlled_vehicles = {
             "av": [self.av],
             "pedestrian": [self.pedestrian],
@@ -393,7 +412,7 @@ class CrosswalkEnv(AbstractEnv):
         return np.array(
             [
                 time_to_collision(
-                    street.crossing_x, av.position[0], av.speed, self.config["ttc_max"]
+                    ped.position[0], av.position[0], av.speed, self.config["ttc_max"]
                 ),
                 ped.speed,
                 ped.walking_speed,
@@ -411,6 +430,10 @@ class CrosswalkEnv(AbstractEnv):
         """Draw both agents' observations of the current state in one go (row 0: the AV,
         row 1: the pedestrian), so the random stream is the same whoever is controlled."""
         self._state = state = self.true_state()
+        if self.scene is not None:
+            av_obs, ped_obs = self.scene.observe(self.np_random)
+            self._observations = {"av": av_obs, "pedestrian": ped_obs}
+            return
         observed = np.empty((2, state.size))
         observed[:] = state
         add_noise_inplace(observed, self._alpha_column, self.np_random)
@@ -444,7 +467,9 @@ class CrosswalkEnv(AbstractEnv):
         elif av_action is not None:
             self._av_action_type.act(av_action)
             self.last_actions["av"] = av_action
-        if ped_action is not None:
+        if self.scene is not None:
+            self.scene.act(ped_action)
+        elif ped_action is not None:
             self._ped_action_type.act(ped_action)
         speeding = av_active and av.speed > self._speed_limit
 
@@ -469,9 +494,9 @@ class CrosswalkEnv(AbstractEnv):
                 - config["av_speeding_penalty"] * speeding
             )
         if ped_active:
+            hit = self.collision and (self.scene is None or self.scene.hit == 0)
             ped_reward = (
-                -config["pedestrian_step_penalty"]
-                - config["pedestrian_collision_penalty"] * self.collision
+                -config["pedestrian_step_penalty"] - config["pedestrian_collision_penalty"] * hit
             )
         self._last_rewards = (av_reward, ped_reward)
 
@@ -488,21 +513,26 @@ class CrosswalkEnv(AbstractEnv):
     def _check_events(self) -> None:
         """After an integration step: the collision test, else the arrivals (an arrival's
         time is that of the decision step it happens in)."""
-        av, ped = self.av, self.pedestrian
-        self.collision = self.street.on_carriageway(ped.position[1]) and is_collision(
-            av.position, ped.position, self.config["collision_margin"], av.LENGTH, av.WIDTH
-        )
-        if self.collision:
-            av.crashed = ped.crashed = True
-            return
+        av, margin = self.av, self.config["collision_margin"]
+        for index, ped in enumerate(self.pedestrians):
+            self.collision = self.street.on_carriageway(ped.position[1]) and is_collision(
+                av.position, ped.position, margin, av.LENGTH, av.WIDTH
+            )
+            if self.collision:
+                av.crashed = ped.crashed = True
+                if self.scene is not None:
+                    self.scene.hit = index
+                return
         if not av.arrived and av.position[0] >= self.street.av_goal_x:
             av.arrived = True
             av.speed = 0.0
             self.av_time_to_goal = self.time
-        if not ped.arrived and ped.crossing_direction * (ped.position[1] - ped.goal_y) >= 0.0:
-            ped.arrived = True
-            ped.set_walking(False)
-            self.pedestrian_time_to_goal = self.time
+        for ped in self.pedestrians:
+            if not ped.arrived and ped.crossing_direction * (ped.position[1] - ped.goal_y) >= 0:
+                ped.arrived = True
+                ped.set_walking(False)
+                if ped is self.pedestrian:
+                    self.pedestrian_time_to_goal = self.time
 
     @property
     def _av_action_type(self) -> AVAccelerationAction:
@@ -586,45 +616,8 @@ class CrosswalkEnv(AbstractEnv):
         return self.steps >= self._timeout_steps
 
     def _info(self, obs: Any, action: Any = None) -> dict[str, Any]:
-        """The step's info; every key keeps one type from step to step (-1.0 for a time not
-        known yet, -1 for an agent that did not act), as Gymnasium's vector envs need to stack
-        infos."""
-        av = self.av
-
-        def acted(agent: str) -> int | float:
-            taken = self.last_actions[agent]
-            if isinstance(taken, float):  # a ContinuousAction's acceleration
-                return taken
-            if taken is None:  # NaN for a ContinuousAction, whose -1 is an acceleration
-                return float("nan") if agent == "av" and self._continuous else NO_ACTION
-            return int(taken)
-
-        def known(time: float | None) -> float:
-            # -1, not NaN: Gymnasium's and PettingZoo's checkers compare infos with ==
-            return UNKNOWN_TIME if time is None else float(time)
-
-        controlled = self.config["controlled"]
-        # the action as the env took it (checked; -1 for an agent that did not act)
-        both = np.array([acted("av"), acted("pedestrian")]) if controlled == "both" else None
-        taken: Any = acted(controlled) if both is None else both
-        return {
-            "collision": bool(self.collision),
-            "av_arrived": bool(av.arrived),
-            "pedestrian_arrived": bool(self.pedestrian.arrived),
-            "ttc": float(self._state[Obs.TTC]),
-            "time": self.time,
-            "av_time_to_goal": known(self.av_time_to_goal),
-            "pedestrian_time_to_goal": known(self.pedestrian_time_to_goal),
-            "av_speed": av.speed,
-            "av_acceleration": av.acceleration,
-            "av_action": acted("av"),
-            "pedestrian_action": acted("pedestrian"),
-            "agents_rewards": np.array(self._last_rewards, dtype=np.float64),
-            "agents_terminated": np.array(self._agents_terminated(), dtype=bool),
-            "speed": av.speed,
-            "crashed": bool(self.collision),
-            "action": taken,
-        }
+        """The step's info (:func:`~highway_crosswalk.envs.infos.step_info`)."""
+        return step_info(self)
 
     # ----------------------------------------------------------------- rendering
 

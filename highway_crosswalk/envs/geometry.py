@@ -34,6 +34,9 @@ class StreetGeometry:
     """zeta_AV: how far the AV's centre must pass the crossing line to arrive [m]."""
     crossing_x: float = CROSSING_X
     """x of the crossing line [m]."""
+    goal_offset: float = 0.0
+    """How far beyond the crossing line the farthest pedestrian's crossing point lies (a
+    street with several pedestrians): the AV's goal lies that much farther [m]."""
 
     @property
     def lane_width(self) -> float:
@@ -48,7 +51,7 @@ class StreetGeometry:
     @property
     def av_goal_x(self) -> float:
         """x the AV's centre must reach to arrive [m]."""
-        return self.crossing_x + self.av_goal_distance
+        return self.crossing_x + self.goal_offset + self.av_goal_distance
 
     @property
     def crossing_distance(self) -> float:

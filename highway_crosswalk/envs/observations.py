@@ -13,6 +13,7 @@ noised); learners get z divided by fixed constants (``observation_scale`` in the
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from enum import IntEnum
 from typing import TYPE_CHECKING, Any
 
@@ -24,7 +25,7 @@ from highway_env.envs.common.observation import (
     observation_factory,
 )
 
-from highway_crosswalk.envs.config import CROSSWALK_OBSERVATION, OBSERVATION_TYPES
+from highway_crosswalk.envs.config import CROSSWALK_OBSERVATION, OBSERVATION_TYPES, UNSEEN_CHOICES
 
 if TYPE_CHECKING:
     from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
@@ -93,10 +94,10 @@ def add_noise_inplace(
 class CrosswalkObservation(ObservationType):
     """highway-env observation type of one agent of the crosswalk scenario."""
 
-    def __init__(self, env: CrosswalkEnv, agent: str) -> None:
+    def __init__(self, env: CrosswalkEnv, agent: str, slots: SlotObservation | None = None) -> None:
         super().__init__(env)
         self.agent = agent
-        self._space = observation_space()
+        self._space = slots.space() if slots is not None else observation_space()
 
     def space(self) -> spaces.Box:
         return self._space
@@ -108,9 +109,10 @@ class CrosswalkObservation(ObservationType):
 class CrosswalkMultiAgentObservation(ObservationType):
     """Tuple observation (av, pedestrian), in highway-env's multi-agent convention."""
 
-    def __init__(self, env: CrosswalkEnv) -> None:
+    def __init__(self, env: CrosswalkEnv, slots: SlotObservation | None = None) -> None:
         super().__init__(env)
-        self._space = spaces.Tuple((observation_space(), observation_space()))
+        av_space = slots.space() if slots is not None else observation_space()
+        self._space = spaces.Tuple((av_space, observation_space()))
 
     def space(self) -> spaces.Tuple:
         return self._space
@@ -152,9 +154,10 @@ def make_observation_type(
     """
     kind = config.get("type")
     if kind == CROSSWALK_OBSERVATION:
+        slots = slot_observation(config)
         if controlled == "both":
-            return CrosswalkMultiAgentObservation(env)
-        return CrosswalkObservation(env, controlled)
+            return CrosswalkMultiAgentObservation(env, slots)
+        return CrosswalkObservation(env, controlled, slots if controlled == "av" else None)
     if kind not in OBSERVATION_TYPES:
         raise ValueError(f"Unknown observation type {kind!r}; allowed: {list(OBSERVATION_TYPES)}.")
     if controlled != "av":
@@ -176,3 +179,157 @@ def reset_observation_type(observation_type: ObservationType) -> None:
     as highway-env's own reset, which builds the type anew, does."""
     if isinstance(observation_type, GrayscaleObservation):
         observation_type.obs = np.zeros_like(observation_type.obs)  # never the one returned
+
+
+# ----------------------------------------------------------------- slots (the street)
+
+
+class AVFeature(IntEnum):
+    """Index of each of the AV's own components at the head of a slot observation."""
+
+    AV_SPEED = 0
+    AV_ACCELERATION = 1
+    STREET_WIDTH = 2
+    OCCLUDER_AHEAD = 3
+
+
+class SlotFeature(IntEnum):
+    """Index of each component within a pedestrian slot of a slot observation."""
+
+    PRESENCE = 0
+    TTC = 1
+    PEDESTRIAN_SPEED = 2
+    WALKING_SPEED = 3
+    DX = 4
+    DY = 5
+    PDTC = 6
+    SIDE = 7
+    AGE = 8
+
+
+#: The farthest parked car ahead that the AV's 'occluder ahead' component reports [m]; also
+#: what it reads with none ahead.
+OCCLUDER_RANGE = 80.0
+#: Fixed scales of the AV's components: |v_AV| m/s, |a_AV| m/s^2, b m, occluder ahead m.
+AV_FEATURE_SCALE = (20.0, 10.0, 10.0, OCCLUDER_RANGE)
+#: Fixed scales of a slot's components: presence, TTC s, |v_ped| m/s, |v_walk| m/s, dx m,
+#: dy m, PDTC m, side, age s (as the paper's observation_scale where the two share one).
+SLOT_FEATURE_SCALE = (1.0, 10.0, 2.0, 2.0, 80.0, 10.0, 10.0, 1.0, 10.0)
+
+
+@dataclass(frozen=True)
+class SlotObservation:
+    """The AV's observation of a street with several pedestrians (``observation`` with a
+    'pedestrians_count'): its own components (:class:`AVFeature`), then that many slots
+    (:class:`SlotFeature`), the pedestrians it sees nearest first, absent slots zeroed. One
+    flat float32 vector of ``4 + count * features`` numbers.
+
+    Noise is the paper's, z = (1 + n) s per component, except on presence, side and age
+    (exact: flags, and the AV's own clock); scaling divides by the fixed scales above.
+    """
+
+    count: int
+    """Pedestrian slots (highway-env's ``vehicles_count``)."""
+    unseen: str = "absent"
+    """What the AV knows of a pedestrian it cannot see (one of :data:`UNSEEN_CHOICES`):
+    'absent', nothing (presence 0, features zeroed: highway-env's convention), or
+    'last_seen', its state when last seen, relative to the AV now, with the time since in
+    the slot's age component."""
+
+    @property
+    def features(self) -> int:
+        """Components per slot: 9 with 'last_seen' (its age), else 8."""
+        return len(SlotFeature) if self.unseen == "last_seen" else len(SlotFeature) - 1
+
+    @property
+    def size(self) -> int:
+        return len(AVFeature) + self.count * self.features
+
+    def space(self) -> spaces.Box:
+        return spaces.Box(-np.inf, np.inf, shape=(self.size,), dtype=np.float32)
+
+    @property
+    def scale(self) -> np.ndarray:
+        slot = SLOT_FEATURE_SCALE[: self.features]
+        return np.asarray(AV_FEATURE_SCALE + slot * self.count, dtype=np.float64)
+
+    @property
+    def noisy(self) -> np.ndarray:
+        """Which components the noise disturbs."""
+        slot = np.ones(self.features, dtype=bool)
+        exact = [SlotFeature.PRESENCE, SlotFeature.SIDE]
+        slot[[i for i in exact + [SlotFeature.AGE] if i < self.features]] = False
+        return np.concatenate([np.ones(len(AVFeature), dtype=bool), np.tile(slot, self.count)])
+
+    def state(
+        self,
+        av: np.ndarray,
+        peds: np.ndarray,
+        shown: np.ndarray,
+        age: np.ndarray,
+        ttc_max: float,
+    ) -> np.ndarray:
+        """The noise-free observation.
+
+        :param av: the AV's [x, y, speed, |acceleration|, street width, occluder ahead].
+        :param peds: per pedestrian [x, y, speed, walking speed, PDTC, side] (P, 6), as
+            the AV knows it (now, or when last seen).
+        :param shown: which pedestrians fill a slot (seen, or remembered).
+        :param age: per pedestrian, the seconds since it was last seen (0: seen now).
+        """
+        x, y, speed, accel, width, occluder = av
+        out = np.zeros(self.size)
+        out[: len(AVFeature)] = (speed, accel, width, occluder)
+        dx, dy = peds[:, 0] - x, peds[:, 1] - y
+        order = [i for i in np.argsort(np.hypot(dx, dy), kind="stable") if shown[i]]
+        for slot, i in enumerate(order[: self.count]):
+            start = len(AVFeature) + slot * self.features
+            ttc = time_to_collision(peds[i, 0], x, speed, ttc_max)
+            values = (1.0, ttc, peds[i, 2], peds[i, 3], dx[i], dy[i], peds[i, 4], peds[i, 5])
+            out[start : start + 8] = values
+            if self.features > 8:
+                out[start + SlotFeature.AGE] = age[i]
+        return out
+
+
+def observation_spaces() -> list[spaces.Box]:
+    """Every observation space a learner of this project can have: the paper's (10 numbers),
+    then each slot observation's (1 to 8 slots, either 'unseen'); their sizes all differ."""
+    slots = [SlotObservation(k, unseen) for unseen in UNSEEN_CHOICES for k in range(1, 9)]
+    return [observation_space(), *(slot.space() for slot in slots)]
+
+
+def slot_observation(config: Mapping[str, Any]) -> SlotObservation | None:
+    """The AV's slot observation that an ``observation`` dict of the paper's type asks for
+    (its 'pedestrians_count' and 'unseen'), or None: the paper's 10 numbers."""
+    count = config.get("pedestrians_count")
+    if count is None:
+        return None
+    return SlotObservation(int(count), config.get("unseen", "absent"))
+
+
+def pedestrian_views(
+    av: np.ndarray, peds: np.ndarray, sees_av: np.ndarray, ttc_max: float
+) -> np.ndarray:
+    """Each pedestrian's paper state (:class:`Obs`, shape (P, 10)), of the AV and itself;
+    one who cannot see the AV reads a car far away: TTC +ttc_max, |v_AV|, |a_AV|, dx and dy 0.
+
+    :param av: the AV's [x, y, speed, |acceleration|, street width, occluder ahead].
+    :param peds: per pedestrian [x, y, speed, walking speed, PDTC, side] (P, 6).
+    """
+    x, y, speed, accel, width, _ = av
+    views = np.empty((len(peds), OBSERVATION_SIZE))
+    views[:, Obs.TTC] = [time_to_collision(px, x, speed, ttc_max) for px in peds[:, 0]]
+    views[:, Obs.PEDESTRIAN_SPEED] = peds[:, 2]
+    views[:, Obs.WALKING_SPEED] = peds[:, 3]
+    views[:, Obs.AV_SPEED] = speed
+    views[:, Obs.AV_ACCELERATION] = accel
+    views[:, Obs.DX] = peds[:, 0] - x
+    views[:, Obs.DY] = peds[:, 1] - y
+    views[:, Obs.PDTC] = peds[:, 4]
+    views[:, Obs.STREET_WIDTH] = width
+    views[:, Obs.SIDE] = peds[:, 5]
+    blind = ~sees_av
+    views[blind, Obs.TTC] = ttc_max
+    views[np.ix_(blind, [Obs.AV_SPEED, Obs.AV_ACCELERATION, Obs.DX, Obs.DY])] = 0.0
+    return views

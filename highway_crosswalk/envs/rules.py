@@ -19,11 +19,18 @@ import numpy as np
 from highway_crosswalk.envs.actions import AV_ACCELERATIONS, PedestrianAction
 from highway_crosswalk.envs.config import (
     BEST_RESPONSE,
+    CAUTIOUS,
     DEFAULT_OBSERVATION_SCALE,
     TTC_RULE,
     default_config,
 )
-from highway_crosswalk.envs.observations import Obs
+from highway_crosswalk.envs.observations import (
+    AVFeature,
+    Obs,
+    SlotFeature,
+    SlotObservation,
+    slot_observation,
+)
 from highway_crosswalk.envs.road_users import AutonomousVehicle
 
 _DEFAULTS = default_config()
@@ -284,14 +291,180 @@ class AVBestResponse(RulePolicy):
         )
 
 
+class CautiousAV:
+    """The level-1 AV of a street with several pedestrians and parked cars: the careful
+    driver's rule, on the AV's slot observation (SB3's ``predict`` signature).
+
+    Its target speed is the least of v_limit, the best response's v_best
+    (:class:`AVBestResponse`) to each walking pedestrian it sees ahead, and, while the far
+    end of a parked car lies within ``caution_distance`` ahead (the slot observation's
+    occluder-ahead component), ``cautious_speed``: where a hidden pedestrian may step out, it
+    drives at a speed it can stop from. It takes the action whose speed after one step is
+    closest to the target (the first on a tie).
+
+    :param slots: the AV's slot observation (``observation``'s 'pedestrians_count').
+    :param normalized: whether observations arrive scaled (``normalize_observation``).
+    :param speed_limit: v_limit [km/h] (env config ``speed_limit``).
+    :param dt: the decision interval [s] (1 / ``policy_frequency``).
+    :param cautious_speed: its speed near parked cars [km/h] (default 30 km/h, the usual
+        urban speed limit of a residential zone: from it the AV stops within 4.4 m at
+        -9.8 m/s^2 plus a 0.1 s step).
+    :param caution_distance: how far ahead a parked car's far end slows it [m] (default 20
+        m: about the stopping distance at 50 km/h with -5.8 m/s^2).
+    """
+
+    def __init__(
+        self,
+        slots: SlotObservation,
+        normalized: bool = True,
+        speed_limit: float = _DEFAULTS["speed_limit"],
+        dt: float = 1.0 / _DEFAULTS["policy_frequency"],
+        cautious_speed: float = 30.0,
+        caution_distance: float = 20.0,
+    ) -> None:
+        self.slots = slots
+        self.scale = slots.scale if normalized else np.ones(slots.size)
+        self.speed_limit = float(speed_limit) / 3.6  # [m/s]
+        self.dt = float(dt)
+        self.cautious_speed = float(cautious_speed) / 3.6  # [m/s]
+        self.caution_distance = float(caution_distance)
+        self.av_length = AutonomousVehicle.LENGTH
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        """Actions for one slot observation (shape (size,)) or a batch (n, size)."""
+        obs = np.asarray(observation, dtype=np.float64)
+        if obs.shape[-1] != self.slots.size or obs.ndim not in (1, 2):
+            raise ValueError(
+                f"CautiousAV.predict expects slot observations of shape ({self.slots.size},) "
+                f"or (n, {self.slots.size}); got shape {obs.shape}."
+            )
+        actions = self._act(np.atleast_2d(obs) * self.scale)
+        return (actions[0] if obs.ndim == 1 else actions), state
+
+    def act_one(self, observation: np.ndarray) -> int:
+        """The action for one slot observation."""
+        return int(self._act(np.asarray(observation, dtype=np.float64)[None, :] * self.scale)[0])
+
+    def target_speed(self, physical: np.ndarray) -> np.ndarray:
+        """The target speed [m/s] for a batch of un-scaled slot observations."""
+        n_av, width = len(AVFeature), self.slots.features
+        slots = physical[:, n_av:].reshape(len(physical), self.slots.count, width)
+        walking = (slots[..., SlotFeature.PRESENCE] > 0.5) & (
+            slots[..., SlotFeature.PEDESTRIAN_SPEED] != 0.0
+        )
+        d_low = slots[..., SlotFeature.DX] - self.av_length / 2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            crossing_time = slots[..., SlotFeature.PDTC] / slots[..., SlotFeature.WALKING_SPEED]
+            yielding = walking & (d_low > 0.0) & (crossing_time > 0.0)
+            v_best = np.where(yielding, d_low / np.where(yielding, crossing_time, 1.0), np.inf)
+        target = np.minimum(v_best.min(axis=1), self.speed_limit)
+        near = physical[:, AVFeature.OCCLUDER_AHEAD] < self.caution_distance
+        return np.where(near, np.minimum(target, self.cautious_speed), target)
+
+    def _act(self, physical: np.ndarray) -> np.ndarray:
+        target = self.target_speed(physical)
+        speeds = physical[:, AVFeature.AV_SPEED, None] + AV_ACCELERATIONS[None, :] * self.dt
+        return np.argmin(np.abs(speeds - target[:, None]), axis=1).astype(np.int64)
+
+    @classmethod
+    def from_config(cls, config: Mapping[str, Any]) -> CautiousAV:
+        slots = slot_observation(config["observation"])
+        if slots is None:
+            raise ValueError(
+                "The 'cautious' AV rule reads the slot observation: set observation "
+                "{'type': 'CrosswalkObservation', 'pedestrians_count': K}."
+            )
+        return cls(
+            slots,
+            config["normalize_observation"],
+            speed_limit=config["speed_limit"],
+            dt=1.0 / config["policy_frequency"],
+        )
+
+
+class NearestPedestrianView:
+    """A policy of the paper's 10-number observation (a paper AV, a rule) driven on a street
+    with several pedestrians: each step it sees the nearest pedestrian of the AV's slot
+    observation as the paper's observation, and nothing of the others or the parked cars.
+    With no pedestrian in sight it sees one who has crossed, far ahead.
+
+    The slot components share the paper's scales (:data:`~highway_crosswalk.envs.observations.
+    SLOT_FEATURE_SCALE`), so a scaled slot maps onto a scaled paper observation as it is.
+
+    :param policy: the paper-observation policy (SB3's ``predict``).
+    :param slots: the AV's slot observation.
+    :param normalized: whether observations arrive scaled.
+    """
+
+    def __init__(self, policy: Any, slots: SlotObservation, normalized: bool = True) -> None:
+        self.policy = policy
+        self.slots = slots
+        self.normalized = normalized
+        #: A scaled or physical 'nobody in sight' pedestrian: TTC_max 10 s, far ahead (80 m).
+        far = np.array([10.0, 0.0, 1.4, 0.0, 0.0, 80.0, 0.0, 0.0, 0.0, 0.0])
+        self._far = far / np.asarray(DEFAULT_OBSERVATION_SCALE) if normalized else far
+
+    @property
+    def action_space(self) -> Any:
+        return getattr(self.policy, "action_space", None)
+
+    def paper_view(self, observation: np.ndarray) -> np.ndarray:
+        """The paper observation(s) of the nearest pedestrian, (n, 10)."""
+        obs = np.atleast_2d(np.asarray(observation, dtype=np.float32))
+        view = np.tile(self._far.astype(np.float32), (len(obs), 1))
+        first = obs[:, len(AVFeature) :]
+        seen = first[:, SlotFeature.PRESENCE] > 0.5
+        pairs = (
+            (Obs.TTC, SlotFeature.TTC),
+            (Obs.PEDESTRIAN_SPEED, SlotFeature.PEDESTRIAN_SPEED),
+            (Obs.WALKING_SPEED, SlotFeature.WALKING_SPEED),
+            (Obs.DX, SlotFeature.DX),
+            (Obs.DY, SlotFeature.DY),
+            (Obs.PDTC, SlotFeature.PDTC),
+            (Obs.SIDE, SlotFeature.SIDE),
+        )
+        for paper, slot in pairs:
+            view[seen, paper] = first[seen, slot]
+        view[:, Obs.AV_SPEED] = obs[:, AVFeature.AV_SPEED]
+        view[:, Obs.AV_ACCELERATION] = obs[:, AVFeature.AV_ACCELERATION]
+        view[:, Obs.STREET_WIDTH] = obs[:, AVFeature.STREET_WIDTH]
+        return view
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        single = np.asarray(observation).ndim == 1
+        actions, state = self.policy.predict(
+            self.paper_view(observation), state, episode_start, deterministic
+        )
+        actions = np.asarray(actions)
+        return (actions.reshape(-1)[0] if single else actions), state
+
+
 #: Rule classes by the names the env config's ``av_policy`` / ``pedestrian_policy`` accept.
-AV_RULE_CLASSES: dict[str, type[RulePolicy]] = {BEST_RESPONSE: AVBestResponse}
+AV_RULE_CLASSES: dict[str, Any] = {BEST_RESPONSE: AVBestResponse, CAUTIOUS: CautiousAV}
 PEDESTRIAN_RULE_CLASSES: dict[str, type[RulePolicy]] = {TTC_RULE: PedestrianTTCRule}
 
 
-def make_rule(agent: str, name: str, config: Mapping[str, Any]) -> RulePolicy:
+def make_rule(agent: str, name: str, config: Mapping[str, Any]) -> Any:
     """The rule called ``name`` for ``agent`` ('av' or 'pedestrian'), matched to ``config``."""
     classes = AV_RULE_CLASSES if agent == "av" else PEDESTRIAN_RULE_CLASSES
     if name not in classes:
         raise ValueError(f"Unknown {agent} rule {name!r}; allowed: {sorted(classes)}.")
+    observation = config.get("observation", {})
+    if agent == "av" and name != CAUTIOUS and slot_observation(observation) is not None:
+        raise ValueError(
+            f"The AV rule {name!r} reads the paper's 10-number observation; with slots "
+            f"(observation {dict(observation)!r}) the AV's rule is {CAUTIOUS!r}."
+        )
     return classes[name].from_config(config)

@@ -407,9 +407,9 @@ def _run_batched(
     out = _new_outcome(episodes)
 
     start = time.perf_counter()
-    obs_size = OBSERVATION_SIZE
-    av_obs = np.empty((n_envs, obs_size), dtype=np.float32)
-    ped_obs = np.empty((n_envs, obs_size), dtype=np.float32)
+    av_size = envs[0].observation_space[0].shape[0]  # 10, or the AV's slots on a street
+    av_obs = np.empty((n_envs, av_size), dtype=np.float32)
+    ped_obs = np.empty((n_envs, OBSERVATION_SIZE), dtype=np.float32)
     slot_episode = list(range(n_envs))  # the episode each slot runs
     slot_started = [False] * n_envs  # whether the slot's pedestrian has chosen to walk yet
 
@@ -463,6 +463,8 @@ def _run_batched(
                     continue
                 episode = slot_episode[slot]
                 out.collided[episode] = env.collision
+                if env.scene is not None:  # judge the start of the pedestrian it hit
+                    out.walk_state[episode] = env.scene.walk_states[max(env.scene.hit, 0)]
                 out.timed_out[episode] = truncated and not env.collision
                 if env.av_time_to_goal is not None:
                     out.av_durations[episode] = env.av_time_to_goal

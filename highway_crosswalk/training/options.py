@@ -28,7 +28,7 @@ from typing import Any
 
 from highway_crosswalk.agents import hyperparams as hp
 from highway_crosswalk.common.checks import check_choice, check_int, check_noise
-from highway_crosswalk.envs.config import validate_config
+from highway_crosswalk.envs.config import CROSSWALK_OBSERVATION, validate_config
 from highway_crosswalk.envs.settings import (
     PAPER_AV_NOISE,
     PAPER_EVAL_EPISODES,
@@ -146,6 +146,10 @@ def check_env_options(env_options: Mapping[str, Any] | None) -> dict[str, Any]:
         raise ValueError(f"env_options must be a mapping of environment keys; got {env_options!r}.")
     options = dict(env_options)
     reserved = sorted(set(options) & set(TRAINING_ENV_KEYS))
+    observation = options.get("observation")
+    if isinstance(observation, Mapping) and observation.get("type") == CROSSWALK_OBSERVATION:
+        # the paper's type with slots (a street with several pedestrians) is the learners'
+        reserved.remove("observation")
     if reserved:
         raise ValueError(
             f"env_options must not set {reserved}: a training sets {list(TRAINING_ENV_KEYS)} "

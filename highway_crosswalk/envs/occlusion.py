@@ -1,0 +1,52 @@
+"""Who sees whom: sight lines between the AV's driver and each pedestrian, blocked by parked cars.
+
+The model: a pedestrian is seen by the AV, and sees the AV, while the straight segment from the
+driver's eye (:data:`DRIVER_EYE`, in the AV's frame) to the pedestrian's centre touches no
+occluder footprint (a parked car's rectangle, boundary included). Visibility is mutual and
+two-dimensional: a car hides what stands behind it whatever its height, a pedestrian hides
+nothing, and the AV hides nothing from its own driver. The geometry is shapely's (GEOS), one
+vectorised call for every sight line of a step, so that the reference env (one street) and a
+batch of streets ask the same predicate of the same numbers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import shapely
+
+#: The driver's eye relative to the AV's centre [m]: 0.5 m ahead of it (a 5 m car's driver
+#: sits about 2 m behind its front) and 0.4 m to its left (a left-hand drive car).
+DRIVER_EYE = (0.5, -0.4)
+
+
+def driver_eye(av_position: np.ndarray) -> np.ndarray:
+    """Where the AV's driver looks from [m], for one AV (shape (2,)) or a batch (n, 2)."""
+    return np.asarray(av_position, dtype=np.float64) + np.asarray(DRIVER_EYE)
+
+
+def occluders(boxes: Sequence[Sequence[float]]) -> np.ndarray:
+    """Prepared shapely rectangles of footprints (x_min, y_min, x_max, y_max) [m]: an array
+    of geometries, ready for many :func:`sight_clear` calls."""
+    if len(boxes) == 0:
+        return np.empty(0, dtype=object)
+    corners = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    geometries = shapely.box(corners[:, 0], corners[:, 1], corners[:, 2], corners[:, 3])
+    shapely.prepare(geometries)
+    return geometries
+
+
+def sight_clear(eyes: np.ndarray, targets: np.ndarray, blockers: np.ndarray) -> np.ndarray:
+    """Whether each sight line from ``eyes[i]`` to ``targets[i]`` (shape (n, 2) each, [m])
+    touches none of ``blockers``: shapely geometries, one set for all lines (shape (c,)) or
+    one set per line (shape (n, c), None where a line has fewer). Returns a bool array (n,).
+    """
+    eyes = np.asarray(eyes, dtype=np.float64).reshape(-1, 2)
+    targets = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
+    if blockers.size == 0:
+        return np.ones(len(eyes), dtype=bool)
+    lines = shapely.linestrings(np.stack([eyes, targets], axis=1))
+    grid = blockers[None, :] if blockers.ndim == 1 else blockers
+    # shapely.intersects(line, None) is False: a missing blocker blocks nothing
+    return ~shapely.intersects(lines[:, None], grid).any(axis=1)

@@ -1,0 +1,474 @@
+"""More of the street: several pedestrians and parked cars, their configuration and layout.
+
+Three configuration keys describe the scene beyond the paper's one pedestrian on an empty
+street; their defaults are that scene, and with them no extra random number is drawn, so a
+seed gives the paper's episode of earlier versions.
+
+- ``pedestrians``: how many cross and where (:class:`PedestrianSettings`);
+- ``parked_cars``: cars standing along the curbs (:class:`ParkedCarSettings`), which hide the
+  pedestrians from the AV and the AV from them (:mod:`~highway_crosswalk.envs.occlusion`);
+- ``occlusion``: whether the parked cars block sight lines at all (an ablation switch).
+
+Parked cars stand outside the carriageway, their curb-side edge on the curb (y from b to
+b + width on the right, the AV's side; from -width to 0 on the left). A pedestrian starts
+``pedestrian_curb_distance`` beyond its curb, so it stands in the parking strip: in a gap
+between cars, never inside one (the layout keeps every pedestrian's path clear).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from highway_env.road.road import Road
+from highway_env.vehicle.objects import Obstacle
+
+from highway_crosswalk.envs.config_checks import (
+    ConfigKey,
+    boolean,
+    is_number,
+    is_sequence,
+    number,
+    number_range,
+)
+
+#: The most pedestrians on the street at once.
+MAX_PEDESTRIANS = 8
+#: How far a parked car keeps from a pedestrian's crossing path, on each side [m].
+PATH_CLEARANCE = 0.5
+#: How many places a pedestrian's crossing point is drawn at before the layout gives up.
+MAX_PLACEMENT_TRIES = 100
+#: Spacing of a group's members along the street, each behind the one before [m].
+GROUP_SPACING = 0.6
+#: Sides of the street, as the ``sides`` key names them.
+CURB_SIDES = ("left", "right")
+
+_PEDESTRIAN_DEFAULTS: dict[str, Any] = {
+    "count": 1,
+    "crossing_span": 0.0,
+    "x": None,
+    "start_delay": (0.0, 0.0),
+    "group_size": 1,
+}
+_RANDOM_DEFAULTS: dict[str, Any] = {
+    "sides": ("right",),
+    "count": 4,
+    "x_range": (-40.0, 10.0),
+    "gap_range": (1.0, 4.0),
+}
+_PARKED_DEFAULTS: dict[str, Any] = {
+    "left": (),
+    "right": (),
+    "random": None,
+    "length": 4.5,
+    "width": 1.8,
+}
+
+
+@dataclass(frozen=True)
+class PedestrianSettings:
+    """The ``pedestrians`` key, with its defaults filled in."""
+
+    count: int = 1
+    """How many pedestrians cross (1 to :data:`MAX_PEDESTRIANS`); the first is the paper's:
+    at the crossing line (unless ``crossing_span`` or ``x`` move it), there from the start,
+    and the one a controlled pedestrian (``controlled`` 'pedestrian' or 'both') is."""
+    crossing_span: float = 0.0
+    """Each crossing point is drawn uniformly within this span centred on the crossing line
+    [m]; 0: everyone crosses at the line."""
+    x: tuple[float, ...] | None = None
+    """Fixed crossing points, one per pedestrian, relative to the crossing line [m] (in place
+    of ``crossing_span``'s draws); None: drawn."""
+    start_delay: tuple[float, float] = (0.0, 0.0)
+    """Each pedestrian but the first appears at its curb after U(low, high) s; until then it
+    is not on the street (not seen, not acting) [s]."""
+    group_size: int = 1
+    """Pedestrians come in groups of this many (the last may be smaller): a group shares its
+    first member's side, walking speed, delay and every decision, and stands in a row along
+    the street, :data:`GROUP_SPACING` apart."""
+
+    @classmethod
+    def from_config(cls, value: Mapping[str, Any]) -> PedestrianSettings:
+        merged = {**_PEDESTRIAN_DEFAULTS, **value}
+        x = merged["x"]
+        return cls(
+            count=int(merged["count"]),
+            crossing_span=float(merged["crossing_span"]),
+            x=None if x is None else tuple(float(v) for v in x),
+            start_delay=(float(merged["start_delay"][0]), float(merged["start_delay"][1])),
+            group_size=int(merged["group_size"]),
+        )
+
+    def leader(self, index: int) -> int:
+        """The first member of pedestrian ``index``'s group."""
+        return index - index % self.group_size
+
+
+@dataclass(frozen=True)
+class RandomParking:
+    """A random row of parked cars along each of ``sides``: from ``x_range``'s low end, cars
+    bumper to bumper with gaps ~ U(gap_range) [m], at most ``count`` per side, none past
+    ``x_range``'s high end [m], none on a pedestrian's path."""
+
+    sides: tuple[str, ...] = ("right",)
+    count: int = 4
+    x_range: tuple[float, float] = (-40.0, 10.0)
+    gap_range: tuple[float, float] = (1.0, 4.0)
+
+
+@dataclass(frozen=True)
+class ParkedCarSettings:
+    """The ``parked_cars`` key, with its defaults filled in."""
+
+    left: tuple[float, ...] = ()
+    """x of the centres of the cars parked at the left curb (the far side) [m]."""
+    right: tuple[float, ...] = ()
+    """x of the centres of the cars parked at the right curb (the AV's side) [m]."""
+    random: RandomParking | None = None
+    """A random layout, drawn every episode, beside the fixed cars; None: none."""
+    length: float = 4.5
+    """Length of every parked car [m] (a compact car)."""
+    width: float = 1.8
+    """Width of every parked car [m]."""
+
+    @classmethod
+    def from_config(cls, value: Mapping[str, Any]) -> ParkedCarSettings:
+        merged = {**_PARKED_DEFAULTS, **value}
+        random = merged["random"]
+        if random is not None:
+            r = {**_RANDOM_DEFAULTS, **random}
+            random = RandomParking(
+                sides=tuple(r["sides"]),
+                count=int(r["count"]),
+                x_range=(float(r["x_range"][0]), float(r["x_range"][1])),
+                gap_range=(float(r["gap_range"][0]), float(r["gap_range"][1])),
+            )
+        return cls(
+            left=tuple(float(v) for v in merged["left"]),
+            right=tuple(float(v) for v in merged["right"]),
+            random=random,
+            length=float(merged["length"]),
+            width=float(merged["width"]),
+        )
+
+    @property
+    def empty(self) -> bool:
+        """Whether no car is ever parked."""
+        return not self.left and not self.right and self.random is None
+
+
+# ----------------------------------------------------------------- checks
+
+
+def _sub_keys(value: Any, allowed: Mapping[str, Any], checks: Mapping[str, Any]) -> str | None:
+    """What is wrong with a dict-valued key: not a mapping, an unknown sub-key, or a value
+    its check refuses (named)."""
+    if not isinstance(value, Mapping):
+        return f"a dict with keys from {sorted(allowed)}"
+    unknown = sorted(set(value) - set(allowed))
+    if unknown:
+        return f"a dict with keys from {sorted(allowed)} (unknown: {unknown})"
+    for name, sub in value.items():
+        problem = checks[name](sub)
+        if problem is not None:
+            return f"{name!r} to be {problem} (got {sub!r})"
+    return None
+
+
+def _int_between(low: int, high: int):
+    def check(value: Any) -> str | None:
+        if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+            if low <= int(value) <= high:
+                return None
+        return f"an integer in [{low}, {high}]"
+
+    return check
+
+
+def _positions(value: Any) -> str | None:
+    if value is not None and not (isinstance(value, Sequence) and not isinstance(value, str)):
+        return "a sequence of x positions [m]"
+    if value is None or all(is_number(v) and abs(v) <= 1000.0 for v in value):
+        return None
+    return "a sequence of x positions within [-1000, 1000] m"
+
+
+def _optional_positions(value: Any) -> str | None:
+    return None if value is None else _positions(value)
+
+
+def _curb_sides(value: Any) -> str | None:
+    if is_sequence(value) and all(v in CURB_SIDES for v in value):
+        return None
+    return f"a non-empty sequence drawn from {CURB_SIDES}"
+
+
+def _random_parking(value: Any) -> str | None:
+    if value is None:
+        return None
+    return _sub_keys(
+        value,
+        _RANDOM_DEFAULTS,
+        {
+            "sides": _curb_sides,
+            "count": _int_between(0, 50),
+            "x_range": number_range(-1000.0, 1000.0),
+            "gap_range": number_range(0.0, 100.0),
+        },
+    )
+
+
+def check_pedestrians(value: Any) -> str | None:
+    """The check of the ``pedestrians`` key (sub-keys, then ``x`` against ``count``)."""
+    problem = _sub_keys(
+        value,
+        _PEDESTRIAN_DEFAULTS,
+        {
+            "count": _int_between(1, MAX_PEDESTRIANS),
+            "crossing_span": number(0.0, 200.0),
+            "x": _optional_positions,
+            "start_delay": number_range(0.0, 3600.0),
+            "group_size": _int_between(1, MAX_PEDESTRIANS),
+        },
+    )
+    if problem is None and value.get("x") is not None:
+        count = value.get("count", _PEDESTRIAN_DEFAULTS["count"])
+        if len(value["x"]) != count:
+            return f"'x' to give one position per pedestrian ({count}; got {len(value['x'])})"
+    return problem
+
+
+def check_parked_cars(value: Any) -> str | None:
+    """The check of the ``parked_cars`` key."""
+    return _sub_keys(
+        value,
+        _PARKED_DEFAULTS,
+        {
+            "left": _positions,
+            "right": _positions,
+            "random": _random_parking,
+            "length": number(0.5, 20.0),
+            "width": number(0.5, 5.0),
+        },
+    )
+
+
+#: The street's configuration keys (part of :data:`~highway_crosswalk.envs.config.CONFIG_KEYS`).
+STREET_KEYS: tuple[ConfigKey, ...] = (
+    ConfigKey(
+        "pedestrians",
+        dict(_PEDESTRIAN_DEFAULTS),
+        "-",
+        "How many pedestrians cross and where: a dict of 'count' (1 to 8; default 1, the "
+        "paper's), 'crossing_span' (m: crossing points ~ U within this span centred on the "
+        "line; 0, at the line), 'x' (fixed crossing points relative to the line, one per "
+        "pedestrian, m; None: drawn), 'start_delay' ((low, high) s: each pedestrian but the "
+        "first appears after U(low, high)), 'group_size' (groups that cross together: same "
+        "side, speed, delay and decisions). Sides and walking speeds are drawn from `sides` "
+        "and `walking_speeds` for each group; missing entries take these defaults.",
+        check_pedestrians,
+    ),
+    ConfigKey(
+        "parked_cars",
+        dict(_PARKED_DEFAULTS),
+        "-",
+        "Cars parked along the curbs, outside the carriageway: a dict of 'left' / 'right' "
+        "(x of each car's centre, m; 'right' is the AV's side), 'random' (None, or a dict of "
+        "'sides', 'count' per side, 'x_range' (m) and 'gap_range' (m): a row drawn each "
+        "episode), 'length' and 'width' (m). They hide pedestrians from the AV and the AV "
+        "from them (`occlusion`); a random row leaves every pedestrian's path clear. With "
+        "parked cars or several pedestrians the AV observes slots "
+        "(`observation`'s 'pedestrians_count').",
+        check_parked_cars,
+    ),
+    ConfigKey(
+        "occlusion",
+        True,
+        "-",
+        "Whether parked cars block the sight line between the AV's driver and each "
+        "pedestrian (False: they stand there and hide nothing, an ablation).",
+        boolean,
+    ),
+)
+
+
+# ----------------------------------------------------------------- layout
+
+
+@dataclass
+class PedestrianStart:
+    """Where and how one pedestrian of an episode starts."""
+
+    x: float
+    """Its crossing point [m]."""
+    side: str
+    """The sidewalk it starts on, 'left' or 'right'."""
+    walking_speed: float
+    """v_walk [m/s]."""
+    appears_at: float = 0.0
+    """When it steps up to its curb [s]; before, it is not on the street."""
+    leader: int = 0
+    """Index of its group's first member, whose decisions it follows."""
+
+
+@dataclass
+class StreetLayout:
+    """What an episode's street holds beyond the AV: its pedestrians and parked cars."""
+
+    pedestrians: list[PedestrianStart]
+    parked: list[tuple[float, float, float, float]] = field(default_factory=list)
+    """Each parked car's footprint (x_min, y_min, x_max, y_max) [m]."""
+
+    @property
+    def farthest_crossing(self) -> float:
+        """The largest crossing point [m]: the AV arrives its goal distance beyond it."""
+        return max(start.x for start in self.pedestrians)
+
+
+def is_default_street(config: Mapping[str, Any]) -> bool:
+    """Whether ``config`` describes the paper's street: one pedestrian at the crossing line,
+    no parked cars (what every earlier version simulated)."""
+    ped = PedestrianSettings.from_config(config["pedestrians"])
+    parked = ParkedCarSettings.from_config(config["parked_cars"])
+    at_line = ped.x is None or ped.x == (0.0,)
+    return ped.count == 1 and ped.crossing_span == 0.0 and at_line and parked.empty
+
+
+def _curb_box(x: float, side: str, width: float, settings: ParkedCarSettings) -> tuple:
+    half = settings.length / 2
+    if side == "right":
+        return (x - half, width, x + half, width + settings.width)
+    return (x - half, -settings.width, x + half, 0.0)
+
+
+def _clear_of(box: tuple, crossings: Sequence[float]) -> bool:
+    return all(x < box[0] - PATH_CLEARANCE or x > box[2] + PATH_CLEARANCE for x in crossings)
+
+
+def draw_layout(
+    config: Mapping[str, Any],
+    width: float,
+    first: PedestrianStart,
+    crossing_x: float,
+    rng: np.random.Generator,
+) -> StreetLayout:
+    """The pedestrians and parked cars of a new episode on a street ``width`` [m] wide.
+
+    ``first`` is the paper's pedestrian as the environment drew it (side and walking speed:
+    those draws come first, for the seeding contract). The draws that follow, in order: per
+    group after the first, its side, walking speed and delay; per group, its crossing point
+    (if drawn); the random parking rows. The paper's street draws none of them.
+    """
+    peds = PedestrianSettings.from_config(config["pedestrians"])
+    parked = ParkedCarSettings.from_config(config["parked_cars"])
+    fixed = [_curb_box(crossing_x + x, "right", width, parked) for x in parked.right]
+    fixed += [_curb_box(crossing_x + x, "left", width, parked) for x in parked.left]
+    sides, speeds = config["sides"], config["walking_speeds"]
+    starts: list[PedestrianStart] = []
+    for index in range(peds.count):
+        lead = peds.leader(index)
+        if index == 0:
+            start = PedestrianStart(first.x, first.side, first.walking_speed)
+        elif lead == index:
+            side = str(sides[rng.integers(len(sides))])
+            speed = float(speeds[rng.integers(len(speeds))])
+            delay = float(rng.uniform(*peds.start_delay))
+            start = PedestrianStart(crossing_x, side, speed, delay, lead)
+        else:
+            group = starts[lead]
+            start = PedestrianStart(
+                crossing_x, group.side, group.walking_speed, group.appears_at, lead
+            )
+        starts.append(start)
+    for index, start in enumerate(starts):
+        lead = peds.leader(index)
+        if peds.x is not None:
+            start.x = crossing_x + peds.x[index]
+        elif lead != index:
+            start.x = starts[lead].x + GROUP_SPACING * (index - lead)
+        elif peds.crossing_span > 0.0:
+            start.x = _free_crossing(crossing_x, peds.crossing_span, fixed, rng)
+    crossings = [start.x for start in starts]
+    cars = [box for box in fixed if _clear_of(box, crossings)] if peds.x is None else fixed
+    if parked.random is not None:
+        cars += _random_row(parked, width, crossings, rng)
+    return StreetLayout(starts, cars)
+
+
+def _free_crossing(
+    crossing_x: float, span: float, cars: Sequence[tuple], rng: np.random.Generator
+) -> float:
+    """A crossing point ~ U(span around the line), drawn again while a fixed car stands on
+    its path."""
+    for _ in range(MAX_PLACEMENT_TRIES):
+        x = crossing_x + float(rng.uniform(-span / 2, span / 2))
+        if all(_clear_of(box, [x]) for box in cars):
+            return x
+    raise ValueError(
+        f"No crossing point within 'crossing_span' {span} m is clear of the fixed parked cars "
+        f"(after {MAX_PLACEMENT_TRIES} draws); leave gaps of at least "
+        f"{2 * PATH_CLEARANCE} m, or widen the span."
+    )
+
+
+def _random_row(
+    parked: ParkedCarSettings, width: float, crossings: Sequence[float], rng: np.random.Generator
+) -> list[tuple]:
+    """:class:`RandomParking`'s rows: every car's gap is drawn, kept or not."""
+    row = parked.random
+    assert row is not None
+    cars = []
+    for side in row.sides:
+        rear = row.x_range[0] + float(rng.uniform(*row.gap_range))
+        for _ in range(row.count):
+            box = _curb_box(rear + parked.length / 2, side, width, parked)
+            if box[2] > row.x_range[1]:
+                break
+            if _clear_of(box, crossings):
+                cars.append(box)
+            rear = box[2] + float(rng.uniform(*row.gap_range))
+    return cars
+
+
+class ParkedCar(Obstacle):
+    """A car parked at the curb: highway-env's ``Obstacle`` (drawn as one, never moving), of
+    the layout's length and width (instance attributes: sizes differ between scenes)."""
+
+    def __init__(self, road: Road, box: tuple[float, float, float, float]) -> None:
+        self.LENGTH = box[2] - box[0]  # [m]
+        self.WIDTH = box[3] - box[1]  # [m]
+        super().__init__(road, [(box[0] + box[2]) / 2, (box[1] + box[3]) / 2], heading=0.0)
+        self.box = box
+        """Its footprint (x_min, y_min, x_max, y_max) [m]."""
+        self.check_collisions = False
+
+
+#: Named, versioned street scenes (configuration keys to add to any env's), so that results
+#: of different days compare. 'urban-v1': three pedestrians crossing anywhere within 20 m of
+#: the line, the second and third stepping up within 4 s, rows of parked cars on both curbs
+#: from 25 m before the line to 15 m past it, the AV observing 3 slots.
+STREET_SCENES: dict[str, dict[str, Any]] = {
+    "urban-v1": {
+        "pedestrians": {"count": 3, "crossing_span": 20.0, "start_delay": [0.0, 4.0]},
+        "parked_cars": {
+            "random": {
+                "sides": ["right", "left"],
+                "count": 6,
+                "x_range": [-25.0, 15.0],
+                "gap_range": [1.0, 4.0],
+            }
+        },
+        "observation": {"type": "CrosswalkObservation", "pedestrians_count": 3},
+    },
+}
+
+
+def street_scene(name: str) -> dict[str, Any]:
+    """A copy of the configuration keys of the scene ``name`` (:data:`STREET_SCENES`)."""
+    if name not in STREET_SCENES:
+        raise ValueError(f"Unknown street scene {name!r}; allowed: {sorted(STREET_SCENES)}.")
+    import copy
+
+    return copy.deepcopy(STREET_SCENES[name])
