@@ -27,6 +27,7 @@ CASES = [
         ["--num-envs", "256", "--episodes", "3000", "--frame", "{tmp}/hit.png"],
         "replayed a collision in the reference env: collision=True",
     ),
+    ("street.py", ["--episodes", "20", "--frame", "{tmp}/hidden.png"], "a hidden pedestrian"),
     (
         "fleet_seeds.py",
         ["--seeds", "2", "--episodes", "30", "--eval-episodes", "20", "--out", "{tmp}/fleet"],
@@ -65,3 +66,6 @@ def test_example_runs(tmp_path, script, args, fragment) -> None:
     assert "Traceback" not in proc.stderr
     if script == "record_video.py":
         assert (tmp_path / "example.gif").stat().st_size > 10_000
+    if script == "street.py":
+        assert "seed None" not in proc.stdout
+        assert (tmp_path / "hidden.png").stat().st_size > 5_000

@@ -401,3 +401,77 @@ def test_evaluate_on_the_street_labels_each_collision():
     assert result.episodes == 60
     assert result.avoidable_collisions + result.unavoidable_collisions == result.collisions
     assert result.av_arrivals > 40
+
+
+# ----------------------------------------------------------------- rendering
+
+
+def red_pixels(frame: np.ndarray) -> int:
+    r, g, b = (frame[..., i].astype(int) for i in range(3))
+    return int(np.sum((r > 200) & (g < 110) & (b < 110)))
+
+
+@pytest.mark.parametrize("occlusion", [True, False])
+def test_frames_show_parked_cars_and_who_is_hidden(occlusion):
+    from highway_crosswalk.envs.rendering import PARKED_CAR_COLOR
+
+    config = {**HIDDEN, "occlusion": occlusion, "screen_width": 900, "screen_height": 300}
+    env = gym.make("crosswalk-v0", config=config, render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.std() > 20 and len(np.unique(frame.reshape(-1, 3), axis=0)) > 50
+    assert np.all(frame == np.array(PARKED_CAR_COLOR), axis=-1).sum() > 200
+    # a hidden pedestrian's sight line and ring are red; with nothing hidden, nothing is
+    assert (red_pixels(frame) > 100) == occlusion
+    env.close()
+
+
+def test_a_pedestrian_not_yet_at_its_curb_is_not_drawn():
+    config = {
+        "pedestrians": {"count": 2, "x": [0.0, 5.0], "start_delay": [5.0, 5.0]},
+        "observation": slots(2),
+        "show_hud": False,
+    }
+    env = gym.make("crosswalk-v0", config=config, render_mode="rgb_array")
+    env.reset(seed=0)
+    viewer_pedestrians = []
+    env.render()
+    viewer = env.unwrapped.viewer
+    original = viewer._draw_pedestrian
+    viewer._draw_pedestrian = lambda surface, ped: viewer_pedestrians.append(ped)
+    env.render()
+    viewer._draw_pedestrian = original
+    assert viewer_pedestrians == [env.unwrapped.pedestrians[0]]
+    env.close()
+
+
+# ----------------------------------------------------------------- command line
+
+
+def test_cli_evaluates_the_rules_and_a_paper_av_on_a_named_street(capsys):
+    from highway_crosswalk.cli import main
+
+    base = ["evaluate", "--street", "urban-v1", "--ped-noise", "0.1", "--episodes", "20"]
+    assert main([*base, "--setting", "X", "--json", "--no-progress"]) == 0
+    rules = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rules["episodes"] == 20 and rules["setting"] == "X"
+    assert main([*base, "--pretrained", "setting-1_ped-0.1", "--json", "--no-progress"]) == 0
+    paper = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert paper["setting"] == "1" and paper["env_steps"] != rules["env_steps"]
+
+
+def test_cli_refuses_an_unknown_street(capsys):
+    from highway_crosswalk.cli import main
+
+    assert main(["evaluate", "--setting", "X", "--street", "downtown", "--ped-noise", "0.1"]) == 2
+    assert "invalid choice: 'downtown' (choose from 'urban-v1')" in capsys.readouterr().err
+
+
+def test_video_of_a_street(tmp_path):
+    from highway_crosswalk.evaluation.video import record_video
+
+    out = tmp_path / "street.gif"
+    result = record_video(
+        out, setting="X", ped_noise=0.1, episodes=1, env_config=street_scene("urban-v1")
+    )
+    assert out.stat().st_size > 10_000 and result.total_frames > 10

@@ -20,6 +20,7 @@ from highway_crosswalk.common.checks import (
 )
 from highway_crosswalk.common.rundir import read_run
 from highway_crosswalk.envs.settings import PAPER_AV_NOISE, SETTINGS
+from highway_crosswalk.envs.street import STREET_SCENES, street_scene
 from highway_crosswalk.evaluation.evaluator import DEFAULT_ENGINE, ENGINES
 
 #: Errors of the API that are the user's input (a bad value, a missing file) and become
@@ -181,6 +182,15 @@ def add_agent_source(parser: argparse.ArgumentParser, with_run: bool) -> None:
     )
     add_trust_model(parser)
     parser.add_argument(
+        "--street",
+        metavar="SCENE",
+        choices=sorted(STREET_SCENES),
+        help="run on a named street scene (several pedestrians, parked cars: "
+        "highway_crosswalk.envs.street.STREET_SCENES); the AV's rule is then the cautious "
+        "one, and a paper AV sees the nearest pedestrian (default: the paper's street, or "
+        "the run's)",
+    )
+    parser.add_argument(
         "--ped-noise",
         type=non_negative_float,
         default=None,
@@ -221,10 +231,12 @@ def agent_source(args: argparse.Namespace) -> AgentSource:
     """
     run_dir = getattr(args, "run", None)
     trust = bool(getattr(args, "trust_model", False))
+    street = getattr(args, "street", None)
+    scene = {} if street is None else street_scene(street)
     if run_dir is None and args.pretrained is None:
         av_noise = PAPER_AV_NOISE if args.av_noise is None else args.av_noise
         return AgentSource(
-            args.setting, args.av_model, args.ped_model, args.ped_noise, av_noise, trust
+            args.setting, args.av_model, args.ped_model, args.ped_noise, av_noise, trust, scene
         )
     if args.av_model is not None or args.ped_model is not None:
         raise UsageError(
@@ -239,5 +251,5 @@ def agent_source(args: argparse.Namespace) -> AgentSource:
         info.ped_noise if args.ped_noise is None else args.ped_noise,
         info.av_noise if args.av_noise is None else args.av_noise,
         trust,
-        info.evaluation_options,
+        {**info.evaluation_options, **scene},
     )

@@ -30,7 +30,9 @@ from highway_env.vehicle.graphics import VehicleGraphics
 
 from highway_crosswalk.envs.actions import AV_ACCELERATIONS, PedestrianAction
 from highway_crosswalk.envs.observations import time_to_collision
+from highway_crosswalk.envs.occlusion import driver_eye
 from highway_crosswalk.envs.road_users import Pedestrian
+from highway_crosswalk.envs.street import ParkedCar
 
 if TYPE_CHECKING:
     from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
@@ -56,6 +58,11 @@ CRASH_COLOR: Color = VehicleGraphics.RED
 HUD_TEXT_COLOR: Color = (245, 245, 245)
 HUD_BACKGROUND_RGBA = (20, 20, 24, 170)
 BANNER_COLOR: Color = (200, 25, 25)
+PARKING_BAY_COLOR: Color = (150, 146, 138)  # the darker paving the cars park on
+PARKED_CAR_COLOR: Color = (88, 96, 112)  # a muted blue-grey: not the AV, not a road user
+PARKED_ROOF_COLOR: Color = (62, 68, 80)
+SEEN_RGBA = (70, 235, 70, 210)  # a sight line the AV's driver sees along
+HIDDEN_RGBA = (255, 60, 50, 230)  # ... and one a parked car blocks
 
 # --- Geometry [m] --------------------------------------------------------------------------
 SIDEWALK_WIDTH = 3.0  # each sidewalk, beyond its curb
@@ -151,6 +158,14 @@ def warn_if_blank(frame: np.ndarray, what: str) -> None:
         "unset, and keep offscreen_rendering None for render_mode='rgb_array'.",
         stacklevel=3,
     )
+
+
+def _parking_bays(env: CrosswalkEnv) -> list[tuple[float, float]]:
+    """The lateral extent (y_min, y_max) [m] of the parking strip along each curb that has a
+    parked car this episode: as deep as the cars are wide."""
+    if env.scene is None:
+        return []
+    return sorted({(car.box[1], car.box[3]) for car in env.scene.parked_cars})
 
 
 class CrosswalkViewer(EnvViewer):
@@ -274,6 +289,8 @@ class CrosswalkViewer(EnvViewer):
         band(-SIDEWALK_WIDTH, 0.0, SIDEWALK_COLOR)
         band(b, b + SIDEWALK_WIDTH, SIDEWALK_COLOR)
         self._draw_slab_joints(surface, street)
+        for y_min, y_max in _parking_bays(env):
+            band(y_min, y_max, PARKING_BAY_COLOR)
         band(-CURB_WIDTH, 0.0, CURB_COLOR)
         band(b, b + CURB_WIDTH, CURB_COLOR)
         band(0.0, b, ASPHALT_COLOR)
@@ -362,6 +379,59 @@ class CrosswalkViewer(EnvViewer):
         if ped.crashed:
             pygame.draw.circle(surface, CRASH_COLOR, (cx, cy), round(0.8 * shoulders), 2)
 
+    def _draw_road_users(self, surface: WorldSurface) -> None:
+        """Parked cars (and highway-env's objects), trajectories, sight lines, the AV, then the
+        pedestrians on the street on top."""
+        env = self.env
+        for obj in env.road.objects:
+            if isinstance(obj, ParkedCar):
+                self._draw_parked_car(surface, obj)
+            else:
+                RoadObjectGraphics.display(obj, surface, offscreen=self.offscreen)
+        if env.config["show_trajectories"]:
+            self._draw_trajectories(surface)
+        if env.scene is not None:
+            self._draw_sight_lines(surface)
+        pedestrians = []
+        for vehicle in env.road.vehicles:
+            if isinstance(vehicle, Pedestrian):
+                if env.time >= vehicle.appears_at:  # not yet at its curb: not on the street
+                    pedestrians.append(vehicle)
+            else:
+                _AVGraphics.display(vehicle, surface, offscreen=self.offscreen)
+        for ped in pedestrians:
+            self._draw_pedestrian(surface, ped)
+
+    @staticmethod
+    def _draw_parked_car(surface: WorldSurface, car: ParkedCar) -> None:
+        """A parked car from above: its body and, a little inset, its roof."""
+        x_min, y_min, x_max, y_max = car.box
+        left, top = surface.pos2pix(x_min, y_min)
+        right, bottom = surface.pos2pix(x_max, y_max)
+        body = pygame.Rect(left, top, max(1, right - left), max(1, bottom - top))
+        pygame.draw.rect(surface, PARKED_CAR_COLOR, body, border_radius=max(1, body.h // 4))
+        roof = body.inflate(-body.w // 2, -body.h // 3)
+        pygame.draw.rect(surface, PARKED_ROOF_COLOR, roof, border_radius=max(1, roof.h // 4))
+
+    def _draw_sight_lines(self, surface: WorldSurface) -> None:
+        """From the AV's driver to each pedestrian on the street: green where they see each
+        other, red where a parked car blocks the line."""
+        env = self.env
+        scene = env.scene
+        overlay = pygame.Surface(surface.get_size(), pygame.SRCALPHA)
+        eye = surface.vec2pix(driver_eye(env.av.position))
+        width = max(2, surface.pix(0.12))
+        ring = max(PERSON_MIN_SHOULDERS_PX, surface.pix(1.2))
+        for ped, seen in zip(scene.pedestrians, scene.visible, strict=True):
+            if env.time < ped.appears_at:
+                continue
+            colour = SEEN_RGBA if seen else HIDDEN_RGBA
+            where = surface.vec2pix(ped.position)
+            pygame.draw.line(overlay, colour, eye, where, width)
+            if not seen:  # a hidden pedestrian: ringed, so that it shows in a wide view
+                pygame.draw.circle(overlay, colour, where, ring, 2)
+        surface.blit(overlay, (0, 0))
+
     def _draw_trajectories(self, surface: WorldSurface) -> None:
         """The road users' recent states, as highway-env's ``show_trajectories`` draws them:
         3 a second over the last 2 s, the AV as faded cars, the pedestrian as dots."""
@@ -425,10 +495,15 @@ class CrosswalkViewer(EnvViewer):
             f"t {env.time:4.1f} s   AV {av.speed * 3.6:5.1f} km/h{av_state}   "
             f"a_AV {accel}   TTC {ttc_text}"
         )
-        line2 = (
-            f"pedestrian: {walk}   v_walk {ped.walking_speed:.2f} m/s   "
-            f"alpha_AV {noise['av']:.2f}   alpha_ped {noise['pedestrian']:.2f}"
-        )
+        who = f"pedestrian: {walk}   v_walk {ped.walking_speed:.2f} m/s"
+        if env.scene is not None:
+            on_street = sum(env.time >= p.appears_at for p in env.pedestrians)
+            walking = sum(p.walking for p in env.pedestrians)
+            who = (
+                f"pedestrians: {on_street} on the street, {int(env.scene.visible.sum())} seen, "
+                f"{walking} walking"
+            )
+        line2 = f"{who}   alpha_AV {noise['av']:.2f}   alpha_ped {noise['pedestrian']:.2f}"
         return line1, line2
 
     def _draw_hud(self, surface: pygame.Surface) -> None:
@@ -469,18 +544,7 @@ class CrosswalkViewer(EnvViewer):
         surface = self.sim_surface
         surface.blit(self._background_surface(), (0, 0))
 
-        for obj in env.road.objects:
-            RoadObjectGraphics.display(obj, surface, offscreen=self.offscreen)
-        if env.config["show_trajectories"]:
-            self._draw_trajectories(surface)
-        pedestrians = []
-        for vehicle in env.road.vehicles:
-            if isinstance(vehicle, Pedestrian):
-                pedestrians.append(vehicle)
-            else:
-                _AVGraphics.display(vehicle, surface, offscreen=self.offscreen)
-        for ped in pedestrians:
-            self._draw_pedestrian(surface, ped)
+        self._draw_road_users(surface)
 
         if env.config["show_hud"]:
             if self._hud_height == 0:  # show_hud switched on mid-episode

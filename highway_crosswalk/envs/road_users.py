@@ -113,13 +113,17 @@ class Pedestrian(RoadObject):
         """Whether it walks: its last action was ``walk``, or it may not stop where it is."""
         self.arrived = False
         """Whether the pedestrian has reached the far sidewalk; it then stands still."""
+        self.appears_at = 0.0
+        """When it steps up to its curb [s] (a street's ``start_delay``); before, it is not on
+        the street: not seen, not drawn, and it waits."""
         self.history: deque[Pedestrian] = deque(maxlen=Vehicle.HISTORY_SIZE)
         """Past states, most recent first, recorded while ``road.record_history`` is set."""
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         """Unpickle; a pedestrian pickled before ``stops`` existed (a fleet checkpoint's, mid-
         episode) could stop anywhere."""
-        self.__dict__.update({"stops": "anywhere", "carriageway": (0.0, 0.0), **state})
+        defaults = {"stops": "anywhere", "carriageway": (0.0, 0.0), "appears_at": 0.0}
+        self.__dict__.update({**defaults, **state})
 
     def set_walking(self, walking: bool) -> None:
         """``walk`` sets the speed to v_walk for the next step, ``wait`` sets it to 0 where the

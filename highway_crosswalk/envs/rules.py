@@ -451,6 +451,27 @@ class NearestPedestrianView:
         return (actions.reshape(-1)[0] if single else actions), state
 
 
+def street_rule(agent: str, name: str, config: Mapping[str, Any]) -> str:
+    """The rule a setting's ``name`` stands for under ``config``: on a street observed through
+    slots, the AV's best response is the cautious rule (its extension to several pedestrians
+    and parked cars); otherwise ``name`` itself."""
+    if agent == "av" and name == BEST_RESPONSE:
+        if slot_observation(config.get("observation", {})) is not None:
+            return CAUTIOUS
+    return name
+
+
+def on_street(av_policy: Any, config: Mapping[str, Any]) -> Any:
+    """``av_policy``, or, where ``config``'s AV observes slots and the policy observes the
+    paper's 10 numbers (a paper AV), the policy seeing the nearest pedestrian
+    (:class:`NearestPedestrianView`)."""
+    slots = slot_observation(config.get("observation", {}))
+    space = getattr(av_policy, "observation_space", None)
+    if slots is None or getattr(space, "shape", None) != (len(Obs),):
+        return av_policy
+    return NearestPedestrianView(av_policy, slots, config.get("normalize_observation", True))
+
+
 #: Rule classes by the names the env config's ``av_policy`` / ``pedestrian_policy`` accept.
 AV_RULE_CLASSES: dict[str, Any] = {BEST_RESPONSE: AVBestResponse, CAUTIOUS: CautiousAV}
 PEDESTRIAN_RULE_CLASSES: dict[str, type[RulePolicy]] = {TTC_RULE: PedestrianTTCRule}

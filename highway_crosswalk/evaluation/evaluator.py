@@ -35,7 +35,7 @@ from highway_crosswalk.envs.actions import (
 )
 from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
 from highway_crosswalk.envs.observations import OBSERVATION_SIZE, Obs
-from highway_crosswalk.envs.rules import make_rule
+from highway_crosswalk.envs.rules import make_rule, on_street, street_rule
 from highway_crosswalk.envs.settings import (
     PAPER_AV_NOISE,
     PAPER_EVAL_EPISODES,
@@ -160,8 +160,8 @@ def resolve_policies(
                 )
             rule = setting.rule(agent)
             assert rule is not None  # every non-learner of a setting has a rule
-            resolved[agent] = make_rule(agent, rule, config)
-    return resolved["av"], resolved["pedestrian"]
+            resolved[agent] = make_rule(agent, street_rule(agent, rule, config), config)
+    return on_street(resolved["av"], config), resolved["pedestrian"]
 
 
 def evaluation_config(
