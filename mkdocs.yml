@@ -35,6 +35,7 @@ nav:
   - Agents: agents.md
   - Pretrained agents: pretrained.md
   - Robustness: robustness.md
+  - Urban street: street.md
   - Tutorials:
       - Train setting 1: tutorials/train-setting-1.md
       - Train setting 2: tutorials/train-setting-2.md
@@ -45,6 +46,7 @@ nav:
       - Train with rl-zoo3: tutorials/rl-zoo3.md
       - The PettingZoo API: tutorials/pettingzoo.md
       - Your own pedestrian policy: tutorials/custom-pedestrian.md
+      - Drive a street with parked cars: tutorials/street.md
   - Reproduction: reproduction.md
   - Performance: performance.md
   - Architecture: architecture.md

@@ -340,9 +340,9 @@ class CrosswalkViewer(EnvViewer):
         surface.blit(overlay, (left, top))
 
     def _draw_goals(self, surface: WorldSurface) -> None:
-        """Faint marks: the AV's goal line across its lane, the pedestrian's goal point."""
+        """Faint marks: the AV's goal line across its lane, each pedestrian's goal point."""
         env = self.env
-        street, ped = env.street, env.pedestrian
+        street = env.street
         overlay = pygame.Surface(surface.get_size(), pygame.SRCALPHA)
         # the AV's goal: a thin dashed line across its lane
         x = surface.pos2pix(street.av_goal_x, 0.0)[0]
@@ -351,10 +351,11 @@ class CrosswalkViewer(EnvViewer):
         dash = max(2, surface.pix(0.4))
         for y in range(y_top, y_bottom, 2 * dash):
             pygame.draw.line(overlay, GOAL_RGBA, (x, y), (x, min(y_bottom, y + dash)), 1)
-        # the pedestrian's goal: a small ring on the far sidewalk
-        center = surface.pos2pix(street.crossing_x, ped.goal_y)
+        # each pedestrian's goal: a small ring on the far sidewalk, across from its start
         radius = max(3, surface.pix(0.35))
-        pygame.draw.circle(overlay, GOAL_RGBA, center, radius, 1)
+        for ped in env.pedestrians:
+            center = surface.pos2pix(ped.position[0], ped.goal_y)
+            pygame.draw.circle(overlay, GOAL_RGBA, center, radius, 1)
         surface.blit(overlay, (0, 0))
 
     # ----------------------------------------------------------------- road users
