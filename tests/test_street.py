@@ -475,3 +475,17 @@ def test_video_of_a_street(tmp_path):
         out, setting="X", ped_noise=0.1, episodes=1, env_config=street_scene("urban-v1")
     )
     assert out.stat().st_size > 10_000 and result.total_frames > 10
+
+
+# ----------------------------------------------------------------- PettingZoo
+
+
+def test_pettingzoo_on_a_street_passes_the_api_test():
+    from pettingzoo.test import parallel_api_test
+
+    from highway_crosswalk import parallel_env
+
+    env = parallel_env(**street_scene("urban-v1"))
+    assert env.observation_space("av").shape == (4 + 3 * 8,)
+    assert env.observation_space("pedestrian").shape == (10,)
+    parallel_api_test(env, num_cycles=200)

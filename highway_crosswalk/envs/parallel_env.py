@@ -23,7 +23,8 @@ class CrosswalkParallelEnv(ParallelEnv):
     ``infos`` entry is the environment's info dict of that step.
 
     :param config: configuration keys of :mod:`highway_crosswalk.envs.config`; ``controlled`` is
-        always ``"both"`` here.
+        always ``"both"`` here. On a street with several pedestrians (``pedestrians``), the
+        agent ``"pedestrian"`` is the first of them; the others follow ``pedestrian_policy``.
     :param render_mode: None, 'rgb_array' or 'human', as for the gymnasium env.
     """
 
@@ -47,8 +48,10 @@ class CrosswalkParallelEnv(ParallelEnv):
         self.env = CrosswalkEnv(config=config, render_mode=render_mode)
         self.render_mode = render_mode
         self.agents: list[str] = []
-        # PettingZoo requires the same space object on every call.
-        self._observation_spaces = {agent: observation_space() for agent in AGENTS}
+        # PettingZoo requires the same space object on every call. The AV's is the env's: the
+        # paper's 10 numbers, or its slots on a street with several pedestrians.
+        av_space, _ = self.env.observation_space
+        self._observation_spaces = {"av": av_space, "pedestrian": observation_space()}
         self._action_spaces = {
             "av": spaces.Discrete(len(AVAction)),
             "pedestrian": spaces.Discrete(len(PedestrianAction)),
