@@ -111,9 +111,11 @@ def test_bad_street_config_names_the_problem(update, words):
     assert words in str(error.value)
 
 
-def test_vector_engine_refuses_the_street():
+def test_vector_engine_refuses_slots_on_the_paper_street():
+    # the street itself runs in the vector engine (tests/test_street_vector.py); slots on the
+    # paper's street (which the reference env observes as 10 numbers) do not
     with pytest.raises(ValueError, match="vector engine simulates the paper's street"):
-        gym.make_vec("crosswalk-v0", num_envs=2, config=street_scene("urban-v1"))
+        gym.make_vec("crosswalk-v0", num_envs=2, config={"observation": slots(2)})
 
 
 def test_unknown_scene_name():
@@ -147,7 +149,8 @@ def test_random_rows_leave_every_path_clear_and_stay_in_range():
         for curb in {box[1] for box in boxes}:  # no two cars of one curb overlap
             row = sorted(box for box in boxes if box[1] == curb)
             assert all(a[2] <= b[0] for a, b in itertools.pairwise(row))
-        assert env.av.position[0] < min(crossings)
+        # the paper's start, before the line (a crossing point may lie behind it: 8-69 m)
+        assert env.av.position[0] < env.street.crossing_x
         assert env.street.av_goal_x == pytest.approx(max(0.0, max(crossings)) + 10.0)
     assert seen_cars > 40 * 4  # rows of several cars each
 

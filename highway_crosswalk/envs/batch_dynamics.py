@@ -36,14 +36,17 @@ _WALK = int(PedestrianAction.WALK)
 
 
 def check_paper_street(config: Mapping[str, Any]) -> None:
-    """Refuse a street beyond the paper's (several pedestrians, parked cars, slots): the
-    arrays hold one pedestrian on an open street; the reference env runs the rest."""
+    """Refuse what these arrays do not hold: a street beyond the paper's (several
+    pedestrians, parked cars: :class:`~highway_crosswalk.envs.batch_street.StreetBatch` holds
+    it, and the vector env picks it), or slots on the paper's street."""
     slots = config["observation"].get("pedestrians_count") is not None
     if slots or not is_default_street(config):
         raise ValueError(
-            "The vector engine simulates the paper's street (one pedestrian, no parked cars, "
-            "the 10-number observation); for 'pedestrians', 'parked_cars' or a "
-            "'pedestrians_count' use the reference env (gymnasium.make, "
+            "The vector engine simulates the paper's street here (CrosswalkBatch: one "
+            "pedestrian, no parked cars, the 10-number observation); a street with several "
+            "pedestrians or parked cars runs in batch_street.StreetBatch (gymnasium.make_vec "
+            "picks it), and for a 'pedestrians_count' on the paper's street, or where only "
+            "CrosswalkBatch is offered, use the reference env (gymnasium.make, "
             "engine='reference', env_engine='reference')."
         )
 
@@ -65,8 +68,12 @@ class CrosswalkBatch:
     :param config: a validated configuration (the env's).
     """
 
+    draws: Any = None
+    """The draw layout of a street beyond the paper's
+    (:class:`~highway_crosswalk.envs.random_streams.StreetDraws`); None: the paper's."""
+
     def __init__(self, num_envs: int, config: Mapping[str, Any]) -> None:
-        check_paper_street(config)
+        self.check_street(config)
         self.num_envs = num_envs
         self.config = config
         self.dt = 1.0 / config["policy_frequency"]
@@ -86,6 +93,16 @@ class CrosswalkBatch:
         self._hit_y = AutonomousVehicle.WIDTH / 2 + config["collision_margin"]
         self._allocate()
 
+    def check_street(self, config: Mapping[str, Any]) -> None:
+        """Refuse a street these arrays do not hold (:func:`check_paper_street`; the street's
+        batch, :class:`~highway_crosswalk.envs.batch_street.StreetBatch`, holds any)."""
+        check_paper_street(config)
+
+    @property
+    def av_obs(self) -> np.ndarray:
+        """The AV's observations (N, 10; on a street its slots)."""
+        return self.obs[AV_ROW]
+
     def set_noise(self, slots: np.ndarray | slice | int, av_noise: float, ped_noise: float) -> None:
         """Set the noise levels alpha_AV and alpha_ped of the episodes ``slots``."""
         self.alphas[AV_ROW, slots], self.alphas[PEDESTRIAN_ROW, slots] = av_noise, ped_noise
@@ -99,6 +116,7 @@ class CrosswalkBatch:
         zeros, falses = (lambda: np.zeros(n)), (lambda: np.zeros(n, dtype=bool))
         self.width, self.direction, self.goal_y = zeros(), zeros(), zeros()
         self.walking_speed, self.ped_y, self.ped_speed = zeros(), zeros(), zeros()
+        self.ped_x = np.full(n, CROSSING_X)  # the (first) pedestrian's crossing point [m]
         self.ped_walking, self.ped_arrived = falses(), falses()
         self.av_x, self.av_y, self.av_speed = zeros(), zeros(), zeros()
         self.av_acceleration, self.av_command, self.av_arrived = zeros(), zeros(), falses()
@@ -173,7 +191,7 @@ class CrosswalkBatch:
         """:meth:`true_state` component by component: shape (10, n), C-contiguous."""
         av_x, av_speed = self.av_x[slots], self.av_speed[slots]
         ttc_max = self.config["ttc_max"]
-        distance = CROSSING_X - av_x
+        distance = self.ped_x[slots] - av_x
         moving = av_speed > 0.0
         ttc = np.divide(distance, av_speed, out=np.zeros_like(distance), where=moving)
         np.clip(ttc, -ttc_max, ttc_max, out=ttc)
@@ -184,7 +202,7 @@ class CrosswalkBatch:
         state[Obs.WALKING_SPEED] = self.walking_speed[slots]
         state[Obs.AV_SPEED] = av_speed
         np.abs(self.av_acceleration[slots], out=state[Obs.AV_ACCELERATION])
-        state[Obs.DX] = distance  # the pedestrian stands on the crossing line
+        state[Obs.DX] = distance  # the pedestrian stands on its crossing line
         np.subtract(self.ped_y[slots], self.av_y[slots], out=state[Obs.DY])
         remaining = self.direction[slots] * (self.goal_y[slots] - self.ped_y[slots])
         np.maximum(remaining, 0.0, out=state[Obs.PDTC])

@@ -12,9 +12,15 @@ skipped (an agent without noise draws nothing).
 An episode's key is a hash of the environment's seed and the episode's index
 (:func:`episode_keys`); :data:`START_DRAWS` indices are reserved for its starting state, and
 step t of the episode uses ``START_DRAWS + t * STEP_DRAWS + agent * AGENT_DRAWS + j``.
+
+A street beyond the paper's (:class:`StreetDraws`) lays its draws out otherwise after the
+start: its layout's block of uniforms, then per step the AV's slot noise and each
+pedestrian's noise. The paper's street keeps the layout above.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -36,6 +42,41 @@ START_DRAWS = 8
 AGENT_DRAWS = 5
 #: Draw indices of one step (both agents' noise).
 STEP_DRAWS = 2 * AGENT_DRAWS
+
+
+@dataclass(frozen=True)
+class StreetDraws:
+    """The draw indices of an episode on a street with several pedestrians or parked cars:
+    the :data:`START_DRAWS` of the paper's start, ``layout`` uniforms of the street's layout
+    (:class:`~highway_crosswalk.envs.street.LayoutDraws`), then per step the AV's slot noise
+    (``av`` normals, from ``ceil(av / 2)`` draws) and each of the ``pedestrians``'
+    (:data:`AGENT_DRAWS` draws each, for its 9 noisy components)."""
+
+    layout: int
+    av: int
+    pedestrians: int
+
+    @property
+    def av_draws(self) -> int:
+        """Draws of the AV's slot noise per step (Box-Muller pairs)."""
+        return (self.av + 1) // 2
+
+    @property
+    def step_draws(self) -> int:
+        """Draws of one step."""
+        return self.av_draws + self.pedestrians * AGENT_DRAWS
+
+    def step_first(self, steps: np.ndarray) -> np.ndarray:
+        """The first draw index of step ``steps`` (the AV's noise; uint64)."""
+        steps = np.asarray(steps, dtype=np.uint64)
+        base = np.uint64(START_DRAWS + self.layout)
+        return base + steps * np.uint64(self.step_draws)
+
+    def pedestrian_first(self, steps: np.ndarray) -> np.ndarray:
+        """The first draw index of each pedestrian's noise at step ``steps``: shape
+        (len(steps), pedestrians), uint64."""
+        offsets = self.av_draws + AGENT_DRAWS * np.arange(self.pedestrians, dtype=np.uint64)
+        return self.step_first(steps)[:, None] + offsets[None, :].astype(np.uint64)
 
 
 def _mix(z: np.ndarray) -> np.ndarray:
@@ -123,13 +164,18 @@ class EpisodeStream:
     The starting state's draws come in the reference env's order: ``integers`` for the street
     width, side and walking speed (draws 0-2), ``random`` for exploring starts (draw 3, only
     asked when ``exploring_starts`` > 0), ``uniform`` for the AV's speed, TTC and exploring
-    position (draws 4-6); each ``standard_normal((2, 9))`` is the next step's noise.
+    position (draws 4-6); each ``standard_normal((2, 9))`` is the next step's noise. On a
+    street (``street``): ``random(size)`` is the layout's block, and each step's
+    ``standard_normal(size)`` the AV's slot noise, then ``standard_normal((P, 9))`` the
+    pedestrians' (which ends the step).
 
     :param key: the episode's key (:func:`episode_keys`).
+    :param street: the street's draw layout (None: the paper's street).
     """
 
-    def __init__(self, key: int | np.integer) -> None:
+    def __init__(self, key: int | np.integer, street: StreetDraws | None = None) -> None:
         self.key = np.asarray([key], dtype=np.uint64)
+        self.street = street
         self._start = uniforms(self.key, np.zeros(1, dtype=np.uint64), START_DRAWS)[0]
         self._served = {"integers": 0, "uniform": 0}
         self._step = 0
@@ -145,16 +191,25 @@ class EpisodeStream:
         """A uniform index in [0, high) (starting-state draws 0-2, in order)."""
         return min(int(self._start_draw("integers", 0, 3) * high), high - 1)
 
-    def random(self) -> float:
-        """A uniform number in [0, 1): the exploring-starts draw (3)."""
-        return float(self._start[3])
+    def random(self, size: int | None = None) -> float | np.ndarray:
+        """A uniform number in [0, 1): the exploring-starts draw (3); with ``size``, the
+        street layout's block of ``size`` uniforms (the draws after the start)."""
+        if size is None:
+            return float(self._start[3])
+        if self.street is None or size != self.street.layout:
+            raise RuntimeError(f"EpisodeStream: random({size}) is no street layout's block.")
+        return uniforms(self.key, np.full(1, START_DRAWS, dtype=np.uint64), size)[0]
 
     def uniform(self, low: float, high: float) -> float:
         """A uniform number in [low, high) (starting-state draws 4-6, in order)."""
         return low + (high - low) * self._start_draw("uniform", 4, 3)
 
-    def standard_normal(self, shape: tuple[int, int]) -> np.ndarray:
-        """Both agents' noise draws of the next step (0: the observation at reset)."""
+    def standard_normal(self, shape: int | tuple[int, int]) -> np.ndarray:
+        """Both agents' noise draws of the next step (0: the observation at reset); on a
+        street, the AV's (``shape`` an int) or the pedestrians' (a pair)."""
+        if self.street is not None:
+            return self._street_normals(shape)
+        assert not isinstance(shape, int)
         rows, columns = shape
         first = (
             START_DRAWS + self._step * STEP_DRAWS + np.arange(rows, dtype=np.uint64) * AGENT_DRAWS
@@ -164,3 +219,24 @@ class EpisodeStream:
             np.repeat(self.key, rows), first.astype(np.uint64), 2 * AGENT_DRAWS
         )
         return normals[:, :columns]
+
+    def _street_normals(self, shape: int | tuple[int, int]) -> np.ndarray:
+        street = self.street
+        assert street is not None
+        steps = np.full(1, self._step, dtype=np.uint64)
+        if isinstance(shape, (int, np.integer)):
+            if shape != street.av:
+                raise RuntimeError(
+                    f"EpisodeStream: {shape} AV normals; the street's are {street.av}."
+                )
+            first = street.step_first(steps)
+            return standard_normals(self.key, first, 2 * street.av_draws)[0, :shape]
+        rows, columns = shape
+        if rows != street.pedestrians:
+            raise RuntimeError(
+                f"EpisodeStream: {rows} pedestrians; the street has {street.pedestrians}."
+            )
+        self._step += 1
+        first = street.pedestrian_first(steps)[0]
+        keys = np.repeat(self.key, rows)
+        return standard_normals(keys, first, 2 * AGENT_DRAWS)[:, :columns]

@@ -347,6 +347,67 @@ def _clear_of(box: tuple, crossings: Sequence[float]) -> bool:
     return all(x < box[0] - PATH_CLEARANCE or x > box[2] + PATH_CLEARANCE for x in crossings)
 
 
+@dataclass(frozen=True)
+class LayoutDraws:
+    """Where each random number of an episode's street layout sits in its block of uniforms
+    (one ``rng.random(count)`` call, after the paper's start draws), so that a counter-based
+    stream serves the same numbers to the reference env and to the vector engine.
+
+    The block, in order: per group after the first, its side, walking speed and delay (3
+    each); per group, ``tries`` draws of its crossing point (0 when none is drawn); per side
+    of the random row, ``row_cars`` gaps [m] (the first before the row, then one after each
+    car but the last).
+    """
+
+    groups: int
+    """How many groups cross (their leaders are pedestrians 0, g, 2g, ...)."""
+    tries: int
+    """Draws of each group's crossing point: 0 (fixed or at the line), 1 (no fixed car can
+    stand on it), else :data:`MAX_PLACEMENT_TRIES` (the first clear one is taken)."""
+    row_sides: int
+    """Sides of the random row (0: none)."""
+    row_cars: int
+    """Cars (and gaps) per side of the random row."""
+
+    @classmethod
+    def of(cls, peds: PedestrianSettings, parked: ParkedCarSettings) -> LayoutDraws:
+        groups = -(-peds.count // peds.group_size)
+        tries = 0
+        if peds.x is None and peds.crossing_span > 0.0:
+            tries = MAX_PLACEMENT_TRIES if parked.left or parked.right else 1
+        row = parked.random
+        return cls(
+            groups, tries, 0 if row is None else len(row.sides), 0 if row is None else row.count
+        )
+
+    def group(self, g: int) -> int:
+        """The first of group ``g``'s (>= 1) side, speed and delay draws."""
+        return 3 * (g - 1)
+
+    def crossing(self, g: int) -> int:
+        """The first of group ``g``'s crossing-point draws."""
+        return 3 * (self.groups - 1) + g * self.tries
+
+    def gap(self, side: int, car: int) -> int:
+        """The gap before car ``car`` of the random row's side ``side``."""
+        return 3 * (self.groups - 1) + self.groups * self.tries + side * self.row_cars + car
+
+    @property
+    def count(self) -> int:
+        """The block's size."""
+        return self.gap(self.row_sides, 0)
+
+
+def pick_index(u: Any, size: int) -> Any:
+    """``rng.integers(size)`` from a uniform ``u`` in [0, 1) (a float or an array)."""
+    return np.minimum((np.asarray(u) * size).astype(np.int64), size - 1)
+
+
+def uniform_between(low: float, high: float, u: Any) -> Any:
+    """``rng.uniform(low, high)`` from a uniform ``u`` in [0, 1) (a float or an array)."""
+    return low + (high - low) * u
+
+
 def draw_layout(
     config: Mapping[str, Any],
     width: float,
@@ -357,12 +418,14 @@ def draw_layout(
     """The pedestrians and parked cars of a new episode on a street ``width`` [m] wide.
 
     ``first`` is the paper's pedestrian as the environment drew it (side and walking speed:
-    those draws come first, for the seeding contract). The draws that follow, in order: per
-    group after the first, its side, walking speed and delay; per group, its crossing point
-    (if drawn); the random parking rows. The paper's street draws none of them.
+    those draws come first, for the seeding contract). The layout's own numbers are one block
+    of uniforms (:class:`LayoutDraws`), drawn whatever of it is used; the paper's street draws
+    none.
     """
     peds = PedestrianSettings.from_config(config["pedestrians"])
     parked = ParkedCarSettings.from_config(config["parked_cars"])
+    draws = LayoutDraws.of(peds, parked)
+    u = np.asarray(rng.random(draws.count), dtype=np.float64).reshape(-1)
     fixed = [_curb_box(crossing_x + x, "right", width, parked) for x in parked.right]
     fixed += [_curb_box(crossing_x + x, "left", width, parked) for x in parked.left]
     sides, speeds = config["sides"], config["walking_speeds"]
@@ -372,9 +435,10 @@ def draw_layout(
         if index == 0:
             start = PedestrianStart(first.x, first.side, first.walking_speed)
         elif lead == index:
-            side = str(sides[rng.integers(len(sides))])
-            speed = float(speeds[rng.integers(len(speeds))])
-            delay = float(rng.uniform(*peds.start_delay))
+            at = draws.group(index // peds.group_size)
+            side = str(sides[int(pick_index(u[at], len(sides)))])
+            speed = float(speeds[int(pick_index(u[at + 1], len(speeds)))])
+            delay = float(uniform_between(*peds.start_delay, u[at + 2]))
             start = PedestrianStart(crossing_x, side, speed, delay, lead)
         else:
             group = starts[lead]
@@ -389,24 +453,32 @@ def draw_layout(
         elif lead != index:
             start.x = starts[lead].x + GROUP_SPACING * (index - lead)
         elif peds.crossing_span > 0.0:
-            start.x = _free_crossing(crossing_x, peds.crossing_span, fixed, rng)
+            at = draws.crossing(index // peds.group_size)
+            start.x = _free_crossing(
+                crossing_x, peds.crossing_span, fixed, u[at : at + draws.tries]
+            )
     crossings = [start.x for start in starts]
     cars = [box for box in fixed if _clear_of(box, crossings)] if peds.x is None else fixed
     if parked.random is not None:
-        cars += _random_row(parked, width, crossings, rng)
+        cars += _random_row(parked, width, crossings, u, draws)
     return StreetLayout(starts, cars)
 
 
 def _free_crossing(
-    crossing_x: float, span: float, cars: Sequence[tuple], rng: np.random.Generator
+    crossing_x: float, span: float, cars: Sequence[tuple], tries: np.ndarray
 ) -> float:
-    """A crossing point ~ U(span around the line), drawn again while a fixed car stands on
-    its path."""
-    for _ in range(MAX_PLACEMENT_TRIES):
-        x = crossing_x + float(rng.uniform(-span / 2, span / 2))
+    """A crossing point ~ U(span around the line): the first of the draws ``tries`` whose
+    path no fixed car stands on."""
+    for u in tries.tolist():
+        x = crossing_x + float(uniform_between(-span / 2, span / 2, u))
         if all(_clear_of(box, [x]) for box in cars):
             return x
-    raise ValueError(
+    raise ValueError(no_crossing_message(span))
+
+
+def no_crossing_message(span: float) -> str:
+    """The error of a crossing span that the fixed parked cars leave no room in."""
+    return (
         f"No crossing point within 'crossing_span' {span} m is clear of the fixed parked cars "
         f"(after {MAX_PLACEMENT_TRIES} draws); leave gaps of at least "
         f"{2 * PATH_CLEARANCE} m, or widen the span."
@@ -414,21 +486,26 @@ def _free_crossing(
 
 
 def _random_row(
-    parked: ParkedCarSettings, width: float, crossings: Sequence[float], rng: np.random.Generator
+    parked: ParkedCarSettings,
+    width: float,
+    crossings: Sequence[float],
+    u: np.ndarray,
+    draws: LayoutDraws,
 ) -> list[tuple]:
     """:class:`RandomParking`'s rows: every car's gap is drawn, kept or not."""
     row = parked.random
     assert row is not None
     cars = []
-    for side in row.sides:
-        rear = row.x_range[0] + float(rng.uniform(*row.gap_range))
-        for _ in range(row.count):
+    for s, side in enumerate(row.sides):
+        rear = row.x_range[0] + float(uniform_between(*row.gap_range, u[draws.gap(s, 0)]))
+        for k in range(row.count):
             box = _curb_box(rear + parked.length / 2, side, width, parked)
             if box[2] > row.x_range[1]:
                 break
             if _clear_of(box, crossings):
                 cars.append(box)
-            rear = box[2] + float(rng.uniform(*row.gap_range))
+            if k + 1 < row.count:
+                rear = box[2] + float(uniform_between(*row.gap_range, u[draws.gap(s, k + 1)]))
     return cars
 
 

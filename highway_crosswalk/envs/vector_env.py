@@ -33,7 +33,8 @@ from highway_crosswalk.envs.actions import (
     check_policy_actions,
     check_policy_space,
 )
-from highway_crosswalk.envs.batch_dynamics import AV_ROW, PEDESTRIAN_ROW, CrosswalkBatch
+from highway_crosswalk.envs.batch_dynamics import AV_ROW, PEDESTRIAN_ROW
+from highway_crosswalk.envs.batch_street import make_batch
 from highway_crosswalk.envs.config import (
     CROSSWALK_ACTION,
     CROSSWALK_OBSERVATION,
@@ -41,7 +42,7 @@ from highway_crosswalk.envs.config import (
     updated_config,
 )
 from highway_crosswalk.envs.config import default_config as crosswalk_default_config
-from highway_crosswalk.envs.observations import Obs
+from highway_crosswalk.envs.observations import Obs, slot_observation
 from highway_crosswalk.envs.observations import observation_space as agent_observation_space
 from highway_crosswalk.envs.random_streams import (
     EpisodeStream,
@@ -117,6 +118,7 @@ class CrosswalkVectorEnv(VectorEnv):
         check_keys(merged)
         self.config: dict[str, Any] = crosswalk_default_config()
         self._controlled: str | None = None
+        self._spaces_for: tuple[str, str] | None = None
         self._configure(merged)
         n = self.num_envs
         self._seeds = np.zeros(n, dtype=np.uint64)
@@ -153,16 +155,20 @@ class CrosswalkVectorEnv(VectorEnv):
     def _apply_config(self) -> None:
         config = self.config
         self._timeout_steps = int(round(config["timeout"] * config["policy_frequency"]))
-        self.batch = CrosswalkBatch(self.num_envs, config)
-        """The episodes' states (:class:`~highway_crosswalk.envs.batch_dynamics.CrosswalkBatch`)."""
+        self.batch = make_batch(self.num_envs, config)
+        """The episodes' states (:class:`~highway_crosswalk.envs.batch_dynamics.CrosswalkBatch`;
+        on a street beyond the paper's, :class:`~highway_crosswalk.envs.batch_street.
+        StreetBatch`)."""
         self._reset_rewards = np.zeros((self.num_envs, 2))
         controlled = config["controlled"]
         self._policies = {
             agent: self._resolve_policy(agent, config[f"{agent}_policy"], controlled)
             for agent in ("av", "pedestrian")
         }
-        if controlled != self._controlled:
+        spaces_for = (controlled, repr(config["observation"]))
+        if spaces_for != self._spaces_for:
             self._define_spaces(controlled)
+            self._spaces_for = spaces_for
 
     def _resolve_policy(self, agent: str, policy: Any, controlled: str) -> Any:
         """The policy of an agent that ``step`` does not take actions for: a rule matched to
@@ -176,15 +182,16 @@ class CrosswalkVectorEnv(VectorEnv):
 
     def _define_spaces(self, controlled: str) -> None:
         agent_spaces = {"av": action_space("av"), "pedestrian": action_space("pedestrian")}
+        slots = slot_observation(self.config["observation"])
+        # the AV observes slots on a street beyond the paper's, a pedestrian the paper's 10
+        av_space = agent_observation_space() if slots is None else slots.space()
         if controlled == "both":
-            single_obs: spaces.Space = spaces.Tuple(
-                (agent_observation_space(), agent_observation_space())
-            )
+            single_obs: spaces.Space = spaces.Tuple((av_space, agent_observation_space()))
             single_action: spaces.Space = spaces.Tuple(
                 (agent_spaces["av"], agent_spaces["pedestrian"])
             )
         else:
-            single_obs = agent_observation_space()
+            single_obs = av_space if controlled == "av" else agent_observation_space()
             single_action = agent_spaces[controlled]
         self.single_observation_space = single_obs
         self.single_action_space = single_action
@@ -302,14 +309,15 @@ class CrosswalkVectorEnv(VectorEnv):
         if not 0 <= slot < self.num_envs:
             raise ValueError(f"slot must be an integer in [0, {self.num_envs}); got {slot!r}.")
         env = CrosswalkEnv(config=self.config, render_mode=render_mode)
-        env._np_random = EpisodeStream(self.batch.keys[slot])  # reset(seed=None) keeps it
+        # reset(seed=None) keeps it; a street's draws are laid out by the batch's StreetDraws
+        env._np_random = EpisodeStream(self.batch.keys[slot], self.batch.draws)
         env.reset()
         return env
 
     # ----------------------------------------------------------------- observations
 
     def _observations(self) -> Any:
-        av, ped = self.batch.obs[AV_ROW].copy(), self.batch.obs[PEDESTRIAN_ROW].copy()
+        av, ped = self.batch.av_obs.copy(), self.batch.obs[PEDESTRIAN_ROW].copy()
         return {"av": av, "pedestrian": ped, "both": (av, ped)}[self.config["controlled"]]
 
     # ----------------------------------------------------------------- dynamics
@@ -398,7 +406,7 @@ class CrosswalkVectorEnv(VectorEnv):
 
     def _policy_actions(self, agent: str) -> np.ndarray:
         policy = self._policies[agent]
-        observations = self.batch.obs[AV_ROW if agent == "av" else PEDESTRIAN_ROW]
+        observations = self.batch.av_obs if agent == "av" else self.batch.obs[PEDESTRIAN_ROW]
         if isinstance(policy, RulePolicy):
             return policy.predict(observations)[0]
         actions, _ = policy.predict(observations, deterministic=True)
@@ -455,6 +463,11 @@ class CrosswalkVectorEnv(VectorEnv):
             "crashed": collision.copy(),
             "action": action,
         }
+        hit = getattr(self.batch, "hit", None)
+        if hit is not None:  # a street beyond the paper's: StreetScene.info's keys
+            values["pedestrians_arrived"] = self.batch.arrived.copy()
+            values["pedestrians_visible"] = self.batch.visible.copy()
+            values["hit_pedestrian"] = hit.copy()
         present = np.ones(self.num_envs, dtype=bool) if mask is None else mask
         infos: dict[str, Any] = {}
         for key, value in values.items():

@@ -550,6 +550,9 @@ def _run_vector(
                 continue
             done = ended & recorded
             episode = slot_episode[done]
+            if "hit_pedestrian" in info:  # a street: judge the start of the pedestrian it hit
+                hit = np.maximum(info["hit_pedestrian"][done], 0)
+                out.walk_state[episode] = batch.walk_states[np.flatnonzero(done), hit]
             collision = info["collision"][done]
             out.collided[episode] = collision
             out.timed_out[episode] = truncated[done] & ~collision
