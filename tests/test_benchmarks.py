@@ -148,6 +148,18 @@ def test_vector_env_speed_json_line_holds_the_ratio() -> None:
     assert result["ratio"] == pytest.approx(expected, rel=0.01, abs=0.1)
 
 
+def test_street_speed_json_line_holds_the_ratios() -> None:
+    result = _last_json(
+        [str(BENCHMARKS / "street_speed.py"), "--num-envs", "8", "--seconds", "0.2", "--json"]
+    )
+    assert result["num_envs"] == 8 and result["street_vector_steps"] % 8 == 0
+    assert result["street"]["pedestrians"]["count"] == 4
+    paper, street = result["paper_reference_steps_per_s"], result["street_reference_steps_per_s"]
+    assert result["street_cost"] == pytest.approx(paper / street, rel=0.01, abs=0.1)
+    expected = result["street_vector_steps_per_s"] / street
+    assert result["vector_ratio"] == pytest.approx(expected, rel=0.01, abs=0.1)
+
+
 @pytest.mark.slow
 def test_fleet_breakdown_times_the_vector_engine_environments() -> None:
     result = _last_json(
