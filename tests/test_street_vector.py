@@ -85,6 +85,17 @@ def replay_street(
 
 
 URBAN = street_scene("urban-v1")
+
+
+class HurriedPedestrian:
+    """A model-like pedestrian policy (not a rule): walks while the observed TTC is above
+    0.5 s (scaled observations), whatever its speed."""
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        obs = np.atleast_2d(obs)
+        return (obs[:, Obs.TTC] * 10.0 > 0.5).astype(np.int64), state
+
+
 #: Groups, start delays, fixed cars on the paths of a crossing span (crossing points drawn
 #: again), a random row at the left curb, 'sidewalk' stops and two integration steps.
 CROWD = {
@@ -123,6 +134,7 @@ CROWD = {
             id="av-urban-last-seen",
         ),
         pytest.param(CROWD, id="av-crowd"),
+        pytest.param({**URBAN, "pedestrian_policy": HurriedPedestrian()}, id="av-urban-model"),
     ],
 )
 def test_vector_env_replays_street_episodes_bit_for_bit(config):
@@ -156,6 +168,24 @@ def test_ids_give_the_slot_space_to_the_av_only():
     venv = gym.make_vec("crosswalk-pedestrian-v0", num_envs=2, config=config)
     assert venv.single_observation_space.shape == (10,)
     assert isinstance(venv.unwrapped.batch, StreetBatch)
+
+
+def test_reconfiguring_to_the_street_and_same_step_autoreset():
+    venv = CrosswalkVectorEnv(num_envs=4, autoreset_mode="SameStep")
+    obs, _ = venv.reset(seed=0)
+    assert obs.shape == (4, 10) and "hit_pedestrian" not in venv.step(np.zeros(4, int))[4]
+    obs, _ = venv.reset(seed=1, options={"config": URBAN})
+    assert obs.shape == (4, 28) and venv.single_observation_space.shape == (28,)
+    ended = 0
+    for _ in range(80):
+        obs, _, terminated, truncated, infos = venv.step(np.full(4, int(AVAction.ACCELERATE)))
+        final = infos.get("final_info", {})
+        for slot_ in np.flatnonzero(terminated | truncated):
+            assert final["pedestrians_visible"][slot_].shape == (3,)
+            assert (final["hit_pedestrian"][slot_] >= 0) == final["collision"][slot_]
+            ended += 1
+        assert (infos["time"][terminated | truncated] == 0.0).all()  # restarted at once
+    assert ended >= 4
 
 
 # ----------------------------------------------------------------- occlusion

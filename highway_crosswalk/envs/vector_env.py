@@ -63,6 +63,11 @@ class CrosswalkVectorEnv(VectorEnv):
     reports every key); ``agents_rewards`` and ``agents_terminated`` are (N, 2) arrays, and in
     the multi-agent id ``action`` too.
 
+    A street with several pedestrians or parked cars (``pedestrians``, ``parked_cars``,
+    ``occlusion``) runs too (:class:`~highway_crosswalk.envs.batch_street.StreetBatch`): the
+    AV observes its slots, ``Box((N, size))``, and the infos hold the street's
+    ``pedestrians_arrived`` and ``pedestrians_visible`` ((N, P)) and ``hit_pedestrian`` (N,).
+
     Only the paper's observation and actions are vectorised: highway-env's observation types,
     ``ContinuousAction``, ``manual_control`` and rendering need the reference env
     (``gymnasium.make``, or ``make_vec(..., vectorization_mode="sync")``).
