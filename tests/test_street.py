@@ -362,10 +362,22 @@ def test_cautious_rule_slows_near_parked_cars_and_yields_to_walkers():
     near_car[AVFeature.OCCLUDER_AHEAD] = 12.0
     assert rule.target_speed(near_car[None])[0] == pytest.approx(30 / 3.6)
     walker = open_road.copy()
+    # from the right (side 1, heading -y), 1 m to the AV's right, 22.5 m ahead
     walker[len(AVFeature) :][:8] = (1.0, 2.0, 1.4, 1.4, 22.5, 1.0, 7.0, 1.0)
-    # the best response: (22.5 - 2.5) m / (7 / 1.4) s
-    assert rule.target_speed(walker[None])[0] == pytest.approx(20.0 / 5.0)
+    # its front + 1 m reaches the line (22.5 - 2.5 - 1 m) as the pedestrian is 1 m beyond
+    # the AV's far side (1 + 1 + 1 m to walk at 1.4 m/s)
+    assert rule.target_speed(walker[None])[0] == pytest.approx(19.0 / (3.0 / 1.4))
     assert rule.predict(walker)[0] == int(AVAction.BRAKE_HARD)
+    past = walker.copy()
+    past[len(AVFeature) + SlotFeature.DY] = -2.5  # already beyond the AV's far side
+    assert rule.target_speed(past[None])[0] == pytest.approx(50 / 3.6)
+    close = walker.copy()
+    close[len(AVFeature) + SlotFeature.DX] = 6.0  # cannot stop short at 13 m/s: drives on
+    assert rule.target_speed(close[None])[0] == pytest.approx(50 / 3.6)
+    crawling = close.copy()
+    crawling[AVFeature.AV_SPEED] = 1.0  # but crawling it can: it stops
+    crawling[len(AVFeature) + SlotFeature.DX] = 3.5  # 0 m short of its margin
+    assert rule.target_speed(crawling[None])[0] == 0.0
     with pytest.raises(ValueError, match="slot observations of shape"):
         rule.predict(np.zeros(10))
 

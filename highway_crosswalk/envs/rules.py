@@ -295,12 +295,17 @@ class CautiousAV:
     """The level-1 AV of a street with several pedestrians and parked cars: the careful
     driver's rule, on the AV's slot observation (SB3's ``predict`` signature).
 
-    Its target speed is the least of v_limit, the best response's v_best
-    (:class:`AVBestResponse`) to each walking pedestrian it sees ahead, and, while the far
-    end of a parked car lies within ``caution_distance`` ahead (the slot observation's
-    occluder-ahead component), ``cautious_speed``: where a hidden pedestrian may step out, it
-    drives at a speed it can stop from. It takes the action whose speed after one step is
-    closest to the target (the first on a tie).
+    Its target speed is the least of v_limit; for each walking pedestrian it sees that is in
+    or heading into its lane ahead, the speed at which its front (plus ``margin``) reaches the
+    pedestrian's line just as the pedestrian has cleared the lane (its footprint, plus
+    ``margin``, on the far side): the best response (:class:`AVBestResponse`) to the
+    pedestrian's passage through the AV's lane, where it can still stop short of that line;
+    0 where it can still stop within half the margin; else it drives on, as the paper's best
+    response does once past the line (stopping would leave it in the pedestrian's path); and,
+    while the far end of a parked car lies within ``caution_distance`` ahead (the slot
+    observation's occluder-ahead component), ``cautious_speed``: where a hidden pedestrian
+    may step out, it drives at a speed it can stop from. It takes the action whose speed after
+    one step is closest to the target (the first on a tie).
 
     :param slots: the AV's slot observation (``observation``'s 'pedestrians_count').
     :param normalized: whether observations arrive scaled (``normalize_observation``).
@@ -311,6 +316,8 @@ class CautiousAV:
         -9.8 m/s^2 plus a 0.1 s step).
     :param caution_distance: how far ahead a parked car's far end slows it [m] (default 20
         m: about the stopping distance at 50 km/h with -5.8 m/s^2).
+    :param margin: the clearance it keeps from a pedestrian, along and across [m] (default
+        1 m: the evaluation's collision margin eta, 0.5 m, twice).
     """
 
     def __init__(
@@ -321,8 +328,10 @@ class CautiousAV:
         dt: float = 1.0 / _DEFAULTS["policy_frequency"],
         cautious_speed: float = 30.0,
         caution_distance: float = 20.0,
+        margin: float = 1.0,
     ) -> None:
         self.slots = slots
+        self.margin = float(margin)
         self.scale = slots.scale if normalized else np.ones(slots.size)
         self.speed_limit = float(speed_limit) / 3.6  # [m/s]
         self.dt = float(dt)
@@ -358,11 +367,25 @@ class CautiousAV:
         walking = (slots[..., SlotFeature.PRESENCE] > 0.5) & (
             slots[..., SlotFeature.PEDESTRIAN_SPEED] != 0.0
         )
-        d_low = slots[..., SlotFeature.DX] - self.av_length / 2
+        # the pedestrian walks towards +y from the left sidewalk (side 0), -y from the right
+        heading = np.where(slots[..., SlotFeature.SIDE] > 0.5, -1.0, 1.0)
+        # how far it still walks until its point is a margin beyond the AV's far side
+        to_clear = AutonomousVehicle.WIDTH / 2 + self.margin - heading * slots[..., SlotFeature.DY]
+        gap = slots[..., SlotFeature.DX] - self.av_length / 2 - self.margin
+        # where it can no longer stop short of the pedestrian's line (one step, then its
+        # hardest braking), stopping would leave it standing in the pedestrian's path: it
+        # drives on, as the paper's best response does once its front has passed the line
+        speed = physical[:, AVFeature.AV_SPEED, None]
+        stopping = speed * self.dt + speed**2 / (2 * -AV_ACCELERATIONS.min())
+        # too close for the best response but not for a stop short of the margin's half
+        halting = (
+            walking & (to_clear > 0.0) & (gap < stopping) & (gap + self.margin / 2 >= stopping)
+        )
         with np.errstate(divide="ignore", invalid="ignore"):
-            crossing_time = slots[..., SlotFeature.PDTC] / slots[..., SlotFeature.WALKING_SPEED]
-            yielding = walking & (d_low > 0.0) & (crossing_time > 0.0)
-            v_best = np.where(yielding, d_low / np.where(yielding, crossing_time, 1.0), np.inf)
+            clear_time = to_clear / slots[..., SlotFeature.WALKING_SPEED]
+            yielding = walking & (to_clear > 0.0) & (gap >= stopping)
+            v_best = np.where(yielding, gap / np.where(yielding, clear_time, 1.0), np.inf)
+        v_best[halting] = 0.0
         target = np.minimum(v_best.min(axis=1), self.speed_limit)
         near = physical[:, AVFeature.OCCLUDER_AHEAD] < self.caution_distance
         return np.where(near, np.minimum(target, self.cautious_speed), target)

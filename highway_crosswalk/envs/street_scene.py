@@ -78,7 +78,10 @@ class StreetScene:
         """The pedestrian the AV hit (-1: none)."""
         self.walk_states = np.full((count, 10), np.nan)
         """Each pedestrian's true paper state (:class:`~highway_crosswalk.envs.observations.
-        Obs`) at its last wait -> walk, what the avoidability test judges (NaN: never)."""
+        Obs`) at its last wait -> walk, or, where the AV could not see it then, on the first
+        step after it came into sight still walking: the moment the avoidability test judges,
+        the first the AV could know (NaN: never)."""
+        self._unseen_start = np.zeros(count, dtype=bool)
         self._policy = _others_policy(config)
 
     # ----------------------------------------------------------------- who is there
@@ -135,6 +138,12 @@ class StreetScene:
         self.visible = present & sight_clear(eyes, states[:, :2], self.blockers)
         self.last_seen[self.visible] = states[self.visible]
         self.seen_at[self.visible] = env.time
+        walking = np.array([p.walking for p in self.pedestrians])
+        sighted = self._unseen_start & self.visible & walking
+        if sighted.any():  # a hidden start comes into sight: what the AV can know from now
+            truth = pedestrian_views(av_state, states, np.ones_like(sighted), config["ttc_max"])
+            self.walk_states[sighted] = truth[sighted]
+            self._unseen_start &= ~sighted
         if self.slots.unseen == "last_seen":
             known = np.where(self.visible[:, None], states, self.last_seen)
             shown = present & np.isfinite(self.seen_at)
@@ -187,8 +196,10 @@ class StreetScene:
         starts = [i for i, p in enumerate(self.pedestrians) if p.walking and not was_walking[i]]
         if starts:
             sees = np.ones(len(self.pedestrians), dtype=bool)
-            views = pedestrian_views(self.av_state(), self.states(), sees, config_ttc(self.env))
+            ttc_max = self.env.config["ttc_max"]
+            views = pedestrian_views(self.av_state(), self.states(), sees, ttc_max)
             self.walk_states[starts] = views[starts]
+            self._unseen_start[starts] = ~self.visible[starts]
         return actions
 
     def info(self) -> dict[str, Any]:
@@ -198,10 +209,6 @@ class StreetScene:
             "pedestrians_visible": self.visible.copy(),
             "hit_pedestrian": int(self.hit),
         }
-
-
-def config_ttc(env: CrosswalkEnv) -> float:
-    return float(env.config["ttc_max"])
 
 
 def _others_policy(config: Mapping[str, Any]) -> Any:
