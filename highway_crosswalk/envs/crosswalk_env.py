@@ -144,7 +144,10 @@ class CrosswalkEnv(AbstractEnv):
 
     ## Version history
     * v0: initial release (infos of fixed types: -1.0 and -1 where earlier builds gave None);
-      the ``pedestrian_stops`` key (default 'anywhere', the behaviour before it) added.
+      the ``pedestrian_stops`` key (default 'anywhere', the behaviour before it) added;
+      the street's keys ``pedestrians``, ``parked_cars`` and ``occlusion`` and the AV's slot
+      observation (``pedestrians_count``) added, their defaults the paper's street, bit for bit
+      (:mod:`~highway_crosswalk.envs.street`, docs/street.md).
     """
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
