@@ -114,6 +114,7 @@ CROWD = {
     "pedestrian_stops": "sidewalk",
     "pedestrian_noise": 0.2,
     "simulation_frequency": 20,
+    "exploring_starts": 0.3,
 }
 
 
@@ -135,6 +136,10 @@ CROWD = {
         ),
         pytest.param(CROWD, id="av-crowd"),
         pytest.param({**URBAN, "pedestrian_policy": HurriedPedestrian()}, id="av-urban-model"),
+        pytest.param(
+            {**HIDDEN, "initial_ttc_range": (1.0, 3.0), "pedestrian_stops": "never"},
+            id="av-hidden-noiseless-physical",
+        ),
     ],
 )
 def test_vector_env_replays_street_episodes_bit_for_bit(config):
@@ -186,6 +191,27 @@ def test_reconfiguring_to_the_street_and_same_step_autoreset():
             ended += 1
         assert (infos["time"][terminated | truncated] == 0.0).all()  # restarted at once
     assert ended >= 4
+
+
+def test_advance_steps_only_the_live_environments():
+    config = CrosswalkVectorEnv(num_envs=1, config=URBAN).config
+    keys = np.array([11, 12, 13], dtype=np.uint64)
+    every, some = StreetBatch(3, config), StreetBatch(3, config)
+    for batch in (every, some):
+        batch.start(np.arange(3), keys)
+        batch.observe(slice(None))
+    live = np.array([True, False, True])
+    frozen = {name: getattr(some, name)[1].copy() for name in ("y", "av_x", "steps", "taken")}
+    for _ in range(15):
+        actions = np.full(3, int(AVAction.ACCELERATE)), np.ones(3, dtype=np.int64)
+        every.advance(*actions)
+        some.advance(*actions, live=live)
+        every.observe(slice(None))
+        some.observe(np.flatnonzero(live))
+    for name, before in frozen.items():
+        assert np.array_equal(getattr(some, name)[1], before), name
+    for name in ("y", "x", "av_x", "walking", "arrived", "rewards", "slot_obs", "views"):
+        assert np.array_equal(getattr(some, name)[live], getattr(every, name)[live]), name
 
 
 # ----------------------------------------------------------------- occlusion
