@@ -360,7 +360,8 @@ class LayoutDraws:
     """
 
     groups: int
-    """How many groups cross (their leaders are pedestrians 0, g, 2g, ...)."""
+    """How many groups cross (their leaders are pedestrians 0, k, 2k, ... for groups of
+    k)."""
     tries: int
     """Draws of each group's crossing point: 0 (fixed or at the line), 1 (no fixed car can
     stand on it), else :data:`MAX_PLACEMENT_TRIES` (the first clear one is taken)."""
@@ -371,6 +372,8 @@ class LayoutDraws:
 
     @classmethod
     def of(cls, peds: PedestrianSettings, parked: ParkedCarSettings) -> LayoutDraws:
+        """The block of a street's ``pedestrians`` and ``parked_cars`` settings (the same for
+        every episode of one configuration)."""
         groups = -(-peds.count // peds.group_size)
         tries = 0
         if peds.x is None and peds.crossing_span > 0.0:
