@@ -22,7 +22,10 @@ RUNS = (("f1", ("av",)), ("f2", ("av", "pedestrian")), ("f3", ("av",)))
 
 class StreamedEnv(CrosswalkEnv):
     """The reference env drawing the vector engine's numbers: episode e after a reset with
-    seed s from :class:`EpisodeStream` (key of s and e)."""
+    seed s from :class:`EpisodeStream` (key of s and e), laid out as a street's where
+    ``draws`` says (the batch's ``StreetDraws``)."""
+
+    draws: Any = None
 
     def reset(self, *, seed: int | None = None, options: Any = None) -> Any:
         if seed is not None:
@@ -34,7 +37,7 @@ class StreamedEnv(CrosswalkEnv):
         keys = episode_keys(
             np.array([self._stream[0]], dtype=np.uint64), np.array([self._stream[1]])
         )
-        self._np_random = EpisodeStream(keys[0])
+        self._np_random = EpisodeStream(keys[0], self.draws)
         return super().reset(options=options)
 
 
@@ -157,3 +160,34 @@ def test_this_cpu_reports_its_bfloat16_units_as_its_flags_say() -> None:
     except OSError:
         pytest.skip("no /proc/cpuinfo")
     assert has_bf16_units("cpu") == any(f" {flag}" in cpuinfo for flag in BF16_CPU_FLAGS)
+
+
+def test_vector_engine_trains_as_the_reference_engine_on_a_street(tmp_path, monkeypatch) -> None:
+    from highway_crosswalk.envs.batch_street import make_batch
+    from highway_crosswalk.envs.street import street_scene
+
+    street = street_scene("urban-v1")
+    options = dict(episodes=6, eval_episodes=0, progress=False, env_options=street, **TINY)
+
+    def runs(root: Path) -> list[FleetRun]:
+        return [FleetRun("1", 0.1, seed=0, out=root / "f1")]
+
+    train_fleet(runs(tmp_path / "vector"), env_engine="vector", **options)
+    real = run_files.make_training_env
+
+    class StreetStreamedEnv(StreamedEnv):
+        """Its draws laid out as the street's (set below, from the training env's config)."""
+
+    def streamed(*args: Any) -> CrosswalkEnv:
+        config = real(*args).config
+        StreetStreamedEnv.draws = make_batch(1, config).draws
+        return StreetStreamedEnv(config=config)
+
+    monkeypatch.setattr(run_files, "make_training_env", streamed)
+    train_fleet(runs(tmp_path / "reference"), **options)
+    vector, reference = (d / "f1" for d in (tmp_path / "vector", tmp_path / "reference"))
+    assert_logs_match(read_log(vector / "av_log.csv"), read_log(reference / "av_log.csv"))
+    a, b = (load_agent(d / "av.zip", "av") for d in (vector, reference))
+    assert a.observation_space.shape == (4 + 3 * 8,)
+    for x, y in zip(a.policy.parameters(), b.policy.parameters(), strict=True):
+        assert th.equal(x, y)

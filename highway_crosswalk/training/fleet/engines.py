@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from highway_crosswalk.envs.actions import AGENT_INDEX
 from highway_crosswalk.envs.batch_dynamics import AV_ROW, PEDESTRIAN_ROW, CrosswalkBatch
+from highway_crosswalk.envs.batch_street import make_batch
 from highway_crosswalk.envs.random_streams import episode_keys
 from highway_crosswalk.envs.rules import make_rule
 from highway_crosswalk.training.fleet.opponents import NOISE_STREAM, OpponentPool, drawn_index
@@ -119,7 +119,7 @@ class VectorEngine:
             groups.setdefault(state.setting.name, []).append(state)
         for name, members in groups.items():
             config = members[0].env.config  # the setting's training env (noises set per slot)
-            batch = CrosswalkBatch(len(members), config)
+            batch = make_batch(len(members), config)  # the paper's street, or a street's
             for slot, state in enumerate(members):
                 state.engine_group, state.engine_slot = name, slot
                 batch.set_noise(slot, float(state.run.av_noise), float(state.run.ped_noise))
@@ -152,9 +152,9 @@ class VectorEngine:
                 for slot, state, level in zip(slots.tolist(), runs, levels.tolist(), strict=True):
                     batch.set_noise(slot, float(state.run.av_noise), level)
             batch.observe(slots)
-            obs = batch.obs[:, slots].copy()
+            obs = _observations(batch, slots)
             for j, (i, state) in enumerate(zip(positions, runs, strict=True)):
-                observations[i] = {a: obs[AGENT_INDEX[a], j] for a in state.agents}
+                observations[i] = {a: obs[a][j] for a in state.agents}
         return observations
 
     def step(self, live: list[RunState], joint: list[Any]) -> list[StepOutcome]:
@@ -189,14 +189,14 @@ class VectorEngine:
                 terminated = done[:, AV_ROW].copy()
             truncated = ~terminated & (batch.steps[slots] >= self._timeout_steps[name])
             rewards = batch.rewards[slots].tolist()
-            obs = batch.obs[:, slots].copy()
+            obs = _observations(batch, slots)
             for j, (i, state) in enumerate(zip(positions, runs, strict=True)):
                 outcomes[i] = StepOutcome(
                     bool(terminated[j]),
                     bool(truncated[j]),
                     (rewards[j][0], rewards[j][1]),
                     (bool(done[j, AV_ROW]), bool(done[j, PEDESTRIAN_ROW])),
-                    {a: obs[AGENT_INDEX[a], j] for a in state.agents},
+                    {a: obs[a][j] for a in state.agents},
                 )
         return [outcome for outcome in outcomes if outcome is not None]
 
@@ -208,6 +208,12 @@ class VectorEngine:
             bool(batch.av_arrived[slot]),
             bool(batch.ped_arrived[slot]),
         )
+
+
+def _observations(batch: CrosswalkBatch, slots: np.ndarray) -> dict[str, np.ndarray]:
+    """Both agents' observations of ``slots``, copied: the AV's (the paper's 10 numbers or a
+    street's slots) and the (first) pedestrian's."""
+    return {"av": batch.av_obs[slots].copy(), "pedestrian": batch.obs[PEDESTRIAN_ROW, slots].copy()}
 
 
 def joint_actions(live: list[RunState], actions: dict[tuple[int, str], int]) -> list[Any]:
