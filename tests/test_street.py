@@ -479,7 +479,8 @@ def test_cli_refuses_an_unknown_street(capsys):
     from highway_crosswalk.cli import main
 
     assert main(["evaluate", "--setting", "X", "--street", "downtown", "--ped-noise", "0.1"]) == 2
-    assert "invalid choice: 'downtown' (choose from 'urban-v1')" in capsys.readouterr().err
+    error = capsys.readouterr().err
+    assert "invalid choice: 'downtown' (choose from" in error and "'urban-v1'" in error
 
 
 def test_video_of_a_street(tmp_path):

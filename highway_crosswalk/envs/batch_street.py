@@ -63,6 +63,7 @@ from highway_crosswalk.envs.street import (
     pick_index,
     uniform_between,
 )
+from highway_crosswalk.envs.traffic import refuse_in_vector_engine
 
 _WAIT, _WALK = int(PedestrianAction.WAIT), int(PedestrianAction.WALK)
 #: Columns of a pedestrian's state as the street keeps it (``StreetScene.states``).
@@ -71,7 +72,9 @@ _X, _Y, _SPEED, _V_WALK, _PDTC, _SIDE = range(6)
 
 def make_batch(num_envs: int, config: Mapping[str, Any]) -> CrosswalkBatch:
     """The batch of ``config``'s street: :class:`StreetBatch` beyond the paper's street,
-    else :class:`CrosswalkBatch` (which refuses slots on the paper's street)."""
+    else :class:`CrosswalkBatch` (which refuses slots on the paper's street); other traffic
+    is refused (it runs in the reference env only)."""
+    refuse_in_vector_engine(config)
     if is_default_street(config):
         return CrosswalkBatch(num_envs, config)
     return StreetBatch(num_envs, config)
@@ -182,6 +185,7 @@ class StreetBatch(CrosswalkBatch):
     """
 
     def __init__(self, num_envs: int, config: Mapping[str, Any]) -> None:
+        refuse_in_vector_engine(config)
         self.settings = PedestrianSettings.from_config(config["pedestrians"])
         self.parking = ParkedCarSettings.from_config(config["parked_cars"])
         slots = slot_observation(config["observation"])

@@ -29,6 +29,7 @@ from highway_crosswalk.envs.config_checks import (
     pair_of_numbers,
 )
 from highway_crosswalk.envs.street import STREET_KEYS, is_default_street
+from highway_crosswalk.envs.traffic import MAX_PER_LANE, TRAFFIC_KEY
 
 #: Agents that can be controlled from outside the environment.
 CONTROLLED_CHOICES = ("av", "pedestrian", "both")
@@ -317,6 +318,7 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
     ),
     # More of the street (highway_crosswalk.envs.street): the paper's empty street by default.
     *STREET_KEYS,
+    TRAFFIC_KEY,
     ConfigKey(
         "speed_limit",
         50.0,
@@ -540,22 +542,24 @@ def validate_config(config: Mapping[str, Any]) -> None:
 
 
 #: The entries an ``observation`` dict of the paper's type may have besides its 'type'.
-SLOT_OBSERVATION_KEYS = ("pedestrians_count", "unseen")
+SLOT_OBSERVATION_KEYS = ("pedestrians_count", "unseen", "vehicles_count")
 #: What 'unseen' may be: the AV knows nothing of a hidden pedestrian, or its last sight.
 UNSEEN_CHOICES = ("absent", "last_seen")
 
 
 def _check_street_observation(config: Mapping[str, Any]) -> None:
-    """The paper's observation type takes 'pedestrians_count' (slots, 1 to 8) and 'unseen';
-    a street with more than the paper's pedestrian needs the slots."""
+    """The paper's observation type takes 'pedestrians_count' (slots, 1 to 8), 'unseen' and
+    'vehicles_count' (vehicle slots, 1 to 8, beside pedestrian slots); a street with more
+    than the paper's pedestrian needs the slots."""
     observation = config.get("observation")
     if observation is None or observation["type"] != CROSSWALK_OBSERVATION:
         if "pedestrians" in config and "parked_cars" in config and observation is not None:
             if not is_default_street(config):
                 raise ValueError(
-                    "Configuration keys 'pedestrians' and 'parked_cars' describe a street "
-                    "beyond the paper's; it is observed through the 'CrosswalkObservation' "
-                    f"type with a 'pedestrians_count'; got observation {dict(observation)!r}."
+                    "Configuration keys 'pedestrians', 'parked_cars' and 'traffic' describe a "
+                    "street beyond the paper's; it is observed through the "
+                    "'CrosswalkObservation' type with a 'pedestrians_count'; got observation "
+                    f"{dict(observation)!r}."
                 )
         return
     extra = sorted(set(observation) - {"type", *SLOT_OBSERVATION_KEYS})
@@ -569,6 +573,13 @@ def _check_street_observation(config: Mapping[str, Any]) -> None:
         problem = f"an 'unseen' in {UNSEEN_CHOICES}"
     elif "unseen" in observation and count is None:
         problem = "'unseen' only with a 'pedestrians_count' (the paper's observation sees all)"
+    elif observation.get("vehicles_count") is not None and (
+        count is None or int_in(1, 2 * MAX_PER_LANE)(observation["vehicles_count"]) is not None
+    ):
+        problem = (
+            f"a 'vehicles_count' (vehicle slots) that is an integer in [1, {2 * MAX_PER_LANE}], "
+            "and only with a 'pedestrians_count'"
+        )
     if problem is not None:
         raise ValueError(
             f"Configuration key 'observation' got {dict(observation)!r}; expected {problem}."
@@ -577,8 +588,8 @@ def _check_street_observation(config: Mapping[str, Any]) -> None:
         if not is_default_street(config):
             raise ValueError(
                 "Configuration key 'observation' is the paper's 10 numbers, which see one "
-                "pedestrian on an open street; with several pedestrians or parked cars, give "
-                "the AV slots: observation "
+                "pedestrian on an open street; with several pedestrians, parked cars or "
+                "traffic, give the AV slots: observation "
                 "{'type': 'CrosswalkObservation', 'pedestrians_count': K} (K nearest first)."
             )
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -103,3 +103,18 @@ def pair_of_numbers(value: Any) -> str | None:
     if is_sequence(value, 2) and all(is_number(v) for v in value):
         return None
     return "a pair of numbers"
+
+
+def sub_keys(value: Any, allowed: Mapping[str, Any], checks: Mapping[str, Any]) -> str | None:
+    """What is wrong with a dict-valued key: not a mapping, an unknown sub-key, or a value
+    its check refuses (named)."""
+    if not isinstance(value, Mapping):
+        return f"a dict with keys from {sorted(allowed)}"
+    unknown = sorted(set(value) - set(allowed))
+    if unknown:
+        return f"a dict with keys from {sorted(allowed)} (unknown: {unknown})"
+    for name, sub in value.items():
+        problem = checks[name](sub)
+        if problem is not None:
+            return f"{name!r} to be {problem} (got {sub!r})"
+    return None

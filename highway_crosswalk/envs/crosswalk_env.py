@@ -29,6 +29,7 @@ from highway_crosswalk.envs.config import (
     updated_config,
 )
 from highway_crosswalk.envs.config import default_config as crosswalk_default_config
+from highway_crosswalk.envs.events import integrate
 from highway_crosswalk.envs.geometry import StreetGeometry
 from highway_crosswalk.envs.infos import step_info
 from highway_crosswalk.envs.keyboard import HeldKeys, human_action
@@ -39,18 +40,14 @@ from highway_crosswalk.envs.observations import (
     slot_observation,
     time_to_collision,
 )
-from highway_crosswalk.envs.road_users import (
-    AutonomousVehicle,
-    Pedestrian,
-    draw_av_start,
-    is_collision,
-)
+from highway_crosswalk.envs.road_users import AutonomousVehicle, Pedestrian, draw_av_start
 from highway_crosswalk.envs.rules import RulePolicy, make_rule
 from highway_crosswalk.envs.street import PedestrianStart, draw_layout, is_default_street
 from highway_crosswalk.envs.street_scene import StreetScene
+from highway_crosswalk.envs.traffic import draw_traffic
 
-# Keys of AbstractEnv.default_config() that this scenario does not use: it has no other
-# traffic.
+# Keys of AbstractEnv.default_config() that this scenario does not use: its other traffic
+# (the `traffic` key) is of one type, envs.traffic.TrafficVehicle.
 _UNUSED_PARENT_KEYS = (
     "other_vehicles_type",
     "neighbour_vehicles_connected_lanes",
@@ -116,7 +113,10 @@ class CrosswalkEnv(AbstractEnv):
 
     ## Episode end
     A collision (the pedestrian's point inside the AV's footprint grown by ``collision_margin``
-    on every side, while the pedestrian is on the carriageway) terminates the episode. An agent
+    on every side, while the pedestrian is on the carriageway) terminates the episode, as, with
+    ``traffic``, does the AV's with a vehicle and a vehicle's with a pedestrian
+    (``info["traffic_collision"]``, not the AV's ``collision``; :mod:`~highway_crosswalk.envs.
+    events`). An agent
     arrives when the AV's centre is 10 m past the line, or when the pedestrian is 0.5 m beyond
     the far curb; an arrived agent is done, stays where it arrived and reports standstill, while
     the other goes on. ``crosswalk-v0`` terminates when the AV arrives, the pedestrian variant
@@ -147,7 +147,9 @@ class CrosswalkEnv(AbstractEnv):
       the ``pedestrian_stops`` key (default 'anywhere', the behaviour before it) added;
       the street's keys ``pedestrians``, ``parked_cars`` and ``occlusion`` and the AV's slot
       observation (``pedestrians_count``) added, their defaults the paper's street, bit for bit
-      (:mod:`~highway_crosswalk.envs.street`, docs/street.md).
+      (:mod:`~highway_crosswalk.envs.street`, docs/street.md); other traffic (``traffic``,
+      :mod:`~highway_crosswalk.envs.traffic`) and vehicle slots (``vehicles_count``) added,
+      none by default.
     """
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
@@ -258,6 +260,7 @@ class CrosswalkEnv(AbstractEnv):
             "_sim_dt": 1.0 / config["policy_frequency"],
             "_frames": 1,
             "_checked_config": dict(config),
+            "traffic_collision": False,
         }
         for name, value in state_defaults.items():
             self.__dict__.setdefault(name, value)
@@ -333,6 +336,8 @@ class CrosswalkEnv(AbstractEnv):
         if not is_default_street(config):
             first = PedestrianStart(self.street.crossing_x, side, walking_speed)
             layout = draw_layout(config, width, first, self.street.crossing_x, rng)
+            av_front = self.street.crossing_x - distance + AutonomousVehicle.LENGTH / 2
+            layout.traffic = draw_traffic(config, self.street, av_front, rng)  # drawn last
             offset = max(0.0, layout.farthest_crossing - self.street.crossing_x)
             self.street = replace(self.street, goal_offset=offset)
         self.road = self.street.make_road(np_random=rng)
@@ -365,7 +370,8 @@ class CrosswalkEnv(AbstractEnv):
             [self.pedestrian] if self.scene is None else self.scene.pedestrians
         )
         """Every pedestrian of the episode; the first is :attr:`pedestrian`."""
-        self.road.vehicles = [self.av, *self.pedestrians]
+        traffic = [] if self.scene is None else self.scene.traffic
+        self.road.vehicles = [self.av, *self.pedestrians, *traffic]
         self.controlled_vehicles = {
             "av": [self.av],
             "pedestrian": [self.pedestrian],
@@ -385,6 +391,8 @@ class CrosswalkEnv(AbstractEnv):
             "pedestrian": self._resolve_policy("pedestrian", config["pedestrian_policy"]),
         }
         self.collision = False
+        self.traffic_collision = False
+        """Whether a traffic vehicle hit a pedestrian (the episode ends; not the AV's)."""
         self.av_time_to_goal: float | None = None
         self.pedestrian_time_to_goal: float | None = None
         # an AVAction index, or a ContinuousAction's acceleration [m/s^2]
@@ -478,11 +486,7 @@ class CrosswalkEnv(AbstractEnv):
 
         self.steps += 1
         self.time = self.steps * self._dt
-        for _ in range(self._frames):
-            self.road.step(self._sim_dt)
-            self._check_events()
-            if self.collision:
-                break
+        integrate(self)  # envs.events: the integration steps, the collision and arrival checks
         if not self._paper_observation:
             # highway-env's TTC grid reads the lane each road user is in
             lane = int(ped.position[1] >= self.street.lane_width)  # lane 1: the AV's
@@ -497,7 +501,7 @@ class CrosswalkEnv(AbstractEnv):
                 - config["av_speeding_penalty"] * speeding
             )
         if ped_active:
-            hit = self.collision and (self.scene is None or self.scene.hit == 0)
+            hit = self.collision if self.scene is None else self.scene.first_pedestrian_hit()
             ped_reward = (
                 -config["pedestrian_step_penalty"] - config["pedestrian_collision_penalty"] * hit
             )
@@ -512,30 +516,6 @@ class CrosswalkEnv(AbstractEnv):
         if self.render_mode == "human":
             self.render()
         return obs, self._reward(action), terminated, truncated, info
-
-    def _check_events(self) -> None:
-        """After an integration step: the collision test, else the arrivals (an arrival's
-        time is that of the decision step it happens in)."""
-        av, margin = self.av, self.config["collision_margin"]
-        for index, ped in enumerate(self.pedestrians):
-            self.collision = self.street.on_carriageway(ped.position[1]) and is_collision(
-                av.position, ped.position, margin, av.LENGTH, av.WIDTH
-            )
-            if self.collision:
-                av.crashed = ped.crashed = True
-                if self.scene is not None:
-                    self.scene.hit = index
-                return
-        if not av.arrived and av.position[0] >= self.street.av_goal_x:
-            av.arrived = True
-            av.speed = 0.0
-            self.av_time_to_goal = self.time
-        for ped in self.pedestrians:
-            if not ped.arrived and ped.crossing_direction * (ped.position[1] - ped.goal_y) >= 0:
-                ped.arrived = True
-                ped.set_walking(False)
-                if ped is self.pedestrian:
-                    self.pedestrian_time_to_goal = self.time
 
     @property
     def _av_action_type(self) -> AVAccelerationAction:
@@ -604,7 +584,8 @@ class CrosswalkEnv(AbstractEnv):
         return (av_reward + ped_reward) / 2
 
     def _agents_terminated(self) -> tuple[bool, bool]:
-        return (self.collision or self.av.arrived, self.collision or self.pedestrian.arrived)
+        ended = self.collision or self.traffic_collision
+        return (ended or self.av.arrived, ended or self.pedestrian.arrived)
 
     def _is_terminated(self) -> bool:
         av_done, ped_done = self._agents_terminated()

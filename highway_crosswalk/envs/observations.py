@@ -207,6 +207,17 @@ class SlotFeature(IntEnum):
     AGE = 8
 
 
+class VehicleFeature(IntEnum):
+    """Index of each component within a vehicle slot of a slot observation (``vehicles_count``):
+    another vehicle's presence, its centre relative to the AV's [m] and its velocity [m/s]."""
+
+    PRESENCE = 0
+    DX = 1
+    DY = 2
+    VX = 3
+    VY = 4
+
+
 #: The farthest parked car ahead that the AV's 'occluder ahead' component reports [m]; also
 #: what it reads with none ahead.
 OCCLUDER_RANGE = 80.0
@@ -215,14 +226,19 @@ AV_FEATURE_SCALE = (20.0, 10.0, 10.0, OCCLUDER_RANGE)
 #: Fixed scales of a slot's components: presence, TTC s, |v_ped| m/s, |v_walk| m/s, dx m,
 #: dy m, PDTC m, side, age s (as the paper's observation_scale where the two share one).
 SLOT_FEATURE_SCALE = (1.0, 10.0, 2.0, 2.0, 80.0, 10.0, 10.0, 1.0, 10.0)
+#: Fixed scales of a vehicle slot's components: presence, dx m, dy m (as a pedestrian
+#: slot's), vx m/s, vy m/s (as the AV's own speed).
+VEHICLE_FEATURE_SCALE = (1.0, 80.0, 10.0, 20.0, 20.0)
 
 
 @dataclass(frozen=True)
 class SlotObservation:
     """The AV's observation of a street with several pedestrians (``observation`` with a
     'pedestrians_count'): its own components (:class:`AVFeature`), then that many slots
-    (:class:`SlotFeature`), the pedestrians it sees nearest first, absent slots zeroed. One
-    flat float32 vector of ``4 + count * features`` numbers.
+    (:class:`SlotFeature`), the pedestrians it sees nearest first, absent slots zeroed, then
+    ``vehicles`` slots (:class:`VehicleFeature`), the other traffic nearest first (by distance
+    from the AV's centre; every vehicle is seen: vehicles are not occluded). One flat float32
+    vector of ``4 + count * features + vehicles * 5`` numbers.
 
     Noise is the paper's, z = (1 + n) s per component, except on presence, side and age
     (exact: flags, and the AV's own clock); scaling divides by the fixed scales above.
@@ -235,6 +251,9 @@ class SlotObservation:
     'absent', nothing (presence 0, features zeroed: highway-env's convention), or
     'last_seen', its state when last seen, relative to the AV now, with the time since in
     the slot's age component."""
+    vehicles: int = 0
+    """Vehicle slots (``observation``'s 'vehicles_count'; 0: none, the AV observes no
+    traffic)."""
 
     @property
     def features(self) -> int:
@@ -243,6 +262,11 @@ class SlotObservation:
 
     @property
     def size(self) -> int:
+        return self.vehicles_start + self.vehicles * len(VehicleFeature)
+
+    @property
+    def vehicles_start(self) -> int:
+        """Index of the first vehicle slot's first component."""
         return len(AVFeature) + self.count * self.features
 
     def space(self) -> spaces.Box:
@@ -251,7 +275,8 @@ class SlotObservation:
     @property
     def scale(self) -> np.ndarray:
         slot = SLOT_FEATURE_SCALE[: self.features]
-        return np.asarray(AV_FEATURE_SCALE + slot * self.count, dtype=np.float64)
+        vehicles = VEHICLE_FEATURE_SCALE * self.vehicles
+        return np.asarray(AV_FEATURE_SCALE + slot * self.count + vehicles, dtype=np.float64)
 
     @property
     def noisy(self) -> np.ndarray:
@@ -259,7 +284,14 @@ class SlotObservation:
         slot = np.ones(self.features, dtype=bool)
         exact = [SlotFeature.PRESENCE, SlotFeature.SIDE]
         slot[[i for i in exact + [SlotFeature.AGE] if i < self.features]] = False
-        return np.concatenate([np.ones(len(AVFeature), dtype=bool), np.tile(slot, self.count)])
+        vehicle = np.arange(len(VehicleFeature)) != VehicleFeature.PRESENCE
+        return np.concatenate(
+            [
+                np.ones(len(AVFeature), dtype=bool),
+                np.tile(slot, self.count),
+                np.tile(vehicle, self.vehicles),
+            ]
+        )
 
     def state(
         self,
@@ -268,6 +300,7 @@ class SlotObservation:
         shown: np.ndarray,
         age: np.ndarray,
         ttc_max: float,
+        traffic: np.ndarray | None = None,
     ) -> np.ndarray:
         """The noise-free observation.
 
@@ -276,6 +309,7 @@ class SlotObservation:
             the AV knows it (now, or when last seen).
         :param shown: which pedestrians fill a slot (seen, or remembered).
         :param age: per pedestrian, the seconds since it was last seen (0: seen now).
+        :param traffic: per traffic vehicle [x, y, vx, vy] (T, 4) [m, m/s]; None: none.
         """
         x, y, speed, accel, width, occluder = av
         out = np.zeros(self.size)
@@ -289,23 +323,38 @@ class SlotObservation:
             out[start : start + 8] = values
             if self.features > 8:
                 out[start + SlotFeature.AGE] = age[i]
+        if self.vehicles and traffic is not None and len(traffic):
+            rel = traffic[:, :2] - (x, y)
+            nearest = np.argsort(np.hypot(rel[:, 0], rel[:, 1]), kind="stable")
+            for slot, j in enumerate(nearest[: self.vehicles]):
+                start = self.vehicles_start + slot * len(VehicleFeature)
+                out[start : start + len(VehicleFeature)] = (1.0, *rel[j], *traffic[j, 2:])
         return out
 
 
 def observation_spaces() -> list[spaces.Box]:
     """Every observation space a learner of this project can have: the paper's (10 numbers),
-    then each slot observation's (1 to 8 slots, either 'unseen'); their sizes all differ."""
-    slots = [SlotObservation(k, unseen) for unseen in UNSEEN_CHOICES for k in range(1, 9)]
-    return [observation_space(), *(slot.space() for slot in slots)]
+    then each slot observation's (1 to 8 slots, either 'unseen', 0 to 8 vehicle slots), each
+    size once (all are unbounded float32 boxes: a size is a space)."""
+    sizes = {
+        SlotObservation(k, unseen, v).size
+        for unseen in UNSEEN_CHOICES
+        for k in range(1, 9)
+        for v in range(9)
+    }
+    slots = [spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32) for n in sorted(sizes)]
+    return [observation_space(), *slots]
 
 
 def slot_observation(config: Mapping[str, Any]) -> SlotObservation | None:
     """The AV's slot observation that an ``observation`` dict of the paper's type asks for
-    (its 'pedestrians_count' and 'unseen'), or None: the paper's 10 numbers."""
+    (its 'pedestrians_count', 'unseen' and 'vehicles_count'), or None: the paper's 10
+    numbers."""
     count = config.get("pedestrians_count")
     if count is None:
         return None
-    return SlotObservation(int(count), config.get("unseen", "absent"))
+    vehicles = int(config.get("vehicles_count") or 0)
+    return SlotObservation(int(count), config.get("unseen", "absent"), vehicles)
 
 
 def pedestrian_views(

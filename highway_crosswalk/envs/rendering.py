@@ -33,6 +33,7 @@ from highway_crosswalk.envs.observations import time_to_collision
 from highway_crosswalk.envs.occlusion import driver_eye
 from highway_crosswalk.envs.road_users import Pedestrian
 from highway_crosswalk.envs.street import ParkedCar
+from highway_crosswalk.envs.traffic import TrafficVehicle
 
 if TYPE_CHECKING:
     from highway_crosswalk.envs.crosswalk_env import CrosswalkEnv
@@ -381,8 +382,10 @@ class CrosswalkViewer(EnvViewer):
             pygame.draw.circle(surface, CRASH_COLOR, (cx, cy), round(0.8 * shoulders), 2)
 
     def _draw_road_users(self, surface: WorldSurface) -> None:
-        """Parked cars (and highway-env's objects), trajectories, sight lines, the AV, then the
-        pedestrians on the street on top."""
+        """Parked cars (and highway-env's objects), trajectories, sight lines, the AV and the
+        traffic (highway-env's car graphic: the AV green, traffic in highway-env's blue of
+        its IDM vehicles, either red once crashed), then the pedestrians on the street on
+        top."""
         env = self.env
         for obj in env.road.objects:
             if isinstance(obj, ParkedCar):
@@ -398,6 +401,8 @@ class CrosswalkViewer(EnvViewer):
             if isinstance(vehicle, Pedestrian):
                 if env.time >= vehicle.appears_at:  # not yet at its curb: not on the street
                     pedestrians.append(vehicle)
+            elif isinstance(vehicle, TrafficVehicle):
+                VehicleGraphics.display(vehicle, surface, offscreen=self.offscreen)
             else:
                 _AVGraphics.display(vehicle, surface, offscreen=self.offscreen)
         for ped in pedestrians:
@@ -416,7 +421,8 @@ class CrosswalkViewer(EnvViewer):
 
     def _draw_sight_lines(self, surface: WorldSurface) -> None:
         """From the AV's driver to each pedestrian on the street: green where they see each
-        other, red where a parked car blocks the line."""
+        other, red where a parked car or a traffic vehicle blocks the line (the model's
+        ``scene.visible``)."""
         env = self.env
         scene = env.scene
         overlay = pygame.Surface(surface.get_size(), pygame.SRCALPHA)
@@ -446,6 +452,10 @@ class CrosswalkViewer(EnvViewer):
                     pygame.draw.circle(
                         surface, PEDESTRIAN_COLOR, surface.vec2pix(past.position), radius, 1
                     )
+            elif isinstance(vehicle, TrafficVehicle):
+                VehicleGraphics.display_history(
+                    vehicle, surface, simulation=frequency, offscreen=self.offscreen
+                )
             else:
                 _AVGraphics.display_history(
                     vehicle, surface, simulation=frequency, offscreen=self.offscreen
@@ -551,7 +561,8 @@ class CrosswalkViewer(EnvViewer):
             if self._hud_height == 0:  # show_hud switched on mid-episode
                 self._hud_height = self._hud_strip_height()
             self._draw_hud(surface)
-        if getattr(env, "collision", False) and env.config["show_hud"]:
+        crash = getattr(env, "collision", False) or getattr(env, "traffic_collision", False)
+        if crash and env.config["show_hud"]:
             self._draw_banner(surface)
 
         if not self.offscreen:

@@ -15,6 +15,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+from highway_env.vehicle.behavior import IDMVehicle
 
 from highway_crosswalk.envs.actions import AV_ACCELERATIONS, PedestrianAction
 from highway_crosswalk.envs.config import (
@@ -29,6 +30,7 @@ from highway_crosswalk.envs.observations import (
     Obs,
     SlotFeature,
     SlotObservation,
+    VehicleFeature,
     slot_observation,
 )
 from highway_crosswalk.envs.road_users import AutonomousVehicle
@@ -304,8 +306,11 @@ class CautiousAV:
     response does once past the line (stopping would leave it in the pedestrian's path); and,
     while the far end of a parked car lies within ``caution_distance`` ahead (the slot
     observation's occluder-ahead component), ``cautious_speed``: where a hidden pedestrian
-    may step out, it drives at a speed it can stop from. It takes the action whose speed after
-    one step is closest to the target (the first on a tie).
+    may step out, it drives at a speed it can stop from; with vehicle slots
+    (``vehicles_count``), the speed highway-env's IDM (:class:`~highway_env.vehicle.behavior.
+    IDMVehicle`'s parameters, v_limit as its desired speed) reaches in one step behind the
+    nearest vehicle ahead in its lane (:meth:`following_speed`). It takes the action whose
+    speed after one step is closest to the target (the first on a tie).
 
     :param slots: the AV's slot observation (``observation``'s 'pedestrians_count').
     :param normalized: whether observations arrive scaled (``normalize_observation``).
@@ -363,7 +368,8 @@ class CautiousAV:
     def target_speed(self, physical: np.ndarray) -> np.ndarray:
         """The target speed [m/s] for a batch of un-scaled slot observations."""
         n_av, width = len(AVFeature), self.slots.features
-        slots = physical[:, n_av:].reshape(len(physical), self.slots.count, width)
+        pedestrians = physical[:, n_av : self.slots.vehicles_start]
+        slots = pedestrians.reshape(len(physical), self.slots.count, width)
         walking = (slots[..., SlotFeature.PRESENCE] > 0.5) & (
             slots[..., SlotFeature.PEDESTRIAN_SPEED] != 0.0
         )
@@ -388,7 +394,35 @@ class CautiousAV:
         v_best[halting] = 0.0
         target = np.minimum(v_best.min(axis=1), self.speed_limit)
         near = physical[:, AVFeature.OCCLUDER_AHEAD] < self.caution_distance
+        if self.slots.vehicles:
+            target = np.minimum(target, self.following_speed(physical))
         return np.where(near, np.minimum(target, self.cautious_speed), target)
+
+    def following_speed(self, physical: np.ndarray) -> np.ndarray:
+        """v + a_IDM dt [m/s], at least 0, behind the nearest vehicle ahead in the AV's lane
+        (a vehicle slot with dx > 0 and |dy| under half a lane, b / 4): highway-env's IDM
+        acceleration towards it, its gap measured centre to centre as highway-env's is; inf
+        where no vehicle is ahead in the lane."""
+        n, start, width = len(physical), self.slots.vehicles_start, len(VehicleFeature)
+        cars = physical[:, start : start + self.slots.vehicles * width].reshape(n, -1, width)
+        half_lane = physical[:, AVFeature.STREET_WIDTH, None] / 4
+        ahead = (
+            (cars[..., VehicleFeature.PRESENCE] > 0.5)
+            & (cars[..., VehicleFeature.DX] > 0.0)
+            & (np.abs(cars[..., VehicleFeature.DY]) < half_lane)
+        )
+        gap = np.where(ahead, cars[..., VehicleFeature.DX], np.inf)
+        nearest = np.argmin(gap, axis=1)
+        d = gap[np.arange(n), nearest]
+        v_lead = cars[np.arange(n), nearest, VehicleFeature.VX]
+        v = physical[:, AVFeature.AV_SPEED]
+        idm = IDMVehicle
+        ab = -idm.COMFORT_ACC_MAX * idm.COMFORT_ACC_MIN
+        wanted = idm.DISTANCE_WANTED + v * idm.TIME_WANTED + v * (v - v_lead) / (2 * np.sqrt(ab))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            free = 1.0 - np.power(np.maximum(v, 0.0) / self.speed_limit, idm.DELTA)
+            accel = idm.COMFORT_ACC_MAX * (free - np.square(wanted / d))
+        return np.where(np.isfinite(d), np.maximum(v + accel * self.dt, 0.0), np.inf)
 
     def _act(self, physical: np.ndarray) -> np.ndarray:
         target = self.target_speed(physical)

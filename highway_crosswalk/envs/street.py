@@ -9,6 +9,9 @@ seed gives the paper's episode of earlier versions.
   pedestrians from the AV and the AV from them (:mod:`~highway_crosswalk.envs.occlusion`);
 - ``occlusion``: whether the parked cars block sight lines at all (an ablation switch).
 
+A fourth, ``traffic`` (other vehicles), has its own module, :mod:`~highway_crosswalk.envs.
+traffic`; a street with traffic is not the paper's either (:func:`is_default_street`).
+
 Parked cars stand outside the carriageway, their curb-side edge on the curb (y from b to
 b + width on the right, the AV's side; from -width to 0 on the left). A pedestrian starts
 ``pedestrian_curb_distance`` beyond its curb, so it stands in the parking strip: in a gap
@@ -32,7 +35,9 @@ from highway_crosswalk.envs.config_checks import (
     is_sequence,
     number,
     number_range,
+    sub_keys,
 )
+from highway_crosswalk.envs.traffic import TrafficStart, has_traffic
 
 #: The most pedestrians on the street at once.
 MAX_PEDESTRIANS = 8
@@ -162,21 +167,6 @@ class ParkedCarSettings:
 # ----------------------------------------------------------------- checks
 
 
-def _sub_keys(value: Any, allowed: Mapping[str, Any], checks: Mapping[str, Any]) -> str | None:
-    """What is wrong with a dict-valued key: not a mapping, an unknown sub-key, or a value
-    its check refuses (named)."""
-    if not isinstance(value, Mapping):
-        return f"a dict with keys from {sorted(allowed)}"
-    unknown = sorted(set(value) - set(allowed))
-    if unknown:
-        return f"a dict with keys from {sorted(allowed)} (unknown: {unknown})"
-    for name, sub in value.items():
-        problem = checks[name](sub)
-        if problem is not None:
-            return f"{name!r} to be {problem} (got {sub!r})"
-    return None
-
-
 def _int_between(low: int, high: int):
     def check(value: Any) -> str | None:
         if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
@@ -208,7 +198,7 @@ def _curb_sides(value: Any) -> str | None:
 def _random_parking(value: Any) -> str | None:
     if value is None:
         return None
-    return _sub_keys(
+    return sub_keys(
         value,
         _RANDOM_DEFAULTS,
         {
@@ -222,7 +212,7 @@ def _random_parking(value: Any) -> str | None:
 
 def check_pedestrians(value: Any) -> str | None:
     """The check of the ``pedestrians`` key (sub-keys, then ``x`` against ``count``)."""
-    problem = _sub_keys(
+    problem = sub_keys(
         value,
         _PEDESTRIAN_DEFAULTS,
         {
@@ -242,7 +232,7 @@ def check_pedestrians(value: Any) -> str | None:
 
 def check_parked_cars(value: Any) -> str | None:
     """The check of the ``parked_cars`` key."""
-    return _sub_keys(
+    return sub_keys(
         value,
         _PARKED_DEFAULTS,
         {
@@ -287,8 +277,9 @@ STREET_KEYS: tuple[ConfigKey, ...] = (
         "occlusion",
         True,
         "-",
-        "Whether parked cars block the sight line between the AV's driver and each "
-        "pedestrian (False: they stand there and hide nothing, an ablation).",
+        "Whether parked cars (and `traffic`'s vehicles) block the sight line between the "
+        "AV's driver and each pedestrian (False: they stand there and hide nothing, an "
+        "ablation).",
         boolean,
     ),
 )
@@ -320,6 +311,8 @@ class StreetLayout:
     pedestrians: list[PedestrianStart]
     parked: list[tuple[float, float, float, float]] = field(default_factory=list)
     """Each parked car's footprint (x_min, y_min, x_max, y_max) [m]."""
+    traffic: list[TrafficStart] = field(default_factory=list)
+    """Each traffic vehicle's start (:func:`~highway_crosswalk.envs.traffic.draw_traffic`)."""
 
     @property
     def farthest_crossing(self) -> float:
@@ -329,11 +322,12 @@ class StreetLayout:
 
 def is_default_street(config: Mapping[str, Any]) -> bool:
     """Whether ``config`` describes the paper's street: one pedestrian at the crossing line,
-    no parked cars (what every earlier version simulated)."""
+    no parked cars, no other traffic (what every earlier version simulated)."""
     ped = PedestrianSettings.from_config(config["pedestrians"])
     parked = ParkedCarSettings.from_config(config["parked_cars"])
     at_line = ped.x is None or ped.x == (0.0,)
-    return ped.count == 1 and ped.crossing_span == 0.0 and at_line and parked.empty
+    alone = ped.count == 1 and ped.crossing_span == 0.0 and at_line
+    return alone and parked.empty and not has_traffic(config)
 
 
 def _curb_box(x: float, side: str, width: float, settings: ParkedCarSettings) -> tuple:
@@ -541,6 +535,18 @@ STREET_SCENES: dict[str, dict[str, Any]] = {
             }
         },
         "observation": {"type": "CrosswalkObservation", "pedestrians_count": 3},
+    },
+}
+#: 'urban-traffic-v1': 'urban-v1' with other traffic (:mod:`~highway_crosswalk.envs.traffic`):
+#: one car ahead of the AV and two oncoming, 30 to 50 km/h, 15 to 40 m apart, the AV
+#: observing 3 vehicle slots beside its 3 pedestrian slots (the reference env only).
+STREET_SCENES["urban-traffic-v1"] = {
+    **STREET_SCENES["urban-v1"],
+    "traffic": {"ahead": 1, "oncoming": 2},
+    "observation": {
+        "type": "CrosswalkObservation",
+        "pedestrians_count": 3,
+        "vehicles_count": 3,
     },
 }
 
