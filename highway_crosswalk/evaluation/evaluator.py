@@ -465,6 +465,8 @@ def _run_batched(
                 out.collided[episode] = env.collision
                 if env.scene is not None:  # judge the start of the pedestrian it hit
                     out.walk_state[episode] = env.scene.walk_states[max(env.scene.hit, 0)]
+                    if env.scene.hit_vehicle >= 0:  # a car, not a pedestrian: no start to judge
+                        out.walk_state[episode] = np.nan
                 out.timed_out[episode] = truncated and not env.collision
                 if env.av_time_to_goal is not None:
                     out.av_durations[episode] = env.av_time_to_goal
