@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import IntEnum
+from functools import cached_property
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -63,6 +64,17 @@ def time_to_collision(crossing_x: float, av_x: float, av_speed: float, ttc_max: 
     if distance > 0.0:
         return ttc_max
     return -ttc_max if distance < 0.0 else 0.0
+
+
+def times_to_collision(
+    crossing_x: np.ndarray, av_x: float, av_speed: float, ttc_max: float
+) -> np.ndarray:
+    """:func:`time_to_collision` for several crossing points at once [s]: the same
+    divisions and clips, element by element."""
+    distance = np.asarray(crossing_x, dtype=np.float64) - av_x
+    if av_speed > 0.0:
+        return np.minimum(np.maximum(distance / av_speed, -ttc_max), ttc_max)
+    return np.where(distance > 0.0, ttc_max, np.where(distance < 0.0, -ttc_max, 0.0))
 
 
 def observation_space() -> spaces.Box:
@@ -272,13 +284,13 @@ class SlotObservation:
     def space(self) -> spaces.Box:
         return spaces.Box(-np.inf, np.inf, shape=(self.size,), dtype=np.float32)
 
-    @property
+    @cached_property  # read every step: built once (the dataclass is frozen)
     def scale(self) -> np.ndarray:
         slot = SLOT_FEATURE_SCALE[: self.features]
         vehicles = VEHICLE_FEATURE_SCALE * self.vehicles
         return np.asarray(AV_FEATURE_SCALE + slot * self.count + vehicles, dtype=np.float64)
 
-    @property
+    @cached_property
     def noisy(self) -> np.ndarray:
         """Which components the noise disturbs."""
         slot = np.ones(self.features, dtype=bool)
@@ -315,14 +327,21 @@ class SlotObservation:
         out = np.zeros(self.size)
         out[: len(AVFeature)] = (speed, accel, width, occluder)
         dx, dy = peds[:, 0] - x, peds[:, 1] - y
-        order = [i for i in np.argsort(np.hypot(dx, dy), kind="stable") if shown[i]]
-        for slot, i in enumerate(order[: self.count]):
-            start = len(AVFeature) + slot * self.features
-            ttc = time_to_collision(peds[i, 0], x, speed, ttc_max)
-            values = (1.0, ttc, peds[i, 2], peds[i, 3], dx[i], dy[i], peds[i, 4], peds[i, 5])
-            out[start : start + 8] = values
+        order = np.argsort(np.hypot(dx, dy), kind="stable")
+        order = order[shown[order]][: self.count]
+        if order.size:
+            slots = out[len(AVFeature) : self.vehicles_start].reshape(self.count, self.features)
+            filled = slots[: order.size]
+            filled[:, SlotFeature.PRESENCE] = 1.0
+            filled[:, SlotFeature.TTC] = times_to_collision(peds[order, 0], x, speed, ttc_max)
+            filled[:, SlotFeature.PEDESTRIAN_SPEED] = peds[order, 2]
+            filled[:, SlotFeature.WALKING_SPEED] = peds[order, 3]
+            filled[:, SlotFeature.DX] = dx[order]
+            filled[:, SlotFeature.DY] = dy[order]
+            filled[:, SlotFeature.PDTC] = peds[order, 4]
+            filled[:, SlotFeature.SIDE] = peds[order, 5]
             if self.features > 8:
-                out[start + SlotFeature.AGE] = age[i]
+                filled[:, SlotFeature.AGE] = age[order]
         if self.vehicles and traffic is not None and len(traffic):
             rel = traffic[:, :2] - (x, y)
             nearest = np.argsort(np.hypot(rel[:, 0], rel[:, 1]), kind="stable")
@@ -368,7 +387,7 @@ def pedestrian_views(
     """
     x, y, speed, accel, width, _ = av
     views = np.empty((len(peds), OBSERVATION_SIZE))
-    views[:, Obs.TTC] = [time_to_collision(px, x, speed, ttc_max) for px in peds[:, 0]]
+    views[:, Obs.TTC] = times_to_collision(peds[:, 0], x, speed, ttc_max)
     views[:, Obs.PEDESTRIAN_SPEED] = peds[:, 2]
     views[:, Obs.WALKING_SPEED] = peds[:, 3]
     views[:, Obs.AV_SPEED] = speed
@@ -379,6 +398,8 @@ def pedestrian_views(
     views[:, Obs.STREET_WIDTH] = width
     views[:, Obs.SIDE] = peds[:, 5]
     blind = ~sees_av
-    views[blind, Obs.TTC] = ttc_max
-    views[np.ix_(blind, [Obs.AV_SPEED, Obs.AV_ACCELERATION, Obs.DX, Obs.DY])] = 0.0
+    if blind.any():
+        views[blind, Obs.TTC] = ttc_max
+        for column in (Obs.AV_SPEED, Obs.AV_ACCELERATION, Obs.DX, Obs.DY):
+            views[blind, column] = 0.0
     return views

@@ -38,15 +38,18 @@ def occluders(boxes: Sequence[Sequence[float]]) -> np.ndarray:
 
 
 def sight_clear(eyes: np.ndarray, targets: np.ndarray, blockers: np.ndarray) -> np.ndarray:
-    """Whether each sight line from ``eyes[i]`` to ``targets[i]`` (shape (n, 2) each, [m])
-    touches none of ``blockers``: shapely geometries, one set for all lines (shape (c,)) or
-    one set per line (shape (n, c), None where a line has fewer). Returns a bool array (n,).
+    """Whether each sight line from ``eyes[i]`` to ``targets[i]`` ([m]; ``targets`` of shape
+    (n, 2), ``eyes`` the same or one eye (2,) for all) touches none of ``blockers``: shapely
+    geometries, one set for all lines (shape (c,)) or one set per line (shape (n, c), None
+    where a line has fewer). Returns a bool array (n,).
     """
-    eyes = np.asarray(eyes, dtype=np.float64).reshape(-1, 2)
     targets = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
     if blockers.size == 0:
-        return np.ones(len(eyes), dtype=bool)
-    lines = shapely.linestrings(np.stack([eyes, targets], axis=1))
+        return np.ones(len(targets), dtype=bool)
+    ends = np.empty((len(targets), 2, 2))
+    ends[:, 0] = eyes  # one eye broadcasts to every line
+    ends[:, 1] = targets
+    lines = shapely.linestrings(ends)
     grid = blockers[None, :] if blockers.ndim == 1 else blockers
     # shapely.intersects(line, None) is False: a missing blocker blocks nothing
     return ~shapely.intersects(lines[:, None], grid).any(axis=1)

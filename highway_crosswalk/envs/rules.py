@@ -76,6 +76,11 @@ class RulePolicy:
         actions = self._act(physical)
         return (actions[0] if obs.ndim == 1 else actions), state
 
+    def act_many(self, observations: np.ndarray) -> np.ndarray:
+        """The actions for a batch of observations (n, 10), as ``predict`` gives them, without
+        its checks: what a street calls for its rule-driven pedestrians every step."""
+        return self._act(np.asarray(observations, dtype=np.float64) * self.scale)
+
     def act_one(self, observation: np.ndarray) -> int:
         """The action for one observation (shape (10,)), as ``predict`` gives it, without its
         checks and batching: what the environment calls for a rule-driven agent every step."""

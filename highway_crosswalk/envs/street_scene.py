@@ -170,7 +170,7 @@ class StreetScene:
         env, config = self.env, self.env.config
         av_state, states = self.av_state(), self.states()
         present = self.present()
-        eyes = np.broadcast_to(driver_eye(env.av.position), states[:, :2].shape)
+        eyes = driver_eye(env.av.position)
         cars = self._traffic_blockers()
         blockers = np.concatenate([self.blockers, cars]) if cars.size else self.blockers
         self.visible = present & sight_clear(eyes, states[:, :2], blockers)
@@ -235,8 +235,7 @@ class StreetScene:
             others = np.concatenate(
                 [self.blockers, av_box, np.delete(cars, j) if cars.size else cars]
             )
-            eyes = np.broadcast_to(car.eye, states[:, :2].shape)
-            sees = present & sight_clear(eyes, states[:, :2], others)
+            sees = present & sight_clear(car.eye, states[:, :2], others)
             # in the car's own driving frame: mirrored along both axes for an oncoming one,
             # so that TTC, dx and dy mean for it what they mean for the AV
             frame = np.array([car.travel, car.travel, 1.0, 1.0, 1.0, 1.0])
@@ -316,11 +315,11 @@ class StreetScene:
         decided = {}
         if others:
             views = self.views[others]
-            if isinstance(self._policy, RulePolicy):
-                chosen = self._policy.predict(views)[0]
+            if isinstance(self._policy, RulePolicy):  # the rule's predict, without its checks
+                chosen = self._policy.act_many(views)
             else:
                 chosen, _ = self._policy.predict(views, deterministic=True)
-            chosen = check_policy_actions("pedestrian", self._policy, chosen, len(others))
+                chosen = check_policy_actions("pedestrian", self._policy, chosen, len(others))
             decided = dict(zip(others, chosen.tolist(), strict=True))
         for i, ped in enumerate(self.pedestrians[1:], start=1):
             lead = int(self.leaders[i])
