@@ -433,7 +433,10 @@ class StreetBatch(CrosswalkBatch):
             # one shapely call for every sight line, each against its own street's cars
             eyes = np.repeat(driver_eye(np.stack([av[0], av[1]], axis=1)), p, axis=0)
             blockers = np.repeat(self.blockers[idx], p, axis=0)
-            clear = sight_clear(eyes, states[..., :2].reshape(-1, 2), blockers).reshape(n, p)
+            bounds = np.where(self.parked[idx, :, None], self.boxes[idx], np.nan)
+            bounds = np.repeat(bounds, p, axis=0)
+            targets = states[..., :2].reshape(-1, 2)
+            clear = sight_clear(eyes, targets, blockers, bounds).reshape(n, p)
         visible = present & clear
         self.visible[idx] = visible
         last_seen, seen_at = self.last_seen[idx], self.seen_at[idx]

@@ -37,19 +37,42 @@ def occluders(boxes: Sequence[Sequence[float]]) -> np.ndarray:
     return geometries
 
 
-def sight_clear(eyes: np.ndarray, targets: np.ndarray, blockers: np.ndarray) -> np.ndarray:
+def sight_clear(
+    eyes: np.ndarray,
+    targets: np.ndarray,
+    blockers: np.ndarray,
+    bounds: np.ndarray | None = None,
+) -> np.ndarray:
     """Whether each sight line from ``eyes[i]`` to ``targets[i]`` ([m]; ``targets`` of shape
     (n, 2), ``eyes`` the same or one eye (2,) for all) touches none of ``blockers``: shapely
     geometries, one set for all lines (shape (c,)) or one set per line (shape (n, c), None
-    where a line has fewer). Returns a bool array (n,).
+    where a line has fewer). Returns a bool array (n,). ``bounds``: the blockers' bounding
+    boxes (x_min, y_min, x_max, y_max) [m], NaN for a missing one, where the caller keeps
+    them (else shapely's ``bounds`` of them).
     """
     targets = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
+    clear = np.ones(len(targets), dtype=bool)
     if blockers.size == 0:
-        return np.ones(len(targets), dtype=bool)
+        return clear
     ends = np.empty((len(targets), 2, 2))
     ends[:, 0] = eyes  # one eye broadcasts to every line
     ends[:, 1] = targets
-    lines = shapely.linestrings(ends)
     grid = blockers[None, :] if blockers.ndim == 1 else blockers
-    # shapely.intersects(line, None) is False: a missing blocker blocks nothing
-    return ~shapely.intersects(lines[:, None], grid).any(axis=1)
+    # Only a line whose bounding box meets a blocker's can touch it: GEOS decides those, the
+    # rest are clear without building their lines (most are, on a street). A missing blocker
+    # (None) has NaN bounds, which meet nothing.
+    low, high = ends.min(axis=1), ends.max(axis=1)
+    bounds = shapely.bounds(grid) if bounds is None else bounds.reshape(*grid.shape, 4)
+    near = (
+        (low[:, None, 0] <= bounds[..., 2])
+        & (high[:, None, 0] >= bounds[..., 0])
+        & (low[:, None, 1] <= bounds[..., 3])
+        & (high[:, None, 1] >= bounds[..., 1])
+    ).any(axis=1)
+    if near.any():
+        rows = np.flatnonzero(near)
+        lines = shapely.linestrings(ends[rows])
+        candidates = grid if len(grid) == 1 else grid[rows]
+        # shapely.intersects(line, None) is False: a missing blocker blocks nothing
+        clear[rows] = ~shapely.intersects(lines[:, None], candidates).any(axis=1)
+    return clear

@@ -82,6 +82,8 @@ class StreetScene:
         self.parked_cars = [ParkedCar(env.road, box) for box in layout.parked]
         self._far_ends = np.array([box[2] for box in layout.parked])
         self.blockers = occluders(layout.parked if config["occlusion"] else [])
+        self._bounds = np.asarray(layout.parked if config["occlusion"] else [], float)
+        """The parked cars' footprints, the blockers' bounds (what sight_clear prefilters)."""
         self.traffic = [
             TrafficVehicle(
                 env.road,
@@ -172,8 +174,12 @@ class StreetScene:
         present = self.present()
         eyes = driver_eye(env.av.position)
         cars = self._traffic_blockers()
-        blockers = np.concatenate([self.blockers, cars]) if cars.size else self.blockers
-        self.visible = present & sight_clear(eyes, states[:, :2], blockers)
+        if cars.size:
+            blockers = np.concatenate([self.blockers, cars])
+            self.visible = present & sight_clear(eyes, states[:, :2], blockers)
+        else:
+            bounds = self._bounds if self._bounds.size else None
+            self.visible = present & sight_clear(eyes, states[:, :2], self.blockers, bounds)
         self.last_seen[self.visible] = states[self.visible]
         self.seen_at[self.visible] = env.time
         walking = np.array([p.walking for p in self.pedestrians])
