@@ -56,6 +56,7 @@ nav:
   - Research log:
       - "Agents, December 2026": research/2026-12-agents-log.md
       - "Robustness, December 2026": research/2026-12-robustness-log.md
+      - "Street, December 2026": research/2026-12-street-log.md
 
 markdown_extensions:
   - admonition

@@ -505,3 +505,18 @@ def test_pettingzoo_on_a_street_passes_the_api_test():
     assert env.observation_space("av").shape == (4 + 3 * 8,)
     assert env.observation_space("pedestrian").shape == (10,)
     parallel_api_test(env, num_cycles=200)
+
+
+# ----------------------------------------------------------------- committed results
+
+
+def test_the_docs_show_the_committed_street_results():
+    root = pathlib.Path(__file__).resolve().parent.parent
+    readme = (root / "results" / "street" / "README.md").read_text(encoding="utf-8")
+    table = "\n".join(line for line in readme.splitlines() if line.startswith("|"))
+    assert table in (root / "docs" / "street.md").read_text(encoding="utf-8")
+    rows = json.loads((root / "results" / "street" / "street.json").read_text())
+    assert {row["episodes"] for row in rows} == {8000}
+    assert {row["scene"] for row in rows} == {"urban-v1"}
+    rule = next(row for row in rows if row["name"] == "cautious rule")
+    assert rule["avoidable_rate"] <= 0.001 and rule["av_timeout_rate"] <= 0.01
