@@ -318,10 +318,21 @@ def test_a_zip_whose_stored_space_does_not_match_is_refused(
 
 def test_an_edited_space_description_is_refused(tmp_path: Path) -> None:
     def edit(data: dict) -> None:
+        data["observation_space"]["_shape"] = [11]
+
+    path = _rewrite(PROJECT_ZIP, tmp_path / "edited.zip", edit)
+    with pytest.raises(ValueError, match=r"edited\.zip.*'observation_space'.*_shape is \[11\]"):
+        load_agent(path, agent="av")
+
+
+def test_a_shape_edited_to_a_street_slot_size_is_still_refused(tmp_path: Path) -> None:
+    # 12 numbers is the AV's slots of one pedestrian: the shape matches a project space,
+    # the rest of the description (its bounds) does not
+    def edit(data: dict) -> None:
         data["observation_space"]["_shape"] = [12]
 
     path = _rewrite(PROJECT_ZIP, tmp_path / "edited.zip", edit)
-    with pytest.raises(ValueError, match=r"edited\.zip.*'observation_space'.*_shape is \[12\]"):
+    with pytest.raises(ValueError, match=r"edited\.zip.*'observation_space'.*its low is"):
         load_agent(path, agent="av")
 
 
