@@ -378,7 +378,7 @@ def test_cautious_rule_slows_near_parked_cars_and_yields_to_walkers():
     crawling[AVFeature.AV_SPEED] = 1.0  # but crawling it can: it stops
     crawling[len(AVFeature) + SlotFeature.DX] = 3.5  # 0 m short of its margin
     assert rule.target_speed(crawling[None])[0] == 0.0
-    with pytest.raises(ValueError, match="slot observations of shape"):
+    with pytest.raises(ValueError, match=r"expects an observation of shape \(20,\)"):
         rule.predict(np.zeros(10))
 
 

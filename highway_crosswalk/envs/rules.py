@@ -42,7 +42,8 @@ class RulePolicy:
     """Shared plumbing of the rules: un-scaling observations and SB3's ``predict`` shape rules.
 
     :param observation_scale: the constants the environment divides observations by
-        (``observation_scale`` in the env config; default: the env's default).
+        (``observation_scale`` in the env config; default: the env's default), one per
+        component: their number is the observation's size (10, or a street's slots).
     :param normalized: whether observations arrive scaled (``normalize_observation``, default True).
     """
 
@@ -51,7 +52,8 @@ class RulePolicy:
         observation_scale: Sequence[float] = DEFAULT_OBSERVATION_SCALE,
         normalized: bool = True,
     ) -> None:
-        self.scale = np.asarray(observation_scale, dtype=np.float64) if normalized else np.ones(10)
+        scale = np.asarray(observation_scale, dtype=np.float64)
+        self.scale = scale if normalized else np.ones(scale.size)
         self._scale = self.scale.tolist()  # as Python floats, for act_one
 
     def predict(
@@ -61,16 +63,17 @@ class RulePolicy:
         episode_start: np.ndarray | None = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
-        """Actions for one observation (shape (10,)) or a batch (shape (n, 10)).
+        """Actions for one observation (shape (10,), or a street's slots) or a batch (n, 10).
 
         Same signature and return as SB3's ``BaseAlgorithm.predict``; rules are deterministic,
         so ``deterministic`` is ignored and ``state`` is passed through.
         """
         obs = np.asarray(observation, dtype=np.float64)
-        if obs.shape[-1] != len(Obs) or obs.ndim not in (1, 2):
+        size = self.scale.size
+        if obs.shape[-1] != size or obs.ndim not in (1, 2):
             raise ValueError(
-                f"{type(self).__name__}.predict expects an observation of shape (10,) or (n, 10); "
-                f"got shape {obs.shape}."
+                f"{type(self).__name__}.predict expects an observation of shape ({size},) or "
+                f"(n, {size}); got shape {obs.shape}."
             )
         physical = np.atleast_2d(obs) * self.scale
         actions = self._act(physical)
@@ -298,7 +301,7 @@ class AVBestResponse(RulePolicy):
         )
 
 
-class CautiousAV:
+class CautiousAV(RulePolicy):
     """The level-1 AV of a street with several pedestrians and parked cars: the careful
     driver's rule, on the AV's slot observation (SB3's ``predict`` signature).
 
@@ -340,35 +343,14 @@ class CautiousAV:
         caution_distance: float = 20.0,
         margin: float = 1.0,
     ) -> None:
+        super().__init__(slots.scale, normalized)
         self.slots = slots
         self.margin = float(margin)
-        self.scale = slots.scale if normalized else np.ones(slots.size)
         self.speed_limit = float(speed_limit) / 3.6  # [m/s]
         self.dt = float(dt)
         self.cautious_speed = float(cautious_speed) / 3.6  # [m/s]
         self.caution_distance = float(caution_distance)
         self.av_length = AutonomousVehicle.LENGTH
-
-    def predict(
-        self,
-        observation: np.ndarray,
-        state: Any = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, Any]:
-        """Actions for one slot observation (shape (size,)) or a batch (n, size)."""
-        obs = np.asarray(observation, dtype=np.float64)
-        if obs.shape[-1] != self.slots.size or obs.ndim not in (1, 2):
-            raise ValueError(
-                f"CautiousAV.predict expects slot observations of shape ({self.slots.size},) "
-                f"or (n, {self.slots.size}); got shape {obs.shape}."
-            )
-        actions = self._act(np.atleast_2d(obs) * self.scale)
-        return (actions[0] if obs.ndim == 1 else actions), state
-
-    def act_one(self, observation: np.ndarray) -> int:
-        """The action for one slot observation."""
-        return int(self._act(np.asarray(observation, dtype=np.float64)[None, :] * self.scale)[0])
 
     def target_speed(self, physical: np.ndarray) -> np.ndarray:
         """The target speed [m/s] for a batch of un-scaled slot observations."""
@@ -535,11 +517,14 @@ def on_street(av_policy: Any, config: Mapping[str, Any]) -> Any:
 
 
 #: Rule classes by the names the env config's ``av_policy`` / ``pedestrian_policy`` accept.
-AV_RULE_CLASSES: dict[str, Any] = {BEST_RESPONSE: AVBestResponse, CAUTIOUS: CautiousAV}
+AV_RULE_CLASSES: dict[str, type[RulePolicy]] = {
+    BEST_RESPONSE: AVBestResponse,
+    CAUTIOUS: CautiousAV,
+}
 PEDESTRIAN_RULE_CLASSES: dict[str, type[RulePolicy]] = {TTC_RULE: PedestrianTTCRule}
 
 
-def make_rule(agent: str, name: str, config: Mapping[str, Any]) -> Any:
+def make_rule(agent: str, name: str, config: Mapping[str, Any]) -> RulePolicy:
     """The rule called ``name`` for ``agent`` ('av' or 'pedestrian'), matched to ``config``."""
     classes = AV_RULE_CLASSES if agent == "av" else PEDESTRIAN_RULE_CLASSES
     if name not in classes:
