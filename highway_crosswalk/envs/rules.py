@@ -248,6 +248,13 @@ class HesitantPedestrian(StochasticPedestrian):
     MEAN_WALK = 1.5  # [s]
 
 
+def closest_action(speed: np.ndarray, target: np.ndarray, dt: float) -> np.ndarray:
+    """The AV action whose speed after one step, v + a dt, is closest to ``target`` [m/s]
+    (the first such action on a tie), for a batch of speeds ``speed`` [m/s]."""
+    next_speeds = speed[:, None] + AV_ACCELERATIONS[None, :] * dt
+    return np.argmin(np.abs(next_speeds - target[:, None]), axis=1).astype(np.int64)
+
+
 class AVBestResponse(RulePolicy):
     """The level-1 AV: the best response to a crossing pedestrian.
 
@@ -287,9 +294,7 @@ class AVBestResponse(RulePolicy):
             )
 
     def _act(self, physical: np.ndarray) -> np.ndarray:
-        v_best = self.best_speed(physical)
-        next_speeds = physical[:, Obs.AV_SPEED, None] + AV_ACCELERATIONS[None, :] * self.dt
-        return np.argmin(np.abs(next_speeds - v_best[:, None]), axis=1).astype(np.int64)
+        return closest_action(physical[:, Obs.AV_SPEED], self.best_speed(physical), self.dt)
 
     @classmethod
     def from_config(cls, config: Mapping[str, Any]) -> AVBestResponse:
@@ -412,9 +417,8 @@ class CautiousAV(RulePolicy):
         return np.where(np.isfinite(d), np.maximum(v + accel * self.dt, 0.0), np.inf)
 
     def _act(self, physical: np.ndarray) -> np.ndarray:
-        target = self.target_speed(physical)
-        speeds = physical[:, AVFeature.AV_SPEED, None] + AV_ACCELERATIONS[None, :] * self.dt
-        return np.argmin(np.abs(speeds - target[:, None]), axis=1).astype(np.int64)
+        speed = physical[:, AVFeature.AV_SPEED]
+        return closest_action(speed, self.target_speed(physical), self.dt)
 
     @classmethod
     def from_config(cls, config: Mapping[str, Any]) -> CautiousAV:
