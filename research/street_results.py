@@ -5,7 +5,7 @@
         --workers 2 --out results/street
 
 Every AV drives ``--episodes`` episodes of the named street (all its pedestrians follow the
-TTC rule, alpha_ped ``--ped-noise``, alpha_AV 0.05, eta 0.5 m, the reference engine, seed 0:
+TTC rule, alpha_ped ``--ped-noise``, alpha_AV 0.05, eta 0.5 m, ``--engine``, seed 0:
 the same episodes for every AV). The AVs: the cautious rule (setting X's AV on a street), each
 run directory of ``--runs`` (a setting-1 AV trained on the street; its final ``av.zip``), and
 each pretrained AV of ``--pretrained`` (a paper AV of the 10-number observation, seeing the
@@ -65,6 +65,7 @@ def run_job(job: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
         av_model=model,
         env_config=street_scene(args.scene),
         progress=False,
+        engine=args.engine,
     )
     metrics = result.to_dict()
     n = metrics["episodes"]
@@ -100,6 +101,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=8000, help="per AV (%(default)s)")
     parser.add_argument("--seed", type=int, default=0, help="evaluation seed (%(default)s)")
     parser.add_argument("--workers", type=int, default=1, help="processes (%(default)s)")
+    parser.add_argument(
+        "--engine", default="reference", choices=["reference", "vector"], help="(%(default)s)"
+    )
     parser.add_argument("--out", required=True, help="results folder")
     args = parser.parse_args(argv)
     todo = jobs(args)
@@ -117,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     command = "python research/street_results.py " + shlex.join(argv or sys.argv[1:])
     (out / "README.md").write_text(
         f"# The {args.scene} street, alpha_ped {args.ped_noise}\n\n"
-        f"{args.episodes} episodes per AV, alpha_AV 0.05, eta 0.5 m, reference engine, seed "
+        f"{args.episodes} episodes per AV, alpha_AV 0.05, eta 0.5 m, {args.engine} engine, seed "
         f"{args.seed}; all pedestrians follow the TTC rule.\n\n{text}\n\nMade with:\n\n"
         f"```bash\n{command}\n```\n"
     )
