@@ -502,9 +502,36 @@ def test_pettingzoo_on_a_street_passes_the_api_test():
     from highway_crosswalk import parallel_env
 
     env = parallel_env(**street_scene("urban-v1"))
+    assert env.possible_agents == ["av", "pedestrian", "pedestrian_1", "pedestrian_2"]
     assert env.observation_space("av").shape == (4 + 3 * 8,)
-    assert env.observation_space("pedestrian").shape == (10,)
+    assert env.observation_space("pedestrian_2").shape == (10,)
     parallel_api_test(env, num_cycles=200)
+
+
+@pytest.mark.parametrize("decision", [0, 1])
+def test_pettingzoo_pedestrians_act_as_their_agents_say(decision):
+    from highway_crosswalk import parallel_env
+
+    config = {
+        **HIDDEN,
+        "pedestrians": {"count": 3, "x": [0.0, 12.0, 20.0], "group_size": 2},
+        "observation": slots(3),
+    }
+    env = parallel_env(**config)
+    assert env.possible_agents == ["av", "pedestrian", "pedestrian_2"]  # 1 follows 0
+    env.reset(seed=0)
+    peds = env.env.pedestrians
+    for _ in range(8):
+        actions = {agent: 0 for agent in env.agents}  # the AV brakes; pedestrians wait
+        actions["pedestrian_2"] = decision
+        observations, rewards, *_ = env.step(actions)
+        # the TTC rule would walk (the AV is far): only the agent's decision moves it
+        assert peds[2].walking == bool(decision)
+        assert not peds[0].walking and not peds[1].walking
+        assert rewards["pedestrian_2"] == pytest.approx(-0.01)
+        truth = env.env.scene.views[2]
+        np.testing.assert_array_equal(observations["pedestrian_2"], truth)
+        assert truth[Obs.DX] > 0  # its own view (physical here): the AV before its crossing
 
 
 # ----------------------------------------------------------------- committed results

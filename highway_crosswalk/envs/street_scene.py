@@ -121,6 +121,10 @@ class StreetScene:
         the first the AV could know (NaN: never)."""
         self._unseen_start = np.zeros(count, dtype=bool)
         self._policy = _others_policy(config)
+        self.external: dict[int, int] = {}
+        """Actions given from outside for group leaders other than the first (the PettingZoo
+        env's learning pedestrians), by pedestrian index, in place of their policy's; set
+        before each step."""
 
     # ----------------------------------------------------------------- who is there
 
@@ -317,8 +321,9 @@ class StreetScene:
         if first_action is not None:
             self.pedestrians[0].set_walking(first_action == _WALK)
         actions: list[int | None] = [first_action]
-        others = [i for i in range(1, len(self.pedestrians)) if self.leaders[i] == i]
-        decided = {}
+        leaders = [i for i in range(1, len(self.pedestrians)) if self.leaders[i] == i]
+        decided = {i: int(self.external[i]) for i in leaders if i in self.external}
+        others = [i for i in leaders if i not in decided]
         if others:
             views = self.views[others]
             if isinstance(self._policy, RulePolicy):  # the rule's predict, without its checks
@@ -326,7 +331,7 @@ class StreetScene:
             else:
                 chosen, _ = self._policy.predict(views, deterministic=True)
                 chosen = check_policy_actions("pedestrian", self._policy, chosen, len(others))
-            decided = dict(zip(others, chosen.tolist(), strict=True))
+            decided.update(zip(others, chosen.tolist(), strict=True))
         for i, ped in enumerate(self.pedestrians[1:], start=1):
             lead = int(self.leaders[i])
             action = actions[lead] if lead != i else decided[i]
