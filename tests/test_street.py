@@ -547,3 +547,20 @@ def test_the_docs_show_the_committed_street_results():
     assert {row["scene"] for row in rows} == {"urban-v1"}
     rule = next(row for row in rows if row["name"] == "cautious rule")
     assert rule["avoidable_rate"] <= 0.001 and rule["av_timeout_rate"] <= 0.01
+
+
+def test_the_bounding_box_prefilter_changes_no_answer():
+    from highway_crosswalk.envs.occlusion import PREFILTER_PAIRS, occluders, sight_clear
+
+    rng = np.random.default_rng(3)
+    corners = rng.uniform(-20, 20, size=(6, 2))
+    boxes = [(x, y, x + rng.uniform(0.5, 5), y + rng.uniform(0.5, 3)) for x, y in corners]
+    blockers = occluders(boxes)
+    eyes, targets = rng.uniform(-25, 25, size=(400, 2)), rng.uniform(-25, 25, size=(400, 2))
+    assert 400 * len(boxes) > PREFILTER_PAIRS
+    batched = sight_clear(eyes, targets, blockers)
+    one_by_one = [sight_clear(e, t[None], blockers)[0] for e, t in zip(eyes, targets, strict=True)]
+    lines = [shapely.LineString([e, t]) for e, t in zip(eyes, targets, strict=True)]
+    truth = [not any(line.intersects(shapely.box(*b)) for b in boxes) for line in lines]
+    assert list(batched) == one_by_one == truth
+    assert 50 < sum(truth) < 390  # both kinds of line occur

@@ -21,6 +21,11 @@ import shapely
 DRIVER_EYE = (0.5, -0.4)
 
 
+#: Below this many (line, blocker) pairs :func:`sight_clear` asks GEOS about every pair;
+#: above it (a batch of streets) it first drops the pairs whose bounding boxes do not meet.
+PREFILTER_PAIRS = 64
+
+
 def driver_eye(av_position: np.ndarray) -> np.ndarray:
     """Where the AV's driver looks from [m], for one AV (shape (2,)) or a batch (n, 2)."""
     return np.asarray(av_position, dtype=np.float64) + np.asarray(DRIVER_EYE)
@@ -58,6 +63,9 @@ def sight_clear(
     ends[:, 0] = eyes  # one eye broadcasts to every line
     ends[:, 1] = targets
     grid = blockers[None, :] if blockers.ndim == 1 else blockers
+    if len(targets) * grid.shape[-1] <= PREFILTER_PAIRS:  # one street: GEOS at once is cheaper
+        lines = shapely.linestrings(ends)
+        return ~shapely.intersects(lines[:, None], grid).any(axis=1)
     # Only a line whose bounding box meets a blocker's can touch it: GEOS decides those, the
     # rest are clear without building their lines (most are, on a street). A missing blocker
     # (None) has NaN bounds, which meet nothing.
