@@ -364,7 +364,7 @@ class StreetBatch(CrosswalkBatch):
             keep = clear_of_paths(fixed[:, k, 0], fixed[:, k, 2])
             parked[:, k] = keep if self.settings.x is None else True
         row, parking, draws = self.parking.random, self.parking, self.layout_draws
-        if row is None:
+        if row is None or row.count == 0:  # a row of no cars draws no gap
             return boxes, parked
         half = parking.length / 2
         place = len(self._fixed)

@@ -492,7 +492,9 @@ def _random_row(
     """:class:`RandomParking`'s rows: every car's gap is drawn, kept or not."""
     row = parked.random
     assert row is not None
-    cars = []
+    cars: list[tuple] = []
+    if row.count == 0:  # a row of no cars draws no gap
+        return cars
     for s, side in enumerate(row.sides):
         rear = row.x_range[0] + float(uniform_between(*row.gap_range, u[draws.gap(s, 0)]))
         for k in range(row.count):
