@@ -96,3 +96,35 @@ def test_every_street_replays_in_the_reference_env(config, seed):
         assert (terminated[1], truncated[1]) == (ref_terminated, ref_truncated)
         if ref_terminated or ref_truncated:
             break
+
+
+@FAST
+@given(
+    config=streets(),
+    ahead=st.integers(0, 3),
+    oncoming=st.integers(0, 3),
+    seed=st.integers(0, 10_000),
+)
+def test_traffic_on_any_street_keeps_its_lanes_and_distances(config, ahead, oncoming, seed):
+    config = {
+        **config,
+        "traffic": {"ahead": ahead, "oncoming": oncoming},
+        "observation": {**config["observation"], "vehicles_count": 2},
+    }
+    env = gym.make("crosswalk-v0", config=config)
+    obs, _ = env.reset(seed=seed)
+    traffic = env.unwrapped.scene.traffic
+    assert len(traffic) == ahead + oncoming
+    lanes = {car.travel: car.position[1] for car in traffic}
+    for _ in range(40):
+        obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        assert env.observation_space.contains(obs)
+        for car in traffic:  # in its lane, heading its way, never reversing
+            assert car.speed >= 0.0 and car.position[1] == lanes[car.travel]
+            assert car.heading == (0.0 if car.travel > 0 else np.pi)
+        for a in traffic:  # cars of one lane never overlap
+            for b in traffic:
+                if a is not b and a.travel == b.travel:
+                    assert abs(a.position[0] - b.position[0]) >= (a.LENGTH + b.LENGTH) / 2
+        if terminated or truncated:
+            break
