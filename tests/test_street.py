@@ -564,3 +564,34 @@ def test_the_bounding_box_prefilter_changes_no_answer():
     truth = [not any(line.intersects(shapely.box(*b)) for b in boxes) for line in lines]
     assert list(batched) == one_by_one == truth
     assert 50 < sum(truth) < 390  # both kinds of line occur
+
+
+def test_goal_distance_tells_the_av_where_it_is():
+    from highway_crosswalk.envs.observations import GOAL_DISTANCE
+
+    config = {**HIDDEN, "observation": {**slots(2), "goal_distance": True}}
+    env = gym.make("crosswalk-v0", config=config)
+    obs, _ = env.reset(seed=0)
+    u = env.unwrapped
+    assert env.observation_space.shape == (5 + 2 * 8,)
+    assert obs[GOAL_DISTANCE] == pytest.approx(u.street.av_goal_x - u.av.position[0])
+    first = obs[5:][:8]  # the slots follow the AV's five components
+    assert first[SlotFeature.PRESENCE] == 1.0
+    assert first[SlotFeature.DX] == pytest.approx(12.0 - u.av.position[0])
+    for _ in range(5):
+        obs, *_ = env.step(int(AVAction.ACCELERATE))
+    assert obs[GOAL_DISTANCE] == pytest.approx(u.street.av_goal_x - u.av.position[0], rel=1e-6)
+    rule = CautiousAV(SlotObservation(2, goal=True), normalized=False)
+    assert rule.predict(obs)[0] in range(6)
+
+
+@pytest.mark.parametrize(
+    "observation",
+    [
+        {"type": "CrosswalkObservation", "goal_distance": True},
+        {"type": "CrosswalkObservation", "pedestrians_count": 2, "goal_distance": 1},
+    ],
+)
+def test_goal_distance_needs_slots_and_a_bool(observation):
+    with pytest.raises(ValueError, match="'goal_distance' of True or False"):
+        gym.make("crosswalk-v0", config={"observation": observation})

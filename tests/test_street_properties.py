@@ -47,6 +47,7 @@ def streets(draw: st.DrawFn) -> dict:
             "type": "CrosswalkObservation",
             "pedestrians_count": draw(st.integers(1, 6)),
             "unseen": draw(st.sampled_from(["absent", "last_seen"])),
+            "goal_distance": draw(st.booleans()),
         },
         "pedestrian_noise": draw(st.sampled_from([0.0, 0.2])),
     }

@@ -34,6 +34,7 @@ from highway_crosswalk.envs.actions import (
 from highway_crosswalk.envs.batch_dynamics import AV_ROW, PEDESTRIAN_ROW, CrosswalkBatch
 from highway_crosswalk.envs.geometry import CROSSING_X
 from highway_crosswalk.envs.observations import (
+    GOAL_DISTANCE,
     NOISY_COMPONENTS,
     OBSERVATION_SIZE,
     OCCLUDER_RANGE,
@@ -132,18 +133,20 @@ def slot_states(
     """:meth:`~highway_crosswalk.envs.observations.SlotObservation.state` of N streets: the
     noise-free slot observations (N, size), the shown pedestrians nearest first.
 
-    :param av: the AV's x, y [m], speed [m/s], |acceleration| [m/s^2], street width [m] and
-        occluder ahead [m], (N,) each.
+    :param av: the AV's x, y [m], speed [m/s], |acceleration| [m/s^2], street width [m],
+        occluder ahead [m] and goal distance [m], (N,) each.
     :param known: each pedestrian's state as the AV knows it (N, P, 6).
     :param shown: which fill a slot (N, P); ``age``: seconds since last seen (N, P).
     """
-    x, y, speed, accel, width, occluder = av
+    x, y, speed, accel, width, occluder = av[:6]
     n, count = len(x), min(slots.count, known.shape[1])
     out = np.zeros((n, slots.size))
     out[:, AVFeature.AV_SPEED] = speed
     out[:, AVFeature.AV_ACCELERATION] = accel
     out[:, AVFeature.STREET_WIDTH] = width
     out[:, AVFeature.OCCLUDER_AHEAD] = occluder
+    if slots.goal:
+        out[:, GOAL_DISTANCE] = av[6]
     dx, dy = known[..., _X] - x[:, None], known[..., _Y] - y[:, None]
     # a stable sort with the unshown last: the shown in the reference's order (distance, index)
     order = np.argsort(np.where(shown, np.hypot(dx, dy), np.inf), axis=1, kind="stable")
@@ -167,7 +170,8 @@ def slot_states(
     if slots.features > len(columns):
         columns += (take(age),)
     block = np.where(filled[..., None], np.stack(columns, axis=-1), 0.0)
-    out[:, len(AVFeature) :].reshape(n, slots.count, slots.features)[:, :count] = block
+    pedestrians = out[:, slots.av_size : slots.vehicles_start]
+    pedestrians.reshape(n, slots.count, slots.features)[:, :count] = block
     return out
 
 
@@ -389,8 +393,9 @@ class StreetBatch(CrosswalkBatch):
     # ----------------------------------------------------------------- observations
 
     def _av_state(self, idx: np.ndarray) -> tuple[np.ndarray, ...]:
-        """The AV's x, y [m], speed [m/s], |acceleration| [m/s^2], street width [m] and the
-        occluder ahead [m] of the environments ``idx`` (``StreetScene.av_state``)."""
+        """The AV's x, y [m], speed [m/s], |acceleration| [m/s^2], street width [m], the
+        occluder ahead [m] and its goal distance [m] of the environments ``idx``
+        (``StreetScene.av_state``)."""
         av_x = self.av_x[idx]
         front = av_x + AutonomousVehicle.LENGTH / 2
         ends = self.far_ends[idx]
@@ -405,6 +410,7 @@ class StreetBatch(CrosswalkBatch):
             np.abs(self.av_acceleration[idx]),
             self.width[idx],
             occluder,
+            self.av_goal_x[idx] - av_x,
         )
 
     def _states(self, idx: np.ndarray) -> np.ndarray:

@@ -542,15 +542,16 @@ def validate_config(config: Mapping[str, Any]) -> None:
 
 
 #: The entries an ``observation`` dict of the paper's type may have besides its 'type'.
-SLOT_OBSERVATION_KEYS = ("pedestrians_count", "unseen", "vehicles_count")
+SLOT_OBSERVATION_KEYS = ("pedestrians_count", "unseen", "vehicles_count", "goal_distance")
 #: What 'unseen' may be: the AV knows nothing of a hidden pedestrian, or its last sight.
 UNSEEN_CHOICES = ("absent", "last_seen")
 
 
 def _check_street_observation(config: Mapping[str, Any]) -> None:
-    """The paper's observation type takes 'pedestrians_count' (slots, 1 to 8), 'unseen' and
-    'vehicles_count' (vehicle slots, 1 to 8, beside pedestrian slots); a street with more
-    than the paper's pedestrian needs the slots."""
+    """The paper's observation type takes 'pedestrians_count' (slots, 1 to 8), 'unseen',
+    'vehicles_count' (vehicle slots, 1 to 8, beside pedestrian slots) and 'goal_distance'
+    (bool: the AV's distance to its goal among its own components); a street with more than
+    the paper's pedestrian needs the slots."""
     observation = config.get("observation")
     if observation is None or observation["type"] != CROSSWALK_OBSERVATION:
         if "pedestrians" in config and "parked_cars" in config and observation is not None:
@@ -580,6 +581,10 @@ def _check_street_observation(config: Mapping[str, Any]) -> None:
             f"a 'vehicles_count' (vehicle slots) that is an integer in [1, {2 * MAX_PER_LANE}], "
             "and only with a 'pedestrians_count'"
         )
+    elif "goal_distance" in observation and (
+        count is None or not isinstance(observation["goal_distance"], bool)
+    ):
+        problem = "a 'goal_distance' of True or False, and only with a 'pedestrians_count'"
     if problem is not None:
         raise ValueError(
             f"Configuration key 'observation' got {dict(observation)!r}; expected {problem}."

@@ -205,6 +205,11 @@ class AVFeature(IntEnum):
     OCCLUDER_AHEAD = 3
 
 
+#: Index of the AV's goal distance, after its :class:`AVFeature` components, with
+#: ``observation``'s 'goal_distance': how far its centre still is from its goal [m].
+GOAL_DISTANCE = len(AVFeature)
+
+
 class SlotFeature(IntEnum):
     """Index of each component within a pedestrian slot of a slot observation."""
 
@@ -233,8 +238,9 @@ class VehicleFeature(IntEnum):
 #: The farthest parked car ahead that the AV's 'occluder ahead' component reports [m]; also
 #: what it reads with none ahead.
 OCCLUDER_RANGE = 80.0
-#: Fixed scales of the AV's components: |v_AV| m/s, |a_AV| m/s^2, b m, occluder ahead m.
-AV_FEATURE_SCALE = (20.0, 10.0, 10.0, OCCLUDER_RANGE)
+#: Fixed scales of the AV's components: |v_AV| m/s, |a_AV| m/s^2, b m, occluder ahead m,
+#: goal distance m (the last only with 'goal_distance').
+AV_FEATURE_SCALE = (20.0, 10.0, 10.0, OCCLUDER_RANGE, 80.0)
 #: Fixed scales of a slot's components: presence, TTC s, |v_ped| m/s, |v_walk| m/s, dx m,
 #: dy m, PDTC m, side, age s (as the paper's observation_scale where the two share one).
 SLOT_FEATURE_SCALE = (1.0, 10.0, 2.0, 2.0, 80.0, 10.0, 10.0, 1.0, 10.0)
@@ -266,6 +272,15 @@ class SlotObservation:
     vehicles: int = 0
     """Vehicle slots (``observation``'s 'vehicles_count'; 0: none, the AV observes no
     traffic)."""
+    goal: bool = False
+    """Whether the AV's own components end with its distance to its goal (``observation``'s
+    'goal_distance'): without it, an AV with no pedestrian in a slot does not know where it
+    is."""
+
+    @property
+    def av_size(self) -> int:
+        """The AV's own components: 4, or 5 with its goal distance."""
+        return len(AVFeature) + self.goal
 
     @property
     def features(self) -> int:
@@ -279,7 +294,7 @@ class SlotObservation:
     @property
     def vehicles_start(self) -> int:
         """Index of the first vehicle slot's first component."""
-        return len(AVFeature) + self.count * self.features
+        return self.av_size + self.count * self.features
 
     def space(self) -> spaces.Box:
         return spaces.Box(-np.inf, np.inf, shape=(self.size,), dtype=np.float32)
@@ -288,7 +303,8 @@ class SlotObservation:
     def scale(self) -> np.ndarray:
         slot = SLOT_FEATURE_SCALE[: self.features]
         vehicles = VEHICLE_FEATURE_SCALE * self.vehicles
-        return np.asarray(AV_FEATURE_SCALE + slot * self.count + vehicles, dtype=np.float64)
+        own = AV_FEATURE_SCALE[: self.av_size]
+        return np.asarray(own + slot * self.count + vehicles, dtype=np.float64)
 
     @cached_property
     def noisy(self) -> np.ndarray:
@@ -299,7 +315,7 @@ class SlotObservation:
         vehicle = np.arange(len(VehicleFeature)) != VehicleFeature.PRESENCE
         return np.concatenate(
             [
-                np.ones(len(AVFeature), dtype=bool),
+                np.ones(self.av_size, dtype=bool),
                 np.tile(slot, self.count),
                 np.tile(vehicle, self.vehicles),
             ]
@@ -316,21 +332,24 @@ class SlotObservation:
     ) -> np.ndarray:
         """The noise-free observation.
 
-        :param av: the AV's [x, y, speed, |acceleration|, street width, occluder ahead].
+        :param av: the AV's [x, y, speed, |acceleration|, street width, occluder ahead, goal
+            distance].
         :param peds: per pedestrian [x, y, speed, walking speed, PDTC, side] (P, 6), as
             the AV knows it (now, or when last seen).
         :param shown: which pedestrians fill a slot (seen, or remembered).
         :param age: per pedestrian, the seconds since it was last seen (0: seen now).
         :param traffic: per traffic vehicle [x, y, vx, vy] (T, 4) [m, m/s]; None: none.
         """
-        x, y, speed, accel, width, occluder = av
+        x, y, speed, accel, width, occluder = av[:6]
         out = np.zeros(self.size)
-        out[: len(AVFeature)] = (speed, accel, width, occluder)
+        out[:4] = (speed, accel, width, occluder)
+        if self.goal:
+            out[GOAL_DISTANCE] = av[6]
         dx, dy = peds[:, 0] - x, peds[:, 1] - y
         order = np.argsort(np.hypot(dx, dy), kind="stable")
         order = order[shown[order]][: self.count]
         if order.size:
-            slots = out[len(AVFeature) : self.vehicles_start].reshape(self.count, self.features)
+            slots = out[self.av_size : self.vehicles_start].reshape(self.count, self.features)
             filled = slots[: order.size]
             filled[:, SlotFeature.PRESENCE] = 1.0
             filled[:, SlotFeature.TTC] = times_to_collision(peds[order, 0], x, speed, ttc_max)
@@ -356,10 +375,11 @@ def observation_spaces() -> list[spaces.Box]:
     then each slot observation's (1 to 8 slots, either 'unseen', 0 to 8 vehicle slots), each
     size once (all are unbounded float32 boxes: a size is a space)."""
     sizes = {
-        SlotObservation(k, unseen, v).size
+        SlotObservation(k, unseen, v, goal).size
         for unseen in UNSEEN_CHOICES
         for k in range(1, 9)
         for v in range(9)
+        for goal in (False, True)
     }
     slots = [spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32) for n in sorted(sizes)]
     return [observation_space(), *slots]
@@ -373,7 +393,8 @@ def slot_observation(config: Mapping[str, Any]) -> SlotObservation | None:
     if count is None:
         return None
     vehicles = int(config.get("vehicles_count") or 0)
-    return SlotObservation(int(count), config.get("unseen", "absent"), vehicles)
+    goal = bool(config.get("goal_distance", False))
+    return SlotObservation(int(count), config.get("unseen", "absent"), vehicles, goal)
 
 
 def pedestrian_views(
@@ -385,7 +406,7 @@ def pedestrian_views(
     :param av: the AV's [x, y, speed, |acceleration|, street width, occluder ahead].
     :param peds: per pedestrian [x, y, speed, walking speed, PDTC, side] (P, 6).
     """
-    x, y, speed, accel, width, _ = av
+    x, y, speed, accel, width = av[:5]
     views = np.empty((len(peds), OBSERVATION_SIZE))
     views[:, Obs.TTC] = times_to_collision(peds[:, 0], x, speed, ttc_max)
     views[:, Obs.PEDESTRIAN_SPEED] = peds[:, 2]

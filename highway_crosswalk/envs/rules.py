@@ -359,7 +359,7 @@ class CautiousAV(RulePolicy):
 
     def target_speed(self, physical: np.ndarray) -> np.ndarray:
         """The target speed [m/s] for a batch of un-scaled slot observations."""
-        n_av, width = len(AVFeature), self.slots.features
+        n_av, width = self.slots.av_size, self.slots.features
         pedestrians = physical[:, n_av : self.slots.vehicles_start]
         slots = pedestrians.reshape(len(physical), self.slots.count, width)
         walking = (slots[..., SlotFeature.PRESENCE] > 0.5) & (
@@ -466,7 +466,7 @@ class NearestPedestrianView:
         """The paper observation(s) of the nearest pedestrian, (n, 10)."""
         obs = np.atleast_2d(np.asarray(observation, dtype=np.float32))
         view = np.tile(self._far.astype(np.float32), (len(obs), 1))
-        first = obs[:, len(AVFeature) :]
+        first = obs[:, self.slots.av_size :]
         seen = first[:, SlotFeature.PRESENCE] > 0.5
         pairs = (
             (Obs.TTC, SlotFeature.TTC),

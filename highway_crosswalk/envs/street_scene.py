@@ -150,21 +150,24 @@ class StreetScene:
         )
 
     def av_state(self) -> np.ndarray:
-        """The AV's [x, y, speed, |acceleration|, street width, occluder ahead]: the distance
-        from its front to the far end of the nearest parked car ending ahead of it (where a
-        hidden pedestrian may step out), :data:`OCCLUDER_RANGE` with none."""
+        """The AV's [x, y, speed, |acceleration|, street width, occluder ahead, goal
+        distance]: the occluder ahead is the distance from its front to the far end of the
+        nearest parked car ending ahead of it (where a hidden pedestrian may step out),
+        :data:`OCCLUDER_RANGE` with none; the goal distance that from its centre to its goal."""
         av = self.env.av
         front = av.position[0] + av.LENGTH / 2
         ahead = self._far_ends[self._far_ends > front] - front
         occluder = min(float(ahead.min()), OCCLUDER_RANGE) if ahead.size else OCCLUDER_RANGE
+        street = self.env.street
         return np.array(
             [
                 av.position[0],
                 av.position[1],
                 av.speed,
                 abs(av.acceleration),
-                self.env.street.width,
+                street.width,
                 occluder,
+                street.av_goal_x - av.position[0],
             ]
         )
 
