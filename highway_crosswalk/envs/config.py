@@ -178,7 +178,9 @@ CONFIG_KEYS: tuple[ConfigKey, ...] = (
         "observation",
         {"type": CROSSWALK_OBSERVATION},
         "-",
-        "highway-env's observation config: 'CrosswalkObservation' is the paper's (every id); "
+        "highway-env's observation config: 'CrosswalkObservation' is the paper's (every id), "
+        "and with 'pedestrians_count' (1-8) the AV's slots on a street (with 'unseen': "
+        "'absent' or 'last_seen', 'vehicles_count', 'goal_distance'; docs/street.md); "
         "with controlled='av', 'Kinematics', 'OccupancyGrid', 'GrayscaleObservation' and "
         "'TimeToCollision' are highway-env's types, built by its `observation_factory` with "
         "the other entries of the dict as arguments.",
