@@ -514,6 +514,8 @@ class CrosswalkViewer(EnvViewer):
                 f"pedestrians: {on_street} on the street, {int(env.scene.visible.sum())} seen, "
                 f"{walking} walking"
             )
+            if env.scene.traffic:
+                who += f"   cars: {len(env.scene.traffic)}"
         line2 = f"{who}   alpha_AV {noise['av']:.2f}   alpha_ped {noise['pedestrian']:.2f}"
         return line1, line2
 
