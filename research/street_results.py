@@ -5,13 +5,14 @@
         --workers 2 --out results/street
 
 Every AV drives ``--episodes`` episodes of the named street (all its pedestrians follow the
-TTC rule, alpha_ped ``--ped-noise``, alpha_AV 0.05, eta 0.5 m, ``--engine``, seed 0:
-the same episodes for every AV). The AVs: the cautious rule (setting X's AV on a street), each
-run directory of ``--runs`` (a setting-1 AV trained on the street; its final ``av.zip``), and
-each pretrained AV of ``--pretrained`` (a paper AV of the 10-number observation, seeing the
-nearest pedestrian: ``rules.on_street``). Writes OUT/street.csv, OUT/street.json (one record
-per AV, with the evaluation's every metric) and OUT/README.md (the table and this command),
-and prints the table.
+TTC rule, alpha_ped ``--ped-noise``, alpha_AV 0.05, eta 0.5 m, ``--engine``, seed 0: the
+same starts and layouts for every AV). The AVs: the cautious rule (setting X's AV on a
+street), each run directory of the folders ``--runs`` (a setting-1 AV trained on the street;
+its final ``av.zip``, on the street keys its run trained with, its observation included, e.g.
+``goal_distance``; the run's folder is named in its row), and each pretrained AV of
+``--pretrained`` (a paper AV of the 10-number observation, seeing the nearest pedestrian:
+``rules.on_street``). Writes OUT/street.csv, OUT/street.json (one record per AV, with the
+evaluation's every metric) and OUT/README.md (the table and this command), and prints the table.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import re
 import shlex
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -44,14 +46,16 @@ COLUMNS = (
 def jobs(args: argparse.Namespace) -> list[dict[str, Any]]:
     """One job per AV: its name, setting and model (None: the setting's rule)."""
     out = [{"name": "cautious rule", "setting": "X", "model": None}]
-    if args.runs is not None:
-        for run in sorted(Path(args.runs).iterdir()):
+    for folder in args.runs:
+        for run in sorted(Path(folder).iterdir()):
             if (run / "av.zip").exists():
-                out.append({"name": f"street AV {run.name}", "setting": "1", "model": run})
+                seed = re.search(r"seed-(\d+)", run.name)
+                label = f"seed {seed.group(1)}" if seed else run.name
+                name = f"street AV ({Path(folder).resolve().parent.name}) {label}"
+                options = json.loads((run / "config.json").read_text())["env_options"]
+                out.append({"name": name, "setting": "1", "model": run, "env": options})
     for name in args.pretrained:
-        out.append(
-            {"name": f"{name} (paper AV)", "setting": "1", "model": pretrained_path(name)}
-        )
+        out.append({"name": f"{name} (paper AV)", "setting": "1", "model": pretrained_path(name)})
     return out
 
 
@@ -63,7 +67,7 @@ def run_job(job: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
         episodes=args.episodes,
         seed=args.seed,
         av_model=model,
-        env_config=street_scene(args.scene),
+        env_config=job.get("env", street_scene(args.scene)),
         progress=False,
         engine=args.engine,
     )
@@ -95,7 +99,7 @@ def table(rows: list[dict[str, Any]]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scene", default="urban-v1", help="named street (%(default)s)")
-    parser.add_argument("--runs", help="a folder of training run directories")
+    parser.add_argument("--runs", nargs="*", default=[], help="folders of training run directories")
     parser.add_argument("--pretrained", nargs="*", default=[], help="pretrained AV names")
     parser.add_argument("--ped-noise", type=float, default=0.1, help="alpha_ped (%(default)s)")
     parser.add_argument("--episodes", type=int, default=8000, help="per AV (%(default)s)")
